@@ -1,0 +1,34 @@
+// What the CLI's sub-command files share: global options, the registry of command groups, and a
+// runner that turns hoi::Error into a message and a non-zero exit.
+#pragma once
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace CLI {
+class App;
+}
+
+namespace hoi::cli {
+
+struct GlobalOptions {
+  int threads = 0;              // 0: all cores
+  std::string device = "cpu";   // cpu | cuda
+  uint64_t seed = 0;
+  std::string assets;           // empty: default asset folder
+  std::function<int()> action;  // set by the chosen sub-command
+};
+
+using Registrar = std::function<void(CLI::App&, GlobalOptions&)>;
+std::vector<Registrar>& registry();
+
+// Registers a command group at static-initialisation time: `static Register r(fn);`.
+struct Register {
+  explicit Register(Registrar fn) { registry().push_back(std::move(fn)); }
+};
+
+// Applies the global options (threads, seed, assets) and runs the chosen action; hoi::Error and
+// other exceptions become "hoigpt: error: …" on stderr and exit code 1.
+int run_selected(GlobalOptions& global);
+
+}  // namespace hoi::cli

@@ -1,0 +1,143 @@
+// Safetensors round trips and rejection of truncated, corrupt and oversized files.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "hoi/core/error.h"
+#include "hoi/io/safetensors.h"
+
+namespace fs = std::filesystem;
+using hoi::io::load_safetensors;
+using hoi::io::parse_safetensors;
+using hoi::io::save_safetensors;
+using hoi::io::serialize_safetensors;
+
+namespace {
+
+std::string temp_path(const std::string& name) {
+  fs::path dir = fs::temp_directory_path() / ("hoigpt_test_io_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  return (dir / name).string();
+}
+
+std::string message_of(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const hoi::Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+std::string with_header(const std::string& header, const std::string& data) {
+  std::string out;
+  uint64_t n = header.size();
+  for (int i = 0; i < 8; ++i) out.push_back(static_cast<char>((n >> (8 * i)) & 0xff));
+  return out + header + data;
+}
+
+}  // namespace
+
+TEST(Safetensors, RoundTripEveryDtype) {
+  torch::manual_seed(3);
+  std::map<std::string, torch::Tensor> in = {
+      {"f32", torch::randn({3, 4})},
+      {"f16", torch::randn({5}).to(torch::kFloat16)},
+      {"bf16", torch::randn({2, 2}).to(torch::kBFloat16)},
+      {"i64", torch::arange(0, 7, torch::kInt64).reshape({7, 1})},
+      {"i32", torch::tensor({-1, 2, 3}, torch::kInt32)},
+      {"u8", torch::tensor({0, 255, 17}, torch::kUInt8)},
+      {"scalar", torch::tensor(2.5f)},
+      {"empty", torch::zeros({0, 3})},
+  };
+  std::string path = temp_path("round.safetensors");
+  save_safetensors(path, in, {{"kind", "test"}, {"fps", "20"}});
+  auto out = load_safetensors(path);
+  ASSERT_EQ(out.tensors.size(), in.size());
+  for (const auto& [name, t] : in) {
+    const auto& r = out.at(name);
+    EXPECT_EQ(r.scalar_type(), t.scalar_type()) << name;
+    EXPECT_EQ(r.sizes(), t.sizes()) << name;
+    EXPECT_TRUE(torch::equal(r, t)) << name;
+  }
+  EXPECT_EQ(out.metadata.at("kind"), "test");
+  EXPECT_EQ(out.metadata.at("fps"), "20");
+}
+
+TEST(Safetensors, NonContiguousInputSavedAsItsValues) {
+  auto t = torch::arange(12, torch::kFloat32).reshape({3, 4}).t();
+  auto out = parse_safetensors(serialize_safetensors({{"t", t}}), "mem");
+  EXPECT_TRUE(torch::equal(out.at("t"), t));
+}
+
+TEST(Safetensors, HeaderIsEightByteAligned) {
+  std::string bytes = serialize_safetensors({{"a", torch::ones({3})}});
+  uint64_t n = 0;
+  for (int i = 7; i >= 0; --i) n = (n << 8) | static_cast<unsigned char>(bytes[i]);
+  EXPECT_EQ((8 + n) % 8, 0u);
+  EXPECT_EQ(bytes.size(), 8 + n + 12);
+}
+
+TEST(Safetensors, TruncatedFileRejectedWithItsName) {
+  std::string bytes = serialize_safetensors({{"weights", torch::randn({64})}});
+  std::string path = temp_path("truncated.safetensors");
+  hoi::io::write_file_atomic(path, bytes.substr(0, bytes.size() - 10));
+  std::string msg = message_of([&] { load_safetensors(path); });
+  EXPECT_NE(msg.find("truncated.safetensors"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("weights"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("truncated"), std::string::npos) << msg;
+}
+
+TEST(Safetensors, ShortAndOversizedHeadersRejected) {
+  EXPECT_NE(message_of([] { parse_safetensors("abc", "tiny"); }).find("8-byte"), std::string::npos);
+  std::string huge(8, '\0');
+  huge[5] = 0x7f;  // header length ~ 5e11 bytes
+  EXPECT_NE(message_of([&] { parse_safetensors(huge + "{}", "huge"); }).find("100 MB"), std::string::npos);
+  std::string past = with_header("{}", "");
+  past[0] = 50;  // claims a 50-byte header in a 10-byte file
+  EXPECT_NE(message_of([&] { parse_safetensors(past, "past"); }).find("past the end"), std::string::npos);
+}
+
+TEST(Safetensors, CorruptHeadersRejected) {
+  EXPECT_NE(message_of([] { parse_safetensors(with_header("{not json", ""), "c"); }).find("not valid JSON"),
+            std::string::npos);
+  EXPECT_NE(message_of([] { parse_safetensors(with_header("[1,2]", ""), "c"); }).find("not a JSON object"),
+            std::string::npos);
+  std::string bad_dtype = R"({"x":{"dtype":"F8","shape":[1],"data_offsets":[0,1]}})";
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(bad_dtype, "a"), "c"); }).find("unsupported dtype 'F8'"),
+            std::string::npos);
+  std::string bad_size = R"({"x":{"dtype":"F32","shape":[2],"data_offsets":[0,4]}})";
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(bad_size, "abcd"), "c"); }).find("8 bytes expected"),
+            std::string::npos);
+  std::string neg = R"({"x":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}})";
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(neg, "abcd"), "c"); }).find("negative"),
+            std::string::npos);
+  std::string overlap =
+      R"({"x":{"dtype":"U8","shape":[4],"data_offsets":[0,4]},"y":{"dtype":"U8","shape":[4],"data_offsets":[2,6]}})";
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(overlap, "abcdef"), "c"); }).find("overlap"),
+            std::string::npos);
+  std::string meta = R"({"__metadata__":{"a":1}})";
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(meta, ""), "c"); }).find("not a string"),
+            std::string::npos);
+}
+
+TEST(Safetensors, MissingTensorAndMissingFileNamed) {
+  auto f = parse_safetensors(serialize_safetensors({{"a", torch::ones({1})}}), "mem");
+  std::string msg = message_of([&] { f.at("b", "model.safetensors"); });
+  EXPECT_NE(msg.find("'b'"), std::string::npos);
+  EXPECT_NE(msg.find("has: a"), std::string::npos);
+  EXPECT_NE(message_of([] { load_safetensors("/nonexistent/x.safetensors"); }).find("/nonexistent/x.safetensors"),
+            std::string::npos);
+}
+
+TEST(Safetensors, AtomicWriteLeavesNoTempFiles) {
+  std::string path = temp_path("atomic.safetensors");
+  save_safetensors(path, {{"a", torch::ones({2})}});
+  save_safetensors(path, {{"a", torch::zeros({2})}});
+  int others = 0;
+  for (const auto& e : fs::directory_iterator(fs::path(path).parent_path()))
+    if (e.path().string().find("atomic.safetensors.tmp") != std::string::npos) ++others;
+  EXPECT_EQ(others, 0);
+  EXPECT_TRUE(torch::equal(load_safetensors(path).at("a"), torch::zeros({2})));
+}
