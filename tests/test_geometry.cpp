@@ -7,6 +7,7 @@
 
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/geometry/vec3.h"
 
 namespace hg = hoi::geometry;
 using torch::indexing::Ellipsis;
@@ -76,11 +77,11 @@ TEST(Rotation, RoundTripsOnRandomRotations) {
   EXPECT_LT(max_abs(hg::matrix_to_quaternion(hg::quaternion_to_matrix(qr)), qr), 1e-5);
   EXPECT_LT(max_abs(hg::axis_angle_to_quaternion(hg::quaternion_to_axis_angle(qr)), qr), 1e-5);
   // Rodrigues agrees with the float reference in vec3.h.
-  hg::Mat3f Rz = hg::rotation_about({1, 2, 3}, 0.7f);
+  hg::Mat3f Rref = hg::rotation_about({1, 2, 3}, 0.7f);
   auto axis = torch::tensor({1.0, 2.0, 3.0}, kF64);
   auto Rt = hg::axis_angle_to_matrix(axis / axis.norm() * 0.7);
   for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) EXPECT_NEAR(Rt[i][j].item<double>(), Rz.m[i][j], 1e-6);
+    for (int j = 0; j < 3; ++j) EXPECT_NEAR(Rt[i][j].item<double>(), Rref.m[i][j], 1e-6);
 }
 
 TEST(Rotation, BatchedOverLeadingDimsAndFloat32) {

@@ -21,11 +21,14 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
     throw Error(what + ": cannot write '" + path + "' (" + std::strerror(errno) +
                 "); check that its folder exists and is writable");
   bool ok = bytes.empty() || std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
-  int saved_errno = errno;
-  ok = (std::fclose(f) == 0) && ok;
+  int err = ok ? 0 : errno;
+  if (std::fclose(f) != 0 && ok) {
+    ok = false;
+    err = errno;
+  }
   if (!ok) {
     std::remove(tmp.c_str());
-    throw Error(what + ": writing '" + path + "' failed (" + std::strerror(saved_errno) +
+    throw Error(what + ": writing '" + path + "' failed (" + std::strerror(err) +
                 "); check the free disk space");
   }
   std::error_code ec;
