@@ -47,6 +47,8 @@ struct SdfGrid {
   float query(const Vec3f& p) const;  // trilinear
   // Batched trilinear lookup, differentiable in points: [...,3] -> [...].
   torch::Tensor query(const torch::Tensor& points) const;
+  // The same with a cached tensor() (moved to any device or dtype once by the caller).
+  torch::Tensor query(const torch::Tensor& points, const torch::Tensor& grid) const;
   // The grid as a tensor [nz, ny, nx] (cached by callers that query often).
   torch::Tensor tensor() const;
 };

@@ -1,0 +1,38 @@
+// The MANO-topology skeleton every hand model shares: joint order, parents, keypoints and sides.
+// Kept free of LibTorch so sequence formats and the CLI can name joints without it.
+#pragma once
+#include <array>
+#include <string>
+
+namespace hoi::hand {
+
+enum class Side { kLeft, kRight };
+std::string side_name(Side side);          // "left" / "right"
+Side parse_side(const std::string& name);  // "left"/"l"/"right"/"r"; throws hoi::Error otherwise
+
+constexpr int kNumJoints = 16;
+constexpr int kNumTips = 5;
+constexpr int kNumKeypoints = kNumJoints + kNumTips;
+
+// MANO's joint order: the wrist, then four fingers as chains of three (index, middle, pinky,
+// ring), then the thumb. Joint 1 + 3f + k is link k (0 = MCP/CMC) of chain f.
+enum Joint : int {
+  kWrist = 0,
+  kIndexMcp, kIndexPip, kIndexDip,
+  kMiddleMcp, kMiddlePip, kMiddleDip,
+  kPinkyMcp, kPinkyPip, kPinkyDip,
+  kRingMcp, kRingPip, kRingDip,
+  kThumbCmc, kThumbMcp, kThumbIp,
+};
+// Keypoints 16..20: the fingertips in MANO's 21-keypoint convention.
+enum Tip : int { kThumbTip = 16, kIndexTip, kMiddleTip, kRingTip, kPinkyTip };
+
+const std::array<int, kNumJoints>& mano_parents();  // -1 for the wrist
+// The joint each tip hangs from, in tip order (thumb, index, middle, ring, pinky): 15, 3, 6, 12, 9.
+const std::array<int, kNumTips>& tip_parents();
+// The keypoint a joint's bone points at: the next joint of its chain, or the chain's tip
+// (joint 0 points at the middle MCP).
+int bone_child_keypoint(int joint);
+const std::array<const char*, kNumKeypoints>& keypoint_names();  // "wrist", "index_mcp", …
+
+}  // namespace hoi::hand
