@@ -37,7 +37,7 @@ set(HOI_DEPS_geometry hoi_core)
 set(HOI_DEPS_io hoi_core)
 set(HOI_DEPS_hand hoi_geometry hoi_io)
 set(HOI_DEPS_objects hoi_geometry hoi_io)
-set(HOI_DEPS_render hoi_geometry)
+set(HOI_DEPS_render hoi_geometry hoi_io)
 set(HOI_DEPS_data hoi_io hoi_geometry hoi_objects)
 
 foreach(m ${HOI_MODULES})

@@ -73,7 +73,8 @@ TriMesh revolve_between_poles(float z_north, float z_south,
   };
   for (int j = 0; j < segments; ++j) m.faces.push_back({0, ring(0, j), ring(0, j + 1)});
   for (size_t i = 0; i + 1 < rings.size(); ++i)
-    for (int j = 0; j < segments; ++j) add_quad(m, ring(i, j), ring(i + 1, j), ring(i + 1, j + 1), ring(i, j + 1));
+    for (int j = 0; j < segments; ++j)
+      add_quad(m, ring(i, j), ring(i + 1, j), ring(i + 1, j + 1), ring(i, j + 1));
   const size_t last = rings.size() - 1;
   for (int j = 0; j < segments; ++j) m.faces.push_back({ring(last, j), south, ring(last, j + 1)});
   return m;
@@ -123,8 +124,9 @@ void validate(const TriMesh& mesh, const std::string& what) {
   for (size_t f = 0; f < mesh.faces.size(); ++f)
     for (int k = 0; k < 3; ++k)
       check(mesh.faces[f][k] >= 0 && mesh.faces[f][k] < nv,
-            what + ": face " + std::to_string(f) + " uses vertex " + std::to_string(mesh.faces[f][k]) +
-                " but the mesh has " + std::to_string(nv) + " vertices; faces index from 0");
+            what + ": face " + std::to_string(f) + " uses vertex " +
+                std::to_string(mesh.faces[f][k]) + " but the mesh has " + std::to_string(nv) +
+                " vertices; faces index from 0");
 }
 
 TriMesh transformed(const TriMesh& mesh, const Mat3f& R, const Vec3f& t) {
@@ -146,7 +148,8 @@ TriMesh merged(const std::vector<TriMesh>& meshes) {
   for (const auto& m : meshes) {
     const auto offset = static_cast<int32_t>(out.vertices.size());
     out.vertices.insert(out.vertices.end(), m.vertices.begin(), m.vertices.end());
-    for (const auto& f : m.faces) out.faces.push_back({f[0] + offset, f[1] + offset, f[2] + offset});
+    for (const auto& f : m.faces)
+      out.faces.push_back({f[0] + offset, f[1] + offset, f[2] + offset});
   }
   return out;
 }
@@ -191,9 +194,9 @@ std::vector<int32_t> farthest_point_sampling(const std::vector<Vec3f>& points, i
   check(k >= 0 && k <= n, "hoi::geometry::farthest_point_sampling: k = " + std::to_string(k) +
                               " but there are " + std::to_string(n) + " points; pass 0 <= k <= n");
   if (k == 0) return {};
-  check(start >= 0 && start < n, "hoi::geometry::farthest_point_sampling: start = " +
-                                     std::to_string(start) + " is outside the " +
-                                     std::to_string(n) + " points");
+  check(start >= 0 && start < n,
+        "hoi::geometry::farthest_point_sampling: start = " + std::to_string(start) +
+            " is outside the " + std::to_string(n) + " points");
   std::vector<int32_t> picked{start};
   picked.reserve(k);
   std::vector<float> nearest(points.size(), std::numeric_limits<float>::infinity());
@@ -289,9 +292,9 @@ TriMesh make_capsule(float radius, float length, int rings, int segments) {
 TriMesh make_torus(float major_radius, float minor_radius, int major_segments, int minor_segments) {
   check_positive(major_radius, "make_torus", "major_radius");
   check_positive(minor_radius, "make_torus", "minor_radius");
-  check(minor_radius < major_radius, "hoi::geometry::make_torus: minor_radius = " +
-                                         std::to_string(minor_radius) + " must be below major_radius = " +
-                                         std::to_string(major_radius) + " (a ring torus)");
+  check(minor_radius < major_radius,
+        "hoi::geometry::make_torus: minor_radius = " + std::to_string(minor_radius) +
+            " must be below major_radius = " + std::to_string(major_radius) + " (a ring torus)");
   check_count(major_segments, 3, "make_torus", "major_segments");
   check_count(minor_segments, 3, "make_torus", "minor_segments");
   TriMesh m;
@@ -300,7 +303,8 @@ TriMesh make_torus(float major_radius, float minor_radius, int major_segments, i
     for (int j = 0; j < minor_segments; ++j) {
       double v = 2 * kPi * j / minor_segments;
       double r = major_radius + minor_radius * std::cos(v);
-      m.vertices.push_back({static_cast<float>(r * std::cos(u)), static_cast<float>(r * std::sin(u)),
+      m.vertices.push_back({static_cast<float>(r * std::cos(u)),
+                            static_cast<float>(r * std::sin(u)),
                             static_cast<float>(minor_radius * std::sin(v))});
     }
   }
@@ -308,7 +312,8 @@ TriMesh make_torus(float major_radius, float minor_radius, int major_segments, i
     return static_cast<int32_t>((i % major_segments) * minor_segments + (j % minor_segments));
   };
   for (int i = 0; i < major_segments; ++i)
-    for (int j = 0; j < minor_segments; ++j) add_quad(m, id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+    for (int j = 0; j < minor_segments; ++j)
+      add_quad(m, id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
   return m;
 }
 

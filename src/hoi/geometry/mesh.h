@@ -43,6 +43,8 @@ SurfaceSamples sample_surface(const TriMesh& mesh, int n, uint64_t seed);
 std::vector<int32_t> farthest_point_sampling(const std::vector<Vec3f>& points, int k, int start = 0);
 
 // Procedural primitives, centred at the origin, closed and outward-oriented.
+// `rings`: latitude bands from pole to pole for the sphere and ellipsoid, per hemispherical cap
+// for the capsule (whose cylindrical part adds one band).
 TriMesh make_box(const Vec3f& size);                                 // full extents
 TriMesh make_uv_sphere(float radius, int rings, int segments);
 TriMesh make_ellipsoid(const Vec3f& radii, int rings, int segments);

@@ -52,9 +52,9 @@ std::vector<int64_t> leading_with(const torch::Tensor& x, int64_t tail,
 
 torch::Tensor cross3(const torch::Tensor& a, const torch::Tensor& b) {
   auto ac = a.unbind(-1), bc = b.unbind(-1);
-  return torch::stack({ac[1] * bc[2] - ac[2] * bc[1], ac[2] * bc[0] - ac[0] * bc[2],
-                       ac[0] * bc[1] - ac[1] * bc[0]},
-                      -1);
+  return torch::stack(
+      {ac[1] * bc[2] - ac[2] * bc[1], ac[2] * bc[0] - ac[0] * bc[2], ac[0] * bc[1] - ac[1] * bc[0]},
+      -1);
 }
 
 torch::Tensor normalize_last(const torch::Tensor& v, double eps = 1e-12) {
@@ -86,7 +86,7 @@ torch::Tensor axis_angle_to_matrix(const torch::Tensor& aa) {
   auto zero = torch::zeros_like(a[0]);
   auto K = torch::stack({zero, -a[2], a[1], a[2], zero, -a[0], -a[1], a[0], zero}, -1)
                .reshape(leading_with(aa, 1, {3, 3}));  // [...,3,3]
-  auto outer = aa.unsqueeze(-1) * aa.unsqueeze(-2);                        // [...,3,3]
+  auto outer = aa.unsqueeze(-1) * aa.unsqueeze(-2);    // [...,3,3]
   auto eye = torch::eye(3, aa.options());
   return c.unsqueeze(-1).unsqueeze(-1) * eye + A.unsqueeze(-1).unsqueeze(-1) * K +
          B.unsqueeze(-1).unsqueeze(-1) * outer;
@@ -97,10 +97,11 @@ torch::Tensor quaternion_to_matrix(const torch::Tensor& q) {
   auto c = q.unbind(-1);
   const auto &r = c[0], &i = c[1], &j = c[2], &k = c[3];
   auto two_s = 2.0 / (q * q).sum(-1);  // [...], tolerates non-unit input
-  auto m = torch::stack({1 - two_s * (j * j + k * k), two_s * (i * j - k * r), two_s * (i * k + j * r),
-                         two_s * (i * j + k * r), 1 - two_s * (i * i + k * k), two_s * (j * k - i * r),
-                         two_s * (i * k - j * r), two_s * (j * k + i * r), 1 - two_s * (i * i + j * j)},
-                        -1);  // [...,9]
+  auto m =
+      torch::stack({1 - two_s * (j * j + k * k), two_s * (i * j - k * r), two_s * (i * k + j * r),
+                    two_s * (i * j + k * r), 1 - two_s * (i * i + k * k), two_s * (j * k - i * r),
+                    two_s * (i * k - j * r), two_s * (j * k + i * r), 1 - two_s * (i * i + j * j)},
+                   -1);                          // [...,9]
   return m.reshape(leading_with(q, 1, {3, 3}));  // [...,3,3]
 }
 
@@ -115,12 +116,11 @@ torch::Tensor matrix_to_quaternion(const torch::Tensor& R) {
       {1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22},
       -1));  // [...,4]
   auto qa = q_abs.unbind(-1);
-  auto cand = torch::stack(
-      {torch::stack({qa[0] * qa[0], m21 - m12, m02 - m20, m10 - m01}, -1),
-       torch::stack({m21 - m12, qa[1] * qa[1], m10 + m01, m02 + m20}, -1),
-       torch::stack({m02 - m20, m10 + m01, qa[2] * qa[2], m12 + m21}, -1),
-       torch::stack({m10 - m01, m20 + m02, m21 + m12, qa[3] * qa[3]}, -1)},
-      -2);  // [...,4,4]
+  auto cand = torch::stack({torch::stack({qa[0] * qa[0], m21 - m12, m02 - m20, m10 - m01}, -1),
+                            torch::stack({m21 - m12, qa[1] * qa[1], m10 + m01, m02 + m20}, -1),
+                            torch::stack({m02 - m20, m10 + m01, qa[2] * qa[2], m12 + m21}, -1),
+                            torch::stack({m10 - m01, m20 + m02, m21 + m12, qa[3] * qa[3]}, -1)},
+                           -2);  // [...,4,4]
   cand = cand / (2 * q_abs.clamp_min(0.1)).unsqueeze(-1);
   auto best = q_abs.argmax(-1, true).unsqueeze(-1);  // [...,1,1]
   auto expand_to = cand.sizes().vec();
@@ -176,14 +176,15 @@ torch::Tensor quaternion_multiply(const torch::Tensor& a, const torch::Tensor& b
 
 torch::Tensor matrix_to_rot6d(const torch::Tensor& R) {
   check_tail(R, {3, 3}, "matrix_to_rot6d", "R", "[...,3,3]");
-  return R.index({Ellipsis, Slice(), Slice(0, 2)}).reshape(leading_with(R, 2, {6}));  // [...,6] = (R00,R01,R10,R11,R20,R21)
+  return R.index({Ellipsis, Slice(), Slice(0, 2)})
+      .reshape(leading_with(R, 2, {6}));  // [...,6] = (R00,R01,R10,R11,R20,R21)
 }
 
 torch::Tensor rot6d_to_matrix(const torch::Tensor& r6) {
   check_tail(r6, {6}, "rot6d_to_matrix", "r6", "[...,6]");
   auto cols = r6.reshape(leading_with(r6, 1, {3, 2}));  // [...,3,2]
-  auto a1 = cols.select(-1, 0);     // [...,3]
-  auto a2 = cols.select(-1, 1);     // [...,3]
+  auto a1 = cols.select(-1, 0);                         // [...,3]
+  auto a2 = cols.select(-1, 1);                         // [...,3]
   auto b1 = normalize_last(a1);
   auto b2 = normalize_last(a2 - (b1 * a2).sum(-1, true) * b1);
   auto b3 = cross3(b1, b2);
@@ -209,7 +210,8 @@ torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1,
   return torch::where(near, normalize_last(q), q);
 }
 
-torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1, const torch::Tensor& t) {
+torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1,
+                           const torch::Tensor& t) {
   check_tail(R0, {3, 3}, "matrix_slerp", "R0", "[...,3,3]");
   check_tail(R1, {3, 3}, "matrix_slerp", "R1", "[...,3,3]");
   return quaternion_to_matrix(
@@ -227,7 +229,7 @@ torch::Tensor make_transform(const torch::Tensor& R, const torch::Tensor& t) {
   auto bs = batch;
   bs.insert(bs.end(), {1, 4});
   auto bottom = torch::tensor({0.0, 0.0, 0.0, 1.0}, R.options()).expand(bs);  // [...,1,4]
-  return torch::cat({top, bottom}, -2);                                        // [...,4,4]
+  return torch::cat({top, bottom}, -2);                                       // [...,4,4]
 }
 
 torch::Tensor invert_transform(const torch::Tensor& T) {

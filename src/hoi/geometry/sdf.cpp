@@ -32,9 +32,12 @@ double norm(const Vec3d& a) { return std::sqrt(dot(a, a)); }
 
 // Signed solid angle of triangle (a, b, c), given relative to the viewpoint (Van Oosterom and
 // Strackee 1983); positive when the triangle is counter-clockwise seen from the viewpoint's side.
+// A viewpoint in the triangle's plane gets 0, the mean of the two sides' +-2pi limits, so points
+// on a closed surface have winding number 1/2.
 double solid_angle(const Vec3d& a, const Vec3d& b, const Vec3d& c) {
-  const double la = norm(a), lb = norm(b), lc = norm(c);
   const double num = dot(a, cross(b, c));
+  if (num == 0) return 0;
+  const double la = norm(a), lb = norm(b), lc = norm(c);
   const double den = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb;
   return 2 * std::atan2(num, den);
 }
@@ -83,7 +86,8 @@ float box_dist2(const Vec3f& p, const Vec3f& lo, const Vec3f& hi) {
 
 void check_mesh(const TriMesh& mesh, const std::string& fn) {
   validate(mesh, "hoi::geometry::" + fn + ": mesh");
-  check(!mesh.faces.empty(), "hoi::geometry::" + fn + ": the mesh has no faces; pass a triangle mesh");
+  check(!mesh.faces.empty(),
+        "hoi::geometry::" + fn + ": the mesh has no faces; pass a triangle mesh");
 }
 
 void check_positive(float v, const char* fn, const char* arg) {
@@ -193,7 +197,7 @@ class TriangleBvh {
   static constexpr double kBeta = 2.0;
 
   struct Node {
-    Vec3f lo, hi;                 // bounds of the node's triangles
+    Vec3f lo, hi;                   // bounds of the node's triangles
     int32_t left = -1, right = -1;  // children; -1 for a leaf
     int32_t begin = 0, end = 0;     // the leaf's range in order_
     Vec3d centre;                   // area-weighted centroid
@@ -239,8 +243,9 @@ class TriangleBvh {
       const Vec3f ext = chi - clo;
       const int axis = ext.x >= ext.y && ext.x >= ext.z ? 0 : (ext.y >= ext.z ? 1 : 2);
       const int32_t mid = begin + (end - begin) / 2;
-      std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
-                       [&](int32_t a, int32_t b) { return centroid_[a][axis] < centroid_[b][axis]; });
+      std::nth_element(
+          order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
+          [&](int32_t a, int32_t b) { return centroid_[a][axis] < centroid_[b][axis]; });
       node.left = build(begin, mid);
       node.right = build(mid, end);
     }
@@ -278,7 +283,8 @@ torch::Tensor sdf_cylinder(const torch::Tensor& p, float radius, float height) {
   check_points(p, "sdf_cylinder");
   check_positive(radius, "sdf_cylinder", "radius");
   check_positive(height, "sdf_cylinder", "height");
-  auto d = torch::stack({safe_norm(xy(p)) - radius, p.select(-1, 2).abs() - height * 0.5f}, -1);  // [...,2]
+  auto d = torch::stack({safe_norm(xy(p)) - radius, p.select(-1, 2).abs() - height * 0.5f},
+                        -1);  // [...,2]
   return d.amax(-1).clamp_max(0) + safe_norm(d.clamp_min(0));
 }
 
@@ -367,8 +373,9 @@ SdfGrid SdfGrid::from_mesh(const TriMesh& mesh, int resolution, float padding) {
   const Aabb box = bounds(mesh.vertices);
   const Vec3f ext = box.size() + Vec3f{2 * padding, 2 * padding, 2 * padding};
   const float longest = std::max({ext.x, ext.y, ext.z});
-  check(longest > 0, "hoi::geometry::SdfGrid::from_mesh: the mesh is a single point and padding "
-                     "is 0; pass a padding > 0");
+  check(longest > 0,
+        "hoi::geometry::SdfGrid::from_mesh: the mesh is a single point and padding "
+        "is 0; pass a padding > 0");
   SdfGrid g;
   g.spacing = longest / static_cast<float>(resolution - 1);
   int n[3];
@@ -388,10 +395,12 @@ SdfGrid SdfGrid::from_mesh(const TriMesh& mesh, int resolution, float padding) {
       const int j = static_cast<int>(row % g.ny), k = static_cast<int>(row / g.ny);
       float prev = -1;
       for (int i = 0; i < g.nx; ++i) {
-        const Vec3f p = g.origin + Vec3f{static_cast<float>(i), static_cast<float>(j),
-                                         static_cast<float>(k)} * g.spacing;
+        const Vec3f p =
+            g.origin +
+            Vec3f{static_cast<float>(i), static_cast<float>(j), static_cast<float>(k)} * g.spacing;
         // Distance is 1-Lipschitz: the previous sample's distance + spacing bounds this one.
-        const float bound = prev < 0 ? inf : (prev + g.spacing) * (prev + g.spacing) * 1.0001f + 1e-12f;
+        const float bound =
+            prev < 0 ? inf : (prev + g.spacing) * (prev + g.spacing) * 1.0001f + 1e-12f;
         float d2 = bvh.nearest_dist2(p, bound);
         if (!std::isfinite(d2)) d2 = bvh.nearest_dist2(p, inf);
         const float d = std::sqrt(d2);
@@ -431,8 +440,8 @@ torch::Tensor SdfGrid::query(const torch::Tensor& points) const { return query(p
 
 torch::Tensor SdfGrid::query(const torch::Tensor& points, const torch::Tensor& grid) const {
   check_points(points, "SdfGrid::query");
-  check(grid.dim() == 3 && grid.size(0) == nz && grid.size(1) == ny && grid.size(2) == nx && nx >= 2 &&
-            ny >= 2 && nz >= 2,
+  check(grid.dim() == 3 && grid.size(0) == nz && grid.size(1) == ny && grid.size(2) == nx &&
+            nx >= 2 && ny >= 2 && nz >= 2,
         "hoi::geometry::SdfGrid::query: the grid tensor must be this grid's tensor() [nz, ny, nx] "
         "with at least 2 samples per side");
   auto out_shape = points.sizes().vec();
@@ -442,7 +451,7 @@ torch::Tensor SdfGrid::query(const torch::Tensor& points, const torch::Tensor& g
   if (m == 0) return torch::zeros(out_shape, points.options());
   auto lo = torch::tensor({origin.x, origin.y, origin.z}).to(points.options());  // [3]
   auto span = torch::tensor({spacing * (nx - 1), spacing * (ny - 1), spacing * (nz - 1)})
-                  .to(points.options());  // [3]
+                  .to(points.options());                       // [3]
   auto clamped = torch::max(torch::min(flat, lo + span), lo);  // [M,3]
   auto outside = safe_norm(flat - clamped);                    // [M]
   // align_corners=true maps -1 and +1 to the first and last sample centres; the (x, y, z)

@@ -48,14 +48,18 @@ Kinematics forward_kinematics(const torch::Tensor& rotations, const torch::Tenso
 torch::Tensor skin_vertices(const Kinematics& fk, const torch::Tensor& rest_joints,
                             const torch::Tensor& rest_vertices, const torch::Tensor& weights) {
   const int64_t B = fk.rotations.size(0);
+  const int64_t V = weights.size(0);
   auto J = batched(rest_joints, 2);  // [B|1, 16, 3]
   // A_j = G_j T(-J_j) = [R_j | p_j - R_j J_j]
   auto offset = fk.positions - torch::matmul(fk.rotations, J.unsqueeze(-1)).squeeze(-1);  // [B, 16, 3]
-  auto A = torch::cat({fk.rotations, offset.unsqueeze(-1)}, -1).reshape({B, kNumJoints, 12});  // [B, 16, 12]
-  auto T = torch::matmul(weights, A);                                 // [B, V, 12]
-  auto V = batched(rest_vertices, 2);                                 // [B|1, V, 3]
-  auto Vh = torch::cat({V, torch::ones_like(V.narrow(-1, 0, 1))}, -1);  // [B|1, V, 4]
-  return (T.reshape({B, T.size(1), 3, 4}) * Vh.unsqueeze(-2)).sum(-1);  // [B, V, 3]
+  auto A = torch::cat({fk.rotations, offset.unsqueeze(-1)}, -1);                          // [B, 16, 3, 4]
+  // One GEMM for all frames (a broadcast batched matmul is ~40x slower on CPU).
+  auto T = torch::mm(weights, A.permute({1, 0, 2, 3}).reshape({kNumJoints, B * 12}))
+               .reshape({V, B, 3, 4});  // [V, B, 3, 4] blended transform per vertex and frame
+  auto P = batched(rest_vertices, 2).permute({1, 0, 2}).unsqueeze(-2);  // [V, B|1, 1, 3]
+  auto out = T.select(-1, 3) + T.select(-1, 0) * P.select(-1, 0) + T.select(-1, 1) * P.select(-1, 1) +
+             T.select(-1, 2) * P.select(-1, 2);  // [V, B, 3]
+  return out.permute({1, 0, 2});  // [B, V, 3]
 }
 
 torch::Tensor attach_tips(const Kinematics& fk, const torch::Tensor& rest_joints,

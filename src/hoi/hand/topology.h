@@ -14,18 +14,18 @@ constexpr int kNumJoints = 16;
 constexpr int kNumTips = 5;
 constexpr int kNumKeypoints = kNumJoints + kNumTips;
 
-// MANO's joint order: the wrist, then four fingers as chains of three (index, middle, pinky,
-// ring), then the thumb. Joint 1 + 3f + k is link k (0 = MCP/CMC) of chain f.
-enum Joint : int {
+// MANO's 21 keypoints: the 16 joints in MANO's joint order (the wrist, then four fingers as
+// chains of three: index, middle, pinky, ring; then the thumb; joint 1 + 3c + k is link k of
+// chain c, k = 0 the MCP/CMC), then the fingertips. Indices below 16 are also joint indices.
+enum Keypoint : int {
   kWrist = 0,
   kIndexMcp, kIndexPip, kIndexDip,
   kMiddleMcp, kMiddlePip, kMiddleDip,
   kPinkyMcp, kPinkyPip, kPinkyDip,
   kRingMcp, kRingPip, kRingDip,
   kThumbCmc, kThumbMcp, kThumbIp,
+  kThumbTip, kIndexTip, kMiddleTip, kRingTip, kPinkyTip,
 };
-// Keypoints 16..20: the fingertips in MANO's 21-keypoint convention.
-enum Tip : int { kThumbTip = 16, kIndexTip, kMiddleTip, kRingTip, kPinkyTip };
 
 const std::array<int, kNumJoints>& mano_parents();  // -1 for the wrist
 // The joint each tip hangs from, in tip order (thumb, index, middle, ring, pinky): 15, 3, 6, 12, 9.

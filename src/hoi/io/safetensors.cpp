@@ -92,12 +92,16 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   if (target.has_parent_path() && !fs::exists(target.parent_path())) {
     std::error_code ec;
     fs::create_directories(target.parent_path(), ec);
-    if (ec) throw Error("cannot create folder '" + target.parent_path().string() + "': " + ec.message());
+    if (ec)
+      throw Error("cannot write '" + path + "': cannot create its folder '" + target.parent_path().string() +
+                  "': " + ec.message());
   }
   std::random_device rd;
   std::string tmp = path + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(rd());
   FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (!f) throw Error("cannot open '" + tmp + "' for writing: check the folder exists and is writable");
+  if (!f)
+    throw Error("cannot write '" + path + "': cannot open '" + tmp +
+                "' for writing; check that the folder exists and is writable");
   bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
   ok = std::fflush(f) == 0 && ok;
   ok = ::fsync(::fileno(f)) == 0 && ok;

@@ -1,5 +1,5 @@
-// A built-in 5x7 bitmap font (printable ASCII) for panel labels, titles and plot ticks, so
-// pictures carry their own captions without a font library.
+// A built-in 5x7 bitmap font (printable ASCII, with a descender row: 5x8 cells) for panel labels,
+// titles and plot ticks, so pictures carry their own captions without a font library.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -11,7 +11,7 @@
 namespace hoi::render {
 
 constexpr int kGlyphWidth = 5;
-constexpr int kGlyphHeight = 7;
+constexpr int kGlyphHeight = 8;  // 7 rows above the baseline + 1 descender row
 constexpr int kGlyphAdvance = 6;  // glyph width + one column of spacing
 
 // Rows of the glyph for `c`, top first; bit 4 is the leftmost column. Characters outside

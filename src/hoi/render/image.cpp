@@ -16,6 +16,17 @@ Rgb series_color(int i) {
   return palette[((i % 10) + 10) % 10];
 }
 
+float srgb_to_linear(uint8_t v) {
+  float c = v / 255.0f;
+  return c <= 0.04045f ? c / 12.92f : std::pow((c + 0.055f) / 1.055f, 2.4f);
+}
+
+uint8_t linear_to_srgb(float c) {
+  c = std::clamp(c, 0.0f, 1.0f);
+  float s = c <= 0.0031308f ? 12.92f * c : 1.055f * std::pow(c, 1.0f / 2.4f) - 0.055f;
+  return uint8_t(std::lround(s * 255.0f));
+}
+
 Image::Image(int w, int h, Rgb fill_color) : width(w), height(h) {
   check(w > 0 && h > 0 && w <= 32768 && h <= 32768,
         "Image: size " + std::to_string(w) + "x" + std::to_string(h) +
@@ -25,9 +36,9 @@ Image::Image(int w, int h, Rgb fill_color) : width(w), height(h) {
 }
 
 Rgb Image::at(int x, int y) const {
-  check(contains(x, y), "Image::at: pixel (" + std::to_string(x) + ", " + std::to_string(y) +
-                            ") is outside the " + std::to_string(width) + "x" +
-                            std::to_string(height) + " image");
+  if (!contains(x, y))
+    throw Error("Image::at: pixel (" + std::to_string(x) + ", " + std::to_string(y) + ") is outside the " +
+                std::to_string(width) + "x" + std::to_string(height) + " image");
   const uint8_t* p = &pixels[(size_t(y) * width + x) * 3];
   return {p[0], p[1], p[2]};
 }
@@ -87,6 +98,17 @@ void Image::blit(const Image& src, int x, int y) {
       d[2] = s[2];
     }
   }
+}
+
+Image Image::crop(int x, int y, int w, int h) const {
+  check(w > 0 && h > 0 && x >= 0 && y >= 0 && x + w <= width && y + h <= height,
+        "Image::crop: rectangle (" + std::to_string(x) + ", " + std::to_string(y) + ", " + std::to_string(w) +
+            ", " + std::to_string(h) + ") is not inside the " + std::to_string(width) + "x" +
+            std::to_string(height) + " image");
+  Image out(w, h);
+  for (int r = 0; r < h; ++r)
+    std::copy_n(&pixels[(size_t(y + r) * width + x) * 3], size_t(w) * 3, &out.pixels[size_t(r) * w * 3]);
+  return out;
 }
 
 void draw_line(Image& image, float x0, float y0, float x1, float y1, Rgb color, float width) {

@@ -18,13 +18,17 @@ constexpr Rgb white{255, 255, 255};
 constexpr Rgb black{0, 0, 0};
 constexpr Rgb text{34, 38, 46};
 constexpr Rgb left_hand{86, 140, 214};    // blue
-constexpr Rgb right_hand{222, 124, 84};   // orange
+constexpr Rgb right_hand{236, 138, 92};   // orange
 constexpr Rgb object{132, 182, 110};      // green: the object, or its bottom part
 constexpr Rgb object_top{196, 170, 92};   // ochre: an articulated object's top part
 }  // namespace colors
 
 // The i-th colour of a 10-colour qualitative palette (matplotlib's tab10), for plot series.
 Rgb series_color(int i);
+
+// sRGB 8-bit value <-> linear light in [0, 1] (shading and glTF colours are linear).
+float srgb_to_linear(uint8_t v);
+uint8_t linear_to_srgb(float c);
 
 struct Image {
   int width = 0, height = 0;
@@ -42,6 +46,7 @@ struct Image {
   void blend_rect(int x, int y, int w, int h, Rgb c, float alpha);
   void stroke_rect(int x, int y, int w, int h, Rgb c);  // one-pixel outline
   void blit(const Image& src, int x, int y);            // clipped copy of src at (x, y)
+  Image crop(int x, int y, int w, int h) const;         // throws unless inside the image
 };
 
 // Anti-aliased line of `width` pixels between pixel-space points (pixel centres at +0.5).

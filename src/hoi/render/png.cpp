@@ -12,7 +12,7 @@
 #endif
 
 #include "hoi/core/error.h"
-#include "hoi/render/atomic_file.h"
+#include "hoi/io/safetensors.h"
 
 namespace hoi::render {
 namespace {
@@ -168,7 +168,8 @@ Image read_png(const std::string& path) {
 }
 
 void write_png(const std::string& path, const Image& image) {
-  write_file_atomically(path, encode_png(image), "write_png");
+  const auto bytes = encode_png(image);
+  io::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 }  // namespace hoi::render

@@ -5,9 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include "hoi/core/error.h"
+#include "hoi/render/normals.h"
 
 namespace hoi::render {
 namespace {
@@ -28,18 +30,6 @@ float smoothstep(float a, float b, float x) {
 }
 
 Vec3f mix(const Vec3f& a, const Vec3f& b, float t) { return a + (b - a) * t; }
-Vec3f mul(const Vec3f& a, const Vec3f& b) { return {a.x * b.x, a.y * b.y, a.z * b.z}; }
-
-float srgb_to_linear(uint8_t v) {
-  float c = v / 255.0f;
-  return c <= 0.04045f ? c / 12.92f : std::pow((c + 0.055f) / 1.055f, 2.4f);
-}
-
-uint8_t linear_to_srgb(float c) {
-  c = std::clamp(c, 0.0f, 1.0f);
-  float s = c <= 0.0031308f ? 12.92f * c : 1.055f * std::pow(c, 1.0f / 2.4f) - 0.055f;
-  return uint8_t(std::lround(s * 255.0f));
-}
 
 Vec3f linear(Rgb c) { return {srgb_to_linear(c.r), srgb_to_linear(c.g), srgb_to_linear(c.b)}; }
 
@@ -90,48 +80,14 @@ View make_view(const Camera& cam, int w, int h) {
 void check_mesh(const TriMesh& m, size_t index) {
   const std::string name = "render: scene mesh " + std::to_string(index);
   for (const Vec3f& p : m.vertices)
-    check(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z),
-          name + " has a non-finite vertex; check the pose or skinning that produced it");
+    if (!(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z)))
+      throw Error(name + " has a non-finite vertex; check the pose or skinning that produced it");
   const int64_t n = int64_t(m.vertices.size());
   for (size_t fi = 0; fi < m.faces.size(); ++fi)
     for (int32_t v : m.faces[fi])
-      check(v >= 0 && v < n, name + ": face " + std::to_string(fi) + " indexes vertex " +
-                                 std::to_string(v) + " but the mesh has " + std::to_string(n) +
-                                 " vertices; fix the face list");
-}
-
-// One normal per face corner: the area-weighted mean over the faces around the vertex that meet
-// this face at less than the crease angle, so curved surfaces look smooth and box edges stay hard.
-std::vector<Vec3f> corner_normals(const TriMesh& m, float crease_deg) {
-  const size_t nf = m.faces.size(), nv = m.vertices.size();
-  std::vector<Vec3f> area_n(nf), unit(nf), out(3 * nf);
-  for (size_t f = 0; f < nf; ++f) {
-    const auto& t = m.faces[f];
-    area_n[f] = cross(m.vertices[t[1]] - m.vertices[t[0]], m.vertices[t[2]] - m.vertices[t[0]]);
-    unit[f] = normalized(area_n[f]);
-  }
-  if (crease_deg <= 0) {
-    for (size_t f = 0; f < nf; ++f) out[3 * f] = out[3 * f + 1] = out[3 * f + 2] = unit[f];
-    return out;
-  }
-  std::vector<int32_t> start(nv + 1, 0), list(3 * nf);  // vertex -> faces, compressed rows
-  for (const auto& t : m.faces)
-    for (int32_t v : t) ++start[v + 1];
-  for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
-  std::vector<int32_t> fill(start.begin(), start.end() - 1);
-  for (size_t f = 0; f < nf; ++f)
-    for (int32_t v : m.faces[f]) list[fill[v]++] = int32_t(f);
-  const float cos_crease = std::cos(radians(std::min(crease_deg, 180.0f))) - 1e-6f;
-  for (size_t f = 0; f < nf; ++f) {
-    for (int k = 0; k < 3; ++k) {
-      int32_t v = m.faces[f][k];
-      Vec3f s{0, 0, 0};
-      for (int32_t j = start[v]; j < start[v + 1]; ++j)
-        if (dot(unit[f], unit[list[j]]) >= cos_crease) s += area_n[list[j]];
-      out[3 * f + k] = norm(s) > 0 ? normalized(s) : unit[f];
-    }
-  }
-  return out;
+      if (v < 0 || v >= n)
+        throw Error(name + ": face " + std::to_string(fi) + " indexes vertex " + std::to_string(v) +
+                    " but the mesh has " + std::to_string(n) + " vertices; fix the face list");
 }
 
 // The supersampled frame: linear colour, inverse view depth (0 = infinitely far) and the id of
@@ -155,7 +111,7 @@ Vec3f shade(const Vec3f& n, const Vec3f& albedo, const Lighting& l) {
   float key = std::max(0.0f, dot(n, l.key));
   float fill = std::max(0.0f, dot(n, l.fill));
   float sky = 0.5f + 0.5f * dot(n, l.up);
-  float light = l.ambient * (0.55f + 0.45f * sky) + 0.75f * key + 0.2f * fill;
+  float light = l.ambient * (0.6f + 0.4f * sky) + 0.85f * key + 0.3f * fill;
   float spec = 0.06f * std::pow(std::max(0.0f, dot(n, l.half)), 40.0f);
   return albedo * light + Vec3f{spec, spec, spec};
 }
@@ -324,7 +280,7 @@ void draw_background_and_ground(Frame& fr, const View& view, const Camera& cam,
   const Vec3f top = linear(o.background_top), bottom = linear(o.background_bottom);
   const Vec3f ground = linear(o.ground_color);
   const float dist = norm(cam.target - cam.eye);
-  const float spacing = o.grid_spacing > 0 ? o.grid_spacing : nice_step(0.1f * dist);
+  const float spacing = o.grid_spacing > 0 ? o.grid_spacing : nice_step(0.15f * dist);
   const float hw = 0.012f * spacing;
   const float fade_in = 0.6f * dist, fade_out = 1.5f * dist;
   const bool ground_visible = o.ground && view.eye.z > ground_z;
@@ -344,7 +300,7 @@ void draw_background_and_ground(Frame& fr, const View& view, const Camera& cam,
       if (alpha <= 0) continue;
       float fp = t / view.focal / std::max(-d.z, 0.15f);
       float line = std::max(grid_coverage(hit.x, spacing, hw, fp), grid_coverage(hit.y, spacing, hw, fp));
-      Vec3f g = ground * (1 - 0.22f * line);
+      Vec3f g = ground * (1 - 0.15f * line);
       if (shadow) g = g * (1 - 0.55f * shadow->at(hit.x, hit.y));
       fr.color[i] = mix(bg, g, alpha);
       fr.inv_depth[i] = 1 / (t * dot(d, view.f));
@@ -390,19 +346,27 @@ bool has_vertices(const Scene& scene) {
   return false;
 }
 
-Aabb scene_bounds(const std::vector<Scene>& scenes) {
+Aabb scene_bounds(const Scene& scene) {
   const float inf = std::numeric_limits<float>::infinity();
   Aabb box{{inf, inf, inf}, {-inf, -inf, -inf}};
-  bool any = false;
-  for (const Scene& s : scenes)
-    for (const SceneMesh& m : s.meshes)
-      for (const Vec3f& p : m.mesh.vertices) {
-        box.lo = geometry::vmin(box.lo, p);
-        box.hi = geometry::vmax(box.hi, p);
-        any = true;
-      }
-  check(any, "scene_bounds: the scenes hold no vertices; pass at least one non-empty mesh");
+  for (const SceneMesh& m : scene.meshes)
+    for (const Vec3f& p : m.mesh.vertices) {
+      box.lo = geometry::vmin(box.lo, p);
+      box.hi = geometry::vmax(box.hi, p);
+    }
+  check(has_vertices(scene), "scene_bounds: the scene holds no vertices; pass at least one non-empty mesh");
   return box;
+}
+
+Aabb scene_bounds(const std::vector<Scene>& scenes) {
+  std::optional<Aabb> box;
+  for (const Scene& s : scenes) {
+    if (!has_vertices(s)) continue;
+    Aabb b = scene_bounds(s);
+    box = box ? Aabb{geometry::vmin(box->lo, b.lo), geometry::vmax(box->hi, b.hi)} : b;
+  }
+  check(box.has_value(), "scene_bounds: the scenes hold no vertices; pass at least one non-empty mesh");
+  return *box;
 }
 
 Camera frame_camera(const Aabb& box, float aspect, const ViewOptions& view) {
@@ -433,8 +397,9 @@ Camera frame_camera(const Aabb& box, float aspect, const ViewOptions& view) {
 }
 
 Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
-  check(o.width > 0 && o.height > 0 && o.supersample >= 1 && o.supersample <= 8,
-        "render: options need width, height > 0 and supersample in [1, 8]");
+  check(o.width > 0 && o.height > 0 && o.width <= 8192 && o.height <= 8192 && o.supersample >= 1 &&
+            o.supersample <= 8,
+        "render: options need width and height in [1, 8192] and supersample in [1, 8]");
   for (size_t i = 0; i < scene.meshes.size(); ++i) check_mesh(scene.meshes[i].mesh, i);
   const int ss = o.supersample;
   Frame fr;
@@ -449,7 +414,7 @@ Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
   if (o.ground_z) {
     ground_z = *o.ground_z;
   } else if (has_vertices(scene)) {
-    ground_z = scene_bounds({scene}).lo.z;
+    ground_z = scene_bounds(scene).lo.z;
   }
   const float dist = norm(camera.target - camera.eye);
   ShadowMap shadow;
@@ -465,7 +430,7 @@ Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
   light.ambient = o.ambient;
   for (size_t i = 0; i < scene.meshes.size(); ++i)
     draw_mesh(fr, view, scene.meshes[i].mesh, int(i), linear(scene.meshes[i].color), light, o.crease_angle_deg);
-  if (o.outline) draw_outlines(fr, std::max(1, ss - 1));
+  if (o.outline) draw_outlines(fr, ss);
 
   Image out(o.width, o.height);
   const float norm_ss = 1.0f / float(ss * ss);
@@ -482,7 +447,7 @@ Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
 
 Image render(const Scene& scene, const RenderOptions& options, const ViewOptions& view) {
   const float aspect = float(options.width) / float(std::max(1, options.height));
-  Camera cam = has_vertices(scene) ? frame_camera(scene_bounds({scene}), aspect, view)
+  Camera cam = has_vertices(scene) ? frame_camera(scene_bounds(scene), aspect, view)
                                    : default_camera(aspect, view);
   return render(scene, cam, options);
 }

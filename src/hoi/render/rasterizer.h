@@ -48,13 +48,14 @@ struct RenderOptions {
   Rgb ground_color{226, 224, 218};
   float grid_spacing = 0.0f;                  // metres between grid lines; 0: from the view size
   bool shadow = true;                         // soft contact shadow of the meshes on the ground
-  float ambient = 0.3f;                       // light reaching faces turned away from the lamps
+  float ambient = 0.4f;                       // light reaching faces turned away from the lamps
   float crease_angle_deg = 40.0f;             // sharper edges stay hard; 0 = flat, 180 = smooth
   bool outline = true;                        // darken silhouettes and depth jumps
 };
 
 // Axis-aligned box around every vertex of the scenes; throws hoi::Error when they hold none.
 Aabb scene_bounds(const std::vector<Scene>& scenes);
+Aabb scene_bounds(const Scene& scene);
 bool has_vertices(const Scene& scene);
 
 // A camera looking at the centre of `box` from `view`'s direction, as close as it can be with

@@ -1,0 +1,52 @@
+// The object library: the catalogue's objects by name, built on first use, with the signed-
+// distance grids of scanned meshes cached on disk so that only the first run pays for them.
+#pragma once
+#include <nlohmann/json_fwd.hpp>
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "hoi/objects/object.h"
+
+namespace hoi::objects {
+
+struct LibraryOptions {
+  std::string cache_dir;       // grid cache folder; "" = <assets_dir()>/cache
+  int grid_resolution = 64;    // grid samples along a scanned part's longest side
+  float grid_padding = 0.015f; // metres of grid beyond a scanned part's bounds
+  bool use_cache = true;       // false: build grids in memory, never read or write files
+};
+
+class ObjectLibrary {
+ public:
+  explicit ObjectLibrary(LibraryOptions options = {});
+
+  // Every object name: rigid ones, then articulated ones.
+  const std::vector<std::string>& names() const;
+  bool contains(const std::string& name) const;
+  // The object `name`, built on first use (meshes and surface points, milliseconds); grids of
+  // scanned meshes load or build on its first signed-distance query. Throws hoi::Error listing
+  // the known names for an unknown one. Thread-safe.
+  std::shared_ptr<const Object> get(const std::string& name) const;
+  // Builds every object and every grid now (what `make setup` or a benchmark wants first).
+  void prepare_all() const;
+
+  const LibraryOptions& options() const { return options_; }
+  // Where the grids of `name` are cached: <cache_dir>/<name>_sdf_<resolution>.safetensors.
+  std::string cache_path(const std::string& name) const;
+
+ private:
+  LibraryOptions options_;
+  mutable std::mutex mutex_;
+  mutable std::map<std::string, std::shared_ptr<const Object>> objects_;
+};
+
+// One object as JSON, for `hoigpt objects list --json` and `show`: name, category, description,
+// parts (name, vertices, faces), size_m (rest extents x, y, z), canonical bounds, rest height,
+// articulation range, points, sdf ("analytic" | "grid").
+nlohmann::json describe(const Object& object);
+
+}  // namespace hoi::objects

@@ -1,0 +1,315 @@
+// Object: checks a definition, samples its surface points once, and poses parts, points and
+// signed distances for batches of (articulation angle, rotation, translation).
+#include "hoi/objects/object.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <optional>
+#include <string>
+#include <utility>
+
+#include "hoi/core/error.h"
+
+namespace hoi::objects {
+
+using geometry::Aabb;
+using geometry::Mat3f;
+using geometry::TriMesh;
+using geometry::Vec3f;
+
+namespace {
+
+constexpr int kDenseSamples = 16384;   // area-weighted candidates before farthest-point sampling
+constexpr float kOnSurface = 2.5e-4f;  // |sdf| of a kept candidate: facets are within 0.1 mm
+constexpr int kCheckedAngles = 16;     // articulation angles at which no kept point may be hidden
+
+std::string where(const ObjectDefinition& d) { return "object '" + d.name + "'"; }
+
+void check_rotation(const Mat3f& R, const std::string& what) {
+  const Mat3f RtR = R.transposed() * R;
+  float err = 0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) err = std::max(err, std::abs(RtR.m[i][j] - (i == j ? 1.f : 0.f)));
+  const Vec3f c0{R.m[0][0], R.m[1][0], R.m[2][0]}, c1{R.m[0][1], R.m[1][1], R.m[2][1]},
+      c2{R.m[0][2], R.m[1][2], R.m[2][2]};
+  check(err < 1e-4f && geometry::dot(geometry::cross(c0, c1), c2) > 0,
+        what + ": rest_rotation is not a rotation (orthonormal, det +1); build it with rotation_about");
+}
+
+void check_definition(const ObjectDefinition& d) {
+  check(!d.name.empty(), "hoi::objects::Object: the definition has no name; give every object one");
+  const std::string w = where(d);
+  const bool art = d.category == Category::articulated;
+  const std::vector<std::string> expected = art ? std::vector<std::string>{"bottom", "top"}
+                                                : std::vector<std::string>{"bottom"};
+  check(d.parts.size() == expected.size(),
+        w + ": has " + std::to_string(d.parts.size()) + " parts; a " + to_string(d.category) +
+            " object has " + (art ? "two, \"bottom\" and \"top\"" : "one, \"bottom\""));
+  for (size_t i = 0; i < d.parts.size(); ++i) {
+    const Part& p = d.parts[i];
+    check(p.name == expected[i], w + ": part " + std::to_string(i) + " is called '" + p.name +
+                                     "'; it must be '" + expected[i] + "'");
+    geometry::validate(p.mesh, w + " part '" + p.name + "' mesh");
+    check(!p.mesh.faces.empty(), w + ": part '" + p.name + "' has an empty mesh; give it triangles");
+  }
+  const auto [lo, hi] = d.articulation_range;
+  if (art)
+    check(std::isfinite(lo) && std::isfinite(hi) && lo < hi,
+          w + ": articulation range [" + std::to_string(lo) + ", " + std::to_string(hi) +
+              "] must be finite with min < max (radians)");
+  else
+    check(lo == 0 && hi == 0, w + ": a rigid object's articulation range must be [0, 0]");
+  check_rotation(d.rest_rotation, w);
+}
+
+// Picks kNumPoints surface points: a dense area-weighted sample of all parts, without points off
+// their part's exact surface (inside another solid of it), nor inside the other part at any
+// angle of the articulation range, then farthest-point sampling. Fills points [P,3],
+// normals [P,3] and part labels [P].
+void sample_points(const ObjectDefinition& d, torch::Tensor& points, torch::Tensor& normals,
+                   torch::Tensor& labels) {
+  std::vector<TriMesh> meshes;
+  std::vector<size_t> face_end;  // cumulative face counts: part of a face
+  for (const auto& p : d.parts) {
+    meshes.push_back(p.mesh);
+    face_end.push_back((face_end.empty() ? 0 : face_end.back()) + p.mesh.faces.size());
+  }
+  uint64_t seed = 1469598103934665603ull;  // FNV-1a of the name: reproducible, differs per object
+  for (unsigned char c : d.name) seed = (seed ^ c) * 1099511628211ull;
+  const auto dense = geometry::sample_surface(geometry::merged(meshes), kDenseSamples, seed);
+  const auto n = static_cast<int64_t>(dense.points.size());
+
+  std::vector<int64_t> part(n);
+  for (int64_t i = 0; i < n; ++i)
+    part[i] = std::upper_bound(face_end.begin(), face_end.end(), static_cast<size_t>(dense.face[i])) -
+              face_end.begin();
+  auto xyz = at::from_blob(const_cast<Vec3f*>(dense.points.data()), {n, 3}, at::kFloat).clone();  // [n,3]
+  const auto out = xyz + at::from_blob(const_cast<Vec3f*>(dense.normals.data()), {n, 3}, at::kFloat) * kOnSurface;
+  auto keep = at::ones({n}, at::kBool);
+  {
+    at::NoGradGuard no_grad;
+    const auto own = at::from_blob(part.data(), {n}, at::kLong).clone();  // [n]
+    const auto on_top = own.eq(1).unsqueeze(1);                           // [n,1]
+    for (size_t k = 0; k < d.parts.size(); ++k) {
+      const auto& solids = d.parts[k].solids;
+      if (solids.empty()) continue;
+      const auto mine = own.eq(static_cast<int64_t>(k));
+      // On the part's surface, and not on a face where two of its solids touch: a step along
+      // the normal leaves the part.
+      keep &= ~mine | ((union_sdf(solids, xyz).abs() < kOnSurface) & (union_sdf(solids, out) > 0));
+      // Another part's points must stay outside this one wherever the articulation puts them.
+      if (d.parts.size() == 1) continue;
+      for (int a = 0; a < kCheckedAngles; ++a) {
+        const auto [lo, hi] = d.articulation_range;
+        const auto A = articulation_rotation(at::full({1}, lo + (hi - lo) * a / (kCheckedAngles - 1)))[0];  // [3,3]
+        const auto posed = at::where(on_top, at::matmul(xyz, A.t()), xyz);  // canonical at this angle
+        const auto in_part = k == 1 ? at::matmul(posed, A) : posed;          // part k's own frame
+        keep &= mine | (union_sdf(solids, in_part) > -kOnSurface);
+      }
+    }
+  }
+  const auto kept = at::nonzero(keep).squeeze(1);  // [m]
+  check(kept.size(0) >= Object::kNumPoints,
+        where(d) + ": only " + std::to_string(kept.size(0)) + " of " + std::to_string(n) +
+            " surface samples lie on the outer surface; the solids' meshes do not match their "
+            "signed distances (fix the solid's mesh or outline)");
+  std::vector<Vec3f> candidates;
+  candidates.reserve(kept.size(0));
+  const auto kept_a = kept.accessor<int64_t, 1>();
+  for (int64_t i = 0; i < kept.size(0); ++i) candidates.push_back(dense.points[kept_a[i]]);
+  const auto fps = geometry::farthest_point_sampling(candidates, Object::kNumPoints, 0);
+
+  points = at::empty({Object::kNumPoints, 3}, at::kFloat);  // [P,3]
+  normals = at::empty({Object::kNumPoints, 3}, at::kFloat);
+  labels = at::empty({Object::kNumPoints}, at::kLong);
+  auto pa = points.accessor<float, 2>();
+  auto na = normals.accessor<float, 2>();
+  auto la = labels.accessor<int64_t, 1>();
+  for (int i = 0; i < Object::kNumPoints; ++i) {
+    const int64_t src = kept_a[fps[i]];
+    for (int c = 0; c < 3; ++c) {
+      pa[i][c] = dense.points[src][c];
+      na[i][c] = dense.normals[src][c];
+    }
+    la[i] = part[src];
+  }
+}
+
+void check_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t,
+                const std::string& fn) {
+  check(R.defined() && R.dim() == 3 && R.size(1) == 3 && R.size(2) == 3,
+        "hoi::objects::Object::" + fn + ": R must be [B, 3, 3]");
+  const int64_t B = R.size(0);
+  check(t.defined() && t.dim() == 2 && t.size(0) == B && t.size(1) == 3,
+        "hoi::objects::Object::" + fn + ": t must be [B, 3] with B = " + std::to_string(B) + " as R");
+  check(angle.defined() && angle.dim() == 1 && angle.size(0) == B,
+        "hoi::objects::Object::" + fn + ": angle must be [B] with B = " + std::to_string(B) +
+            " as R (zeros for rigid objects)");
+}
+
+}  // namespace
+
+const char* to_string(Category category) {
+  return category == Category::articulated ? "articulated" : "rigid";
+}
+
+GridSource build_grids(int resolution, float padding) {
+  return [resolution, padding](const ObjectDefinition& d) {
+    std::vector<geometry::SdfGrid> grids;
+    for (const auto& p : d.parts)
+      if (p.solids.empty()) grids.push_back(geometry::SdfGrid::from_mesh(p.mesh, resolution, padding));
+    return grids;
+  };
+}
+
+torch::Tensor articulation_rotation(const torch::Tensor& angle) {
+  const auto c = angle.cos(), s = angle.sin();
+  const auto zero = at::zeros_like(angle), one = at::ones_like(angle);
+  auto shape = angle.sizes().vec();
+  shape.push_back(3);
+  shape.push_back(3);
+  return at::stack({c, s, zero, -s, c, zero, zero, zero, one}, -1).view(shape);  // [..., 3, 3]
+}
+
+Mat3f articulation_rotation(float angle) { return geometry::rotation_about({0, 0, -1}, angle); }
+
+// The grids of the mesh parts, and their tensors on each device and dtype they were asked for.
+struct Object::Grids {
+  std::vector<std::optional<geometry::SdfGrid>> part;  // per part; empty for analytic parts
+  std::mutex mutex;
+  std::map<std::string, std::vector<torch::Tensor>> tensors;  // "device/dtype" -> per part
+
+  torch::Tensor tensor(int k, const torch::Tensor& like) {
+    const std::string key = like.device().str() + "/" + std::string(c10::toString(like.scalar_type()));
+    std::lock_guard<std::mutex> lock(mutex);
+    auto& per_part = tensors[key];
+    if (per_part.empty()) {
+      for (const auto& g : part)
+        per_part.push_back(g ? g->tensor().to(like.device(), like.scalar_type()) : torch::Tensor());
+    }
+    return per_part[k];
+  }
+};
+
+Object::Object(ObjectDefinition definition, GridSource grids)
+    : def_(std::move(definition)), grid_source_(std::move(grids)) {
+  check_definition(def_);
+  std::vector<Vec3f> all, rest;
+  for (const auto& p : def_.parts) all.insert(all.end(), p.mesh.vertices.begin(), p.mesh.vertices.end());
+  canonical_bounds_ = geometry::bounds(all);
+  rest.reserve(all.size());
+  for (const auto& v : all) rest.push_back(def_.rest_rotation * v);
+  const Aabb rest_box = geometry::bounds(rest);
+  rest_size_ = rest_box.size();
+  rest_height_ = -rest_box.lo.z;
+  sample_points(def_, points_, normals_, point_parts_);
+  top_mask_ = point_parts_.eq(1).unsqueeze(1);  // [P,1]
+}
+
+int Object::part_index(const std::string& name) const {
+  std::string names;
+  for (size_t i = 0; i < def_.parts.size(); ++i) {
+    if (def_.parts[i].name == name) return static_cast<int>(i);
+    names += (i ? ", " : "") + def_.parts[i].name;
+  }
+  throw Error(where(def_) + " has no part '" + name + "'; its parts are: " + names);
+}
+
+bool Object::analytic() const {
+  for (const auto& p : def_.parts)
+    if (p.solids.empty()) return false;
+  return true;
+}
+
+std::vector<TriMesh> Object::posed_meshes(float angle, const Mat3f& R, const Vec3f& t) const {
+  std::vector<TriMesh> out;
+  for (size_t k = 0; k < def_.parts.size(); ++k) {
+    const TriMesh& m = def_.parts[k].mesh;
+    out.push_back(k == 1 ? geometry::transformed(geometry::transformed(m, articulation_rotation(angle), {}), R, t)
+                         : geometry::transformed(m, R, t));
+  }
+  return out;
+}
+
+std::vector<TriMesh> Object::rest_meshes(float angle) const {
+  return posed_meshes(angle, def_.rest_rotation, {0, 0, rest_height_});
+}
+
+PosedPoints Object::posed_points(const torch::Tensor& angle, const torch::Tensor& R,
+                                 const torch::Tensor& t) const {
+  check_pose(angle, R, t, "posed_points");
+  const auto opts = R.options();
+  const int64_t B = R.size(0);
+  auto p = points_.to(opts).unsqueeze(0).expand({B, -1, -1});   // [B,P,3]
+  auto n = normals_.to(opts).unsqueeze(0).expand({B, -1, -1});  // [B,P,3]
+  if (articulated()) {
+    const auto A = articulation_rotation(angle.to(opts)).transpose(1, 2);  // [B,3,3], rows: p A^T
+    const auto mask = top_mask_.to(R.device());                            // [P,1]
+    p = at::where(mask, at::matmul(p, A), p);
+    n = at::where(mask, at::matmul(n, A), n);
+  }
+  const auto Rt = R.transpose(1, 2);  // [B,3,3]
+  return {at::matmul(p, Rt) + t.unsqueeze(1), at::matmul(n, Rt)};
+}
+
+torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angle,
+                          const torch::Tensor& R, const torch::Tensor& t) const {
+  check_pose(angle, R, t, "sdf");
+  check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
+        "hoi::objects::Object::sdf: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) +
+            " as R");
+  const auto local = at::matmul(points - t.unsqueeze(1), R);  // [B,N,3]: R^T (p - t) as rows
+  return sdf_canonical(local, angle);
+}
+
+torch::Tensor Object::sdf_canonical(const torch::Tensor& points, const torch::Tensor& angle) const {
+  check(points.defined() && points.dim() == 3 && points.size(2) == 3,
+        "hoi::objects::Object::sdf_canonical: points must be [B, N, 3]");
+  check(angle.defined() && angle.dim() == 1 && angle.size(0) == points.size(0),
+        "hoi::objects::Object::sdf_canonical: angle must be [B] with B = " +
+            std::to_string(points.size(0)) + " as the points");
+  auto d = part_sdf(0, points);  // [B,N]
+  if (articulated()) {
+    const auto A = articulation_rotation(angle.to(points.options()));  // [B,3,3]
+    d = at::minimum(d, part_sdf(1, at::matmul(points, A)));           // A^T p as rows
+  }
+  return d;
+}
+
+torch::Tensor Object::part_sdf(int part, const torch::Tensor& points) const {
+  check(part >= 0 && part < static_cast<int>(def_.parts.size()),
+        where(def_) + ": part index " + std::to_string(part) + " is out of range (it has " +
+            std::to_string(def_.parts.size()) + " parts)");
+  const Part& p = def_.parts[part];
+  if (!p.solids.empty()) return union_sdf(p.solids, points);
+  Grids& g = grids();
+  return g.part[part]->query(points, g.tensor(part, points));
+}
+
+void Object::prepare_sdf() const { grids(); }
+
+Object::Grids& Object::grids() const {
+  std::call_once(grids_once_, [this] {
+    auto g = std::make_shared<Grids>();
+    g->part.resize(def_.parts.size());
+    if (!analytic()) {
+      check(static_cast<bool>(grid_source_),
+            where(def_) + ": has mesh parts but no grid source; construct it with build_grids()");
+      auto built = grid_source_(def_);
+      size_t next = 0;
+      for (size_t k = 0; k < def_.parts.size(); ++k) {
+        if (!def_.parts[k].solids.empty()) continue;
+        check(next < built.size(), where(def_) + ": the grid source returned " +
+                                       std::to_string(built.size()) + " grids, fewer than its mesh parts");
+        g->part[k] = std::move(built[next++]);
+      }
+    }
+    grids_ = std::move(g);
+  });
+  return *grids_;
+}
+
+}  // namespace hoi::objects

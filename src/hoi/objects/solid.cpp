@@ -1,0 +1,346 @@
+// Meshes and exact signed distances of the analytic solids: primitives come from geometry/sdf.h,
+// lathes (solids of revolution), slabs (extruded convex polygons) and round cones are built here.
+#include "hoi/objects/solid.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <utility>
+
+#include "hoi/core/error.h"
+#include "hoi/geometry/sdf.h"
+
+namespace hoi::objects {
+namespace {
+
+using geometry::Mat3f;
+using geometry::TriMesh;
+using geometry::Vec3f;
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kChordError = 1e-4;  // metres between a facet and the exact surface, at most
+
+// Angle between neighbouring vertices on a circle of `radius` for the chord error above.
+double step_angle(double radius) { return 2 * std::acos(1 - std::min(1.0, kChordError / radius)); }
+
+// Vertices around a circle of `radius`: a multiple of 4 (symmetric about the axes), 12 to 128.
+int segments_for(double radius) {
+  const int n = static_cast<int>(std::ceil(2 * kPi / step_angle(radius)));
+  return std::clamp((n + 3) / 4 * 4, 12, 128);
+}
+
+void check_positive(float v, const std::string& what) {
+  check(std::isfinite(v) && v > 0, "hoi::objects::Solid: " + what + " = " + std::to_string(v) +
+                                       " must be a positive finite length in metres");
+}
+
+// sqrt that stays finite (zero gradient) at 0, e.g. on a lathe's axis.
+at::Tensor safe_sqrt(const at::Tensor& s) { return s.clamp_min(1e-24).sqrt(); }
+
+// Revolves a lathe outline about z: the two axis end points become poles, every other outline
+// point a ring of vertices; the winding follows from the solid being on the left.
+TriMesh revolve(const std::vector<std::array<float, 2>>& outline) {
+  TriMesh m;
+  const size_t n = outline.size();
+  float widest = 0;
+  for (const auto& p : outline) widest = std::max(widest, p[0]);
+  const int segments = segments_for(widest);
+  std::vector<int32_t> first(n);  // index of the ring's (or pole's) first vertex
+  for (size_t i = 0; i < n; ++i) {
+    first[i] = static_cast<int32_t>(m.vertices.size());
+    const auto [r, z] = outline[i];
+    if (i == 0 || i + 1 == n) {
+      m.vertices.push_back({0, 0, z});
+      continue;
+    }
+    for (int j = 0; j < segments; ++j) {
+      const double phi = 2 * kPi * j / segments;
+      m.vertices.push_back({static_cast<float>(r * std::cos(phi)), static_cast<float>(r * std::sin(phi)), z});
+    }
+  }
+  auto at = [&](size_t i, int j) {
+    const bool pole = i == 0 || i + 1 == n;
+    return pole ? first[i] : first[i] + j % segments;
+  };
+  for (size_t i = 0; i + 1 < n; ++i)
+    for (int j = 0; j < segments; ++j) {
+      const int32_t a = at(i, j), b = at(i, j + 1), c = at(i + 1, j + 1), d = at(i + 1, j);
+      if (a != b) m.faces.push_back({a, b, c});
+      if (c != d) m.faces.push_back({a, c, d});
+    }
+  return m;
+}
+
+TriMesh extrude(const std::vector<std::array<float, 2>>& polygon, float thickness) {
+  TriMesh m;
+  const auto n = static_cast<int32_t>(polygon.size());
+  const float h = thickness / 2;
+  for (const auto& [x, y] : polygon) m.vertices.push_back({x, y, -h});
+  for (const auto& [x, y] : polygon) m.vertices.push_back({x, y, h});
+  for (int32_t i = 1; i + 1 < n; ++i) {
+    m.faces.push_back({n, n + i, n + i + 1});  // top, seen from +z counter-clockwise
+    m.faces.push_back({0, i + 1, i});          // bottom
+  }
+  for (int32_t i = 0; i < n; ++i) {
+    const int32_t j = (i + 1) % n;
+    m.faces.push_back({i, j, n + j});
+    m.faces.push_back({i, n + j, n + i});
+  }
+  return m;
+}
+
+// Outline of a round cone: the bottom sphere's arc from its south pole up to the tangent line,
+// then the top sphere's arc to its north pole.
+std::vector<std::array<float, 2>> round_cone_outline(float r1, float r2, float h) {
+  const double b = (r1 - r2) / h, a = std::sqrt(1 - b * b);
+  const double tangent = std::atan2(b, a);  // elevation of the side's outward normal
+  std::vector<std::array<float, 2>> out;
+  auto arc = [&](double r, double zc, double from, double to, bool include_from) {
+    const int steps = std::max(2, static_cast<int>(std::ceil((to - from) / step_angle(r))));
+    for (int s = include_from ? 0 : 1; s <= steps; ++s) {
+      const double t = from + (to - from) * s / steps;
+      out.push_back({static_cast<float>(r * std::cos(t)), static_cast<float>(zc + r * std::sin(t))});
+    }
+  };
+  arc(r1, 0, -kPi / 2, tangent, true);
+  arc(r2, h, tangent, kPi / 2, false);
+  out.front()[0] = out.back()[0] = 0;  // the poles, exactly on the axis
+  return out;
+}
+
+// Signed distance in 2D to the polygon whose edges run a[e] -> b[e]: q [M,2], a and b [E,2]
+// -> [M]. Inside where a ray from q towards +x crosses the edges an odd number of times, so a
+// lathe outline may leave out its closing edge on the axis (rays from radius > 0 never meet it).
+// The nearest edge and the crossings are found without autograd over [E,M] (points along the
+// fast axis: CPU loops vectorise over M); the gradient flows through the distance to the
+// nearest edge only, [M].
+at::Tensor polygon_sdf(const at::Tensor& q, const at::Tensor& a, const at::Tensor& b) {
+  const auto e = b - a;                                        // [E,2]
+  const auto inv_len2 = 1 / (e * e).sum(-1).clamp_min(1e-30);  // [E]
+  at::Tensor nearest, inside;                                  // [M]
+  {
+    at::NoGradGuard no_grad;
+    const auto qt = q.detach().t().contiguous();                            // [2,M]
+    const auto qx = qt.slice(0, 0, 1), qy = qt.slice(0, 1, 2);               // [1,M]
+    const auto ax = a.slice(1, 0, 1), ay = a.slice(1, 1, 2), ex = e.slice(1, 0, 1), ey = e.slice(1, 1, 2);  // [E,1]
+    const auto px = qx - ax, py = qy - ay;                                  // [E,M]
+    const auto t = ((px * ex + py * ey) * inv_len2.unsqueeze(1)).clamp_(0, 1);
+    const auto d2 = (px - t * ex).square_() + (py - t * ey).square_();
+    nearest = d2.argmin(0);
+    const auto straddles = (ay <= qy).ne_(ay + ey <= qy);
+    const auto x_cross = ax + py * (ex / at::where(ey == 0, at::ones_like(ey), ey));
+    inside = straddles.logical_and_(qx < x_cross).sum(0).remainder(2).eq(1);
+  }
+  const auto an = a.index_select(0, nearest), en = e.index_select(0, nearest);  // [M,2]
+  const auto pa = q - an;
+  const auto t = ((pa * en).sum(-1) * inv_len2.index_select(0, nearest)).clamp(0, 1);  // [M]
+  const auto dist = safe_sqrt((pa - t.unsqueeze(1) * en).square().sum(-1));              // [M]
+  return at::where(inside, -dist, dist);
+}
+
+// Consecutive outline points as edges, [E,2] each, optionally closing the loop.
+std::pair<at::Tensor, at::Tensor> outline_edges(const std::vector<std::array<float, 2>>& outline,
+                                                bool closed, const at::TensorOptions& opts) {
+  const auto n = static_cast<int64_t>(outline.size());
+  const auto pts = at::from_blob(const_cast<float*>(outline[0].data()), {n, 2}, at::kFloat).to(opts, false, true);
+  if (!closed) return {pts.slice(0, 0, n - 1), pts.slice(0, 1, n)};
+  return {pts, at::roll(pts, -1, 0)};
+}
+
+at::Tensor round_cone_sdf(const at::Tensor& p, float r1, float r2, float h) {
+  const double b = (r1 - r2) / h, a = std::sqrt(1 - b * b);
+  const auto x = p.select(-1, 0), y = p.select(-1, 1), z = p.select(-1, 2);
+  const auto qr = safe_sqrt(x * x + y * y);
+  const auto k = -b * qr + a * z;
+  const auto to_bottom = safe_sqrt(qr * qr + z * z) - r1;
+  const auto to_top = safe_sqrt(qr * qr + (z - h) * (z - h)) - r2;
+  const auto to_side = a * qr + b * z - r1;
+  return at::where(k < 0, to_bottom, at::where(k > a * h, to_top, to_side));
+}
+
+at::Tensor lathe_sdf(const at::Tensor& p, const std::vector<std::array<float, 2>>& outline) {
+  const auto x = p.select(-1, 0), y = p.select(-1, 1);
+  const auto q = at::stack({safe_sqrt(x * x + y * y), p.select(-1, 2)}, -1).reshape({-1, 2});  // [M,2]
+  const auto [a, b] = outline_edges(outline, false, p.options());
+  return polygon_sdf(q, a, b).view(x.sizes());
+}
+
+at::Tensor slab_sdf(const at::Tensor& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
+  const auto z = p.select(-1, 2);
+  const auto [a, b] = outline_edges(polygon, true, p.options());
+  const auto in_plane = polygon_sdf(p.slice(-1, 0, 2).reshape({-1, 2}), a, b).view(z.sizes());
+  const auto across = z.abs() - thickness / 2;
+  const auto outside = safe_sqrt(in_plane.clamp_min(0).pow(2) + across.clamp_min(0).pow(2));
+  return at::minimum(at::maximum(in_plane, across), at::zeros_like(z)) +
+         at::where((in_plane > 0) | (across > 0), outside, at::zeros_like(z));
+}
+
+bool is_identity(const Mat3f& R) {
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j)
+      if (R.m[i][j] != (i == j ? 1.f : 0.f)) return false;
+  return true;
+}
+
+// The solid's own-frame coordinates of part-frame points: R^T (p - t), as rows (p - t) R.
+at::Tensor to_solid_frame(const Solid& s, const at::Tensor& p) {
+  const auto t = at::tensor({s.translation.x, s.translation.y, s.translation.z}).to(p.options());
+  if (is_identity(s.rotation)) return p - t;
+  const auto R = at::from_blob(const_cast<float*>(&s.rotation.m[0][0]), {3, 3}, at::kFloat)
+                     .to(p.options(), false, true);
+  return at::matmul(p - t, R);
+}
+
+at::Tensor solid_sdf(const Solid& s, const at::Tensor& p) {
+  const auto q = to_solid_frame(s, p);
+  switch (s.kind) {
+    case Solid::Kind::box: return geometry::sdf_box(q, s.size);
+    case Solid::Kind::sphere: return geometry::sdf_sphere(q, s.size.x);
+    case Solid::Kind::cylinder: return geometry::sdf_cylinder(q, s.size.x, s.size.y);
+    case Solid::Kind::torus: return geometry::sdf_torus(q, s.size.x, s.size.y);
+    case Solid::Kind::round_cone: return round_cone_sdf(q, s.size.x, s.size.y, s.size.z);
+    case Solid::Kind::lathe: return lathe_sdf(q, s.outline);
+    case Solid::Kind::slab: return slab_sdf(q, s.outline, s.size.x);
+  }
+  throw Error("hoi::objects::solid_sdf: unknown solid kind");
+}
+
+}  // namespace
+
+Solid Solid::box(const Vec3f& size) {
+  check_positive(size.x, "box size.x");
+  check_positive(size.y, "box size.y");
+  check_positive(size.z, "box size.z");
+  Solid s;
+  s.kind = Kind::box;
+  s.size = size;
+  return s;
+}
+
+Solid Solid::sphere(float radius) {
+  check_positive(radius, "sphere radius");
+  Solid s;
+  s.kind = Kind::sphere;
+  s.size = {radius, 0, 0};
+  return s;
+}
+
+Solid Solid::cylinder(float radius, float height) {
+  check_positive(radius, "cylinder radius");
+  check_positive(height, "cylinder height");
+  Solid s;
+  s.kind = Kind::cylinder;
+  s.size = {radius, height, 0};
+  return s;
+}
+
+Solid Solid::torus(float major_radius, float minor_radius) {
+  check_positive(minor_radius, "torus minor radius");
+  check(major_radius > minor_radius, "hoi::objects::Solid: torus major radius " +
+                                         std::to_string(major_radius) + " must exceed the minor radius " +
+                                         std::to_string(minor_radius) + " (a ring torus)");
+  Solid s;
+  s.kind = Kind::torus;
+  s.size = {major_radius, minor_radius, 0};
+  return s;
+}
+
+Solid Solid::round_cone(float bottom_radius, float top_radius, float height) {
+  check_positive(bottom_radius, "round cone bottom radius");
+  check_positive(top_radius, "round cone top radius");
+  check(height > std::abs(bottom_radius - top_radius),
+        "hoi::objects::Solid: round cone height " + std::to_string(height) +
+            " must exceed the difference of its radii (otherwise one sphere swallows the other)");
+  Solid s;
+  s.kind = Kind::round_cone;
+  s.size = {bottom_radius, top_radius, height};
+  return s;
+}
+
+Solid Solid::tube(const Vec3f& a, const Vec3f& b, float ra, float rb) {
+  const Vec3f d = b - a;
+  const float length = geometry::norm(d);
+  Solid s = round_cone(ra, rb, length);
+  const Vec3f z{0, 0, 1}, dir = d / length;
+  const Vec3f axis = geometry::cross(z, dir);
+  const float angle = std::atan2(geometry::norm(axis), geometry::dot(z, dir));
+  s.rotation = geometry::norm(axis) > 1e-7f ? geometry::rotation_about(axis, angle)
+                                             : geometry::rotation_about({1, 0, 0}, angle);
+  s.translation = a;
+  return s;
+}
+
+Solid Solid::lathe(std::vector<std::array<float, 2>> outline) {
+  const size_t n = outline.size();
+  check(n >= 3, "hoi::objects::Solid::lathe: the outline has " + std::to_string(n) +
+                    " points; pass at least 3 (axis, rim, axis)");
+  check(outline.front()[0] == 0 && outline.back()[0] == 0,
+        "hoi::objects::Solid::lathe: the outline must start and end on the axis (radius 0)");
+  for (size_t i = 1; i + 1 < n; ++i)
+    check(outline[i][0] > 0 && std::isfinite(outline[i][1]),
+          "hoi::objects::Solid::lathe: outline point " + std::to_string(i) +
+              " must have a positive radius (only the two end points lie on the axis)");
+  Solid s;
+  s.kind = Kind::lathe;
+  s.outline = std::move(outline);
+  return s;
+}
+
+Solid Solid::slab(std::vector<std::array<float, 2>> polygon, float thickness) {
+  check_positive(thickness, "slab thickness");
+  const size_t n = polygon.size();
+  check(n >= 3, "hoi::objects::Solid::slab: the polygon has " + std::to_string(n) + " points; pass at least 3");
+  for (size_t i = 0; i < n; ++i) {
+    const auto& a = polygon[i];
+    const auto& b = polygon[(i + 1) % n];
+    const auto& c = polygon[(i + 2) % n];
+    const float turn = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]);
+    check(turn > 0, "hoi::objects::Solid::slab: the polygon turns clockwise or straight at point " +
+                        std::to_string((i + 1) % n) + "; pass a convex polygon, counter-clockwise");
+  }
+  Solid s;
+  s.kind = Kind::slab;
+  s.size = {thickness, 0, 0};
+  s.outline = std::move(polygon);
+  return s;
+}
+
+Solid Solid::placed(const Mat3f& R, const Vec3f& t) const {
+  Solid s = *this;
+  s.rotation = R * rotation;
+  s.translation = R * translation + t;
+  return s;
+}
+
+TriMesh solid_mesh(const Solid& s) {
+  TriMesh m;
+  switch (s.kind) {
+    case Solid::Kind::box: m = geometry::make_box(s.size); break;
+    case Solid::Kind::sphere: {
+      const int n = segments_for(s.size.x);
+      m = geometry::make_uv_sphere(s.size.x, n / 2, n);
+      break;
+    }
+    case Solid::Kind::cylinder: m = geometry::make_cylinder(s.size.x, s.size.y, segments_for(s.size.x)); break;
+    case Solid::Kind::torus:
+      m = geometry::make_torus(s.size.x, s.size.y, segments_for(s.size.x + s.size.y), segments_for(s.size.y));
+      break;
+    case Solid::Kind::round_cone: m = revolve(round_cone_outline(s.size.x, s.size.y, s.size.z)); break;
+    case Solid::Kind::lathe: m = revolve(s.outline); break;
+    case Solid::Kind::slab: m = extrude(s.outline, s.size.x); break;
+  }
+  return geometry::transformed(m, s.rotation, s.translation);
+}
+
+torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& points) {
+  check(!solids.empty(), "hoi::objects::union_sdf: no solids; pass at least one");
+  check(points.dim() >= 1 && points.size(-1) == 3,
+        "hoi::objects::union_sdf: points must be [..., 3], got " + std::to_string(points.dim()) + "-d");
+  at::Tensor d = solid_sdf(solids[0], points);
+  for (size_t i = 1; i < solids.size(); ++i) d = at::minimum(d, solid_sdf(solids[i], points));
+  return d;
+}
+
+}  // namespace hoi::objects

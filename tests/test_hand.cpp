@@ -1,0 +1,432 @@
+// Tests of the hand module: loading both WebXR hands, MANO-semantics kinematics and skinning,
+// the canonical frame and its mirror symmetry, anatomy and limits, named poses, the MANO loader.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <string>
+
+#include "hoi/core/assets.h"
+#include "hoi/core/error.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/hand/mano_hand.h"
+#include "hoi/hand/poses.h"
+#include "hoi/hand/webxr_hand.h"
+#include "hoi/io/safetensors.h"
+
+namespace {
+
+using namespace hoi::hand;
+constexpr double kPi = 3.14159265358979323846;
+
+const HandModel& webxr(Side side) {
+  static std::map<Side, std::unique_ptr<HandModel>> models;
+  auto& m = models[side];
+  if (!m) m = load_hand_model("webxr", side);
+  return *m;
+}
+
+torch::Tensor identity_pose(int64_t B, torch::Dtype dtype = torch::kFloat) {
+  return torch::eye(3, dtype).expand({B, kNumJoints, 3, 3}).clone();  // [B, 16, 3, 3]
+}
+
+// Runs `fn` and returns the hoi::Error message it throws ("" when it does not throw).
+template <typename Fn>
+std::string error_of(Fn fn) {
+  try {
+    fn();
+  } catch (const hoi::Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// A naive MANO reference: 4x4 transforms joint by joint, then per-joint blending.
+torch::Tensor reference_lbs(const torch::Tensor& R, const torch::Tensor& J, const torch::Tensor& v,
+                            const torch::Tensor& w) {
+  auto T = [](const torch::Tensor& rot, const torch::Tensor& t) {
+    auto m = torch::eye(4, torch::kDouble);
+    m.slice(0, 0, 3).slice(1, 0, 3).copy_(rot);
+    m.slice(0, 0, 3).select(1, 3).copy_(t);
+    return m;
+  };
+  std::vector<torch::Tensor> G(kNumJoints);
+  for (int j = 0; j < kNumJoints; ++j) {
+    const int p = mano_parents()[static_cast<size_t>(j)];
+    G[static_cast<size_t>(j)] = p < 0 ? T(R[j], J[j])
+                                      : torch::matmul(G[static_cast<size_t>(p)], T(R[j], J[j] - J[p]));
+  }
+  auto vh = torch::cat({v, torch::ones({v.size(0), 1}, torch::kDouble)}, 1);  // [V, 4]
+  auto out = torch::zeros({v.size(0), 4}, torch::kDouble);
+  for (int j = 0; j < kNumJoints; ++j) {
+    auto A = torch::matmul(G[static_cast<size_t>(j)], T(torch::eye(3, torch::kDouble), -J[j]));
+    out += w.select(1, j).unsqueeze(1) * torch::matmul(vh, A.t());
+  }
+  return out.slice(1, 0, 3);
+}
+
+// ---- WebXR hand --------------------------------------------------------------------------
+
+TEST(WebxrHand, BothSidesLoadWithManoTopology) {
+  for (Side side : {Side::kLeft, Side::kRight}) {
+    const HandModel& m = webxr(side);
+    EXPECT_EQ(m.kind(), "webxr");
+    EXPECT_EQ(m.side(), side);
+    EXPECT_EQ(m.num_vertices(), 1360);
+    EXPECT_EQ(m.num_faces(), 2314);
+    EXPECT_EQ(m.template_vertices().sizes(), (std::vector<int64_t>{1360, 3}));
+    EXPECT_EQ(m.faces().scalar_type(), torch::kLong);
+    EXPECT_EQ(m.skinning_weights().sizes(), (std::vector<int64_t>{1360, 16}));
+    EXPECT_EQ(m.rest_joints().sizes(), (std::vector<int64_t>{16, 3}));
+    EXPECT_EQ(m.rest_keypoints().sizes(), (std::vector<int64_t>{21, 3}));
+    EXPECT_LT((m.skinning_weights().sum(1) - 1).abs().max().item<float>(), 1e-5);
+    EXPECT_GE(m.faces().min().item<int64_t>(), 0);
+    EXPECT_LT(m.faces().max().item<int64_t>(), 1360);
+    // Every MANO joint drives some vertices (the metacarpals folded into the wrist).
+    EXPECT_GT(m.skinning_weights().sum(0).min().item<float>(), 10.0f);
+    auto o = m.forward(identity_pose(1));
+    EXPECT_EQ(o.keypoints.sizes(), (std::vector<int64_t>{1, 21, 3}));
+    EXPECT_EQ(o.joints.sizes(), (std::vector<int64_t>{1, 16, 3}));
+  }
+}
+
+TEST(WebxrHand, RestPoseReproducesTemplate) {
+  for (Side side : {Side::kLeft, Side::kRight}) {
+    const HandModel& m = webxr(side);
+    auto o = m.forward(identity_pose(2));
+    EXPECT_LE((o.vertices - m.template_vertices()).abs().max().item<float>(), 1e-6);
+    EXPECT_LE((o.joints - m.rest_joints()).abs().max().item<float>(), 1e-6);
+    EXPECT_LE((o.keypoints - m.rest_keypoints()).abs().max().item<float>(), 1e-6);
+  }
+}
+
+TEST(WebxrHand, CanonicalFrameMatchesManoOrientation) {
+  const HandModel& m = webxr(Side::kRight);
+  auto kp = m.rest_keypoints();
+  EXPECT_LT(kp[kWrist].abs().max().item<float>(), 1e-7);  // wrist at the origin
+  const float span = (kp[kMiddleTip] - kp[kWrist]).norm().item<float>();
+  EXPECT_GT(span, 0.15f);
+  EXPECT_LT(span, 0.22f);
+  EXPECT_LT(kp[kMiddleTip][0].item<float>(), -0.15f);  // fingers along -x
+  EXPECT_LT(std::abs(kp[kMiddleMcp][1].item<float>()), 1e-6);
+  EXPECT_LT(std::abs(kp[kMiddleMcp][2].item<float>()), 1e-6);
+  EXPECT_GT(kp[kThumbTip][2].item<float>(), 0.05f);     // thumb on the +z side
+  EXPECT_LT(kp[kThumbTip][1].item<float>(), -0.03f);    // and in front of the palm (-y)
+  EXPECT_GT(kp[kIndexMcp][2].item<float>(), kp[kPinkyMcp][2].item<float>());
+  const HandModel& l = webxr(Side::kLeft);
+  EXPECT_GT(l.rest_keypoints()[kMiddleTip][0].item<float>(), 0.15f);  // left fingers along +x
+}
+
+TEST(WebxrHand, TranslationIsTheWristPosition) {
+  const HandModel& m = webxr(Side::kRight);
+  auto aa = torch::randn({3, 16, 3}) * 0.3;
+  auto t = torch::tensor({{0.1f, 0.2f, 0.3f}, {-1.f, 0.f, 0.5f}, {0.f, 0.f, 0.f}});
+  auto a = m.forward_axis_angle(aa, t);
+  auto b = m.forward_axis_angle(aa);
+  EXPECT_LE((a.joints.select(1, kWrist) - t).abs().max().item<float>(), 1e-6);
+  EXPECT_LE((a.vertices - b.vertices - t.unsqueeze(1)).abs().max().item<float>(), 1e-6);
+  // Frames are independent: frame 1 alone gives the same result as in the batch.
+  auto one = m.forward_axis_angle(aa.narrow(0, 1, 1), t.narrow(0, 1, 1));
+  EXPECT_LE((one.vertices[0] - a.vertices[1]).abs().max().item<float>(), 1e-6);
+}
+
+TEST(WebxrHand, IndexMcpBendRotatesTheFingerTowardThePalm) {
+  const HandModel& m = webxr(Side::kRight);
+  auto angles = torch::zeros({1, 16, 3});
+  angles[0][kIndexMcp][2] = kPi / 2;
+  auto o = m.forward_angles(angles);
+  auto rest = m.rest_keypoints();
+  auto kp = o.keypoints[0];
+  EXPECT_LE((kp[kIndexMcp] - rest[kIndexMcp]).norm().item<float>(), 1e-6);  // pivot stays
+  for (int k : {kIndexPip, kIndexDip, kIndexTip})
+    EXPECT_NEAR((kp[k] - kp[kIndexMcp]).norm().item<float>(),
+                (rest[k] - rest[kIndexMcp]).norm().item<float>(), 1e-6);
+  auto before = rest[kIndexPip] - rest[kIndexMcp], after = kp[kIndexPip] - kp[kIndexMcp];
+  const float cos = (before * after).sum().item<float>() / (before.norm() * after.norm()).item<float>();
+  EXPECT_NEAR(cos, 0.0f, 1e-5);  // the bend axis is perpendicular to the bone: exactly 90°
+  EXPECT_LT(kp[kIndexTip][1].item<float>(), rest[kIndexMcp][1].item<float>() - 0.06f);  // palm side
+  EXPECT_GT(kp[kIndexTip][0].item<float>(), rest[kIndexPip][0].item<float>());  // curled back
+  // Other fingers do not move.
+  EXPECT_LE((kp[kMiddleTip] - rest[kMiddleTip]).norm().item<float>(), 1e-6);
+  EXPECT_LE((kp[kThumbTip] - rest[kThumbTip]).norm().item<float>(), 1e-6);
+}
+
+TEST(WebxrHand, LeftIsTheMirrorImageOfRight) {
+  const HandModel& r = webxr(Side::kRight);
+  const HandModel& l = webxr(Side::kLeft);
+  auto mirror = torch::tensor({-1.f, 1.f, 1.f});
+  // Rest meshes: nearest-neighbour distance of the mirrored right hand to the left hand.
+  auto d = torch::cdist(r.template_vertices() * mirror, l.template_vertices());  // [V, V]
+  EXPECT_LT(std::get<0>(d.min(1)).max().item<float>(), 1e-3);
+  EXPECT_LT(std::get<0>(d.min(0)).max().item<float>(), 1e-3);
+  // Skeletons agree within a few millimetres (the two files' rigs differ slightly).
+  EXPECT_LT((r.rest_keypoints() * mirror - l.rest_keypoints()).norm(2, 1).max().item<float>(), 5e-3);
+  // The anatomy is mirror-consistent: equal angles give mirror-image poses.
+  for (const char* pose : {"fist", "pinch", "power"}) {
+    auto a = pose_angles(pose).unsqueeze(0);
+    auto kr = r.forward_angles(a).keypoints[0], kl = l.forward_angles(a).keypoints[0];
+    EXPECT_LT((kr * mirror - kl).norm(2, 1).max().item<float>(), 8e-3) << pose;
+  }
+}
+
+TEST(WebxrHand, LoadingTheOtherSideIsRejected) {
+  const std::string msg = error_of(
+      [] { WebxrHandModel::load(hoi::asset_path("hand/left.glb"), Side::kRight); });
+  EXPECT_NE(msg.find("left hand"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("left.glb"), std::string::npos) << msg;
+  const std::string missing = error_of([] { WebxrHandModel::load("/nonexistent/hand.glb", Side::kRight); });
+  EXPECT_NE(missing.find("/nonexistent/hand.glb"), std::string::npos) << missing;
+}
+
+TEST(WebxrHand, GradientsFlowFromVerticesToRotations) {
+  const HandModel& m = webxr(Side::kRight);
+  auto aa = (torch::randn({2, 16, 3}) * 0.2).requires_grad_(true);
+  auto t = torch::zeros({2, 3}, torch::requires_grad());
+  auto o = m.forward_axis_angle(aa, t);
+  (o.vertices.pow(2).sum() + o.keypoints.sum()).backward();
+  ASSERT_TRUE(aa.grad().defined());
+  EXPECT_TRUE(torch::isfinite(aa.grad()).all().item<bool>());
+  EXPECT_GT(aa.grad().abs().min().item<float>(), 0.0f);  // every joint of every frame matters
+  EXPECT_TRUE(torch::isfinite(t.grad()).all().item<bool>());
+
+  // The analytic gradient matches central differences (float64).
+  auto x = (torch::randn({1, 16, 3}, torch::kDouble) * 0.3).requires_grad_(true);
+  auto P = torch::randn({1, m.num_vertices(), 3}, torch::kDouble);
+  auto f = [&](const torch::Tensor& a) { return (m.forward_angles(a).vertices * P).sum(); };
+  f(x).backward();
+  for (int j : {kWrist, kIndexMcp, kRingPip, kThumbCmc}) {
+    for (int c = 0; c < 3; ++c) {
+      auto e = torch::zeros_like(x);
+      e[0][j][c] = 1e-6;
+      const double num = (f(x.detach() + e) - f(x.detach() - e)).item<double>() / 2e-6;
+      EXPECT_NEAR(x.grad()[0][j][c].item<double>(), num, 1e-6) << "joint " << j << " axis " << c;
+    }
+  }
+}
+
+// ---- anatomy, limits and poses ---------------------------------------------------------
+
+TEST(Anatomy, AxesFollowTheDocumentedConventions) {
+  for (Side side : {Side::kLeft, Side::kRight}) {
+    const HandModel& m = webxr(side);
+    const auto& axes = m.anatomy().axes();  // [16, 3, 3]
+    auto eye = torch::eye(3).expand({16, 3, 3});
+    EXPECT_LT((torch::matmul(axes.transpose(1, 2), axes) - eye).abs().max().item<float>(), 1e-5);
+    const float s = side == Side::kRight ? 1.f : -1.f;
+    // Finger flexion turns about +z on the right hand and -z on the left (MANO's convention).
+    for (int j : {kIndexMcp, kMiddlePip, kRingDip, kPinkyMcp})
+      EXPECT_GT(s * axes[j][2][2].item<float>(), 0.9f) << side_name(side) << " joint " << j;
+    auto rest = m.rest_keypoints();
+    // Positive spread moves the index toward the thumb side (+z) on both hands.
+    auto a = torch::zeros({1, 16, 3});
+    a[0][kIndexMcp][1] = 0.2;
+    EXPECT_GT((m.forward_angles(a).keypoints[0][kIndexTip][2] - rest[kIndexTip][2]).item<float>(), 0.005f);
+    // Positive thumb CMC spread moves the thumb out of the palm plane, toward -y.
+    a = torch::zeros({1, 16, 3});
+    a[0][kThumbCmc][1] = 0.5;
+    EXPECT_LT((m.forward_angles(a).keypoints[0][kThumbTip][1] - rest[kThumbTip][1]).item<float>(), -0.01f);
+    // Positive thumb bend moves the thumb tip across the palm, toward the pinky (-z).
+    a = torch::zeros({1, 16, 3});
+    a[0][kThumbMcp][2] = 0.8;
+    EXPECT_LT((m.forward_angles(a).keypoints[0][kThumbTip][2] - rest[kThumbTip][2]).item<float>(), -0.01f);
+  }
+}
+
+TEST(Anatomy, AnglesRoundTripThroughRotations) {
+  const HandAnatomy& an = webxr(Side::kRight).anatomy();
+  auto angles = torch::rand({4, 16, 3}) * 1.2 - 0.4;  // |angle| well below pi
+  auto back = an.from_rotations(an.to_rotations(angles));
+  EXPECT_LT((back - angles).abs().max().item<float>(), 1e-4);
+  // Joint 0 is the global orientation as a plain axis-angle.
+  auto R0 = an.to_rotations(angles).select(1, 0);
+  EXPECT_LT((R0 - hoi::geometry::axis_angle_to_matrix(angles.select(1, 0))).abs().max().item<float>(), 1e-6);
+}
+
+TEST(Anatomy, ClampEnforcesTheJointLimits) {
+  const HandAnatomy& an = webxr(Side::kRight).anatomy();
+  const double deg = kPi / 180;
+  EXPECT_NEAR(an.upper()[kIndexMcp][2].item<float>(), 90 * deg, 1e-6);
+  EXPECT_NEAR(an.lower()[kIndexMcp][2].item<float>(), 0, 1e-6);
+  EXPECT_NEAR(an.upper()[kThumbCmc][1].item<float>(), 45 * deg, 1e-6);
+  EXPECT_NEAR(an.lower()[kThumbCmc][1].item<float>(), -15 * deg, 1e-6);
+  EXPECT_NEAR(an.upper()[kThumbCmc][0].item<float>(), 45 * deg, 1e-6);
+  EXPECT_NEAR(an.upper()[kMiddleMcp][1].item<float>(), 5 * deg, 1e-6);
+
+  auto a = torch::zeros({16, 3});
+  a[kIndexMcp][2] = -0.5;        // bent backwards
+  a[kIndexPip][2] = 2.0;         // past 90°
+  a[kIndexPip][0] = 0.3;         // a hinge does not twist
+  a[kThumbCmc][1] = 0.2;         // inside the limits
+  a[kWrist][0] = 3.0;            // global orientation is free
+  auto c = an.clamp(a);
+  EXPECT_FLOAT_EQ(c[kIndexMcp][2].item<float>(), 0.f);
+  EXPECT_NEAR(c[kIndexPip][2].item<float>(), 90 * deg, 1e-6);
+  EXPECT_FLOAT_EQ(c[kIndexPip][0].item<float>(), 0.f);
+  EXPECT_FLOAT_EQ(c[kThumbCmc][1].item<float>(), 0.2f);
+  EXPECT_FLOAT_EQ(c[kWrist][0].item<float>(), 3.f);
+  EXPECT_NEAR(an.limit_violation(a).item<float>(), 0.5 + (2.0 - 90 * deg) + 0.3, 1e-5);
+  EXPECT_FLOAT_EQ(an.limit_violation(c).item<float>(), 0.f);
+  // The violation is a usable energy: its gradient pushes back inside.
+  auto x = a.clone().requires_grad_(true);
+  an.limit_violation(x).backward();
+  EXPECT_FLOAT_EQ(x.grad()[kIndexMcp][2].item<float>(), -1.f);
+  EXPECT_FLOAT_EQ(x.grad()[kIndexPip][2].item<float>(), 1.f);
+  EXPECT_FLOAT_EQ(x.grad()[kThumbCmc][1].item<float>(), 0.f);
+}
+
+TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
+  for (Side side : {Side::kLeft, Side::kRight}) {
+    const HandModel& m = webxr(side);
+    for (const auto& name : pose_names())
+      EXPECT_FLOAT_EQ(m.anatomy().limit_violation(pose_angles(name)).item<float>(), 0.f) << name;
+    auto rest = m.rest_keypoints();
+
+    auto pinch = m.forward_angles(pose_angles("pinch").unsqueeze(0)).keypoints[0];
+    EXPECT_LT((pinch[kThumbTip] - pinch[kIndexTip]).norm().item<float>(), 0.015f);
+
+    auto fist = m.forward_angles(pose_angles("fist").unsqueeze(0));
+    auto kp = fist.keypoints[0];
+    // Fingertips end near the palm, on its front (-y) side, close to the knuckles' line.
+    for (int tip : {kIndexTip, kMiddleTip, kRingTip, kPinkyTip}) {
+      EXPECT_LT(kp[tip][1].item<float>(), -0.02f) << tip;
+      EXPECT_LT(std::abs(kp[tip][0].item<float>()), std::abs(rest[kIndexMcp][0].item<float>())) << tip;
+    }
+    const auto palm = (kp[kWrist] + kp[kIndexMcp] + kp[kMiddleMcp] + kp[kRingMcp] + kp[kPinkyMcp]) / 5;
+    for (int tip : {kMiddleTip, kRingTip, kPinkyTip})
+      EXPECT_LT((kp[tip] - palm).norm().item<float>(), 0.045f) << tip;
+    // The thumb lies across the curled index and middle fingers, not beside them.
+    EXPECT_LT((kp[kThumbTip] - (kp[kMiddlePip] + kp[kMiddleDip]) / 2).norm().item<float>(), 0.03f);
+
+    auto power = m.forward_angles(pose_angles("power").unsqueeze(0)).keypoints[0];
+    EXPECT_LT((power[kThumbTip] - power[kMiddleTip]).norm().item<float>(), 0.03f);
+  }
+  const std::string msg = error_of([] { pose_angles("wave"); });
+  EXPECT_NE(msg.find("wave"), std::string::npos);
+  EXPECT_NE(msg.find("fist"), std::string::npos);
+}
+
+// ---- MANO loader ---------------------------------------------------------------------------
+
+// A well-formed MANO file with random contents on a hand-like skeleton (fingers along -x).
+std::map<std::string, torch::Tensor> fake_mano_arrays() {
+  torch::manual_seed(7);
+  const int64_t V = 778;
+  auto skeleton = webxr(Side::kRight).rest_keypoints() + torch::tensor({0.095f, 0.006f, 0.006f});
+  auto v = torch::randn({V, 3}) * 0.03;  // [778, 3]
+  v.narrow(0, 0, 16).copy_(skeleton.narrow(0, 0, 16));
+  const auto& tips = ManoHandModel::tip_vertices();
+  for (int i = 0; i < kNumTips; ++i) v[tips[static_cast<size_t>(i)]].copy_(skeleton[kNumJoints + i]);
+  auto jreg = torch::zeros({16, V});
+  for (int j = 0; j < 16; ++j) jreg[j][j] = 1;
+  auto w = torch::rand({V, 16}).pow(4);
+  w = w / w.sum(1, true);
+  auto kintree = torch::empty({2, 16}, torch::kLong);
+  for (int j = 0; j < 16; ++j) {
+    kintree[0][j] = j == 0 ? int64_t{4294967295} : int64_t{mano_parents()[static_cast<size_t>(j)]};
+    kintree[1][j] = j;
+  }
+  return {{"v_template", v},
+          {"shapedirs", torch::randn({V, 3, 10}, torch::kDouble) * 0.01},
+          {"posedirs", torch::randn({V, 3, 135}) * 0.01},
+          {"J_regressor", jreg},
+          {"weights", w},
+          {"kintree_table", kintree},
+          {"f", torch::randint(0, V, {1538, 3}, torch::kInt)},
+          {"hands_components", torch::randn({45, 45})},
+          {"hands_mean", torch::randn({45}) * 0.1}};
+}
+
+std::string write_mano(const std::string& name, const std::map<std::string, torch::Tensor>& arrays) {
+  const std::string path = (std::filesystem::path(testing::TempDir()) / name).string();
+  hoi::io::save_safetensors(path, arrays);
+  return path;
+}
+
+TEST(ManoHand, LoadsAndMatchesMano) {
+  const auto arrays = fake_mano_arrays();
+  auto m = load_hand_model("mano", "right", write_mano("mano_ok.safetensors", arrays));
+  ASSERT_EQ(m->kind(), "mano");
+  EXPECT_EQ(m->num_vertices(), 778);
+  EXPECT_EQ(m->num_faces(), 1538);
+  EXPECT_EQ(m->num_betas(), 10);
+  const auto& v_template = arrays.at("v_template");
+
+  // Rest pose with betas 0 is the template; joints are the regressed ones, tips are vertices.
+  auto o = m->forward(identity_pose(2), {}, torch::zeros({2, 10}));
+  EXPECT_LE((o.vertices - v_template).abs().max().item<float>(), 1e-6);
+  EXPECT_LE((o.joints[0] - v_template.narrow(0, 0, 16)).abs().max().item<float>(), 1e-6);
+  EXPECT_LE((o.keypoints[0][kThumbTip] - v_template[745]).abs().max().item<float>(), 1e-6);
+  EXPECT_LE((o.keypoints[0][kPinkyTip] - v_template[673]).abs().max().item<float>(), 1e-6);
+
+  // Shape blend shapes at the rest pose.
+  auto betas = torch::randn({1, 10});
+  auto shaped = v_template + torch::einsum("vck,k->vc", {arrays.at("shapedirs").to(torch::kFloat), betas[0]});
+  EXPECT_LE((m->forward(identity_pose(1), {}, betas).vertices[0] - shaped).abs().max().item<float>(), 1e-5);
+
+  // A full pose against a naive reference with pose blend shapes and 4x4 transforms.
+  auto aa = torch::randn({1, 16, 3}, torch::kDouble) * 0.4;
+  auto R = hoi::geometry::axis_angle_to_matrix(aa);  // [1, 16, 3, 3]
+  auto betas64 = betas.to(torch::kDouble);
+  auto vs = v_template.to(torch::kDouble) +
+            torch::einsum("vck,k->vc", {arrays.at("shapedirs"), betas64[0]});
+  auto feature = (R[0].narrow(0, 1, 15) - torch::eye(3, torch::kDouble)).reshape({135});
+  auto vp = vs + torch::einsum("vck,k->vc", {arrays.at("posedirs").to(torch::kDouble), feature});
+  auto J = torch::matmul(arrays.at("J_regressor").to(torch::kDouble), vs);
+  auto expected = reference_lbs(R[0], J, vp, arrays.at("weights").to(torch::kDouble));
+  auto t = torch::tensor({{0.3, -0.2, 0.1}}, torch::kDouble);
+  auto got = m->forward(R, t, betas64);
+  EXPECT_LE((got.vertices[0] - t[0] - expected).abs().max().item<double>(), 1e-7);
+  EXPECT_LE((got.keypoints[0][kIndexTip] - got.vertices[0][317]).abs().max().item<double>(), 1e-12);
+
+  // The PCA pose space: coefficients times components plus the mean.
+  auto* mano = dynamic_cast<ManoHandModel*>(m.get());
+  ASSERT_NE(mano, nullptr);
+  auto coeffs = torch::randn({2, 6});
+  auto pose = mano->pca_to_axis_angle(coeffs);
+  auto want = torch::matmul(coeffs, arrays.at("hands_components").narrow(0, 0, 6)) + arrays.at("hands_mean");
+  EXPECT_LE((pose.reshape({2, 45}) - want).abs().max().item<float>(), 1e-5);
+}
+
+TEST(ManoHand, MalformedFilesAreRejectedByName) {
+  auto arrays = fake_mano_arrays();
+  arrays["shapedirs"] = torch::zeros({778, 3, 9});
+  std::string msg = error_of([&] { ManoHandModel::load(write_mano("bad_shape.safetensors", arrays), Side::kRight); });
+  EXPECT_NE(msg.find("bad_shape.safetensors"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("'shapedirs'"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("[778, 3, 10]"), std::string::npos) << msg;
+
+  arrays = fake_mano_arrays();
+  arrays.erase("posedirs");
+  msg = error_of([&] { ManoHandModel::load(write_mano("missing.safetensors", arrays), Side::kRight); });
+  EXPECT_NE(msg.find("'posedirs'"), std::string::npos) << msg;
+
+  arrays = fake_mano_arrays();
+  arrays["kintree_table"][0][5] = 0;
+  msg = error_of([&] { ManoHandModel::load(write_mano("tree.safetensors", arrays), Side::kRight); });
+  EXPECT_NE(msg.find("kintree_table"), std::string::npos) << msg;
+
+  arrays = fake_mano_arrays();
+  msg = error_of([&] { ManoHandModel::load(write_mano("side.safetensors", arrays), Side::kLeft); });
+  EXPECT_NE(msg.find("right hand"), std::string::npos) << msg;
+}
+
+// ---- factory -----------------------------------------------------------------------------
+
+TEST(HandFactory, RejectsUnknownKindsAndSides) {
+  std::string msg = error_of([] { load_hand_model("smplx", Side::kRight); });
+  EXPECT_NE(msg.find("unknown hand model 'smplx'"), std::string::npos) << msg;
+  msg = error_of([] { load_hand_model("webxr", "middle"); });
+  EXPECT_NE(msg.find("'middle'"), std::string::npos) << msg;
+  msg = error_of([] { load_hand_model("mano", Side::kRight); });
+  EXPECT_NE(msg.find("MANO_RIGHT"), std::string::npos) << msg;
+  msg = error_of([] { webxr(Side::kRight).forward(torch::zeros({2, 15, 3, 3})); });
+  EXPECT_NE(msg.find("[B, 16, 3, 3]"), std::string::npos) << msg;
+  msg = error_of([] { webxr(Side::kRight).forward(identity_pose(1), {}, torch::zeros({1, 10})); });
+  EXPECT_NE(msg.find("no shape space"), std::string::npos) << msg;
+}
+
+}  // namespace
