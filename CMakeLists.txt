@@ -38,7 +38,7 @@ set(HOI_DEPS_io hoi_core)
 set(HOI_DEPS_hand hoi_geometry hoi_io)
 set(HOI_DEPS_objects hoi_geometry hoi_io)
 set(HOI_DEPS_render hoi_geometry hoi_io)
-set(HOI_DEPS_data hoi_io hoi_geometry hoi_objects)
+set(HOI_DEPS_data hoi_io hoi_geometry hoi_hand hoi_objects)
 
 foreach(m ${HOI_MODULES})
   file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/hoi/${m}/*.cpp)
@@ -114,7 +114,7 @@ if(HOIGPT_BUILD_TESTS)
       target_precompile_headers(${test_name} REUSE_FROM hoi_core)
     endif()
     gtest_discover_tests(${test_name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-                         PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1")
+                         PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;MALLOC_MMAP_THRESHOLD_=1000000000;MALLOC_TRIM_THRESHOLD_=1000000000")
   endforeach()
 endif()
 

@@ -8,6 +8,7 @@
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
+#include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/hand/poses.h"
 #include "hoi/render/glb_writer.h"
@@ -85,7 +86,6 @@ int run_show(const HandArgs& a) {
   if (a.png.empty() && a.glb.empty()) throw Error("hand show: give --png FILE and/or --glb FILE");
   std::vector<std::string> poses = a.pose == "all" ? hand::pose_names() : std::vector<std::string>{a.pose};
   const auto sides = sides_of(a.side);
-  // Both hands side by side, palms down, 12 cm apart; the canonical frame is docs/hand-model.md's.
   render::MeshSequence seq;
   seq.fps = 1.0f;
   std::vector<render::Panel> panels;
@@ -97,14 +97,18 @@ int run_show(const HandArgs& a) {
     auto faces = model->faces().to(torch::kInt32).contiguous();
     const int32_t* f = faces.data_ptr<int32_t>();
     for (int64_t i = 0; i < faces.size(0); ++i) track.faces.push_back({f[3 * i], f[3 * i + 1], f[3 * i + 2]});
-    float offset = sides.size() == 2 ? (side == hand::Side::kLeft ? -0.06f : 0.06f) : 0.0f;
+    // Canonical frame: palm -y, thumb +z, fingers -x (right) / +x (left). Shown palm down
+    // (world -z), fingers forward (+y), left hand on the left, thumbs facing each other.
+    const float m = side == hand::Side::kLeft ? 1.0f : -1.0f;
+    auto R = torch::tensor({0.0f, 0.0f, m, m, 0.0f, 0.0f, 0.0f, 1.0f, 0.0f}).view({3, 3});
     auto angles = torch::stack([&] {
       std::vector<torch::Tensor> v;
       for (const auto& p : poses) v.push_back(hand::pose_angles(p));
       return v;
     }());  // [P, 16, 3]
+    angles.select(1, 0).copy_(geometry::matrix_to_axis_angle(R).expand({(int64_t)poses.size(), 3}));
     auto trans = torch::zeros({(int64_t)poses.size(), 3});
-    trans.select(1, 0).fill_(offset);
+    if (sides.size() == 2) trans.select(1, 0).fill_(side == hand::Side::kLeft ? -0.1f : 0.1f);
     auto out = model->forward_angles(angles, trans);
     for (size_t p = 0; p < poses.size(); ++p) track.frames.push_back(to_vertices(out.vertices[p]));
     seq.hands.push_back(std::move(track));
@@ -113,10 +117,11 @@ int run_show(const HandArgs& a) {
   if (!a.png.empty()) {
     render::PanelGridOptions opt;
     opt.tile.title = "hoigpt hand poses (" + a.kind + ")";
-    opt.render.width = 360;
-    opt.render.height = 340;
-    opt.view.azimuth_deg = -70.0f;
-    opt.view.elevation_deg = 35.0f;
+    opt.render.width = 420;
+    opt.render.height = 300;
+    opt.view.azimuth_deg = 60.0f;
+    opt.view.elevation_deg = 30.0f;
+    opt.tile.columns = 3;
     render::write_png(a.png, render::render_panels(panels, opt));
     std::cout << "wrote " << a.png << "\n";
   }

@@ -72,7 +72,7 @@ int run_show(const ObjectsArgs& a) {
     auto o = lib.get(n);  // throws, listing the known names, for an unknown one
     auto s = o->rest_size();
     std::ostringstream label;
-    label << n << " " << std::lround(100 * s.z) << "cm";
+    label << n << " " << std::lround(100 * std::max({s.x, s.y, s.z})) << "cm";
     panels.push_back({object_scene(*o, a.angle), label.str()});
   }
   render::PanelGridOptions opt;

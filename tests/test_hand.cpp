@@ -1,6 +1,7 @@
 // Tests of the hand module: loading both WebXR hands, MANO-semantics kinematics and skinning,
 // the canonical frame and its mirror symmetry, anatomy and limits, named poses, the MANO loader.
 #include <gtest/gtest.h>
+#include <tiny_gltf.h>
 #include <torch/torch.h>
 
 #include <cmath>
@@ -22,6 +23,13 @@ namespace {
 
 using namespace hoi::hand;
 constexpr double kPi = 3.14159265358979323846;
+
+bool have_webxr_assets() {
+  return std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "right.glb") &&
+         std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "left.glb");
+}
+#define REQUIRE_WEBXR_ASSETS() \
+  if (!have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`"
 
 const HandModel& webxr(Side side) {
   static std::map<Side, std::unique_ptr<HandModel>> models;
@@ -72,6 +80,7 @@ torch::Tensor reference_lbs(const torch::Tensor& R, const torch::Tensor& J, cons
 // ---- WebXR hand --------------------------------------------------------------------------
 
 TEST(WebxrHand, BothSidesLoadWithManoTopology) {
+  REQUIRE_WEBXR_ASSETS();
   for (Side side : {Side::kLeft, Side::kRight}) {
     const HandModel& m = webxr(side);
     EXPECT_EQ(m.kind(), "webxr");
@@ -95,6 +104,7 @@ TEST(WebxrHand, BothSidesLoadWithManoTopology) {
 }
 
 TEST(WebxrHand, RestPoseReproducesTemplate) {
+  REQUIRE_WEBXR_ASSETS();
   for (Side side : {Side::kLeft, Side::kRight}) {
     const HandModel& m = webxr(side);
     auto o = m.forward(identity_pose(2));
@@ -104,7 +114,32 @@ TEST(WebxrHand, RestPoseReproducesTemplate) {
   }
 }
 
+TEST(WebxrHand, TemplateIsTheDisplayedMeshInTheCanonicalFrame) {
+  REQUIRE_WEBXR_ASSETS();
+  // The asset's bind matrices invert its joint nodes, so the displayed mesh is POSITION itself:
+  // the template must be POSITION moved rigidly by canonical_from_file.
+  tinygltf::Model g;
+  tinygltf::TinyGLTF loader;
+  std::string err, warn;
+  const std::string path = hoi::asset_path("hand/right.glb");
+  ASSERT_TRUE(loader.LoadBinaryFromFile(&g, &err, &warn, path)) << err;
+  const tinygltf::Accessor& acc = g.accessors[static_cast<size_t>(g.meshes[0].primitives[0].attributes.at("POSITION"))];
+  const tinygltf::BufferView& view = g.bufferViews[static_cast<size_t>(acc.bufferView)];
+  ASSERT_EQ(acc.componentType, TINYGLTF_COMPONENT_TYPE_FLOAT);
+  auto raw = torch::from_blob(const_cast<unsigned char*>(g.buffers[0].data.data() + view.byteOffset + acc.byteOffset),
+                              {static_cast<int64_t>(acc.count), 3}, torch::kFloat).clone();  // [V, 3]
+  auto* m = dynamic_cast<const WebxrHandModel*>(&webxr(Side::kRight));
+  ASSERT_NE(m, nullptr);
+  auto R = m->canonical_from_file_rotation();
+  EXPECT_LT((torch::matmul(R, R.t()) - torch::eye(3)).abs().max().item<float>(), 1e-6);
+  EXPECT_NEAR(torch::det(R).item<float>(), 1.0f, 1e-6);  // a rotation, not a reflection
+  auto expected = torch::matmul(raw - m->file_wrist(), R.t());
+  EXPECT_LE((m->template_vertices() - expected).abs().max().item<float>(), 1e-6);
+  EXPECT_NEAR(m->file_wrist()[1].item<float>(), 0.0558f, 1e-3);  // the file's wrist node
+}
+
 TEST(WebxrHand, CanonicalFrameMatchesManoOrientation) {
+  REQUIRE_WEBXR_ASSETS();
   const HandModel& m = webxr(Side::kRight);
   auto kp = m.rest_keypoints();
   EXPECT_LT(kp[kWrist].abs().max().item<float>(), 1e-7);  // wrist at the origin
@@ -122,6 +157,7 @@ TEST(WebxrHand, CanonicalFrameMatchesManoOrientation) {
 }
 
 TEST(WebxrHand, TranslationIsTheWristPosition) {
+  REQUIRE_WEBXR_ASSETS();
   const HandModel& m = webxr(Side::kRight);
   auto aa = torch::randn({3, 16, 3}) * 0.3;
   auto t = torch::tensor({{0.1f, 0.2f, 0.3f}, {-1.f, 0.f, 0.5f}, {0.f, 0.f, 0.f}});
@@ -135,6 +171,7 @@ TEST(WebxrHand, TranslationIsTheWristPosition) {
 }
 
 TEST(WebxrHand, IndexMcpBendRotatesTheFingerTowardThePalm) {
+  REQUIRE_WEBXR_ASSETS();
   const HandModel& m = webxr(Side::kRight);
   auto angles = torch::zeros({1, 16, 3});
   angles[0][kIndexMcp][2] = kPi / 2;
@@ -156,6 +193,7 @@ TEST(WebxrHand, IndexMcpBendRotatesTheFingerTowardThePalm) {
 }
 
 TEST(WebxrHand, LeftIsTheMirrorImageOfRight) {
+  REQUIRE_WEBXR_ASSETS();
   const HandModel& r = webxr(Side::kRight);
   const HandModel& l = webxr(Side::kLeft);
   auto mirror = torch::tensor({-1.f, 1.f, 1.f});
@@ -166,7 +204,7 @@ TEST(WebxrHand, LeftIsTheMirrorImageOfRight) {
   // Skeletons agree within a few millimetres (the two files' rigs differ slightly).
   EXPECT_LT((r.rest_keypoints() * mirror - l.rest_keypoints()).norm(2, 1).max().item<float>(), 5e-3);
   // The anatomy is mirror-consistent: equal angles give mirror-image poses.
-  for (const char* pose : {"fist", "pinch", "power"}) {
+  for (const auto& pose : pose_names()) {
     auto a = pose_angles(pose).unsqueeze(0);
     auto kr = r.forward_angles(a).keypoints[0], kl = l.forward_angles(a).keypoints[0];
     EXPECT_LT((kr * mirror - kl).norm(2, 1).max().item<float>(), 8e-3) << pose;
@@ -174,6 +212,7 @@ TEST(WebxrHand, LeftIsTheMirrorImageOfRight) {
 }
 
 TEST(WebxrHand, LoadingTheOtherSideIsRejected) {
+  REQUIRE_WEBXR_ASSETS();
   const std::string msg = error_of(
       [] { WebxrHandModel::load(hoi::asset_path("hand/left.glb"), Side::kRight); });
   EXPECT_NE(msg.find("left hand"), std::string::npos) << msg;
@@ -183,6 +222,7 @@ TEST(WebxrHand, LoadingTheOtherSideIsRejected) {
 }
 
 TEST(WebxrHand, GradientsFlowFromVerticesToRotations) {
+  REQUIRE_WEBXR_ASSETS();
   const HandModel& m = webxr(Side::kRight);
   auto aa = (torch::randn({2, 16, 3}) * 0.2).requires_grad_(true);
   auto t = torch::zeros({2, 3}, torch::requires_grad());
@@ -211,6 +251,7 @@ TEST(WebxrHand, GradientsFlowFromVerticesToRotations) {
 // ---- anatomy, limits and poses ---------------------------------------------------------
 
 TEST(Anatomy, AxesFollowTheDocumentedConventions) {
+  REQUIRE_WEBXR_ASSETS();
   for (Side side : {Side::kLeft, Side::kRight}) {
     const HandModel& m = webxr(side);
     const auto& axes = m.anatomy().axes();  // [16, 3, 3]
@@ -237,6 +278,7 @@ TEST(Anatomy, AxesFollowTheDocumentedConventions) {
 }
 
 TEST(Anatomy, AnglesRoundTripThroughRotations) {
+  REQUIRE_WEBXR_ASSETS();
   const HandAnatomy& an = webxr(Side::kRight).anatomy();
   auto angles = torch::rand({4, 16, 3}) * 1.2 - 0.4;  // |angle| well below pi
   auto back = an.from_rotations(an.to_rotations(angles));
@@ -247,6 +289,7 @@ TEST(Anatomy, AnglesRoundTripThroughRotations) {
 }
 
 TEST(Anatomy, ClampEnforcesTheJointLimits) {
+  REQUIRE_WEBXR_ASSETS();
   const HandAnatomy& an = webxr(Side::kRight).anatomy();
   const double deg = kPi / 180;
   EXPECT_NEAR(an.upper()[kIndexMcp][2].item<float>(), 90 * deg, 1e-6);
@@ -279,6 +322,7 @@ TEST(Anatomy, ClampEnforcesTheJointLimits) {
 }
 
 TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
+  REQUIRE_WEBXR_ASSETS();
   for (Side side : {Side::kLeft, Side::kRight}) {
     const HandModel& m = webxr(side);
     for (const auto& name : pose_names())
@@ -315,7 +359,14 @@ TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
 std::map<std::string, torch::Tensor> fake_mano_arrays() {
   torch::manual_seed(7);
   const int64_t V = 778;
-  auto skeleton = webxr(Side::kRight).rest_keypoints() + torch::tensor({0.095f, 0.006f, 0.006f});
+  auto skeleton = torch::tensor({{0.095f, 0.006f, 0.006f},                                    // wrist
+                                 {0.007f, 0.001f, 0.027f}, {-0.025f, 0.005f, 0.029f}, {-0.047f, 0.004f, 0.029f},
+                                 {0.001f, 0.005f, 0.003f}, {-0.030f, 0.007f, -0.003f}, {-0.053f, 0.006f, -0.007f},
+                                 {0.027f, -0.004f, -0.037f}, {0.010f, -0.003f, -0.050f}, {-0.006f, -0.004f, -0.060f},
+                                 {0.014f, 0.002f, -0.020f}, {-0.014f, 0.004f, -0.026f}, {-0.038f, 0.003f, -0.033f},
+                                 {0.072f, -0.009f, 0.032f}, {0.052f, -0.008f, 0.056f}, {0.030f, -0.014f, 0.070f},
+                                 {0.010f, -0.016f, 0.080f}, {-0.070f, 0.003f, 0.028f}, {-0.077f, 0.005f, -0.009f},
+                                 {-0.060f, 0.002f, -0.038f}, {-0.024f, -0.004f, -0.066f}});  // [21, 3] a MANO-like right hand
   auto v = torch::randn({V, 3}) * 0.03;  // [778, 3]
   v.narrow(0, 0, 16).copy_(skeleton.narrow(0, 0, 16));
   const auto& tips = ManoHandModel::tip_vertices();
@@ -382,6 +433,9 @@ TEST(ManoHand, LoadsAndMatchesMano) {
   EXPECT_LE((got.vertices[0] - t[0] - expected).abs().max().item<double>(), 1e-7);
   EXPECT_LE((got.keypoints[0][kIndexTip] - got.vertices[0][317]).abs().max().item<double>(), 1e-12);
 
+  const std::string msg = error_of([&] { m->forward(identity_pose(1), {}, torch::zeros({1, 11})); });
+  EXPECT_NE(msg.find("betas must have shape [1, <=10]"), std::string::npos) << msg;
+
   // The PCA pose space: coefficients times components plus the mean.
   auto* mano = dynamic_cast<ManoHandModel*>(m.get());
   ASSERT_NE(mano, nullptr);
@@ -423,10 +477,16 @@ TEST(HandFactory, RejectsUnknownKindsAndSides) {
   EXPECT_NE(msg.find("'middle'"), std::string::npos) << msg;
   msg = error_of([] { load_hand_model("mano", Side::kRight); });
   EXPECT_NE(msg.find("MANO_RIGHT"), std::string::npos) << msg;
-  msg = error_of([] { webxr(Side::kRight).forward(torch::zeros({2, 15, 3, 3})); });
+}
+
+TEST(WebxrHand, ForwardRejectsBadInputs) {
+  REQUIRE_WEBXR_ASSETS();
+  std::string msg = error_of([] { webxr(Side::kRight).forward(torch::zeros({2, 15, 3, 3})); });
   EXPECT_NE(msg.find("[B, 16, 3, 3]"), std::string::npos) << msg;
   msg = error_of([] { webxr(Side::kRight).forward(identity_pose(1), {}, torch::zeros({1, 10})); });
   EXPECT_NE(msg.find("no shape space"), std::string::npos) << msg;
+  msg = error_of([] { webxr(Side::kRight).forward(identity_pose(2), torch::zeros({3, 3})); });
+  EXPECT_NE(msg.find("translation must have shape [2, 3]"), std::string::npos) << msg;
 }
 
 }  // namespace

@@ -6,10 +6,12 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <random>
 #include <set>
@@ -20,8 +22,6 @@
 #include "hoi/geometry/sdf.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
-#include "hoi/objects/catalog.h"
-#include <chrono>
 
 namespace ho = hoi::objects;
 namespace hg = hoi::geometry;
@@ -61,8 +61,39 @@ hg::TriMesh canonical_mesh(const ho::Object& o) {
   return hg::merged(m);
 }
 
-// Grid objects are accurate to about a grid spacing; analytic ones to the meshes' chord error.
-float surface_tolerance(const ho::Object& o) { return o.analytic() ? 3e-4f : 3e-3f; }
+// Distance from p to triangle (a, b, c), by the closest point's Voronoi region (Ericson, Real-Time
+// Collision Detection, 5.1.5): the test's own oracle, brute force over a mesh.
+float triangle_distance(const hg::Vec3f& p, const hg::Vec3f& a, const hg::Vec3f& b, const hg::Vec3f& c) {
+  const hg::Vec3f ab = b - a, ac = c - a, ap = p - a;
+  const float d1 = hg::dot(ab, ap), d2 = hg::dot(ac, ap);
+  if (d1 <= 0 && d2 <= 0) return hg::norm(ap);
+  const hg::Vec3f bp = p - b;
+  const float d3 = hg::dot(ab, bp), d4 = hg::dot(ac, bp);
+  if (d3 >= 0 && d4 <= d3) return hg::norm(bp);
+  const float vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return hg::norm(p - (a + ab * (d1 / (d1 - d3))));
+  const hg::Vec3f cp = p - c;
+  const float d5 = hg::dot(ab, cp), d6 = hg::dot(ac, cp);
+  if (d6 >= 0 && d5 <= d6) return hg::norm(cp);
+  const float vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return hg::norm(p - (a + ac * (d2 / (d2 - d6))));
+  const float va = d3 * d6 - d5 * d4;
+  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return hg::norm(p - (b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))));
+  const float denom = va + vb + vc;
+  if (denom <= 0) return std::min({hg::norm(ap), hg::norm(bp), hg::norm(cp)});  // degenerate sliver
+  return hg::norm(p - (a + ab * (vb / denom) + ac * (vc / denom)));
+}
+
+float mesh_distance(const hg::TriMesh& m, const hg::Vec3f& p) {
+  float best = std::numeric_limits<float>::infinity();
+  for (const auto& f : m.faces)
+    best = std::min(best, triangle_distance(p, m.vertices[f[0]], m.vertices[f[1]], m.vertices[f[2]]));
+  return best;
+}
+
+// Grid objects are accurate to about a grid spacing; analytic ones put their points on the exact
+// surface (points on edges stay on their facets, within the 0.1 mm chord error).
+float surface_tolerance(const ho::Object& o) { return o.analytic() ? 2e-4f : 3e-3f; }
 
 }  // namespace
 
@@ -211,7 +242,7 @@ TEST(ObjectLibrary, SignAgreesWithWindingNumbers) {
     // Interior points of every part: surface points moved inwards, kept where the winding number
     // says they are inside.
     for (size_t k = 0; k < o->parts().size(); ++k) {
-      auto mine = torch::nonzero(o->point_parts().eq(static_cast<int64_t>(k))).squeeze(1).slice(0, 0, 1024, 4);
+      auto mine = torch::nonzero(o->point_parts().eq(static_cast<int64_t>(k))).squeeze(1).slice(0, 0, 1024, 2);
       auto inward = o->points().index({mine}) - o->normals().index({mine}) * (o->analytic() ? 5e-4f : 5e-3f);
       const auto pts = to_points(inward);
       const auto wn = hg::winding_numbers(o->parts()[k].mesh, pts);
@@ -219,8 +250,8 @@ TEST(ObjectLibrary, SignAgreesWithWindingNumbers) {
       const float clearance = o->analytic() ? 3e-4f : margin;
       std::vector<hg::Vec3f> inside;
       for (size_t i = 0; i < pts.size(); ++i)
-        if (wn[i] > 0.9f && hg::unsigned_distance(mesh, pts[i]) > clearance) inside.push_back(pts[i]);
-      ASSERT_GE(inside.size(), 8u) << "part " << k;
+        if (wn[i] > 0.9f && mesh_distance(mesh, pts[i]) > clearance) inside.push_back(pts[i]);
+      ASSERT_GE(inside.size(), 20u) << "part " << k;
       EXPECT_LT(sdf0(*o, to_tensor(inside)).max().item<float>(), 0.f) << "part " << k;
     }
 
@@ -236,13 +267,13 @@ TEST(ObjectLibrary, SignAgreesWithWindingNumbers) {
     std::vector<hg::Vec3f> pts;
     std::uniform_real_distribution<float> u(0, 1);
     const hg::Vec3f lo = b.lo - hg::Vec3f{0.01f, 0.01f, 0.01f}, ext = b.size() + hg::Vec3f{0.02f, 0.02f, 0.02f};
-    for (int i = 0; i < 250; ++i) pts.push_back({lo.x + ext.x * u(rng), lo.y + ext.y * u(rng), lo.z + ext.z * u(rng)});
+    for (int i = 0; i < 500; ++i) pts.push_back({lo.x + ext.x * u(rng), lo.y + ext.y * u(rng), lo.z + ext.z * u(rng)});
     const auto wn = hg::winding_numbers(mesh, pts);
     const auto d = sdf0(*o, to_tensor(pts));
     const auto da = d.accessor<float, 1>();
     int checked_in = 0, checked_out = 0;
     for (size_t i = 0; i < pts.size(); ++i) {
-      const float ud = hg::unsigned_distance(mesh, pts[i]);
+      const float ud = mesh_distance(mesh, pts[i]);
       if (ud < margin) continue;
       if (wn[i] > 0.9f) {
         ++checked_in;
@@ -253,8 +284,8 @@ TEST(ObjectLibrary, SignAgreesWithWindingNumbers) {
         if (o->analytic()) EXPECT_NEAR(da[i], ud, 5e-4f);
       }
     }
-    EXPECT_GT(checked_out, 40);
-    EXPECT_GT(checked_in + checked_out, 120);
+    EXPECT_GT(checked_out, 80);
+    EXPECT_GT(checked_in + checked_out, 250);
   }
 }
 
@@ -410,6 +441,23 @@ TEST(ObjectLibrary, GridCacheRoundTrips) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(ObjectLibrary, BuildsEverythingFromScratchQuickly) {
+  const auto dir = std::filesystem::temp_directory_path() / ("hoigpt_objects_scratch_" + std::to_string(getpid()));
+  std::filesystem::remove_all(dir);
+  ho::LibraryOptions opts;
+  opts.cache_dir = dir.string();  // empty: every grid is built at the default resolution
+  const auto start = std::chrono::steady_clock::now();
+  const ho::ObjectLibrary lib(opts);
+  lib.prepare_all();
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::cout << "[ timing ] " << lib.names().size() << " objects and their grids from scratch: " << seconds
+            << " s on " << at::get_num_threads() << " thread(s)\n";
+  EXPECT_LT(seconds, 60.0);
+  for (const auto& name : lib.names())  // only the scanned meshes need a grid file
+    EXPECT_EQ(std::filesystem::exists(lib.cache_path(name)), !lib.get(name)->analytic()) << name;
+  std::filesystem::remove_all(dir);
+}
+
 TEST(ObjectLibrary, DescribesObjectsAsJson) {
   auto j = ho::describe(*library().get("mug"));
   EXPECT_EQ(j["name"], "mug");
@@ -430,20 +478,4 @@ TEST(Solids, RejectBadShapes) {
   EXPECT_THROW(ho::Solid::slab({{0, 0}, {0, 1}, {1, 0}}, 0.01f), hoi::Error);            // clockwise
   EXPECT_THROW(ho::Solid::round_cone(0.05f, 0.01f, 0.02f), hoi::Error);                 // one sphere swallows
   EXPECT_THROW(ho::union_sdf({}, torch::zeros({1, 3})), hoi::Error);
-}
-TEST(Debug, Faces) {
-  std::cout << "threads " << at::get_num_threads() << std::endl;
-  for (const char* name : {"bowl", "mug", "teapot", "notebook", "laptop", "banana"}) {
-    auto o = library().get(name);
-    auto p = torch::randn({16384, 3}) * 0.05;
-    auto p1 = p.unsqueeze(0);
-    o->sdf_canonical(p1, torch::zeros({1}));
-    auto t0 = std::chrono::steady_clock::now();
-    for (int i = 0; i < 10; ++i) o->sdf_canonical(p1, torch::zeros({1}));
-    auto t1 = std::chrono::steady_clock::now();
-    auto q = p1.clone().requires_grad_(true);
-    for (int i = 0; i < 10; ++i) { auto d = o->sdf_canonical(q, torch::zeros({1})); d.sum().backward(); }
-    auto t2 = std::chrono::steady_clock::now();
-    std::cout << name << " fwd ms " << std::chrono::duration<double>(t1 - t0).count() * 100 << " fwd+bwd ms " << std::chrono::duration<double>(t2 - t1).count() * 100 << std::endl;
-  }
 }

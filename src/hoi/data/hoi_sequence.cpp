@@ -14,8 +14,6 @@ namespace hoi::data {
 using namespace layout;
 namespace geo = hoi::geometry;
 
-const char* side_name(Side s) { return s == Side::kLeft ? "left" : "right"; }
-
 torch::Tensor HoiSequence::hand(Side s) const { return frames.narrow(1, hand_offset(s), kHandDim); }
 torch::Tensor HoiSequence::hand_rot6d(Side s) const {
   return hand(s).narrow(1, 0, kJoints * 6).view({-1, kJoints, 6});

@@ -7,10 +7,11 @@
 
 #include <string>
 
+#include "hoi/hand/topology.h"
+
 namespace hoi::data {
 
-enum class Side { kLeft = 0, kRight = 1 };
-const char* side_name(Side s);  // "left" | "right"
+using hand::Side;  // kLeft, kRight (hoi/hand/topology.h, shared with the hand model)
 
 namespace layout {
 constexpr int kJoints = 16;

@@ -5,6 +5,7 @@
 #include <array>
 #include <limits>
 #include <string>
+#include <vector>
 
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"

@@ -24,14 +24,10 @@ constexpr float kPi = 3.14159265358979323846f;
 
 Mat3f rot(const Vec3f& axis, float degrees) { return geometry::rotation_about(axis, degrees * kPi / 180); }
 // Articulated objects that lie flat (laptop, box, notebook, ...) have their thickness along
-// canonical y; standing on a table turns canonical y into world z.
-const Mat3f kYUp = rot({1, 0, 0}, 90);
-
-Part make_part(std::string name, Solids solids) {
-  std::vector<TriMesh> meshes;
-  for (const auto& s : solids) meshes.push_back(solid_mesh(s));
-  return {std::move(name), geometry::merged(meshes), std::move(solids)};
-}
+// canonical y and their front (the edge a lid lifts from) at canonical -x. At rest canonical y
+// becomes world z and the front faces world -y, towards a person (and the default camera):
+// canonical (x, y, z) -> world (z, x, y).
+const Mat3f kLidUp = rot({0, 0, 1}, 90) * rot({1, 0, 0}, 90);
 
 ObjectDefinition rigid(std::string name, std::string description, Solids solids) {
   std::vector<Vec3f> vertices;
@@ -99,8 +95,8 @@ ObjectDefinition mug() {
   const float R = 0.041f, H = 0.096f, wall = 0.005f, floor = 0.008f;
   Solids s{Solid::lathe({{0, 0}, {R - 0.004f, 0}, {R, 0.004f}, {R, H}, {R - wall, H}, {R - wall, floor}, {0, floor}})};
   std::vector<Vec3f> handle;  // a D-shaped arc from the upper to the lower body
-  for (int i = 0; i <= 6; ++i) {
-    const float a = kPi / 2 - kPi * static_cast<float>(i) / 6;
+  for (int i = 0; i <= 10; ++i) {
+    const float a = kPi / 2 - kPi * static_cast<float>(i) / 10;
     handle.push_back({R + 0.032f * std::cos(a), 0, 0.05f + 0.029f * std::sin(a)});
   }
   s = append(s, tube_chain(handle, std::vector<float>(handle.size(), 0.0045f)));
@@ -266,7 +262,7 @@ ObjectDefinition box() {
               box_between({-W + t, -H, D / 2 - t}, {-t, -lid, D / 2}),
               box_between({-W + t, -H, -D / 2}, {-t, -lid, -D / 2 + t})};
   return articulated("box", "a cardboard box with a hinged lid", base,
-                     {box_between({-W, -lid, -D / 2}, {0, 0, D / 2})}, {0, 1.8f}, kYUp);
+                     {box_between({-W, -lid, -D / 2}, {0, 0, D / 2})}, {0, 1.8f}, kLidUp);
 }
 
 ObjectDefinition laptop() {
@@ -274,7 +270,7 @@ ObjectDefinition laptop() {
   Solids base{box_between({-W, -0.022f, -D / 2}, {0, -0.002f, D / 2}),
               box_between({-0.145f, -0.002f, -0.14f}, {-0.035f, 0, 0.14f})};  // keyboard
   return articulated("laptop", "a laptop: keyboard base and a screen lid", base,
-                     {box_between({-W, 0, -D / 2}, {0, 0.010f, D / 2})}, {0, 2.0f}, kYUp);
+                     {box_between({-W, 0, -D / 2}, {0, 0.010f, D / 2})}, {0, 2.0f}, kLidUp);
 }
 
 ObjectDefinition notebook() {
@@ -286,7 +282,7 @@ ObjectDefinition notebook() {
   Solids top{box_between({-W + 0.004f, 0, -D / 2 + 0.004f}, {-0.002f, 0.017f, D / 2 - 0.004f}),
              box_between({-W, 0.017f, -D / 2}, {0, 0.020f, D / 2})};
   return articulated("notebook", "a spiral-bound notebook: back and front cover with pages", bottom, top,
-                     {0, 3.0f}, kYUp);
+                     {0, 3.0f}, kLidUp);
 }
 
 ObjectDefinition scissors() {
@@ -318,7 +314,8 @@ ObjectDefinition microwave() {
               Solid::cylinder(0.012f, 0.006f).placed(rot({1, 0, 0}, 90), {-0.205f, front + 0.003f, -0.01f})};
   Solids door{box_between({-0.17f, front, -zt}, {0, 0, zt}),
               box_between({-0.165f, 0, -0.045f}, {-0.153f, 0.012f, 0.045f})};  // handle
-  return articulated("microwave", "a small microwave oven with a side-hinged door", body, door, {0, 1.9f}, Mat3f{});
+  return articulated("microwave", "a small microwave oven with a side-hinged door", body, door, {0, 1.9f},
+                     rot({0, 0, 1}, 180));  // the door (canonical +y) faces world -y
 }
 
 ObjectDefinition ketchup() {
@@ -347,7 +344,7 @@ ObjectDefinition waffleiron() {
              Solid::cylinder(0.085f, 0.026f).placed(axis_y, {-0.095f, 0.015f, 0}),
              box_between({-0.014f, 0.002f, -0.025f}, {0, 0.028f, 0.025f}),
              box_between({-0.2f, 0.008f, -0.02f}, {-0.17f, 0.02f, 0.02f})};
-  return articulated("waffleiron", "a round waffle iron with front handles", bottom, top, {0, 1.7f}, kYUp);
+  return articulated("waffleiron", "a round waffle iron with front handles", bottom, top, {0, 1.7f}, kLidUp);
 }
 
 ObjectDefinition phone() {
@@ -360,7 +357,7 @@ ObjectDefinition phone() {
     }
   Solids top{box_between({-L, 0, -w}, {0, 0.012f, w}),
              box_between({-0.07f, 0.012f, -0.012f}, {-0.045f, 0.013f, 0.012f})};  // outer display
-  return articulated("phone", "a flip phone: keypad half and screen half", bottom, top, {0, 2.8f}, kYUp);
+  return articulated("phone", "a flip phone: keypad half and screen half", bottom, top, {0, 2.8f}, kLidUp);
 }
 
 struct Entry {

@@ -3,9 +3,11 @@
 #include "hoi/objects/object.h"
 
 #include <ATen/ATen.h>
+#include <torch/csrc/autograd/autograd.h>
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -22,9 +24,10 @@ using geometry::Vec3f;
 
 namespace {
 
-constexpr int kDenseSamples = 16384;   // area-weighted candidates before farthest-point sampling
+constexpr int kDenseSamples = 8192;    // area-weighted candidates before farthest-point sampling
 constexpr float kOnSurface = 2.5e-4f;  // |sdf| of a kept candidate: facets are within 0.1 mm
-constexpr int kCheckedAngles = 16;     // articulation angles at which no kept point may be hidden
+constexpr float kTouching = 1e-4f;     // depth inside another solid that still counts as touching
+constexpr int kCheckedAngles = 9;      // articulation angles at which no kept point may be hidden
 
 std::string where(const ObjectDefinition& d) { return "object '" + d.name + "'"; }
 
@@ -65,77 +68,138 @@ void check_definition(const ObjectDefinition& d) {
   check_rotation(d.rest_rotation, w);
 }
 
-// Picks kNumPoints surface points: a dense area-weighted sample of all parts, without points off
-// their part's exact surface (inside another solid of it), nor inside the other part at any
-// angle of the articulation range, then farthest-point sampling. Fills points [P,3],
-// normals [P,3] and part labels [P].
-void sample_points(const ObjectDefinition& d, torch::Tensor& points, torch::Tensor& normals,
-                   torch::Tensor& labels) {
+// A dense area-weighted sample of all parts, with the part (and, for solids, the solid) whose
+// facet each sample lies on.
+struct DenseSample {
+  geometry::SurfaceSamples surface;
+  std::vector<int64_t> part, solid;
+};
+
+DenseSample dense_sample(const ObjectDefinition& d) {
   std::vector<TriMesh> meshes;
-  std::vector<size_t> face_end;  // cumulative face counts: part of a face
+  std::vector<size_t> face_end;  // cumulative face counts: the part of a face
   for (const auto& p : d.parts) {
     meshes.push_back(p.mesh);
     face_end.push_back((face_end.empty() ? 0 : face_end.back()) + p.mesh.faces.size());
   }
   uint64_t seed = 1469598103934665603ull;  // FNV-1a of the name: reproducible, differs per object
   for (unsigned char c : d.name) seed = (seed ^ c) * 1099511628211ull;
-  const auto dense = geometry::sample_surface(geometry::merged(meshes), kDenseSamples, seed);
-  const auto n = static_cast<int64_t>(dense.points.size());
+  DenseSample s{geometry::sample_surface(geometry::merged(meshes), kDenseSamples, seed), {}, {}};
+  const size_t n = s.surface.points.size();
+  s.part.resize(n);
+  s.solid.assign(n, 0);
+  for (size_t i = 0; i < n; ++i)
+    s.part[i] = std::upper_bound(face_end.begin(), face_end.end(), static_cast<size_t>(s.surface.face[i])) -
+                face_end.begin();
+  for (size_t k = 0; k < d.parts.size(); ++k) {
+    std::vector<size_t> solid_end;
+    for (const auto& solid : d.parts[k].solids)
+      solid_end.push_back((solid_end.empty() ? 0 : solid_end.back()) + solid_mesh(solid).faces.size());
+    if (solid_end.empty()) continue;
+    check(solid_end.back() == d.parts[k].mesh.faces.size(),
+          where(d) + ": part '" + d.parts[k].name + "' has a mesh that is not its merged solid meshes; "
+          "build the part with make_part()");
+    const size_t begin = k ? face_end[k - 1] : 0;
+    for (size_t i = 0; i < n; ++i)
+      if (s.part[i] == static_cast<int64_t>(k))
+        s.solid[i] = std::upper_bound(solid_end.begin(), solid_end.end(), s.surface.face[i] - begin) -
+                     solid_end.begin();
+  }
+  return s;
+}
 
-  std::vector<int64_t> part(n);
-  for (int64_t i = 0; i < n; ++i)
-    part[i] = std::upper_bound(face_end.begin(), face_end.end(), static_cast<size_t>(dense.face[i])) -
-              face_end.begin();
-  auto xyz = at::from_blob(const_cast<Vec3f*>(dense.points.data()), {n, 3}, at::kFloat).clone();  // [n,3]
-  const auto out = xyz + at::from_blob(const_cast<Vec3f*>(dense.normals.data()), {n, 3}, at::kFloat) * kOnSurface;
+// Which samples lie on the outer surface: on their solid's exact surface, not inside another
+// solid of the part nor on a face where two of them touch, and outside the other part at every
+// angle of the articulation range. Samples of scanned parts are taken as they are. [n] bool.
+at::Tensor outer_surface(const ObjectDefinition& d, const DenseSample& s) {
+  at::NoGradGuard no_grad;
+  const auto n = static_cast<int64_t>(s.part.size());
+  const auto xyz = at::from_blob(const_cast<Vec3f*>(s.surface.points.data()), {n, 3}, at::kFloat);  // [n,3]
+  const auto out = xyz + at::from_blob(const_cast<Vec3f*>(s.surface.normals.data()), {n, 3}, at::kFloat) * kOnSurface;
+  const auto own = at::from_blob(const_cast<int64_t*>(s.part.data()), {n}, at::kLong);          // [n]
+  const auto own_solid = at::from_blob(const_cast<int64_t*>(s.solid.data()), {1, n}, at::kLong);  // [1,n]
+  const auto on_top = own.eq(1).unsqueeze(1);                                                     // [n,1]
   auto keep = at::ones({n}, at::kBool);
-  {
-    at::NoGradGuard no_grad;
-    const auto own = at::from_blob(part.data(), {n}, at::kLong).clone();  // [n]
-    const auto on_top = own.eq(1).unsqueeze(1);                           // [n,1]
-    for (size_t k = 0; k < d.parts.size(); ++k) {
-      const auto& solids = d.parts[k].solids;
-      if (solids.empty()) continue;
-      const auto mine = own.eq(static_cast<int64_t>(k));
-      // On the part's surface, and not on a face where two of its solids touch: a step along
-      // the normal leaves the part.
-      keep &= ~mine | ((union_sdf(solids, xyz).abs() < kOnSurface) & (union_sdf(solids, out) > 0));
-      // Another part's points must stay outside this one wherever the articulation puts them.
-      if (d.parts.size() == 1) continue;
-      for (int a = 0; a < kCheckedAngles; ++a) {
-        const auto [lo, hi] = d.articulation_range;
-        const auto A = articulation_rotation(at::full({1}, lo + (hi - lo) * a / (kCheckedAngles - 1)))[0];  // [3,3]
-        const auto posed = at::where(on_top, at::matmul(xyz, A.t()), xyz);  // canonical at this angle
-        const auto in_part = k == 1 ? at::matmul(posed, A) : posed;          // part k's own frame
-        keep &= mine | (union_sdf(solids, in_part) > -kOnSurface);
-      }
+  for (size_t k = 0; k < d.parts.size(); ++k) {
+    const auto& solids = d.parts[k].solids;
+    if (solids.empty()) continue;
+    const auto mine = own.eq(static_cast<int64_t>(k));
+    std::vector<at::Tensor> each;
+    for (const auto& solid : solids) each.push_back(solid_sdf(solid, xyz));
+    const auto D = at::stack(each);                                                            // [S,n]
+    const auto idx = at::where(mine.unsqueeze(0), own_solid, at::zeros_like(own_solid));       // [1,n]
+    const auto self = D.gather(0, idx).squeeze(0);                                             // [n]
+    const auto others = D.scatter(0, idx, std::numeric_limits<float>::infinity()).amin(0);      // [n]
+    keep &= ~mine | ((self.abs() < kOnSurface) & (others > -kTouching) & (union_sdf(solids, out) > 0));
+    if (d.parts.size() == 1) continue;
+    const auto [lo, hi] = d.articulation_range;
+    for (int a = 0; a < kCheckedAngles; ++a) {
+      const auto A = articulation_rotation(at::full({1}, lo + (hi - lo) * a / (kCheckedAngles - 1)))[0];  // [3,3]
+      const auto posed = at::where(on_top, at::matmul(xyz, A.t()), xyz);  // canonical at this angle
+      const auto in_part = k == 1 ? at::matmul(posed, A) : posed;          // part k's own frame
+      keep &= mine | (union_sdf(solids, in_part) > -kOnSurface);
     }
   }
-  const auto kept = at::nonzero(keep).squeeze(1);  // [m]
+  return keep;
+}
+
+// Moves points of analytic parts from their facets onto the exact surface (one Newton step along
+// the gradient of their solid's distance) and takes the gradient as the normal where it is well
+// defined: unit length and agreeing with the facet, so not on edges and corners.
+void project_onto_solids(const ObjectDefinition& d, const std::vector<int64_t>& solid, at::Tensor& points,
+                         at::Tensor& normals, const at::Tensor& labels) {
+  for (size_t k = 0; k < d.parts.size(); ++k) {
+    const auto& solids = d.parts[k].solids;
+    const auto rows = at::nonzero(labels.eq(static_cast<int64_t>(k))).squeeze(1);  // [m]
+    if (solids.empty() || rows.numel() == 0) continue;
+    const auto idx = at::from_blob(const_cast<int64_t*>(solid.data()), {labels.size(0)}, at::kLong).index_select(0, rows);
+    const auto p = points.index_select(0, rows).requires_grad_(true);  // [m,3]
+    std::vector<at::Tensor> each;
+    for (const auto& s : solids) each.push_back(solid_sdf(s, p));
+    const auto dist = at::stack(each).gather(0, idx.unsqueeze(0)).squeeze(0);  // [m]
+    const auto g = torch::autograd::grad({dist.sum()}, {p})[0];                // [m,3]
+    at::NoGradGuard no_grad;
+    const auto len = g.norm(2, 1, true);  // [m,1]
+    const auto facet = normals.index_select(0, rows);
+    const auto unit = g / len.clamp_min(1e-12);
+    const auto smooth = (len - 1).abs().lt(1e-3) & (unit * facet).sum(1, true).gt(0.7);  // [m,1]
+    points.index_copy_(0, rows, p.detach() - dist.detach().unsqueeze(1) * unit * smooth);
+    normals.index_copy_(0, rows, at::where(smooth, unit, facet));
+  }
+}
+
+// kNumPoints surface points: the outer-surface samples, farthest-point sampled, then projected
+// onto the exact surface. Fills points [P,3], normals [P,3] and part labels [P].
+void sample_points(const ObjectDefinition& d, at::Tensor& points, at::Tensor& normals, at::Tensor& labels) {
+  const DenseSample s = dense_sample(d);
+  const auto kept = at::nonzero(outer_surface(d, s)).squeeze(1);  // [m]
   check(kept.size(0) >= Object::kNumPoints,
-        where(d) + ": only " + std::to_string(kept.size(0)) + " of " + std::to_string(n) +
-            " surface samples lie on the outer surface; the solids' meshes do not match their "
-            "signed distances (fix the solid's mesh or outline)");
+        where(d) + ": only " + std::to_string(kept.size(0)) + " of " + std::to_string(s.part.size()) +
+            " surface samples lie on the outer surface; its solids overlap too much or their meshes do "
+            "not match their signed distances");
+  const auto kept_a = kept.accessor<int64_t, 1>();
   std::vector<Vec3f> candidates;
   candidates.reserve(kept.size(0));
-  const auto kept_a = kept.accessor<int64_t, 1>();
-  for (int64_t i = 0; i < kept.size(0); ++i) candidates.push_back(dense.points[kept_a[i]]);
+  for (int64_t i = 0; i < kept.size(0); ++i) candidates.push_back(s.surface.points[kept_a[i]]);
   const auto fps = geometry::farthest_point_sampling(candidates, Object::kNumPoints, 0);
 
   points = at::empty({Object::kNumPoints, 3}, at::kFloat);  // [P,3]
   normals = at::empty({Object::kNumPoints, 3}, at::kFloat);
   labels = at::empty({Object::kNumPoints}, at::kLong);
+  std::vector<int64_t> solid(Object::kNumPoints);
   auto pa = points.accessor<float, 2>();
   auto na = normals.accessor<float, 2>();
   auto la = labels.accessor<int64_t, 1>();
   for (int i = 0; i < Object::kNumPoints; ++i) {
     const int64_t src = kept_a[fps[i]];
     for (int c = 0; c < 3; ++c) {
-      pa[i][c] = dense.points[src][c];
-      na[i][c] = dense.normals[src][c];
+      pa[i][c] = s.surface.points[src][c];
+      na[i][c] = s.surface.normals[src][c];
     }
-    la[i] = part[src];
+    la[i] = s.part[src];
+    solid[i] = s.solid[src];
   }
+  project_onto_solids(d, solid, points, normals, labels);
 }
 
 void check_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t,
@@ -151,6 +215,12 @@ void check_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch:
 }
 
 }  // namespace
+
+Part make_part(std::string name, std::vector<Solid> solids) {
+  std::vector<TriMesh> meshes;
+  for (const auto& s : solids) meshes.push_back(solid_mesh(s));
+  return {std::move(name), geometry::merged(meshes), std::move(solids)};
+}
 
 const char* to_string(Category category) {
   return category == Category::articulated ? "articulated" : "rigid";

@@ -24,9 +24,12 @@ const char* to_string(Category category);  // "rigid" | "articulated"
 // `solids` when there are any (exact), else a grid sampled from `mesh` (winding-number sign).
 struct Part {
   std::string name;            // "bottom", or "top" for the moving part of an articulated object
-  geometry::TriMesh mesh;      // outward-wound; for solids, the merged solid meshes
+  geometry::TriMesh mesh;      // outward-wound; for solids, the merged solid meshes (make_part)
   std::vector<Solid> solids;   // empty for scanned meshes (bunny, teapot)
 };
+
+// A part made of solids, its mesh the merged solid meshes (in order).
+Part make_part(std::string name, std::vector<Solid> solids);
 
 // What a catalogue entry defines; Object derives the samples, bounds and rest height from it.
 struct ObjectDefinition {

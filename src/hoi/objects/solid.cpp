@@ -20,7 +20,9 @@ using geometry::TriMesh;
 using geometry::Vec3f;
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr double kChordError = 1e-4;  // metres between a facet and the exact surface, at most
+// Metres by which a facet edge may cut inside a curved surface (a facet's middle lies within
+// about twice that); lathe outlines themselves are exact.
+constexpr double kChordError = 1e-4;
 
 // Angle between neighbouring vertices on a circle of `radius` for the chord error above.
 double step_angle(double radius) { return 2 * std::acos(1 - std::min(1.0, kChordError / radius)); }
@@ -125,13 +127,16 @@ at::Tensor polygon_sdf(const at::Tensor& q, const at::Tensor& a, const at::Tenso
     const auto qt = q.detach().t().contiguous();                            // [2,M]
     const auto qx = qt.slice(0, 0, 1), qy = qt.slice(0, 1, 2);               // [1,M]
     const auto ax = a.slice(1, 0, 1), ay = a.slice(1, 1, 2), ex = e.slice(1, 0, 1), ey = e.slice(1, 1, 2);  // [E,1]
-    const auto px = qx - ax, py = qy - ay;                                  // [E,M]
-    const auto t = ((px * ex + py * ey) * inv_len2.unsqueeze(1)).clamp_(0, 1);
-    const auto d2 = (px - t * ex).square_() + (py - t * ey).square_();
-    nearest = d2.argmin(0);
-    const auto straddles = (ay <= qy).ne_(ay + ey <= qy);
-    const auto x_cross = ax + py * (ex / at::where(ey == 0, at::ones_like(ey), ey));
-    inside = straddles.logical_and_(qx < x_cross).sum(0).remainder(2).eq(1);
+    // Few, reused [E,M] buffers: each new one costs a pass over fresh memory.
+    auto px = qx - ax, py = qy - ay;                                         // [E,M]
+    auto cross = (py * (ex / at::where(ey == 0, at::ones_like(ey), ey))).add_(ax);  // x where the edge meets y = qy
+    auto crossings = (ay <= qy).ne_(ay + ey <= qy).logical_and_(qx < cross);        // [E,M]
+    inside = crossings.sum(0).remainder(2).eq(1);
+    auto& t = cross;
+    at::mul_out(t, px, ex).addcmul_(py, ey).mul_(inv_len2.unsqueeze(1)).clamp_(0, 1);
+    px.addcmul_(t, ex, -1).square_();
+    py.addcmul_(t, ey, -1).square_();
+    nearest = px.add_(py).argmin(0);                                          // nearest edge, [M]
   }
   const auto an = a.index_select(0, nearest), en = e.index_select(0, nearest);  // [M,2]
   const auto pa = q - an;
@@ -193,7 +198,11 @@ at::Tensor to_solid_frame(const Solid& s, const at::Tensor& p) {
   return at::matmul(p - t, R);
 }
 
-at::Tensor solid_sdf(const Solid& s, const at::Tensor& p) {
+}  // namespace
+
+torch::Tensor solid_sdf(const Solid& s, const torch::Tensor& p) {
+  check(p.dim() >= 1 && p.size(-1) == 3,
+        "hoi::objects::solid_sdf: points must be [..., 3], got " + std::to_string(p.dim()) + "-d");
   const auto q = to_solid_frame(s, p);
   switch (s.kind) {
     case Solid::Kind::box: return geometry::sdf_box(q, s.size);
@@ -206,8 +215,6 @@ at::Tensor solid_sdf(const Solid& s, const at::Tensor& p) {
   }
   throw Error("hoi::objects::solid_sdf: unknown solid kind");
 }
-
-}  // namespace
 
 Solid Solid::box(const Vec3f& size) {
   check_positive(size.x, "box size.x");
@@ -336,8 +343,6 @@ TriMesh solid_mesh(const Solid& s) {
 
 torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& points) {
   check(!solids.empty(), "hoi::objects::union_sdf: no solids; pass at least one");
-  check(points.dim() >= 1 && points.size(-1) == 3,
-        "hoi::objects::union_sdf: points must be [..., 3], got " + std::to_string(points.dim()) + "-d");
   at::Tensor d = solid_sdf(solids[0], points);
   for (size_t i = 1; i < solids.size(); ++i) d = at::minimum(d, solid_sdf(solids[i], points));
   return d;

@@ -47,6 +47,8 @@ struct Solid {
 
 // The solid's surface as a closed, outward-wound mesh in the part frame.
 geometry::TriMesh solid_mesh(const Solid& solid);
+// Signed distance of one solid, points in the part frame: [..., 3] -> [...], exact.
+torch::Tensor solid_sdf(const Solid& solid, const torch::Tensor& points);
 // Signed distance of a union of solids (min over them; negative inside), points in the part
 // frame: [..., 3] -> [...], in the points' dtype and device, differentiable in the points.
 torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& points);
