@@ -30,8 +30,8 @@ find_package(CLI11 QUIET)
 find_path(TINYGLTF_INCLUDE_DIR tiny_gltf.h)
 
 # ---- the library: one static archive per module, each reaching only down the ladder ---------
-# core <- geometry, io <- hand, objects, render <- data <- (later: synth, tokenizer, lm, eval)
-set(HOI_MODULES core geometry io hand objects render data)
+# core <- geometry, io <- hand, objects, render <- data <- synth <- (later: tokenizer, lm, eval)
+set(HOI_MODULES core geometry io hand objects render data synth)
 set(HOI_DEPS_core)
 set(HOI_DEPS_geometry hoi_core)
 set(HOI_DEPS_io hoi_core)
@@ -39,6 +39,7 @@ set(HOI_DEPS_hand hoi_geometry hoi_io)
 set(HOI_DEPS_objects hoi_geometry hoi_io)
 set(HOI_DEPS_render hoi_geometry hoi_io)
 set(HOI_DEPS_data hoi_io hoi_geometry hoi_hand hoi_objects)
+set(HOI_DEPS_synth hoi_data hoi_hand hoi_objects hoi_render)
 
 foreach(m ${HOI_MODULES})
   file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/hoi/${m}/*.cpp)

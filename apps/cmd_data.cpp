@@ -7,6 +7,7 @@
 
 #include "apps/cli.h"
 #include "hoi/data/dataset.h"
+#include "hoi/objects/library.h"
 
 namespace hoi::cli {
 namespace {
@@ -43,7 +44,12 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* v = data->add_subcommand("validate", "check a dataset folder: every manifest line and sequence file");
   v->add_option("dir", a->dir, "dataset folder")->required();
   v->add_flag("--json", a->json, "print the summary as JSON");
-  v->callback([a, &g] { g.action = [a] { return run_validate(*a, {}); }; });
+  v->callback([a, &g] {
+    g.action = [a] {
+      objects::ObjectLibrary lib;
+      return run_validate(*a, std::set<std::string>(lib.names().begin(), lib.names().end()));
+    };
+  });
 });
 
 }  // namespace

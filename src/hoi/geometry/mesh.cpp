@@ -115,18 +115,18 @@ double surface_area(const TriMesh& mesh) {
 }
 
 void validate(const TriMesh& mesh, const std::string& what) {
+  // Messages are built only on failure: this runs on every distance query.
   const auto nv = static_cast<int64_t>(mesh.vertices.size());
   for (size_t i = 0; i < mesh.vertices.size(); ++i) {
     const Vec3f& v = mesh.vertices[i];
-    check(std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z),
-          what + ": vertex " + std::to_string(i) + " is not finite (NaN or inf); fix or drop it");
+    if (!(std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z)))
+      throw Error(what + ": vertex " + std::to_string(i) + " is not finite (NaN or inf); fix or drop it");
   }
   for (size_t f = 0; f < mesh.faces.size(); ++f)
     for (int k = 0; k < 3; ++k)
-      check(mesh.faces[f][k] >= 0 && mesh.faces[f][k] < nv,
-            what + ": face " + std::to_string(f) + " uses vertex " +
-                std::to_string(mesh.faces[f][k]) + " but the mesh has " + std::to_string(nv) +
-                " vertices; faces index from 0");
+      if (mesh.faces[f][k] < 0 || mesh.faces[f][k] >= nv)
+        throw Error(what + ": face " + std::to_string(f) + " uses vertex " + std::to_string(mesh.faces[f][k]) +
+                    " but the mesh has " + std::to_string(nv) + " vertices; faces index from 0");
 }
 
 TriMesh transformed(const TriMesh& mesh, const Mat3f& R, const Vec3f& t) {

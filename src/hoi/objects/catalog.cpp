@@ -1,6 +1,6 @@
 // Object definitions, with sizes a person would recognise: GRAB-like rigid objects stand z-up,
 // centred on their bounding box; ARCTIC-like articulated ones have their hinge on the z axis
-// (the top part extends along -x from it and opens towards +y), with ARCTIC's extents.
+// with ARCTIC's extents (docs/objects.md describes each layout).
 #include "hoi/objects/catalog.h"
 
 #include <algorithm>
