@@ -117,6 +117,7 @@ if(HOIGPT_BUILD_TESTS)
     gtest_discover_tests(${test_name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
                          PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;MALLOC_MMAP_THRESHOLD_=1000000000;MALLOC_TRIM_THRESHOLD_=1000000000")
   endforeach()
+  add_test(NAME cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_test.sh $<TARGET_FILE:hoigpt>)
 endif()
 
 # ---- benchmarks ------------------------------------------------------------------------------

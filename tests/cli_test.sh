@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# End-to-end checks of the hoigpt CLI: facts the issue promises, pictures written, and bad input
+# answered with a message and exit status 1.
+set -uo pipefail
+BIN="$1"
+OUT="$(mktemp -d)"
+trap 'rm -rf "$OUT"' EXIT
+fails=0
+fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+
+# hand info --json: 16 joints, 21 keypoints, 1360 vertices per hand, wrist-middle tip 0.15-0.22 m
+info="$("$BIN" hand info --json)" || fail "hand info exited non-zero"
+[ "$(grep -c '"joints": 16' <<<"$info")" = 2 ] || fail "hand info: 16 joints for both hands"
+[ "$(grep -c '"keypoints": 21' <<<"$info")" = 2 ] || fail "hand info: 21 keypoints for both hands"
+[ "$(grep -c '"vertices": 1360' <<<"$info")" = 2 ] || fail "hand info: 1360 vertices for both hands"
+for d in $(grep -o '"wrist_to_middle_tip_m": [0-9.]*' <<<"$info" | awk '{print $2}'); do
+  awk -v d="$d" 'BEGIN { exit !(d >= 0.15 && d <= 0.22) }' || fail "wrist to middle tip $d m outside 0.15-0.22"
+done
+
+# objects list --json: >= 17 objects, >= 5 articulated, each with a size
+list="$("$BIN" objects list --json)" || fail "objects list exited non-zero"
+n=$(grep -c '"category":' <<<"$list")
+na=$(grep -c '"category": "articulated"' <<<"$list")
+ns=$(grep -c '"size_m":' <<<"$list")
+[ "$n" -ge 17 ] || fail "objects list: $n objects, want >= 17"
+[ "$na" -ge 5 ] || fail "objects list: $na articulated, want >= 5"
+[ "$ns" = "$n" ] || fail "objects list: $ns sizes for $n objects"
+
+# pictures
+"$BIN" hand show --pose fist --side right --png "$OUT/fist.png" --glb "$OUT/fist.glb" >/dev/null || fail "hand show"
+[ "$(head -c 8 "$OUT/fist.png" | od -An -tx1 | tr -d ' ')" = "89504e470d0a1a0a" ] || fail "hand show: not a PNG"
+[ "$(head -c 4 "$OUT/fist.glb")" = "glTF" ] || fail "hand show: not a glb"
+"$BIN" objects show laptop --png "$OUT/laptop.png" >/dev/null || fail "objects show laptop"
+[ -s "$OUT/laptop.png" ] || fail "objects show: no picture"
+
+# bad input: message naming the thing, exit status 1
+expect_error() {  # expected-substring command...
+  local want="$1"; shift
+  local err rc
+  err="$("$@" 2>&1 >/dev/null)"; rc=$?
+  [ "$rc" = 1 ] || fail "'$*' exited $rc, want 1"
+  grep -q -- "$want" <<<"$err" || fail "'$*' said '$err', want '$want'"
+}
+expect_error "unknown object 'spaceship'" "$BIN" objects show spaceship --png "$OUT/x.png"
+expect_error "unknown hand pose 'wave'" "$BIN" hand show --pose wave --png "$OUT/x.png"
+expect_error "does not exist" "$BIN" data validate "$OUT/none"
+expect_error "outside box's articulation range" "$BIN" objects show box --angle 5 --png "$OUT/x.png"
+mkdir -p "$OUT/ds" && echo '{"id": "a"' > "$OUT/ds/manifest.jsonl"
+expect_error "manifest.jsonl:1: not valid JSON" "$BIN" data validate "$OUT/ds"
+
+if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
+echo "all CLI checks passed"
