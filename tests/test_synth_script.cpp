@@ -1,0 +1,132 @@
+// The data engine's action scripts and captions: valid, varied, deterministic, and naming exactly
+// the hands that touch the object.
+#include <gtest/gtest.h>
+
+#include <map>
+#include <set>
+
+#include "hoi/core/error.h"
+#include "hoi/synth/caption.h"
+#include "hoi/synth/script.h"
+
+using namespace hoi::synth;
+using hoi::hand::Side;
+
+namespace {
+
+std::vector<ObjectTraits> sample_objects() {
+  return {object_traits("mug", false, 0.118f), object_traits("box", true, 0.34f),
+          object_traits("laptop", true, 0.33f), object_traits("hammer", false, 0.31f),
+          object_traits("ketchup", true, 0.21f), object_traits("stanfordbunny", false, 0.15f)};
+}
+
+std::vector<CaptionStep> contact_steps(const Script& s) {
+  std::vector<CaptionStep> out;
+  for (const auto& st : s.steps) out.push_back({st.action, st.action == Action::approach ? std::vector<Side>{} : st.hands});
+  return out;
+}
+
+}  // namespace
+
+TEST(Actions, NamesRoundTripAndUnknownListed) {
+  EXPECT_EQ(all_actions().size(), static_cast<size_t>(kNumActions));
+  for (Action a : all_actions()) EXPECT_EQ(parse_action(action_name(a)), a);
+  try {
+    parse_action("juggle");
+    FAIL() << "no error";
+  } catch (const hoi::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("put_down"), std::string::npos);
+  }
+}
+
+TEST(ObjectTraits, DisplayUseAndTwoHanded) {
+  auto bottle = object_traits("waterbottle", false, 0.229f);
+  EXPECT_EQ(bottle.display, "water bottle");
+  EXPECT_EQ(bottle.use, "drinks from it");
+  EXPECT_FALSE(bottle.two_handed);
+  EXPECT_TRUE(object_traits("box", true, 0.34f).two_handed);
+  EXPECT_FALSE(object_traits("phone", true, 0.105f).two_handed);
+  EXPECT_TRUE(object_traits("cube", false, 0.06f).use.empty());
+}
+
+TEST(Script, SampledScriptsAreValidVariedAndDeterministic) {
+  std::set<Action> seen;
+  int long_scripts = 0, total = 0;
+  for (const auto& obj : sample_objects()) {
+    std::mt19937_64 rng(7);
+    for (int i = 0; i < 300; ++i) {
+      Script s = sample_script(obj, rng);
+      ASSERT_GE(s.steps.size(), 1u);
+      ASSERT_LE(s.steps.size(), 4u);
+      EXPECT_NO_THROW(check_script(obj, s)) << obj.name << " " << s.key();
+      for (const auto& st : s.steps) seen.insert(st.action);
+      long_scripts += s.steps.size() >= 3;
+      ++total;
+      if (obj.two_handed)
+        for (const auto& st : s.steps)
+          if (st.action == Action::lift) EXPECT_EQ(st.hands.size(), 2u) << s.key();
+    }
+  }
+  EXPECT_GE(seen.size(), 15u);
+  EXPECT_GE(long_scripts, total / 4);
+  std::mt19937_64 a(42), b(42);
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(sample_script(sample_objects()[0], a).key(), sample_script(sample_objects()[0], b).key());
+}
+
+TEST(Script, InvalidScriptsRejectedWithTheStep) {
+  auto mug = object_traits("mug", false, 0.118f);
+  Script tilt_first{{{Action::tilt, {Side::kRight}}}};
+  try {
+    check_script(mug, tilt_first);
+    FAIL() << "no error";
+  } catch (const hoi::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("step 0 (tilt)"), std::string::npos) << e.what();
+  }
+  Script wrong_hand{{{Action::lift, {Side::kRight}}, {Action::put_down, {Side::kLeft}}}};
+  EXPECT_THROW(check_script(mug, wrong_hand), hoi::Error);
+  Script open_mug{{{Action::open, {Side::kLeft, Side::kRight}}}};
+  EXPECT_THROW(check_script(mug, open_mug), hoi::Error);
+  Script ok{{{Action::lift, {Side::kRight}}, {Action::pass, {Side::kRight, Side::kLeft}}, {Action::put_down, {Side::kLeft}}}};
+  EXPECT_NO_THROW(check_script(mug, ok));
+  EXPECT_EQ(ok.key(), "lift:R,pass:RL,put_down:L");
+}
+
+TEST(Caption, ExampleReadsAsExpected) {
+  auto mug = object_traits("mug", false, 0.118f);
+  std::mt19937_64 rng(1);
+  auto caps = make_captions(mug, {{Action::lift, {Side::kRight}}, {Action::tilt, {Side::kRight}},
+                                  {Action::put_down, {Side::kRight}}}, rng, 3);
+  ASSERT_EQ(caps.size(), 3u);
+  for (const auto& c : caps) {
+    EXPECT_EQ(c.rfind("The right hand ", 0), 0u) << c;
+    EXPECT_NE(c.find("the mug"), std::string::npos) << c;
+    EXPECT_EQ(c.find("the mug"), c.rfind("the mug")) << "object named once, then 'it': " << c;
+    EXPECT_EQ(c.back(), '.');
+    EXPECT_EQ(hands_named(c), std::set<Side>{Side::kRight});
+  }
+  EXPECT_NE(caps[0], caps[1]);
+}
+
+TEST(Caption, NamedHandsAgreeWithContactOnSampledScripts) {
+  for (const auto& obj : sample_objects()) {
+    std::mt19937_64 rng(3);
+    for (int i = 0; i < 200; ++i) {
+      Script s = sample_script(obj, rng);
+      auto steps = contact_steps(s);
+      std::set<Side> touched;
+      for (const auto& st : steps) touched.insert(st.hands.begin(), st.hands.end());
+      auto caps = make_captions(obj, steps, rng, 3);
+      ASSERT_GE(caps.size(), 3u) << s.key();
+      for (const auto& c : caps) EXPECT_EQ(hands_named(c), touched) << obj.name << " " << s.key() << ": " << c;
+    }
+  }
+}
+
+TEST(Caption, HandsNamedParsesSubjects) {
+  EXPECT_EQ(hands_named("The left hand lifts the cup."), std::set<Side>{Side::kLeft});
+  EXPECT_EQ(hands_named("The person opens the box with both hands."), (std::set<Side>{Side::kLeft, Side::kRight}));
+  EXPECT_EQ(hands_named("The right hand passes it to the left hand."), (std::set<Side>{Side::kLeft, Side::kRight}));
+  EXPECT_TRUE(hands_named("A hand reaches toward the mug.").empty());
+  std::mt19937_64 rng(1);
+  EXPECT_THROW(make_captions(object_traits("cube", false, 0.06f), {{Action::use, {Side::kRight}}}, rng), hoi::Error);
+}
