@@ -6,7 +6,6 @@
 
 #include <atomic>
 #include <cmath>
-#include <cstring>
 #include <filesystem>
 #include <mutex>
 #include <random>
@@ -77,12 +76,12 @@ const torch::Tensor& region_mask(GraspKind style) {  // [6]: thumb..pinky, palm
 void start_candidate(detail::HandProblem& h, int64_t b, const objects::Object& object,
                      int64_t index, GraspKind style, Sampler& s) {
   bool precision = style == GraspKind::precision;
-  float distance = (precision ? 0.05f : 0.03f) + 0.01f * s.uniform();
+  float distance = (precision ? 0.04f : 0.03f) + 0.01f * s.uniform();
   auto place = detail::place_palm(*h.model, object.points()[index], object.normals()[index],
                                   distance, 2 * kPi * s.uniform());
   h.rotation[b] = place.rotation;
   h.translation[b] = place.translation;
-  h.fingers[b] = hand::pose_angles(precision ? "precision" : "power") * (precision ? 0.4 : 0.3);
+  h.fingers[b] = hand::pose_angles(precision ? "precision" : "power") * (precision ? 0.6 : 0.3);
   h.region_mask[b] = region_mask(style);
 }
 

@@ -19,7 +19,7 @@ namespace F = torch::indexing;
 constexpr int kRegionVertices = 6;  // vertices per contact region
 
 // Energy weights (metres and radians in, DexGraspNet's proportions; see docs/grasps.md).
-constexpr double kWContact = 100, kWPenetration = 1000, kWTable = 1000, kWClosure = 2,
+constexpr double kWContact = 300, kWPenetration = 1000, kWTable = 1000, kWClosure = 2,
                  kWJoints = 10, kWSelf = 100, kWWrist = 100, kWCoupling = 1, kWHands = 100;
 constexpr double kPenetrationMargin = 0.0005;  // vertices are pushed this far out of the object
 constexpr double kTableMargin = 0.003;          // and this far above the support plane
@@ -31,7 +31,7 @@ const std::array<float, 8> kBackOff = {0.f, 0.01f, 0.02f, 0.03f, 0.05f, 0.07f, 0
 
 // Vertex sets and frames of one hand model, found on its rest mesh.
 struct HandRig {
-  torch::Tensor sample;       // [Ns] int64, every third vertex (penetration during optimisation)
+  torch::Tensor sample;       // [Ns] int64: every second vertex and the regions (penetration)
   torch::Tensor regions;      // [6, K] int64 pad vertices of thumb..pinky, then the palm
   torch::Tensor palm_centre;  // [3] canonical, mean of the wrist and the four MCPs
   torch::Tensor palm_normal;  // [3] unit, out of the palm (where the fingers curl to)
@@ -51,7 +51,7 @@ HandRig make_rig(const hand::HandModel& model) {
   auto fist = model.forward_angles(hand::pose_angles("fist").unsqueeze(0)).keypoints[0];
   auto to_tips = fist.index({F::Slice(17, 21)}).mean(0) - rig.palm_centre;
   rig.palm_normal = unit(to_tips - (to_tips * rig.finger_dir).sum() * rig.finger_dir);
-  rig.sample = torch::arange(0, verts.size(0), 3, torch::kInt64);
+  rig.sample = torch::arange(0, verts.size(0), 2, torch::kInt64);
 
   auto axes = model.anatomy().axes().to(torch::kFloat32).cpu();  // [16, 3, 3]
   std::vector<torch::Tensor> regions;
@@ -72,6 +72,8 @@ HandRig make_rig(const hand::HandModel& model) {
   score = torch::where(owner == 0, score, torch::full_like(score, -1e9));
   regions.push_back(std::get<1>(score.topk(kRegionVertices)));
   rig.regions = torch::stack(regions);  // [6, K]
+  // The contact regions are pulled onto the surface, so their neighbours must be watched too.
+  rig.sample = std::get<0>(torch::_unique(torch::cat({rig.sample, rig.regions.flatten()})));
   return rig;
 }
 
