@@ -1,0 +1,63 @@
+// Dataset planning: per-sequence objects, scripts, splits and seeds.
+#include "hoi/synth/plan.h"
+
+#include <cstdio>
+#include <random>
+#include <set>
+
+#include "hoi/core/error.h"
+
+namespace hoi::synth {
+namespace {
+
+uint64_t splitmix64(uint64_t x) {
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+
+std::string make_id(const std::string& split, int64_t i) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "_%06lld", static_cast<long long>(i));
+  return split + buf;
+}
+
+}  // namespace
+
+uint64_t sequence_seed(uint64_t seed, const std::string& split, int64_t index) {
+  uint64_t h = splitmix64(seed);
+  for (char c : split) h = splitmix64(h ^ static_cast<unsigned char>(c));
+  return splitmix64(h ^ static_cast<uint64_t>(index));
+}
+
+std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objects, const PlanOptions& o) {
+  if (objects.empty()) throw Error("plan_dataset: no objects to plan sequences for");
+  if (o.n_train < 0 || o.n_test < 0) throw Error("plan_dataset: --train and --test must be >= 0");
+  std::vector<PlannedSequence> out;
+  out.reserve(static_cast<size_t>(o.n_train) + static_cast<size_t>(o.n_test));
+  std::set<std::string> test_combos;
+  auto combo = [](const ObjectTraits& obj, const Script& s) { return obj.name + "|" + s.key(); };
+  for (int i = 0; i < o.n_test; ++i) {
+    PlannedSequence p{make_id("test", i), "test", objects[i % objects.size()], {}, sequence_seed(o.seed, "test", i)};
+    std::mt19937_64 rng(p.seed);
+    p.script = sample_script(p.object, rng, o.min_steps, o.max_steps);
+    test_combos.insert(combo(p.object, p.script));
+    out.push_back(std::move(p));
+  }
+  for (int i = 0; i < o.n_train; ++i) {
+    PlannedSequence p{make_id("train", i), "train", objects[i % objects.size()], {}, sequence_seed(o.seed, "train", i)};
+    std::mt19937_64 rng(p.seed);
+    int tries = 0;
+    do {
+      if (++tries > 1000)
+        throw Error("plan_dataset: every script drawn for the " + p.object.display +
+                    " is used by a test sequence; use fewer test sequences or more actions per sequence");
+      p.script = sample_script(p.object, rng, o.min_steps, o.max_steps);
+    } while (test_combos.count(combo(p.object, p.script)));
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+}  // namespace hoi::synth
