@@ -114,12 +114,7 @@ HandOutput ManoHandModel::forward(const torch::Tensor& rotations, const torch::T
   out.keypoints = torch::cat({fk.positions, out.vertices.index_select(1, tip_index_.to(opt.device()))},
                              1);  // [B, 21, 3]
   out.joint_rotations = fk.rotations;  // [B, 16, 3, 3]
-  if (translation.defined()) {
-    auto t = translation.to(opt).reshape({B, 1, 3});
-    out.vertices = out.vertices + t;
-    out.joints = out.joints + t;
-    out.keypoints = out.keypoints + t;
-  }
+  add_translation(out, translation);
   return out;
 }
 

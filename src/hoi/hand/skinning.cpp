@@ -4,6 +4,7 @@
 
 #include <vector>
 
+#include "hoi/hand/hand_model.h"
 #include "hoi/hand/topology.h"
 
 namespace hoi::hand {
@@ -74,6 +75,14 @@ torch::Tensor attach_tips(const Kinematics& fk, const torch::Tensor& rest_joints
   auto local = batched(rest_tips, 2) - torch::stack(Jp, 1);  // [B|1, 5, 3]
   return torch::matmul(torch::stack(R, 1), local.unsqueeze(-1)).squeeze(-1) +
          torch::stack(p, 1);  // [B, 5, 3]
+}
+
+void add_translation(HandOutput& out, const torch::Tensor& translation) {
+  if (!translation.defined()) return;
+  auto t = translation.to(out.vertices.options()).reshape({-1, 1, 3});  // [B, 1, 3]
+  out.vertices = out.vertices + t;
+  out.joints = out.joints + t;
+  out.keypoints = out.keypoints + t;
 }
 
 }  // namespace hoi::hand

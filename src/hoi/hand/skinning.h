@@ -5,6 +5,8 @@
 
 namespace hoi::hand {
 
+struct HandOutput;
+
 struct Kinematics {
   torch::Tensor rotations;  // [B, 16, 3, 3] global rotation of each joint
   torch::Tensor positions;  // [B, 16, 3] posed joint positions (before any translation)
@@ -22,5 +24,8 @@ torch::Tensor skin_vertices(const Kinematics& fk, const torch::Tensor& rest_join
 // rest_tips [5, 3] or [B, 5, 3] -> [B, 5, 3].
 torch::Tensor attach_tips(const Kinematics& fk, const torch::Tensor& rest_joints,
                           const torch::Tensor& rest_tips);
+
+// Adds translation [B, 3] (nothing when undefined) to the output's vertices, joints and keypoints.
+void add_translation(HandOutput& out, const torch::Tensor& translation);
 
 }  // namespace hoi::hand

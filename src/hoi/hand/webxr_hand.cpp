@@ -371,7 +371,7 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
 
 HandOutput WebxrHandModel::forward(const torch::Tensor& rotations, const torch::Tensor& translation,
                                    const torch::Tensor& betas) const {
-  const int64_t B = check_forward_inputs(rotations, translation, betas);
+  check_forward_inputs(rotations, translation, betas);
   const auto opt = rotations.options();
   auto J = rest_joints_.to(opt);  // [16, 3]
   Kinematics fk = forward_kinematics(rotations, J);
@@ -380,12 +380,7 @@ HandOutput WebxrHandModel::forward(const torch::Tensor& rotations, const torch::
   out.joints = fk.positions;                                                                  // [B, 16, 3]
   out.keypoints = torch::cat({fk.positions, attach_tips(fk, J, rest_tips_.to(opt))}, 1);     // [B, 21, 3]
   out.joint_rotations = fk.rotations;                                                         // [B, 16, 3, 3]
-  if (translation.defined()) {
-    auto t = translation.to(opt).reshape({B, 1, 3});
-    out.vertices = out.vertices + t;
-    out.joints = out.joints + t;
-    out.keypoints = out.keypoints + t;
-  }
+  add_translation(out, translation);
   return out;
 }
 
