@@ -6,20 +6,15 @@
 #include <torch/types.h>
 #include <torch/utils.h>
 
-#include <malloc.h>
-
 #include <iostream>
 
 #include "apps/cli.h"
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
+#include "hoi/core/memory.h"
 
 int main(int argc, char** argv) {
-  // Keep freed tensor buffers in the process: glibc otherwise returns every large block to the
-  // kernel and re-faults it on the next allocation, which was measured to slow batched hand
-  // skinning (B = 256) from ~10 ms to 150-350 ms per call.
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  hoi::keep_freed_memory();
   CLI::App app{"hoigpt: hand-object interaction generation and understanding with a language model"};
   app.set_version_flag("--version", std::string("hoigpt ") + HOIGPT_VERSION);
   app.require_subcommand(1);

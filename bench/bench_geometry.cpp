@@ -60,5 +60,3 @@ void BM_Rot6dToMatrix(benchmark::State& state) {
 BENCHMARK(BM_Rot6dToMatrix)->Arg(4096)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
-
-BENCHMARK_MAIN();

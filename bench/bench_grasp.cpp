@@ -3,8 +3,6 @@
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
-#include <malloc.h>
-
 #include "hoi/hand/hand_model.h"
 #include "hoi/objects/library.h"
 #include "hoi/synth/grasp.h"
@@ -77,11 +75,3 @@ void BM_GraspLibraryAll(benchmark::State& state) {
 BENCHMARK(BM_GraspLibraryAll)->Iterations(1)->Unit(benchmark::kSecond);
 
 }  // namespace
-
-int main(int argc, char** argv) {
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);  // as the CLI does: keep freed tensor buffers
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  return 0;
-}

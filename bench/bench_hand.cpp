@@ -3,8 +3,6 @@
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
-#include <malloc.h>
-
 #include "hoi/hand/hand_model.h"
 #include "hoi/hand/poses.h"
 
@@ -42,11 +40,3 @@ void BM_HandForwardBackward(benchmark::State& state) {
 BENCHMARK(BM_HandForwardBackward)->Arg(1)->Arg(256)->Unit(benchmark::kMillisecond);
 
 }  // namespace
-
-int main(int argc, char** argv) {
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);  // as the CLI does: keep freed tensor buffers
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  return 0;
-}

@@ -43,5 +43,3 @@ void BM_SequenceSaveLoad(benchmark::State& state) {
 BENCHMARK(BM_SequenceSaveLoad)->Arg(196)->Arg(600)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
-
-BENCHMARK_MAIN();

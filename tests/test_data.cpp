@@ -6,6 +6,7 @@
 #include <fstream>
 
 #include "hoi/core/error.h"
+#include "test_support.h"
 #include "hoi/data/contact.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/hoi_sequence.h"
@@ -17,6 +18,8 @@
 namespace fs = std::filesystem;
 using namespace hoi::data;
 
+using hoi::test_support::message_of;
+
 namespace {
 
 std::string temp_dir(const std::string& name) {
@@ -24,15 +27,6 @@ std::string temp_dir(const std::string& name) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir.string();
-}
-
-std::string message_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const hoi::Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 torch::Tensor random_rotations(std::vector<int64_t> shape) {

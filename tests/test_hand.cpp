@@ -18,25 +18,14 @@
 #include "hoi/hand/poses.h"
 #include "hoi/hand/webxr_hand.h"
 #include "hoi/io/safetensors.h"
+#include "test_support.h"
 
 namespace {
 
 using namespace hoi::hand;
 constexpr double kPi = 3.14159265358979323846;
 
-bool have_webxr_assets() {
-  return std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "right.glb") &&
-         std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "left.glb");
-}
-#define REQUIRE_WEBXR_ASSETS() \
-  if (!have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`"
-
-const HandModel& webxr(Side side) {
-  static std::map<Side, std::unique_ptr<HandModel>> models;
-  auto& m = models[side];
-  if (!m) m = load_hand_model("webxr", side);
-  return *m;
-}
+using hoi::test_support::webxr;
 
 torch::Tensor identity_pose(int64_t B, torch::Dtype dtype = torch::kFloat) {
   return torch::eye(3, dtype).expand({B, kNumJoints, 3, 3}).clone();  // [B, 16, 3, 3]

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "hoi/core/error.h"
+#include "test_support.h"
 #include "hoi/io/safetensors.h"
 
 namespace fs = std::filesystem;
@@ -13,21 +14,14 @@ using hoi::io::parse_safetensors;
 using hoi::io::save_safetensors;
 using hoi::io::serialize_safetensors;
 
+using hoi::test_support::message_of;
+
 namespace {
 
 std::string temp_path(const std::string& name) {
   fs::path dir = fs::temp_directory_path() / ("hoigpt_test_io_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   return (dir / name).string();
-}
-
-std::string message_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const hoi::Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 std::string with_header(const std::string& header, const std::string& data) {

@@ -10,6 +10,7 @@
 #include "hoi/core/error.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
+#include "test_support.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/panel_grid.h"
 #include "hoi/render/png.h"
@@ -23,19 +24,7 @@ using hoi::hand::HandModel;
 using hoi::hand::Side;
 namespace F = torch::indexing;
 
-bool have_webxr_assets() {
-  return std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "right.glb") &&
-         std::filesystem::exists(std::filesystem::path(hoi::assets_dir()) / "hand" / "left.glb");
-}
-#define REQUIRE_WEBXR_ASSETS() \
-  if (!have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`"
-
-const HandModel& webxr(Side side) {
-  static std::map<Side, std::unique_ptr<HandModel>> models;
-  auto& m = models[side];
-  if (!m) m = hoi::hand::load_hand_model("webxr", side);
-  return *m;
-}
+using hoi::test_support::webxr;
 
 const ho::ObjectLibrary& objects() {
   static const ho::ObjectLibrary lib;
