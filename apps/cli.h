@@ -31,4 +31,7 @@ struct Register {
 // other exceptions become "hoigpt: error: …" on stderr and exit code 1.
 int run_selected(GlobalOptions& global);
 
+// `hoigpt data synth` (cmd_synth.cpp), added under the `data` group by cmd_data.cpp.
+void register_data_synth(CLI::App& data, GlobalOptions& global);
+
 }  // namespace hoi::cli

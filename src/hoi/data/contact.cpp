@@ -39,15 +39,43 @@ PosedSequence pose_sequence(const HoiSequence& seq, const hand::HandModel& left,
   return p;
 }
 
-FrameMeasures measure_frames(const PosedSequence& posed, const objects::Object& object, const ContactOptions& options) {
+SideMeasures measure_vertices(const torch::Tensor& vertices, const torch::Tensor& angle, const torch::Tensor& rotation,
+                              const torch::Tensor& translation, const objects::Object& object,
+                              const ContactOptions& options) {
   torch::NoGradGuard no_grad;
+  const int64_t T = vertices.size(0);
+  if (vertices.dim() != 3 || vertices.size(2) != 3 || angle.sizes() != c10::IntArrayRef{T} ||
+      rotation.sizes() != c10::IntArrayRef{T, 3, 3} || translation.sizes() != c10::IntArrayRef{T, 3})
+    throw Error("measure_vertices: expects vertices [T,V,3], angle [T], rotation [T,3,3], translation [T,3]");
+  // Only vertices near the object's bounding sphere need its signed distance: for the others
+  // |v - c| - r is a lower bound of it larger than every threshold here (see contact.h).
+  constexpr float kExactWithin = 0.02f;
+  auto pts = object.posed_points(angle, rotation, translation).points;    // [T,P,3]
+  auto centre = pts.mean(1, /*keepdim=*/true);                             // [T,1,3]
+  auto radius = (pts - centre).norm(2, -1).amax(1, /*keepdim=*/true);      // [T,1]
+  auto sdf = (vertices - centre).norm(2, -1) - radius;                     // [T,V] lower bound
+  auto near = (sdf < kExactWithin).nonzero();                              // [M,2]
+  if (near.size(0) > 0) {
+    auto f = near.select(1, 0), v = near.select(1, 1);
+    auto p = vertices.index({f, v}).unsqueeze(1);                          // [M,1,3]
+    auto exact = object.sdf(p, angle.index({f}), rotation.index({f}), translation.index({f}));
+    sdf.index_put_({f, v}, exact.squeeze(1));
+  }
+  SideMeasures m;
+  m.distance_m = std::get<0>(sdf.min(1));                                               // [T]
+  m.penetration_m = (-m.distance_m).clamp_min(0);                                       // [T]
+  auto close = (sdf.abs() < options.contact_threshold_m) | (sdf < 0);                   // [T,V]
+  m.contact = close.sum(1) >= options.min_contact_vertices;                             // [T]
+  return m;
+}
+
+FrameMeasures measure_frames(const PosedSequence& posed, const objects::Object& object, const ContactOptions& options) {
   FrameMeasures m;
   for (int s = 0; s < 2; ++s) {
-    auto sdf = object.sdf(posed.vertices[s], posed.angle, posed.rotation, posed.translation);  // [T,V]
-    m.penetration_m[s] = (-std::get<0>(sdf.min(1))).clamp_min(0);                             // [T]
-    m.distance_m[s] = std::get<0>(sdf.min(1));                                               // [T]
-    auto close = (sdf.abs() < options.contact_threshold_m) | (sdf < 0);                        // [T,V]
-    m.contact[s] = close.sum(1) >= options.min_contact_vertices;                               // [T]
+    auto side = measure_vertices(posed.vertices[s], posed.angle, posed.rotation, posed.translation, object, options);
+    m.penetration_m[s] = side.penetration_m;
+    m.distance_m[s] = side.distance_m;
+    m.contact[s] = side.contact;
   }
   return m;
 }

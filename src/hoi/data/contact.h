@@ -33,9 +33,21 @@ struct FrameMeasures {
   torch::Tensor contact[2];        // [T] bool, the hand touches the object
 };
 
-// Per-frame measures of a posed sequence against its object.
+// Per-frame measures of a posed sequence against its object. The object's signed distance is
+// evaluated for the hand vertices within 2 cm of its bounding sphere; for the others the distance
+// to the sphere stands in (a lower bound). Penetration and contact are therefore exact, and so is
+// distance_m whenever it is below 2 cm (above, it is a lower bound that is itself above 2 cm).
 FrameMeasures measure_frames(const PosedSequence& posed, const objects::Object& object,
                              const ContactOptions& options = {});
+
+// The same for one hand's vertices [T,V,3] (world) and object poses angle [T], rotation [T,3,3],
+// translation [T,3].
+struct SideMeasures {
+  torch::Tensor penetration_m, distance_m, contact;  // [T] each
+};
+SideMeasures measure_vertices(const torch::Tensor& vertices, const torch::Tensor& angle, const torch::Tensor& rotation,
+                              const torch::Tensor& translation, const objects::Object& object,
+                              const ContactOptions& options = {});
 
 // Volume (m³) where hand `side` of frame `t` and the object overlap, counting voxels of `pitch`
 // metres (5 mm, the usual protocol) whose centres lie inside both (inside the hand mesh by

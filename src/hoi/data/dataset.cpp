@@ -187,16 +187,23 @@ DatasetWriter::DatasetWriter(const std::string& dir) : dir_(dir) {
   if (ec) throw Error("cannot create dataset folder '" + dir + "': " + ec.message());
 }
 
-void DatasetWriter::add(SequenceInfo info, const HoiSequence& seq) {
+void DatasetWriter::add(SequenceInfo info, const HoiSequence& seq, int64_t position) {
   if (!valid_id(info.id)) throw Error("DatasetWriter: invalid sequence id '" + info.id + "'");
-  if (ids_.count(info.id)) throw Error("DatasetWriter: sequence id '" + info.id + "' added twice");
   info.n_frames = seq.n_frames();
   info.fps = seq.fps;
   info.object = seq.object;
   sequence_info_from_json(to_json(info), "sequence '" + info.id + "'");  // same checks as reading
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (ids_.count(info.id)) throw Error("DatasetWriter: sequence id '" + info.id + "' added twice");
+    if (position < 0) position = infos_.empty() ? 0 : infos_.rbegin()->first + 1;
+    if (infos_.count(position))
+      throw Error("DatasetWriter: position " + std::to_string(position) + " given to two sequences");
+    ids_.insert(info.id);
+  }
   save_sequence((fs::path(dir_) / "seq" / (info.id + ".safetensors")).string(), seq, info.id);
-  ids_.insert(info.id);
-  infos_.push_back(std::move(info));
+  std::lock_guard<std::mutex> lock(mu_);
+  infos_.emplace(position, std::move(info));
 }
 
 void DatasetWriter::add_object(const std::string& name, const std::map<std::string, torch::Tensor>& tensors,
@@ -207,7 +214,8 @@ void DatasetWriter::add_object(const std::string& name, const std::map<std::stri
 
 void DatasetWriter::finish() {
   std::ostringstream out;
-  for (const auto& info : infos_) out << to_json(info).dump() << "\n";
+  std::lock_guard<std::mutex> lock(mu_);
+  for (const auto& [position, info] : infos_) out << to_json(info).dump() << "\n";
   io::write_file_atomic((fs::path(dir_) / "manifest.jsonl").string(), out.str());
 }
 

@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include <map>
+#include <mutex>
 #include <set>
 #include <string>
 #include <vector>
@@ -65,7 +66,9 @@ class DatasetWriter {
  public:
   explicit DatasetWriter(const std::string& dir);
   // Writes seq/<info.id>.safetensors; fills n_frames, fps and object of `info` from `seq`.
-  void add(SequenceInfo info, const HoiSequence& seq);
+  // Thread-safe. The manifest lists sequences by `position` (default: after those added so far),
+  // so workers finishing in any order still give the same file.
+  void add(SequenceInfo info, const HoiSequence& seq, int64_t position = -1);
   // Stores an object's arrays (e.g. points, normals, part meshes) as objects/<name>.safetensors.
   void add_object(const std::string& name, const std::map<std::string, torch::Tensor>& tensors,
                   const std::map<std::string, std::string>& metadata = {});
@@ -75,8 +78,9 @@ class DatasetWriter {
 
  private:
   std::string dir_;
-  std::vector<SequenceInfo> infos_;
+  std::map<int64_t, SequenceInfo> infos_;
   std::set<std::string> ids_;
+  std::mutex mu_;
 };
 
 }  // namespace hoi::data

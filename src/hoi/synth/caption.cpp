@@ -86,9 +86,7 @@ std::string one_caption(const ObjectTraits& obj, const std::vector<CaptionStep>&
       clause = joins[rng() % 4] + vp;  // "with both hands" is said once per run of clauses
     } else {
       static const char* joins[] = {", then ", ". Then ", "; afterwards "};
-      int j = static_cast<int>(rng() % 3);
-      std::string noun = j == 1 ? capitalised(subj.noun) : subj.noun;
-      clause = joins[j] + noun + " " + vp + subj.suffix;
+      clause = joins[rng() % 3] + subj.noun + " " + vp + subj.suffix;
     }
     last_subject = subj.id;
     out += clause;
