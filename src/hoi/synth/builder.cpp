@@ -1141,14 +1141,6 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
     for (Side s : plan.script.steps[i].hands)
       if (s == Side::kLeft ? info.contact_left : info.contact_right) cs.hands.push_back(s);
   }
-  // A step without contact (reaching, withdrawing) names the hand that moves when that hand
-  // touches the object elsewhere in the clip, so captions never name a hand that never touches.
-  for (size_t i = 0; i < caption_steps.size(); ++i) {
-    auto& cs = caption_steps[i];
-    if (!cs.hands.empty()) continue;
-    for (Side s : plan.script.steps[i].hands)
-      if (s == Side::kLeft ? info.contact_left : info.contact_right) cs.hands.push_back(s);
-  }
   std::mt19937_64 caption_rng(plan.seed ^ 0x9e3779b97f4a7c15ull);
   info.captions = make_captions(d.traits, caption_steps, caption_rng, options.n_captions);
 
