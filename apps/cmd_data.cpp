@@ -1,13 +1,24 @@
-// `hoigpt data …`: dataset folders (validation now; synthesis and statistics come with the data
-// engine).
+// `hoigpt data …`: dataset folders: validation, statistics (stats) and pictures of one sequence
+// (show); synthesis is in cmd_synth.cpp.
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <functional>
+#include <iomanip>
 #include <iostream>
+#include <memory>
+#include <sstream>
 
 #include "apps/cli.h"
+#include "hoi/core/error.h"
+#include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
+#include "hoi/data/stats.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/objects/library.h"
+#include "hoi/render/glb_writer.h"
+#include "hoi/render/png.h"
+#include "hoi/viz/sequence_view.h"
 
 namespace hoi::cli {
 namespace {
@@ -37,6 +48,171 @@ int run_validate(const ValidateArgs& a, const std::set<std::string>& known) {
   return 0;
 }
 
+// ---- data stats ---------------------------------------------------------------------------------
+
+struct StatsArgs {
+  std::string dir;
+  bool json = false;
+  int iv_frames = 200;
+};
+
+std::string fixed(double v, int digits) {
+  std::ostringstream o;
+  o << std::fixed << std::setprecision(digits) << v;
+  return o.str();
+}
+
+std::string where(const data::FrameRef& r) {
+  return r.id.empty() ? "-" : r.id + " frame " + std::to_string(r.frame) + " (" + r.hand + " hand)";
+}
+
+void print_stats(const data::DatasetStats& s) {
+  std::vector<std::pair<std::string, const data::GroupStats*>> cols = {{"all", &s.all}};
+  for (const char* split : {"train", "val", "test"})
+    if (s.splits.count(split)) cols.push_back({split, &s.splits.at(split)});
+  constexpr int kName = 30, kCol = 12;
+  auto row = [&](const std::string& name, const std::function<std::string(const data::GroupStats&)>& cell) {
+    std::cout << std::left << std::setw(kName) << name << std::right;
+    for (const auto& c : cols) std::cout << std::setw(kCol) << cell(*c.second);
+    std::cout << "\n";
+  };
+  auto count = [&](const std::map<std::string, int64_t> data::GroupStats::*field) {
+    std::set<std::string> keys;
+    for (const auto& c : cols)
+      for (const auto& [k, _] : c.second->*field) keys.insert(k);
+    for (const auto& k : keys)
+      row("  " + k, [&](const data::GroupStats& g) {
+        auto it = (g.*field).find(k);
+        return std::to_string(it == (g.*field).end() ? 0 : it->second);
+      });
+  };
+  std::cout << s.dir << ": " << s.all.sequences << " sequences, " << s.all.frames << " frames (" << s.workers
+            << " workers, " << fixed(s.seconds, 1) << " s)\n\n";
+  std::cout << std::setw(kName) << "";
+  for (const auto& c : cols) std::cout << std::setw(kCol) << c.first;
+  std::cout << "\n";
+  row("sequences", [](const auto& g) { return std::to_string(g.sequences); });
+  row("frames", [](const auto& g) { return std::to_string(g.frames); });
+  row("length min / mean / max", [](const auto& g) {
+    return std::to_string(g.min_frames) + "/" + fixed(double(g.frames) / std::max<int64_t>(1, g.sequences), 0) + "/" +
+           std::to_string(g.max_frames);
+  });
+  std::cout << "length histogram (frames)\n";
+  for (int b = 0; b < data::kLengthBins; ++b) {
+    const int lo = b * data::kLengthBinWidth;
+    const std::string name = b + 1 < data::kLengthBins ? std::to_string(lo) + "-" + std::to_string(lo + data::kLengthBinWidth)
+                                                       : std::to_string(lo) + "+";
+    row("  " + name, [b](const auto& g) { return std::to_string(g.length_histogram[b]); });
+  }
+  std::cout << "actions (spans)\n";
+  count(&data::GroupStats::actions);
+  std::cout << "objects (sequences)\n";
+  count(&data::GroupStats::objects);
+  row("captions per sequence", [](const auto& g) { return fixed(double(g.captions) / std::max<int64_t>(1, g.sequences), 2); });
+  row("caption vocabulary (words)", [](const auto& g) { return std::to_string(g.vocabulary); });
+  row("penetration mean (mm)", [](const auto& g) { return fixed(g.penetration_mean_mm, 2); });
+  row("penetration p99 (mm)", [](const auto& g) { return fixed(g.penetration_p99_mm, 2); });
+  row("penetration max (mm)", [](const auto& g) { return fixed(g.penetration_max_mm, 2); });
+  row("IV hand-frames (of near)", [](const auto& g) {
+    return std::to_string(g.iv_evaluated) + "/" + std::to_string(g.iv_candidates);
+  });
+  row("IV mean (cm3)", [](const auto& g) { return fixed(g.iv_mean_cm3, 3); });
+  row("IV max (cm3)", [](const auto& g) { return fixed(g.iv_max_cm3, 3); });
+  row("contact ratio left", [](const auto& g) { return fixed(g.contact_ratio(hand::Side::kLeft), 3); });
+  row("contact ratio right", [](const auto& g) { return fixed(g.contact_ratio(hand::Side::kRight), 3); });
+  row("held frames", [](const auto& g) { return std::to_string(g.held_frames); });
+  row("slip frames", [](const auto& g) { return std::to_string(g.slip_frames); });
+  row("sequences with slip", [](const auto& g) { return std::to_string(g.slip_sequences); });
+  row("contact flag != measured L/R", [](const auto& g) {
+    return std::to_string(g.contact_flag_disagreements[0]) + "/" + std::to_string(g.contact_flag_disagreements[1]);
+  });
+  std::cout << "\ndeepest penetration: " << fixed(s.all.penetration_max_mm, 2) << " mm in "
+            << where(s.all.penetration_max_at) << "\n"
+            << "largest interpenetration volume: " << fixed(s.all.iv_max_cm3, 3) << " cm3 in " << where(s.all.iv_max_at)
+            << "\n";
+  if (!s.all.contact_flag_examples.empty()) {
+    std::cout << "contact flags disagree with the geometry in " << s.all.contact_flag_disagreeing_sequences
+              << " sequence" << (s.all.contact_flag_disagreeing_sequences == 1 ? "" : "s") << ", e.g.";
+    for (const auto& id : s.all.contact_flag_examples) std::cout << " " << id;
+    std::cout << "\n";
+  }
+}
+
+int run_stats(const StatsArgs& a, int threads) {
+  objects::ObjectLibrary lib;
+  auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
+  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
+  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  data::StatsOptions opt;
+  opt.iv_frames = a.iv_frames;
+  opt.workers = threads;  // --threads, 0 = every core
+  // One progress line per pass on stderr ("data stats measure: 120/6100 (1%) sequences, ..., ETA").
+  auto pass_name = std::make_shared<std::string>();
+  auto progress = std::make_shared<std::unique_ptr<Progress>>();
+  opt.progress = [pass_name, progress](const std::string& pass, size_t, size_t total) {
+    if (pass != *pass_name) {
+      progress->reset();
+      *pass_name = pass;
+      *progress = std::make_unique<Progress>("data stats " + pass, static_cast<int64_t>(total), "sequences");
+    }
+    (*progress)->advance(1);
+  };
+  auto stats = data::dataset_stats(d, *left, *right, lib, opt);
+  progress->reset();
+  if (a.json)
+    std::cout << data::to_json(stats).dump(2) << "\n";
+  else
+    print_stats(stats);
+  return 0;
+}
+
+// ---- data show ----------------------------------------------------------------------------------
+
+struct ShowArgs {
+  std::string dir, id, png, glb;
+  int panels = 6;
+};
+
+int run_show(const ShowArgs& a) {
+  if (a.png.empty() && a.glb.empty()) throw Error("data show: give --png FILE and/or --glb FILE");
+  objects::ObjectLibrary lib;
+  auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
+  bool known = false;
+  for (const auto& s : d.sequences()) known = known || s.id == a.id;
+  if (!known) {
+    const size_t n = d.sequences().size();
+    std::string some;
+    for (size_t i = 0; i < std::min<size_t>(3, n); ++i) some += std::string(i ? ", '" : ": '") + d.sequences()[i].id + "'";
+    throw Error("dataset '" + a.dir + "' has no sequence '" + a.id + "' (it holds " + std::to_string(n) + some +
+                (n > 3 ? ", ..." : "") +
+                "); list every id with: grep -o '\"id\": *\"[^\"]*\"' " + a.dir + "/manifest.jsonl");
+  }
+  const data::SequenceInfo& info = d.info(a.id);
+  const data::HoiSequence seq = d.load(a.id);
+  if (!lib.contains(seq.object))
+    throw Error("sequence '" + a.id + "' is of object '" + seq.object +
+                "', which the object library lacks: `data show` draws library objects only");
+  auto object = lib.get(seq.object);
+  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
+  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  const render::MeshSequence meshes = viz::sequence_meshes(seq, *left, *right, *object);
+  if (!a.png.empty()) {
+    render::PanelGridOptions opt;
+    opt.tile.title = a.id + ": " + (info.captions.empty() ? seq.object : info.captions[0]);
+    opt.tile.title_scale = 2;
+    opt.render.width = 260;
+    opt.render.height = 240;
+    render::write_png(a.png, render::render_filmstrip(meshes, a.panels, opt));
+    std::cout << "wrote " << a.png << " (" << std::min<int64_t>(a.panels, seq.n_frames()) << " of "
+              << seq.n_frames() << " frames)\n";
+  }
+  if (!a.glb.empty()) {
+    render::write_glb(a.glb, meshes);
+    std::cout << "wrote " << a.glb << " (" << seq.n_frames() << " frames at " << seq.fps << " fps)\n";
+  }
+  return 0;
+}
+
 Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* data = app.add_subcommand("data", "HOI datasets: manifest.jsonl + seq/*.safetensors + objects/");
   data->require_subcommand(1);
@@ -50,6 +226,24 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       return run_validate(*a, std::set<std::string>(lib.names().begin(), lib.names().end()));
     };
   });
+  auto sa = std::make_shared<StatsArgs>();
+  auto* st = data->add_subcommand("stats", "counts, lengths, vocabulary, penetration, volume, contact and slip");
+  st->add_option("dir", sa->dir, "dataset folder")->required();
+  st->add_flag("--json", sa->json, "print every statistic as JSON");
+  st->add_option("--iv-frames", sa->iv_frames, "hand-frames near the object whose interpenetration volume is sampled")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  st->callback([sa, &g] { g.action = [sa, &g] { return run_stats(*sa, g.threads); }; });
+
+  auto sh = std::make_shared<ShowArgs>();
+  auto* show = data->add_subcommand("show", "a filmstrip picture and an animated .glb of one sequence");
+  show->add_option("dir", sh->dir, "dataset folder")->required();
+  show->add_option("id", sh->id, "sequence id (manifest.jsonl)")->required();
+  show->add_option("--png", sh->png, "write a filmstrip picture");
+  show->add_option("--glb", sh->glb, "write an animated glTF of the whole sequence");
+  show->add_option("--panels", sh->panels, "frames in the filmstrip")->capture_default_str()->check(CLI::PositiveNumber);
+  show->callback([sh, &g] { g.action = [sh] { return run_show(*sh); }; });
+  register_data_synth(*data, g);
 });
 
 }  // namespace

@@ -2,7 +2,6 @@
 // of objects and scripts with unseen test combinations, sequences built on all cores, and the
 // dataset folder written byte-identically for the same seed and arguments.
 #include <CLI/CLI.hpp>
-#include <ATen/Parallel.h>
 
 #include <atomic>
 #include <filesystem>
@@ -12,6 +11,7 @@
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
 #include "hoi/hand/hand_model.h"
@@ -47,7 +47,7 @@ std::vector<std::string> split_list(const std::vector<std::string>& items) {
   return out;
 }
 
-int run_synth(const SynthArgs& a) {
+int run_synth(const SynthArgs& a, int threads) {
   namespace fs = std::filesystem;
   check(!a.out.empty(), "data synth: give the output folder with --out DIR");
   check(a.train >= 0 && a.test >= 0 && a.train + a.test > 0, "data synth: --train and --test must be >= 0, not both 0");
@@ -103,17 +103,13 @@ int run_synth(const SynthArgs& a) {
   }
 
   Progress progress("data synth", static_cast<int64_t>(plan.size()), "sequences");
-  std::atomic<size_t> next{0};
   std::atomic<int64_t> frames{0};
-  const int64_t workers = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), plan.size()));
-  at::parallel_for(0, workers, 1, [&](int64_t, int64_t) {
-    for (size_t i = next++; i < plan.size(); i = next++) {
-      const auto& p = plan[i];
-      auto built = builders.at(p.object.name)->build(p, bopt);
-      frames += built.sequence.n_frames();
-      writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
-      progress.advance(1);
-    }
+  parallel_for_each(plan.size(), default_workers(threads), [&](size_t i) {
+    const auto& p = plan[i];
+    auto built = builders.at(p.object.name)->build(p, bopt);
+    frames += built.sequence.n_frames();
+    writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
+    progress.advance(1);
   });
   progress.finish();
   writer.finish();
@@ -141,7 +137,7 @@ void register_data_synth(CLI::App& data, GlobalOptions& g) {
   s->add_option("--objects", a->objects, "comma-separated object names (default: the whole library)");
   s->add_option("--grasp-cache", a->grasp_cache, "folder of cached grasp libraries (default: <assets>/cache)");
   s->add_flag("--force", a->force, "overwrite an existing dataset in --out");
-  s->callback([a, &g] { g.action = [a] { return run_synth(*a); }; });
+  s->callback([a, &g] { g.action = [a, &g] { return run_synth(*a, g.threads); }; });
 }
 
 }  // namespace hoi::cli

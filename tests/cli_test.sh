@@ -48,5 +48,25 @@ expect_error "outside box's articulation range" "$BIN" objects show box --angle 
 mkdir -p "$OUT/ds" && echo '{"id": "a"' > "$OUT/ds/manifest.jsonl"
 expect_error "manifest.jsonl:1: not valid JSON" "$BIN" data validate "$OUT/ds"
 
+# data stats / data show: a missing folder, an unknown sequence id (the manifest alone is read)
+expect_error "does not exist" "$BIN" data stats "$OUT/none"
+mkdir -p "$OUT/ds1" && echo '{"id": "train_a", "split": "train", "object": "cube", "n_frames": 4, "fps": 20, "captions": ["A cube."], "actions": [], "contact": {"left": false, "right": false}}' > "$OUT/ds1/manifest.jsonl"
+expect_error "no sequence 'nope'" "$BIN" data show "$OUT/ds1" nope --png "$OUT/x.png"
+expect_error "it holds 1: 'train_a'" "$BIN" data show "$OUT/ds1" nope --png "$OUT/x.png"
+
+# data synth: a small set, valid, byte-identical for the same seed, different for another
+syn() { "$BIN" data synth --objects mug,box --train 6 --test 2 --out "$@" >/dev/null 2>"$OUT/synth.log"; }
+syn "$OUT/synA" --seed 3 || { fail "data synth exited non-zero"; cat "$OUT/synth.log"; }
+syn "$OUT/synB" --seed 3 || fail "data synth (second run) exited non-zero"
+syn "$OUT/synC" --seed 4 || fail "data synth (other seed) exited non-zero"
+diff -r "$OUT/synA" "$OUT/synB" >/dev/null || fail "data synth: same seed gave different files"
+cmp -s "$OUT/synA/manifest.jsonl" "$OUT/synC/manifest.jsonl" && fail "data synth: another seed gave the same manifest"
+[ "$(wc -l <"$OUT/synA/manifest.jsonl")" = 8 ] || fail "data synth: want 8 manifest lines"
+[ "$(grep -c '"split":"test"' "$OUT/synA/manifest.jsonl")" = 2 ] || fail "data synth: want 2 test sequences"
+"$BIN" data validate "$OUT/synA" >/dev/null || fail "data validate of a synthesised set"
+grep -q "progress\|sequences" "$OUT/synth.log" || fail "data synth: no progress on stderr"
+expect_error "already holds a dataset" "$BIN" data synth --objects mug --train 2 --test 1 --out "$OUT/synA"
+expect_error "unknown object 'spaceship'" "$BIN" data synth --objects spaceship --train 2 --test 1 --out "$OUT/synD"
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

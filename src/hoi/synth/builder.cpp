@@ -223,6 +223,7 @@ struct SequenceBuilder::Data {
     Angles angles{}, open{};
     std::vector<V3> samples;  // every 8th hand vertex at the grasp, part frame (collision tests)
     torch::Tensor vertices;   // [V, 3] float32, every hand vertex at the grasp, part frame
+    std::vector<V3> open_samples;  // every 8th vertex of the open pre-grasp hand, hand frame
   };
   struct Entry {
     GraspKind kind = GraspKind::power;
@@ -243,6 +244,7 @@ struct SequenceBuilder::Data {
   M3 home_rotation[2];
   double home_height[2] = {0, 0};
   Angles relaxed{};     // fingers of a hand at rest on the table
+  std::vector<V3> relaxed_samples[2];  // every 8th vertex of the relaxed hand, hand frame
 
   std::vector<int> entries_of(GraspKind kind, int side = -1) const {
     std::vector<int> out;
@@ -368,22 +370,56 @@ class Run {
     return idle(s, static_cast<int64_t>(frames_.size()));
   }
 
-  // Hand path from `a` to `b` with minimum-jerk progress, lifted over the object when the straight
-  // line would pass through it.
-  HandPath travel(const HandState& a, const HandState& b) const {
-    const V3 c = object_center();
-    const V3 ab = b.pose.t - a.pose.t;
+  // Hand path from `a` to `b` with minimum-jerk progress along a cubic Bezier curve that leaves
+  // `a` along the approach direction of the grasp `from` (when the hand is at its pre-grasp pose)
+  // and arrives at `b` along that of `to`. Candidates lead further out and higher until the hand,
+  // checked as a rigid sample of its vertices at nine points of the path, stays out of the object
+  // and above the table.
+  HandPath travel(int s, const HandState& a, const HandState& b, const Hold& from, const Hold& to) const {
+    const ObjState& o = frames_.back().obj;
+    const V3 none{0, 0, 0}, up{0, 0, 1};
+    const V3 lead_a = from.entry >= 0 ? approach_world(gh(from), o) : none;
+    const V3 lead_b = to.entry >= 0 ? approach_world(gh(to), o) : none;
+    const std::vector<V3>& samples =
+        to.entry >= 0 ? gh(to).open_samples : (from.entry >= 0 ? gh(from).open_samples : d_.relaxed_samples[s]);
+    static constexpr double kLead[] = {0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5};
+    static constexpr double kUp[] = {0.0, 0.04, 0.1, 0.18, 0.26, 0.35, 0.45, 0.55};
+    V3 c1, c2;
     double best = 1e9;
-    for (int i = 0; i <= 20; ++i) best = std::min(best, norm(a.pose.t + ab * (i / 20.0) - c));
-    const double need = d_.radius + 0.09;
-    const double bump = best < need ? (need - best) * 1.3 : 0.0;
-    return [a, b, bump](double u) {
+    for (int k = 0; k < 8; ++k) {
+      V3 k1 = a.pose.t + lead_a * kLead[k] + up * kUp[k], k2 = b.pose.t + lead_b * kLead[k] + up * kUp[k];
+      const double depth = path_depth(a, b, k1, k2, samples, o);
+      if (depth < best) best = depth, c1 = k1, c2 = k2;
+      if (depth <= 0) break;
+    }
+    return [a, b, c1, c2](double u) {
       const double s = min_jerk(u);
       HandState h = interpolate(a, b, s);
-      h.pose.t.z += bump * 4 * s * (1 - s);
+      h.pose.t = bezier(a.pose.t, c1, c2, b.pose.t, s);
       return h;
     };
   }
+  // Moving in from the pre-grasp pose while the fingers close: of three timings (fingers closing
+  // over the last 75 %, the wrist arriving first, both together) the one whose hand, skinned at six
+  // points of the motion, goes least deep into the object.
+  struct Timing {
+    double wrist_end, finger_start;  // wrist progress over [0, wrist_end], fingers over [finger_start, 1]
+  };
+  static HandState closing_state(const HandState& a, const HandState& b, const Timing& k, double u) {
+    HandState h = interpolate(a, b, min_jerk(std::clamp(u / k.wrist_end, 0.0, 1.0)));
+    h.angles = lerp(a.angles, b.angles, min_jerk(std::clamp((u - k.finger_start) / (1 - k.finger_start), 0.0, 1.0)));
+    return h;
+  }
+  HandPath closing(int s, const HandState& a, const HandState& b, const ObjState& o) const;
+  static V3 bezier(const V3& p0, const V3& p1, const V3& p2, const V3& p3, double s) {
+    const double r = 1 - s;
+    return p0 * (r * r * r) + p1 * (3 * r * r * s) + p2 * (3 * r * s * s) + p3 * (s * s * s);
+  }
+  // How far (m) the rigid hand sample comes closer than kPathClearance to the object, or below the
+  // table, along a path (0 or less: clear).
+  static constexpr double kPathClearance = 0.006;
+  double path_depth(const HandState& a, const HandState& b, const V3& c1, const V3& c2, const std::vector<V3>& samples,
+                    const ObjState& o) const;
   double travel_time(const HandState& a, const HandState& b, double lo, double hi) {
     const double dist = norm(b.pose.t - a.pose.t) + 0.05 * angle_between(a.pose.R, b.pose.R);
     return duration_for(dist, uniform(0.9, 1.4), lo, hi);
@@ -403,9 +439,17 @@ class Run {
 
   // Choosing grasps -------------------------------------------------------------------------
 
+  // How well an entry suits the hands where they are: natural forearms, and an approach direction
+  // that faces the hand (so the reach need not go round the object).
   double entry_score(int e, const ObjState& o) const {
     double score = 1e9;
-    for (const auto& g : d_.entries[e].hands) score = std::min(score, naturalness(g.side, hand_world(g, o)));
+    for (const auto& g : d_.entries[e].hands) {
+      const Pose w = hand_world(g, o);
+      const int s = idx(g.side);
+      const V3 from = frames_.empty() ? home_[s].t : frames_.back().hand[s].pose.t;
+      const double facing = dot(approach_world(g, o), unit(from - w.t));
+      score = std::min(score, naturalness(g.side, w) + 0.6 * facing);
+    }
     return score;
   }
   // Deepest penetration (m) of an entry's hands at the object's current articulation, from the
@@ -487,6 +531,62 @@ class Run {
   V3 drift_axis_[2];
 };
 
+double Run::path_depth(const HandState& a, const HandState& b, const V3& c1, const V3& c2,
+                       const std::vector<V3>& samples, const ObjState& o) const {
+  torch::NoGradGuard no_grad;
+  constexpr int kSteps = 13;
+  const int64_t n = static_cast<int64_t>(samples.size());
+  auto pts = torch::empty({1, kSteps * n, 3}, torch::kFloat32);
+  float* p = pts.data_ptr<float>();
+  double lowest = 1e9;
+  const M3 Rt = o.pose.R.t();
+  for (int k = 0; k < kSteps; ++k) {
+    const double s = 0.05 + 0.8 * k / (kSteps - 1.0);  // the end is the pre-grasp pose, close by design
+    const M3 R = slerp(a.pose.R, b.pose.R, s);
+    const V3 t = bezier(a.pose.t, c1, c2, b.pose.t, s);
+    for (int64_t i = 0; i < n; ++i) {
+      const V3 w = R * samples[i] + t;
+      lowest = std::min(lowest, w.z);
+      const V3 c = Rt * (w - o.pose.t);
+      float* q = p + 3 * (k * n + i);
+      q[0] = static_cast<float>(c.x), q[1] = static_cast<float>(c.y), q[2] = static_cast<float>(c.z);
+    }
+  }
+  auto sdf = d_.object->sdf_canonical(pts, torch::full({1}, static_cast<float>(o.angle)));
+  return std::max(kPathClearance - sdf.min().item<double>(), -lowest);
+}
+
+Run::HandPath Run::closing(int s, const HandState& a, const HandState& b, const ObjState& o) const {
+  torch::NoGradGuard no_grad;
+  static constexpr Timing kTimings[] = {{1.0, 0.25}, {0.6, 0.45}, {1.0, 0.0}};
+  static constexpr double kAt[] = {0.2, 0.35, 0.5, 0.65, 0.8, 0.9};
+  constexpr int nt = 3, nu = 6, n = nt * nu;
+  auto angles = torch::empty({n, 16, 3}, torch::kFloat64);
+  auto global = torch::empty({n, 3, 3}, torch::kFloat64);
+  auto trans = torch::empty({n, 3}, torch::kFloat64);
+  for (int k = 0; k < nt; ++k)
+    for (int j = 0; j < nu; ++j) {
+      const HandState h = closing_state(a, b, kTimings[k], kAt[j]);
+      const int i = k * nu + j;
+      std::copy(h.angles.begin(), h.angles.end(), angles.data_ptr<double>() + i * kNumAngles);
+      for (int q = 0; q < 9; ++q) global.data_ptr<double>()[i * 9 + q] = h.pose.R.m[q / 3][q % 3];
+      double* t = trans.data_ptr<double>() + i * 3;
+      t[0] = h.pose.t.x, t[1] = h.pose.t.y, t[2] = h.pose.t.z;
+    }
+  const auto& model = *d_.models[s];
+  auto rot = hand_joint_rotations(model.anatomy(), angles.to(torch::kFloat32), global.to(torch::kFloat32));
+  auto verts = model.forward(rot, trans.to(torch::kFloat32)).vertices;  // [n,V,3]
+  verts = verts.index({torch::indexing::Slice(), torch::indexing::Slice(0, torch::indexing::None, 3)});
+  auto R = torch::empty({3, 3}, torch::kFloat32), t = torch::empty({3}, torch::kFloat32);
+  for (int q = 0; q < 9; ++q) R.data_ptr<float>()[q] = static_cast<float>(o.pose.R.m[q / 3][q % 3]);
+  t[0] = o.pose.t.x, t[1] = o.pose.t.y, t[2] = o.pose.t.z;
+  auto sdf = d_.object->sdf(verts, torch::full({n}, static_cast<float>(o.angle)), R.expand({n, 3, 3}), t.expand({n, 3}));
+  auto depth = (-sdf.amin(1)).clamp_min(0).view({nt, nu}).amax(1);  // [nt]
+  const int best = static_cast<int>(depth.argmin().item<int64_t>());
+  const Timing k = kTimings[best];
+  return [a, b, k](double u) { return closing_state(a, b, k, u); };
+}
+
 double Run::entry_penetration(int e, double angle) const {
   torch::NoGradGuard no_grad;
   double worst = 0;
@@ -551,7 +651,7 @@ void Run::reach_and_close(const std::array<Hold, 2>& holds) {
     const bool waiting = near_[s].entry == holds[s].entry && near_[s].hand == holds[s].hand;
     if (waiting) continue;
     HandState a = start_of(s), b = pregrasp(holds[s], o);
-    go[s] = travel(a, b);
+    go[s] = travel(s, a, b, near_[s], holds[s]);
     t_go = std::max(t_go, travel_time(a, b, 0.7, 1.5));
   }
   if (go[0] || go[1]) {
@@ -565,11 +665,7 @@ void Run::reach_and_close(const std::array<Hold, 2>& holds) {
     const auto& g = gh(holds[s]);
     HandState a = frames_.back().hand[s];
     HandState target{hand_world(g, o), g.angles};
-    close[s] = [a, target](double u) {
-      HandState h = interpolate(a, target, min_jerk(u));
-      h.angles = lerp(a.angles, target.angles, min_jerk(std::clamp((u - 0.25) / 0.75, 0.0, 1.0)));
-      return h;
-    };
+    close[s] = closing(s, a, target, o);
   }
   phase(uniform(0.35, 0.5), nullptr, close);
   for (int s = 0; s < 2; ++s)
@@ -611,7 +707,7 @@ void Run::retreat(const std::vector<Side>& sides) {
     const int s = idx(side);
     if (hold_[s].entry >= 0) continue;
     HandState a = start_of(s), b = home_state(s);
-    back[s] = travel(a, b);
+    back[s] = travel(s, a, b, near_[s], Hold{});
     t = std::max(t, travel_time(a, b, 0.6, 1.3));
     near_[s] = {};
   }
@@ -780,6 +876,13 @@ void Run::choose_start_pose(const ScriptStep& first) {
     s.pose.t = {x0 - c.x, y0 - c.y, d_.rest_height};
     return s;
   };
+  const V3 c{x0, y0, 0};
+  for (int s = 0; s < 2; ++s) {
+    const double sign = s == idx(Side::kRight) ? 1 : -1;
+    const double yaw = sign * uniform(0.1, 0.35);  // wrists turned a little toward the middle
+    home_[s].R = rot_z(yaw) * d_.home_rotation[s];
+    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.12, 0.18)), c.y - uniform(0.14, 0.22), d_.home_height[s]};
+  }
   std::vector<int> cands;
   if (first.action == Action::open || first.action == Action::close) cands = d_.entries_of(GraspKind::lid);
   else if (first.hands.size() == 2) cands = d_.entries_of(GraspKind::two_hand);
@@ -799,12 +902,7 @@ void Run::choose_start_pose(const ScriptStep& first) {
 
   Frame f;
   f.obj = o;
-  const V3 c = o.pose.R * d_.center + o.pose.t;
   for (int s = 0; s < 2; ++s) {
-    const double sign = s == idx(Side::kRight) ? 1 : -1;
-    const double yaw = sign * uniform(0.1, 0.35);  // wrists turned a little toward the middle
-    home_[s].R = rot_z(yaw) * d_.home_rotation[s];
-    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.12, 0.18)), c.y - uniform(0.14, 0.22), d_.home_height[s]};
     f.hand[s] = home_state(s);
     anchor_[s] = f.hand[s];
     auto& dr = drift_[s];
@@ -838,7 +936,7 @@ void Run::play() {
         check(h.entry >= 0, "sequence " + plan_.id + ": no grasp to approach with");
         HandState a = start_of(idx(s)), b = pregrasp(h, o);
         std::array<HandPath, 2> go{};
-        go[idx(s)] = travel(a, b);
+        go[idx(s)] = travel(idx(s), a, b, near_[idx(s)], h);
         near_[idx(s)] = h;
         phase(travel_time(a, b, 0.7, 1.5), nullptr, go);
         break;
@@ -980,6 +1078,18 @@ data::FrameMeasures measure(const std::vector<Frame>& frames, const Components& 
   return m;
 }
 
+// Every 8th vertex of the hand with finger angles [16,3] and no global rotation or translation:
+// the hand's own frame, for the rigid path checks.
+std::vector<V3> hand_frame_samples(const hand::HandModel& model, const torch::Tensor& angles) {
+  auto rot = hand_joint_rotations(model.anatomy(), angles.to(torch::kFloat32).unsqueeze(0), torch::eye(3).unsqueeze(0));
+  auto verts = model.forward(rot).vertices[0];
+  auto sub = verts.index({torch::indexing::Slice(0, torch::indexing::None, 8)}).to(torch::kFloat64).contiguous();
+  const double* p = sub.data_ptr<double>();
+  std::vector<V3> out;
+  for (int64_t i = 0; i < sub.size(0); ++i) out.push_back({p[3 * i], p[3 * i + 1], p[3 * i + 2]});
+  return out;
+}
+
 }  // namespace
 
 SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, std::shared_ptr<const GraspLibrary> grasps,
@@ -1029,6 +1139,7 @@ SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, 
                                         h.rotation.to(torch::kFloat32).unsqueeze(0));
         auto verts = model.forward(rot, h.translation.to(torch::kFloat32).view({1, 3})).vertices[0];  // [V,3]
         x.vertices = verts.contiguous();
+        x.open_samples = hand_frame_samples(model, h.open_angles);
         auto sub = verts.index({torch::indexing::Slice(0, torch::indexing::None, 8)}).to(torch::kFloat64).contiguous();
         const double* p = sub.data_ptr<double>();
         for (int64_t i = 0; i < sub.size(0); ++i) x.samples.push_back({p[3 * i], p[3 * i + 1], p[3 * i + 2]});
@@ -1057,6 +1168,7 @@ SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, 
     auto rot = hand_joint_rotations(model.anatomy(), relaxed.to(torch::kFloat32).unsqueeze(0), R);
     auto verts = model.forward(rot).vertices[0];
     d.home_height[s] = -verts.select(1, 2).min().item<double>() + 0.015;
+    d.relaxed_samples[s] = hand_frame_samples(model, relaxed);
   }
 }
 

@@ -1,0 +1,54 @@
+// Dynamic work sharing over std::threads with single-threaded LibTorch inside.
+#include "hoi/core/parallel.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <atomic>
+#include <exception>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace hoi {
+
+int default_workers(int requested) {
+  if (requested > 0) return requested;
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+void parallel_for_each(size_t n, int workers, const std::function<void(size_t)>& fn) {
+  if (n == 0) return;
+  std::atomic<size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto work = [&] {
+    for (size_t i = next++; i < n && !failed; i = next++) {
+      try {
+        fn(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (!error) error = std::current_exception();
+        failed = true;
+      }
+    }
+  };
+  const size_t w = std::min<size_t>(static_cast<size_t>(std::max(workers, 1)), n);
+  if (w == 1) {
+    work();
+  } else {
+    const int intra_op = at::get_num_threads();
+    std::vector<std::thread> threads;
+    for (size_t k = 0; k < w; ++k)
+      threads.emplace_back([&] {
+        at::set_num_threads(1);
+        work();
+      });
+    for (auto& t : threads) t.join();
+    at::set_num_threads(intra_op);
+  }
+  if (error) std::rethrow_exception(error);
+}
+
+}  // namespace hoi
