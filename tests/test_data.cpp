@@ -10,7 +10,9 @@
 #include "hoi/data/contact.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/mesh.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/geometry/sdf.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/objects/library.h"
 #include "hoi/io/safetensors.h"
@@ -299,4 +301,20 @@ TEST(SequenceGeometry, HandSunkIntoTheCubePenetratesWithVolume) {
   EXPECT_GT(v, 5e-7);   // more than 0.5 cm^3 of the hand is inside the cube
   EXPECT_LT(v, 7.2e-5); // and less than the 6 x 6 x 2 cm slab it sank into
   EXPECT_THROW(interpenetration_volume(posed, *scene.right, Side::kRight, 3, *scene.cube), hoi::Error);
+}
+
+TEST(SequenceGeometry, HandMeshIsClosedForTheVolumeTest) {
+  CubeScene scene;
+  // The WebXR hand is open at the wrist; interpenetration_volume caps it before the winding test.
+  auto mesh = scene.right->mesh(scene.right->template_vertices());
+  EXPECT_GT(hoi::geometry::boundary_edges(mesh).size(), 0u);
+  auto capped = hoi::geometry::cap_holes(mesh);
+  EXPECT_TRUE(hoi::geometry::boundary_edges(capped).empty());
+  // A point well inside the palm is inside; one 5 cm beyond the wrist is not.
+  auto kp = scene.right->rest_keypoints();
+  auto palm = (kp[0] + kp[hoi::hand::kMiddleMcp]) * 0.5f;  // between the wrist and the middle MCP
+  hoi::geometry::Vec3f p{palm[0].item<float>(), palm[1].item<float>(), palm[2].item<float>()};
+  EXPECT_GT(hoi::geometry::winding_number(capped, p), 0.5);
+  hoi::geometry::Vec3f behind{0.05f, 0, 0};  // forearm side of the right wrist
+  EXPECT_LT(hoi::geometry::winding_number(capped, behind), 0.5);
 }

@@ -676,3 +676,18 @@ TEST(Sdf, GridSignsOfATorusAndAnOpenBox) {
   EXPECT_NEAR(gb.query(hg::Vec3f{0, 0, -0.3f}), -0.2f, 0.02f);
   EXPECT_GT(gb.query(hg::Vec3f{0.8f, 0, 0}), 0.25f);
 }
+
+namespace {
+TEST(Mesh, CappingAnOpenBoxClosesItAndRestoresItsInside) {
+  auto box = hoi::geometry::make_box({0.1f, 0.1f, 0.1f});
+  ASSERT_TRUE(hoi::geometry::boundary_edges(box).empty());
+  auto open = box;
+  open.faces.erase(open.faces.begin(), open.faces.begin() + 2);  // one side of the box
+  EXPECT_EQ(hoi::geometry::boundary_edges(open).size(), 4u);
+  auto capped = hoi::geometry::cap_holes(open);
+  EXPECT_TRUE(hoi::geometry::boundary_edges(capped).empty());
+  EXPECT_NEAR(hoi::geometry::winding_number(capped, {0, 0, 0}), 1.0, 1e-4);
+  EXPECT_NEAR(hoi::geometry::winding_number(capped, {0.2f, 0, 0}), 0.0, 1e-4);
+  EXPECT_LT(hoi::geometry::winding_number(open, {0, 0, 0}), 0.9);
+}
+}  // namespace
