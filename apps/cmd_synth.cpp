@@ -67,6 +67,7 @@ int run_synth(const SynthArgs& a, int threads) {
   std::cerr << "data synth: grasp libraries of " << objs.size() << " objects (cached after the first run)\n";
   synth::GraspOptions gopt;
   gopt.cache_dir = a.grasp_cache;
+  gopt.workers = threads;
   auto t0 = std::chrono::steady_clock::now();
   auto grasps = synth::GraspLibrary::get_all(objs, *left, *right, gopt);
   std::cerr << "data synth: grasps ready in "

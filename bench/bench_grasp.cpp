@@ -56,7 +56,8 @@ void BM_GraspLibraryBuild(benchmark::State& state) {
 }
 BENCHMARK(BM_GraspLibraryBuild)->DenseRange(0, 26)->Iterations(1)->Unit(benchmark::kSecond);
 
-// Every object through get_all (at::get_num_threads() workers), no disk cache.
+// Every object through get_all (at::get_num_threads() workers: run with OMP_NUM_THREADS=2 on a
+// 2-core machine, or it runs one object at a time), no disk cache.
 void BM_GraspLibraryAll(benchmark::State& state) {
   std::vector<std::shared_ptr<const hoi::objects::Object>> all;
   for (const auto& name : objects().names()) all.push_back(objects().get(name));
@@ -64,13 +65,28 @@ void BM_GraspLibraryAll(benchmark::State& state) {
   opts.use_cache = false;
   opts.seed = 12345;  // not the per-object benchmark's seed, so nothing is memoised yet
   size_t grasps = 0;
+  std::vector<std::shared_ptr<const hs::GraspLibrary>> libs;
   for (auto _ : state) {
-    auto libs = hs::GraspLibrary::get_all(all, hand(hoi::hand::Side::kLeft),
-                                          hand(hoi::hand::Side::kRight), opts);
+    libs = hs::GraspLibrary::get_all(all, hand(hoi::hand::Side::kLeft),
+                                     hand(hoi::hand::Side::kRight), opts);
     for (const auto& l : libs) grasps += l->size();
   }
   state.counters["grasps"] = grasps;
   state.counters["threads"] = at::get_num_threads();
+  // Coverage: the fewest power grasps of one hand over the objects, and the fewest two_hand /
+  // lid grasps over the objects those kinds apply to.
+  size_t min_power = 1000, min_two = 1000, min_lid = 1000;
+  for (size_t i = 0; i < libs.size(); ++i) {
+    for (auto side : {hoi::hand::Side::kLeft, hoi::hand::Side::kRight})
+      min_power = std::min(min_power, libs[i]->grasps(hs::GraspKind::power, side).size());
+    if (hs::grasp_kind_applies(*all[i], hs::GraspKind::two_hand, opts))
+      min_two = std::min(min_two, libs[i]->grasps(hs::GraspKind::two_hand).size());
+    if (hs::grasp_kind_applies(*all[i], hs::GraspKind::lid, opts))
+      min_lid = std::min(min_lid, libs[i]->grasps(hs::GraspKind::lid).size());
+  }
+  state.counters["min_power_per_hand"] = min_power;
+  state.counters["min_two_hand"] = min_two;
+  state.counters["min_lid"] = min_lid;
 }
 BENCHMARK(BM_GraspLibraryAll)->Iterations(1)->Unit(benchmark::kSecond);
 

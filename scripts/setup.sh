@@ -32,7 +32,12 @@ NPM_ASSETS=(
   "bunny@1.0.1 381e02c74b98cf18814d7bec794726ef70b9c67e037273e82054d0043f6ae303 bunny-1.0.1.tgz"
   "teapot@1.0.0 ebe7143533ff1a35ea25738b43112d36fd9ae072652bde9b2144057e7218890f teapot-1.0.0.tgz"
 )
-mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects"
+mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects" "$ASSETS/cache"
+# Grasp libraries made with the default options ship in models/grasps (docs/grasps.md): seed the
+# cache with them. One made for other options or hand models is rebuilt and rewritten there.
+for f in "$(dirname "$0")"/../models/grasps/*_grasps_v*.safetensors; do
+  if [ -f "$f" ] && [ ! -f "$ASSETS/cache/$(basename "$f")" ]; then cp "$f" "$ASSETS/cache/"; fi
+done
 if [ -f "$ASSETS/.complete" ]; then
   echo "setup: assets present in $ASSETS"
   exit 0

@@ -305,16 +305,14 @@ TEST(SequenceGeometry, HandSunkIntoTheCubePenetratesWithVolume) {
 
 TEST(SequenceGeometry, HandMeshIsClosedForTheVolumeTest) {
   CubeScene scene;
-  // The WebXR hand is open at the wrist; interpenetration_volume caps it before the winding test.
+  // interpenetration_volume tests "inside the hand" by winding number: the mesh must be closed
+  // (its texture seams split vertices, which boundary_edges welds).
   auto mesh = scene.right->mesh(scene.right->template_vertices());
-  EXPECT_GT(hoi::geometry::boundary_edges(mesh).size(), 0u);
-  auto capped = hoi::geometry::cap_holes(mesh);
-  EXPECT_TRUE(hoi::geometry::boundary_edges(capped).empty());
-  // A point well inside the palm is inside; one 5 cm beyond the wrist is not.
+  EXPECT_TRUE(hoi::geometry::boundary_edges(mesh).empty());
   auto kp = scene.right->rest_keypoints();
   auto palm = (kp[0] + kp[hoi::hand::kMiddleMcp]) * 0.5f;  // between the wrist and the middle MCP
   hoi::geometry::Vec3f p{palm[0].item<float>(), palm[1].item<float>(), palm[2].item<float>()};
-  EXPECT_GT(hoi::geometry::winding_number(capped, p), 0.5);
+  EXPECT_GT(hoi::geometry::winding_number(mesh, p), 0.5);
   hoi::geometry::Vec3f behind{0.05f, 0, 0};  // forearm side of the right wrist
-  EXPECT_LT(hoi::geometry::winding_number(capped, behind), 0.5);
+  EXPECT_LT(hoi::geometry::winding_number(mesh, behind), 0.5);
 }

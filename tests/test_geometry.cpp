@@ -678,16 +678,16 @@ TEST(Sdf, GridSignsOfATorusAndAnOpenBox) {
 }
 
 namespace {
-TEST(Mesh, CappingAnOpenBoxClosesItAndRestoresItsInside) {
+TEST(Mesh, BoundaryEdgesFindHolesButNotSeams) {
   auto box = hoi::geometry::make_box({0.1f, 0.1f, 0.1f});
   ASSERT_TRUE(hoi::geometry::boundary_edges(box).empty());
   auto open = box;
   open.faces.erase(open.faces.begin(), open.faces.begin() + 2);  // one side of the box
   EXPECT_EQ(hoi::geometry::boundary_edges(open).size(), 4u);
-  auto capped = hoi::geometry::cap_holes(open);
-  EXPECT_TRUE(hoi::geometry::boundary_edges(capped).empty());
-  EXPECT_NEAR(hoi::geometry::winding_number(capped, {0, 0, 0}), 1.0, 1e-4);
-  EXPECT_NEAR(hoi::geometry::winding_number(capped, {0.2f, 0, 0}), 0.0, 1e-4);
-  EXPECT_LT(hoi::geometry::winding_number(open, {0, 0, 0}), 0.9);
+  // A seam: one face's corner moved onto a copy of its vertex. Still closed.
+  auto seam = box;
+  seam.vertices.push_back(seam.vertices[seam.faces[0][0]]);
+  seam.faces[0][0] = static_cast<int32_t>(seam.vertices.size() - 1);
+  EXPECT_TRUE(hoi::geometry::boundary_edges(seam).empty());
 }
 }  // namespace

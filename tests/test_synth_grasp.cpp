@@ -31,12 +31,15 @@ const ho::ObjectLibrary& objects() {
   return lib;
 }
 
-// Small, fast settings for tests.
+// Small, fast settings for tests (the contact schedule settles and closes the hand before the
+// steps; extra batches run while a kind has fewer than 2 wrapping grasps).
 hs::GraspOptions test_options() {
   hs::GraspOptions o;
-  o.candidates = 8;
-  o.steps = 100;
+  o.candidates = 16;
+  o.steps = 60;
   o.grasps_per_kind = 4;
+  o.min_grasps_per_kind = 2;
+  o.max_batches = 3;
   o.use_cache = false;
   return o;
 }
@@ -93,7 +96,9 @@ TEST(GraspLibrary, HandsTouchTheObject) {
           auto d = kind == hs::GraspKind::lid ? obj->part_sdf(h.part, v) : object_sdf(*obj, v);
           int touching = (d.abs() < 0.005f).sum().item<int>();
           EXPECT_GE(touching, 10) << name << " " << hs::to_string(kind);
-          EXPECT_GE(h.contact_fraction, 0.5f);
+          // Each hand of a two-hand grasp may touch with 2 of its 6 regions (the other shares).
+          bool pair = kind == hs::GraspKind::two_hand || kind == hs::GraspKind::lid;
+          EXPECT_GE(h.contact_fraction, pair ? 0.3f : 0.5f);
           // The approach direction is a unit vector that leads away from the object.
           EXPECT_NEAR(h.approach.norm().item<float>(), 1.f, 1e-4f);
           EXPECT_LE(h.clearance_m, 0.14f);
@@ -101,9 +106,7 @@ TEST(GraspLibrary, HandsTouchTheObject) {
   }
 }
 
-// Disabled until the optimiser finds precision and lid grasps under these small test settings
-// (issue 3, left open: most candidates end with fewer than 3 contact regions).
-TEST(GraspLibrary, DISABLED_BuildsEveryKindThatApplies) {
+TEST(GraspLibrary, BuildsEveryKindThatApplies) {
   REQUIRE_WEBXR_ASSETS();
   auto mug = library("mug");
   for (Side side : {Side::kLeft, Side::kRight}) {
@@ -117,10 +120,12 @@ TEST(GraspLibrary, DISABLED_BuildsEveryKindThatApplies) {
   hs::GraspOptions o;
   EXPECT_TRUE(hs::grasp_kind_applies(*objects().get("box"), hs::GraspKind::two_hand, o));
   EXPECT_FALSE(hs::grasp_kind_applies(*objects().get("mug"), hs::GraspKind::two_hand, o));
+  // What the data engine lifts with two hands: large articulated objects and the frying pan.
+  for (const auto& name : {"fryingpan", "box", "laptop", "microwave"})
+    EXPECT_TRUE(hs::grasp_kind_applies(*objects().get(name), hs::GraspKind::two_hand, o)) << name;
 }
 
-// Disabled with the test above: with no lid grasps found yet it would check nothing (issue 3).
-TEST(GraspLibrary, DISABLED_LidGraspsHoldOnePartWithEachHand) {
+TEST(GraspLibrary, LidGraspsHoldOnePartWithEachHand) {
   REQUIRE_WEBXR_ASSETS();
   auto laptop = objects().get("laptop");
   ASSERT_FALSE(library("laptop")->grasps(hs::GraspKind::lid).empty());
@@ -132,6 +137,36 @@ TEST(GraspLibrary, DISABLED_LidGraspsHoldOnePartWithEachHand) {
     for (const auto& h : g.hands) {
       auto v = hand_vertices(h);
       EXPECT_LT(laptop->part_sdf(h.part, v).abs().min().item<float>(), 0.005f);
+    }
+  }
+}
+
+// Two-hand grasps put the palms on opposite sides: approach directions (object -> palm) opposed,
+// palms far apart, no hand below the table at rest.
+TEST(GraspLibrary, TwoHandGraspsHaveOpposingPalms) {
+  REQUIRE_WEBXR_ASSETS();
+  auto laptop = objects().get("laptop");
+  const auto& grasps = library("laptop")->grasps(hs::GraspKind::two_hand);
+  ASSERT_FALSE(grasps.empty());
+  auto R = laptop->rest_rotation();
+  for (const auto& g : grasps) {
+    ASSERT_EQ(g.hands.size(), 2u);
+    EXPECT_EQ(g.hands[0].side, Side::kLeft);
+    EXPECT_EQ(g.hands[1].side, Side::kRight);
+    EXPECT_LE((g.hands[0].approach * g.hands[1].approach).sum().item<float>(), -0.4f);
+    auto palm = [](const hs::HandGrasp& h) {
+      const auto& model = webxr(h.side);
+      auto rots = model.anatomy().to_rotations(h.angles.unsqueeze(0));
+      rots.index_put_({0, 0}, h.rotation);
+      auto kp = model.forward(rots, h.translation.unsqueeze(0)).keypoints[0];
+      return kp.index_select(0, torch::tensor({0, 1, 4, 7, 10})).mean(0);
+    };
+    EXPECT_GE((palm(g.hands[0]) - palm(g.hands[1])).norm().item<float>(), 0.08f);
+    for (const auto& h : g.hands) {
+      auto v = hand_vertices(h);
+      auto z = v.select(1, 0) * R.m[2][0] + v.select(1, 1) * R.m[2][1] +
+               v.select(1, 2) * R.m[2][2] + laptop->rest_height();
+      EXPECT_GE(z.min().item<float>(), -0.001f);
     }
   }
 }
@@ -154,7 +189,8 @@ TEST(GraspLibrary, SameSeedSameGrasps) {
   REQUIRE_WEBXR_ASSETS();
   auto opts = test_options();
   opts.candidates = 4;
-  opts.steps = 40;
+  opts.steps = 20;
+  opts.max_batches = 1;
   opts.min_contact_regions = 0;
   auto cube = objects().get("cube");
   const auto& l = webxr(Side::kLeft);
@@ -196,7 +232,7 @@ TEST(GraspLibrary, CacheRoundTripsAndRejectsBadFiles) {
   const auto& r = webxr(Side::kRight);
   auto built = library("laptop");
   const std::string path = hs::GraspLibrary::cache_path("laptop", opts);
-  EXPECT_EQ(path, (dir / "laptop_grasps_v1.safetensors").string());
+  EXPECT_EQ(path, (dir / "laptop_grasps_v2.safetensors").string());
   built->save(path);
   auto loaded = hs::GraspLibrary::load(path, *laptop, l, r, opts);
   ASSERT_TRUE(loaded);
@@ -206,6 +242,7 @@ TEST(GraspLibrary, CacheRoundTripsAndRejectsBadFiles) {
       const auto& a = built->grasps(kind)[i];
       const auto& b = loaded->grasps(kind)[i];
       EXPECT_EQ(a.energy, b.energy);
+      EXPECT_EQ(a.closure, b.closure);
       ASSERT_EQ(a.hands.size(), b.hands.size());
       for (size_t h = 0; h < a.hands.size(); ++h) {
         EXPECT_EQ(a.hands[h].side, b.hands[h].side);
@@ -216,6 +253,7 @@ TEST(GraspLibrary, CacheRoundTripsAndRejectsBadFiles) {
         EXPECT_TRUE(torch::equal(a.hands[h].open_angles, b.hands[h].open_angles));
         EXPECT_EQ(a.hands[h].clearance_m, b.hands[h].clearance_m);
         EXPECT_EQ(a.hands[h].contact_vertices, b.hands[h].contact_vertices);
+        EXPECT_EQ(a.hands[h].contact_regions, b.hands[h].contact_regions);
       }
     }
   // Other options (a different seed) make the file stale: load says so with nullptr.

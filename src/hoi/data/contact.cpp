@@ -100,8 +100,7 @@ double interpenetration_volume(const PosedSequence& posed, const hand::HandModel
                         posed.translation.narrow(0, t, 1))[0];  // [N]
   auto inside_obj = centres.index({sdf < 0}).contiguous();      // [M,3]
   if (inside_obj.size(0) == 0) return 0.0;
-  // The hand mesh is open at the wrist; capped, its inside is well defined for winding numbers.
-  geometry::TriMesh mesh = geometry::cap_holes(hand_model.mesh(verts));
+  geometry::TriMesh mesh = hand_model.mesh(verts);  // closed (tests/test_data.cpp), so inside is defined
   std::vector<geometry::Vec3f> pts(inside_obj.size(0));
   const float* p = inside_obj.data_ptr<float>();
   for (size_t i = 0; i < pts.size(); ++i) pts[i] = {p[3 * i], p[3 * i + 1], p[3 * i + 2]};

@@ -96,6 +96,7 @@ GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<S
     g.held_frames += m.held_frames;
     g.slip_frames += m.slip_frames;
     g.slip_sequences += m.slip_frames > 0;
+    if (m.slip_frames > 0 && g.slip_examples.size() < kMaxExamples) g.slip_examples.push_back(info.id);
   }
   g.vocabulary = static_cast<int64_t>(words.size());
   if (!depths.empty()) {
@@ -329,7 +330,8 @@ nlohmann::json to_json(const GroupStats& g) {
         {"max", g.iv_max_cm3},
         {"max_at", ref_json(g.iv_max_at)}}},
       {"contact_ratio", {{"left", g.contact_ratio(Side::kLeft)}, {"right", g.contact_ratio(Side::kRight)}}},
-      {"held", {{"frames", g.held_frames}, {"slip_frames", g.slip_frames}, {"slip_sequences", g.slip_sequences}}},
+      {"held", {{"frames", g.held_frames}, {"slip_frames", g.slip_frames}, {"slip_sequences", g.slip_sequences},
+                {"slip_examples", g.slip_examples}}},
       {"contact_flags",
        {{"disagree_left", g.contact_flag_disagreements[0]},
         {"disagree_right", g.contact_flag_disagreements[1]},

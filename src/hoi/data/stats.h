@@ -99,6 +99,7 @@ struct GroupStats {
   std::array<int64_t, 2> contact_flag_disagreements{};
   int64_t contact_flag_disagreeing_sequences = 0;
   std::vector<std::string> contact_flag_examples;  // the first few such ids
+  std::vector<std::string> slip_examples;          // the first few sequences with slip frames
 
   double contact_ratio(Side s) const { return frames ? double(contact_frames[static_cast<int>(s)]) / frames : 0.0; }
 };

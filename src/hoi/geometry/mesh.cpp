@@ -4,7 +4,6 @@
 
 #include <algorithm>
 #include <map>
-#include <set>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -319,41 +318,37 @@ TriMesh make_torus(float major_radius, float minor_radius, int major_segments, i
   return m;
 }
 
+namespace {
+
+// For each vertex the first vertex at the same position (within 1 micrometre): meshes exported
+// for rendering split vertices along texture seams, which are not holes.
+std::vector<int32_t> welded(const TriMesh& mesh) {
+  std::map<std::array<int64_t, 3>, int32_t> first;
+  std::vector<int32_t> rep(mesh.vertices.size());
+  for (size_t i = 0; i < mesh.vertices.size(); ++i) {
+    const auto& v = mesh.vertices[i];
+    const std::array<int64_t, 3> key = {std::llround(v.x * 1e6), std::llround(v.y * 1e6), std::llround(v.z * 1e6)};
+    rep[i] = first.emplace(key, static_cast<int32_t>(i)).first->second;
+  }
+  return rep;
+}
+
+}  // namespace
+
 std::vector<std::array<int32_t, 2>> boundary_edges(const TriMesh& mesh) {
-  std::map<std::pair<int32_t, int32_t>, int> uses;  // undirected edge -> faces using it
+  const auto rep = welded(mesh);
+  std::map<std::pair<int32_t, int32_t>, int> uses;  // undirected welded edge -> faces using it
   for (const auto& f : mesh.faces)
     for (int k = 0; k < 3; ++k) {
-      const int32_t a = f[k], b = f[(k + 1) % 3];
+      const int32_t a = rep[f[k]], b = rep[f[(k + 1) % 3]];
       ++uses[{std::min(a, b), std::max(a, b)}];
     }
   std::vector<std::array<int32_t, 2>> out;
   for (const auto& f : mesh.faces)
     for (int k = 0; k < 3; ++k) {
-      const int32_t a = f[k], b = f[(k + 1) % 3];
+      const int32_t a = rep[f[k]], b = rep[f[(k + 1) % 3]];
       if (uses[{std::min(a, b), std::max(a, b)}] == 1) out.push_back({a, b});
     }
-  return out;
-}
-
-TriMesh cap_holes(const TriMesh& mesh) {
-  TriMesh out = mesh;
-  // A hole's cap runs against its faces: boundary edge a->b in a face becomes b->a in the cap.
-  std::map<int32_t, int32_t> next;  // b -> a
-  for (const auto& e : boundary_edges(mesh)) next[e[1]] = e[0];
-  std::set<int32_t> used;
-  for (const auto& [start, unused] : next) {
-    if (used.count(start)) continue;
-    std::vector<int32_t> loop;
-    for (int32_t v = start; !used.count(v);) {
-      used.insert(v);
-      loop.push_back(v);
-      auto it = next.find(v);
-      if (it == next.end()) break;
-      v = it->second;
-    }
-    if (loop.size() < 3) continue;
-    for (size_t i = 1; i + 1 < loop.size(); ++i) out.faces.push_back({loop[0], loop[i], loop[i + 1]});
-  }
   return out;
 }
 

@@ -31,12 +31,9 @@ void validate(const TriMesh& mesh, const std::string& what);
 TriMesh transformed(const TriMesh& mesh, const Mat3f& R, const Vec3f& t);  // x' = R x + t
 TriMesh scaled(const TriMesh& mesh, const Vec3f& s);                         // per-axis scale
 TriMesh merged(const std::vector<TriMesh>& meshes);
-// Edges used by exactly one face, as (a, b) in that face's winding order.
+// Edges used by exactly one face, as (a, b) in that face's winding order, after welding vertices
+// at the same position (texture seams are not holes); indices are the first vertex at a position.
 std::vector<std::array<int32_t, 2>> boundary_edges(const TriMesh& mesh);
-// The mesh with every hole (closed loop of boundary edges) filled by a fan of triangles from one
-// of its vertices, wound to match the faces around it, so inside/outside tests (winding numbers)
-// see a closed surface; e.g. the open wrist of a hand mesh. No vertex is added.
-TriMesh cap_holes(const TriMesh& mesh);
 
 struct SurfaceSamples {
   std::vector<Vec3f> points;

@@ -452,9 +452,14 @@ class Run {
     }
     return score;
   }
-  // Deepest penetration (m) of an entry's hands at the object's current articulation, from the
-  // sampled vertices (grasps are checked at angle 0 when they are made).
-  double entry_penetration(int e, double angle) const;
+  // How an entry's hands sit on the object at another articulation angle than the one its grasps
+  // were made at (0): the deepest vertex, and whether every hand still touches (a hand that held
+  // the closed lid may hold nothing once it is open).
+  struct Fit {
+    double depth = 0;
+    bool touching = true;
+  };
+  Fit entry_fit(int e, double angle) const;
   // Smallest distance between the sampled vertices of two grasp hands on the object.
   double hands_gap(const Data::GraspHand& a, const Data::GraspHand& b, const ObjState& o) const {
     Pose pa = part_pose(o, a.part), pb = part_pose(o, b.part);
@@ -465,15 +470,24 @@ class Run {
     }
     return best;
   }
-  // Picks one of the best-scoring candidates (a little randomness among the top three).
+  // Picks one of the best-scoring candidates (a little randomness among the top three). With the
+  // lid away from its closed angle, candidates deeper than 2 mm or no longer touching are skipped;
+  // when that leaves none, the shallowest touching one (or the shallowest) is used.
   int choose(std::vector<int> candidates, const ObjState& o, const std::function<bool(int)>& ok = nullptr) {
     std::vector<std::pair<double, int>> scored;
+    int fallback = -1;
+    double fallback_cost = 1e9;
     for (int e : candidates) {
       if (ok && !ok(e)) continue;
-      if (std::abs(o.angle) > 0.05 && entry_penetration(e, o.angle) > 0.002) continue;
+      if (std::abs(o.angle - d_.range[0]) > 0.05) {
+        const Fit fit = entry_fit(e, o.angle);
+        const double cost = fit.depth + (fit.touching ? 0.0 : 1.0);
+        if (cost < fallback_cost) fallback_cost = cost, fallback = e;
+        if (fit.depth > 0.002 || !fit.touching) continue;
+      }
       scored.push_back({-entry_score(e, o), e});
     }
-    if (scored.empty()) return -1;
+    if (scored.empty()) return fallback;
     std::sort(scored.begin(), scored.end());
     return scored[pick(std::min<int>(3, static_cast<int>(scored.size())))].second;
   }
@@ -587,23 +601,18 @@ Run::HandPath Run::closing(int s, const HandState& a, const HandState& b, const 
   return [a, b, k](double u) { return closing_state(a, b, k, u); };
 }
 
-double Run::entry_penetration(int e, double angle) const {
+Run::Fit Run::entry_fit(int e, double angle) const {
   torch::NoGradGuard no_grad;
-  double worst = 0;
+  Fit fit;
   for (const auto& g : d_.entries[e].hands) {
-    auto pts = torch::empty({1, static_cast<int64_t>(g.samples.size()), 3}, torch::kFloat32);
-    float* p = pts.data_ptr<float>();
-    M3 A = g.part == 1 ? from_mat3f(objects::articulation_rotation(static_cast<float>(angle))) : M3{};
-    for (size_t i = 0; i < g.samples.size(); ++i) {
-      V3 c = A * g.samples[i];
-      p[3 * i] = static_cast<float>(c.x);
-      p[3 * i + 1] = static_cast<float>(c.y);
-      p[3 * i + 2] = static_cast<float>(c.z);
-    }
-    auto sdf = d_.object->sdf_canonical(pts, torch::full({1}, static_cast<float>(angle)));
-    worst = std::max(worst, -sdf.min().item<double>());
+    auto v = g.vertices;  // part frame = canonical for the bottom part
+    if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
+    auto m = data::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
+                                    torch::zeros({1, 3}), *d_.object);
+    fit.depth = std::max(fit.depth, m.penetration_m.item<double>());
+    fit.touching = fit.touching && m.contact.item<bool>();
   }
-  return worst;
+  return fit;
 }
 
 std::array<Run::Hold, 2> Run::plan_grasp(const ScriptStep& step, const ObjState& o) {
@@ -849,15 +858,36 @@ void Run::pass(Side giver, Side taker) {
   retreat({giver});
 }
 
+// Opening or closing: both hands take the lid grasp that can turn the lid farthest toward
+// `target` without a hand going deeper than 2 mm into the object (checked at six angles of the
+// sweep; shallower, then more natural, breaks ties), turn it, let go and withdraw.
 void Run::lid(const ScriptStep& step, double target) {
-  auto holds = plan_grasp(step, frames_.back().obj);
+  const ObjState o = frames_.back().obj;
+  const double from = o.angle;
+  constexpr int kChecks = 6;
+  int best = -1;
+  double best_cost = 1e18, best_reach = 0;
+  for (int e : d_.entries_of(GraspKind::lid)) {
+    double worst = entry_fit(e, from).depth, reach = 0;
+    for (int k = 1; k <= kChecks; ++k) {
+      const double depth = entry_fit(e, from + (target - from) * k / kChecks).depth;
+      if (depth > 0.002) break;
+      worst = std::max(worst, depth);
+      reach = static_cast<double>(k) / kChecks;
+    }
+    const double cost = 10.0 * (1.0 - reach) + worst - 1e-3 * entry_score(e, o);
+    if (cost < best_cost) best_cost = cost, best = e, best_reach = reach;
+  }
+  check(best >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "'");
+  std::array<Hold, 2> holds{};
+  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[best].hands[h].side)] = {best, h};
   reach_and_close(holds);
   const ObjState a = frames_.back().obj;
-  const double from = a.angle;
-  carry(duration_for(std::abs(target - from) * 0.15, uniform(0.25, 0.45), 1.0, 1.8), [a, from, target](double u) {
-    ObjState o = a;
-    o.angle = from + (target - from) * min_jerk(u);
-    return o;
+  const double to = from + (target - from) * std::max(best_reach, 1.0 / kChecks);
+  carry(duration_for(std::abs(to - from) * 0.15, uniform(0.25, 0.45), 1.0, 1.8), [a, from, to](double u) {
+    ObjState s = a;
+    s.angle = from + (to - from) * min_jerk(u);
+    return s;
   });
   release(step.hands);
   retreat(step.hands);

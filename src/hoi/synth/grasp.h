@@ -35,6 +35,8 @@ struct HandGrasp {
   float max_penetration_m = 0;    // deepest hand vertex inside the object (full mesh, angle 0)
   float contact_fraction = 0;     // share of the kind's contact regions within 5 mm of the part
   int contact_vertices = 0;       // hand vertices within 5 mm of the part's surface
+  int contact_regions = 0;        // bit r set: region r (0 thumb, 1 index, 2 middle, 3 ring,
+                                  // 4 pinky, 5 palm) of the kind's regions within 5 mm
 };
 
 struct Grasp {
@@ -43,18 +45,30 @@ struct Grasp {
   // part, then the hand on the top part.
   std::vector<HandGrasp> hands;
   float energy = 0;               // the optimisation energy at the end (lower is better)
+  // Force-closure residual of the touching regions: |sum of the object's outward normals at
+  // them| / their number. 0: the contacts push against each other (a wrap or a pinch); 1: all
+  // on one face (a flat hand). Grasps with closure <= 0.6 are preferred when selecting.
+  float closure = 1;
 };
 
 struct GraspOptions {
   uint64_t seed = 0;                   // same seed (and options) -> identical grasps
   int grasps_per_kind = 8;             // kept per kind and, for power/precision, per hand
-  int candidates = 24;                 // optimised at once per kind and hand (batch size)
-  int steps = 160;                     // Adam steps per batch
+  int candidates = 16;                 // optimised at once per kind and hand (batch size)
+  int steps = 60;                      // Adam steps per batch, after the palm settled and the
+                                       // fingers closed (see docs/grasps.md)
+  // While a kind has fewer than this many distinct wrapping grasps (power, precision: per hand;
+  // two_hand, lid: half of it, at least 1), another batch of `candidates` is optimised, up to
+  // max_batches in all; then non-wrapping survivors fill up to this count.
+  int min_grasps_per_kind = 4;
+  int max_batches = 3;
   float max_penetration_m = 0.002f;    // reject deeper hand vertices (full mesh)
   float contact_threshold_m = 0.005f;  // a contact region touches within this distance
   int min_contact_regions = 3;         // reject grasps touching fewer regions
-  float two_hand_min_size_m = 0.145f;  // two-hand grasps when the 2nd largest rest extent >= this
+  float two_hand_min_size_m = 0.145f;  // two-hand grasps when the 2nd largest rest extent >= this,
+  float two_hand_min_length_m = 0.24f; // or an articulated object's largest one > this
   std::string cache_dir;               // "" = <assets_dir()>/cache
+  int workers = 0;                     // get_all's threads over objects (0: one per hardware thread)
   bool use_cache = true;               // false: never read or write the disk cache
 };
 
@@ -67,7 +81,7 @@ class GraspLibrary {
                                                    const hand::HandModel& left,
                                                    const hand::HandModel& right,
                                                    const GraspOptions& options = {});
-  // build() through the disk cache <cache_dir>/<object>_grasps_v1.safetensors (rebuilt and
+  // build() through the disk cache <cache_dir>/<object>_grasps_v2.safetensors (rebuilt and
   // rewritten when missing, corrupt or made with other options/hands) and an in-process cache.
   static std::shared_ptr<const GraspLibrary> get(const objects::Object& object,
                                                  const hand::HandModel& left,
