@@ -14,7 +14,6 @@
 #include <exception>
 #include <mutex>
 #include <set>
-#include <thread>
 
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"

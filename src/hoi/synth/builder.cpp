@@ -231,7 +231,6 @@ struct SequenceBuilder::Data {
   };
 
   std::shared_ptr<const objects::Object> object;
-  std::shared_ptr<const GraspLibrary> library;
   const hand::HandModel* models[2] = {nullptr, nullptr};
   ObjectTraits traits;
   std::vector<Entry> entries;
@@ -618,22 +617,16 @@ Run::Fit Run::entry_fit(int e, double angle) const {
 std::array<Run::Hold, 2> Run::plan_grasp(const ScriptStep& step, const ObjState& o) {
   std::array<Hold, 2> out;
   auto need_two = step.hands.size() == 2;
-  if (step.action == Action::open || step.action == Action::close) {
-    // Reuse a lid grasp a hand already waits at, else choose one.
+  const bool lid = step.action == Action::open || step.action == Action::close;
+  if (lid || need_two) {
+    // A grasp for both hands: reuse one a hand already waits at, else choose one.
+    const GraspKind kind = lid ? GraspKind::lid : GraspKind::two_hand;
     int e = -1;
     for (int s = 0; s < 2; ++s)
-      if (near_[s].entry >= 0 && d_.entries[near_[s].entry].kind == GraspKind::lid) e = near_[s].entry;
-    if (e < 0) e = choose(d_.entries_of(GraspKind::lid), o);
-    check(e >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "' fits its articulation");
-    for (int h = 0; h < 2; ++h) out[idx(d_.entries[e].hands[h].side)] = {e, h};
-    return out;
-  }
-  if (need_two) {
-    int e = -1;
-    for (int s = 0; s < 2; ++s)
-      if (near_[s].entry >= 0 && d_.entries[near_[s].entry].kind == GraspKind::two_hand) e = near_[s].entry;
-    if (e < 0) e = choose(d_.entries_of(GraspKind::two_hand), o);
-    check(e >= 0, "sequence " + plan_.id + ": no two-hand grasp of '" + d_.object->name() + "'");
+      if (near_[s].entry >= 0 && d_.entries[near_[s].entry].kind == kind) e = near_[s].entry;
+    if (e < 0) e = choose(d_.entries_of(kind), o);
+    check(e >= 0, "sequence " + plan_.id + ": no " + (lid ? "lid grasp of '" : "two-hand grasp of '") +
+                      d_.object->name() + (lid ? "' fits its articulation" : "'"));
     for (int h = 0; h < 2; ++h) out[idx(d_.entries[e].hands[h].side)] = {e, h};
     return out;
   }
@@ -1132,7 +1125,6 @@ SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, 
   torch::NoGradGuard no_grad;
   Data& d = *d_;
   d.object = object;
-  d.library = grasps;
   d.models[0] = &left;
   d.models[1] = &right;
   d.rest_rotation = from_mat3f(object->rest_rotation());
