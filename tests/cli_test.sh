@@ -67,6 +67,27 @@ cmp -s "$OUT/synA/manifest.jsonl" "$OUT/synC/manifest.jsonl" && fail "data synth
 grep -q "progress\|sequences" "$OUT/synth.log" || fail "data synth: no progress on stderr"
 expect_error "already holds a dataset" "$BIN" data synth --objects mug --train 2 --test 1 --out "$OUT/synA"
 expect_error "unknown object 'spaceship'" "$BIN" data synth --objects spaceship --train 2 --test 1 --out "$OUT/synD"
+# tokenizer: a tiny model trains with checkpoints, resumes, refuses to overwrite, encodes a
+# corpus with the <hoi> text form, decodes it to a valid dataset and evaluates it
+TOK="$OUT/tok"
+"$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$TOK" --steps 6 --save-every 3 --log-every 1 --stop-after 3 >/dev/null 2>"$OUT/tok.log" || { fail "tokenizer train exited non-zero"; cat "$OUT/tok.log"; }
+for f in config.json model.safetensors train_state.safetensors log.jsonl loss.png; do [ -s "$TOK/$f" ] || fail "tokenizer train: no $f"; done
+grep -q "steps" "$OUT/tok.log" || fail "tokenizer train: no progress on stderr"
+"$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$TOK" --steps 6 --resume 2>"$OUT/tok2.log" | grep -q "6 steps" || fail "tokenizer train --resume did not reach step 6"
+grep -q "resuming at step 3" "$OUT/tok2.log" || fail "tokenizer train --resume did not start at step 3"
+expect_error "pass --resume" "$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$TOK" --steps 6
+"$BIN" tokenizer encode --ckpt "$TOK" --data "$OUT/synA" --out "$OUT/tokens" >/dev/null 2>&1 || fail "tokenizer encode exited non-zero"
+[ "$(grep -c '"tokens":"<hoi> <hand_[0-9]*> <hand_[0-9]*> <obj_[0-9]*>.* </hoi>"' "$OUT/tokens/tokens.jsonl")" = 8 ] || fail "tokenizer encode: want 8 lines with the <hoi> text form"
+"$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/tokens" --out "$OUT/decoded" >/dev/null 2>&1 || fail "tokenizer decode exited non-zero"
+"$BIN" data validate "$OUT/decoded" >/dev/null || fail "tokenizer decode: the decoded dataset does not validate"
+ev="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --json 2>/dev/null)" || fail "tokenizer eval exited non-zero"
+grep -q '"hand_mpjpe_mm"' <<<"$ev" || fail "tokenizer eval: no hand_mpjpe_mm"
+grep -q '"perplexity"' <<<"$ev" || fail "tokenizer eval: no codebook perplexity"
+expect_error "not a model folder" "$BIN" tokenizer eval --ckpt "$OUT/none" --data "$OUT/synA"
+expect_error "needs tokens.safetensors" "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/none" --out "$OUT/dec2"
+head -c 100 "$TOK/model.safetensors" > "$OUT/trunc.safetensors" && mkdir -p "$OUT/tokbad" && cp "$TOK/config.json" "$OUT/tokbad/" && mv "$OUT/trunc.safetensors" "$OUT/tokbad/model.safetensors"
+expect_error "model.safetensors" "$BIN" tokenizer encode --ckpt "$OUT/tokbad" --data "$OUT/synA" --out "$OUT/tokens2"
+
 
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

@@ -148,6 +148,7 @@ at::Tensor outer_surface(const ObjectDefinition& d, const DenseSample& s) {
 // defined: unit length and agreeing with the facet, so not on edges and corners.
 void project_onto_solids(const ObjectDefinition& d, const std::vector<int64_t>& solid, at::Tensor& points,
                          at::Tensor& normals, const at::Tensor& labels) {
+  torch::AutoGradMode grad_on(true);  // objects may be built first inside a caller's NoGradGuard
   for (size_t k = 0; k < d.parts.size(); ++k) {
     const auto& solids = d.parts[k].solids;
     const auto rows = at::nonzero(labels.eq(static_cast<int64_t>(k))).squeeze(1);  // [m]

@@ -1,0 +1,217 @@
+// `hoigpt tokenizer encode | decode | eval | bench`.
+#include <CLI/CLI.hpp>
+
+#include <ATen/Parallel.h>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <iostream>
+#include <random>
+
+#include "apps/cli.h"
+#include "apps/cmd_tokenizer.h"
+#include "hoi/core/error.h"
+#include "hoi/objects/library.h"
+#include "hoi/tokenizer/corpus.h"
+#include "hoi/tokenizer/evaluate.h"
+#include "hoi/tokenizer/tokenizer.h"
+#include "hoi/tokenizer/trainer.h"
+
+namespace hoi::cli {
+namespace {
+
+std::set<std::string> library_names() {
+  objects::ObjectLibrary lib;
+  return {lib.names().begin(), lib.names().end()};
+}
+
+struct CodecArgs {
+  std::string ckpt, data, out, split, tokens;
+  int workers = 0;
+};
+
+int run_encode(const CodecArgs& a) {
+  auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  auto ds = data::Dataset::open(a.data, library_names());
+  auto corpus = tokenizer::encode_dataset(tok, ds, a.split, a.ckpt, a.workers);
+  tokenizer::save_corpus(a.out, corpus);
+  int64_t windows = 0;
+  for (const auto& ids : corpus.ids) windows += ids.size(0);
+  std::cout << "tokenizer encode: " << corpus.size() << " sequences, " << windows << " windows ("
+            << windows * corpus.streams << " tokens) -> " << a.out << "/tokens.safetensors, tokens.jsonl\n";
+  return 0;
+}
+
+int run_decode(const CodecArgs& a) {
+  auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  auto corpus = tokenizer::load_corpus(a.tokens);
+  tokenizer::decode_corpus(tok, corpus, a.out, a.workers);
+  std::cout << "tokenizer decode: " << corpus.size() << " sequences -> dataset " << a.out << "\n";
+  return 0;
+}
+
+struct EvalArgs {
+  std::string ckpt, data, split = "test";
+  int max_sequences = 0, iv_frames = 300, workers = 0;
+  bool json = false;
+};
+
+int run_eval(const EvalArgs& a) {
+  auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  auto ds = data::Dataset::open(a.data, library_names());
+  tokenizer::ReconEvalOptions o;
+  o.split = a.split;
+  o.max_sequences = a.max_sequences;
+  o.iv_frames = a.iv_frames;
+  o.workers = a.workers;
+  auto j = tokenizer::evaluate_reconstruction(tok, ds, o);
+  j["tokenizer"] = a.ckpt;
+  j["variant"] = to_string(tok.config().model.variant);
+  if (a.json) {
+    std::cout << j.dump(2) << "\n";
+    return 0;
+  }
+  auto num = [](const nlohmann::json& v) { return v.is_null() ? std::string("-") : std::to_string(v.get<double>()); };
+  std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ") on " << j["sequences"] << " "
+            << a.split << " sequences, " << j["frames"] << " frames\n"
+            << "  hand MPJPE            " << num(j["hand_mpjpe_mm"]) << " mm\n"
+            << "  hand translation      " << num(j["hand_translation_mm"]) << " mm\n"
+            << "  object translation    " << num(j["object_translation_mm"]) << " mm\n"
+            << "  object rotation       " << num(j["object_rotation_deg"]) << " deg\n"
+            << "  articulation          " << num(j["articulation_deg"]) << " deg\n"
+            << "  penetration depth     recon " << num(j["penetration_depth_mm"]["recon"]["mean"]) << " mm (max "
+            << num(j["penetration_depth_mm"]["recon"]["max"]) << "), truth " << num(j["penetration_depth_mm"]["truth"]["mean"])
+            << " mm (max " << num(j["penetration_depth_mm"]["truth"]["max"]) << ")\n"
+            << "  interpenetration vol  recon " << num(j["interpenetration_cm3"]["recon"]) << " cm3, truth "
+            << num(j["interpenetration_cm3"]["truth"]) << " cm3 over " << j["interpenetration_cm3"]["frames"] << " hand-frames\n"
+            << "  contact agreement     " << num(j["contact_agreement"]) << "\n";
+  for (const auto& b : j["codebooks"])
+    std::cout << "  codebook " << b["name"].get<std::string>() << ": " << b["used"] << "/" << b["codes"] << " used, perplexity "
+              << num(b["perplexity"]) << "\n";
+  return 0;
+}
+
+struct BenchArgs {
+  std::string data, ckpt;
+  std::vector<std::string> presets{"small", "paper"};
+  int steps = 3, sequences = 64, paper_batch = 32;
+  bool json = false;
+};
+
+double seconds_since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+int run_bench(const BenchArgs& a, const GlobalOptions& g) {
+  objects::ObjectLibrary library;
+  auto ds = data::Dataset::open(a.data, library_names());
+  auto train = tokenizer::load_split(ds, "train", library);
+  nlohmann::json out{{"data", a.data}, {"threads", at::get_num_threads()}, {"train_step", nlohmann::json::array()}};
+  for (const auto& p : a.presets) {
+    auto cfg = tokenizer::preset(p);
+    if (p == "paper") cfg.train.batch = a.paper_batch;
+    tokenizer::HoiVqVae model(cfg.model);
+    auto [mean, std] = tokenizer::feature_statistics(train);
+    model->set_normalization(mean, std);
+    std::vector<torch::Tensor> pts;
+    for (const auto& o : train.objects) pts.push_back(tokenizer::subsample_points(o->points(), cfg.model.points));
+    auto all = torch::stack(pts, 0);
+    tokenizer::LossComputer losses(cfg, train.objects);
+    tokenizer::AdamW adam(*model);
+    model->train();
+    std::mt19937_64 rng(g.seed);
+    double total = 0;
+    for (int s = 0; s <= a.steps; ++s) {  // step 0 warms up
+      auto b = tokenizer::sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch);
+      auto t = std::chrono::steady_clock::now();
+      tokenizer::StepStats st;
+      auto loss = losses.compute(model, b, all.index_select(0, torch::tensor(b.object_index, torch::kLong)), true, st);
+      model->zero_grad();
+      loss.backward();
+      torch::nn::utils::clip_grad_norm_(model->parameters(), 1.0);
+      adam.step(1e-4, 0.0);
+      if (s > 0) total += seconds_since(t);
+    }
+    int64_t params = 0;
+    for (const auto& q : model->parameters()) params += q.numel();
+    const double per = total / a.steps;
+    out["train_step"].push_back({{"preset", p}, {"parameters", params}, {"batch", cfg.train.batch}, {"window", cfg.train.window},
+                                 {"seconds_per_step", per}, {"frames_per_s", cfg.train.batch * cfg.train.window / per}});
+    std::cerr << "tokenizer bench: " << p << " training step (batch " << cfg.train.batch << " x " << cfg.train.window
+              << " frames, " << params << " parameters): " << per << " s\n";
+  }
+  // Encode + decode throughput of a model folder (or a freshly initialised small model).
+  std::unique_ptr<tokenizer::Tokenizer> tok;
+  if (!a.ckpt.empty()) {
+    tok = std::make_unique<tokenizer::Tokenizer>(tokenizer::Tokenizer::load(a.ckpt));
+  } else {
+    auto cfg = tokenizer::preset("small");
+    tokenizer::HoiVqVae m(cfg.model);
+    auto [mean, std] = tokenizer::feature_statistics(train);
+    m->set_normalization(mean, std);
+    tok = std::make_unique<tokenizer::Tokenizer>(cfg, m);
+  }
+  auto infos = ds.split("test");
+  if (infos.empty()) infos = ds.split("train");
+  std::vector<data::HoiSequence> seqs;
+  for (size_t i = 0; i < infos.size() && static_cast<int>(i) < a.sequences; ++i) seqs.push_back(ds.load(infos[i].id));
+  tok->reconstruct(seqs.front());  // warm-up
+  int64_t frames = 0;
+  auto t = std::chrono::steady_clock::now();
+  for (const auto& s : seqs) {
+    tok->reconstruct(s);
+    frames += s.n_frames();
+  }
+  const double secs = seconds_since(t);
+  out["codec"] = {{"model", a.ckpt.empty() ? "small (random weights)" : a.ckpt}, {"sequences", seqs.size()}, {"frames", frames},
+                  {"seconds", secs}, {"frames_per_s", frames / secs}};
+  std::cerr << "tokenizer bench: encode+decode " << frames << " frames of " << seqs.size() << " sequences in " << secs << " s = "
+            << frames / secs << " frames/s\n";
+  std::cout << (a.json ? out.dump(2) : out.dump()) << "\n";
+  return 0;
+}
+
+}  // namespace
+
+void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
+  auto ea = std::make_shared<CodecArgs>();
+  auto* enc = tok.add_subcommand("encode", "turn a dataset into a token corpus (ids + the <hoi> text form)");
+  enc->add_option("--ckpt", ea->ckpt, "model folder")->required();
+  enc->add_option("--data", ea->data, "dataset folder")->required();
+  enc->add_option("--out", ea->out, "corpus folder to write (tokens.safetensors, tokens.jsonl)")->required();
+  enc->add_option("--split", ea->split, "only this split (train, val, test; default all)");
+  enc->add_option("--workers", ea->workers, "threads (0 = all cores)");
+  enc->callback([ea, &g] { g.action = [ea] { return run_encode(*ea); }; });
+
+  auto da = std::make_shared<CodecArgs>();
+  auto* dec = tok.add_subcommand("decode", "turn a token corpus back into a dataset folder");
+  dec->add_option("--ckpt", da->ckpt, "model folder")->required();
+  dec->add_option("--tokens", da->tokens, "corpus folder (tokenizer encode)")->required();
+  dec->add_option("--out", da->out, "dataset folder to write")->required();
+  dec->add_option("--workers", da->workers, "threads (0 = all cores)");
+  dec->callback([da, &g] { g.action = [da] { return run_decode(*da); }; });
+
+  auto va = std::make_shared<EvalArgs>();
+  auto* ev = tok.add_subcommand("eval", "reconstruction quality on a split: MPJPE, object errors, penetration, codebooks");
+  ev->add_option("--ckpt", va->ckpt, "model folder")->required();
+  ev->add_option("--data", va->data, "dataset folder")->required();
+  ev->add_option("--split", va->split, "split to evaluate");
+  ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
+  ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
+  ev->add_option("--workers", va->workers, "threads (0 = all cores)");
+  ev->add_flag("--json", va->json, "print JSON");
+  ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });
+
+  auto ba = std::make_shared<BenchArgs>();
+  auto* be = tok.add_subcommand("bench", "time a training step (small, paper) and encode+decode throughput");
+  be->add_option("--data", ba->data, "dataset folder to draw windows from")->required();
+  be->add_option("--ckpt", ba->ckpt, "model folder for the codec timing (default: a random small model)");
+  be->add_option("--presets", ba->presets, "presets whose training step is timed");
+  be->add_option("--steps", ba->steps, "timed steps per preset");
+  be->add_option("--sequences", ba->sequences, "sequences encoded and decoded");
+  be->add_option("--paper-batch", ba->paper_batch, "batch of the paper-size step (the paper trains at 256 on GPUs)");
+  be->add_flag("--json", ba->json, "pretty-print the JSON");
+  be->callback([ba, &g] { g.action = [ba, &g] { return run_bench(*ba, g); }; });
+}
+
+}  // namespace hoi::cli

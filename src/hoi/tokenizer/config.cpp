@@ -1,0 +1,151 @@
+#include "hoi/tokenizer/config.h"
+
+#include <set>
+
+#include "hoi/core/error.h"
+
+namespace hoi::tokenizer {
+
+const char* to_string(Variant v) {
+  switch (v) {
+    case Variant::decomposed: return "decomposed";
+    case Variant::joint: return "joint";
+    case Variant::separate: return "separate";
+  }
+  return "?";
+}
+
+Variant variant_from_string(const std::string& s) {
+  if (s == "decomposed") return Variant::decomposed;
+  if (s == "joint") return Variant::joint;
+  if (s == "separate") return Variant::separate;
+  throw Error("unknown tokenizer variant '" + s + "': choose decomposed, joint or separate");
+}
+
+TokenizerConfig preset(const std::string& name) {
+  TokenizerConfig c;
+  c.preset = name;
+  if (name == "tiny") {
+    c.model.width = 32;
+    c.model.depth = 1;
+    c.model.code_dim = 16;
+    c.model.hand_codes = 32;
+    c.model.object_codes = 32;
+    c.model.pointnet_width = 32;
+    c.model.points = 64;
+    c.loss.geo_vertices = 48;
+    c.train.steps = 200;
+    c.train.batch = 8;
+    c.train.window = 32;
+    c.train.objects_per_batch = 2;
+    c.train.lr = 2e-3;
+    c.train.warmup = 20;
+    c.train.val_every = 100;
+    c.train.save_every = 100;
+    c.train.log_every = 20;
+    c.train.val_windows = 16;
+  } else if (name == "small") {
+    // the defaults above
+  } else if (name == "paper") {
+    c.model.width = 512;
+    c.model.depth = 3;
+    c.model.code_dim = 512;
+    c.model.pointnet_width = 256;
+    c.model.points = 1024;
+    c.loss.geo_vertices = 778;
+    c.loss.geo_frame_stride = 1;
+    c.train.steps = 300000;
+    c.train.batch = 256;
+    c.train.objects_per_batch = 16;
+    c.train.warmup = 1000;
+    c.train.save_every = 5000;
+    c.train.val_every = 5000;
+  } else {
+    throw Error("unknown tokenizer preset '" + name + "': choose tiny, small or paper");
+  }
+  return c;
+}
+
+namespace {
+
+// One table of (key, member) pairs per struct drives both directions.
+template <class S, class F>
+void each_model(S& m, F&& f) {
+  f("width", m.width); f("depth", m.depth); f("dilation_growth", m.dilation_growth);
+  f("down_t", m.down_t); f("code_dim", m.code_dim); f("hand_codes", m.hand_codes);
+  f("object_codes", m.object_codes); f("pointnet_width", m.pointnet_width); f("points", m.points);
+  f("ema_decay", m.ema_decay); f("dead_ratio", m.dead_ratio); f("quantize", m.quantize);
+}
+template <class S, class F>
+void each_loss(S& l, F&& f) {
+  f("translation_weight", l.translation_weight); f("root_weight", l.root_weight);
+  f("recon_velocity", l.recon_velocity); f("commit", l.commit); f("penetration", l.penetration);
+  f("contact", l.contact); f("region", l.region); f("phi_m", l.phi_m); f("tau_m", l.tau_m);
+  f("geo_vertices", l.geo_vertices); f("geo_frame_stride", l.geo_frame_stride); f("mask_prob", l.mask_prob);
+  f("geo_start", l.geo_start); f("geo_ramp", l.geo_ramp); f("recon", l.recon);
+}
+template <class S, class F>
+void each_train(S& t, F&& f) {
+  f("steps", t.steps); f("batch", t.batch); f("window", t.window); f("objects_per_batch", t.objects_per_batch); f("lr", t.lr);
+  f("weight_decay", t.weight_decay); f("warmup", t.warmup); f("min_lr_ratio", t.min_lr_ratio);
+  f("clip", t.clip); f("val_every", t.val_every); f("save_every", t.save_every);
+  f("log_every", t.log_every); f("val_windows", t.val_windows); f("seed", t.seed);
+}
+
+template <class S, class Each>
+nlohmann::json write_section(const S& s, Each each) {
+  nlohmann::json j = nlohmann::json::object();
+  each(const_cast<S&>(s), [&](const char* k, auto& v) { j[k] = v; });
+  return j;
+}
+
+template <class S, class Each>
+void read_section(const nlohmann::json& j, S& s, Each each, const std::string& where) {
+  if (!j.is_object()) throw Error(where + ": expected an object");
+  std::set<std::string> known;
+  each(s, [&](const char* k, auto& v) {
+    known.insert(k);
+    if (!j.contains(k)) return;
+    try {
+      v = j.at(k).get<std::remove_reference_t<decltype(v)>>();
+    } catch (const std::exception& e) {
+      throw Error(where + "." + k + ": " + e.what());
+    }
+  });
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (!known.count(it.key())) throw Error(where + ": unknown key '" + it.key() + "'");
+}
+
+}  // namespace
+
+nlohmann::json to_json(const TokenizerConfig& c) {
+  nlohmann::json j;
+  j["format"] = "hoigpt-tokenizer-1";
+  j["preset"] = c.preset;
+  j["variant"] = to_string(c.model.variant);
+  j["model"] = write_section(c.model, [](auto& s, auto&& f) { each_model(s, f); });
+  j["loss"] = write_section(c.loss, [](auto& s, auto&& f) { each_loss(s, f); });
+  j["train"] = write_section(c.train, [](auto& s, auto&& f) { each_train(s, f); });
+  return j;
+}
+
+TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& source) {
+  if (!j.is_object()) throw Error(source + ": the tokenizer config must be a JSON object");
+  if (j.value("format", "") != "hoigpt-tokenizer-1")
+    throw Error(source + ": not a hoigpt tokenizer config (format must be \"hoigpt-tokenizer-1\")");
+  TokenizerConfig c = preset(j.value("preset", std::string("small")));
+  if (j.contains("variant")) c.model.variant = variant_from_string(j.at("variant").get<std::string>());
+  if (j.contains("model")) read_section(j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");
+  if (j.contains("loss")) read_section(j.at("loss"), c.loss, [](auto& s, auto&& f) { each_loss(s, f); }, source + ": loss");
+  if (j.contains("train")) read_section(j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
+  const auto& m = c.model;
+  check(m.width > 0 && m.depth > 0 && m.code_dim > 0 && m.down_t >= 0 && m.down_t <= 4 && m.hand_codes > 1 &&
+            m.object_codes > 1 && m.points > 0 && m.ema_decay > 0 && m.ema_decay < 1,
+        source + ": model sizes must be positive (down_t 0..4, codebooks of 2+ codes, 0 < ema_decay < 1)");
+  check(c.loss.recon == "l1" || c.loss.recon == "smooth_l1", source + ": loss.recon must be \"l1\" or \"smooth_l1\"");
+  check(c.train.window % m.frames_per_code() == 0,
+        source + ": train.window must be a multiple of " + std::to_string(m.frames_per_code()) + " frames");
+  return c;
+}
+
+}  // namespace hoi::tokenizer

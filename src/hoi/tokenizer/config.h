@@ -1,0 +1,85 @@
+// What defines a tokenizer: the variant (decomposed / joint / separate, paper Table 3), network
+// sizes, codebooks, loss weights and training schedule. Presets tiny / small / paper; stored as
+// JSON next to every checkpoint so a model folder is self-describing.
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include <string>
+
+namespace hoi::tokenizer {
+
+enum class Variant {
+  decomposed,  // ours: hand + object codebooks, PointNet conditioning, object-conditioned hand decoder
+  joint,       // one encoder and one codebook over all 208 features
+  separate,    // two independent VQ-VAEs (hands, object), no cross conditioning
+};
+const char* to_string(Variant v);
+Variant variant_from_string(const std::string& s);  // throws hoi::Error listing the choices
+
+struct ModelConfig {
+  Variant variant = Variant::decomposed;
+  int width = 128;          // channels of the conv stacks
+  int depth = 2;            // dilated residual blocks per resolution
+  int dilation_growth = 3;  // dilation of block i is growth^(depth-1-i)
+  int down_t = 2;           // stride-2 stages: frames per code = 2^down_t (4)
+  int code_dim = 128;       // latent and code width
+  int hand_codes = 512;     // hand codebook size (shared by both hands)
+  int object_codes = 512;   // object codebook size (joint: the one codebook)
+  int pointnet_width = 128; // hidden width of the PointNet shape encoder
+  int points = 256;         // canonical object points fed to PointNet
+  double ema_decay = 0.99;  // codebook EMA
+  bool quantize = true;     // false: a plain autoencoder (a diagnostic upper bound, no tokens)
+  double dead_ratio = 0.1;  // dead-code threshold, as a share of the mean count per code (quantizer.h)
+  int frames_per_code() const { return 1 << down_t; }
+};
+
+struct LossConfig {
+  double translation_weight = 10;  // reconstruction weight of the hand and object translation features
+  double root_weight = 3;          // ... of the wrist and object rotations and the articulation
+  double recon_velocity = 0.5;   // weight of the velocity (frame-difference) reconstruction term
+  double commit = 0.02;          // alpha, eq. 3
+  double penetration = 0.5;      // lambda, eq. 4 (on squared depth in cm^2)
+  double contact = 0.02;         // beta, eq. 5 (Huber of the distance error, cm, of keypoints within phi)
+  double region = 0.1;           // gamma, eq. 6 (cm)
+  double phi_m = 0.02;           // contact-approach threshold
+  double tau_m = 0.005;          // contact-region threshold
+  int geo_vertices = 192;        // hand vertices (evenly strided) used by the geometric losses
+  int geo_frame_stride = 4;      // every n-th frame of a window enters the geometric losses
+  double mask_prob = 0.1;        // MAE-style zeroing of each latent (per window and entity)
+  double geo_start = 0.3;        // share of the steps before the geometric losses start ...
+  double geo_ramp = 0.2;         // ... and over which their weights ramp up to full
+  std::string recon = "l1";      // reconstruction loss: "l1" (eq. 3) or "smooth_l1"
+};
+
+struct TrainConfig {
+  int steps = 6000;
+  int batch = 32;
+  int window = 64;               // frames per training window
+  int objects_per_batch = 4;     // windows come in this many same-object blocks (0 = independent)
+  double lr = 5e-4;
+  double weight_decay = 0.0;
+  int warmup = 300;
+  double min_lr_ratio = 0.1;     // cosine decay to lr * min_lr_ratio
+  double clip = 1.0;             // gradient-norm clip (0 = off)
+  int val_every = 500;
+  int save_every = 500;
+  int log_every = 50;
+  int val_windows = 256;
+  uint64_t seed = 0;
+};
+
+struct TokenizerConfig {
+  std::string preset = "small";
+  ModelConfig model;
+  LossConfig loss;
+  TrainConfig train;
+};
+
+// "tiny" (tests), "small" (2 CPU cores, about an hour), "paper" (width 512, 512x512 codebooks).
+TokenizerConfig preset(const std::string& name);
+
+nlohmann::json to_json(const TokenizerConfig& c);
+// Missing keys keep the preset's values; unknown keys are an error naming them.
+TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& source);
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,199 @@
+#include "hoi/tokenizer/corpus.h"
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
+#include "hoi/core/progress.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::tokenizer {
+
+namespace fs = std::filesystem;
+
+std::string hoi_text(const torch::Tensor& ids) {
+  check(ids.dim() == 2 && ids.size(1) == 3, "hoi_text: expects ids [windows, 3] (left, right, object)");
+  auto a = ids.to(torch::kLong).contiguous();
+  auto acc = a.accessor<int64_t, 2>();
+  std::string s = "<hoi>";
+  for (int64_t t = 0; t < a.size(0); ++t) {
+    s += " <hand_" + std::to_string(acc[t][0]) + "> <hand_" + std::to_string(acc[t][1]) + "> <obj_" +
+         std::to_string(acc[t][2]) + ">";
+  }
+  return s + " </hoi>";
+}
+
+torch::Tensor parse_hoi_text(const std::string& text, int64_t hand_codes, int64_t object_codes) {
+  std::istringstream in(text);
+  std::vector<std::string> toks;
+  for (std::string t; in >> t;) toks.push_back(t);
+  auto where = [&](size_t i) { return "HOI token " + std::to_string(i) + " ('" + (i < toks.size() ? toks[i] : "") + "')"; };
+  if (toks.empty() || toks.front() != "<hoi>")
+    throw Error("HOI token stream must start with <hoi>" + (toks.empty() ? std::string(" (it is empty)") : ", not '" + toks.front() + "'"));
+  std::vector<int64_t> ids;
+  size_t i = 1;
+  for (; i < toks.size() && toks[i] != "</hoi>"; ++i) {
+    const int pos = static_cast<int>(ids.size() % 3);
+    const std::string prefix = pos == 2 ? "<obj_" : "<hand_";
+    const auto& t = toks[i];
+    if (t.rfind(prefix, 0) != 0 || t.back() != '>')
+      throw Error(where(i) + ": expected a " + prefix + "N> token (windows are left hand, right hand, object)");
+    const std::string num = t.substr(prefix.size(), t.size() - prefix.size() - 1);
+    if (num.empty() || num.size() > 9 || num.find_first_not_of("0123456789") != std::string::npos)
+      throw Error(where(i) + ": the code id is not a number");
+    const int64_t id = std::stoll(num), limit = pos == 2 ? object_codes : hand_codes;
+    if (id >= limit)
+      throw Error(where(i) + ": code " + num + " is outside the codebook of " + std::to_string(limit) + " codes");
+    ids.push_back(id);
+  }
+  if (i >= toks.size()) throw Error("HOI token stream has no closing </hoi>");
+  if (i + 1 != toks.size()) throw Error(where(i + 1) + ": nothing may follow </hoi>");
+  if (ids.empty()) throw Error("HOI token stream holds no window between <hoi> and </hoi>");
+  if (ids.size() % 3 != 0)
+    throw Error("HOI token stream ends inside a window: " + std::to_string(ids.size()) +
+                " ids, not a multiple of 3 (left hand, right hand, object)");
+  return torch::tensor(ids, torch::kLong).view({-1, 3});
+}
+
+TokenCorpus encode_dataset(const Tokenizer& tok, const data::Dataset& dataset, const std::string& split,
+                           const std::string& tokenizer_dir, int workers) {
+  TokenCorpus c;
+  c.infos = split.empty() ? dataset.sequences() : dataset.split(split);
+  if (c.infos.empty()) throw Error("tokenizer encode: '" + dataset.dir() + "' has no sequences in split '" + split + "'");
+  c.variant = to_string(tok.config().model.variant);
+  c.tokenizer = tokenizer_dir;
+  c.streams = tok.num_streams();
+  c.frames_per_code = tok.frames_per_code();
+  c.hand_codes = tok.config().model.hand_codes;
+  c.object_codes = tok.config().model.object_codes;
+  c.ids.resize(c.size());
+  c.origins.resize(c.size());
+  Progress progress("tokenizer encode", static_cast<int64_t>(c.size()), "sequences");
+  parallel_for_each(c.size(), default_workers(workers), [&](size_t i) {
+    auto seq = dataset.load(c.infos[i].id);
+    c.ids[i] = tok.encode(seq);
+    c.origins[i] = seq.origin.defined() ? seq.origin.to(torch::kFloat32) : torch::zeros({3});
+    progress.advance(1);
+  });
+  return c;
+}
+
+void save_corpus(const std::string& dir, const TokenCorpus& c) {
+  fs::create_directories(dir);
+  std::vector<int64_t> offsets{0}, frames;
+  for (size_t i = 0; i < c.size(); ++i) {
+    offsets.push_back(offsets.back() + c.ids[i].size(0));
+    frames.push_back(c.infos[i].n_frames);
+  }
+  std::map<std::string, torch::Tensor> t;
+  t["ids"] = torch::cat(c.ids, 0).to(torch::kInt32).contiguous();
+  t["offsets"] = torch::tensor(offsets, torch::kLong);
+  t["n_frames"] = torch::tensor(frames, torch::kLong);
+  t["origin"] = torch::stack(c.origins, 0).contiguous();
+  std::map<std::string, std::string> meta{{"format", "hoigpt-tokens-1"},
+                                          {"variant", c.variant},
+                                          {"tokenizer", c.tokenizer},
+                                          {"streams", std::to_string(c.streams)},
+                                          {"frames_per_code", std::to_string(c.frames_per_code)},
+                                          {"hand_codes", std::to_string(c.hand_codes)},
+                                          {"object_codes", std::to_string(c.object_codes)}};
+  io::save_safetensors((fs::path(dir) / "tokens.safetensors").string(), t, meta);
+  std::string lines;
+  for (size_t i = 0; i < c.size(); ++i) {
+    auto j = data::to_json(c.infos[i]);
+    j["windows"] = c.ids[i].size(0);
+    if (c.streams == 3) j["tokens"] = hoi_text(c.ids[i]);
+    lines += j.dump() + "\n";
+  }
+  io::write_file_atomic((fs::path(dir) / "tokens.jsonl").string(), lines);
+}
+
+TokenCorpus load_corpus(const std::string& dir) {
+  const auto tpath = (fs::path(dir) / "tokens.safetensors").string();
+  const auto jpath = (fs::path(dir) / "tokens.jsonl").string();
+  if (!fs::exists(tpath) || !fs::exists(jpath))
+    throw Error("token corpus '" + dir + "' needs tokens.safetensors and tokens.jsonl (write one with `hoigpt tokenizer encode`)");
+  auto f = io::load_safetensors(tpath);
+  auto meta = [&](const char* k) {
+    auto it = f.metadata.find(k);
+    if (it == f.metadata.end()) throw Error(tpath + ": metadata '" + k + "' is missing");
+    return it->second;
+  };
+  if (meta("format") != "hoigpt-tokens-1") throw Error(tpath + ": not a hoigpt token corpus (format " + meta("format") + ")");
+  TokenCorpus c;
+  c.variant = meta("variant");
+  c.tokenizer = meta("tokenizer");
+  try {
+    c.streams = std::stoll(meta("streams"));
+    c.frames_per_code = std::stoll(meta("frames_per_code"));
+    c.hand_codes = std::stoll(meta("hand_codes"));
+    c.object_codes = std::stoll(meta("object_codes"));
+  } catch (const std::exception&) {
+    throw Error(tpath + ": a numeric metadata field is not a number");
+  }
+  const auto& ids = f.at("ids", tpath);
+  const auto& offsets = f.at("offsets", tpath);
+  const auto& frames = f.at("n_frames", tpath);
+  const auto& origin = f.at("origin", tpath);
+  const int64_t n = frames.numel();
+  if (ids.dim() != 2 || ids.size(1) != c.streams || offsets.numel() != n + 1 || origin.sizes() != c10::IntArrayRef{n, 3})
+    throw Error(tpath + ": tensor shapes disagree (ids [windows, streams], offsets [n+1], n_frames [n], origin [n,3])");
+  auto off = offsets.to(torch::kLong);
+  auto oa = off.accessor<int64_t, 1>();
+  if (oa[0] != 0 || oa[n] != ids.size(0)) throw Error(tpath + ": offsets do not cover the ids");
+  auto ids64 = ids.to(torch::kLong);
+  if (ids64.numel() > 0 && ids64.min().item<int64_t>() < 0) throw Error(tpath + ": negative code id");
+  std::ifstream in(jpath);
+  int line_no = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_no;
+    if (line.empty()) continue;
+    const std::string where = jpath + ":" + std::to_string(line_no);
+    auto j = nlohmann::json::parse(line, nullptr, false);
+    if (j.is_discarded()) throw Error(where + ": not valid JSON");
+    j.erase("tokens");
+    j.erase("windows");
+    c.infos.push_back(data::sequence_info_from_json(j, where));
+  }
+  if (static_cast<int64_t>(c.infos.size()) != n)
+    throw Error(jpath + ": " + std::to_string(c.infos.size()) + " lines, but tokens.safetensors holds " + std::to_string(n) + " sequences");
+  auto fa = frames.to(torch::kLong);
+  for (int64_t i = 0; i < n; ++i) {
+    if (oa[i + 1] <= oa[i]) throw Error(tpath + ": sequence " + std::to_string(i) + " has no windows");
+    if (fa[i].item<int64_t>() > (oa[i + 1] - oa[i]) * c.frames_per_code || fa[i].item<int64_t>() != c.infos[i].n_frames)
+      throw Error(tpath + ": sequence '" + c.infos[i].id + "' has a frame count that its windows or its line disagree with");
+    auto s = ids64.narrow(0, oa[i], oa[i + 1] - oa[i]).clone();
+    for (int64_t k = 0; k < c.streams; ++k) {
+      const int64_t limit = (c.streams == 3 && k == 2) ? c.object_codes : c.hand_codes;
+      if (s.select(1, k).max().item<int64_t>() >= limit)
+        throw Error(tpath + ": sequence '" + c.infos[i].id + "' holds a code id beyond its codebook of " + std::to_string(limit));
+    }
+    c.ids.push_back(s);
+    c.origins.push_back(origin[i].clone());
+  }
+  return c;
+}
+
+void decode_corpus(const Tokenizer& tok, const TokenCorpus& c, const std::string& out_dir, int workers) {
+  check(c.streams == tok.num_streams() && c.hand_codes == tok.config().model.hand_codes &&
+            c.object_codes == tok.config().model.object_codes && c.frames_per_code == tok.frames_per_code(),
+        "tokenizer decode: the corpus was made by a tokenizer of other sizes (" + c.variant + ", " +
+            std::to_string(c.hand_codes) + "/" + std::to_string(c.object_codes) + " codes); decode with that one (" +
+            c.tokenizer + ")");
+  data::DatasetWriter writer(out_dir);
+  Progress progress("tokenizer decode", static_cast<int64_t>(c.size()), "sequences");
+  parallel_for_each(c.size(), default_workers(workers), [&](size_t i) {
+    const auto& info = c.infos[i];
+    auto seq = tok.decode(c.ids[i], info.object, info.n_frames, c.origins[i], info.fps);
+    writer.add(info, seq, static_cast<int64_t>(i));
+    progress.advance(1);
+  });
+  writer.finish();
+}
+
+}  // namespace hoi::tokenizer

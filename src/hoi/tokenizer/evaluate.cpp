@@ -1,0 +1,168 @@
+#include "hoi/tokenizer/evaluate.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <mutex>
+
+#include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
+#include "hoi/core/progress.h"
+#include "hoi/data/contact.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/objects/library.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::tokenizer {
+
+namespace {
+struct SeqResult {
+  double kp_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
+  int64_t frames = 0;
+  bool articulated = false;
+  double pen_sum[2] = {0, 0}, pen_max[2] = {0, 0};  // [recon, truth], mm
+  int64_t contact_agree = 0;
+  std::vector<std::pair<int64_t, int>> near;  // (frame, side) hand-frames near the object
+  torch::Tensor codes;
+  data::HoiSequence recon;
+};
+}  // namespace
+
+nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o) {
+  const auto t0 = std::chrono::steady_clock::now();
+  auto infos = dataset.split(o.split);
+  if (infos.empty()) throw Error("tokenizer eval: '" + dataset.dir() + "' has no sequences in split '" + o.split + "'");
+  if (o.max_sequences > 0 && static_cast<int>(infos.size()) > o.max_sequences) infos.resize(o.max_sequences);
+  objects::ObjectLibrary library;
+  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
+  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  std::vector<SeqResult> res(infos.size());
+  Progress progress("tokenizer eval", static_cast<int64_t>(infos.size()), "sequences");
+  parallel_for_each(infos.size(), default_workers(o.workers), [&](size_t i) {
+    torch::NoGradGuard ng;
+    auto gt = dataset.load(infos[i].id);
+    auto& r = res[i];
+    r.codes = tok.encode(gt);
+    r.recon = tok.decode(r.codes, gt.object, gt.n_frames(), gt.origin, gt.fps);
+    auto obj = library.get(gt.object);
+    auto pg = data::pose_sequence(gt, *left, *right);
+    auto pr = data::pose_sequence(r.recon, *left, *right);
+    r.frames = gt.n_frames();
+    for (int s = 0; s < 2; ++s) {
+      r.kp_err += (pr.keypoints[s] - pg.keypoints[s]).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
+      r.trans_err += (r.recon.hand_translation(static_cast<hand::Side>(s)) - gt.hand_translation(static_cast<hand::Side>(s)))
+                         .norm(2, 1).sum().item<double>() * 1000.0 / 2.0;
+    }
+    r.obj_t = (pr.translation - pg.translation).norm(2, 1).sum().item<double>() * 1000.0;
+    auto rel = torch::matmul(pr.rotation.transpose(1, 2), pg.rotation);
+    auto cosang = ((rel.diagonal(0, 1, 2).sum(1) - 1) / 2).clamp(-1, 1);
+    r.obj_r = torch::acos(cosang).sum().item<double>() * 180.0 / M_PI;
+    r.articulated = obj->articulated();
+    if (r.articulated) r.art = (pr.angle - pg.angle).abs().sum().item<double>() * 180.0 / M_PI;
+    auto mr = data::measure_frames(pr, *obj);
+    auto mg = data::measure_frames(pg, *obj);
+    for (int s = 0; s < 2; ++s) {
+      r.pen_sum[0] += mr.penetration_m[s].sum().item<double>() * 1000.0;
+      r.pen_sum[1] += mg.penetration_m[s].sum().item<double>() * 1000.0;
+      r.pen_max[0] = std::max(r.pen_max[0], mr.penetration_m[s].max().item<double>() * 1000.0);
+      r.pen_max[1] = std::max(r.pen_max[1], mg.penetration_m[s].max().item<double>() * 1000.0);
+      r.contact_agree += (mr.contact[s] == mg.contact[s]).sum().item<int64_t>();
+      auto near = ((mr.distance_m[s] < 0.005) | (mg.distance_m[s] < 0.005)).contiguous();
+      auto a = near.accessor<bool, 1>();
+      for (int64_t t = 0; t < near.size(0); ++t)
+        if (a[t]) r.near.emplace_back(t, s);
+    }
+    progress.advance(1);
+  });
+  progress.finish();
+
+  // Interpenetration volume on the same hand-frames for reconstruction and truth.
+  struct Sample {
+    size_t seq;
+    int64_t frame;
+    int side;
+  };
+  std::vector<Sample> cand;
+  for (size_t i = 0; i < res.size(); ++i)
+    for (const auto& [t, s] : res[i].near) cand.push_back({i, t, s});
+  std::vector<Sample> samples;
+  const size_t k = std::min<size_t>(static_cast<size_t>(std::max(0, o.iv_frames)), cand.size());
+  for (size_t j = 0; j < k; ++j) samples.push_back(cand[(2 * j + 1) * cand.size() / (2 * k)]);
+  std::vector<double> iv_r(samples.size()), iv_g(samples.size());
+  std::map<size_t, std::vector<size_t>> by_seq;
+  for (size_t j = 0; j < samples.size(); ++j) by_seq[samples[j].seq].push_back(j);
+  std::vector<size_t> seqs;
+  for (const auto& [s, _] : by_seq) seqs.push_back(s);
+  Progress ivp("tokenizer eval: interpenetration volume", static_cast<int64_t>(samples.size()), "hand-frames");
+  parallel_for_each(seqs.size(), default_workers(o.workers), [&](size_t q) {
+    torch::NoGradGuard ng;
+    const size_t i = seqs[q];
+    auto gt = dataset.load(infos[i].id);
+    auto obj = library.get(gt.object);
+    auto pg = data::pose_sequence(gt, *left, *right);
+    auto pr = data::pose_sequence(res[i].recon, *left, *right);
+    for (size_t j : by_seq[i]) {
+      const auto& s = samples[j];
+      const hand::HandModel& m = s.side == 0 ? *left : *right;
+      iv_r[j] = data::interpenetration_volume(pr, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      iv_g[j] = data::interpenetration_volume(pg, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      ivp.advance(1);
+    }
+  });
+  ivp.finish();
+
+  double F = 0, kp = 0, tr = 0, ot = 0, orr = 0, art = 0, art_f = 0, pen_r = 0, pen_g = 0, max_r = 0, max_g = 0, agree = 0;
+  for (const auto& r : res) {
+    F += static_cast<double>(r.frames);
+    kp += r.kp_err; tr += r.trans_err; ot += r.obj_t; orr += r.obj_r;
+    if (r.articulated) {
+      art += r.art;
+      art_f += static_cast<double>(r.frames);
+    }
+    pen_r += r.pen_sum[0]; pen_g += r.pen_sum[1];
+    max_r = std::max(max_r, r.pen_max[0]); max_g = std::max(max_g, r.pen_max[1]);
+    agree += static_cast<double>(r.contact_agree);
+  }
+  double ivr = 0, ivg = 0;
+  for (size_t j = 0; j < samples.size(); ++j) {
+    ivr += iv_r[j];
+    ivg += iv_g[j];
+  }
+  const double ns = std::max<double>(1, static_cast<double>(samples.size()));
+  nlohmann::json j;
+  j["split"] = o.split;
+  j["sequences"] = res.size();
+  j["frames"] = F;
+  j["hand_mpjpe_mm"] = kp / F;
+  j["hand_translation_mm"] = tr / F;
+  j["object_translation_mm"] = ot / F;
+  j["object_rotation_deg"] = orr / F;
+  j["articulation_deg"] = art_f > 0 ? nlohmann::json(art / art_f) : nlohmann::json(nullptr);
+  j["penetration_depth_mm"] = {{"recon", {{"mean", pen_r / (2 * F)}, {"max", max_r}}},
+                               {"truth", {{"mean", pen_g / (2 * F)}, {"max", max_g}}}};
+  j["interpenetration_cm3"] = {{"frames", samples.size()}, {"recon", ivr / ns}, {"truth", ivg / ns},
+                               {"ratio", ivg > 0 ? nlohmann::json(ivr / ivg) : nlohmann::json(nullptr)}};
+  j["contact_agreement"] = agree / (2 * F);
+  // Codebook usage and perplexity over the split's tokens.
+  auto& model = const_cast<Tokenizer&>(tok).model();
+  nlohmann::json books = nlohmann::json::array();
+  for (int b = 0; b < model->num_codebooks(); ++b) {
+    const int64_t K = model->codebook(b)->num_codes();
+    auto hist = torch::zeros({K}, torch::kFloat64);
+    for (const auto& r : res)
+      for (int s = 0; s < model->num_streams(); ++s)
+        if (model->stream_codebook(s) == b) hist += torch::bincount(r.codes.select(1, s).contiguous(), {}, K).to(torch::kFloat64);
+    auto p = hist / hist.sum().clamp_min(1);
+    const int64_t used = (hist > 0).sum().item<int64_t>();
+    books.push_back({{"name", model->num_codebooks() == 1 ? "joint" : (b == 0 ? "hand" : "object")},
+                     {"codes", K},
+                     {"used", used},
+                     {"usage", static_cast<double>(used) / static_cast<double>(K)},
+                     {"perplexity", torch::exp(-(p * (p + 1e-12).log()).sum()).item<double>()}});
+  }
+  j["codebooks"] = books;
+  j["seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return j;
+}
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,34 @@
+// Reconstruction quality of a tokenizer on a dataset split (`hoigpt tokenizer eval`): every
+// sequence encoded and decoded, then compared with the ground truth through the hand model and
+// the object's geometry.
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include <string>
+
+#include "hoi/data/dataset.h"
+
+namespace hoi::tokenizer {
+
+class Tokenizer;
+
+struct ReconEvalOptions {
+  std::string split = "test";
+  int max_sequences = 0;   // 0 = the whole split
+  int iv_frames = 300;     // hand-frames whose interpenetration volume is measured (both recon and truth)
+  float iv_pitch_m = 0.005f;
+  int workers = 0;
+};
+
+// Returns {"split", "sequences", "frames", "seconds",
+//   "hand_mpjpe_mm"            mean over frames, both hands, 21 keypoints
+//   "hand_translation_mm"      mean wrist-translation error
+//   "object_translation_mm", "object_rotation_deg" (geodesic), "articulation_deg" (articulated objects)
+//   "penetration_depth_mm": {"recon": {"mean","max"}, "truth": {...}}  deepest vertex per hand-frame
+//   "interpenetration_cm3": {"frames", "recon", "truth", "ratio"}  mean over the same hand-frames
+//   "contact_agreement"        share of hand-frames whose contact label matches the truth's
+//   "codebooks": [{"name", "codes", "used", "usage", "perplexity"}]}
+nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset,
+                                       const ReconEvalOptions& options = {});
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,49 @@
+// The geometric losses of the tokenizer (paper eqs. 4-7), through the hand model's skinning and
+// the object's signed distance at the decoded object pose. Distances enter in centimetres so
+// that the weights (lambda, beta, gamma) are of order one next to the reconstruction loss.
+//   penetration (eq. 4): mean over decoded hand vertices inside the object of depth^2.
+//   contact approach (eq. 5): over hand keypoints within phi of the surface (decoded or ground
+//     truth), the Huber loss (1 cm knee) of the decoded minus the true surface distance, so the
+//     hand closes in on the object as the data does instead of hovering or sinking.
+//   contact region (eq. 6): over ground-truth vertices within tau of the surface,
+//     ||P - P̂|| + max(|D(P̂)| - tau, 0): contact vertices stay where they were and on the surface.
+#pragma once
+#include <torch/types.h>
+
+#include <functional>
+
+#include "hoi/hand/hand_model.h"
+
+namespace hoi::tokenizer {
+
+// A hand model reduced to `n` evenly strided vertices (plus its 21 keypoints), for losses.
+struct HandSubset {
+  torch::Tensor rest_vertices;  // [K, 3]
+  torch::Tensor weights;        // [K, 16]
+  torch::Tensor rest_joints;    // [16, 3]
+  torch::Tensor rest_tips;      // [5, 3]
+  torch::Tensor vertex_ids;     // [K] int64, into the full mesh
+};
+HandSubset make_hand_subset(const hand::HandModel& model, int n);
+
+struct HandPoints {
+  torch::Tensor vertices;   // [N, K, 3]
+  torch::Tensor keypoints;  // [N, 21, 3]
+};
+// rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
+HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
+
+// Signed distance (metres, negative inside) of points [N, M, 3] to one object pose per row.
+using SdfFn = std::function<torch::Tensor(const torch::Tensor& points)>;
+
+struct GeometryTerms {
+  torch::Tensor penetration, contact, region;  // scalars (cm^2, Huber in cm, cm)
+};
+
+// Decoded (pred_*) and ground-truth (gt_*) hand points for N hand-frames; `pred_sdf` measures
+// against the decoded object pose, `gt_sdf` against the true one. Terms with no qualifying point
+// are zero (and keep the graph).
+GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf,
+                              const SdfFn& gt_sdf, double phi_m, double tau_m);
+
+}  // namespace hoi::tokenizer

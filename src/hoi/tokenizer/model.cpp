@@ -1,0 +1,201 @@
+#include "hoi/tokenizer/model.h"
+
+#include <torch/torch.h>
+
+#include "hoi/core/error.h"
+#include "hoi/data/hoi_sequence.h"
+
+namespace hoi::tokenizer {
+
+namespace nn = torch::nn;
+namespace L = data::layout;
+
+namespace {
+constexpr int kHandFeatures = L::kHandDim;      // 99
+constexpr int kObjectFeatures = L::kObjectDim;  // 10
+constexpr double kPointScale = 10.0;            // metres -> decimetres for PointNet's inputs
+
+// [B, D, T'] <-> [B*T', D]
+torch::Tensor flat(const torch::Tensor& z) { return z.permute({0, 2, 1}).reshape({-1, z.size(1)}); }
+torch::Tensor unflat(const torch::Tensor& q, int64_t B) { return q.reshape({B, -1, q.size(1)}).permute({0, 2, 1}); }
+}  // namespace
+
+torch::Tensor subsample_points(const torch::Tensor& points, int n) {
+  check(points.dim() == 2 && points.size(1) == 3 && points.size(0) >= n,
+        "subsample_points: expects [P >= " + std::to_string(n) + ", 3] points");
+  auto idx = torch::linspace(0, static_cast<double>(points.size(0) - 1), n).round().to(torch::kLong);
+  return points.index_select(0, idx);
+}
+
+HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
+  const int W = c.width, D = c.code_dim;
+  auto enc = [&](int in, int depth) { return MotionEncoder(in, W, D, c.down_t, depth, c.dilation_growth); };
+  auto dec = [&](int out) { return MotionDecoder(D, W, out, c.down_t, c.depth, c.dilation_growth); };
+  auto proj = [&] { return nn::Conv1d(nn::Conv1dOptions(D, D, 1)); };
+  switch (c.variant) {
+    case Variant::decomposed:
+      pointnet_ = register_module("pointnet", PointNet(c.pointnet_width, D));
+      cond_hand_ = register_module("cond_hand", nn::Linear(D, W));
+      cond_object_ = register_module("cond_object", nn::Linear(D, W));
+      handedness_ = register_module("handedness", nn::Embedding(2, W));
+      hand_enc_ = register_module("hand_encoder", enc(kHandFeatures, c.depth));
+      object_enc_ = register_module("object_encoder", enc(kObjectFeatures, c.depth));
+      motion_enc_ = register_module("object_motion_encoder", enc(kObjectFeatures, 1));
+      object_dec_ = register_module("object_decoder", dec(kObjectFeatures));
+      hand_dec_ = register_module("hand_decoder", dec(2 * kHandFeatures));
+      proj_left_ = register_module("proj_left", proj());
+      proj_right_ = register_module("proj_right", proj());
+      proj_object_ = register_module("proj_object", proj());
+      hand_q_ = register_module("hand_codebook", EmaQuantizer(c.hand_codes, D, c.ema_decay, c.dead_ratio));
+      object_q_ = register_module("object_codebook", EmaQuantizer(c.object_codes, D, c.ema_decay, c.dead_ratio));
+      break;
+    case Variant::joint:
+      pointnet_ = register_module("pointnet", PointNet(c.pointnet_width, D));
+      cond_hand_ = register_module("cond", nn::Linear(D, W));
+      hand_enc_ = register_module("encoder", enc(L::kFrameDim, c.depth));
+      hand_dec_ = register_module("decoder", dec(L::kFrameDim));
+      hand_q_ = register_module("codebook", EmaQuantizer(c.object_codes, D, c.ema_decay, c.dead_ratio));
+      break;
+    case Variant::separate:
+      hand_enc_ = register_module("hand_encoder", enc(kHandFeatures, c.depth));
+      object_enc_ = register_module("object_encoder", enc(kObjectFeatures, c.depth));
+      hand_dec_ = register_module("hand_decoder", dec(kHandFeatures));
+      object_dec_ = register_module("object_decoder", dec(kObjectFeatures));
+      hand_q_ = register_module("hand_codebook", EmaQuantizer(c.hand_codes, D, c.ema_decay, c.dead_ratio));
+      object_q_ = register_module("object_codebook", EmaQuantizer(c.object_codes, D, c.ema_decay, c.dead_ratio));
+      break;
+  }
+  mean_ = register_buffer("feature_mean", torch::zeros({L::kFrameDim}));
+  std_ = register_buffer("feature_std", torch::ones({L::kFrameDim}));
+}
+
+EmaQuantizer& HoiVqVaeImpl::codebook(int i) {
+  check(i >= 0 && i < num_codebooks(), "HoiVqVae: no codebook " + std::to_string(i));
+  return i == 0 ? hand_q_ : object_q_;
+}
+
+void HoiVqVaeImpl::set_normalization(const torch::Tensor& mean, const torch::Tensor& std) {
+  check(mean.numel() == L::kFrameDim && std.numel() == L::kFrameDim, "HoiVqVae: normalisation needs 208 means and stds");
+  check(torch::isfinite(mean).all().item<bool>() && (std > 0).all().item<bool>(),
+        "HoiVqVae: normalisation statistics must be finite with positive std");
+  torch::NoGradGuard ng;
+  mean_.copy_(mean.reshape({-1}));
+  std_.copy_(std.reshape({-1}));
+}
+
+torch::Tensor HoiVqVaeImpl::normalize(const torch::Tensor& frames) const { return (frames - mean_) / std_; }
+torch::Tensor HoiVqVaeImpl::denormalize(const torch::Tensor& features) const { return features * std_ + mean_; }
+
+void HoiVqVaeImpl::check_input(const torch::Tensor& x, const torch::Tensor& points, const char* what) const {
+  const int f = config_.frames_per_code();
+  check(x.dim() == 3 && x.size(2) == L::kFrameDim && x.size(1) > 0 && x.size(1) % f == 0,
+        std::string("HoiVqVae::") + what + ": expects features [B, T, 208] with T a positive multiple of " +
+            std::to_string(f) + ", got " + c10::str(x.sizes()));
+  if (pointnet_)
+    check(points.defined() && points.dim() == 3 && points.size(0) == x.size(0) && points.size(2) == 3,
+          std::string("HoiVqVae::") + what + ": expects object points [B, P, 3] for the batch of " +
+              std::to_string(x.size(0)));
+}
+
+torch::Tensor HoiVqVaeImpl::shape_feature(const torch::Tensor& points) {
+  if (!pointnet_) return {};
+  return pointnet_->forward(points * kPointScale);
+}
+
+std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const torch::Tensor& c) {
+  auto xt = x.transpose(1, 2);  // [B, 208, T]
+  const int64_t B = x.size(0);
+  if (config_.variant == Variant::joint) return {hand_enc_->forward(xt, cond_hand_->forward(c))};
+  auto hands = torch::cat({xt.narrow(1, L::kLeft, kHandFeatures), xt.narrow(1, L::kRight, kHandFeatures)}, 0);
+  auto obj = xt.narrow(1, L::kObject, kObjectFeatures);
+  torch::Tensor zh, zo;
+  if (config_.variant == Variant::decomposed) {
+    auto side = torch::cat({torch::zeros({B}, torch::kLong), torch::ones({B}, torch::kLong)}).to(x.device());
+    auto cond = cond_hand_->forward(c).repeat({2, 1}) + handedness_->forward(side);
+    zh = hand_enc_->forward(hands, cond);
+    zo = object_enc_->forward(obj, cond_object_->forward(c));
+  } else {
+    zh = hand_enc_->forward(hands);
+    zo = object_enc_->forward(obj);
+  }
+  return {zh.narrow(0, 0, B), zh.narrow(0, B, B), zo};
+}
+
+torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c) {
+  if (config_.variant == Variant::joint) return hand_dec_->forward(z[0] + c.unsqueeze(2)).transpose(1, 2);
+  if (config_.variant == Variant::separate) {
+    const int64_t B = z[0].size(0);
+    auto hands = hand_dec_->forward(torch::cat({z[0], z[1]}, 0));  // [2B, 99, T]
+    auto obj = object_dec_->forward(z[2]);
+    return torch::cat({hands.narrow(0, 0, B), hands.narrow(0, B, B), obj}, 1).transpose(1, 2);
+  }
+  auto cc = c.unsqueeze(2);
+  auto obj = object_dec_->forward(z[2] + cc);  // D_o(ẑ_o + c_o)
+  auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2]) + cc +
+           motion_enc_->forward(obj);
+  auto hands = hand_dec_->forward(h);  // [B, 198, T]
+  return torch::cat({hands, obj}, 1).transpose(1, 2);
+}
+
+VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob) {
+  check_input(x, points, "forward");
+  const int64_t B = x.size(0);
+  auto c = shape_feature(points);
+  auto z = latents(x, c);
+  VqOutput out;
+  std::vector<torch::Tensor> q(z.size()), codes(z.size());
+  out.commit = torch::zeros({}, x.options());
+  torch::Tensor hand_codes_all;
+  for (size_t s = 0; s < z.size(); ++s) {
+    // Both hands go through the hand codebook together, so its update sees both.
+    if (s == 1) continue;
+    torch::Tensor zin = flat(z[s]);
+    if (s == 0 && z.size() == 3) zin = torch::cat({flat(z[0]), flat(z[1])}, 0);
+    auto qo = codebook(stream_codebook(static_cast<int>(s)))->forward(zin);
+    out.commit = out.commit + qo.commit * (s == 0 && z.size() == 3 ? 2.0 : 1.0);
+    out.perplexity[stream_codebook(static_cast<int>(s))] = qo.perplexity;
+    if (s == 0 && z.size() == 3) {
+      const int64_t n = zin.size(0) / 2;
+      q[0] = unflat(qo.quantized.narrow(0, 0, n), B);
+      q[1] = unflat(qo.quantized.narrow(0, n, n), B);
+      codes[0] = qo.codes.narrow(0, 0, n).view({B, -1});
+      codes[1] = qo.codes.narrow(0, n, n).view({B, -1});
+    } else {
+      q[s] = unflat(qo.quantized, B);
+      codes[s] = qo.codes.view({B, -1});
+    }
+  }
+  if (!config_.quantize) q = z;  // diagnostic autoencoder: latents pass unquantised
+  if (is_training() && mask_prob > 0 && config_.variant == Variant::decomposed) {
+    for (auto& t : q) t = t * torch::bernoulli(torch::full({B, 1, 1}, 1.0 - mask_prob, t.options()));
+  }
+  out.recon = decode_latents(q, c);
+  out.codes = torch::stack(codes, 2);
+  return out;
+}
+
+torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& points) {
+  check_input(x, points, "encode");
+  torch::NoGradGuard ng;
+  auto z = latents(x, shape_feature(points));
+  std::vector<torch::Tensor> codes;
+  for (size_t s = 0; s < z.size(); ++s)
+    codes.push_back(codebook(stream_codebook(static_cast<int>(s)))->nearest(flat(z[s])).view({x.size(0), -1}));
+  return torch::stack(codes, 2);
+}
+
+torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points) {
+  check(codes.dim() == 3 && codes.size(2) == num_streams() && codes.size(1) > 0,
+        "HoiVqVae::decode: expects token ids [B, T', " + std::to_string(num_streams()) + "], got " +
+            c10::str(codes.sizes()));
+  if (pointnet_)
+    check(points.defined() && points.dim() == 3 && points.size(0) == codes.size(0),
+          "HoiVqVae::decode: expects object points [B, P, 3] for the batch");
+  torch::NoGradGuard ng;
+  std::vector<torch::Tensor> z;
+  for (int s = 0; s < num_streams(); ++s)
+    z.push_back(codebook(stream_codebook(s))->lookup(codes.select(2, s)).permute({0, 2, 1}));
+  return decode_latents(z, shape_feature(points));
+}
+
+}  // namespace hoi::tokenizer

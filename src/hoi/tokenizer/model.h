@@ -1,0 +1,76 @@
+// The HOI tokenizer (paper §3.3-3.4, DESIGN §6): a VQ-VAE over 208-float HOI frames, in three
+// variants. `decomposed` (ours): PointNet shape feature c_o conditions a hand encoder shared by
+// both hands (with a learned handedness embedding) and an object encoder; hand and object
+// codebooks; the object decoder D_o(ẑ_o + c_o) runs first and the hand decoder reads
+// handedness-specific projections of ẑ_l, ẑ_r, ẑ_o plus c_o, conditioned on the decoded object
+// motion (eq. 2). `joint`: one encoder / codebook / decoder over all 208 features. `separate`:
+// independent VQ-VAEs for a hand and for the object. Features are normalised with per-feature
+// mean/std stored in the model's buffers.
+#pragma once
+#include <torch/nn/module.h>
+#include <torch/nn/modules/embedding.h>
+#include <torch/types.h>
+
+#include "hoi/tokenizer/config.h"
+#include "hoi/tokenizer/networks.h"
+#include "hoi/tokenizer/quantizer.h"
+
+namespace hoi::tokenizer {
+
+struct VqOutput {
+  torch::Tensor recon;       // [B, T, 208] normalised features
+  torch::Tensor codes;       // [B, T / frames_per_code, S] int64, S = num_streams()
+  torch::Tensor commit;      // scalar, summed over the quantised latents
+  torch::Tensor perplexity[2];  // hand (or joint) codebook, object codebook (undefined for joint)
+};
+
+class HoiVqVaeImpl : public torch::nn::Module {
+ public:
+  explicit HoiVqVaeImpl(const ModelConfig& config);
+
+  const ModelConfig& config() const { return config_; }
+  // Token streams per window: 3 (left hand, right hand, object) or 1 (joint).
+  int num_streams() const { return config_.variant == Variant::joint ? 1 : 3; }
+  // Codebooks: [0] hand (joint: the one codebook), [1] object (not for joint).
+  int num_codebooks() const { return config_.variant == Variant::joint ? 1 : 2; }
+  EmaQuantizer& codebook(int i);
+  // Codebook of token stream s.
+  int stream_codebook(int s) const { return config_.variant == Variant::joint ? 0 : (s == 2 ? 1 : 0); }
+
+  // Normalisation statistics (feature mean and std over the training frames).
+  void set_normalization(const torch::Tensor& mean, const torch::Tensor& std);
+  torch::Tensor normalize(const torch::Tensor& frames) const;    // [..., 208]
+  torch::Tensor denormalize(const torch::Tensor& features) const;
+
+  // x [B, T, 208] normalised, T a multiple of frames_per_code; points [B, P, 3] canonical object
+  // points (metres). Training mode updates the codebooks and applies MAE-style latent masking
+  // with probability mask_prob per window and entity.
+  VqOutput forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob = 0.0);
+  // Token ids [B, T', S] of normalised features (no codebook update).
+  torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& points);
+  // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S].
+  torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points);
+
+ private:
+  torch::Tensor shape_feature(const torch::Tensor& points);  // [B, code_dim] or undefined
+  // Latents [B, D, T'] per stream.
+  std::vector<torch::Tensor> latents(const torch::Tensor& x, const torch::Tensor& c);
+  torch::Tensor decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c);
+  void check_input(const torch::Tensor& x, const torch::Tensor& points, const char* what) const;
+
+  ModelConfig config_;
+  PointNet pointnet_{nullptr};
+  torch::nn::Linear cond_hand_{nullptr}, cond_object_{nullptr};
+  torch::nn::Embedding handedness_{nullptr};
+  MotionEncoder hand_enc_{nullptr}, object_enc_{nullptr}, motion_enc_{nullptr};
+  MotionDecoder hand_dec_{nullptr}, object_dec_{nullptr};
+  torch::nn::Conv1d proj_left_{nullptr}, proj_right_{nullptr}, proj_object_{nullptr};
+  EmaQuantizer hand_q_{nullptr}, object_q_{nullptr};
+  torch::Tensor mean_, std_;
+};
+TORCH_MODULE(HoiVqVae);
+
+// Canonical object points for PointNet: `n` of the object's 1024 surface samples, evenly strided.
+torch::Tensor subsample_points(const torch::Tensor& points, int n);
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,63 @@
+// The convolutional pieces of the tokenizer (T2M-GPT-style): dilated residual stacks, a motion
+// encoder with 2^down_t temporal down-sampling, the matching decoder, and a PointNet shape
+// encoder. Tensors are channels-first [B, C, T].
+#pragma once
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/sequential.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/modules/linear.h>
+#include <torch/types.h>
+
+namespace hoi::tokenizer {
+
+// x + conv1x1(relu(conv3_dilated(relu(x)))), blocks with dilations growth^(depth-1) … 1.
+class ResStackImpl : public torch::nn::Module {
+ public:
+  ResStackImpl(int width, int depth, int growth);
+  torch::Tensor forward(torch::Tensor x);
+
+ private:
+  std::vector<torch::nn::Conv1d> dilated_, pointwise_;
+};
+TORCH_MODULE(ResStack);
+
+// in [B, C_in, T] -> [B, code_dim, T / 2^down_t]. An optional condition [B, width] is added
+// (broadcast over time) after the first convolution.
+class MotionEncoderImpl : public torch::nn::Module {
+ public:
+  MotionEncoderImpl(int in_channels, int width, int code_dim, int down_t, int depth, int growth);
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& condition = {});
+
+ private:
+  torch::nn::Conv1d in_{nullptr}, out_{nullptr};
+  std::vector<torch::nn::Conv1d> down_;
+  std::vector<ResStack> res_;
+};
+TORCH_MODULE(MotionEncoder);
+
+// [B, code_dim, T'] -> [B, out_channels, T' * 2^down_t]; optional condition [B, width] added after
+// the first convolution.
+class MotionDecoderImpl : public torch::nn::Module {
+ public:
+  MotionDecoderImpl(int code_dim, int width, int out_channels, int down_t, int depth, int growth);
+  torch::Tensor forward(const torch::Tensor& z, const torch::Tensor& condition = {});
+
+ private:
+  torch::nn::Conv1d in_{nullptr}, mid_{nullptr}, out_{nullptr};
+  std::vector<ResStack> res_;
+  std::vector<torch::nn::Conv1d> up_;
+};
+TORCH_MODULE(MotionDecoder);
+
+// PointNet: a shared per-point MLP (3 -> w -> w -> out), max-pooled: points [B, P, 3] -> [B, out].
+class PointNetImpl : public torch::nn::Module {
+ public:
+  PointNetImpl(int width, int out_dim);
+  torch::Tensor forward(const torch::Tensor& points);
+
+ private:
+  torch::nn::Linear l1_{nullptr}, l2_{nullptr}, l3_{nullptr}, head_{nullptr};
+};
+TORCH_MODULE(PointNet);
+
+}  // namespace hoi::tokenizer

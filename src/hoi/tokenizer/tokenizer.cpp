@@ -1,0 +1,128 @@
+#include "hoi/tokenizer/tokenizer.h"
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <set>
+
+#include "hoi/core/error.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/objects/library.h"
+
+namespace hoi::tokenizer {
+
+namespace fs = std::filesystem;
+
+std::map<std::string, torch::Tensor> model_tensors(const torch::nn::Module& model) {
+  std::map<std::string, torch::Tensor> out;
+  for (const auto& p : model.named_parameters(true)) out[p.key()] = p.value().detach().cpu().contiguous();
+  for (const auto& b : model.named_buffers(true)) {
+    auto t = b.value().detach().cpu();
+    if (t.scalar_type() == torch::kBool) t = t.to(torch::kUInt8);
+    out[b.key()] = t.contiguous();
+  }
+  return out;
+}
+
+void load_model_tensors(torch::nn::Module& model, const std::map<std::string, torch::Tensor>& tensors,
+                        const std::string& source) {
+  torch::NoGradGuard ng;
+  std::set<std::string> used;
+  auto copy = [&](const std::string& name, torch::Tensor& dst) {
+    auto it = tensors.find(name);
+    if (it == tensors.end())
+      throw Error(source + ": tensor '" + name + "' is missing (the file was written by another model variant or size?)");
+    if (it->second.sizes() != dst.sizes())
+      throw Error(source + ": tensor '" + name + "' has shape " + c10::str(it->second.sizes()) + ", the config needs " +
+                  c10::str(dst.sizes()));
+    if (!torch::isfinite(it->second.to(torch::kFloat64)).all().item<bool>())
+      throw Error(source + ": tensor '" + name + "' holds NaN or Inf values");
+    dst.copy_(it->second.to(dst.scalar_type()));
+    used.insert(name);
+  };
+  for (auto& p : model.named_parameters(true)) copy(p.key(), p.value());
+  for (auto& b : model.named_buffers(true)) copy(b.key(), b.value());
+  for (const auto& [name, t] : tensors)
+    if (!used.count(name)) throw Error(source + ": unexpected tensor '" + name + "' (not part of this model)");
+}
+
+void save_model_folder(const std::string& dir, const TokenizerConfig& config, const HoiVqVae& model,
+                       const std::map<std::string, std::string>& metadata) {
+  fs::create_directories(dir);
+  auto meta = metadata;
+  meta["format"] = "hoigpt-tokenizer-1";
+  meta["variant"] = to_string(config.model.variant);
+  io::save_safetensors((fs::path(dir) / "model.safetensors").string(), model_tensors(*model), meta);
+  io::write_file_atomic((fs::path(dir) / "config.json").string(), to_json(config).dump(2) + "\n");
+}
+
+Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
+    : config_(std::move(config)), model_(std::move(model)), library_(std::make_shared<objects::ObjectLibrary>()) {
+  model_->eval();
+}
+
+Tokenizer Tokenizer::load(const std::string& dir) {
+  const auto cfg_path = (fs::path(dir) / "config.json").string();
+  const auto model_path = (fs::path(dir) / "model.safetensors").string();
+  if (!fs::is_directory(dir))
+    throw Error("tokenizer: '" + dir + "' is not a model folder (train one with `hoigpt tokenizer train`)");
+  if (!fs::exists(cfg_path) || !fs::exists(model_path))
+    throw Error("tokenizer: '" + dir + "' needs config.json and model.safetensors");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(io::read_file(cfg_path));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(cfg_path + ": not valid JSON (" + e.what() + ")");
+  }
+  auto cfg = config_from_json(j, cfg_path);
+  HoiVqVae model(cfg.model);
+  auto file = io::load_safetensors(model_path);
+  load_model_tensors(*model, file.tensors, model_path);
+  return Tokenizer(std::move(cfg), std::move(model));
+}
+
+torch::Tensor Tokenizer::object_points(const std::string& object) const {
+  std::lock_guard<std::mutex> lock(*mu_);
+  auto it = points_.find(object);
+  if (it != points_.end()) return it->second;
+  auto obj = library_->get(object);  // throws, listing the names, for an unknown object
+  auto p = subsample_points(obj->points(), config_.model.points);
+  points_[object] = p;
+  return p;
+}
+
+torch::Tensor pad_frames(const torch::Tensor& frames, int multiple) {
+  const int64_t T = frames.size(0);
+  const int64_t padded = (T + multiple - 1) / multiple * multiple;
+  if (padded == T) return frames;
+  return torch::cat({frames, frames.narrow(0, T - 1, 1).expand({padded - T, frames.size(1)})}, 0);
+}
+
+torch::Tensor Tokenizer::encode(const data::HoiSequence& seq) const {
+  seq.validate("tokenizer encode: sequence");
+  auto x = model_->normalize(pad_frames(seq.frames, frames_per_code())).unsqueeze(0);
+  return model_->encode(x, object_points(seq.object).unsqueeze(0)).squeeze(0);
+}
+
+data::HoiSequence Tokenizer::decode(const torch::Tensor& codes, const std::string& object, int64_t n_frames,
+                                    const torch::Tensor& origin, double fps) const {
+  check(codes.dim() == 2 && codes.size(1) == num_streams() && codes.size(0) > 0,
+        "tokenizer decode: expects token ids [windows, " + std::to_string(num_streams()) + "], got " +
+            c10::str(codes.sizes()));
+  const int64_t full = codes.size(0) * frames_per_code();
+  check(n_frames >= 0 && n_frames <= full, "tokenizer decode: n_frames " + std::to_string(n_frames) +
+                                               " is more than the " + std::to_string(full) + " frames the ids hold");
+  auto x = model_->decode(codes.unsqueeze(0), object_points(object).unsqueeze(0)).squeeze(0);
+  data::HoiSequence s;
+  s.frames = model_->denormalize(x).narrow(0, 0, n_frames > 0 ? n_frames : full).contiguous();
+  s.object = object;
+  s.fps = fps;
+  s.origin = origin.defined() ? origin.clone() : torch::zeros({3});
+  return s;
+}
+
+data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {
+  return decode(encode(seq), seq.object, seq.n_frames(), seq.origin, seq.fps);
+}
+
+}  // namespace hoi::tokenizer

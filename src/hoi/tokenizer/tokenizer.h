@@ -1,0 +1,66 @@
+// A trained tokenizer as users hold it: the VQ-VAE, its config, and the canonical object points
+// it conditions on; sequences in, token ids out, and back. Model folders (DIR/config.json +
+// DIR/model.safetensors, written atomically) are saved and loaded here.
+#pragma once
+#include <torch/types.h>
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/tokenizer/config.h"
+#include "hoi/tokenizer/model.h"
+
+namespace hoi::objects {
+class ObjectLibrary;
+}
+
+namespace hoi::tokenizer {
+
+// Every parameter and buffer by its module path (e.g. "hand_codebook.codebook").
+std::map<std::string, torch::Tensor> model_tensors(const torch::nn::Module& model);
+// Copies `tensors` into the model; a missing, extra or mis-shaped tensor is an error naming it
+// and `source`.
+void load_model_tensors(torch::nn::Module& model, const std::map<std::string, torch::Tensor>& tensors,
+                        const std::string& source);
+
+// Writes DIR/model.safetensors and DIR/config.json (each atomically; creates DIR).
+void save_model_folder(const std::string& dir, const TokenizerConfig& config, const HoiVqVae& model,
+                       const std::map<std::string, std::string>& metadata = {});
+
+class Tokenizer {
+ public:
+  Tokenizer(TokenizerConfig config, HoiVqVae model);
+  // Loads a model folder; errors name the folder and what is wrong or missing.
+  static Tokenizer load(const std::string& dir);
+
+  const TokenizerConfig& config() const { return config_; }
+  HoiVqVae& model() { return model_; }
+  int frames_per_code() const { return config_.model.frames_per_code(); }
+  int num_streams() const { return model_->num_streams(); }
+
+  // The PointNet input for an object of the library: [P, 3] canonical points (cached).
+  torch::Tensor object_points(const std::string& object) const;
+
+  // Token ids [ceil(T / 4), S] of a sequence (the last frame repeated up to a multiple of 4).
+  torch::Tensor encode(const data::HoiSequence& seq) const;
+  // The sequence decoded from ids [T', S], cut to n_frames (<= T' * 4; 0 = all), for `object`.
+  data::HoiSequence decode(const torch::Tensor& codes, const std::string& object, int64_t n_frames = 0,
+                           const torch::Tensor& origin = {}, double fps = 20.0) const;
+  // encode then decode.
+  data::HoiSequence reconstruct(const data::HoiSequence& seq) const;
+
+ private:
+  TokenizerConfig config_;
+  mutable HoiVqVae model_;
+  std::shared_ptr<objects::ObjectLibrary> library_;
+  std::shared_ptr<std::mutex> mu_ = std::make_shared<std::mutex>();
+  mutable std::map<std::string, torch::Tensor> points_;
+};
+
+// Frames [T, 208] padded with copies of the last frame to a multiple of `multiple`.
+torch::Tensor pad_frames(const torch::Tensor& frames, int multiple);
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,527 @@
+#include "hoi/tokenizer/trainer.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
+#include "hoi/core/progress.h"
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/objects/library.h"
+#include "hoi/render/plot.h"
+#include "hoi/render/png.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::tokenizer {
+
+namespace fs = std::filesystem;
+namespace L = data::layout;
+
+int64_t SplitData::total_frames() const {
+  int64_t n = 0;
+  for (const auto& f : frames) n += f.size(0);
+  return n;
+}
+
+SplitData load_split(const data::Dataset& dataset, const std::string& split, const objects::ObjectLibrary& library,
+                     int workers) {
+  auto infos = dataset.split(split);
+  if (infos.empty())
+    throw Error("tokenizer: dataset '" + dataset.dir() + "' has no '" + split +
+                "' sequences (make one with `hoigpt data synth --out DIR`)");
+  SplitData d;
+  d.frames.resize(infos.size());
+  std::map<std::string, int> index;
+  for (const auto& info : infos) {
+    if (!index.count(info.object)) {
+      index[info.object] = static_cast<int>(d.object_names.size());
+      d.object_names.push_back(info.object);
+      d.objects.push_back(library.get(info.object));
+    }
+    d.object_index.push_back(index[info.object]);
+  }
+  d.by_object.resize(d.object_names.size());
+  for (size_t i = 0; i < d.object_index.size(); ++i) d.by_object[static_cast<size_t>(d.object_index[i])].push_back(i);
+  parallel_for_each(infos.size(), default_workers(workers),
+                    [&](size_t i) { d.frames[i] = dataset.load(infos[i].id).frames.contiguous(); });
+  return d;
+}
+
+std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, double min_std) {
+  torch::NoGradGuard ng;
+  auto sum = torch::zeros({L::kFrameDim}, torch::kFloat64), sq = torch::zeros({L::kFrameDim}, torch::kFloat64);
+  double n = 0;
+  for (const auto& f : data.frames) {
+    auto d = f.to(torch::kFloat64);
+    sum += d.sum(0);
+    sq += d.pow(2).sum(0);
+    n += static_cast<double>(f.size(0));
+  }
+  auto mean = sum / n;
+  auto var = (sq / n - mean.pow(2)).clamp_min(0);
+  return {mean.to(torch::kFloat32), var.sqrt().clamp_min(min_std).to(torch::kFloat32)};
+}
+
+Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups) {
+  std::vector<torch::Tensor> windows;
+  Batch b;
+  const int per_group = groups > 0 ? (batch + groups - 1) / groups : 1;
+  size_t s = 0;
+  for (int i = 0; i < batch; ++i) {
+    if (i % per_group == 0) {
+      s = std::uniform_int_distribution<size_t>(0, data.size() - 1)(rng);
+    } else {
+      const auto& same = data.by_object[static_cast<size_t>(data.object_index[s])];
+      s = same[std::uniform_int_distribution<size_t>(0, same.size() - 1)(rng)];
+    }
+    const auto& f = data.frames[s];
+    const int64_t T = f.size(0);
+    torch::Tensor w;
+    if (T >= window) {
+      const int64_t start = std::uniform_int_distribution<int64_t>(0, T - window)(rng);
+      w = f.narrow(0, start, window);
+    } else {
+      w = torch::cat({f, f.narrow(0, T - 1, 1).expand({window - T, f.size(1)})}, 0);
+    }
+    windows.push_back(w);
+    b.object_index.push_back(data.object_index[s]);
+  }
+  b.frames = torch::stack(windows, 0);
+  return b;
+}
+
+// ---- AdamW ----------------------------------------------------------------------------------
+
+AdamW::AdamW(const torch::nn::Module& model, double beta1, double beta2, double eps) : b1_(beta1), b2_(beta2), eps_(eps) {
+  for (const auto& p : model.named_parameters(true)) {
+    names_.push_back(p.key());
+    params_.push_back(p.value());
+    m_.push_back(torch::zeros_like(p.value()));
+    v_.push_back(torch::zeros_like(p.value()));
+  }
+}
+
+void AdamW::step(double lr, double weight_decay) {
+  torch::NoGradGuard ng;
+  ++t_;
+  const double c1 = 1 - std::pow(b1_, static_cast<double>(t_)), c2 = 1 - std::pow(b2_, static_cast<double>(t_));
+  for (size_t i = 0; i < params_.size(); ++i) {
+    auto& p = params_[i];
+    if (!p.grad().defined()) continue;
+    const auto& g = p.grad();
+    m_[i].mul_(b1_).add_(g, 1 - b1_);
+    v_[i].mul_(b2_).addcmul_(g, g, 1 - b2_);
+    if (weight_decay > 0) p.mul_(1 - lr * weight_decay);
+    auto denom = (v_[i] / c2).sqrt_().add_(eps_);
+    p.addcdiv_(m_[i], denom, -lr / c1);
+  }
+}
+
+std::map<std::string, torch::Tensor> AdamW::state() const {
+  std::map<std::string, torch::Tensor> s;
+  for (size_t i = 0; i < names_.size(); ++i) {
+    s["m." + names_[i]] = m_[i].detach().cpu().contiguous();
+    s["v." + names_[i]] = v_[i].detach().cpu().contiguous();
+  }
+  s["t"] = torch::full({1}, t_, torch::kInt64);
+  return s;
+}
+
+void AdamW::load_state(const std::map<std::string, torch::Tensor>& state, const std::string& source) {
+  torch::NoGradGuard ng;
+  auto get = [&](const std::string& k, const torch::Tensor& like) {
+    auto it = state.find(k);
+    if (it == state.end()) throw Error(source + ": optimizer state '" + k + "' is missing");
+    if (it->second.sizes() != like.sizes()) throw Error(source + ": optimizer state '" + k + "' has the wrong shape");
+    return it->second.to(like.scalar_type());
+  };
+  for (size_t i = 0; i < names_.size(); ++i) {
+    m_[i].copy_(get("m." + names_[i], m_[i]));
+    v_[i].copy_(get("v." + names_[i], v_[i]));
+  }
+  auto it = state.find("t");
+  if (it == state.end()) throw Error(source + ": optimizer step 't' is missing");
+  t_ = it->second.item<int64_t>();
+}
+
+// ---- losses ---------------------------------------------------------------------------------
+
+torch::Tensor feature_weights(const LossConfig& l) {
+  auto w = torch::ones({L::kFrameDim});
+  for (int off : {L::kLeft, L::kRight}) {
+    w.narrow(0, off, 6).fill_(l.root_weight);  // wrist (global) rotation
+    w.narrow(0, off + L::kHandTrans, 3).fill_(l.translation_weight);
+  }
+  w.narrow(0, L::kObject, 7).fill_(l.root_weight);  // articulation and rotation
+  w.narrow(0, L::kObject + 7, 3).fill_(l.translation_weight);
+  return w / w.mean();
+}
+
+LossComputer::LossComputer(const TokenizerConfig& config, std::vector<std::shared_ptr<const objects::Object>> objects)
+    : config_(config), weights_(feature_weights(config.loss)), objects_(std::move(objects)) {
+  for (int s = 0; s < 2; ++s) {
+    auto model = hand::load_hand_model("webxr", static_cast<hand::Side>(s));
+    hands_[s] = make_hand_subset(*model, config.loss.geo_vertices);
+  }
+}
+
+namespace {
+struct Pose {
+  torch::Tensor hand_rot[2], hand_trans[2], angle, rot, trans;
+};
+Pose split_pose(const torch::Tensor& f) {  // f [N, 208] world units
+  Pose p;
+  for (int s = 0; s < 2; ++s) {
+    const int64_t o = s == 0 ? L::kLeft : L::kRight;
+    p.hand_rot[s] = geometry::rot6d_to_matrix(f.narrow(1, o, L::kHandTrans).reshape({-1, L::kJoints, 6}));
+    p.hand_trans[s] = f.narrow(1, o + L::kHandTrans, 3);
+  }
+  p.angle = f.select(1, L::kObject);
+  p.rot = geometry::rot6d_to_matrix(f.narrow(1, L::kObject + 1, 6));
+  p.trans = f.narrow(1, L::kObject + 7, 3);
+  return p;
+}
+HandPoints both_hands(const HandSubset* hands, const Pose& p) {
+  auto l = pose_subset(hands[0], p.hand_rot[0], p.hand_trans[0]);
+  auto r = pose_subset(hands[1], p.hand_rot[1], p.hand_trans[1]);
+  return {torch::cat({l.vertices, r.vertices}, 1), torch::cat({l.keypoints, r.keypoints}, 1)};
+}
+}  // namespace
+
+double geometry_scale(const TokenizerConfig& c, int64_t step) {
+  const double p = static_cast<double>(step) / std::max(1, c.train.steps);
+  if (p < c.loss.geo_start) return 0.0;
+  return c.loss.geo_ramp <= 0 ? 1.0 : std::min(1.0, (p - c.loss.geo_start) / c.loss.geo_ramp);
+}
+
+torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const torch::Tensor& points, bool train,
+                                    StepStats& st, double geo_scale) {
+  const auto& lc = config_.loss;
+  auto x = model->normalize(batch.frames);
+  auto out = model->forward(x, points, train ? lc.mask_prob : 0.0);
+  auto rec_loss = [&](const torch::Tensor& a, const torch::Tensor& b) {
+    auto e = lc.recon == "l1" ? torch::l1_loss(a, b, at::Reduction::None) : torch::smooth_l1_loss(a, b, at::Reduction::None);
+    return (e * weights_).mean();
+  };
+  auto recon = rec_loss(out.recon, x);
+  auto vel = rec_loss(out.recon.narrow(1, 1, x.size(1) - 1) - out.recon.narrow(1, 0, x.size(1) - 1),
+                      x.narrow(1, 1, x.size(1) - 1) - x.narrow(1, 0, x.size(1) - 1));
+  torch::Tensor loss = recon + lc.recon_velocity * vel + lc.commit * out.commit;
+  st.recon = recon.item<double>();
+  st.velocity = vel.item<double>();
+  st.commit = out.commit.item<double>();
+  for (int i = 0; i < 2; ++i) st.perplexity[i] = out.perplexity[i].defined() ? out.perplexity[i].item<double>() : 0;
+  st.penetration = st.contact = st.region = 0;
+  if (geo_scale > 0 && (lc.penetration > 0 || lc.contact > 0 || lc.region > 0)) {
+    // Decoded and true frames in world units, every geo_frame_stride-th frame.
+    const int64_t stride = std::max(1, lc.geo_frame_stride);
+    auto idx = torch::arange(0, x.size(1), stride, torch::kLong);
+    auto pred = model->denormalize(out.recon).index_select(1, idx);
+    auto gt = batch.frames.index_select(1, idx);
+    const int64_t F = idx.size(0);
+    std::map<int, std::vector<int64_t>> groups;
+    for (size_t i = 0; i < batch.object_index.size(); ++i) groups[batch.object_index[i]].push_back(static_cast<int64_t>(i));
+    torch::Tensor pen = torch::zeros({}), con = torch::zeros({}), reg = torch::zeros({});
+    const double B = static_cast<double>(batch.object_index.size());
+    for (const auto& [obj_index, items] : groups) {
+      auto sel = torch::tensor(items, torch::kLong);
+      auto pf = pred.index_select(0, sel).reshape({-1, L::kFrameDim});
+      torch::Tensor gf;
+      {
+        torch::NoGradGuard ng;
+        gf = gt.index_select(0, sel).reshape({-1, L::kFrameDim});
+      }
+      const Pose pp = split_pose(pf);
+      Pose gp;
+      HandPoints gh;
+      {
+        torch::NoGradGuard ng;
+        gp = split_pose(gf);
+        gh = both_hands(hands_, gp);
+      }
+      const auto& object = *objects_.at(obj_index);
+      auto ph = both_hands(hands_, pp);
+      SdfFn pred_sdf = [&](const torch::Tensor& q) { return object.sdf(q, pp.angle, pp.rot, pp.trans); };
+      SdfFn gt_sdf = [&](const torch::Tensor& q) { return object.sdf(q, gp.angle, gp.rot, gp.trans); };
+      auto g = geometry_losses(ph, gh, pred_sdf, gt_sdf, lc.phi_m, lc.tau_m);
+      const double w = static_cast<double>(items.size()) / B;
+      pen = pen + w * g.penetration;
+      con = con + w * g.contact;
+      reg = reg + w * g.region;
+    }
+    (void)F;
+    loss = loss + geo_scale * (lc.penetration * pen + lc.contact * con + lc.region * reg);
+    st.penetration = pen.item<double>();
+    st.contact = con.item<double>();
+    st.region = reg.item<double>();
+  }
+  st.loss = loss.item<double>();
+  st.codes = out.codes;
+  return loss;
+}
+
+// ---- the training loop ----------------------------------------------------------------------
+
+namespace {
+
+double learning_rate(const TrainConfig& t, int64_t step) {
+  if (step < t.warmup) return t.lr * static_cast<double>(step + 1) / static_cast<double>(t.warmup);
+  const double p = std::min(1.0, static_cast<double>(step - t.warmup) / std::max<double>(1, t.steps - t.warmup));
+  return t.lr * (t.min_lr_ratio + (1 - t.min_lr_ratio) * 0.5 * (1 + std::cos(M_PI * p)));
+}
+
+uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 17; }
+
+torch::Tensor batch_points(const torch::Tensor& all_points, const Batch& b) {
+  return all_points.index_select(0, torch::tensor(b.object_index, torch::kLong));
+}
+
+void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
+  std::string s;
+  for (const auto& l : lines) s += l.dump() + "\n";
+  io::write_file_atomic(path, s);
+}
+
+void plot_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
+  render::Series train{"train loss", {}, {}, {}}, val{"val recon", {}, {}, {}}, rec{"train recon", {}, {}, {}};
+  for (const auto& l : lines) {
+    if (l.contains("loss")) {
+      train.xs.push_back(l["step"].get<double>());
+      train.ys.push_back(l["loss"].get<double>());
+      rec.xs.push_back(l["step"].get<double>());
+      rec.ys.push_back(l["recon"].get<double>());
+    }
+    if (l.contains("val_recon")) {
+      val.xs.push_back(l["step"].get<double>());
+      val.ys.push_back(l["val_recon"].get<double>());
+    }
+  }
+  if (train.xs.empty()) return;
+  render::PlotOptions o;
+  o.title = "tokenizer training";
+  o.x_label = "step";
+  o.y_label = "loss";
+  o.log_y = true;
+  render::write_png(path, render::plot({train, rec, val}, o));
+}
+
+}  // namespace
+
+TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
+  std::ostream& log = opt.log ? *opt.log : std::cerr;
+  check(!opt.data_dir.empty() && !opt.out_dir.empty(), "tokenizer train: give --data DIR and --out DIR");
+  const fs::path out(opt.out_dir);
+  const std::string state_path = (out / "train_state.safetensors").string();
+  const std::string log_path = (out / "log.jsonl").string();
+  objects::ObjectLibrary library;
+  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
+
+  int64_t start_step = 0;
+  std::vector<nlohmann::json> lines;
+  torch::manual_seed(cfg.train.seed);  // initial weights depend on the seed only
+  HoiVqVae model(cfg.model);
+  if (opt.resume) {
+    if (!fs::exists(state_path))
+      throw Error("tokenizer train --resume: '" + opt.out_dir + "' holds no train_state.safetensors to resume from");
+    const int steps = cfg.train.steps;
+    auto loaded = Tokenizer::load(opt.out_dir);
+    cfg = loaded.config();
+    cfg.train.steps = steps;
+    model = HoiVqVae(cfg.model);
+    load_model_tensors(*model, model_tensors(*loaded.model()), opt.out_dir);
+  } else if (fs::exists(state_path)) {
+    throw Error("tokenizer train: '" + opt.out_dir + "' already holds a training run; pass --resume to continue it or choose another --out");
+  }
+
+  log << "tokenizer train: loading '" << opt.data_dir << "'\n";
+  auto train = load_split(dataset, "train", library, opt.workers);
+  const bool has_val = !dataset.split("val").empty();
+  auto val = load_split(dataset, has_val ? "val" : "test", library, opt.workers);
+  // Objects of the validation split that training never saw still need their points and SDF.
+  std::vector<std::shared_ptr<const objects::Object>> objs = train.objects;
+  std::vector<std::string> names = train.object_names;
+  for (size_t i = 0; i < val.object_index.size(); ++i) {
+    const auto& n = val.object_names[val.object_index[i]];
+    auto it = std::find(names.begin(), names.end(), n);
+    int idx = static_cast<int>(it - names.begin());
+    if (it == names.end()) {
+      names.push_back(n);
+      objs.push_back(library.get(n));
+    }
+    val.object_index[i] = idx;
+  }
+  std::vector<torch::Tensor> pts;
+  for (const auto& o : objs) pts.push_back(subsample_points(o->points(), cfg.model.points));
+  auto all_points = torch::stack(pts, 0);
+  log << "tokenizer train: " << train.size() << " training sequences (" << train.total_frames() << " frames), "
+      << val.size() << " validation sequences, " << objs.size() << " objects; variant " << to_string(cfg.model.variant)
+      << ", preset " << cfg.preset << "\n";
+
+  AdamW adam(*model);
+  if (opt.resume) {
+    auto st = io::load_safetensors(state_path);
+    adam.load_state(st.tensors, state_path);
+    start_step = adam.steps();
+    if (fs::exists(log_path)) {
+      std::ifstream in(log_path);
+      for (std::string line; std::getline(in, line);) {
+        if (line.empty()) continue;
+        auto j = nlohmann::json::parse(line, nullptr, false);
+        if (!j.is_discarded() && j.value("step", int64_t{0}) <= start_step) lines.push_back(j);
+      }
+    }
+    log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
+  } else {
+    auto [mean, std] = feature_statistics(train);
+    model->set_normalization(mean, std);
+  }
+  fs::create_directories(out);
+  LossComputer losses(cfg, objs);
+
+  // Fixed validation windows.
+  std::mt19937_64 vrng(cfg.train.seed + 424242);
+  std::vector<Batch> val_batches;
+  for (int n = 0; n < cfg.train.val_windows; n += cfg.train.batch)
+    val_batches.push_back(sample_batch(val, std::min(cfg.train.batch, cfg.train.val_windows - n), cfg.train.window, vrng));
+
+  auto validate = [&](int64_t step) {
+    model->eval();
+    torch::NoGradGuard ng;
+    double rec = 0, hand_mm = 0, obj_mm = 0;
+    std::vector<int64_t> hist[2];
+    std::set<int64_t> used[2];
+    for (const auto& b : val_batches) {
+      StepStats st;
+      auto x = model->normalize(b.frames);
+      auto o = model->forward(x, batch_points(all_points, b));
+      rec += (cfg.loss.recon == "l1" ? torch::l1_loss(o.recon, x) : torch::smooth_l1_loss(o.recon, x)).item<double>();
+      auto pred = model->denormalize(o.recon);
+      auto hand_err = [&](int off) {
+        return (pred.narrow(2, off + L::kHandTrans, 3) - b.frames.narrow(2, off + L::kHandTrans, 3)).norm(2, 2).mean().item<double>();
+      };
+      hand_mm += 500.0 * (hand_err(L::kLeft) + hand_err(L::kRight));
+      obj_mm += 1000.0 * (pred.narrow(2, L::kObject + 7, 3) - b.frames.narrow(2, L::kObject + 7, 3)).norm(2, 2).mean().item<double>();
+      for (int s = 0; s < model->num_streams(); ++s) {
+        auto c = o.codes.select(2, s).flatten();
+        auto acc = c.accessor<int64_t, 1>();
+        for (int64_t i = 0; i < c.size(0); ++i) used[model->stream_codebook(s)].insert(acc[i]);
+      }
+    }
+    const double n = static_cast<double>(val_batches.size());
+    nlohmann::json j{{"step", step}, {"val_recon", rec / n}, {"val_hand_translation_mm", hand_mm / n},
+                     {"val_object_translation_mm", obj_mm / n}};
+    for (int i = 0; i < model->num_codebooks(); ++i)
+      j[i == 0 ? "val_hand_codes_used" : "val_object_codes_used"] = used[i].size();
+    model->train();
+    return j;
+  };
+
+  auto save = [&](int64_t step) {
+    save_model_folder(opt.out_dir, cfg, model, {{"step", std::to_string(step)}, {"data", opt.data_dir}});
+    io::save_safetensors(state_path, adam.state(), {{"step", std::to_string(step)}});
+    write_log(log_path, lines);
+    try {
+      plot_log((out / "loss.png").string(), lines);
+    } catch (const Error& e) {
+      log << "tokenizer train: could not draw loss.png (" << e.what() << ")\n";
+    }
+  };
+
+  model->train();
+  TrainResult result;
+  Progress progress("tokenizer train", cfg.train.steps, "steps", &log);
+  progress.advance(start_step);
+  StepStats acc;
+  int acc_n = 0;
+  std::vector<int64_t> hits[2];
+  for (int i = 0; i < model->num_codebooks(); ++i) hits[i].assign(static_cast<size_t>(model->codebook(i)->num_codes()), 0);
+  auto t_last = std::chrono::steady_clock::now();
+  for (int64_t step = start_step; step < cfg.train.steps; ++step) {
+    torch::manual_seed(step_seed(cfg.train.seed, step));
+    std::mt19937_64 rng(step_seed(cfg.train.seed, step));
+    auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch);
+    StepStats st;
+    auto loss = losses.compute(model, batch, batch_points(all_points, batch), true, st, geometry_scale(cfg, step));
+    check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +
+                                      std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+    model->zero_grad();
+    loss.backward();
+    if (cfg.train.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), cfg.train.clip);
+    const double lr = learning_rate(cfg.train, step);
+    adam.step(lr, cfg.train.weight_decay);
+
+    acc.loss += st.loss; acc.recon += st.recon; acc.velocity += st.velocity; acc.commit += st.commit;
+    acc.penetration += st.penetration; acc.contact += st.contact; acc.region += st.region;
+    acc.perplexity[0] += st.perplexity[0]; acc.perplexity[1] += st.perplexity[1];
+    ++acc_n;
+    for (int s = 0; s < model->num_streams(); ++s) {
+      auto c = st.codes.select(2, s).flatten().contiguous();
+      auto a = c.accessor<int64_t, 1>();
+      auto& h = hits[model->stream_codebook(s)];
+      for (int64_t i = 0; i < c.size(0); ++i) ++h[static_cast<size_t>(a[i])];
+    }
+    const int64_t done = step + 1;
+    auto usage = [&](int i) {
+      if (hits[i].empty()) return 0.0;
+      int64_t u = 0;
+      for (auto v : hits[i]) u += v > 0;
+      return static_cast<double>(u) / static_cast<double>(hits[i].size());
+    };
+    std::ostringstream status;
+    status.precision(4);
+    status << "loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr " << lr;
+    if (done % cfg.train.log_every == 0 || done == cfg.train.steps) {
+      const auto now = std::chrono::steady_clock::now();
+      const double secs = std::chrono::duration<double>(now - t_last).count();
+      t_last = now;
+      const double n = acc_n;
+      nlohmann::json j{{"step", done}, {"lr", lr}, {"loss", acc.loss / n}, {"recon", acc.recon / n},
+                       {"velocity", acc.velocity / n}, {"commit", acc.commit / n}, {"penetration", acc.penetration / n},
+                       {"contact", acc.contact / n}, {"region", acc.region / n}, {"steps_per_s", n / std::max(secs, 1e-9)},
+                       {"usage_hand", usage(0)}, {"perplexity_hand", acc.perplexity[0] / n}};
+      if (model->num_codebooks() > 1) {
+        j["usage_object"] = usage(1);
+        j["perplexity_object"] = acc.perplexity[1] / n;
+      }
+      lines.push_back(j);
+      result.last_loss = acc.loss / n;
+      status.str("");
+      status << "loss " << acc.loss / n << " recon " << acc.recon / n << " commit " << acc.commit / n << " pen "
+             << acc.penetration / n << " con " << acc.contact / n << " reg " << acc.region / n << " codes "
+             << static_cast<int>(100 * usage(0)) << "%";
+      if (model->num_codebooks() > 1) status << "/" << static_cast<int>(100 * usage(1)) << "%";
+      status << " " << n / std::max(secs, 1e-9) << " steps/s";
+      acc = StepStats{};
+      acc_n = 0;
+      for (auto& h : hits) std::fill(h.begin(), h.end(), 0);
+    }
+    if (done % cfg.train.val_every == 0 || done == cfg.train.steps) {
+      auto j = validate(done);
+      result.val_recon = j["val_recon"].get<double>();
+      lines.push_back(j);
+      log << "\ntokenizer train: step " << done << " " << j.dump() << "\n";
+    }
+    progress.advance(1, status.str());
+    const bool stopping = opt.stop_after > 0 && done - start_step >= opt.stop_after;
+    if (done % cfg.train.save_every == 0 || done == cfg.train.steps || stopping) save(done);
+    if (stopping) {
+      result.steps = done;
+      log << "\ntokenizer train: stopped after " << opt.stop_after << " steps at step " << done << " (continue with --resume)\n";
+      return result;
+    }
+  }
+  progress.finish();
+  result.steps = cfg.train.steps;
+  if (start_step >= cfg.train.steps) log << "tokenizer train: already at step " << start_step << "; nothing to do\n";
+  return result;
+}
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,118 @@
+// Training the tokenizer (`hoigpt tokenizer train`): random windows of the training split,
+// reconstruction + velocity + commitment + geometric losses, AdamW with warm-up and cosine decay,
+// gradient clipping, validation on the test split, atomic checkpoints and exact --resume.
+#pragma once
+#include <torch/types.h>
+
+#include <iosfwd>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "hoi/data/dataset.h"
+#include "hoi/tokenizer/config.h"
+#include "hoi/tokenizer/geometry_loss.h"
+#include "hoi/tokenizer/model.h"
+
+namespace hoi::objects {
+class Object;
+class ObjectLibrary;
+}
+
+namespace hoi::tokenizer {
+
+// Sequences of one split held in memory, with their objects.
+struct SplitData {
+  std::vector<torch::Tensor> frames;            // [T_i, 208] each
+  std::vector<int> object_index;                // into `objects`
+  std::vector<std::string> object_names;
+  std::vector<std::shared_ptr<const objects::Object>> objects;
+  std::vector<std::vector<size_t>> by_object;  // sequence indices per object
+  size_t size() const { return frames.size(); }
+  int64_t total_frames() const;
+};
+// Loads every sequence of `split` (on `workers` threads). Throws when the split is empty.
+SplitData load_split(const data::Dataset& dataset, const std::string& split, const objects::ObjectLibrary& library,
+                     int workers = 0);
+
+// Per-feature mean and std over all frames (std floored at `min_std`): [208] each.
+std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, double min_std = 0.01);
+
+// A batch of windows: frames [B, W, 208] (shorter sequences padded with their last frame).
+struct Batch {
+  torch::Tensor frames;
+  std::vector<int> object_index;
+};
+// `batch` windows of `window` frames drawn with `rng`, in `groups` blocks that share an object:
+// each block's first sequence is drawn uniformly, the rest uniformly among the sequences of its
+// object, so every window is still uniform over sequences while the geometric losses query only
+// `groups` objects per step. Starts are uniform; shorter sequences are padded.
+Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups = 0);
+
+// AdamW (decoupled weight decay) with its state by parameter name, so it saves and resumes exactly.
+class AdamW {
+ public:
+  AdamW(const torch::nn::Module& model, double beta1 = 0.9, double beta2 = 0.99, double eps = 1e-8);
+  void step(double lr, double weight_decay);
+  int64_t steps() const { return t_; }
+  std::map<std::string, torch::Tensor> state() const;
+  void load_state(const std::map<std::string, torch::Tensor>& state, const std::string& source);
+
+ private:
+  std::vector<std::string> names_;
+  std::vector<torch::Tensor> params_, m_, v_;
+  double b1_, b2_, eps_;
+  int64_t t_ = 0;
+};
+
+struct StepStats {
+  double loss = 0, recon = 0, velocity = 0, commit = 0, penetration = 0, contact = 0, region = 0;
+  double perplexity[2] = {0, 0};
+  torch::Tensor codes;  // [B, T', S]
+};
+
+// Per-feature reconstruction weights [208] (translation_weight, root_weight, else 1), mean 1.
+torch::Tensor feature_weights(const LossConfig& loss);
+
+// The geometric-loss scale at `step`: 0 before geo_start * steps, then a linear ramp to 1.
+double geometry_scale(const TokenizerConfig& config, int64_t step);
+
+// One optimisation step's forward, losses and backward for a model and its data's objects.
+class LossComputer {
+ public:
+  LossComputer(const TokenizerConfig& config, std::vector<std::shared_ptr<const objects::Object>> objects);
+  // Forward and losses for a batch; `train` selects training mode (codebook updates, masking).
+  // The geometric weights are multiplied by `geo_scale` (0 skips them). Returns the total loss
+  // (with graph when train) and fills `stats`.
+  torch::Tensor compute(HoiVqVae& model, const Batch& batch, const torch::Tensor& points, bool train,
+                        StepStats& stats, double geo_scale = 1.0);
+
+ private:
+  TokenizerConfig config_;
+  torch::Tensor weights_;  // [208]
+  std::vector<std::shared_ptr<const objects::Object>> objects_;
+  HandSubset hands_[2];
+};
+
+struct TrainOptions {
+  std::string data_dir;
+  std::string out_dir;
+  bool resume = false;
+  int workers = 0;              // data-loading threads (0 = all)
+  int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
+  std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
+};
+
+struct TrainResult {
+  int64_t steps = 0;
+  double last_loss = 0;       // mean training loss over the last log interval
+  double val_recon = 0;       // last validation reconstruction loss
+};
+
+// Trains (or resumes) into options.out_dir: model.safetensors + config.json (a model folder),
+// train_state.safetensors (optimizer and step), log.jsonl and loss.png, every save_every steps
+// and at the end.
+TrainResult train_tokenizer(TokenizerConfig config, const TrainOptions& options);
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,419 @@
+// The HOI tokenizer: quantiser arithmetic, geometric losses on a sphere, shapes, save/load,
+// exact resume, a tiny model that overfits, token text and corpora, and clear errors.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "hoi/data/dataset.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/tokenizer/corpus.h"
+#include "hoi/tokenizer/geometry_loss.h"
+#include "hoi/tokenizer/model.h"
+#include "hoi/tokenizer/quantizer.h"
+#include "hoi/tokenizer/tokenizer.h"
+#include "hoi/tokenizer/trainer.h"
+#include "test_support.h"
+
+namespace fs = std::filesystem;
+using namespace hoi;
+using namespace hoi::tokenizer;
+using test_support::message_of;
+
+namespace {
+
+fs::path temp_dir(const std::string& name) {
+  auto d = fs::temp_directory_path() / ("hoigpt_test_tokenizer_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+torch::Tensor rot_z(const torch::Tensor& a) {  // [T] -> [T,3,3]
+  auto c = a.cos(), s = a.sin(), z = torch::zeros_like(a), o = torch::ones_like(a);
+  return torch::stack({torch::stack({c, -s, z}, 1), torch::stack({s, c, z}, 1), torch::stack({z, z, o}, 1)}, 1);
+}
+
+// A smooth toy sequence: both hands (open, wrists turning) circling near the object, which bobs.
+data::HoiSequence toy_sequence(int64_t T, double phase, const std::string& object) {
+  auto t = torch::arange(T, torch::kFloat32) / 20.0f;
+  auto w = t * 3.0f + static_cast<float>(phase);
+  auto hand_rot = [&](float sign) {
+    auto r = torch::eye(3).expand({T, 16, 3, 3}).clone();
+    r.select(1, 0).copy_(rot_z(0.4f * sign * w.sin()));
+    r.select(1, 2).copy_(rot_z(0.3f * w.cos()));
+    return r;
+  };
+  auto lt = torch::stack({-0.15f + 0.03f * w.sin(), 0.02f * w.cos(), torch::full({T}, 0.1f)}, 1);
+  auto rt = torch::stack({0.15f + 0.03f * w.cos(), 0.02f * w.sin(), torch::full({T}, 0.1f)}, 1);
+  auto ot = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.05f + 0.02f * w.sin()}, 1);
+  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, torch::zeros({T}), rot_z(0.5f * w.sin()), ot,
+                                            object, 20.0);
+}
+
+void write_toy_dataset(const fs::path& dir, int train, int test, int64_t T = 40) {
+  data::DatasetWriter w(dir.string());
+  for (int i = 0; i < train + test; ++i) {
+    data::SequenceInfo info;
+    info.id = (i < train ? "train_" : "test_") + std::to_string(i);
+    info.split = i < train ? "train" : "test";
+    info.captions = {"Both hands circle the box."};
+    w.add(info, toy_sequence(T + 3 * i, 0.7 * i, i % 2 ? "box" : "sphere"));
+  }
+  w.finish();
+}
+
+TokenizerConfig tiny_config(Variant v = Variant::decomposed) {
+  auto c = preset("tiny");
+  c.model.variant = v;
+  return c;
+}
+
+}  // namespace
+
+// ---- quantiser ------------------------------------------------------------------------------
+
+TEST(Quantizer, NearestCode) {
+  EmaQuantizer q(3, 2);
+  auto buffers = q->named_buffers();
+  buffers["codebook"].copy_(torch::tensor({{1.f, 0.f}, {0.f, 1.f}, {5.f, 5.f}}));
+  auto ids = q->nearest(torch::tensor({{0.9f, 0.1f}, {0.f, 1.2f}, {4.f, 6.f}, {0.6f, 0.5f}}));
+  EXPECT_EQ(ids[0].item<int64_t>(), 0);
+  EXPECT_EQ(ids[1].item<int64_t>(), 1);
+  EXPECT_EQ(ids[2].item<int64_t>(), 2);
+  EXPECT_EQ(ids[3].item<int64_t>(), 0);
+  EXPECT_NE(message_of([&] { q->lookup(torch::tensor({3})); }).find("outside the codebook"), std::string::npos);
+}
+
+TEST(Quantizer, EmaUpdateAndDeadCodeReset) {
+  EmaQuantizer q(3, 2, 0.5, /*dead_ratio=*/1.0);  // dead below 1.0 * 2 latents / 3 codes
+  auto b = q->named_buffers();
+  b["codebook"].copy_(torch::tensor({{1.f, 0.f}, {0.f, 1.f}, {5.f, 5.f}}));
+  b["code_sum"].copy_(b["codebook"]);
+  b["code_count"].fill_(1.0);
+  b["initialised"].fill_(true);
+  auto z = torch::tensor({{2.f, 0.f}, {2.f, 0.f}});
+  q->update(z, q->nearest(z));
+  // code 0: count 0.5*1 + 0.5*2 = 1.5, sum 0.5*(1,0) + 0.5*(4,0) = (2.5, 0) -> (5/3, 0)
+  EXPECT_NEAR(q->code_count()[0].item<float>(), 1.5f, 1e-6);
+  EXPECT_NEAR(q->codebook()[0][0].item<float>(), 2.5f / 1.5f, 1e-5);
+  EXPECT_NEAR(q->codebook()[0][1].item<float>(), 0.f, 1e-6);
+  // codes 1 and 2 were not chosen: counts fall to 0.5 < 2/3, so both are reset onto the data.
+  for (int k = 1; k < 3; ++k) {
+    EXPECT_NEAR(q->code_count()[k].item<float>(), 0.5f, 1e-6);
+    EXPECT_NEAR(q->codebook()[k][0].item<float>(), 2.f, 0.05f);
+    EXPECT_NEAR(q->codebook()[k][1].item<float>(), 0.f, 0.05f);
+  }
+}
+
+TEST(Quantizer, FirstTrainingCallInitialisesFromData) {
+  torch::manual_seed(0);
+  EmaQuantizer q(4, 3);
+  q->train();
+  auto z = torch::randn({4, 3});
+  auto out = q->forward(z);
+  EXPECT_TRUE(q->initialised());
+  // Every code is one of the rows, so each row is quantised exactly and commitment is ~0.
+  EXPECT_LT(out.commit.item<float>(), 1e-10);
+  EXPECT_TRUE(torch::allclose(out.quantized, z));
+}
+
+TEST(Quantizer, StraightThroughGradientReachesTheEncoder) {
+  torch::manual_seed(1);
+  HoiVqVae model(tiny_config().model);
+  model->train();
+  auto x = torch::randn({2, 16, 208});
+  auto pts = torch::rand({2, 64, 3}) * 0.1;
+  auto out = model->forward(x, pts);
+  torch::smooth_l1_loss(out.recon, x).backward();
+  auto params = model->named_parameters();
+  EXPECT_GT(params["hand_encoder.in.weight"].grad().abs().sum().item<float>(), 0);
+  EXPECT_GT(params["object_encoder.in.weight"].grad().abs().sum().item<float>(), 0);
+  EXPECT_GT(params["pointnet.l1.weight"].grad().abs().sum().item<float>(), 0);
+}
+
+// ---- geometric losses -------------------------------------------------------------------------
+
+namespace {
+SdfFn sphere(double r) {
+  return [r](const torch::Tensor& p) { return p.norm(2, -1) - r; };
+}
+// N hand-frames of K vertices and 21 keypoints on a shell of radius `r` around the origin.
+HandPoints shell(double r, int64_t N = 2, int64_t K = 30) {
+  torch::manual_seed(5);
+  auto dirs = [&](int64_t n) {
+    auto d = torch::randn({N, n, 3});
+    return d / d.norm(2, -1, true);
+  };
+  return {dirs(K) * r, dirs(21) * r};
+}
+}  // namespace
+
+TEST(GeometryLoss, ZeroForTheTrueContactAndPositiveWhenPushedIn) {
+  const double R = 0.05;
+  auto gt = shell(R + 0.002);  // touching: 2 mm outside
+  auto same = geometry_losses(gt, gt, sphere(R), sphere(R), 0.02, 0.005);
+  EXPECT_EQ(same.penetration.item<float>(), 0.f);
+  EXPECT_EQ(same.contact.item<float>(), 0.f);
+  EXPECT_NEAR(same.region.item<float>(), 0.f, 1e-5);
+
+  auto far = shell(R + 0.05);  // no contact anywhere: nothing qualifies
+  auto none = geometry_losses(far, far, sphere(R), sphere(R), 0.02, 0.005);
+  EXPECT_EQ(none.penetration.item<float>(), 0.f);
+  EXPECT_NEAR(none.region.item<float>(), 0.f, 1e-5);
+
+  // Decoded hand 1 cm inside the sphere.
+  auto pred = shell(R - 0.01);
+  pred.vertices.requires_grad_(true);
+  pred.keypoints.requires_grad_(true);
+  auto g = geometry_losses(pred, gt, sphere(R), sphere(R), 0.02, 0.005);
+  EXPECT_NEAR(g.penetration.item<float>(), 1.0f, 1e-3);  // (1 cm)^2
+  EXPECT_GT(g.contact.item<float>(), 0.f);
+  EXPECT_GT(g.region.item<float>(), 0.f);
+  // Descending each loss moves the points outwards (along +radial).
+  for (auto* term : {&g.penetration, &g.contact, &g.region}) {
+    pred.vertices.mutable_grad() = torch::Tensor();
+    pred.keypoints.mutable_grad() = torch::Tensor();
+    term->backward({}, /*retain_graph=*/true);
+    for (auto* pts : {&pred.vertices, &pred.keypoints}) {
+      if (!pts->grad().defined()) continue;
+      auto radial = (-pts->grad() * pts->detach()).sum(-1);  // -grad . position
+      EXPECT_GE(radial.min().item<float>(), -1e-7f);
+      EXPECT_GT(radial.sum().item<float>(), 0.f);
+    }
+  }
+}
+
+TEST(GeometryLoss, HandSubsetMatchesTheFullModel) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& m = test_support::webxr(hand::Side::kRight);
+  auto sub = make_hand_subset(m, 50);
+  torch::manual_seed(2);
+  auto rot = geometry::axis_angle_to_matrix(torch::randn({3, 16, 3}) * 0.3);
+  auto trans = torch::randn({3, 3}) * 0.1;
+  auto full = m.forward(rot, trans);
+  auto p = pose_subset(sub, rot, trans);
+  EXPECT_TRUE(torch::allclose(p.vertices, full.vertices.index_select(1, sub.vertex_ids), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(p.keypoints, full.keypoints, 1e-5, 1e-6));
+}
+
+// ---- model shapes, save / load ----------------------------------------------------------------
+
+TEST(Tokenizer, EncodeDecodeShapesForLengthsNotDivisibleByFour) {
+  torch::manual_seed(3);
+  for (auto v : {Variant::decomposed, Variant::joint, Variant::separate}) {
+    auto cfg = tiny_config(v);
+    Tokenizer tok(cfg, HoiVqVae(cfg.model));
+    for (int64_t T : {1, 30, 33, 40}) {
+      auto seq = toy_sequence(T, 0.1, "box");
+      auto ids = tok.encode(seq);
+      ASSERT_EQ(ids.size(0), (T + 3) / 4) << to_string(v) << " T=" << T;
+      ASSERT_EQ(ids.size(1), v == Variant::joint ? 1 : 3);
+      auto back = tok.decode(ids, "box", T);
+      EXPECT_EQ(back.frames.sizes(), (c10::IntArrayRef{T, 208}));
+      EXPECT_EQ(back.object, "box");
+    }
+  }
+}
+
+TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
+  torch::manual_seed(4);
+  auto cfg = tiny_config();
+  HoiVqVae model(cfg.model);
+  model->train();
+  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);  // codebooks live
+  auto dir = temp_dir("saveload");
+  save_model_folder(dir.string(), cfg, model);
+  Tokenizer a(cfg, model);
+  auto b = Tokenizer::load(dir.string());
+  auto seq = toy_sequence(37, 0.3, "sphere");
+  auto ia = a.encode(seq), ib = b.encode(seq);
+  EXPECT_TRUE(torch::equal(ia, ib));
+  EXPECT_TRUE(torch::equal(a.decode(ia, "sphere", 37).frames, b.decode(ib, "sphere", 37).frames));
+  EXPECT_EQ(to_json(b.config()), to_json(cfg));
+}
+
+TEST(Tokenizer, LoadErrorsNameTheProblem) {
+  auto dir = temp_dir("loaderr");
+  EXPECT_NE(message_of([&] { Tokenizer::load((dir / "nope").string()); }).find("not a model folder"), std::string::npos);
+  auto cfg = tiny_config();
+  HoiVqVae model(cfg.model);
+  save_model_folder(dir.string(), cfg, model);
+  // Truncated weights.
+  auto path = (dir / "model.safetensors").string();
+  auto bytes = io::read_file(path);
+  { std::ofstream(path, std::ios::binary) << bytes.substr(0, bytes.size() / 2); }
+  EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("model.safetensors"), std::string::npos);
+  // Weights of another size.
+  auto other = tiny_config();
+  other.model.width = 48;
+  save_model_folder(dir.string(), other, HoiVqVae(other.model));
+  io::write_file_atomic((dir / "config.json").string(), to_json(cfg).dump());
+  EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("has shape"), std::string::npos);
+  // A config with an unknown key.
+  auto j = to_json(cfg);
+  j["model"]["widht"] = 3;
+  io::write_file_atomic((dir / "config.json").string(), j.dump());
+  EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("unknown key 'widht'"), std::string::npos);
+  EXPECT_NE(message_of([] { preset("huge"); }).find("choose tiny, small or paper"), std::string::npos);
+  EXPECT_NE(message_of([] { variant_from_string("fused"); }).find("decomposed, joint or separate"), std::string::npos);
+}
+
+TEST(Tokenizer, RejectsBadInput) {
+  auto cfg = tiny_config();
+  Tokenizer tok(cfg, HoiVqVae(cfg.model));
+  auto seq = toy_sequence(20, 0, "box");
+  seq.frames[3][5] = std::nan("");
+  EXPECT_NE(message_of([&] { tok.encode(seq); }).find("NaN"), std::string::npos);
+  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({4, 2}, torch::kLong), "box"); }).find("[windows, 3]"), std::string::npos);
+  EXPECT_NE(message_of([&] { tok.decode(torch::full({2, 3}, 999, torch::kLong), "box"); }).find("outside the codebook"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({2, 3}, torch::kLong), "box", 9); }).find("more than the 8 frames"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({2, 3}, torch::kLong), "spaceship"); }).find("spaceship"), std::string::npos);
+}
+
+// ---- training ------------------------------------------------------------------------------------
+
+TEST(TokenizerTraining, ResumeContinuesExactly) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("resume");
+  write_toy_dataset(root / "data", 6, 2);
+  auto cfg = tiny_config();
+  cfg.train.steps = 12;
+  cfg.train.save_every = 100;
+  cfg.train.val_every = 6;
+  cfg.train.log_every = 3;
+  std::ostringstream quiet;
+  TrainOptions o;
+  o.data_dir = (root / "data").string();
+  o.log = &quiet;
+  o.workers = 1;
+  o.out_dir = (root / "straight").string();
+  train_tokenizer(cfg, o);
+  o.out_dir = (root / "interrupted").string();
+  o.stop_after = 5;
+  train_tokenizer(cfg, o);
+  auto mid = io::load_safetensors((root / "interrupted" / "model.safetensors").string());
+  o.stop_after = 0;
+  o.resume = true;
+  train_tokenizer(cfg, o);
+  o.resume = false;
+  o.stop_after = 5;
+  o.out_dir = (root / "five").string();
+  train_tokenizer(cfg, o);
+  auto five = io::load_safetensors((root / "five" / "model.safetensors").string());
+  for (const auto& [name, t] : five.tensors) EXPECT_TRUE(torch::equal(t, mid.tensors.at(name))) << "at step 5: " << name;
+  auto a = io::load_safetensors((root / "straight" / "model.safetensors").string());
+  auto b = io::load_safetensors((root / "interrupted" / "model.safetensors").string());
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  for (const auto& [name, t] : a.tensors) EXPECT_TRUE(torch::equal(t, b.tensors.at(name))) << name;
+  auto last_loss = [](const fs::path& log) {
+    std::ifstream in(log);
+    double loss = -1;
+    for (std::string line; std::getline(in, line);) {
+      auto j = nlohmann::json::parse(line);
+      if (j.contains("loss") && j["step"] == 12) loss = j["loss"];
+    }
+    return loss;
+  };
+  EXPECT_GT(last_loss(root / "straight" / "log.jsonl"), 0);
+  EXPECT_EQ(last_loss(root / "straight" / "log.jsonl"), last_loss(root / "interrupted" / "log.jsonl"));
+  // A second run into the same folder without --resume is refused, naming the fix.
+  o.resume = false;
+  EXPECT_NE(message_of([&] { train_tokenizer(cfg, o); }).find("--resume"), std::string::npos);
+  EXPECT_TRUE(fs::exists(root / "straight" / "loss.png"));
+}
+
+TEST(TokenizerTraining, TinyModelOverfitsAHandfulOfSequences) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("overfit");
+  write_toy_dataset(root / "data", 4, 1, 32);
+  auto cfg = tiny_config();
+  cfg.train.steps = 300;
+  cfg.train.val_every = 300;
+  cfg.train.save_every = 300;
+  cfg.train.log_every = 20;
+  cfg.loss.mask_prob = 0;
+  cfg.loss.penetration = cfg.loss.contact = cfg.loss.region = 0;  // the plain VQ-VAE must fit on its own
+  std::ostringstream quiet;
+  TrainOptions o;
+  o.data_dir = (root / "data").string();
+  o.out_dir = (root / "model").string();
+  o.log = &quiet;
+  o.workers = 1;
+  train_tokenizer(cfg, o);
+  std::vector<double> recon;
+  std::ifstream in(root / "model" / "log.jsonl");
+  for (std::string line; std::getline(in, line);) {
+    auto j = nlohmann::json::parse(line);
+    if (j.contains("recon")) recon.push_back(j["recon"]);
+  }
+  ASSERT_GE(recon.size(), 10u);
+  EXPECT_LT(recon.back(), 0.25 * recon.front()) << "first " << recon.front() << " last " << recon.back();
+  // The trained model reconstructs a training sequence far better than a fresh one.
+  auto tok = Tokenizer::load(o.out_dir);
+  auto ds = data::Dataset::open(o.data_dir, {"box", "sphere"});
+  auto seq = ds.load("train_0");
+  Tokenizer fresh(cfg, HoiVqVae(cfg.model));
+  auto err = [&](const Tokenizer& t) { return (t.reconstruct(seq).frames - seq.frames).abs().mean().item<double>(); };
+  EXPECT_LT(err(tok), 0.5 * err(fresh));
+}
+
+// ---- token text and corpora ----------------------------------------------------------------------
+
+TEST(TokenText, RoundTripAndMalformedStreams) {
+  auto ids = torch::tensor({{12, 507, 3}, {0, 1, 511}}, torch::kLong);
+  const auto text = hoi_text(ids);
+  EXPECT_EQ(text, "<hoi> <hand_12> <hand_507> <obj_3> <hand_0> <hand_1> <obj_511> </hoi>");
+  EXPECT_TRUE(torch::equal(parse_hoi_text(text, 512, 512), ids));
+  auto err = [](const std::string& s) { return message_of([&] { parse_hoi_text(s, 512, 512); }); };
+  EXPECT_NE(err("").find("empty"), std::string::npos);
+  EXPECT_NE(err("<hand_1> <hand_2> <obj_3> </hoi>").find("start with <hoi>"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_1> <hand_2> <obj_3>").find("no closing </hoi>"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_1> <obj_2> <obj_3> </hoi>").find("expected a <hand_N> token"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_1> <hand_2> <obj_512> </hoi>").find("outside the codebook"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_1> <hand_2> </hoi>").find("ends inside a window"), std::string::npos);
+  EXPECT_NE(err("<hoi> </hoi>").find("no window"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_x> <hand_2> <obj_1> </hoi>").find("not a number"), std::string::npos);
+  EXPECT_NE(err("<hoi> <hand_1> <hand_2> <obj_1> </hoi> <hand_3>").find("nothing may follow"), std::string::npos);
+}
+
+TEST(TokenCorpus, EncodeSaveLoadDecode) {
+  auto root = temp_dir("corpus");
+  write_toy_dataset(root / "data", 3, 2, 30);
+  auto cfg = tiny_config();
+  torch::manual_seed(6);
+  HoiVqVae model(cfg.model);
+  model->train();
+  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  Tokenizer tok(cfg, model);
+  auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
+  auto c = encode_dataset(tok, ds, "", "toy", 1);
+  ASSERT_EQ(c.size(), 5u);
+  save_corpus((root / "tokens").string(), c);
+  auto back = load_corpus((root / "tokens").string());
+  ASSERT_EQ(back.size(), 5u);
+  for (size_t i = 0; i < c.size(); ++i) {
+    EXPECT_TRUE(torch::equal(back.ids[i], c.ids[i]));
+    EXPECT_EQ(back.infos[i].id, c.infos[i].id);
+    EXPECT_EQ(back.ids[i].size(0), (c.infos[i].n_frames + 3) / 4);
+  }
+  std::ifstream jl(root / "tokens" / "tokens.jsonl");
+  std::string first;
+  std::getline(jl, first);
+  auto j = nlohmann::json::parse(first);
+  EXPECT_TRUE(torch::equal(parse_hoi_text(j["tokens"], 32, 32), c.ids[0]));
+  decode_corpus(tok, back, (root / "decoded").string(), 1);
+  auto dec = data::Dataset::open((root / "decoded").string(), {"box", "sphere"});
+  ASSERT_EQ(dec.sequences().size(), 5u);
+  auto s0 = dec.load(c.infos[0].id);
+  EXPECT_TRUE(torch::allclose(s0.frames, tok.decode(c.ids[0], c.infos[0].object, c.infos[0].n_frames).frames));
+  // A corrupted corpus is refused with its file named.
+  auto tpath = (root / "tokens" / "tokens.safetensors").string();
+  auto bytes = io::read_file(tpath);
+  { std::ofstream(tpath, std::ios::binary) << bytes.substr(0, bytes.size() - 7); }
+  EXPECT_NE(message_of([&] { load_corpus((root / "tokens").string()); }).find("tokens.safetensors"), std::string::npos);
+}
