@@ -10,6 +10,7 @@
 #include "hoi/geometry/rotation.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/tokenizer/corpus.h"
+#include "hoi/tokenizer/evaluate.h"
 #include "hoi/tokenizer/geometry_loss.h"
 #include "hoi/tokenizer/model.h"
 #include "hoi/tokenizer/quantizer.h"
@@ -416,4 +417,61 @@ TEST(TokenCorpus, EncodeSaveLoadDecode) {
   auto bytes = io::read_file(tpath);
   { std::ofstream(tpath, std::ios::binary) << bytes.substr(0, bytes.size() - 7); }
   EXPECT_NE(message_of([&] { load_corpus((root / "tokens").string()); }).find("tokens.safetensors"), std::string::npos);
+}
+
+// ---- schedule pieces and reconstruction metrics ----------------------------------------------------
+
+TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
+  LossConfig l;
+  auto w = feature_weights(l);
+  EXPECT_NEAR(w.mean().item<float>(), 1.0f, 1e-5);
+  EXPECT_NEAR((w[96] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // left translation
+  EXPECT_NEAR((w[205] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // object translation
+  EXPECT_NEAR((w[99] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);  // right wrist rotation
+  auto c = preset("small");
+  c.train.steps = 1000;
+  EXPECT_EQ(geometry_scale(c, 0), 0.0);
+  EXPECT_EQ(geometry_scale(c, 299), 0.0);
+  EXPECT_NEAR(geometry_scale(c, 400), 0.5, 1e-9);
+  EXPECT_EQ(geometry_scale(c, 999), 1.0);
+}
+
+TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("eval");
+  write_toy_dataset(root / "data", 2, 3, 30);
+  auto cfg = tiny_config();
+  torch::manual_seed(7);
+  HoiVqVae model(cfg.model);
+  model->train();
+  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  Tokenizer tok(cfg, model);
+  auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
+  ReconEvalOptions o;
+  o.iv_frames = 6;
+  o.workers = 1;
+  auto j = evaluate_reconstruction(tok, ds, o);
+  EXPECT_EQ(j["sequences"], 3);
+  EXPECT_EQ(j["frames"].get<double>(), 36 + 39 + 42);
+  for (const char* k : {"hand_mpjpe_mm", "hand_translation_mm", "object_translation_mm", "object_rotation_deg", "contact_agreement"}) {
+    ASSERT_TRUE(j[k].is_number()) << k;
+    EXPECT_TRUE(std::isfinite(j[k].get<double>())) << k;
+    EXPECT_GE(j[k].get<double>(), 0) << k;
+  }
+  EXPECT_GT(j["hand_mpjpe_mm"].get<double>(), 0);  // an untrained model does not reconstruct
+  EXPECT_LE(j["contact_agreement"].get<double>(), 1.0);
+  EXPECT_TRUE(j["articulation_deg"].is_number());  // the box (ARCTIC's) is articulated
+  ASSERT_EQ(j["codebooks"].size(), 2u);
+  for (const auto& b : j["codebooks"]) {
+    EXPECT_GE(b["used"].get<int>(), 1);
+    EXPECT_LE(b["usage"].get<double>(), 1.0);
+    EXPECT_GE(b["perplexity"].get<double>(), 1.0 - 1e-9);
+    EXPECT_LE(b["perplexity"].get<double>(), b["used"].get<double>() + 1e-6);
+  }
+  EXPECT_NE(message_of([&] {
+              ReconEvalOptions bad;
+              bad.split = "val";
+              evaluate_reconstruction(tok, ds, bad);
+            }).find("no sequences in split 'val'"),
+            std::string::npos);
 }
