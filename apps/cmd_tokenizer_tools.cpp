@@ -111,7 +111,7 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
     auto cfg = tokenizer::preset(p);
     if (p == "paper") cfg.train.batch = a.paper_batch;
     tokenizer::HoiVqVae model(cfg.model);
-    auto [mean, std] = tokenizer::feature_statistics(train);
+    auto [mean, std] = tokenizer::feature_statistics(train, model);
     model->set_normalization(mean, std);
     std::vector<torch::Tensor> pts;
     for (const auto& o : train.objects) pts.push_back(tokenizer::subsample_points(o->points(), cfg.model.points));
@@ -147,7 +147,7 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
   } else {
     auto cfg = tokenizer::preset("small");
     tokenizer::HoiVqVae m(cfg.model);
-    auto [mean, std] = tokenizer::feature_statistics(train);
+    auto [mean, std] = tokenizer::feature_statistics(train, m);
     m->set_normalization(mean, std);
     tok = std::make_unique<tokenizer::Tokenizer>(cfg, m);
   }

@@ -219,6 +219,20 @@ TEST(Tokenizer, EncodeDecodeShapesForLengthsNotDivisibleByFour) {
   }
 }
 
+TEST(Tokenizer, RelativeHandFeaturesInvertExactly) {
+  auto cfg = tiny_config();
+  cfg.model.relative_hands = true;
+  HoiVqVae model(cfg.model);
+  auto f = toy_sequence(12, 0.2, "box").frames;
+  auto rel = model->to_feature_space(f);
+  // Hand translations become hand minus object; everything else is untouched.
+  EXPECT_TRUE(torch::allclose(rel.narrow(1, 195, 3), f.narrow(1, 195, 3) - f.narrow(1, 205, 3)));
+  EXPECT_TRUE(torch::equal(rel.narrow(1, 0, 96), f.narrow(1, 0, 96)));
+  EXPECT_TRUE(torch::equal(rel.narrow(1, 198, 10), f.narrow(1, 198, 10)));
+  EXPECT_TRUE(torch::allclose(model->from_feature_space(rel), f, 1e-6, 1e-7));
+  EXPECT_TRUE(torch::allclose(model->denormalize(model->normalize(f)), f, 1e-5, 1e-6));
+}
+
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
   torch::manual_seed(4);
   auto cfg = tiny_config();

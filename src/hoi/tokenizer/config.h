@@ -28,6 +28,9 @@ struct ModelConfig {
   int pointnet_width = 128; // hidden width of the PointNet shape encoder
   int points = 256;         // canonical object points fed to PointNet
   double ema_decay = 0.99;  // codebook EMA
+  // Hands' translations relative to the object's current position (world axes) in the model's
+  // feature space; decoding adds the decoded object translation back (see docs/tokenizer.md).
+  bool relative_hands = false;
   bool quantize = true;     // false: a plain autoencoder (a diagnostic upper bound, no tokens)
   double dead_ratio = 0.1;  // dead-code threshold, as a share of the mean count per code (quantizer.h)
   int frames_per_code() const { return 1 << down_t; }

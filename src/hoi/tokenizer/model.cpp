@@ -83,8 +83,29 @@ void HoiVqVaeImpl::set_normalization(const torch::Tensor& mean, const torch::Ten
   std_.copy_(std.reshape({-1}));
 }
 
-torch::Tensor HoiVqVaeImpl::normalize(const torch::Tensor& frames) const { return (frames - mean_) / std_; }
-torch::Tensor HoiVqVaeImpl::denormalize(const torch::Tensor& features) const { return features * std_ + mean_; }
+namespace {
+// Adds sign * object translation to both hands' translations.
+torch::Tensor shift_hands(const torch::Tensor& f, double sign) {
+  auto obj = f.narrow(-1, L::kObject + 7, 3);
+  auto left = f.narrow(-1, L::kLeft + L::kHandTrans, 3) + sign * obj;
+  auto right = f.narrow(-1, L::kRight + L::kHandTrans, 3) + sign * obj;
+  return torch::cat({f.narrow(-1, 0, L::kHandTrans), left, f.narrow(-1, L::kRight, L::kHandTrans), right,
+                     f.narrow(-1, L::kObject, L::kObjectDim)}, -1);
+}
+}  // namespace
+
+torch::Tensor HoiVqVaeImpl::to_feature_space(const torch::Tensor& frames) const {
+  return config_.relative_hands ? shift_hands(frames, -1.0) : frames;
+}
+torch::Tensor HoiVqVaeImpl::from_feature_space(const torch::Tensor& features) const {
+  return config_.relative_hands ? shift_hands(features, 1.0) : features;
+}
+torch::Tensor HoiVqVaeImpl::normalize(const torch::Tensor& frames) const {
+  return (to_feature_space(frames) - mean_) / std_;
+}
+torch::Tensor HoiVqVaeImpl::denormalize(const torch::Tensor& features) const {
+  return from_feature_space(features * std_ + mean_);
+}
 
 void HoiVqVaeImpl::check_input(const torch::Tensor& x, const torch::Tensor& points, const char* what) const {
   const int f = config_.frames_per_code();

@@ -37,8 +37,13 @@ class HoiVqVaeImpl : public torch::nn::Module {
   // Codebook of token stream s.
   int stream_codebook(int s) const { return config_.variant == Variant::joint ? 0 : (s == 2 ? 1 : 0); }
 
-  // Normalisation statistics (feature mean and std over the training frames).
+  // The model's feature space: frames as they are, or with relative_hands the hands'
+  // translations minus the object's. [..., 208] both ways (exact inverses).
+  torch::Tensor to_feature_space(const torch::Tensor& frames) const;
+  torch::Tensor from_feature_space(const torch::Tensor& features) const;
+  // Normalisation statistics (per-feature mean and std of the training frames in feature space).
   void set_normalization(const torch::Tensor& mean, const torch::Tensor& std);
+  // frames -> normalised features, and back to frames.
   torch::Tensor normalize(const torch::Tensor& frames) const;    // [..., 208]
   torch::Tensor denormalize(const torch::Tensor& features) const;
 

@@ -55,12 +55,13 @@ SplitData load_split(const data::Dataset& dataset, const std::string& split, con
   return d;
 }
 
-std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, double min_std) {
+std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, const HoiVqVae& model,
+                                                           double min_std) {
   torch::NoGradGuard ng;
   auto sum = torch::zeros({L::kFrameDim}, torch::kFloat64), sq = torch::zeros({L::kFrameDim}, torch::kFloat64);
   double n = 0;
   for (const auto& f : data.frames) {
-    auto d = f.to(torch::kFloat64);
+    auto d = model->to_feature_space(f).to(torch::kFloat64);
     sum += d.sum(0);
     sq += d.pow(2).sum(0);
     n += static_cast<double>(f.size(0));
@@ -380,7 +381,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     }
     log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
   } else {
-    auto [mean, std] = feature_statistics(train);
+    auto [mean, std] = feature_statistics(train, model);
     model->set_normalization(mean, std);
   }
   fs::create_directories(out);

@@ -36,8 +36,10 @@ struct SplitData {
 SplitData load_split(const data::Dataset& dataset, const std::string& split, const objects::ObjectLibrary& library,
                      int workers = 0);
 
-// Per-feature mean and std over all frames (std floored at `min_std`): [208] each.
-std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, double min_std = 0.01);
+// Per-feature mean and std over all frames in the model's feature space (std floored at
+// `min_std`): [208] each.
+std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data, const HoiVqVae& model,
+                                                           double min_std = 0.01);
 
 // A batch of windows: frames [B, W, 208] (shorter sequences padded with their last frame).
 struct Batch {
