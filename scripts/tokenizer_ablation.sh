@@ -5,19 +5,19 @@
 # Runs are resumable (re-running continues unfinished ones); two run side by side, one LibTorch
 # thread each (faster than one run on two threads on a 2-core machine).
 set -euo pipefail
-BIN="${1:?hoigpt binary}"; DATA="${2:?dataset folder}"; OUT="${3:?output folder}"; STEPS="${4:-2000}"
+BIN="${1:?hoigpt binary}"; DATA="${2:?dataset folder}"; OUT="${3:?output folder}"; STEPS="${4:-1200}"
 mkdir -p "$OUT"
 train() {  # name flags...
   local name=$1; shift
   local resume=""; [ -f "$OUT/$name/train_state.safetensors" ] && resume=--resume
   "$BIN" --threads 1 tokenizer train --data "$DATA" --out "$OUT/$name" --steps "$STEPS" --lr 1e-3 \
-    --val-every 500 --log-every 100 --save-every 500 $resume "$@" >"$OUT/$name.log" 2>&1
+    --val-every 400 --log-every 100 --save-every 400 $resume "$@" >"$OUT/$name.log" 2>&1
 }
 { train decomposed --variant decomposed; train separate --variant separate; train no_contact --variant decomposed --no-contact --no-region; } &
 { train joint --variant joint; train no_penetration --variant decomposed --no-penetration; } &
 wait
 for name in decomposed joint separate no_penetration no_contact; do
-  [ -s "$OUT/$name.json" ] || "$BIN" tokenizer eval --ckpt "$OUT/$name" --data "$DATA" --json >"$OUT/$name.json" 2>/dev/null
+  [ -s "$OUT/$name.json" ] || "$BIN" tokenizer eval --ckpt "$OUT/$name" --data "$DATA" --json >"$OUT/$name.json" 2>"$OUT/$name.eval.log"
 done
 python3 - "$OUT" <<'PY' | tee "$OUT/table.md"
 import json, sys

@@ -41,9 +41,9 @@ struct LossConfig {
   double root_weight = 3;          // ... of the wrist and object rotations and the articulation
   double recon_velocity = 0.5;   // weight of the velocity (frame-difference) reconstruction term
   double commit = 0.02;          // alpha, eq. 3
-  double penetration = 0.5;      // lambda, eq. 4 (on squared depth in cm^2)
+  double penetration = 0.1;      // lambda, eq. 4 (on squared depth in cm^2)
   double contact = 0.02;         // beta, eq. 5 (Huber of the distance error, cm, of keypoints within phi)
-  double region = 0.1;           // gamma, eq. 6 (cm)
+  double region = 0.02;          // gamma, eq. 6 (cm)
   double phi_m = 0.02;           // contact-approach threshold
   double tau_m = 0.005;          // contact-region threshold
   int geo_vertices = 192;        // hand vertices (evenly strided) used by the geometric losses

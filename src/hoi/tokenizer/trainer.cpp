@@ -250,7 +250,10 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
       }
       const auto& object = *objects_.at(obj_index);
       auto ph = both_hands(hands_, pp);
-      SdfFn pred_sdf = [&](const torch::Tensor& q) { return object.sdf(q, pp.angle, pp.rot, pp.trans); };
+      // At the decoded object pose, held fixed: the geometric terms move the hands to the object,
+      // never the object away from imprecise hands (which, measured, cost object accuracy).
+      const auto oa = pp.angle.detach(), orot = pp.rot.detach(), otr = pp.trans.detach();
+      SdfFn pred_sdf = [&](const torch::Tensor& q) { return object.sdf(q, oa, orot, otr); };
       SdfFn gt_sdf = [&](const torch::Tensor& q) { return object.sdf(q, gp.angle, gp.rot, gp.trans); };
       auto g = geometry_losses(ph, gh, pred_sdf, gt_sdf, lc.phi_m, lc.tau_m);
       const double w = static_cast<double>(items.size()) / B;
@@ -371,6 +374,20 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     auto st = io::load_safetensors(state_path);
     adam.load_state(st.tensors, state_path);
     start_step = adam.steps();
+    // The weights of the same step: train_state holds its own copy ("model.<name>"), so a stop
+    // between the two files' writes cannot pair weights and optimizer state of different steps.
+    std::map<std::string, torch::Tensor> weights;
+    for (const auto& [k, t] : st.tensors)
+      if (k.rfind("model.", 0) == 0) weights[k.substr(6)] = t;
+    if (!weights.empty()) {
+      load_model_tensors(*model, weights, state_path);
+    } else {
+      auto m = io::load_safetensors((out / "model.safetensors").string());
+      auto it = m.metadata.find("step");
+      if (it == m.metadata.end() || it->second != std::to_string(start_step))
+        throw Error("tokenizer train --resume: model.safetensors and train_state.safetensors in '" + opt.out_dir +
+                    "' are from different steps (a stop during a checkpoint?); the run cannot be resumed exactly");
+    }
     if (fs::exists(log_path)) {
       std::ifstream in(log_path);
       for (std::string line; std::getline(in, line);) {
@@ -427,7 +444,9 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
 
   auto save = [&](int64_t step) {
     save_model_folder(opt.out_dir, cfg, model, {{"step", std::to_string(step)}, {"data", opt.data_dir}});
-    io::save_safetensors(state_path, adam.state(), {{"step", std::to_string(step)}});
+    auto state = adam.state();
+    for (auto& [k, t] : model_tensors(*model)) state["model." + k] = t;
+    io::save_safetensors(state_path, state, {{"step", std::to_string(step)}});
     write_log(log_path, lines);
     try {
       plot_log((out / "loss.png").string(), lines);
@@ -438,8 +457,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
 
   model->train();
   TrainResult result;
-  Progress progress("tokenizer train", cfg.train.steps, "steps", &log);
-  progress.advance(start_step);
+  // Counts this run's steps (so rate and ETA are right after a resume); the status names the step.
+  Progress progress("tokenizer train", cfg.train.steps - start_step, "steps", &log);
   StepStats acc;
   int acc_n = 0;
   std::vector<int64_t> hits[2];
@@ -478,7 +497,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     };
     std::ostringstream status;
     status.precision(4);
-    status << "loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr " << lr;
+    status << "step " << done << " loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr " << lr;
     if (done % cfg.train.log_every == 0 || done == cfg.train.steps) {
       const auto now = std::chrono::steady_clock::now();
       const double secs = std::chrono::duration<double>(now - t_last).count();
@@ -495,7 +514,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       lines.push_back(j);
       result.last_loss = acc.loss / n;
       status.str("");
-      status << "loss " << acc.loss / n << " recon " << acc.recon / n << " commit " << acc.commit / n << " pen "
+      status << "step " << done << " loss " << acc.loss / n << " recon " << acc.recon / n << " commit " << acc.commit / n << " pen "
              << acc.penetration / n << " con " << acc.contact / n << " reg " << acc.region / n << " codes "
              << static_cast<int>(100 * usage(0)) << "%";
       if (model->num_codebooks() > 1) status << "/" << static_cast<int>(100 * usage(1)) << "%";
