@@ -152,8 +152,11 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
   }
   auto cc = c.unsqueeze(2);
   auto obj = object_dec_->forward(z[2] + cc);  // D_o(ẑ_o + c_o)
-  auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2]) + cc +
-           motion_enc_->forward(obj);
+  // The hand decoder reads the object latent and the decoded object motion without training
+  // them: the object branch learns from the object's reconstruction alone, so hand losses
+  // (the geometric ones above all) cannot trade object accuracy for hand accuracy.
+  auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2].detach()) + cc +
+           motion_enc_->forward(obj.detach());
   auto hands = hand_dec_->forward(h);  // [B, 198, T]
   return torch::cat({hands, obj}, 1).transpose(1, 2);
 }
