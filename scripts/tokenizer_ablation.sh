@@ -5,7 +5,7 @@
 # Runs are resumable (re-running continues unfinished ones); two run side by side, one LibTorch
 # thread each (faster than one run on two threads on a 2-core machine).
 set -euo pipefail
-BIN="${1:?hoigpt binary}"; DATA="${2:?dataset folder}"; OUT="${3:?output folder}"; STEPS="${4:-1200}"
+BIN="${1:?hoigpt binary}"; DATA="${2:?dataset folder}"; OUT="${3:?output folder}"; STEPS="${4:-800}"
 mkdir -p "$OUT"
 train() {  # name flags...
   local name=$1; shift
