@@ -72,6 +72,15 @@ TokenizerConfig tiny_config(Variant v = Variant::decomposed) {
   return c;
 }
 
+// A fresh model whose codebooks three training-mode passes over random latents brought to life.
+HoiVqVae live_model(const TokenizerConfig& cfg, uint64_t seed) {
+  torch::manual_seed(seed);
+  HoiVqVae model(cfg.model);
+  model->train();
+  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  return model;
+}
+
 }  // namespace
 
 // ---- quantiser ------------------------------------------------------------------------------
@@ -234,11 +243,8 @@ TEST(Tokenizer, RelativeHandFeaturesInvertExactly) {
 }
 
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
-  torch::manual_seed(4);
   auto cfg = tiny_config();
-  HoiVqVae model(cfg.model);
-  model->train();
-  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);  // codebooks live
+  auto model = live_model(cfg, 4);
   auto dir = temp_dir("saveload");
   save_model_folder(dir.string(), cfg, model);
   Tokenizer a(cfg, model);
@@ -400,10 +406,7 @@ TEST(TokenCorpus, EncodeSaveLoadDecode) {
   auto root = temp_dir("corpus");
   write_toy_dataset(root / "data", 3, 2, 30);
   auto cfg = tiny_config();
-  torch::manual_seed(6);
-  HoiVqVae model(cfg.model);
-  model->train();
-  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  auto model = live_model(cfg, 6);
   Tokenizer tok(cfg, model);
   auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
   auto c = encode_dataset(tok, ds, "", "toy", 1);
@@ -455,10 +458,7 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   auto root = temp_dir("eval");
   write_toy_dataset(root / "data", 2, 3, 30);
   auto cfg = tiny_config();
-  torch::manual_seed(7);
-  HoiVqVae model(cfg.model);
-  model->train();
-  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  auto model = live_model(cfg, 7);
   Tokenizer tok(cfg, model);
   auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
   ReconEvalOptions o;
