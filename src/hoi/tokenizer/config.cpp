@@ -55,6 +55,7 @@ TokenizerConfig preset(const std::string& name) {
     c.loss.geo_vertices = 778;
     c.loss.geo_frame_stride = 1;
     c.train.steps = 300000;
+    c.train.lr = 2e-4;  // T2M-GPT's rate for its batch of 256
     c.train.batch = 256;
     c.train.objects_per_batch = 16;
     c.train.warmup = 1000;

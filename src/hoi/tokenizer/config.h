@@ -55,11 +55,11 @@ struct LossConfig {
 };
 
 struct TrainConfig {
-  int steps = 6000;
+  int steps = 8000;
   int batch = 32;
   int window = 64;               // frames per training window
   int objects_per_batch = 4;     // windows come in this many same-object blocks (0 = independent)
-  double lr = 5e-4;
+  double lr = 1e-3;
   double weight_decay = 0.0;
   int warmup = 300;
   double min_lr_ratio = 0.1;     // cosine decay to lr * min_lr_ratio
