@@ -113,9 +113,7 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
     tokenizer::HoiVqVae model(cfg.model);
     auto [mean, std] = tokenizer::feature_statistics(train, model);
     model->set_normalization(mean, std);
-    std::vector<torch::Tensor> pts;
-    for (const auto& o : train.objects) pts.push_back(tokenizer::subsample_points(o->points(), cfg.model.points));
-    auto all = torch::stack(pts, 0);
+    auto all = tokenizer::object_point_table(train.objects, cfg.model.points);
     tokenizer::LossComputer losses(cfg, train.objects);
     tokenizer::AdamW adam(*model);
     model->train();
@@ -125,11 +123,8 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
       auto b = tokenizer::sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch);
       auto t = std::chrono::steady_clock::now();
       tokenizer::StepStats st;
-      auto loss = losses.compute(model, b, all.index_select(0, torch::tensor(b.object_index, torch::kLong)), true, st);
-      model->zero_grad();
-      loss.backward();
-      torch::nn::utils::clip_grad_norm_(model->parameters(), 1.0);
-      adam.step(1e-4, 0.0);
+      auto loss = losses.compute(model, b, tokenizer::batch_points(all, b), true, st);
+      tokenizer::optimizer_step(model, adam, loss, cfg.train.clip, 1e-4, 0.0);
       if (s > 0) total += seconds_since(t);
     }
     int64_t params = 0;

@@ -76,7 +76,9 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   });
   progress.finish();
 
-  // Interpenetration volume on the same hand-frames for reconstruction and truth.
+  // Interpenetration volume on the same hand-frames for reconstruction and truth. The sampled
+  // sequences are loaded and skinned again rather than kept from the first pass: posed meshes
+  // of a whole split would take gigabytes, and only a few hundred hand-frames are needed.
   struct Sample {
     size_t seq;
     int64_t frame;

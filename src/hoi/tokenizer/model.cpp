@@ -168,26 +168,27 @@ VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& poin
   auto z = latents(x, c);
   VqOutput out;
   std::vector<torch::Tensor> q(z.size()), codes(z.size());
-  out.commit = torch::zeros({}, x.options());
-  torch::Tensor hand_codes_all;
-  for (size_t s = 0; s < z.size(); ++s) {
-    // Both hands go through the hand codebook together, so its update sees both.
-    if (s == 1) continue;
-    torch::Tensor zin = flat(z[s]);
-    if (s == 0 && z.size() == 3) zin = torch::cat({flat(z[0]), flat(z[1])}, 0);
-    auto qo = codebook(stream_codebook(static_cast<int>(s)))->forward(zin);
-    out.commit = out.commit + qo.commit * (s == 0 && z.size() == 3 ? 2.0 : 1.0);
-    out.perplexity[stream_codebook(static_cast<int>(s))] = qo.perplexity;
-    if (s == 0 && z.size() == 3) {
-      const int64_t n = zin.size(0) / 2;
-      q[0] = unflat(qo.quantized.narrow(0, 0, n), B);
-      q[1] = unflat(qo.quantized.narrow(0, n, n), B);
-      codes[0] = qo.codes.narrow(0, 0, n).view({B, -1});
-      codes[1] = qo.codes.narrow(0, n, n).view({B, -1});
-    } else {
-      q[s] = unflat(qo.quantized, B);
-      codes[s] = qo.codes.view({B, -1});
+  // Streams that share a codebook are quantised in one call, so its EMA update sees them all:
+  // both hands (decomposed, separate), or the one joint stream.
+  auto quantise = [&](const std::vector<size_t>& streams) {
+    std::vector<torch::Tensor> flats;
+    for (size_t s : streams) flats.push_back(flat(z[s]));
+    const int book = stream_codebook(static_cast<int>(streams.front()));
+    auto qo = codebook(book)->forward(torch::cat(flats, 0));
+    out.commit = out.commit + qo.commit * static_cast<double>(streams.size());
+    out.perplexity[book] = qo.perplexity;
+    const int64_t n = flats.front().size(0);
+    for (size_t k = 0; k < streams.size(); ++k) {
+      q[streams[k]] = unflat(qo.quantized.narrow(0, static_cast<int64_t>(k) * n, n), B);
+      codes[streams[k]] = qo.codes.narrow(0, static_cast<int64_t>(k) * n, n).view({B, -1});
     }
+  };
+  out.commit = torch::zeros({}, x.options());
+  if (z.size() == 1) {
+    quantise({0});
+  } else {
+    quantise({0, 1});
+    quantise({2});
   }
   if (!config_.quantize) q = z;  // diagnostic autoencoder: latents pass unquantised
   if (is_training() && mask_prob > 0 && config_.variant == Variant::decomposed) {

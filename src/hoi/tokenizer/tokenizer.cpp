@@ -61,12 +61,11 @@ Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
   model_->eval();
 }
 
-Tokenizer Tokenizer::load(const std::string& dir) {
+TokenizerConfig load_config(const std::string& dir) {
   const auto cfg_path = (fs::path(dir) / "config.json").string();
-  const auto model_path = (fs::path(dir) / "model.safetensors").string();
   if (!fs::is_directory(dir))
     throw Error("tokenizer: '" + dir + "' is not a model folder (train one with `hoigpt tokenizer train`)");
-  if (!fs::exists(cfg_path) || !fs::exists(model_path))
+  if (!fs::exists(cfg_path) || !fs::exists(fs::path(dir) / "model.safetensors"))
     throw Error("tokenizer: '" + dir + "' needs config.json and model.safetensors");
   nlohmann::json j;
   try {
@@ -74,7 +73,12 @@ Tokenizer Tokenizer::load(const std::string& dir) {
   } catch (const nlohmann::json::exception& e) {
     throw Error(cfg_path + ": not valid JSON (" + e.what() + ")");
   }
-  auto cfg = config_from_json(j, cfg_path);
+  return config_from_json(j, cfg_path);
+}
+
+Tokenizer Tokenizer::load(const std::string& dir) {
+  auto cfg = load_config(dir);
+  const auto model_path = (fs::path(dir) / "model.safetensors").string();
   HoiVqVae model(cfg.model);
   auto file = io::load_safetensors(model_path);
   load_model_tensors(*model, file.tensors, model_path);

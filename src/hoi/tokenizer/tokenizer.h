@@ -26,6 +26,9 @@ std::map<std::string, torch::Tensor> model_tensors(const torch::nn::Module& mode
 void load_model_tensors(torch::nn::Module& model, const std::map<std::string, torch::Tensor>& tensors,
                         const std::string& source);
 
+// DIR/config.json of a model folder; errors name the folder and what is wrong or missing.
+TokenizerConfig load_config(const std::string& dir);
+
 // Writes DIR/model.safetensors and DIR/config.json (each atomically; creates DIR).
 void save_model_folder(const std::string& dir, const TokenizerConfig& config, const HoiVqVae& model,
                        const std::map<std::string, std::string>& metadata = {});

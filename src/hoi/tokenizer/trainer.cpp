@@ -99,6 +99,16 @@ Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64
   return b;
 }
 
+torch::Tensor object_point_table(const std::vector<std::shared_ptr<const objects::Object>>& objects, int n) {
+  std::vector<torch::Tensor> pts;
+  for (const auto& o : objects) pts.push_back(subsample_points(o->points(), n));
+  return torch::stack(pts, 0);
+}
+
+torch::Tensor batch_points(const torch::Tensor& table, const Batch& b) {
+  return table.index_select(0, torch::tensor(b.object_index, torch::kLong));
+}
+
 // ---- AdamW ----------------------------------------------------------------------------------
 
 AdamW::AdamW(const torch::nn::Module& model, double beta1, double beta2, double eps) : b1_(beta1), b2_(beta2), eps_(eps) {
@@ -153,6 +163,14 @@ void AdamW::load_state(const std::map<std::string, torch::Tensor>& state, const 
   t_ = it->second.item<int64_t>();
 }
 
+void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
+                    double weight_decay) {
+  model->zero_grad();
+  loss.backward();
+  if (clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), clip);
+  adam.step(lr, weight_decay);
+}
+
 // ---- losses ---------------------------------------------------------------------------------
 
 torch::Tensor feature_weights(const LossConfig& l) {
@@ -175,6 +193,11 @@ LossComputer::LossComputer(const TokenizerConfig& config, std::vector<std::share
 }
 
 namespace {
+// Per-element reconstruction error, loss.recon "l1" or "smooth_l1".
+torch::Tensor recon_error(const std::string& kind, const torch::Tensor& a, const torch::Tensor& b) {
+  return kind == "l1" ? torch::l1_loss(a, b, at::Reduction::None) : torch::smooth_l1_loss(a, b, at::Reduction::None);
+}
+
 struct Pose {
   torch::Tensor hand_rot[2], hand_trans[2], angle, rot, trans;
 };
@@ -209,8 +232,7 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
   auto x = model->normalize(batch.frames);
   auto out = model->forward(x, points, train ? lc.mask_prob : 0.0);
   auto rec_loss = [&](const torch::Tensor& a, const torch::Tensor& b) {
-    auto e = lc.recon == "l1" ? torch::l1_loss(a, b, at::Reduction::None) : torch::smooth_l1_loss(a, b, at::Reduction::None);
-    return (e * weights_).mean();
+    return (recon_error(lc.recon, a, b) * weights_).mean();
   };
   auto recon = rec_loss(out.recon, x);
   auto vel = rec_loss(out.recon.narrow(1, 1, x.size(1) - 1) - out.recon.narrow(1, 0, x.size(1) - 1),
@@ -227,7 +249,6 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
     auto idx = torch::arange(0, x.size(1), stride, torch::kLong);
     auto pred = model->denormalize(out.recon).index_select(1, idx);
     auto gt = batch.frames.index_select(1, idx);
-    const int64_t F = idx.size(0);
     std::map<int, std::vector<int64_t>> groups;
     for (size_t i = 0; i < batch.object_index.size(); ++i) groups[batch.object_index[i]].push_back(static_cast<int64_t>(i));
     torch::Tensor pen = torch::zeros({}), con = torch::zeros({}), reg = torch::zeros({});
@@ -261,7 +282,6 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
       con = con + w * g.contact;
       reg = reg + w * g.region;
     }
-    (void)F;
     loss = loss + geo_scale * (lc.penetration * pen + lc.contact * con + lc.region * reg);
     st.penetration = pen.item<double>();
     st.contact = con.item<double>();
@@ -283,10 +303,6 @@ double learning_rate(const TrainConfig& t, int64_t step) {
 }
 
 uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 17; }
-
-torch::Tensor batch_points(const torch::Tensor& all_points, const Batch& b) {
-  return all_points.index_select(0, torch::tensor(b.object_index, torch::kLong));
-}
 
 void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
   std::string s;
@@ -336,11 +352,9 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     if (!fs::exists(state_path))
       throw Error("tokenizer train --resume: '" + opt.out_dir + "' holds no train_state.safetensors to resume from");
     const int steps = cfg.train.steps;
-    auto loaded = Tokenizer::load(opt.out_dir);
-    cfg = loaded.config();
+    cfg = load_config(opt.out_dir);  // the weights come with the optimizer state below
     cfg.train.steps = steps;
     model = HoiVqVae(cfg.model);
-    load_model_tensors(*model, model_tensors(*loaded.model()), opt.out_dir);
   } else if (fs::exists(state_path)) {
     throw Error("tokenizer train: '" + opt.out_dir + "' already holds a training run; pass --resume to continue it or choose another --out");
   }
@@ -362,9 +376,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     }
     val.object_index[i] = idx;
   }
-  std::vector<torch::Tensor> pts;
-  for (const auto& o : objs) pts.push_back(subsample_points(o->points(), cfg.model.points));
-  auto all_points = torch::stack(pts, 0);
+  auto all_points = object_point_table(objs, cfg.model.points);
   log << "tokenizer train: " << train.size() << " training sequences (" << train.total_frames() << " frames), "
       << val.size() << " validation sequences, " << objs.size() << " objects; variant " << to_string(cfg.model.variant)
       << ", preset " << cfg.preset << "\n";
@@ -381,12 +393,14 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       if (k.rfind("model.", 0) == 0) weights[k.substr(6)] = t;
     if (!weights.empty()) {
       load_model_tensors(*model, weights, state_path);
-    } else {
-      auto m = io::load_safetensors((out / "model.safetensors").string());
+    } else {  // a train_state written before it carried the weights
+      const auto model_path = (out / "model.safetensors").string();
+      auto m = io::load_safetensors(model_path);
       auto it = m.metadata.find("step");
       if (it == m.metadata.end() || it->second != std::to_string(start_step))
         throw Error("tokenizer train --resume: model.safetensors and train_state.safetensors in '" + opt.out_dir +
                     "' are from different steps (a stop during a checkpoint?); the run cannot be resumed exactly");
+      load_model_tensors(*model, m.tensors, model_path);
     }
     if (fs::exists(log_path)) {
       std::ifstream in(log_path);
@@ -414,13 +428,11 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     model->eval();
     torch::NoGradGuard ng;
     double rec = 0, hand_mm = 0, obj_mm = 0;
-    std::vector<int64_t> hist[2];
     std::set<int64_t> used[2];
     for (const auto& b : val_batches) {
-      StepStats st;
       auto x = model->normalize(b.frames);
       auto o = model->forward(x, batch_points(all_points, b));
-      rec += (cfg.loss.recon == "l1" ? torch::l1_loss(o.recon, x) : torch::smooth_l1_loss(o.recon, x)).item<double>();
+      rec += recon_error(cfg.loss.recon, o.recon, x).mean().item<double>();
       auto pred = model->denormalize(o.recon);
       auto hand_err = [&](int off) {
         return (pred.narrow(2, off + L::kHandTrans, 3) - b.frames.narrow(2, off + L::kHandTrans, 3)).norm(2, 2).mean().item<double>();
@@ -472,11 +484,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     auto loss = losses.compute(model, batch, batch_points(all_points, batch), true, st, geometry_scale(cfg, step));
     check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +
                                       std::to_string(step) + "; lower --lr or resume from the last checkpoint");
-    model->zero_grad();
-    loss.backward();
-    if (cfg.train.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), cfg.train.clip);
     const double lr = learning_rate(cfg.train, step);
-    adam.step(lr, cfg.train.weight_decay);
+    optimizer_step(model, adam, loss, cfg.train.clip, lr, cfg.train.weight_decay);
 
     acc.loss += st.loss; acc.recon += st.recon; acc.velocity += st.velocity; acc.commit += st.commit;
     acc.penetration += st.penetration; acc.contact += st.contact; acc.region += st.region;

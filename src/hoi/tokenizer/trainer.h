@@ -52,6 +52,11 @@ struct Batch {
 // `groups` objects per step. Starts are uniform; shorter sequences are padded.
 Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups = 0);
 
+// PointNet inputs of `objects`, in order: [O, n, 3] (subsample_points of each), and the rows of
+// a batch's windows: [B, n, 3].
+torch::Tensor object_point_table(const std::vector<std::shared_ptr<const objects::Object>>& objects, int n);
+torch::Tensor batch_points(const torch::Tensor& table, const Batch& batch);
+
 // AdamW (decoupled weight decay) with its state by parameter name, so it saves and resumes exactly.
 class AdamW {
  public:
@@ -96,6 +101,11 @@ class LossComputer {
   std::vector<std::shared_ptr<const objects::Object>> objects_;
   HandSubset hands_[2];
 };
+
+// Backward of `loss`, gradient-norm clip (0 = off), one AdamW step: what a training step does
+// after LossComputer::compute (training and `tokenizer bench` share it).
+void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
+                    double weight_decay);
 
 struct TrainOptions {
   std::string data_dir;
