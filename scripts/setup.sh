@@ -18,6 +18,8 @@ done
 # node and npm may come from outside Debian (as on this project's machines): only ask apt when absent.
 command -v node >/dev/null 2>&1 || missing+=(nodejs)
 command -v npm >/dev/null 2>&1 || missing+=(npm)
+# python3 prints the table of scripts/tokenizer_ablation.sh (nothing in the build or tests needs it).
+command -v python3 >/dev/null 2>&1 || missing+=(python3)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
   $SUDO apt-get update -qq
