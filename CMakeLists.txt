@@ -31,7 +31,7 @@ find_path(TINYGLTF_INCLUDE_DIR tiny_gltf.h)
 
 # ---- the library: one static archive per module, each reaching only down the ladder ---------
 # core <- geometry, io <- hand, objects, render <- data <- synth <- (later: tokenizer, lm, eval)
-set(HOI_MODULES core geometry io hand objects render data viz synth tokenizer)
+set(HOI_MODULES core geometry io hand objects render data viz synth tokenizer lm)
 set(HOI_DEPS_core)
 set(HOI_DEPS_geometry hoi_core)
 set(HOI_DEPS_io hoi_core)
@@ -42,6 +42,7 @@ set(HOI_DEPS_data hoi_io hoi_geometry hoi_hand hoi_objects)
 set(HOI_DEPS_viz hoi_data hoi_render)
 set(HOI_DEPS_synth hoi_data hoi_hand hoi_objects hoi_render)
 set(HOI_DEPS_tokenizer hoi_data hoi_hand hoi_objects hoi_render)
+set(HOI_DEPS_lm hoi_io hoi_render)
 
 foreach(m ${HOI_MODULES})
   file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/hoi/${m}/*.cpp)
@@ -77,6 +78,16 @@ if(PNG_FOUND)
 endif()
 if(HOIGPT_USE_PCH)
   target_precompile_headers(hoi_core PRIVATE src/hoi/core/pch.h)
+endif()
+
+# SentencePiece (text tokenizer of the LM) is optional so that a PyTorch-only GPU machine builds.
+find_package(PkgConfig QUIET)
+if(PkgConfig_FOUND)
+  pkg_check_modules(SENTENCEPIECE QUIET IMPORTED_TARGET sentencepiece)
+endif()
+if(SENTENCEPIECE_FOUND)
+  target_link_libraries(hoi_lm PUBLIC PkgConfig::SENTENCEPIECE)
+  target_compile_definitions(hoi_lm PUBLIC HOIGPT_HAVE_SENTENCEPIECE=1)
 endif()
 
 add_library(hoi INTERFACE)
@@ -120,6 +131,7 @@ if(HOIGPT_BUILD_TESTS)
                          PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;MALLOC_MMAP_THRESHOLD_=1000000000;MALLOC_TRIM_THRESHOLD_=1000000000")
   endforeach()
   add_test(NAME cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_test.sh $<TARGET_FILE:hoigpt>)
+  add_test(NAME lm_reference COMMAND bash ${CMAKE_SOURCE_DIR}/tests/lm_reference_test.sh $<TARGET_FILE:hoigpt>)
 endif()
 
 # ---- benchmarks ------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ set -euo pipefail
 ASSETS="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
 PACKAGES=(build-essential cmake ninja-build pkg-config
   libtorch-dev libopenblas0-pthread libgloo-dev libsentencepiece-dev sentencepiece
-  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev)
+  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev python3-numpy)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
@@ -18,7 +18,9 @@ done
 # node and npm may come from outside Debian (as on this project's machines): only ask apt when absent.
 command -v node >/dev/null 2>&1 || missing+=(nodejs)
 command -v npm >/dev/null 2>&1 || missing+=(npm)
-# python3 prints the table of scripts/tokenizer_ablation.sh (nothing in the build or tests needs it).
+# python3 prints the table of scripts/tokenizer_ablation.sh; Debian's python3-numpy (used through
+# /usr/bin/python3) runs the LM's independent
+# reference implementation in the tests (tests/reference/t5_numpy.py).
 command -v python3 >/dev/null 2>&1 || missing+=(python3)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"

@@ -1,0 +1,130 @@
+#include "hoi/lm/bench.h"
+
+#include <nlohmann/json.hpp>
+#include <torch/optim/adamw.h>
+#include <torch/utils.h>
+
+#include <chrono>
+#include <iostream>
+
+#include "hoi/lm/generate.h"
+#include "hoi/lm/hf_checkpoint.h"
+#include "hoi/lm/t5.h"
+
+namespace hoi::lm {
+
+namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+double gemm_gflops(int n, torch::Device device) {
+  auto a = torch::randn({n, n}, torch::TensorOptions().device(device));
+  auto b = torch::randn({n, n}, torch::TensorOptions().device(device));
+  auto c = torch::matmul(a, b);  // warm-up
+  int reps = 0;
+  auto t0 = std::chrono::steady_clock::now();
+  while (seconds_since(t0) < 1.0 || reps < 3) {
+    c = torch::matmul(a, b);
+    ++reps;
+  }
+  (void)c.sum().item<float>();  // waits for the device
+  return 2.0 * n * n * static_cast<double>(n) * reps / seconds_since(t0) / 1e9;
+}
+
+double decode_tokens_per_s(T5ModelImpl& model, int batch, int input_tokens, int tokens, bool cache) {
+  std::vector<std::vector<int64_t>> inputs(batch);
+  for (int b = 0; b < batch; ++b)
+    for (int t = 0; t < input_tokens; ++t) inputs[b].push_back(3 + (b * 7 + t * 13) % (model.config().vocab_size - 3));
+  GenerationOptions o;
+  o.max_new_tokens = o.min_new_tokens = tokens;  // no early eos: every run decodes `tokens` positions
+  o.use_cache = cache;
+  auto t0 = std::chrono::steady_clock::now();
+  auto out = generate(model, inputs, o);
+  const double s = seconds_since(t0);
+  return static_cast<double>(batch) * static_cast<double>(out[0][0].ids.size() + (out[0][0].finished ? 1 : 0)) / s;
+}
+
+}  // namespace
+
+double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_t target) {
+  const double d = static_cast<double>(c.d_model), inner = static_cast<double>(c.inner_dim());
+  const double ff = static_cast<double>(c.d_ff) * d * (c.gated() ? 3 : 2);
+  const double attn_proj = 4 * d * inner;
+  const double S = static_cast<double>(source), T = static_cast<double>(target);
+  // 2 FLOPs per multiply-add; attention scores and weighted sums are 2 * q * k * inner each.
+  double enc = c.num_layers * (S * (attn_proj + ff) + 2 * S * S * inner);
+  double dec = c.num_decoder_layers * (T * (attn_proj + ff) + 2 * T * T * inner +  // self-attention
+                                       T * 2 * d * inner + S * 2 * d * inner + 2 * T * S * inner);  // cross (q, o; k, v of the memory)
+  double head = T * d * static_cast<double>(c.vocab_size);
+  return 2.0 * static_cast<double>(batch) * (enc + dec + head);
+}
+
+nlohmann::json run_lm_bench(const LmBenchOptions& o) {
+  nlohmann::json out;
+  std::cerr << "lm bench: GEMM " << o.gemm_size << "^3 ..." << std::flush;
+  const double roof = gemm_gflops(o.gemm_size, o.device);
+  std::cerr << " " << roof << " GFLOP/s\n";
+  out["gemm_gflops"] = roof;
+  out["gemm_size"] = o.gemm_size;
+  out["threads"] = at::get_num_threads();
+  std::vector<std::pair<std::string, T5Model>> models;
+  if (!o.model_dir.empty()) {
+    models.emplace_back(o.model_dir, load_t5(o.model_dir, o.device));
+  } else {
+    for (const auto& p : o.presets) {
+      T5Model m(t5_preset(p));
+      m->to(o.device);
+      models.emplace_back(p, m);
+    }
+  }
+  for (auto& [name, model] : models) {
+    nlohmann::json entry;
+    entry["name"] = name;
+    int64_t params = 0;
+    for (auto& p : model->parameters()) params += p.numel();
+    entry["parameters"] = params;
+    const int tokens = name == "base" ? o.base_tokens : o.small_tokens;
+    for (int b : o.batches) {
+      std::cerr << "lm bench: " << name << " decode batch " << b << ", " << tokens << " tokens: cached ..." << std::flush;
+      const double cached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, true);
+      std::cerr << " " << cached << " tok/s, uncached ..." << std::flush;
+      const double uncached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, false);
+      std::cerr << " " << uncached << " tok/s\n";
+      entry["decode"].push_back({{"batch", b}, {"tokens", tokens}, {"cached_tokens_per_s", cached},
+                                 {"uncached_tokens_per_s", uncached}, {"speedup", cached / uncached}});
+    }
+    // One training step: forward, backward, AdamW.
+    model->train();
+    torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(1e-4));
+    const int64_t V = model->config().vocab_size;
+    auto ids = torch::randint(3, V, {o.train_batch, o.train_source}, torch::TensorOptions().dtype(torch::kLong).device(o.device));
+    auto mask = torch::ones_like(ids);
+    auto labels = torch::randint(3, V, {o.train_batch, o.train_target}, torch::TensorOptions().dtype(torch::kLong).device(o.device));
+    auto one_step = [&] {
+      opt.zero_grad();
+      auto loss = model->loss(ids, mask, labels);
+      loss.backward();
+      opt.step();
+      return loss.item<double>();
+    };
+    std::cerr << "lm bench: " << name << " training step, batch " << o.train_batch << " x (" << o.train_source << " + "
+              << o.train_target << ") ..." << std::flush;
+    one_step();
+    auto t0 = std::chrono::steady_clock::now();
+    for (int s = 0; s < o.train_steps; ++s) one_step();
+    const double per_step = seconds_since(t0) / o.train_steps;
+    const double flops = 3.0 * t5_forward_flops(model->config(), o.train_batch, o.train_source, o.train_target);
+    const double tps = static_cast<double>(o.train_batch) * (o.train_source + o.train_target) / per_step;
+    std::cerr << " " << per_step << " s/step, " << tps << " tok/s, " << flops / per_step / 1e9 << " GFLOP/s\n";
+    entry["train"] = {{"seconds_per_step", per_step}, {"tokens_per_s", tps}, {"gflops", flops / per_step / 1e9},
+                      {"roofline_fraction", flops / per_step / 1e9 / roof}, {"batch", o.train_batch},
+                      {"source", o.train_source}, {"target", o.train_target}};
+    model->eval();
+    out["models"].push_back(entry);
+  }
+  return out;
+}
+
+}  // namespace hoi::lm

@@ -1,0 +1,36 @@
+// `hoigpt lm bench`: decoder tokens/s with and without the KV cache, training tokens/s and
+// achieved GFLOP/s, and the same machine's GEMM GFLOP/s as the roofline, measured in one run.
+#pragma once
+#include <nlohmann/json_fwd.hpp>
+#include <torch/types.h>
+
+#include <string>
+#include <vector>
+
+#include "hoi/lm/t5_config.h"
+
+namespace hoi::lm {
+
+struct LmBenchOptions {
+  std::string model_dir;                         // non-empty: time this folder instead of the presets
+  std::vector<std::string> presets = {"small", "base"};  // random-weight models built in memory
+  std::vector<int> batches = {1, 8};             // decoding batch sizes
+  int small_tokens = 200;                        // tokens decoded per run for every preset but base
+  int base_tokens = 32;                          // for base (uncached decoding is quadratic; 200 takes minutes on 2 cores)
+  int input_tokens = 32;                         // encoder input length
+  int train_batch = 8;                           // training step: sequences
+  int train_source = 64, train_target = 64;      // training step: encoder / decoder lengths
+  int train_steps = 3;                           // timed steps (after one warm-up)
+  int gemm_size = 1024;                          // roofline GEMM size (n x n x n)
+  torch::Device device = torch::kCPU;
+};
+
+// Runs every measurement; progress lines go to stderr. JSON: {"gemm_gflops", "models": [{"name",
+// "parameters", "decode": [{"batch", "tokens", "cached_tokens_per_s", "uncached_tokens_per_s",
+// "speedup"}], "train": {"tokens_per_s", "gflops", "roofline_fraction"}}]}.
+nlohmann::json run_lm_bench(const LmBenchOptions& options);
+
+// Analytic FLOPs of one forward pass (matrix products only) for a batch of `batch` pairs.
+double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_t target);
+
+}  // namespace hoi::lm

@@ -1,0 +1,104 @@
+// Decoding for the T5 model: greedy, temperature / top-k / top-p sampling and beam search with a
+// length penalty, batched over padded inputs, with or without the decoder KV cache. Logits
+// processors (the HOI grammar among them) see every step's scores before a token is chosen.
+#pragma once
+#include <torch/types.h>
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "hoi/lm/t5.h"
+
+namespace hoi::lm {
+
+struct GenerationOptions {
+  int max_new_tokens = 64;        // tokens generated after the start token, eos included
+  int min_new_tokens = 0;         // eos is forbidden before this many tokens
+  bool do_sample = false;         // sample instead of taking the most likely token
+  double temperature = 1.0;       // sampling: logits are divided by it
+  int top_k = 0;                  // sampling: keep the k most likely tokens (0 = all)
+  double top_p = 1.0;             // sampling: keep the smallest set with this much probability (1 = all)
+  int num_beams = 1;              // > 1: beam search
+  double length_penalty = 1.0;    // beam search: a hypothesis scores sum(log p) / length^length_penalty
+  int num_return_sequences = 1;   // outputs per input (<= num_beams for beam search)
+  bool use_cache = true;          // decoder KV cache (false recomputes the whole prefix every step)
+  uint64_t seed = 0;              // sampling
+  // Throws hoi::Error naming the option when a value is out of range.
+  void validate() const;
+};
+
+// Reshapes or masks the next-token scores. `prefixes[r]` holds the tokens row r has generated so
+// far (without the start token); scores [R, V] are fp32 logits on the model's device.
+class LogitsProcessor {
+ public:
+  virtual ~LogitsProcessor() = default;
+  virtual void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const = 0;
+};
+
+// Ids of the HOI tokens in the LM vocabulary.
+struct HoiVocab {
+  int64_t open = -1;         // <hoi>
+  int64_t close = -1;        // </hoi>
+  int64_t mask = -1;         // <hoi_mask> (an input-side token, never generated inside a stream)
+  int64_t hand_first = -1;   // <hand_0>
+  int64_t hand_count = 0;
+  int64_t object_first = -1; // <obj_0>
+  int64_t object_count = 0;
+  int64_t eos = 1;
+  bool is_hand(int64_t id) const { return id >= hand_first && id < hand_first + hand_count; }
+  bool is_object(int64_t id) const { return id >= object_first && id < object_first + object_count; }
+  // Looks the tokens up by name (`<hoi>`, `<hand_0>` …); throws hoi::Error when one is missing or the
+  // code tokens are not consecutive.
+  static HoiVocab lookup(const std::function<std::optional<int64_t>(const std::string&)>& id_of, int64_t eos);
+};
+
+// Where HOI streams may appear in the output.
+enum class HoiMode {
+  kFree,     // text with any number of <hoi> … </hoi> spans
+  kHoiOnly,  // exactly one <hoi> … </hoi>, then eos (text -> HOI tasks)
+};
+
+// Why `ids` is not a valid HOI output ("" when it is): inside <hoi> … </hoi> the tokens go hand,
+// hand, object per window, </hoi> closes only after a whole (and at least one) window, code tokens
+// appear only inside a stream. A stream cut by the end of `ids` is valid unless `complete`.
+std::string hoi_stream_error(const std::vector<int64_t>& ids, const HoiVocab& v, HoiMode mode, bool complete);
+
+// The grammar as a logits processor: every token that would break hoi_stream_error gets -inf.
+// With max_new_tokens it also closes a stream early enough that </hoi> (and eos in kHoiOnly) fit.
+class HoiGrammar : public LogitsProcessor {
+ public:
+  HoiGrammar(HoiVocab vocab, int64_t vocab_size, HoiMode mode, int max_new_tokens);
+  void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const override;
+  // 1 where token may follow `prefix`, 0 where not: [V] bool on CPU.
+  torch::Tensor allowed(const std::vector<int64_t>& prefix) const;
+
+ private:
+  enum State { kOutside, kOpenOnly, kHand, kObject, kHandOrClose, kCloseOnly, kEosOnly, kStates };
+  State state(const std::vector<int64_t>& prefix) const;
+  HoiVocab v_;
+  HoiMode mode_;
+  int max_new_;
+  std::vector<torch::Tensor> masks_;  // [V] bool per state
+};
+
+struct Generation {
+  std::vector<int64_t> ids;  // generated tokens, without the start token and the final eos
+  bool finished = false;     // ended with eos (false: stopped at max_new_tokens)
+  double score = 0;          // beam search: length-penalised log-probability; else sum of log p
+};
+
+// For each input, num_return_sequences generations (best first for beam search). num_beams > 1
+// runs beam_search; otherwise greedy or sampling.
+std::vector<std::vector<Generation>> generate(T5ModelImpl& model, const std::vector<std::vector<int64_t>>& inputs,
+                                              const GenerationOptions& options,
+                                              const std::vector<const LogitsProcessor*>& processors = {});
+
+// Beam search with options.num_beams beams (1 allowed: then it must agree with greedy decoding).
+std::vector<std::vector<Generation>> beam_search(T5ModelImpl& model, const std::vector<std::vector<int64_t>>& inputs,
+                                                 const GenerationOptions& options,
+                                                 const std::vector<const LogitsProcessor*>& processors = {});
+
+}  // namespace hoi::lm
