@@ -80,15 +80,10 @@ if(HOIGPT_USE_PCH)
   target_precompile_headers(hoi_core PRIVATE src/hoi/core/pch.h)
 endif()
 
-# SentencePiece (text tokenizer of the LM) is optional so that a PyTorch-only GPU machine builds.
-find_package(PkgConfig QUIET)
-if(PkgConfig_FOUND)
-  pkg_check_modules(SENTENCEPIECE QUIET IMPORTED_TARGET sentencepiece)
-endif()
-if(SENTENCEPIECE_FOUND)
-  target_link_libraries(hoi_lm PUBLIC PkgConfig::SENTENCEPIECE)
-  target_compile_definitions(hoi_lm PUBLIC HOIGPT_HAVE_SENTENCEPIECE=1)
-endif()
+# SentencePiece's library is deliberately NOT linked: Debian's libsentencepiece bundles protobuf
+# 3.14 and exports its symbols, which clash with the protobuf 3.21 that LibTorch loads (the
+# process crashes before main). src/hoi/lm/sentencepiece_model.h reads .model files itself and
+# training runs Debian's `spm_train` tool.
 
 add_library(hoi INTERFACE)
 foreach(m ${HOI_MODULES})

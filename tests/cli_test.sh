@@ -89,5 +89,38 @@ head -c 100 "$TOK/model.safetensors" > "$OUT/trunc.safetensors" && mkdir -p "$OU
 expect_error "model.safetensors" "$BIN" tokenizer encode --ckpt "$OUT/tokbad" --data "$OUT/synA" --out "$OUT/tokens2"
 
 
+# lm text tokenizer: a unigram vocabulary trained on caption lines (T5's ids), HOI tokens and
+# extra ids as single ids, text and ids round trips, bad input answered clearly
+hands=("The left hand" "The right hand" "Both hands" "A person")
+verbs=("picks up" "puts down" "rotates" "opens" "closes" "lifts" "pours from" "passes" "shakes" "grabs")
+objs=(mug box bottle laptop bowl knife phone cup teapot jar)
+for i in $(seq 0 299); do
+  echo "${hands[i % 4]} ${verbs[(i / 4) % 10]} the ${objs[(i * 7 + i / 40) % 10]}, then ${verbs[(i * 3 + 1) % 10]} it $((i % 10)) times."
+done >"$OUT/captions.txt"
+TXT="$OUT/text_tok"
+"$BIN" lm train-spm --input "$OUT/captions.txt" --vocab 60 --out "$TXT" >"$OUT/spm.log" 2>&1 || { fail "lm train-spm exited non-zero"; cat "$OUT/spm.log"; }
+grep -q "60 SentencePiece pieces + 100 extra ids = 160 tokens" "$OUT/spm.log" || fail "lm train-spm: no summary line"
+for f in spiece.model tokenizer_config.json special_tokens_map.json added_tokens.json; do [ -s "$TXT/$f" ] || fail "lm train-spm: no $f"; done
+grep -q '"tokenizer_class": "T5Tokenizer"' "$TXT/tokenizer_config.json" || fail "lm train-spm: tokenizer_config.json is not T5Tokenizer's"
+hoi="<hoi> <hand_12> <hand_507> <obj_3> </hoi>"
+tok="$("$BIN" lm tokenize --model "$TXT" --hoi-codes 512,512 --text "$hoi")" || fail "lm tokenize exited non-zero"
+grep -qx "ids: 160,175,670,678,161,1" <<<"$tok" || fail "lm tokenize: HOI tokens are not single ids (want 160,175,670,678,161,1): $tok"
+grep -qx "pieces: $hoi </s>" <<<"$tok" || fail "lm tokenize: pieces line: $tok"
+[ "$("$BIN" lm detokenize --model "$TXT" --hoi-codes 512,512 --ids 160,175,670,678,161,1)" = "$hoi" ] || fail "lm detokenize: the HOI tokens do not round-trip"
+text="Both hands open the box, then lift it 3 times."
+ids="$("$BIN" lm tokenize --model "$TXT" --text "$text" | sed -n 's/^ids: //p')"
+[ "$("$BIN" lm detokenize --model "$TXT" --ids "$ids")" = "$text" ] || fail "lm tokenize/detokenize: '$text' does not round-trip (ids $ids)"
+"$BIN" lm tokenize --model "$TXT" --text "$text" --json | grep -q '"pieces"' || fail "lm tokenize --json: no pieces"
+[ "$("$BIN" lm detokenize --model "$TXT" --ids 3,159,1,0)" = "" ] || fail "lm detokenize: <extra_id_0>, eos and pad should be dropped"
+[ "$("$BIN" lm detokenize --model "$TXT" --ids 159,1,0 --keep-special)" = "<extra_id_0>" ] || fail "lm detokenize --keep-special: want <extra_id_0>"
+expect_error "outside this tokenizer's vocabulary" "$BIN" lm detokenize --model "$TXT" --ids 9999
+expect_error "is not a non-negative integer" "$BIN" lm detokenize --model "$TXT" --ids 1,x
+expect_error "already holds a text tokenizer" "$BIN" lm train-spm --input "$OUT/captions.txt" --vocab 60 --out "$TXT"
+expect_error "Choose a --vocab" "$BIN" lm train-spm --input "$OUT/captions.txt" --vocab 5000 --out "$OUT/tok_big"
+expect_error "does not exist" "$BIN" lm train-spm --input "$OUT/none.txt" --vocab 60 --out "$OUT/tok_none"
+expect_error "does not exist" "$BIN" lm tokenize --model "$OUT/none" --text hi
+mkdir -p "$OUT/text_bad" && head -c 1000 "$TXT/spiece.model" >"$OUT/text_bad/spiece.model"
+expect_error "spiece.model is not a valid SentencePiece model" "$BIN" lm tokenize --model "$OUT/text_bad" --text hi
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

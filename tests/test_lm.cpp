@@ -368,3 +368,4 @@ TEST(T5Train, TinyModelOverfitsAFewPairs) {
     EXPECT_TRUE(out[i][0].finished);
   }
 }
+

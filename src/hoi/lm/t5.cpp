@@ -36,6 +36,21 @@ torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, b
   return buckets + torch::where(is_small, rel, large);
 }
 
+// x [..., in] times weight [out, in]^T. One row (batch-1 decoding) goes through a matrix-vector
+// product: OpenBLAS's GEMM with a single row ran 5-6x slower than its GEMV on these shapes
+// (384x384: 46 vs 8 us; 5248x384: 379 vs 71 us, one thread), and batch-1 decoding is nothing
+// but such products.
+namespace {
+torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight) {
+  if (x.numel() == x.size(-1)) {
+    auto shape = x.sizes().vec();
+    shape.back() = weight.size(0);
+    return at::mv(weight, x.reshape({-1})).view(shape);
+  }
+  return at::linear(x, weight);
+}
+}  // namespace
+
 // ---- norm -----------------------------------------------------------------------------------
 
 T5LayerNormImpl::T5LayerNormImpl(int64_t dim, double eps) : eps_(eps) {
@@ -86,20 +101,20 @@ torch::Tensor T5AttentionImpl::heads(const torch::Tensor& x) const {
 torch::Tensor T5AttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& memory, const torch::Tensor& bias,
                                        KeyValue* cache) {
   const int64_t B = x.size(0), Tq = x.size(1);
-  auto qh = heads(q->forward(x));  // [B, H, Tq, dk]
+  auto qh = heads(dense(x, q->weight));  // [B, H, Tq, dk]
   torch::Tensor kh, vh;
   if (memory.defined()) {  // cross-attention: keys/values of the encoder output, once per input
     if (cache && cache->k.defined()) {
       kh = cache->k;
       vh = cache->v;
     } else {
-      kh = heads(k->forward(memory));
-      vh = heads(v->forward(memory));
+      kh = heads(dense(memory, k->weight));
+      vh = heads(dense(memory, v->weight));
       if (cache) *cache = {kh, vh};
     }
   } else {
-    kh = heads(k->forward(x));
-    vh = heads(v->forward(x));
+    kh = heads(dense(x, k->weight));
+    vh = heads(dense(x, v->weight));
     if (cache) {
       if (cache->k.defined()) {
         kh = torch::cat({cache->k, kh}, 2);
@@ -113,7 +128,7 @@ torch::Tensor T5AttentionImpl::forward(const torch::Tensor& x, const torch::Tens
   auto weights = torch::softmax(scores.to(torch::kFloat), -1).to(scores.scalar_type());
   weights = torch::dropout(weights, dropout_, is_training());
   auto out = torch::matmul(weights, vh).transpose(1, 2).reshape({B, Tq, n_heads_ * d_kv_});
-  return o->forward(out);
+  return dense(out, o->weight);
 }
 
 // ---- sub-layers -----------------------------------------------------------------------------
@@ -156,12 +171,13 @@ T5DenseActDenseImpl::T5DenseActDenseImpl(const T5Config& c) : act_(c.activation(
 torch::Tensor T5DenseActDenseImpl::forward(const torch::Tensor& x) {
   auto act = [&](const torch::Tensor& t) {
     if (act_ == "gelu_new") return at::gelu(t, "tanh");
+    if (act_ == "gelu") return at::gelu(t);
     if (act_ == "silu") return at::silu(t);
     return torch::relu(t);
   };
-  auto h = wi_0 ? act(wi_0->forward(x)) * wi_1->forward(x) : act(wi->forward(x));
+  auto h = wi_0 ? act(dense(x, wi_0->weight)) * dense(x, wi_1->weight) : act(dense(x, wi->weight));
   h = torch::dropout(h, dropout_, is_training());
-  return wo->forward(h.to(wo->weight.scalar_type()));
+  return dense(h.to(wo->weight.scalar_type()), wo->weight);
 }
 
 T5LayerFFImpl::T5LayerFFImpl(const T5Config& c) : dropout_(c.dropout_rate) {
@@ -287,8 +303,8 @@ torch::Tensor T5ModelImpl::encode(const torch::Tensor& ids, const torch::Tensor&
 
 torch::Tensor T5ModelImpl::head(const torch::Tensor& hidden) {
   if (config_.tie_word_embeddings)
-    return torch::matmul(hidden * std::pow(static_cast<double>(config_.d_model), -0.5), shared->weight.t());
-  return lm_head->forward(hidden);
+    return dense(hidden * std::pow(static_cast<double>(config_.d_model), -0.5), shared->weight);
+  return dense(hidden, lm_head->weight);
 }
 
 torch::Tensor T5ModelImpl::decode(const torch::Tensor& decoder_ids, const torch::Tensor& memory,

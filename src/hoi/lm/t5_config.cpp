@@ -7,9 +7,11 @@
 namespace hoi::lm {
 
 std::string T5Config::activation() const {
-  const std::string act = gated() ? feed_forward_proj.substr(6) : feed_forward_proj;
-  if (act == "gelu") return "gelu_new";  // HF maps "gated-gelu" to the tanh approximation
-  return act;
+  // As transformers' T5Config: the part after "gated-", except that "gated-gelu" means the tanh
+  // approximation ("gelu_new"); a plain "gelu" is the exact (erf) GELU. A stored dense_act_fn is
+  // ignored there too.
+  if (feed_forward_proj == "gated-gelu") return "gelu_new";
+  return gated() ? feed_forward_proj.substr(6) : feed_forward_proj;
 }
 
 void T5Config::validate(const std::string& source) const {
@@ -31,9 +33,9 @@ void T5Config::validate(const std::string& source) const {
   check(dropout_rate >= 0 && dropout_rate < 1, source + ": 'dropout_rate' must be in [0, 1)");
   check(layer_norm_epsilon > 0, source + ": 'layer_norm_epsilon' must be positive");
   const auto act = activation();
-  check(act == "gelu_new" || act == "relu" || act == "silu",
+  check(act == "gelu_new" || act == "gelu" || act == "relu" || act == "silu",
         source + ": 'feed_forward_proj' \"" + feed_forward_proj +
-            "\" is not supported; use gated-gelu, relu, gated-relu or gated-silu");
+            "\" is not supported; use gated-gelu, relu, gelu, gated-relu or gated-silu");
   for (auto [v, name] : {std::pair{pad_token_id, "pad_token_id"}, {eos_token_id, "eos_token_id"},
                          {decoder_start_token_id, "decoder_start_token_id"}})
     check(v >= 0 && v < vocab_size, source + ": '" + name + "' " + std::to_string(v) + " is outside the vocabulary");
