@@ -122,5 +122,37 @@ expect_error "does not exist" "$BIN" lm tokenize --model "$OUT/none" --text hi
 mkdir -p "$OUT/text_bad" && head -c 1000 "$TXT/spiece.model" >"$OUT/text_bad/spiece.model"
 expect_error "spiece.model is not a valid SentencePiece model" "$BIN" lm tokenize --model "$OUT/text_bad" --text hi
 
+# lm model: init in the Hugging Face layout, forward logits, generate (cached = uncached, beams,
+# sampling), a model with the text tokenizer and HOI tokens under the grammar, bench, bad input
+LM="$OUT/lm_tiny"
+"$BIN" lm init --preset tiny --out "$LM" | grep -q "tiny (57984 parameters, vocabulary 128)" || fail "lm init: no summary line"
+for f in config.json model.safetensors; do [ -s "$LM/$f" ] || fail "lm init: no $f"; done
+grep -q '"model_type": "t5"' "$LM/config.json" || fail "lm init: config.json is not a T5 config"
+fw="$("$BIN" lm forward --model "$LM" --encoder-ids 5,6,7 --decoder-ids 0,9 --json)" || fail "lm forward exited non-zero"
+grep -q '"shape":\[2,128\]' <<<"$fw" || fail "lm forward --json: want shape [2,128]: ${fw:0:80}"
+g1="$("$BIN" lm generate --model "$LM" --input-ids 5,6,7 --input-ids 8,9 --max-new-tokens 12 --min-new-tokens 12)" || fail "lm generate exited non-zero"
+g2="$("$BIN" lm generate --model "$LM" --input-ids 5,6,7 --input-ids 8,9 --max-new-tokens 12 --min-new-tokens 12 --no-cache)"
+[ -n "$g1" ] && [ "$g1" = "$g2" ] || fail "lm generate: cached and uncached decoding differ: $g1 / $g2"
+[ "$(grep -c '^\[[01]\] ' <<<"$g1")" = 2 ] || fail "lm generate: want one line per input: $g1"
+beams="$("$BIN" lm generate --model "$LM" --input-ids 5,6,7 --num-beams 4 --num-return-sequences 3 --max-new-tokens 8 --json)" || fail "lm generate --num-beams exited non-zero"
+[ "$(grep -c '"rank"' <<<"$beams")" = 3 ] || fail "lm generate --num-beams 4 --num-return-sequences 3: want 3 outputs"
+s1="$("$BIN" --seed 3 lm generate --model "$LM" --input-ids 5,6 --sample --temperature 2 --max-new-tokens 10 --min-new-tokens 10)"
+s2="$("$BIN" --seed 3 lm generate --model "$LM" --input-ids 5,6 --sample --temperature 2 --max-new-tokens 10 --min-new-tokens 10)"
+[ "$s1" = "$s2" ] || fail "lm generate --sample: the same seed gave different tokens"
+LMH="$OUT/lm_hoi"
+"$BIN" lm init --preset tiny --tokenizer "$TXT" --hoi-codes 8,8 --out "$LMH" | grep -q "vocabulary 179" || fail "lm init --tokenizer --hoi-codes 8,8: want vocabulary 160 + 19 = 179"
+[ -s "$LMH/spiece.model" ] || fail "lm init --tokenizer: the tokenizer was not copied in"
+gh="$("$BIN" lm generate --model "$LMH" --input "pick up the mug" --grammar hoi --max-new-tokens 14 --json)" || fail "lm generate --grammar hoi exited non-zero"
+grep -Eq '"text": "<hoi>( <hand_[0-7]> <hand_[0-7]> <obj_[0-7]>)+ </hoi>"' <<<"$gh" || fail "lm generate --grammar hoi: not one whole HOI stream: $gh"
+bench="$("$BIN" --threads 1 lm bench --presets tiny --batches 1,2 --tokens 6 --train-batch 2 --train-steps 1 --gemm 128 2>/dev/null)" || fail "lm bench exited non-zero"
+for k in gemm_gflops cached_tokens_per_s uncached_tokens_per_s speedup roofline_fraction; do grep -q "\"$k\"" <<<"$bench" || fail "lm bench: no $k"; done
+expect_error "is empty; give a prompt" "$BIN" lm generate --model "$LMH" --input "  "
+expect_error "outside the model's vocabulary" "$BIN" lm generate --model "$LM" --input-ids 5,999
+expect_error "has no spiece.model" "$BIN" lm generate --model "$LM" --input "hello"
+expect_error "is not a token id" "$BIN" lm forward --model "$LM" --encoder-ids 5,x --decoder-ids 0
+expect_error "config.json is missing" "$BIN" lm forward --model "$OUT/none" --encoder-ids 5 --decoder-ids 0
+expect_error "needs the HOI tokens" "$BIN" lm generate --model "$LM" --input-ids 5 --grammar hoi
+expect_error "--num-return-sequences" "$BIN" lm generate --model "$LM" --input-ids 5 --num-return-sequences 2
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

@@ -14,6 +14,7 @@
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5.h"
+#include "hoi/lm/text_tokenizer.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
@@ -369,3 +370,59 @@ TEST(T5Train, TinyModelOverfitsAFewPairs) {
   }
 }
 
+
+TEST(T5Train, TinyModelOverfitsTextPairsThroughTheTokenizer) {
+  // End to end: our SentencePiece model, T5 ids plus HOI tokens, a tiny T5 trained on three
+  // (instruction, answer) pairs, greedy decoding under the HOI grammar, text back out.
+  auto dir = temp_dir("textpairs");
+  std::string lines;
+  const char* words[] = {"pick", "up", "the", "mug", "rotate", "bottle", "open", "laptop", "describe", "motion", "hand", "left",
+                         "right", "lifts", "it", "and", "puts", "down"};
+  for (int i = 0; i < 300; ++i) {
+    for (int w = 0; w < 6; ++w) lines += std::string(words[(i * 7 + w * 5) % 18]) + (w < 5 ? " " : "\n");
+  }
+  hoi::io::write_file_atomic((dir / "text.txt").string(), lines);
+  train_sentencepiece((dir / "text.txt").string(), 40, (dir / "tok").string(), 8, 1);
+  auto tok = TextTokenizer::load((dir / "tok").string());
+  tok.add_tokens(TextTokenizer::hoi_tokens(8, 8));
+  auto c = tiny();
+  c.vocab_size = tok.size();
+  c.dropout_rate = 0.0;
+  auto m = random_model(c, 15);
+  const std::vector<std::pair<std::string, std::string>> pairs = {
+      {"pick up the mug", "<hoi> <hand_1> <hand_2> <obj_3> <hand_4> <hand_5> <obj_6> </hoi>"},
+      {"rotate the bottle", "<hoi> <hand_7> <hand_0> <obj_1> </hoi>"},
+      {"describe the motion <hoi> <hand_3> <hand_3> <obj_2> </hoi>", "the left hand lifts it and puts it down"}};
+  std::vector<std::vector<int64_t>> src, tgt;
+  for (auto& [a, b] : pairs) {
+    src.push_back(tok.encode(a));
+    tgt.push_back(tok.encode(b));
+  }
+  size_t ls = 0, lt = 0;
+  for (size_t i = 0; i < pairs.size(); ++i) ls = std::max(ls, src[i].size()), lt = std::max(lt, tgt[i].size());
+  auto ids = torch::zeros({3, static_cast<int64_t>(ls)}, torch::kLong);
+  auto labels = torch::full({3, static_cast<int64_t>(lt)}, -100, torch::kLong);
+  for (size_t i = 0; i < 3; ++i) {
+    for (size_t j = 0; j < src[i].size(); ++j) ids[i][j] = src[i][j];
+    for (size_t j = 0; j < tgt[i].size(); ++j) labels[i][j] = tgt[i][j];
+  }
+  auto mask = (ids != 0).to(torch::kLong);
+  m->train();
+  torch::optim::AdamW opt(m->parameters(), torch::optim::AdamWOptions(1e-2).weight_decay(0));
+  for (int step = 0; step < 200; ++step) {
+    opt.zero_grad();
+    auto loss = m->loss(ids, mask, labels);
+    loss.backward();
+    opt.step();
+  }
+  auto vocab = HoiVocab::lookup([&](const std::string& t) { return tok.token_id(t); }, tok.eos_id());
+  GenerationOptions o;
+  o.max_new_tokens = 24;
+  HoiGrammar grammar(vocab, c.vocab_size, HoiMode::kFree, o.max_new_tokens);
+  auto out = generate(*m, src, o, {&grammar});
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    EXPECT_EQ(tok.decode(out[i][0].ids), pairs[i].second) << "pair " << i;
+    EXPECT_EQ(hoi_stream_error(out[i][0].ids, vocab, HoiMode::kFree, true), "");
+  }
+  fs::remove_all(dir);
+}
