@@ -88,6 +88,31 @@ int run_init(const InitArgs& a, const GlobalOptions& g) {
   return 0;
 }
 
+// ---- add-hoi-tokens -------------------------------------------------------------------------
+
+struct AddTokensArgs {
+  std::string model, out, hoi_codes = "512,512";
+};
+
+// A pretrained folder (e.g. google/flan-t5-base) plus the HOI tokens: the tokenizer gains them and
+// the embedding and lm_head grow to the tokenizer's size.
+int run_add_tokens(const AddTokensArgs& a, const GlobalOptions& g) {
+  check(has_tokenizer(a.model), a.model + " has no spiece.model; add-hoi-tokens needs the model's text tokenizer");
+  auto tok = lm::TextTokenizer::load(a.model);
+  auto codes = parse_ids(a.hoi_codes, "--hoi-codes");
+  check(codes.size() == 2 && codes[0] > 0 && codes[1] > 0, "--hoi-codes wants HAND,OBJECT code counts, e.g. 512,512");
+  const int added = tok.add_tokens(lm::TextTokenizer::hoi_tokens(static_cast<int>(codes[0]), static_cast<int>(codes[1])));
+  auto model = lm::load_t5(a.model, device_of(g));
+  const int64_t before = model->config().vocab_size;
+  // Hugging Face checkpoints keep spare rows (flan-t5: 32128 for 32100 tokens); grow only when needed.
+  if (tok.size() > before) model->resize_vocab(tok.size());
+  lm::save_t5(*model, a.out);
+  tok.save(a.out);
+  std::cout << "lm add-hoi-tokens: " << added << " tokens added (tokenizer " << tok.size() << "), vocabulary " << before
+            << " -> " << model->config().vocab_size << "; wrote " << a.out << "\n";
+  return 0;
+}
+
 // ---- forward --------------------------------------------------------------------------------
 
 struct ForwardArgs {
@@ -238,6 +263,13 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ci->add_option("--hoi-codes", init->hoi_codes, "HAND,OBJECT: add the HOI tokens for these codebook sizes to the tokenizer");
   ci->add_option("--shard-mb", init->shard_mb, "split the weights into shards of at most this many MiB (0: one file)")->capture_default_str();
   ci->callback([init, &g] { g.action = [init, &g] { return run_init(*init, g); }; });
+
+  auto add = std::make_shared<AddTokensArgs>();
+  auto* ca = lm->add_subcommand("add-hoi-tokens", "add the HOI tokens to a model folder's tokenizer and grow its vocabulary");
+  ca->add_option("--model", add->model, "model folder with its tokenizer (e.g. a Flan-T5 download)")->required();
+  ca->add_option("--out", add->out, "model folder to write")->required();
+  ca->add_option("--hoi-codes", add->hoi_codes, "HAND,OBJECT codebook sizes")->capture_default_str();
+  ca->callback([add, &g] { g.action = [add, &g] { return run_add_tokens(*add, g); }; });
 
   auto fw = std::make_shared<ForwardArgs>();
   auto* cf = lm->add_subcommand("forward", "logits of every decoder position for given token ids");

@@ -146,6 +146,12 @@ gh="$("$BIN" lm generate --model "$LMH" --input "pick up the mug" --grammar hoi 
 grep -Eq '"text": "<hoi>( <hand_[0-7]> <hand_[0-7]> <obj_[0-7]>)+ </hoi>"' <<<"$gh" || fail "lm generate --grammar hoi: not one whole HOI stream: $gh"
 bench="$("$BIN" --threads 1 lm bench --presets tiny --batches 1,2 --tokens 6 --train-batch 2 --train-steps 1 --gemm 128 2>/dev/null)" || fail "lm bench exited non-zero"
 for k in gemm_gflops cached_tokens_per_s uncached_tokens_per_s speedup roofline_fraction; do grep -q "\"$k\"" <<<"$bench" || fail "lm bench: no $k"; done
+LMP="$OUT/lm_plain_tok" && LMA="$OUT/lm_added"
+"$BIN" lm init --preset tiny --tokenizer "$TXT" --out "$LMP" >/dev/null || fail "lm init --tokenizer"
+"$BIN" lm add-hoi-tokens --model "$LMP" --hoi-codes 8,8 --out "$LMA" | grep -q "19 tokens added (tokenizer 179), vocabulary 160 -> 179" || fail "lm add-hoi-tokens: want 19 tokens, 160 -> 179"
+before="$("$BIN" lm forward --model "$LMP" --encoder-ids 5,6 --decoder-ids 0 --top 3)"
+after="$("$BIN" lm forward --model "$LMA" --encoder-ids 5,6 --decoder-ids 0 --top 3)"
+[ "$(awk '{print $4, $6, $8}' <<<"$before")" = "$(awk '{print $4, $6, $8}' <<<"$after")" ] || fail "lm add-hoi-tokens: the old tokens' best logits changed: $before / $after"
 expect_error "is empty; give a prompt" "$BIN" lm generate --model "$LMH" --input "  "
 expect_error "outside the model's vocabulary" "$BIN" lm generate --model "$LM" --input-ids 5,999
 expect_error "has no spiece.model" "$BIN" lm generate --model "$LM" --input "hello"
