@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "apps/cli.h"
+#include "apps/cmd_lm.h"
 #include "hoi/core/error.h"
 #include "hoi/lm/bench.h"
 #include "hoi/lm/generate.h"
@@ -23,23 +24,7 @@ namespace {
 namespace fs = std::filesystem;
 
 std::vector<int64_t> parse_ids(const std::string& text, const std::string& flag) {
-  std::vector<int64_t> ids;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    size_t used = 0;
-    int64_t v = 0;
-    try {
-      v = std::stoll(item, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    check(used > 0 && used == item.size() && v >= 0,
-          flag + ": '" + item + "' is not a token id; give comma-separated non-negative integers, e.g. 1,2,3");
-    ids.push_back(v);
-  }
-  check(!ids.empty(), flag + " is empty; give at least one token id");
-  return ids;
+  return parse_numbers(text, flag, "1,2,3");
 }
 
 torch::Device device_of(const GlobalOptions& g) { return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU); }
@@ -65,12 +50,7 @@ int run_init(const InitArgs& a, const GlobalOptions& g) {
   if (a.vocab > 0) config.vocab_size = a.vocab;
   std::optional<lm::TextTokenizer> tok;
   if (!a.tokenizer.empty()) {
-    tok = lm::TextTokenizer::load(a.tokenizer);
-    if (!a.hoi_codes.empty()) {
-      auto codes = parse_ids(a.hoi_codes, "--hoi-codes");
-      check(codes.size() == 2 && codes[0] > 0 && codes[1] > 0, "--hoi-codes wants HAND,OBJECT code counts, e.g. 512,512");
-      tok->add_tokens(lm::TextTokenizer::hoi_tokens(static_cast<int>(codes[0]), static_cast<int>(codes[1])));
-    }
+    tok = load_tokenizer(a.tokenizer, a.hoi_codes);
     check(a.vocab == 0 || a.vocab >= tok->size(), "--vocab " + std::to_string(a.vocab) + " is smaller than the tokenizer's " +
                                                       std::to_string(tok->size()) + " tokens");
     if (a.vocab == 0) config.vocab_size = tok->size();
@@ -98,10 +78,9 @@ struct AddTokensArgs {
 // the embedding and lm_head grow to the tokenizer's size.
 int run_add_tokens(const AddTokensArgs& a, const GlobalOptions& g) {
   check(has_tokenizer(a.model), a.model + " has no spiece.model; add-hoi-tokens needs the model's text tokenizer");
-  auto tok = lm::TextTokenizer::load(a.model);
-  auto codes = parse_ids(a.hoi_codes, "--hoi-codes");
-  check(codes.size() == 2 && codes[0] > 0 && codes[1] > 0, "--hoi-codes wants HAND,OBJECT code counts, e.g. 512,512");
-  const int added = tok.add_tokens(lm::TextTokenizer::hoi_tokens(static_cast<int>(codes[0]), static_cast<int>(codes[1])));
+  const auto original = lm::TextTokenizer::load(a.model).size();
+  auto tok = load_tokenizer(a.model, a.hoi_codes);
+  const int64_t added = tok.size() - original;
   auto model = lm::load_t5(a.model, device_of(g));
   const int64_t before = model->config().vocab_size;
   // Hugging Face checkpoints keep spare rows (flan-t5: 32128 for 32100 tokens); grow only when needed.

@@ -9,13 +9,11 @@
 #include <sstream>
 
 #include "apps/cli.h"
+#include "apps/cmd_lm.h"
 #include "hoi/core/error.h"
 #include "hoi/lm/text_tokenizer.h"
 
 namespace hoi::cli {
-namespace {
-
-namespace fs = std::filesystem;
 
 // "1,2,3" as numbers; an empty or non-numeric item is an error naming `flag`.
 std::vector<int64_t> parse_numbers(const std::string& text, const std::string& flag, const std::string& example) {
@@ -50,6 +48,10 @@ lm::TextTokenizer load_tokenizer(const std::string& dir, const std::string& hoi_
   }
   return tok;
 }
+
+namespace {
+
+namespace fs = std::filesystem;
 
 struct TrainArgs {
   std::string input, out;

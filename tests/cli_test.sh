@@ -155,7 +155,7 @@ after="$("$BIN" lm forward --model "$LMA" --encoder-ids 5,6 --decoder-ids 0 --to
 expect_error "is empty; give a prompt" "$BIN" lm generate --model "$LMH" --input "  "
 expect_error "outside the model's vocabulary" "$BIN" lm generate --model "$LM" --input-ids 5,999
 expect_error "has no spiece.model" "$BIN" lm generate --model "$LM" --input "hello"
-expect_error "is not a token id" "$BIN" lm forward --model "$LM" --encoder-ids 5,x --decoder-ids 0
+expect_error "is not a non-negative integer" "$BIN" lm forward --model "$LM" --encoder-ids 5,x --decoder-ids 0
 expect_error "config.json is missing" "$BIN" lm forward --model "$OUT/none" --encoder-ids 5 --decoder-ids 0
 expect_error "needs the HOI tokens" "$BIN" lm generate --model "$LM" --input-ids 5 --grammar hoi
 expect_error "--num-return-sequences" "$BIN" lm generate --model "$LM" --input-ids 5 --num-return-sequences 2
