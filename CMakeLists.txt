@@ -31,7 +31,7 @@ find_path(TINYGLTF_INCLUDE_DIR tiny_gltf.h)
 
 # ---- the library: one static archive per module, each reaching only down the ladder ---------
 # core <- geometry, io <- hand, objects, render <- data <- synth <- (later: tokenizer, lm, eval)
-set(HOI_MODULES core geometry io hand objects render data viz synth tokenizer lm)
+set(HOI_MODULES core geometry io hand objects render data viz synth tokenizer lm eval)
 set(HOI_DEPS_core)
 set(HOI_DEPS_geometry hoi_core)
 set(HOI_DEPS_io hoi_core)
@@ -43,6 +43,7 @@ set(HOI_DEPS_viz hoi_data hoi_render)
 set(HOI_DEPS_synth hoi_data hoi_hand hoi_objects hoi_render)
 set(HOI_DEPS_tokenizer hoi_data hoi_hand hoi_objects hoi_render)
 set(HOI_DEPS_lm hoi_io hoi_render)
+set(HOI_DEPS_eval hoi_data hoi_hand hoi_objects hoi_render)
 
 foreach(m ${HOI_MODULES})
   file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/hoi/${m}/*.cpp)
