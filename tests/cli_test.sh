@@ -160,5 +160,30 @@ expect_error "config.json is missing" "$BIN" lm forward --model "$OUT/none" --en
 expect_error "needs the HOI tokens" "$BIN" lm generate --model "$LM" --input-ids 5 --grammar hoi
 expect_error "--num-return-sequences" "$BIN" lm generate --model "$LM" --input-ids 5 --num-return-sequences 2
 
+
+# eval: the text-HOI evaluator trained a few steps (stop, --resume), a split's embeddings from it and
+# from the shipped evaluator, bad input
+EV="$OUT/evaluator"
+"$BIN" --threads 1 eval train-evaluator --data "$OUT/synA" --out "$EV" --steps 4 --batch 4 --log-every 1 --stop-after 2 >/dev/null 2>"$OUT/ev1.log" || { fail "eval train-evaluator exited non-zero"; cat "$OUT/ev1.log"; }
+grep -q "stopped after 2 steps at step 2" "$OUT/ev1.log" || fail "eval train-evaluator --stop-after 2: no stop line"
+for f in config.json model.safetensors train_state.safetensors log.jsonl; do [ -s "$EV/$f" ] || fail "eval train-evaluator: no $f"; done
+grep -q '"format": "hoigpt-evaluator-1"' "$EV/config.json" || fail "eval train-evaluator: config.json has no format tag"
+ev2="$("$BIN" --threads 1 eval train-evaluator --data "$OUT/synA" --out "$EV" --steps 4 --batch 4 --resume 2>"$OUT/ev2.log")" || fail "eval train-evaluator --resume exited non-zero"
+grep -q "resuming at step 2 of 4" "$OUT/ev2.log" || fail "eval train-evaluator --resume: no resume line"
+grep -q "^eval train-evaluator: 4 steps, last loss .*not scored (fewer than 32 sequences)" <<<"$ev2" || fail "eval train-evaluator: summary line: $ev2"
+emb="$("$BIN" eval embed --ckpt "$EV" --data "$OUT/synA" --out "$OUT/emb.safetensors")" || fail "eval embed exited non-zero"
+grep -Eq "^eval embed: 2 motions and [0-9]+ captions of 'test' embedded in 512 dimensions" <<<"$emb" || fail "eval embed: summary line: $emb"
+head -c 4000 "$OUT/emb.safetensors" | grep -aq '"text_offsets"' || fail "eval embed: no text_offsets tensor"
+head -c 4000 "$OUT/emb.safetensors" | grep -aq 'hoigpt-embeddings-1' || fail "eval embed: no format tag"
+EVS="$(cd "$(dirname "$0")/.." && pwd)/models/evaluator-small"
+"$BIN" eval embed --ckpt "$EVS" --data "$OUT/synA" --split train --out "$OUT/emb_small.safetensors" | grep -q "^eval embed: 6 motions" || fail "eval embed with the shipped models/evaluator-small"
+expect_error "already holds a training run" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$EV" --steps 4 --batch 4
+expect_error "holds no train_state.safetensors" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$OUT/ev_none" --resume
+expect_error "batch 64 needs between 2 and 6" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$OUT/ev_big"
+expect_error "is not a model folder" "$BIN" eval embed --ckpt "$OUT/none" --data "$OUT/synA" --out "$OUT/e.safetensors"
+expect_error "has no 'val' sequences" "$BIN" eval embed --ckpt "$EV" --data "$OUT/synA" --split val --out "$OUT/e.safetensors"
+mkdir -p "$OUT/ev_bad" && cp "$EV/config.json" "$OUT/ev_bad/" && head -c 3000 "$EV/model.safetensors" >"$OUT/ev_bad/model.safetensors"
+expect_error "ev_bad/model.safetensors" "$BIN" eval embed --ckpt "$OUT/ev_bad" --data "$OUT/synA" --out "$OUT/e.safetensors"
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"
