@@ -11,6 +11,8 @@
 #include "apps/cli.h"
 #include "apps/cmd_tokenizer.h"
 #include "hoi/core/error.h"
+#include "hoi/eval/evaluator.h"
+#include "hoi/eval/metrics.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
@@ -51,10 +53,31 @@ int run_decode(const CodecArgs& a) {
 }
 
 struct EvalArgs {
-  std::string ckpt, data, split = "test";
+  std::string ckpt, data, split = "test", evaluator;
   int max_sequences = 0, iv_frames = 300, workers = 0;
   bool json = false;
 };
+
+// Reconstruction FID and Diversity read through the text-HOI evaluator (Table 3's columns): the
+// split's sequences and their reconstructions embedded whole. The sequences are reconstructed a
+// second time here (evaluate_reconstruction keeps only its statistics); the codec runs at ~2k
+// frames/s, a small cost next to the interpenetration volume.
+nlohmann::json evaluator_measures(const tokenizer::Tokenizer& tok, const data::Dataset& ds, const EvalArgs& a) {
+  auto ev = eval::Evaluator::load(a.evaluator);
+  auto infos = ds.split(a.split);
+  if (a.max_sequences > 0 && static_cast<int>(infos.size()) > a.max_sequences) infos.resize(a.max_sequences);
+  check(infos.size() >= 2, "tokenizer eval --evaluator: FID needs at least 2 sequences in split '" + a.split + "'");
+  std::vector<torch::Tensor> truth, recon;
+  for (const auto& info : infos) {
+    auto seq = ds.load(info.id);
+    recon.push_back(tok.reconstruct(seq).frames);
+    truth.push_back(seq.frames);
+  }
+  auto et = ev.embed_motions(truth), er = ev.embed_motions(recon);
+  const int pairs = std::min<int>(300, static_cast<int>(infos.size()));
+  return {{"path", a.evaluator}, {"sequences", infos.size()}, {"fid", eval::fid(et, er)},
+          {"diversity_recon", eval::diversity(er, pairs, 0)}, {"diversity_truth", eval::diversity(et, pairs, 0)}};
+}
 
 int run_eval(const EvalArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
@@ -65,6 +88,7 @@ int run_eval(const EvalArgs& a) {
   o.iv_frames = a.iv_frames;
   o.workers = a.workers;
   auto j = tokenizer::evaluate_reconstruction(tok, ds, o);
+  if (!a.evaluator.empty()) j["evaluator"] = evaluator_measures(tok, ds, a);
   j["tokenizer"] = a.ckpt;
   j["variant"] = to_string(tok.config().model.variant);
   if (a.json) {
@@ -85,6 +109,9 @@ int run_eval(const EvalArgs& a) {
             << "  interpenetration vol  recon " << num(j["interpenetration_cm3"]["recon"]) << " cm3, truth "
             << num(j["interpenetration_cm3"]["truth"]) << " cm3 over " << j["interpenetration_cm3"]["frames"] << " hand-frames\n"
             << "  contact agreement     " << num(j["contact_agreement"]) << "\n";
+  if (j.contains("evaluator"))
+    std::cout << "  evaluator FID         " << num(j["evaluator"]["fid"]) << ", diversity recon "
+              << num(j["evaluator"]["diversity_recon"]) << " / truth " << num(j["evaluator"]["diversity_truth"]) << "\n";
   for (const auto& b : j["codebooks"])
     std::cout << "  codebook " << b["name"].get<std::string>() << ": " << b["used"] << "/" << b["codes"] << " used, perplexity "
               << num(b["perplexity"]) << "\n";
@@ -194,6 +221,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
+  ev->add_option("--evaluator", va->evaluator, "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
   ev->add_flag("--json", va->json, "print JSON");
   ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });
 

@@ -177,6 +177,8 @@ head -c 4000 "$OUT/emb.safetensors" | grep -aq '"text_offsets"' || fail "eval em
 head -c 4000 "$OUT/emb.safetensors" | grep -aq 'hoigpt-embeddings-1' || fail "eval embed: no format tag"
 EVS="$(cd "$(dirname "$0")/.." && pwd)/models/evaluator-small"
 "$BIN" eval embed --ckpt "$EVS" --data "$OUT/synA" --split train --out "$OUT/emb_small.safetensors" | grep -q "^eval embed: 6 motions" || fail "eval embed with the shipped models/evaluator-small"
+evj="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --split train --max-sequences 4 --iv-frames 4 --evaluator "$EVS" --json 2>/dev/null)" || fail "tokenizer eval --evaluator exited non-zero"
+grep -q '"fid"' <<<"$evj" && grep -q '"diversity_recon"' <<<"$evj" || fail "tokenizer eval --evaluator: no fid / diversity_recon"
 expect_error "already holds a training run" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$EV" --steps 4 --batch 4
 expect_error "holds no train_state.safetensors" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$OUT/ev_none" --resume
 expect_error "batch 64 needs between 2 and 6" "$BIN" eval train-evaluator --data "$OUT/synA" --out "$OUT/ev_big"
