@@ -2,11 +2,14 @@
 // write a split's text and motion embeddings for the metrics. Flags map onto hoi/eval/*.h.
 #include <CLI/CLI.hpp>
 
+#include <filesystem>
 #include <iostream>
 
 #include "apps/cli.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
+#include "hoi/eval/protocol.h"
+#include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 
 namespace hoi::cli {
@@ -54,6 +57,70 @@ int run_embed(const EmbedArgs& a) {
   return 0;
 }
 
+data::Dataset open_dataset(const std::string& dir) {
+  objects::ObjectLibrary library;
+  return data::Dataset::open(dir, std::set<std::string>(library.names().begin(), library.names().end()));
+}
+
+struct ProtocolArgs {
+  std::string data, generated, evaluator = "models/evaluator-small", name = "generated", markdown;
+  eval::MotionProtocolOptions options;
+  bool json = false;
+};
+
+// Prints the result (JSON or the Markdown row) and appends the row to --markdown when given.
+int report(const ProtocolArgs& a, const nlohmann::json& j, const std::string& table) {
+  if (!a.markdown.empty()) {
+    std::string old = std::filesystem::exists(a.markdown) ? io::read_file(a.markdown) : "";
+    io::write_file_atomic(a.markdown, old.empty() ? table : old + table.substr(table.find('\n', table.find('\n') + 1) + 1));
+  }
+  std::cout << (a.json ? j.dump(2) + "\n" : table);
+  return 0;
+}
+
+int run_motion(ProtocolArgs a, const GlobalOptions& g) {
+  a.options.seed = g.seed;
+  auto ev = eval::Evaluator::load(a.evaluator);
+  auto j = eval::evaluate_motion(ev, open_dataset(a.data), open_dataset(a.generated), a.options);
+  j["name"] = a.name;
+  return report(a, j, eval::motion_table({{a.name, j}}));
+}
+
+int run_text(ProtocolArgs a, const GlobalOptions& g) {
+  a.options.seed = g.seed;
+  auto ev = eval::Evaluator::load(a.evaluator);
+  auto j = eval::evaluate_text(ev, open_dataset(a.data), eval::load_generated_text(a.generated), a.options);
+  j["name"] = a.name;
+  return report(a, j, eval::text_table({{a.name, j}}));
+}
+
+struct BaselineArgs {
+  std::string data, kind = "real", out, split = "test";
+  double sigma = 0.1;
+  bool text = false;
+};
+
+int run_baseline(const BaselineArgs& a, const GlobalOptions& g) {
+  auto ds = open_dataset(a.data);
+  if (a.text) eval::write_text_baseline(ds, a.kind, a.out, a.split, g.seed);
+  else eval::write_motion_baseline(ds, a.kind, a.sigma, a.out, a.split, g.seed);
+  std::cout << "eval baseline: " << a.kind << (a.text ? " captions" : " motion") << " for the " << a.split << " split of "
+            << a.data << " -> " << a.out << "\n";
+  return 0;
+}
+
+void add_protocol_options(CLI::App* c, ProtocolArgs& a, const char* generated_help) {
+  c->add_option("--data", a.data, "dataset folder with the real split")->required();
+  c->add_option("--generated", a.generated, generated_help)->required();
+  c->add_option("--evaluator", a.evaluator, "evaluator folder")->capture_default_str();
+  c->add_option("--split", a.options.split, "real split the generations answer")->capture_default_str();
+  c->add_option("--batch", a.options.batch, "R-Precision batch size (the protocol's 32; smaller only for tiny sets)")->capture_default_str();
+  c->add_option("--repeats", a.options.repeats, "repeats with seeds seed … seed+repeats-1 (mean ± 95% interval)")->capture_default_str();
+  c->add_option("--name", a.name, "row name in the table")->capture_default_str();
+  c->add_option("--markdown", a.markdown, "append the table row to this Markdown file");
+  c->add_flag("--json", a.json, "print JSON instead of the table row");
+}
+
 Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* ev = app.add_subcommand("eval", "the paper's evaluation (§4.3): the text-HOI evaluator and its embeddings");
   ev->require_subcommand(1);
@@ -82,6 +149,28 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   em->add_option("--out", ea->out, "safetensors file: motion [N, 512], text [M, 512], text_offsets [N+1]")->required();
   em->add_option("--workers", ea->workers, "data-loading threads (0 = all cores)")->capture_default_str();
   em->callback([ea, &g] { g.action = [ea] { return run_embed(*ea); }; });
+
+  auto mo = std::make_shared<ProtocolArgs>();
+  auto* cm = ev->add_subcommand("motion", "generated motion against a split: FID, Diversity, R-Precision, MM-Dist, MModality, IV (Table 1)");
+  add_protocol_options(cm, *mo, "generated dataset folder (ids <test id> or <test id>__<k>)");
+  cm->add_option("--iv-sequences", mo->options.iv_sequences, "generated sequences whose interpenetration volume is measured (0 = none)")->capture_default_str();
+  cm->add_option("--iv-frames", mo->options.iv_frames, "frames per sequence for the volume")->capture_default_str();
+  cm->callback([mo, &g] { g.action = [mo, &g] { return run_motion(*mo, g); }; });
+
+  auto te = std::make_shared<ProtocolArgs>();
+  auto* ct = ev->add_subcommand("text", "generated captions against a split's motion: R-Precision top-1/2/3, MM-Dist (Table 4)");
+  add_protocol_options(ct, *te, "JSON lines {\"id\": TEST_ID, \"text\": CAPTION}");
+  ct->callback([te, &g] { g.action = [te, &g] { return run_text(*te, g); }; });
+
+  auto ba = std::make_shared<BaselineArgs>();
+  auto* cb = ev->add_subcommand("baseline", "write baseline generations: real, random, retrieval, noise (motion) or real, random (--text)");
+  cb->add_option("--data", ba->data, "dataset folder")->required();
+  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise")->capture_default_str();
+  cb->add_option("--sigma", ba->sigma, "noise: standard deviations of each feature")->capture_default_str();
+  cb->add_option("--split", ba->split, "split to answer")->capture_default_str();
+  cb->add_option("--out", ba->out, "generated folder (motion) or JSON-lines file (--text)")->required();
+  cb->add_flag("--text", ba->text, "captions instead of motion");
+  cb->callback([ba, &g] { g.action = [ba, &g] { return run_baseline(*ba, g); }; });
 });
 
 }  // namespace

@@ -187,5 +187,25 @@ expect_error "has no 'val' sequences" "$BIN" eval embed --ckpt "$EV" --data "$OU
 mkdir -p "$OUT/ev_bad" && cp "$EV/config.json" "$OUT/ev_bad/" && head -c 3000 "$EV/model.safetensors" >"$OUT/ev_bad/model.safetensors"
 expect_error "ev_bad/model.safetensors" "$BIN" eval embed --ckpt "$OUT/ev_bad" --data "$OUT/synA" --out "$OUT/e.safetensors"
 
+# eval protocol on the small set's training split (6 sequences, batches of 3): the Real row has FID 0
+# and beats heavy noise; text and motion errors are clear
+"$BIN" eval baseline --data "$OUT/synA" --kind real --split train --out "$OUT/gen_real" >/dev/null || fail "eval baseline --kind real"
+"$BIN" --seed 1 eval baseline --data "$OUT/synA" --kind noise --sigma 2 --split train --out "$OUT/gen_noise" >/dev/null || fail "eval baseline --kind noise"
+"$BIN" eval baseline --data "$OUT/synA" --kind random --split train --out "$OUT/gen_rand" >/dev/null || fail "eval baseline --kind random"
+pr="$("$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_real" --evaluator "$EVS" --split train --batch 3 --repeats 3 --iv-sequences 1 --iv-frames 2 --json)" || fail "eval motion exited non-zero"
+grep -q '"fid": {' <<<"$pr" && grep -q '"r_precision_top3"' <<<"$pr" && grep -q '"iv_cm3"' <<<"$pr" || fail "eval motion --json: missing metrics"
+fid_real="$(sed -n '/"fid"/,/}/p' <<<"$pr" | grep '"mean"' | grep -o '[-0-9.e]*$')"
+pn="$("$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_noise" --evaluator "$EVS" --split train --batch 3 --repeats 3 --iv-sequences 0 --json)" || fail "eval motion (noise) exited non-zero"
+fid_noise="$(sed -n '/"fid"/,/}/p' <<<"$pn" | grep '"mean"' | grep -o '[-0-9.e]*$')"
+awk -v a="$fid_real" -v b="$fid_noise" 'BEGIN { exit !(a < 1e-9 && b > a) }' || fail "eval motion: want FID 0 for Real and larger for noise, got $fid_real / $fid_noise"
+"$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_rand" --evaluator "$EVS" --split train --batch 3 --repeats 2 --iv-sequences 0 --name Random --markdown "$OUT/t1.md" >/dev/null || fail "eval motion --markdown"
+grep -q "^| Random |" "$OUT/t1.md" && grep -q "FID" "$OUT/t1.md" || fail "eval motion --markdown: no table row"
+"$BIN" eval baseline --data "$OUT/synA" --kind real --text --split train --out "$OUT/caps.jsonl" >/dev/null || fail "eval baseline --text"
+"$BIN" eval text --data "$OUT/synA" --generated "$OUT/caps.jsonl" --evaluator "$EVS" --split train --batch 3 --repeats 2 | grep -q "^| generated |" || fail "eval text: no table row"
+expect_error "is not a test sequence" "$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_real" --evaluator "$EVS" --batch 3
+echo '{"id": 3}' >"$OUT/bad.jsonl"
+expect_error "bad.jsonl:1" "$BIN" eval text --data "$OUT/synA" --generated "$OUT/bad.jsonl" --evaluator "$EVS" --split train --batch 3
+expect_error "use real, random, retrieval or noise" "$BIN" eval baseline --data "$OUT/synA" --kind nope --out "$OUT/gen_nope"
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

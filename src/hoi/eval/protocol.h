@@ -1,0 +1,60 @@
+// The evaluation protocol of Guo et al. as the paper adapts it (§4.3): generated HOI sequences or
+// captions read through the evaluator against the test split, over repeats with different seeds,
+// reported as mean ± 95% interval; and the baselines that bound the metrics (real data, random
+// training sequences, caption retrieval, noisy copies of the truth).
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+#include "hoi/data/dataset.h"
+#include "hoi/eval/evaluator.h"
+
+namespace hoi::eval {
+
+// A folder of generated motion is a dataset folder whose sequence ids name the test sequence they
+// answer: `<test id>` or `<test id>__<k>` for the k-th of several generations (MultiModality).
+std::string generated_source_id(const std::string& generated_id);
+
+struct MotionProtocolOptions {
+  std::string split = "test";   // the real sequences the generations answer
+  int repeats = 20;             // seeds 0 … repeats-1: caption choice, batch order, diversity pairs
+  int batch = 32;               // R-Precision batch size
+  int diversity_pairs = 300;    // capped at the number of generations
+  int multimodality_pairs = 10; // capped at the generations per text; needs >= 2 per text
+  int iv_sequences = 32;        // generated sequences whose interpenetration volume is measured (0 = none)
+  int iv_frames = 8;            // frames per sequence for the volume
+  uint64_t seed = 0;
+};
+
+// JSON: {"sequences", "repeats", "fid", "diversity", "r_precision_top1/2/3", "mm_dist",
+// "multimodality" (null without several generations per text), "iv_cm3" (null when not measured)},
+// each metric {"mean", "ci95"}; plus "diversity_real" (the real split's diversity).
+nlohmann::json evaluate_motion(const Evaluator& evaluator, const data::Dataset& real, const data::Dataset& generated,
+                               const MotionProtocolOptions& options);
+
+// Generated captions: one per test id (JSON lines {"id", "text"}).
+struct GeneratedText {
+  std::string id, text;
+};
+std::vector<GeneratedText> load_generated_text(const std::string& path);
+// R-Precision top-1/2/3 and MM-Dist of the generated captions against the real motions (Table 4).
+nlohmann::json evaluate_text(const Evaluator& evaluator, const data::Dataset& real, const std::vector<GeneratedText>& texts,
+                             const MotionProtocolOptions& options);
+
+// Baseline "generations" for a split, written as a generated folder (or text file for captions):
+// "real" (the sequences themselves), "random" (a random training sequence per test sequence),
+// "retrieval" (the training sequence whose captions share the most words), "noise" (the truth plus
+// Gaussian noise of `sigma` feature standard deviations).
+void write_motion_baseline(const data::Dataset& dataset, const std::string& kind, double sigma, const std::string& out,
+                           const std::string& split = "test", uint64_t seed = 0);
+void write_text_baseline(const data::Dataset& dataset, const std::string& kind, const std::string& out,
+                         const std::string& split = "test", uint64_t seed = 0);
+
+// A Markdown table row per result: Table 1's columns (FID, Diversity, R-Precision top-3, MM-Dist,
+// MModality, IV) or Table 4's (R-Precision top-1/2/3, MM-Dist).
+std::string motion_table(const std::vector<std::pair<std::string, nlohmann::json>>& rows);
+std::string text_table(const std::vector<std::pair<std::string, nlohmann::json>>& rows);
+
+}  // namespace hoi::eval
