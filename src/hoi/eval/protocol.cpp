@@ -315,10 +315,9 @@ namespace {
 std::string cell(const nlohmann::json& j, const char* key, double scale = 1.0, int decimals = 3) {
   if (!j.contains(key) || j[key].is_null()) return "–";
   Interval ci{j[key]["mean"].get<double>() * scale, j[key]["ci95"].get<double>() * scale, 2};
-  if (ci.half_width == 0.0) {
+  if (ci.half_width == 0.0) {  // fixed by construction (FID of fixed generations, IV): significant digits
     std::ostringstream s;
-    s.setf(std::ios::fixed);
-    s.precision(decimals);
+    s.precision(3);
     s << ci.mean;
     return s.str();
   }
