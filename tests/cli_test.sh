@@ -200,6 +200,14 @@ fid_noise="$(sed -n '/"fid"/,/}/p' <<<"$pn" | grep '"mean"' | grep -o '[-0-9.e]*
 awk -v a="$fid_real" -v b="$fid_noise" 'BEGIN { exit !(a < 1e-9 && b > a) }' || fail "eval motion: want FID 0 for Real and larger for noise, got $fid_real / $fid_noise"
 "$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_rand" --evaluator "$EVS" --split train --batch 3 --repeats 2 --iv-sequences 0 --name Random --markdown "$OUT/t1.md" >/dev/null || fail "eval motion --markdown"
 grep -q "^| Random |" "$OUT/t1.md" && grep -q "FID" "$OUT/t1.md" || fail "eval motion --markdown: no table row"
+mkdir -p "$OUT/gen_mm/seq" && : >"$OUT/gen_mm/manifest.jsonl"
+for k in 0 1; do  # two generations per text: <id>__0 from the real copy, <id>__1 from the noisy one
+  src="$OUT/gen_real"; [ "$k" = 1 ] && src="$OUT/gen_noise"
+  sed -E "s/\"id\":\"([^\"]*)\"/\"id\":\"\1__$k\"/" "$src/manifest.jsonl" >>"$OUT/gen_mm/manifest.jsonl"
+  for f in "$src"/seq/*.safetensors; do cp "$f" "$OUT/gen_mm/seq/$(basename "$f" .safetensors)__$k.safetensors"; done
+done
+pm="$("$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_mm" --evaluator "$EVS" --split train --batch 3 --repeats 2 --iv-sequences 0 --json)" || fail "eval motion with two generations per text exited non-zero"
+sed -n '/"multimodality"/,/}/p' <<<"$pm" | grep -q '"mean"' || fail "eval motion: no MultiModality with two generations per text"
 "$BIN" eval baseline --data "$OUT/synA" --kind real --text --split train --out "$OUT/caps.jsonl" >/dev/null || fail "eval baseline --text"
 "$BIN" eval text --data "$OUT/synA" --generated "$OUT/caps.jsonl" --evaluator "$EVS" --split train --batch 3 --repeats 2 | grep -q "^| generated |" || fail "eval text: no table row"
 expect_error "is not a test sequence" "$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_real" --evaluator "$EVS" --batch 3
