@@ -28,13 +28,18 @@ ID="$(sed 's/.*"id":"\([^"]*\)".*/\1/' <<<"$LINE")"
 echo
 MODEL="${HOIGPT_TOKENIZER:-models/tokenizer-small}"
 echo "== hoigpt tokenizer (the shipped small model, $MODEL)"
-"$BIN" tokenizer eval --ckpt "$MODEL" --data "$OUT/data" --split test --iv-frames 60
+"$BIN" tokenizer eval --ckpt "$MODEL" --data "$OUT/data" --split test --iv-frames 60 --evaluator models/evaluator-small
 "$BIN" tokenizer encode --ckpt "$MODEL" --data "$OUT/data" --split test --out "$OUT/tokens"
 TID="$(sed -n 's/.*"id":"\(test_[^"]*\)".*/\1/p' "$OUT/tokens/tokens.jsonl" | head -n 1)"
 echo "tokens of $TID: $(sed -n "s/.*\"id\":\"$TID\".*\"tokens\":\"\([^\"]*\)\".*/\1/p" "$OUT/tokens/tokens.jsonl" | cut -c1-120) ..."
 "$BIN" tokenizer decode --ckpt "$MODEL" --tokens "$OUT/tokens" --out "$OUT/decoded"
 "$BIN" data show "$OUT/data" "$TID" --png "$OUT/original.png"
 "$BIN" data show "$OUT/decoded" "$TID" --png "$OUT/reconstruction.png" --glb "$OUT/reconstruction.glb"
+echo
+echo "== hoigpt eval (the shipped evaluator): the reconstructions read through the paper's protocol"
+echo "   (R-Precision batches of 5 here: the demo's test split holds 10 sequences, the protocol uses 32)"
+"$BIN" eval motion --data "$OUT/data" --generated "$OUT/decoded" --evaluator models/evaluator-small --batch 5 \
+  --repeats 5 --iv-sequences 4 --name "tokenizer reconstruction"
 echo "demo: wrote $OUT/hand_poses.png, $OUT/hand_poses.glb, $OUT/objects.png, the dataset $OUT/data,"
 echo "      $OUT/sequence.png / $OUT/sequence.glb (sequence $ID),"
 echo "      the token corpus $OUT/tokens, and $OUT/original.png next to $OUT/reconstruction.png (.glb) of $TID"
