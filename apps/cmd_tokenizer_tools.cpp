@@ -142,7 +142,7 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
     model->set_normalization(mean, std);
     auto all = tokenizer::object_point_table(train.objects, cfg.model.points);
     tokenizer::LossComputer losses(cfg, train.objects);
-    tokenizer::AdamW adam(*model);
+    AdamW adam(*model, tokenizer::kTokenizerAdamW);
     model->train();
     std::mt19937_64 rng(g.seed);
     double total = 0;

@@ -11,6 +11,7 @@
 #include <set>
 #include <sstream>
 
+#include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
@@ -73,72 +74,8 @@ nlohmann::json ValidationScores::to_json(int64_t step) const {
 
 namespace {
 
-// AdamW (decoupled weight decay) with its state by parameter name, so a run resumes exactly.
-// The tokenizer has its own; eval sits beside it on the module ladder, not above it.
-class AdamW {
- public:
-  explicit AdamW(const torch::nn::Module& model, double beta1 = 0.9, double beta2 = 0.999, double eps = 1e-8)
-      : b1_(beta1), b2_(beta2), eps_(eps) {
-    for (const auto& p : model.named_parameters(true)) {
-      names_.push_back(p.key());
-      params_.push_back(p.value());
-      m_.push_back(torch::zeros_like(p.value()));
-      v_.push_back(torch::zeros_like(p.value()));
-    }
-  }
-  void step(double lr, double weight_decay) {
-    torch::NoGradGuard ng;
-    ++t_;
-    const double c1 = 1 - std::pow(b1_, static_cast<double>(t_)), c2 = 1 - std::pow(b2_, static_cast<double>(t_));
-    for (size_t i = 0; i < params_.size(); ++i) {
-      auto& p = params_[i];
-      if (!p.grad().defined()) continue;
-      const auto& g = p.grad();
-      m_[i].mul_(b1_).add_(g, 1 - b1_);
-      v_[i].mul_(b2_).addcmul_(g, g, 1 - b2_);
-      if (weight_decay > 0 && p.dim() > 1) p.mul_(1 - lr * weight_decay);  // weights, not biases
-      p.addcdiv_(m_[i], (v_[i] / c2).sqrt_().add_(eps_), -lr / c1);
-    }
-  }
-  int64_t steps() const { return t_; }
-  std::map<std::string, torch::Tensor> state() const {
-    std::map<std::string, torch::Tensor> s;
-    for (size_t i = 0; i < names_.size(); ++i) {
-      s["m." + names_[i]] = m_[i].detach().cpu().contiguous();
-      s["v." + names_[i]] = v_[i].detach().cpu().contiguous();
-    }
-    s["t"] = torch::full({1}, t_, torch::kInt64);
-    return s;
-  }
-  void load_state(const std::map<std::string, torch::Tensor>& state, const std::string& source) {
-    torch::NoGradGuard ng;
-    auto get = [&](const std::string& k, const torch::Tensor& like) {
-      auto it = state.find(k);
-      check(it != state.end(), source + ": optimizer state '" + k + "' is missing; the run cannot be resumed");
-      check(it->second.sizes() == like.sizes(), source + ": optimizer state '" + k + "' has the wrong shape");
-      return it->second.to(like.scalar_type());
-    };
-    for (size_t i = 0; i < names_.size(); ++i) {
-      m_[i].copy_(get("m." + names_[i], m_[i]));
-      v_[i].copy_(get("v." + names_[i], v_[i]));
-    }
-    auto it = state.find("t");
-    check(it != state.end() && it->second.numel() == 1, source + ": optimizer step 't' is missing");
-    t_ = it->second.item<int64_t>();
-  }
-
- private:
-  std::vector<std::string> names_;
-  std::vector<torch::Tensor> params_, m_, v_;
-  double b1_, b2_, eps_;
-  int64_t t_ = 0;
-};
-
-double learning_rate(const EvaluatorTrainConfig& t, int64_t step) {
-  if (step < t.warmup) return t.lr * static_cast<double>(step + 1) / static_cast<double>(t.warmup);
-  const double p = std::min(1.0, static_cast<double>(step - t.warmup) / std::max<double>(1, t.steps - t.warmup));
-  return t.lr * (t.min_lr_ratio + (1 - t.min_lr_ratio) * 0.5 * (1 + std::cos(M_PI * p)));
-}
+// β = (0.9, 0.999); weight decay on weight matrices only, not biases or norms.
+const AdamWOptions kEvaluatorAdamW{0.9, 0.999, 1e-8, true};
 
 // Every step draws from its own seed, so a resumed run sees the batches and dropout masks the
 // uninterrupted run would have.
@@ -297,7 +234,7 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
     vocab = vocabulary_from_metadata(io::load_safetensors((out / "model.safetensors").string()).metadata,
                                      (out / "model.safetensors").string());
     model = EvaluatorNet(mcfg);
-    adam = std::make_unique<AdamW>(*model);
+    adam = std::make_unique<AdamW>(*model, kEvaluatorAdamW);
     auto st = io::load_safetensors(state_path);
     adam->load_state(st.tensors, state_path);
     start_step = adam->steps();
@@ -326,7 +263,7 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
     torch::NoGradGuard ng;
     model->motion_mean.copy_(mean);
     model->motion_std.copy_(std);
-    adam = std::make_unique<AdamW>(*model);
+    adam = std::make_unique<AdamW>(*model, kEvaluatorAdamW);
   }
   check(tcfg.batch >= 2 && static_cast<size_t>(tcfg.batch) <= train.size(),
         "eval train-evaluator: --batch " + std::to_string(tcfg.batch) + " needs between 2 and " +
@@ -429,7 +366,7 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
     model->zero_grad();
     loss.backward();
     if (tcfg.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tcfg.clip);
-    const double lr = learning_rate(tcfg, step);
+    const double lr = warmup_cosine_lr(tcfg.lr, tcfg.warmup, tcfg.steps, tcfg.min_lr_ratio, step);
     adam->step(lr, tcfg.weight_decay);
 
     acc_loss += lv;

@@ -109,60 +109,6 @@ torch::Tensor batch_points(const torch::Tensor& table, const Batch& b) {
   return table.index_select(0, torch::tensor(b.object_index, torch::kLong));
 }
 
-// ---- AdamW ----------------------------------------------------------------------------------
-
-AdamW::AdamW(const torch::nn::Module& model, double beta1, double beta2, double eps) : b1_(beta1), b2_(beta2), eps_(eps) {
-  for (const auto& p : model.named_parameters(true)) {
-    names_.push_back(p.key());
-    params_.push_back(p.value());
-    m_.push_back(torch::zeros_like(p.value()));
-    v_.push_back(torch::zeros_like(p.value()));
-  }
-}
-
-void AdamW::step(double lr, double weight_decay) {
-  torch::NoGradGuard ng;
-  ++t_;
-  const double c1 = 1 - std::pow(b1_, static_cast<double>(t_)), c2 = 1 - std::pow(b2_, static_cast<double>(t_));
-  for (size_t i = 0; i < params_.size(); ++i) {
-    auto& p = params_[i];
-    if (!p.grad().defined()) continue;
-    const auto& g = p.grad();
-    m_[i].mul_(b1_).add_(g, 1 - b1_);
-    v_[i].mul_(b2_).addcmul_(g, g, 1 - b2_);
-    if (weight_decay > 0) p.mul_(1 - lr * weight_decay);
-    auto denom = (v_[i] / c2).sqrt_().add_(eps_);
-    p.addcdiv_(m_[i], denom, -lr / c1);
-  }
-}
-
-std::map<std::string, torch::Tensor> AdamW::state() const {
-  std::map<std::string, torch::Tensor> s;
-  for (size_t i = 0; i < names_.size(); ++i) {
-    s["m." + names_[i]] = m_[i].detach().cpu().contiguous();
-    s["v." + names_[i]] = v_[i].detach().cpu().contiguous();
-  }
-  s["t"] = torch::full({1}, t_, torch::kInt64);
-  return s;
-}
-
-void AdamW::load_state(const std::map<std::string, torch::Tensor>& state, const std::string& source) {
-  torch::NoGradGuard ng;
-  auto get = [&](const std::string& k, const torch::Tensor& like) {
-    auto it = state.find(k);
-    if (it == state.end()) throw Error(source + ": optimizer state '" + k + "' is missing");
-    if (it->second.sizes() != like.sizes()) throw Error(source + ": optimizer state '" + k + "' has the wrong shape");
-    return it->second.to(like.scalar_type());
-  };
-  for (size_t i = 0; i < names_.size(); ++i) {
-    m_[i].copy_(get("m." + names_[i], m_[i]));
-    v_[i].copy_(get("v." + names_[i], v_[i]));
-  }
-  auto it = state.find("t");
-  if (it == state.end()) throw Error(source + ": optimizer step 't' is missing");
-  t_ = it->second.item<int64_t>();
-}
-
 void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
                     double weight_decay) {
   model->zero_grad();
@@ -296,11 +242,6 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
 
 namespace {
 
-double learning_rate(const TrainConfig& t, int64_t step) {
-  if (step < t.warmup) return t.lr * static_cast<double>(step + 1) / static_cast<double>(t.warmup);
-  const double p = std::min(1.0, static_cast<double>(step - t.warmup) / std::max<double>(1, t.steps - t.warmup));
-  return t.lr * (t.min_lr_ratio + (1 - t.min_lr_ratio) * 0.5 * (1 + std::cos(M_PI * p)));
-}
 
 uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 17; }
 
@@ -381,7 +322,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       << val.size() << " validation sequences, " << objs.size() << " objects; variant " << to_string(cfg.model.variant)
       << ", preset " << cfg.preset << "\n";
 
-  AdamW adam(*model);
+  AdamW adam(*model, kTokenizerAdamW);
   if (opt.resume) {
     auto st = io::load_safetensors(state_path);
     adam.load_state(st.tensors, state_path);
@@ -484,7 +425,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     auto loss = losses.compute(model, batch, batch_points(all_points, batch), true, st, geometry_scale(cfg, step));
     check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +
                                       std::to_string(step) + "; lower --lr or resume from the last checkpoint");
-    const double lr = learning_rate(cfg.train, step);
+    const double lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
     optimizer_step(model, adam, loss, cfg.train.clip, lr, cfg.train.weight_decay);
 
     acc.loss += st.loss; acc.recon += st.recon; acc.velocity += st.velocity; acc.commit += st.commit;

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "hoi/core/adamw.h"
 #include "hoi/data/dataset.h"
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/geometry_loss.h"
@@ -57,21 +58,8 @@ Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64
 torch::Tensor object_point_table(const std::vector<std::shared_ptr<const objects::Object>>& objects, int n);
 torch::Tensor batch_points(const torch::Tensor& table, const Batch& batch);
 
-// AdamW (decoupled weight decay) with its state by parameter name, so it saves and resumes exactly.
-class AdamW {
- public:
-  AdamW(const torch::nn::Module& model, double beta1 = 0.9, double beta2 = 0.99, double eps = 1e-8);
-  void step(double lr, double weight_decay);
-  int64_t steps() const { return t_; }
-  std::map<std::string, torch::Tensor> state() const;
-  void load_state(const std::map<std::string, torch::Tensor>& state, const std::string& source);
-
- private:
-  std::vector<std::string> names_;
-  std::vector<torch::Tensor> params_, m_, v_;
-  double b1_, b2_, eps_;
-  int64_t t_ = 0;
-};
+// The tokenizer's optimizer: the project's AdamW (core/adamw.h) with β = (0.9, 0.99).
+inline const AdamWOptions kTokenizerAdamW{0.9, 0.99, 1e-8, false};
 
 struct StepStats {
   double loss = 0, recon = 0, velocity = 0, commit = 0, penetration = 0, contact = 0, region = 0;
