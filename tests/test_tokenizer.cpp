@@ -242,6 +242,70 @@ TEST(Tokenizer, RelativeHandFeaturesInvertExactly) {
   EXPECT_TRUE(torch::allclose(model->denormalize(model->normalize(f)), f, 1e-5, 1e-6));
 }
 
+TEST(Tokenizer, ObjectFrameHandsGateBetweenWorldAndObjectFrame) {
+  namespace geo = hoi::geometry;
+  auto cfg = tiny_config();
+  cfg.model.object_frame_hands = true;
+  torch::manual_seed(8);
+  HoiVqVae model(cfg.model);
+  // A non-trivial normalisation, which the composition has to undo and redo.
+  model->set_normalization(torch::randn({208}) * 0.1, torch::rand({208}) + 0.5);
+  auto f = toy_sequence(12, 0.4, "box").frames;  // [T, 208]
+  const int64_t T = f.size(0);
+  auto x = model->normalize(f);
+  // The object-frame wrists worked out here from the components, as the decoder would predict them.
+  auto RoT = geo::rot6d_to_matrix(f.narrow(1, 199, 6)).transpose(1, 2);
+  auto to = f.narrow(1, 205, 3);
+  auto extra = [&](double gate_logit) {
+    std::vector<torch::Tensor> e;
+    for (int off : {0, 99}) {
+      auto r = torch::matmul(RoT, (f.narrow(1, off + 96, 3) - to).unsqueeze(2)).squeeze(2) * 10.0;
+      auto rel6 = geo::matrix_to_rot6d(torch::matmul(RoT, geo::rot6d_to_matrix(f.narrow(1, off, 6)))) -
+                  torch::tensor({1.0f, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f});
+      e.push_back(torch::cat({r, rel6, torch::full({T, 1}, gate_logit)}, 1));
+    }
+    return e;
+  };
+  // World predictions wrong in both wrists and translations.
+  auto world = x.narrow(1, 0, 198).clone();
+  world.narrow(1, 0, 6).add_(0.5);
+  world.narrow(1, 96, 3).add_(1.0);
+  world.narrow(1, 99, 6).add_(-0.5);
+  world.narrow(1, 195, 3).add_(-1.0);
+  auto obj = x.narrow(1, 198, 10).t().unsqueeze(0);
+  auto compose = [&](double gate_logit) {
+    auto e = extra(gate_logit);
+    auto hands = torch::cat({world, e[0], e[1]}, 1).t().unsqueeze(0);  // [1, 218, T]
+    return model->compose_hands(hands, obj).squeeze(0).t();           // [T, 198]
+  };
+  // Gate open: the wrists follow the object and land on the truth; the fingers come from the world part.
+  EXPECT_TRUE(torch::allclose(compose(30.0), x.narrow(1, 0, 198), 1e-4, 1e-4));
+  // Gate closed: the world prediction, unchanged.
+  EXPECT_TRUE(torch::allclose(compose(-30.0), world, 1e-4, 1e-4));
+  // Half open: the translation is the average of the two.
+  auto half = compose(0.0).narrow(1, 96, 3);
+  EXPECT_TRUE(torch::allclose(half, 0.5 * (world.narrow(1, 96, 3) + x.narrow(1, 96, 3)), 1e-4, 1e-4));
+
+  // The whole model with the option: shapes for an odd length, and save -> load identical.
+  auto live = live_model(cfg, 9);
+  auto dir = temp_dir("objframe");
+  save_model_folder(dir.string(), cfg, live);
+  Tokenizer a(cfg, live);
+  auto b = Tokenizer::load(dir.string());
+  auto seq = toy_sequence(33, 0.3, "box");
+  auto ids = a.encode(seq);
+  ASSERT_EQ(ids.sizes(), (c10::IntArrayRef{9, 3}));
+  EXPECT_TRUE(torch::equal(ids, b.encode(seq)));
+  auto back = a.decode(ids, "box", 33);
+  EXPECT_EQ(back.frames.sizes(), (c10::IntArrayRef{33, 208}));
+  EXPECT_TRUE(torch::isfinite(back.frames).all().item<bool>());
+  EXPECT_TRUE(torch::equal(back.frames, b.decode(ids, "box", 33).frames));
+  // Only the decomposed variant has an object branch to follow.
+  auto bad = tiny_config(Variant::joint);
+  bad.model.object_frame_hands = true;
+  EXPECT_THROW(HoiVqVae{bad.model}, hoi::Error);
+}
+
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
   auto cfg = tiny_config();
   auto model = live_model(cfg, 4);

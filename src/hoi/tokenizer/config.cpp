@@ -76,7 +76,7 @@ void each_model(S& m, F&& f) {
   f("down_t", m.down_t); f("code_dim", m.code_dim); f("hand_codes", m.hand_codes);
   f("object_codes", m.object_codes); f("pointnet_width", m.pointnet_width); f("points", m.points);
   f("ema_decay", m.ema_decay); f("dead_ratio", m.dead_ratio); f("quantize", m.quantize);
-  f("relative_hands", m.relative_hands);
+  f("relative_hands", m.relative_hands); f("object_frame_hands", m.object_frame_hands);
 }
 template <class S, class F>
 void each_loss(S& l, F&& f) {

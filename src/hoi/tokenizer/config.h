@@ -31,6 +31,10 @@ struct ModelConfig {
   // Hands' translations relative to the object's current position (world axes) in the model's
   // feature space; decoding adds the decoded object translation back (see docs/tokenizer.md).
   bool relative_hands = false;
+  // Decomposed only: the hand encoder also reads each wrist's pose in the object's frame, and the
+  // hand decoder predicts the wrist both in the world and in the decoded object's frame with a
+  // per-frame gate between them, so a hand that holds the object follows it (docs/tokenizer.md).
+  bool object_frame_hands = false;
   bool quantize = true;     // false: a plain autoencoder (a diagnostic upper bound, no tokens)
   double dead_ratio = 0.1;  // dead-code threshold, as a share of the mean count per code (quantizer.h)
   int frames_per_code() const { return 1 << down_t; }

@@ -4,16 +4,38 @@
 
 #include "hoi/core/error.h"
 #include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/rotation.h"
 
 namespace hoi::tokenizer {
 
 namespace nn = torch::nn;
 namespace L = data::layout;
+namespace geo = hoi::geometry;
 
 namespace {
 constexpr int kHandFeatures = L::kHandDim;      // 99
 constexpr int kObjectFeatures = L::kObjectDim;  // 10
 constexpr double kPointScale = 10.0;            // metres -> decimetres for PointNet's inputs
+// object_frame_hands: per hand, the wrist in the object's frame (translation in decimetres, 6D
+// rotation) as extra encoder inputs; the decoder adds a gate logit to those.
+constexpr int kObjectFrameDim = 9;
+constexpr int kHandExtra = kObjectFrameDim + 1;
+constexpr double kRelScale = 10.0;              // metres -> decimetres for object-frame translations
+
+// Each wrist's pose in the object's frame, [..., 2, 9]: (R_o^T (t_h - t_o) in decimetres,
+// 6D of R_o^T R_h) for the left and the right hand.
+torch::Tensor wrists_in_object_frame(const torch::Tensor& frames) {
+  auto RoT = geo::rot6d_to_matrix(frames.narrow(-1, L::kObject + 1, 6)).transpose(-1, -2);
+  auto to = frames.narrow(-1, L::kObject + 7, 3);
+  std::vector<torch::Tensor> out;
+  for (int off : {L::kLeft, L::kRight}) {
+    auto Rh = geo::rot6d_to_matrix(frames.narrow(-1, off, 6));
+    auto th = frames.narrow(-1, off + L::kHandTrans, 3);
+    auto r = torch::matmul(RoT, (th - to).unsqueeze(-1)).squeeze(-1) * kRelScale;
+    out.push_back(torch::cat({r, geo::matrix_to_rot6d(torch::matmul(RoT, Rh))}, -1));
+  }
+  return torch::stack(out, -2);
+}
 
 // [B, D, T'] <-> [B*T', D]
 torch::Tensor flat(const torch::Tensor& z) { return z.permute({0, 2, 1}).reshape({-1, z.size(1)}); }
@@ -28,7 +50,10 @@ torch::Tensor subsample_points(const torch::Tensor& points, int n) {
 }
 
 HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
+  check(!c.object_frame_hands || (c.variant == Variant::decomposed && !c.relative_hands),
+        "tokenizer config: model.object_frame_hands needs the decomposed variant and relative_hands false");
   const int W = c.width, D = c.code_dim;
+  const int extra = c.object_frame_hands ? kHandExtra : 0;
   auto enc = [&](int in, int depth) { return MotionEncoder(in, W, D, c.down_t, depth, c.dilation_growth); };
   auto dec = [&](int out) { return MotionDecoder(D, W, out, c.down_t, c.depth, c.dilation_growth); };
   auto proj = [&] { return nn::Conv1d(nn::Conv1dOptions(D, D, 1)); };
@@ -38,11 +63,11 @@ HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
       cond_hand_ = register_module("cond_hand", nn::Linear(D, W));
       cond_object_ = register_module("cond_object", nn::Linear(D, W));
       handedness_ = register_module("handedness", nn::Embedding(2, W));
-      hand_enc_ = register_module("hand_encoder", enc(kHandFeatures, c.depth));
+      hand_enc_ = register_module("hand_encoder", enc(kHandFeatures + (extra ? kObjectFrameDim : 0), c.depth));
       object_enc_ = register_module("object_encoder", enc(kObjectFeatures, c.depth));
       motion_enc_ = register_module("object_motion_encoder", enc(kObjectFeatures, 1));
       object_dec_ = register_module("object_decoder", dec(kObjectFeatures));
-      hand_dec_ = register_module("hand_decoder", dec(2 * kHandFeatures));
+      hand_dec_ = register_module("hand_decoder", dec(2 * (kHandFeatures + extra)));
       proj_left_ = register_module("proj_left", proj());
       proj_right_ = register_module("proj_right", proj());
       proj_object_ = register_module("proj_object", proj());
@@ -128,6 +153,10 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
   const int64_t B = x.size(0);
   if (config_.variant == Variant::joint) return {hand_enc_->forward(xt, cond_hand_->forward(c))};
   auto hands = torch::cat({xt.narrow(1, L::kLeft, kHandFeatures), xt.narrow(1, L::kRight, kHandFeatures)}, 0);
+  if (config_.object_frame_hands) {
+    auto rel = wrists_in_object_frame(denormalize(x)).permute({2, 0, 3, 1}).reshape({2 * B, kObjectFrameDim, -1});
+    hands = torch::cat({hands, rel.to(hands.dtype())}, 1);  // [2B, 108, T]
+  }
   auto obj = xt.narrow(1, L::kObject, kObjectFeatures);
   torch::Tensor zh, zo;
   if (config_.variant == Variant::decomposed) {
@@ -157,8 +186,34 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
   // (the geometric ones above all) cannot trade object accuracy for hand accuracy.
   auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2].detach()) + cc +
            motion_enc_->forward(obj.detach());
-  auto hands = hand_dec_->forward(h);  // [B, 198, T]
+  auto hands = hand_dec_->forward(h);  // [B, 198, T] (218 with object_frame_hands)
+  if (config_.object_frame_hands) hands = compose_hands(hands, obj.detach());
   return torch::cat({hands, obj}, 1).transpose(1, 2);
+}
+
+torch::Tensor HoiVqVaeImpl::compose_hands(const torch::Tensor& hands, const torch::Tensor& obj) const {
+  auto ht = hands.transpose(1, 2);  // [B, T, 218]
+  auto om = obj.transpose(1, 2) * std_.narrow(0, L::kObject, kObjectFeatures) + mean_.narrow(0, L::kObject, kObjectFeatures);
+  auto Ro = geo::rot6d_to_matrix(om.narrow(-1, 1, 6));
+  auto to = om.narrow(-1, 7, 3);
+  // The object-frame rotation is predicted as an offset from the identity, so a fresh decoder
+  // starts from a well-conditioned rotation.
+  auto identity6 = torch::tensor({1.0, 0.0, 0.0, 1.0, 0.0, 0.0}, ht.options());
+  std::vector<torch::Tensor> parts;
+  for (int s = 0; s < 2; ++s) {
+    const int off = s == 0 ? L::kLeft : L::kRight;
+    auto mean = mean_.narrow(0, off, kHandFeatures), std = std_.narrow(0, off, kHandFeatures);
+    auto world = ht.narrow(-1, s * kHandFeatures, kHandFeatures) * std + mean;
+    auto ex = ht.narrow(-1, 2 * kHandFeatures + s * kHandExtra, kHandExtra);
+    auto g = torch::sigmoid(ex.narrow(-1, kObjectFrameDim, 1));
+    auto t_obj = torch::matmul(Ro, (ex.narrow(-1, 0, 3) / kRelScale).unsqueeze(-1)).squeeze(-1) + to;
+    auto R_obj = torch::matmul(Ro, geo::rot6d_to_matrix(ex.narrow(-1, 3, 6) + identity6));
+    auto wrist = g * geo::matrix_to_rot6d(R_obj) + (1 - g) * world.narrow(-1, 0, 6);
+    auto trans = g * t_obj + (1 - g) * world.narrow(-1, L::kHandTrans, 3);
+    auto full = torch::cat({wrist, world.narrow(-1, 6, L::kHandTrans - 6), trans}, -1);
+    parts.push_back((full - mean) / std);
+  }
+  return torch::cat(parts, -1).transpose(1, 2);  // [B, 198, T]
 }
 
 VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob) {

@@ -55,6 +55,10 @@ class HoiVqVaeImpl : public torch::nn::Module {
   torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& points);
   // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S].
   torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points);
+  // object_frame_hands: the hand decoder's [B, 218, T] output and the decoded object motion
+  // [B, 10, T] (normalised) -> the 198 normalised hand features, each wrist gated between its
+  // world prediction and its object-frame prediction carried by the decoded object pose.
+  torch::Tensor compose_hands(const torch::Tensor& hands, const torch::Tensor& obj) const;
 
  private:
   torch::Tensor shape_feature(const torch::Tensor& points);  // [B, code_dim] or undefined
