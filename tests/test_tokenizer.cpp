@@ -286,20 +286,6 @@ TEST(Tokenizer, ObjectFrameHandsGateBetweenWorldAndObjectFrame) {
   auto half = compose(0.0).narrow(1, 96, 3);
   EXPECT_TRUE(torch::allclose(half, 0.5 * (world.narrow(1, 96, 3) + x.narrow(1, 96, 3)), 1e-4, 1e-4));
 
-  // The whole model with the option: shapes for an odd length, and save -> load identical.
-  auto live = live_model(cfg, 9);
-  auto dir = temp_dir("objframe");
-  save_model_folder(dir.string(), cfg, live);
-  Tokenizer a(cfg, live);
-  auto b = Tokenizer::load(dir.string());
-  auto seq = toy_sequence(33, 0.3, "box");
-  auto ids = a.encode(seq);
-  ASSERT_EQ(ids.sizes(), (c10::IntArrayRef{9, 3}));
-  EXPECT_TRUE(torch::equal(ids, b.encode(seq)));
-  auto back = a.decode(ids, "box", 33);
-  EXPECT_EQ(back.frames.sizes(), (c10::IntArrayRef{33, 208}));
-  EXPECT_TRUE(torch::isfinite(back.frames).all().item<bool>());
-  EXPECT_TRUE(torch::equal(back.frames, b.decode(ids, "box", 33).frames));
   // Only the decomposed variant has an object branch to follow.
   auto bad = tiny_config(Variant::joint);
   bad.model.object_frame_hands = true;
@@ -307,17 +293,23 @@ TEST(Tokenizer, ObjectFrameHandsGateBetweenWorldAndObjectFrame) {
 }
 
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
-  auto cfg = tiny_config();
-  auto model = live_model(cfg, 4);
-  auto dir = temp_dir("saveload");
-  save_model_folder(dir.string(), cfg, model);
-  Tokenizer a(cfg, model);
-  auto b = Tokenizer::load(dir.string());
-  auto seq = toy_sequence(37, 0.3, "sphere");
-  auto ia = a.encode(seq), ib = b.encode(seq);
-  EXPECT_TRUE(torch::equal(ia, ib));
-  EXPECT_TRUE(torch::equal(a.decode(ia, "sphere", 37).frames, b.decode(ib, "sphere", 37).frames));
-  EXPECT_EQ(to_json(b.config()), to_json(cfg));
+  for (bool object_frame : {false, true}) {
+    auto cfg = tiny_config();
+    cfg.model.object_frame_hands = object_frame;
+    auto model = live_model(cfg, 4);
+    auto dir = temp_dir("saveload");
+    save_model_folder(dir.string(), cfg, model);
+    Tokenizer a(cfg, model);
+    auto b = Tokenizer::load(dir.string());
+    auto seq = toy_sequence(37, 0.3, "sphere");
+    auto ia = a.encode(seq), ib = b.encode(seq);
+    ASSERT_EQ(ia.sizes(), (c10::IntArrayRef{10, 3})) << "object_frame_hands " << object_frame;
+    EXPECT_TRUE(torch::equal(ia, ib));
+    auto back = a.decode(ia, "sphere", 37);
+    EXPECT_TRUE(torch::isfinite(back.frames).all().item<bool>());
+    EXPECT_TRUE(torch::equal(back.frames, b.decode(ib, "sphere", 37).frames));
+    EXPECT_EQ(to_json(b.config()), to_json(cfg));
+  }
 }
 
 TEST(Tokenizer, LoadErrorsNameTheProblem) {
