@@ -242,7 +242,6 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
 
 namespace {
 
-
 uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 17; }
 
 void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
