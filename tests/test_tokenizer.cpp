@@ -292,10 +292,54 @@ TEST(Tokenizer, ObjectFrameHandsGateBetweenWorldAndObjectFrame) {
   EXPECT_THROW(HoiVqVae{bad.model}, hoi::Error);
 }
 
+TEST(Tokenizer, CodePhasesConditionEncoderAndDecoder) {
+  auto cfg = tiny_config();
+  cfg.model.code_phases = 4;
+  auto model = live_model(cfg, 6);
+  model->eval();
+  torch::NoGradGuard ng;
+  auto f = toy_sequence(32, 0.3, "box").frames.unsqueeze(0);  // [1, 32, 208]: 8 windows
+  auto x = model->normalize(f);
+  auto pts = torch::rand({1, 64, 3}) * 0.1;
+  // A whole sequence starts at phase 0: forward, and encode followed by decode, agree.
+  auto codes = model->encode(x, pts);
+  EXPECT_TRUE(torch::allclose(model->forward(x, pts).recon, model->decode(codes, pts), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::equal(codes, model->encode(x, pts, torch::zeros({1}, torch::kLong))));
+  // The same at another phase, which changes what the decoder makes of the same codes ...
+  auto p2 = torch::full({1}, 2, torch::kLong);
+  auto c2 = model->encode(x, pts, p2);
+  EXPECT_TRUE(torch::allclose(model->forward(x, pts, 0.0, p2).recon, model->decode(c2, pts, p2), 1e-5, 1e-6));
+  EXPECT_GT((model->decode(codes, pts, p2) - model->decode(codes, pts)).abs().max().item<double>(), 1e-4);
+  // ... and phases count modulo code_phases.
+  EXPECT_TRUE(torch::equal(model->decode(codes, pts, torch::full({1}, 6, torch::kLong)), model->decode(codes, pts, p2)));
+  // A still input, 40 windows long: two windows in the middle, out of reach of the ends, differ
+  // only by phase, so they are reconstructed differently; without phases, identically.
+  auto still = x.narrow(1, 0, 1).expand({1, 160, 208}).contiguous();
+  auto middle_gap = [&](HoiVqVae& m) {
+    auto rec = m->forward(still, pts).recon.squeeze(0);
+    return (rec.narrow(0, 76, 4) - rec.narrow(0, 80, 4)).abs().max().item<double>();
+  };
+  EXPECT_GT(middle_gap(model), 1e-4);
+  auto plain = live_model(tiny_config(), 6);
+  plain->eval();
+  EXPECT_LT(middle_gap(plain), 1e-5);
+  // One phase per row; the variants without an object branch have none.
+  EXPECT_NE(message_of([&] { model->encode(x, pts, torch::zeros({2}, torch::kLong)); }).find("phase"), std::string::npos);
+  auto bad = tiny_config(Variant::joint);
+  bad.model.code_phases = 4;
+  EXPECT_THROW(HoiVqVae{bad.model}, hoi::Error);
+  EXPECT_NE(message_of([&] { config_from_json({{"format", "hoigpt-tokenizer-1"}, {"variant", "joint"}, {"model", {{"code_phases", 4}}}}, "cfg.json"); })
+                .find("code_phases"),
+            std::string::npos);
+  EXPECT_THROW(config_from_json({{"format", "hoigpt-tokenizer-1"}, {"model", {{"code_phases", -1}}}}, "cfg.json"), hoi::Error);
+}
+
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
-  for (bool object_frame : {false, true}) {
+  for (int option : {0, 1, 2}) {
+    const bool object_frame = option == 1;
     auto cfg = tiny_config();
     cfg.model.object_frame_hands = object_frame;
+    if (option == 2) cfg.model.code_phases = 4;
     auto model = live_model(cfg, 4);
     auto dir = temp_dir("saveload");
     save_model_folder(dir.string(), cfg, model);
@@ -303,7 +347,7 @@ TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
     auto b = Tokenizer::load(dir.string());
     auto seq = toy_sequence(37, 0.3, "sphere");
     auto ia = a.encode(seq), ib = b.encode(seq);
-    ASSERT_EQ(ia.sizes(), (c10::IntArrayRef{10, 3})) << "object_frame_hands " << object_frame;
+    ASSERT_EQ(ia.sizes(), (c10::IntArrayRef{10, 3})) << "option " << option;
     EXPECT_TRUE(torch::equal(ia, ib));
     auto back = a.decode(ia, "sphere", 37);
     EXPECT_TRUE(torch::isfinite(back.frames).all().item<bool>());

@@ -77,6 +77,7 @@ void each_model(S& m, F&& f) {
   f("object_codes", m.object_codes); f("pointnet_width", m.pointnet_width); f("points", m.points);
   f("ema_decay", m.ema_decay); f("dead_ratio", m.dead_ratio); f("quantize", m.quantize);
   f("relative_hands", m.relative_hands); f("object_frame_hands", m.object_frame_hands);
+  f("code_phases", m.code_phases);
 }
 template <class S, class F>
 void each_loss(S& l, F&& f) {
@@ -144,6 +145,8 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   check(m.width > 0 && m.depth > 0 && m.code_dim > 0 && m.down_t >= 0 && m.down_t <= 4 && m.hand_codes > 1 &&
             m.object_codes > 1 && m.points > 0 && m.ema_decay > 0 && m.ema_decay < 1,
         source + ": model sizes must be positive (down_t 0..4, codebooks of 2+ codes, 0 < ema_decay < 1)");
+  check(m.code_phases >= 0 && (m.code_phases == 0 || c.model.variant == Variant::decomposed),
+        source + ": model.code_phases must be 0 (off) or a positive count, and needs the decomposed variant");
   check(c.loss.recon == "l1" || c.loss.recon == "smooth_l1", source + ": loss.recon must be \"l1\" or \"smooth_l1\"");
   check(c.train.window % m.frames_per_code() == 0,
         source + ": train.window must be a multiple of " + std::to_string(m.frames_per_code()) + " frames");

@@ -35,6 +35,11 @@ struct ModelConfig {
   // hand decoder predicts the wrist both in the world and in the decoded object's frame with a
   // per-frame gate between them, so a hand that holds the object follows it (docs/tokenizer.md).
   bool object_frame_hands = false;
+  // Decomposed only; 0 = off. Each code position carries a phase, its window index modulo
+  // code_phases (counted from the sequence's first window), and both encoders and decoders add a
+  // learned embedding of it: a hand that stays still over several windows then gets differently
+  // quantised codes whose errors the decoder can average out (docs/tokenizer.md).
+  int code_phases = 0;
   bool quantize = true;     // false: a plain autoencoder (a diagnostic upper bound, no tokens)
   double dead_ratio = 0.1;  // dead-code threshold, as a share of the mean count per code (quantizer.h)
   int frames_per_code() const { return 1 << down_t; }

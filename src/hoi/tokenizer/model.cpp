@@ -52,6 +52,8 @@ torch::Tensor subsample_points(const torch::Tensor& points, int n) {
 HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
   check(!c.object_frame_hands || (c.variant == Variant::decomposed && !c.relative_hands),
         "tokenizer config: model.object_frame_hands needs the decomposed variant and relative_hands false");
+  check(c.code_phases >= 0 && (c.code_phases == 0 || c.variant == Variant::decomposed),
+        "tokenizer config: model.code_phases must be 0 (off) or positive, and needs the decomposed variant");
   const int W = c.width, D = c.code_dim;
   const int extra = c.object_frame_hands ? kHandExtra : 0;
   auto enc = [&](int in, int depth) { return MotionEncoder(in, W, D, c.down_t, depth, c.dilation_growth); };
@@ -73,6 +75,12 @@ HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
       proj_object_ = register_module("proj_object", proj());
       hand_q_ = register_module("hand_codebook", EmaQuantizer(c.hand_codes, D, c.ema_decay, c.dead_ratio));
       object_q_ = register_module("object_codebook", EmaQuantizer(c.object_codes, D, c.ema_decay, c.dead_ratio));
+      if (c.code_phases > 0) {
+        phase_hand_enc_ = register_module("phase_hand_encoder", nn::Embedding(c.code_phases, W));
+        phase_object_enc_ = register_module("phase_object_encoder", nn::Embedding(c.code_phases, W));
+        phase_hand_dec_ = register_module("phase_hand_decoder", nn::Embedding(c.code_phases, W));
+        phase_object_dec_ = register_module("phase_object_decoder", nn::Embedding(c.code_phases, W));
+      }
       break;
     case Variant::joint:
       pointnet_ = register_module("pointnet", PointNet(c.pointnet_width, D));
@@ -148,7 +156,22 @@ torch::Tensor HoiVqVaeImpl::shape_feature(const torch::Tensor& points) {
   return pointnet_->forward(points * kPointScale);
 }
 
-std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const torch::Tensor& c) {
+torch::Tensor HoiVqVaeImpl::first_phase(const torch::Tensor& phase, int64_t B, const torch::Device& device) const {
+  if (!phase.defined()) return torch::zeros({B}, torch::TensorOptions().dtype(torch::kLong).device(device));
+  check(phase.dim() == 1 && phase.size(0) == B, "HoiVqVae: expects one first-window phase per row, [" +
+                                                    std::to_string(B) + "], got " + c10::str(phase.sizes()));
+  return phase.to(device, torch::kLong).remainder(config_.code_phases);
+}
+
+torch::Tensor HoiVqVaeImpl::phase_condition(nn::Embedding table, const torch::Tensor& phase, int64_t windows,
+                                            int64_t repeat) const {
+  auto idx = (phase.unsqueeze(1) + torch::arange(windows, phase.options()).unsqueeze(0)).remainder(config_.code_phases);
+  if (repeat > 1) idx = idx.repeat_interleave(repeat, 1);
+  return table->forward(idx).permute({0, 2, 1});  // [B, W, windows * repeat]
+}
+
+std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const torch::Tensor& c,
+                                                 const torch::Tensor& phase) {
   auto xt = x.transpose(1, 2);  // [B, 208, T]
   const int64_t B = x.size(0);
   if (config_.variant == Variant::joint) return {hand_enc_->forward(xt, cond_hand_->forward(c))};
@@ -162,8 +185,14 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
   if (config_.variant == Variant::decomposed) {
     auto side = torch::cat({torch::zeros({B}, torch::kLong), torch::ones({B}, torch::kLong)}).to(x.device());
     auto cond = cond_hand_->forward(c).repeat({2, 1}) + handedness_->forward(side);
+    auto cond_o = cond_object_->forward(c);
+    if (phase.defined()) {
+      const int64_t windows = x.size(1) / config_.frames_per_code();
+      cond = cond.unsqueeze(2) + phase_condition(phase_hand_enc_, phase.repeat({2}), windows, config_.frames_per_code());
+      cond_o = cond_o.unsqueeze(2) + phase_condition(phase_object_enc_, phase, windows, config_.frames_per_code());
+    }
     zh = hand_enc_->forward(hands, cond);
-    zo = object_enc_->forward(obj, cond_object_->forward(c));
+    zo = object_enc_->forward(obj, cond_o);
   } else {
     zh = hand_enc_->forward(hands);
     zo = object_enc_->forward(obj);
@@ -171,7 +200,8 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
   return {zh.narrow(0, 0, B), zh.narrow(0, B, B), zo};
 }
 
-torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c) {
+torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c,
+                                          const torch::Tensor& phase) {
   if (config_.variant == Variant::joint) return hand_dec_->forward(z[0] + c.unsqueeze(2)).transpose(1, 2);
   if (config_.variant == Variant::separate) {
     const int64_t B = z[0].size(0);
@@ -180,13 +210,18 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
     return torch::cat({hands.narrow(0, 0, B), hands.narrow(0, B, B), obj}, 1).transpose(1, 2);
   }
   auto cc = c.unsqueeze(2);
-  auto obj = object_dec_->forward(z[2] + cc);  // D_o(ẑ_o + c_o)
+  torch::Tensor phase_o, phase_h;  // undefined without code_phases
+  if (phase.defined()) {
+    phase_o = phase_condition(phase_object_dec_, phase, z[2].size(2), 1);
+    phase_h = phase_condition(phase_hand_dec_, phase, z[2].size(2), 1);
+  }
+  auto obj = object_dec_->forward(z[2] + cc, phase_o);  // D_o(ẑ_o + c_o)
   // The hand decoder reads the object latent and the decoded object motion without training
   // them: the object branch learns from the object's reconstruction alone, so hand losses
   // (the geometric ones above all) cannot trade object accuracy for hand accuracy.
   auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2].detach()) + cc +
            motion_enc_->forward(obj.detach());
-  auto hands = hand_dec_->forward(h);  // [B, 198, T] (218 with object_frame_hands)
+  auto hands = hand_dec_->forward(h, phase_h);  // [B, 198, T] (218 with object_frame_hands)
   if (config_.object_frame_hands) hands = compose_hands(hands, obj.detach());
   return torch::cat({hands, obj}, 1).transpose(1, 2);
 }
@@ -216,11 +251,17 @@ torch::Tensor HoiVqVaeImpl::compose_hands(const torch::Tensor& hands, const torc
   return torch::cat(parts, -1).transpose(1, 2);  // [B, 198, T]
 }
 
-VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob) {
+VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob,
+                               const torch::Tensor& phase) {
   check_input(x, points, "forward");
   const int64_t B = x.size(0);
   auto c = shape_feature(points);
-  auto z = latents(x, c);
+  torch::Tensor ph;
+  if (config_.code_phases > 0)
+    ph = phase.defined() || !is_training()
+             ? first_phase(phase, B, x.device())
+             : torch::randint(config_.code_phases, {B}, torch::TensorOptions().dtype(torch::kLong).device(x.device()));
+  auto z = latents(x, c, ph);
   VqOutput out;
   std::vector<torch::Tensor> q(z.size()), codes(z.size());
   // Streams that share a codebook are quantised in one call, so its EMA update sees them all:
@@ -249,22 +290,24 @@ VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& poin
   if (is_training() && mask_prob > 0 && config_.variant == Variant::decomposed) {
     for (auto& t : q) t = t * torch::bernoulli(torch::full({B, 1, 1}, 1.0 - mask_prob, t.options()));
   }
-  out.recon = decode_latents(q, c);
+  out.recon = decode_latents(q, c, ph);
   out.codes = torch::stack(codes, 2);
   return out;
 }
 
-torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& points) {
+torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& points, const torch::Tensor& phase) {
   check_input(x, points, "encode");
   torch::NoGradGuard ng;
-  auto z = latents(x, shape_feature(points));
+  torch::Tensor ph;
+  if (config_.code_phases > 0) ph = first_phase(phase, x.size(0), x.device());
+  auto z = latents(x, shape_feature(points), ph);
   std::vector<torch::Tensor> codes;
   for (size_t s = 0; s < z.size(); ++s)
     codes.push_back(codebook(stream_codebook(static_cast<int>(s)))->nearest(flat(z[s])).view({x.size(0), -1}));
   return torch::stack(codes, 2);
 }
 
-torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points) {
+torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase) {
   check(codes.dim() == 3 && codes.size(2) == num_streams() && codes.size(1) > 0,
         "HoiVqVae::decode: expects token ids [B, T', " + std::to_string(num_streams()) + "], got " +
             c10::str(codes.sizes()));
@@ -275,7 +318,9 @@ torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tens
   std::vector<torch::Tensor> z;
   for (int s = 0; s < num_streams(); ++s)
     z.push_back(codebook(stream_codebook(s))->lookup(codes.select(2, s)).permute({0, 2, 1}));
-  return decode_latents(z, shape_feature(points));
+  torch::Tensor ph;
+  if (config_.code_phases > 0) ph = first_phase(phase, codes.size(0), codes.device());
+  return decode_latents(z, shape_feature(points), ph);
 }
 
 }  // namespace hoi::tokenizer

@@ -50,11 +50,16 @@ class HoiVqVaeImpl : public torch::nn::Module {
   // x [B, T, 208] normalised, T a multiple of frames_per_code; points [B, P, 3] canonical object
   // points (metres). Training mode updates the codebooks and applies MAE-style latent masking
   // with probability mask_prob per window and entity.
-  VqOutput forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob = 0.0);
-  // Token ids [B, T', S] of normalised features (no codebook update).
-  torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& points);
+  // With code_phases, `phase` [B] (int64) is the phase of each row's first window; undefined
+  // means 0, except in training mode, where each row draws one at random (a training window is
+  // cut anywhere in a sequence, and the model must work from every phase).
+  VqOutput forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob = 0.0,
+                   const torch::Tensor& phase = {});
+  // Token ids [B, T', S] of normalised features (no codebook update); the first window has
+  // phase `phase` (undefined: 0, as for a whole sequence).
+  torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& points, const torch::Tensor& phase = {});
   // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S].
-  torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points);
+  torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase = {});
   // object_frame_hands: the hand decoder's [B, 218, T] output and the decoded object motion
   // [B, 10, T] (normalised) -> the 198 normalised hand features, each wrist gated between its
   // world prediction and its object-frame prediction carried by the decoded object pose.
@@ -62,15 +67,24 @@ class HoiVqVaeImpl : public torch::nn::Module {
 
  private:
   torch::Tensor shape_feature(const torch::Tensor& points);  // [B, code_dim] or undefined
-  // Latents [B, D, T'] per stream.
-  std::vector<torch::Tensor> latents(const torch::Tensor& x, const torch::Tensor& c);
-  torch::Tensor decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c);
+  // Latents [B, D, T'] per stream; `phase` as in forward (defined when code_phases > 0).
+  std::vector<torch::Tensor> latents(const torch::Tensor& x, const torch::Tensor& c, const torch::Tensor& phase);
+  torch::Tensor decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c, const torch::Tensor& phase);
+  // code_phases: the rows' first-window phases [B] (zeros when undefined), checked.
+  torch::Tensor first_phase(const torch::Tensor& phase, int64_t B, const torch::Device& device) const;
+  // The embedding `table` of each code position's phase, [B, W, windows * repeat]: every
+  // window's phase repeated `repeat` times (frames_per_code for the encoders, 1 for the decoders).
+  torch::Tensor phase_condition(torch::nn::Embedding table, const torch::Tensor& phase, int64_t windows,
+                                int64_t repeat) const;
   void check_input(const torch::Tensor& x, const torch::Tensor& points, const char* what) const;
 
   ModelConfig config_;
   PointNet pointnet_{nullptr};
   torch::nn::Linear cond_hand_{nullptr}, cond_object_{nullptr};
   torch::nn::Embedding handedness_{nullptr};
+  // code_phases: phase embeddings of the hand and object encoders and decoders.
+  torch::nn::Embedding phase_hand_enc_{nullptr}, phase_object_enc_{nullptr}, phase_hand_dec_{nullptr},
+      phase_object_dec_{nullptr};
   MotionEncoder hand_enc_{nullptr}, object_enc_{nullptr}, motion_enc_{nullptr};
   MotionDecoder hand_dec_{nullptr}, object_dec_{nullptr};
   torch::nn::Conv1d proj_left_{nullptr}, proj_right_{nullptr}, proj_object_{nullptr};

@@ -13,8 +13,10 @@ namespace {
 nn::Conv1d conv(int in, int out, int k, int stride = 1, int pad = 0, int dilation = 1) {
   return nn::Conv1d(nn::Conv1dOptions(in, out, k).stride(stride).padding(pad).dilation(dilation));
 }
+// c is [B, C] (the same for every time step) or [B, C, T] (one per time step).
 torch::Tensor add_condition(const torch::Tensor& x, const torch::Tensor& c) {
-  return c.defined() ? x + c.unsqueeze(2) : x;
+  if (!c.defined()) return x;
+  return c.dim() == 2 ? x + c.unsqueeze(2) : x + c;
 }
 }  // namespace
 

@@ -21,8 +21,8 @@ class ResStackImpl : public torch::nn::Module {
 };
 TORCH_MODULE(ResStack);
 
-// in [B, C_in, T] -> [B, code_dim, T / 2^down_t]. An optional condition [B, width] is added
-// (broadcast over time) after the first convolution.
+// in [B, C_in, T] -> [B, code_dim, T / 2^down_t]. An optional condition, [B, width] (broadcast
+// over time) or [B, width, T], is added after the first convolution.
 class MotionEncoderImpl : public torch::nn::Module {
  public:
   MotionEncoderImpl(int in_channels, int width, int code_dim, int down_t, int depth, int growth);
@@ -35,8 +35,8 @@ class MotionEncoderImpl : public torch::nn::Module {
 };
 TORCH_MODULE(MotionEncoder);
 
-// [B, code_dim, T'] -> [B, out_channels, T' * 2^down_t]; optional condition [B, width] added after
-// the first convolution.
+// [B, code_dim, T'] -> [B, out_channels, T' * 2^down_t]; an optional condition, [B, width] or
+// [B, width, T'], is added after the first convolution.
 class MotionDecoderImpl : public torch::nn::Module {
  public:
   MotionDecoderImpl(int code_dim, int width, int out_channels, int down_t, int depth, int growth);
