@@ -61,6 +61,8 @@ void write_toy_dataset(const fs::path& dir, int train, int test, int64_t T = 40)
     info.id = (i < train ? "train_" : "test_") + std::to_string(i);
     info.split = i < train ? "train" : "test";
     info.captions = {"Both hands circle the box."};
+    // The left hand holds the object for frames 5-19 of each test sequence (as the data engine writes it).
+    if (i >= train) info.extra["held"] = nlohmann::json::array({{{"start", 5}, {"end", 20}, {"hands", {"left"}}}});
     w.add(info, toy_sequence(T + 3 * i, 0.7 * i, i % 2 ? "box" : "sphere"));
   }
   w.finish();
@@ -575,6 +577,16 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   EXPECT_GT(j["hand_mpjpe_mm"].get<double>(), 0);  // an untrained model does not reconstruct
   EXPECT_LE(j["contact_agreement"].get<double>(), 1.0);
   EXPECT_TRUE(j["articulation_deg"].is_number());  // the box (ARCTIC's) is articulated
+  // The wrist error split by state covers every hand-frame once and averages back to the whole.
+  const auto& by = j["hand_translation_by_state"];
+  EXPECT_NEAR(by["held"]["share"].get<double>(), 3 * 15 / (2.0 * (36 + 39 + 42)), 1e-12);
+  double share = 0, mm = 0;
+  for (const char* k : {"held", "free_still", "free_moving"}) {
+    share += by[k]["share"].get<double>();
+    if (by[k]["share"].get<double>() > 0) mm += by[k]["share"].get<double>() * by[k]["mm"].get<double>();
+  }
+  EXPECT_NEAR(share, 1.0, 1e-12);
+  EXPECT_NEAR(mm, j["hand_translation_mm"].get<double>(), 1e-3);
   ASSERT_EQ(j["codebooks"].size(), 2u);
   for (const auto& b : j["codebooks"]) {
     EXPECT_GE(b["used"].get<int>(), 1);

@@ -16,12 +16,36 @@
 namespace hoi::tokenizer {
 
 namespace {
+enum State { kHeld = 0, kFreeStill = 1, kFreeMoving = 2 };
+constexpr const char* kStateNames[3] = {"held", "free_still", "free_moving"};
+constexpr double kStillMPerFrame = 0.001;  // a wrist moving less than 1 mm per frame is still
+
+// Per frame, whether the hand on `side` holds the object, from the manifest's "held" spans
+// (written by the data engine; a dataset without them counts every frame as free).
+std::vector<bool> held_frames(const data::SequenceInfo& info, const std::string& side, int64_t T) {
+  std::vector<bool> held(static_cast<size_t>(T), false);
+  if (!info.extra.contains("held") || !info.extra["held"].is_array()) return held;
+  for (const auto& span : info.extra["held"]) {
+    if (!span.is_object() || !span.contains("hands") || !span["hands"].is_array()) continue;
+    bool mine = false;
+    for (const auto& h : span["hands"]) mine = mine || (h.is_string() && h.get<std::string>() == side);
+    if (!mine) continue;
+    const int64_t a = std::max<int64_t>(0, span.value("start", int64_t{0}));
+    const int64_t b = std::min<int64_t>(T, span.value("end", int64_t{0}));
+    for (int64_t t = a; t < b; ++t) held[static_cast<size_t>(t)] = true;
+  }
+  return held;
+}
+
 struct SeqResult {
   double kp_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
   int64_t frames = 0;
   bool articulated = false;
   double pen_sum[2] = {0, 0}, pen_max[2] = {0, 0};  // [recon, truth], mm
   int64_t contact_agree = 0;
+  // Wrist translation error (mm) and hand-frames by state: held, free and still, free and moving.
+  double state_err[3] = {0, 0, 0};
+  int64_t state_n[3] = {0, 0, 0};
   std::vector<std::pair<int64_t, int>> near;  // (frame, side) hand-frames near the object
   torch::Tensor codes;
   data::HoiSequence recon;
@@ -49,9 +73,20 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
     auto pr = data::pose_sequence(r.recon, *left, *right);
     r.frames = gt.n_frames();
     for (int s = 0; s < 2; ++s) {
+      const auto side = static_cast<hand::Side>(s);
       r.kp_err += (pr.keypoints[s] - pg.keypoints[s]).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
-      r.trans_err += (r.recon.hand_translation(static_cast<hand::Side>(s)) - gt.hand_translation(static_cast<hand::Side>(s)))
-                         .norm(2, 1).sum().item<double>() * 1000.0 / 2.0;
+      auto err = (r.recon.hand_translation(side) - gt.hand_translation(side)).norm(2, 1).to(torch::kFloat32).contiguous();
+      r.trans_err += err.sum().item<double>() * 1000.0 / 2.0;
+      auto speed = torch::zeros({r.frames});
+      if (r.frames > 1) speed.narrow(0, 1, r.frames - 1).copy_(gt.hand_translation(side).diff(1, 0).norm(2, 1).to(torch::kFloat32));
+      const auto held = held_frames(infos[i], s == 0 ? "left" : "right", r.frames);
+      auto e = err.accessor<float, 1>();
+      auto v = speed.accessor<float, 1>();
+      for (int64_t t = 0; t < r.frames; ++t) {
+        const int k = held[static_cast<size_t>(t)] ? kHeld : (v[t] < kStillMPerFrame ? kFreeStill : kFreeMoving);
+        r.state_err[k] += e[t] * 1000.0;
+        r.state_n[k] += 1;
+      }
     }
     r.obj_t = (pr.translation - pg.translation).norm(2, 1).sum().item<double>() * 1000.0;
     auto rel = torch::matmul(pr.rotation.transpose(1, 2), pg.rotation);
@@ -145,6 +180,19 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   j["interpenetration_cm3"] = {{"frames", samples.size()}, {"recon", ivr / ns}, {"truth", ivg / ns},
                                {"ratio", ivg > 0 ? nlohmann::json(ivr / ivg) : nlohmann::json(nullptr)}};
   j["contact_agreement"] = agree / (2 * F);
+  {
+    double se[3] = {0, 0, 0}, sn[3] = {0, 0, 0};
+    for (const auto& r : res)
+      for (int k = 0; k < 3; ++k) {
+        se[k] += r.state_err[k];
+        sn[k] += static_cast<double>(r.state_n[k]);
+      }
+    nlohmann::json by = nlohmann::json::object();
+    for (int k = 0; k < 3; ++k)
+      by[kStateNames[k]] = {{"share", sn[k] / (2 * F)},
+                            {"mm", sn[k] > 0 ? nlohmann::json(se[k] / sn[k]) : nlohmann::json(nullptr)}};
+    j["hand_translation_by_state"] = by;
+  }
   // Codebook usage and perplexity over the split's tokens.
   auto& model = const_cast<Tokenizer&>(tok).model();
   nlohmann::json books = nlohmann::json::array();
