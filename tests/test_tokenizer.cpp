@@ -62,7 +62,10 @@ void write_toy_dataset(const fs::path& dir, int train, int test, int64_t T = 40)
     info.split = i < train ? "train" : "test";
     info.captions = {"Both hands circle the box."};
     // The left hand holds the object for frames 5-19 of each test sequence (as the data engine writes it).
-    if (i >= train) info.extra["held"] = nlohmann::json::array({{{"start", 5}, {"end", 20}, {"hands", {"left"}}}});
+    if (i >= train) {
+      info.extra["held"] = nlohmann::json::array({{{"start", 5}, {"end", 20}, {"hands", {"left"}}}});
+      info.actions = {{"lift", {"left"}, 5, 20}};
+    }
     w.add(info, toy_sequence(T + 3 * i, 0.7 * i, i % 2 ? "box" : "sphere"));
   }
   w.finish();
@@ -587,6 +590,14 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   }
   EXPECT_NEAR(share, 1.0, 1e-12);
   EXPECT_NEAR(mm, j["hand_translation_mm"].get<double>(), 1e-3);
+  // The same by action: the left hand lifts where it holds, every other hand-frame is "none".
+  const auto& act = j["hand_translation_by_action"];
+  ASSERT_EQ(act.size(), 2u);
+  EXPECT_NEAR(act["lift"]["share"].get<double>(), by["held"]["share"].get<double>(), 1e-12);
+  EXPECT_NEAR(act["lift"]["mm"].get<double>(), by["held"]["mm"].get<double>(), 1e-6);
+  EXPECT_NEAR(act["lift"]["share"].get<double>() * act["lift"]["mm"].get<double>() +
+                  act["none"]["share"].get<double>() * act["none"]["mm"].get<double>(),
+              j["hand_translation_mm"].get<double>(), 1e-3);
   ASSERT_EQ(j["codebooks"].size(), 2u);
   for (const auto& b : j["codebooks"]) {
     EXPECT_GE(b["used"].get<int>(), 1);

@@ -2,7 +2,9 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
+#include <map>
 #include <mutex>
 
 #include "hoi/core/error.h"
@@ -37,6 +39,18 @@ std::vector<bool> held_frames(const data::SequenceInfo& info, const std::string&
   return held;
 }
 
+// Per frame, the action under way for the hand on `side`: the last manifest span covering the
+// frame that names that hand or no hand at all (an approach of either); "none" elsewhere.
+std::vector<std::string> action_frames(const data::SequenceInfo& info, const std::string& side, int64_t T) {
+  std::vector<std::string> name(static_cast<size_t>(T), "none");
+  for (const auto& a : info.actions) {
+    const bool mine = a.hands.empty() || std::find(a.hands.begin(), a.hands.end(), side) != a.hands.end();
+    if (!mine) continue;
+    for (int64_t t = std::max<int64_t>(0, a.start); t < std::min(T, a.end); ++t) name[static_cast<size_t>(t)] = a.name;
+  }
+  return name;
+}
+
 struct SeqResult {
   double kp_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
   int64_t frames = 0;
@@ -46,6 +60,8 @@ struct SeqResult {
   // Wrist translation error (mm) and hand-frames by state: held, free and still, free and moving.
   double state_err[3] = {0, 0, 0};
   int64_t state_n[3] = {0, 0, 0};
+  // ... and by the manifest action under way for that hand ("none" between actions).
+  std::map<std::string, std::pair<double, int64_t>> action_err;
   std::vector<std::pair<int64_t, int>> near;  // (frame, side) hand-frames near the object
   torch::Tensor codes;
   data::HoiSequence recon;
@@ -80,12 +96,16 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
       auto speed = torch::zeros({r.frames});
       if (r.frames > 1) speed.narrow(0, 1, r.frames - 1).copy_(gt.hand_translation(side).diff(1, 0).norm(2, 1).to(torch::kFloat32));
       const auto held = held_frames(infos[i], s == 0 ? "left" : "right", r.frames);
+      const auto action = action_frames(infos[i], s == 0 ? "left" : "right", r.frames);
       auto e = err.accessor<float, 1>();
       auto v = speed.accessor<float, 1>();
       for (int64_t t = 0; t < r.frames; ++t) {
         const int k = held[static_cast<size_t>(t)] ? kHeld : (v[t] < kStillMPerFrame ? kFreeStill : kFreeMoving);
         r.state_err[k] += e[t] * 1000.0;
         r.state_n[k] += 1;
+        auto& a = r.action_err[action[static_cast<size_t>(t)]];
+        a.first += e[t] * 1000.0;
+        a.second += 1;
       }
     }
     r.obj_t = (pr.translation - pg.translation).norm(2, 1).sum().item<double>() * 1000.0;
@@ -192,6 +212,15 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
       by[kStateNames[k]] = {{"share", sn[k] / (2 * F)},
                             {"mm", sn[k] > 0 ? nlohmann::json(se[k] / sn[k]) : nlohmann::json(nullptr)}};
     j["hand_translation_by_state"] = by;
+    std::map<std::string, std::pair<double, double>> acts;
+    for (const auto& r : res)
+      for (const auto& [name, v] : r.action_err) {
+        acts[name].first += v.first;
+        acts[name].second += static_cast<double>(v.second);
+      }
+    nlohmann::json by_action = nlohmann::json::object();
+    for (const auto& [name, v] : acts) by_action[name] = {{"share", v.second / (2 * F)}, {"mm", v.first / v.second}};
+    j["hand_translation_by_action"] = by_action;
   }
   // Codebook usage and perplexity over the split's tokens.
   auto& model = const_cast<Tokenizer&>(tok).model();
