@@ -18,7 +18,6 @@
 namespace hoi::tokenizer {
 
 namespace {
-enum State { kHeld = 0, kFreeStill = 1, kFreeMoving = 2 };
 constexpr const char* kStateNames[3] = {"held", "free_still", "free_moving"};
 constexpr double kStillMPerFrame = 0.001;  // a wrist moving less than 1 mm per frame is still
 
@@ -51,21 +50,40 @@ std::vector<std::string> action_frames(const data::SequenceInfo& info, const std
   return name;
 }
 
+// Wrist translation error (mm) summed, and hand-frames counted, per named part of a split.
+using ErrorSplit = std::map<std::string, std::pair<double, int64_t>>;
+
 struct SeqResult {
   double kp_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
   int64_t frames = 0;
   bool articulated = false;
   double pen_sum[2] = {0, 0}, pen_max[2] = {0, 0};  // [recon, truth], mm
   int64_t contact_agree = 0;
-  // Wrist translation error (mm) and hand-frames by state: held, free and still, free and moving.
-  double state_err[3] = {0, 0, 0};
-  int64_t state_n[3] = {0, 0, 0};
-  // ... and by the manifest action under way for that hand ("none" between actions).
-  std::map<std::string, std::pair<double, int64_t>> action_err;
+  // Wrist translation error (mm) summed and hand-frames counted by state (held, free and still,
+  // free and moving) and by the manifest action under way for that hand ("none" between actions).
+  ErrorSplit by_state, by_action;
   std::vector<std::pair<int64_t, int>> near;  // (frame, side) hand-frames near the object
   torch::Tensor codes;
   data::HoiSequence recon;
 };
+
+// One split summed over the sequences: {name: {share of the hand-frames, mm}}, with the names in
+// `always` listed even when no hand-frame falls in them (mm null).
+nlohmann::json error_split(const std::vector<SeqResult>& res, ErrorSplit SeqResult::*split, double hand_frames,
+                           const std::vector<std::string>& always) {
+  ErrorSplit total;
+  for (const auto& name : always) total[name];
+  for (const auto& r : res)
+    for (const auto& [name, v] : r.*split) {
+      total[name].first += v.first;
+      total[name].second += v.second;
+    }
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [name, v] : total)
+    j[name] = {{"share", static_cast<double>(v.second) / hand_frames},
+               {"mm", v.second > 0 ? nlohmann::json(v.first / static_cast<double>(v.second)) : nlohmann::json(nullptr)}};
+  return j;
+}
 }  // namespace
 
 nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o) {
@@ -95,17 +113,16 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
       r.trans_err += err.sum().item<double>() * 1000.0 / 2.0;
       auto speed = torch::zeros({r.frames});
       if (r.frames > 1) speed.narrow(0, 1, r.frames - 1).copy_(gt.hand_translation(side).diff(1, 0).norm(2, 1).to(torch::kFloat32));
-      const auto held = held_frames(infos[i], s == 0 ? "left" : "right", r.frames);
-      const auto action = action_frames(infos[i], s == 0 ? "left" : "right", r.frames);
+      const auto held = held_frames(infos[i], hand::side_name(side), r.frames);
+      const auto action = action_frames(infos[i], hand::side_name(side), r.frames);
       auto e = err.accessor<float, 1>();
       auto v = speed.accessor<float, 1>();
       for (int64_t t = 0; t < r.frames; ++t) {
-        const int k = held[static_cast<size_t>(t)] ? kHeld : (v[t] < kStillMPerFrame ? kFreeStill : kFreeMoving);
-        r.state_err[k] += e[t] * 1000.0;
-        r.state_n[k] += 1;
-        auto& a = r.action_err[action[static_cast<size_t>(t)]];
-        a.first += e[t] * 1000.0;
-        a.second += 1;
+        const int k = held[static_cast<size_t>(t)] ? 0 : (v[t] < kStillMPerFrame ? 1 : 2);
+        for (auto* at : {&r.by_state[kStateNames[k]], &r.by_action[action[static_cast<size_t>(t)]]}) {
+          at->first += e[t] * 1000.0;
+          at->second += 1;
+        }
       }
     }
     r.obj_t = (pr.translation - pg.translation).norm(2, 1).sum().item<double>() * 1000.0;
@@ -200,28 +217,9 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   j["interpenetration_cm3"] = {{"frames", samples.size()}, {"recon", ivr / ns}, {"truth", ivg / ns},
                                {"ratio", ivg > 0 ? nlohmann::json(ivr / ivg) : nlohmann::json(nullptr)}};
   j["contact_agreement"] = agree / (2 * F);
-  {
-    double se[3] = {0, 0, 0}, sn[3] = {0, 0, 0};
-    for (const auto& r : res)
-      for (int k = 0; k < 3; ++k) {
-        se[k] += r.state_err[k];
-        sn[k] += static_cast<double>(r.state_n[k]);
-      }
-    nlohmann::json by = nlohmann::json::object();
-    for (int k = 0; k < 3; ++k)
-      by[kStateNames[k]] = {{"share", sn[k] / (2 * F)},
-                            {"mm", sn[k] > 0 ? nlohmann::json(se[k] / sn[k]) : nlohmann::json(nullptr)}};
-    j["hand_translation_by_state"] = by;
-    std::map<std::string, std::pair<double, double>> acts;
-    for (const auto& r : res)
-      for (const auto& [name, v] : r.action_err) {
-        acts[name].first += v.first;
-        acts[name].second += static_cast<double>(v.second);
-      }
-    nlohmann::json by_action = nlohmann::json::object();
-    for (const auto& [name, v] : acts) by_action[name] = {{"share", v.second / (2 * F)}, {"mm", v.first / v.second}};
-    j["hand_translation_by_action"] = by_action;
-  }
+  j["hand_translation_by_state"] =
+      error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
+  j["hand_translation_by_action"] = error_split(res, &SeqResult::by_action, 2 * F, {});
   // Codebook usage and perplexity over the split's tokens.
   auto& model = const_cast<Tokenizer&>(tok).model();
   nlohmann::json books = nlohmann::json::array();
