@@ -29,8 +29,16 @@ std::set<std::string> library_names() {
 
 struct CodecArgs {
   std::string ckpt, data, out, split, tokens;
-  int workers = 0;
+  int workers = 0, refine = 0;
 };
+
+// --refine N: decode-time penetration refinement of N steps (tokenizer/refine.h).
+void set_refine(tokenizer::Tokenizer& tok, int steps) {
+  check(steps >= 0, "--refine takes a number of steps, 0 (off) or more; got " + std::to_string(steps));
+  tokenizer::RefineOptions o;
+  o.steps = steps;
+  tok.set_refinement(o);
+}
 
 int run_encode(const CodecArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
@@ -46,6 +54,7 @@ int run_encode(const CodecArgs& a) {
 
 int run_decode(const CodecArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  set_refine(tok, a.refine);
   auto corpus = tokenizer::load_corpus(a.tokens);
   tokenizer::decode_corpus(tok, corpus, a.out, a.workers);
   std::cout << "tokenizer decode: " << corpus.size() << " sequences -> dataset " << a.out << "\n";
@@ -54,7 +63,7 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = 300, workers = 0;
+  int max_sequences = 0, iv_frames = 300, workers = 0, refine = 0;
   bool json = false;
 };
 
@@ -81,6 +90,7 @@ nlohmann::json evaluator_measures(const tokenizer::Tokenizer& tok, const data::D
 
 int run_eval(const EvalArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  set_refine(tok, a.refine);
   auto ds = data::Dataset::open(a.data, library_names());
   tokenizer::ReconEvalOptions o;
   o.split = a.split;
@@ -91,6 +101,7 @@ int run_eval(const EvalArgs& a) {
   if (!a.evaluator.empty()) j["evaluator"] = evaluator_measures(tok, ds, a);
   j["tokenizer"] = a.ckpt;
   j["variant"] = to_string(tok.config().model.variant);
+  j["refine_steps"] = a.refine;
   if (a.json) {
     std::cout << j.dump(2) << "\n";
     return 0;
@@ -211,6 +222,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   dec->add_option("--tokens", da->tokens, "corpus folder (tokenizer encode)")->required();
   dec->add_option("--out", da->out, "dataset folder to write")->required();
   dec->add_option("--workers", da->workers, "threads (0 = all cores)");
+  dec->add_option("--refine", da->refine, "decode-time penetration refinement: N gradient steps (0 = off)");
   dec->callback([da, &g] { g.action = [da] { return run_decode(*da); }; });
 
   auto va = std::make_shared<EvalArgs>();
@@ -221,6 +233,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
+  ev->add_option("--refine", va->refine, "decode with N steps of penetration refinement (0 = off)");
   ev->add_option("--evaluator", va->evaluator, "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
   ev->add_flag("--json", va->json, "print JSON");
   ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });

@@ -84,6 +84,11 @@ ev="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 -
 grep -q '"hand_mpjpe_mm"' <<<"$ev" || fail "tokenizer eval: no hand_mpjpe_mm"
 grep -q '"perplexity"' <<<"$ev" || fail "tokenizer eval: no codebook perplexity"
 expect_error "not a model folder" "$BIN" tokenizer eval --ckpt "$OUT/none" --data "$OUT/synA"
+evr="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --refine 3 --json 2>/dev/null)" || fail "tokenizer eval --refine exited non-zero"
+grep -q '"refine_steps": 3' <<<"$evr" || fail "tokenizer eval --refine: refine_steps not reported"
+"$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/tokens" --out "$OUT/decoded_refined" --refine 3 >/dev/null 2>&1 || fail "tokenizer decode --refine exited non-zero"
+"$BIN" data validate "$OUT/decoded_refined" >/dev/null || fail "tokenizer decode --refine: the decoded dataset does not validate"
+expect_error "refine takes a number of steps" "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/tokens" --out "$OUT/dec3" --refine -1
 expect_error "needs tokens.safetensors" "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/none" --out "$OUT/dec2"
 head -c 100 "$TOK/model.safetensors" > "$OUT/trunc.safetensors" && mkdir -p "$OUT/tokbad" && cp "$TOK/config.json" "$OUT/tokbad/" && mv "$OUT/trunc.safetensors" "$OUT/tokbad/model.safetensors"
 expect_error "model.safetensors" "$BIN" tokenizer encode --ckpt "$OUT/tokbad" --data "$OUT/synA" --out "$OUT/tokens2"

@@ -13,7 +13,9 @@
 #include "hoi/tokenizer/evaluate.h"
 #include "hoi/tokenizer/geometry_loss.h"
 #include "hoi/tokenizer/model.h"
+#include "hoi/objects/library.h"
 #include "hoi/tokenizer/quantizer.h"
+#include "hoi/tokenizer/refine.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "hoi/tokenizer/trainer.h"
 #include "test_support.h"
@@ -212,6 +214,50 @@ TEST(GeometryLoss, HandSubsetMatchesTheFullModel) {
   auto p = pose_subset(sub, rot, trans);
   EXPECT_TRUE(torch::allclose(p.vertices, full.vertices.index_select(1, sub.vertex_ids), 1e-5, 1e-6));
   EXPECT_TRUE(torch::allclose(p.keypoints, full.keypoints, 1e-5, 1e-6));
+}
+
+// ---- decode-time refinement -------------------------------------------------------------------
+
+TEST(Refine, PushesAPenetratingHandOutAndLeavesAClearOneAlone) {
+  REQUIRE_WEBXR_ASSETS();
+  objects::ObjectLibrary library;
+  auto sphere = library.get("sphere");
+  const HandSubset hands[2] = {make_hand_subset(test_support::webxr(hand::Side::kLeft), 300),
+                               make_hand_subset(test_support::webxr(hand::Side::kRight), 300)};
+  const int64_t T = 4;
+  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
+  auto far_left = torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone();
+  auto seq_with = [&](const torch::Tensor& right) {
+    return data::HoiSequence::from_components(eye, far_left, eye, right, torch::zeros({T}), torch::eye(3).expand({T, 3, 3}),
+                                              torch::zeros({T, 3}), "sphere", 20.0)
+        .frames;
+  };
+  RefineOptions o;
+  o.steps = 150;
+  o.vertices = 300;
+  // The right wrist 3 cm above the sphere's centre: the palm sinks into it.
+  auto inside = seq_with(torch::tensor({0.f, 0.f, 0.03f}).expand({T, 3}).clone());
+  RefineReport rep;
+  auto out = refine_penetration(inside, *sphere, hands, o, &rep);
+  EXPECT_EQ(rep.steps, 150);
+  EXPECT_GT(rep.depth_before_mm, 5.0);
+  EXPECT_LT(rep.depth_after_mm, 0.3 * rep.depth_before_mm) << "shift " << rep.max_shift_mm << " mm";
+  EXPECT_GT(rep.max_shift_mm, 1.0);
+  // The object and the far (left) hand are untouched; the right hand moved.
+  EXPECT_TRUE(torch::equal(out.narrow(1, 0, 99), inside.narrow(1, 0, 99)));
+  EXPECT_TRUE(torch::equal(out.narrow(1, 198, 10), inside.narrow(1, 198, 10)));
+  EXPECT_GT((out - inside).abs().max().item<float>(), 1e-3f);
+  // Nothing inside: returned as it came, no step taken.
+  auto clear = seq_with(torch::tensor({0.5f, 0.f, 0.f}).expand({T, 3}).clone());
+  auto same = refine_penetration(clear, *sphere, hands, o, &rep);
+  EXPECT_EQ(rep.steps, 0);
+  EXPECT_TRUE(torch::equal(same, clear));
+  // Bad input is named.
+  auto bad = inside.clone();
+  bad[1][100] = NAN;
+  EXPECT_NE(message_of([&] { refine_penetration(bad, *sphere, hands, o); }).find("NaN"), std::string::npos);
+  EXPECT_NE(message_of([&] { refine_penetration(inside.narrow(1, 0, 100), *sphere, hands, o); }).find("[T > 0, 208]"),
+            std::string::npos);
 }
 
 // ---- model shapes, save / load ----------------------------------------------------------------

@@ -3,9 +3,13 @@
 #include <torch/torch.h>
 
 #include "hoi/core/error.h"
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/rotation.h"
 #include "hoi/hand/skinning.h"
 
 namespace hoi::tokenizer {
+
+namespace L = data::layout;
 
 namespace {
 constexpr double kCm = 100.0;
@@ -36,6 +40,26 @@ HandPoints pose_subset(const HandSubset& h, const torch::Tensor& rotations, cons
   p.vertices = hand::skin_vertices(fk, h.rest_joints, h.rest_vertices, h.weights) + t;
   p.keypoints = torch::cat({fk.positions, hand::attach_tips(fk, h.rest_joints, h.rest_tips)}, 1) + t;
   return p;
+}
+
+FramePose split_frames(const torch::Tensor& f) {
+  check(f.dim() == 2 && f.size(1) == L::kFrameDim, "split_frames: expects frames [N, 208], got " + c10::str(f.sizes()));
+  FramePose p;
+  for (int s = 0; s < 2; ++s) {
+    const int64_t o = s == 0 ? L::kLeft : L::kRight;
+    p.hand_rot[s] = geometry::rot6d_to_matrix(f.narrow(1, o, L::kHandTrans).reshape({-1, L::kJoints, 6}));
+    p.hand_trans[s] = f.narrow(1, o + L::kHandTrans, 3);
+  }
+  p.angle = f.select(1, L::kObject);
+  p.rot = geometry::rot6d_to_matrix(f.narrow(1, L::kObject + 1, 6));
+  p.trans = f.narrow(1, L::kObject + 7, 3);
+  return p;
+}
+
+HandPoints pose_both_hands(const HandSubset hands[2], const FramePose& p) {
+  auto l = pose_subset(hands[0], p.hand_rot[0], p.hand_trans[0]);
+  auto r = pose_subset(hands[1], p.hand_rot[1], p.hand_trans[1]);
+  return {torch::cat({l.vertices, r.vertices}, 1), torch::cat({l.keypoints, r.keypoints}, 1)};
 }
 
 GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf,

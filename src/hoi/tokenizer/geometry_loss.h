@@ -33,6 +33,15 @@ struct HandPoints {
 // rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
 HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
 
+// Hand and object poses of N frames [N, 208] (world units), split out of the frame layout.
+struct FramePose {
+  torch::Tensor hand_rot[2], hand_trans[2];  // [N, 16, 3, 3], [N, 3] for the left, the right hand
+  torch::Tensor angle, rot, trans;           // object articulation [N], rotation [N, 3, 3], translation [N, 3]
+};
+FramePose split_frames(const torch::Tensor& frames);
+// Both hands posed by `p`: vertices [N, 2K, 3] and keypoints [N, 42, 3], left then right.
+HandPoints pose_both_hands(const HandSubset hands[2], const FramePose& p);
+
 // Signed distance (metres, negative inside) of points [N, M, 3] to one object pose per row.
 using SdfFn = std::function<torch::Tensor(const torch::Tensor& points)>;
 

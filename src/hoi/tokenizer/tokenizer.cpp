@@ -6,6 +6,7 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 
@@ -122,7 +123,18 @@ data::HoiSequence Tokenizer::decode(const torch::Tensor& codes, const std::strin
   s.object = object;
   s.fps = fps;
   s.origin = origin.defined() ? origin.clone() : torch::zeros({3});
+  if (refine_.steps > 0) s.frames = refine_penetration(s.frames, *library_->get(object), refine_hands_, refine_);
   return s;
+}
+
+void Tokenizer::set_refinement(const RefineOptions& options) {
+  check(options.steps >= 0 && options.vertices > 0,
+        "tokenizer: refinement steps must be >= 0 and vertices > 0 (got " + std::to_string(options.steps) + ", " +
+            std::to_string(options.vertices) + ")");
+  refine_ = options;
+  if (options.steps > 0)
+    for (int s = 0; s < 2; ++s)
+      refine_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
 }
 
 data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {

@@ -12,6 +12,7 @@
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/model.h"
+#include "hoi/tokenizer/refine.h"
 
 namespace hoi::objects {
 class ObjectLibrary;
@@ -55,12 +56,19 @@ class Tokenizer {
   // encode then decode.
   data::HoiSequence reconstruct(const data::HoiSequence& seq) const;
 
+  // Decode-time penetration refinement (refine.h) applied by every later decode; steps 0 = off
+  // (the default).
+  void set_refinement(const RefineOptions& options);
+  const RefineOptions& refinement() const { return refine_; }
+
  private:
   TokenizerConfig config_;
   mutable HoiVqVae model_;
   std::shared_ptr<objects::ObjectLibrary> library_;
   std::shared_ptr<std::mutex> mu_ = std::make_shared<std::mutex>();
   mutable std::map<std::string, torch::Tensor> points_;
+  RefineOptions refine_;
+  HandSubset refine_hands_[2];
 };
 
 // Frames [T, 208] padded with copies of the last frame to a multiple of `multiple`.

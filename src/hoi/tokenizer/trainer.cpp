@@ -143,27 +143,6 @@ namespace {
 torch::Tensor recon_error(const std::string& kind, const torch::Tensor& a, const torch::Tensor& b) {
   return kind == "l1" ? torch::l1_loss(a, b, at::Reduction::None) : torch::smooth_l1_loss(a, b, at::Reduction::None);
 }
-
-struct Pose {
-  torch::Tensor hand_rot[2], hand_trans[2], angle, rot, trans;
-};
-Pose split_pose(const torch::Tensor& f) {  // f [N, 208] world units
-  Pose p;
-  for (int s = 0; s < 2; ++s) {
-    const int64_t o = s == 0 ? L::kLeft : L::kRight;
-    p.hand_rot[s] = geometry::rot6d_to_matrix(f.narrow(1, o, L::kHandTrans).reshape({-1, L::kJoints, 6}));
-    p.hand_trans[s] = f.narrow(1, o + L::kHandTrans, 3);
-  }
-  p.angle = f.select(1, L::kObject);
-  p.rot = geometry::rot6d_to_matrix(f.narrow(1, L::kObject + 1, 6));
-  p.trans = f.narrow(1, L::kObject + 7, 3);
-  return p;
-}
-HandPoints both_hands(const HandSubset* hands, const Pose& p) {
-  auto l = pose_subset(hands[0], p.hand_rot[0], p.hand_trans[0]);
-  auto r = pose_subset(hands[1], p.hand_rot[1], p.hand_trans[1]);
-  return {torch::cat({l.vertices, r.vertices}, 1), torch::cat({l.keypoints, r.keypoints}, 1)};
-}
 }  // namespace
 
 double geometry_scale(const TokenizerConfig& c, int64_t step) {
@@ -207,16 +186,16 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
         torch::NoGradGuard ng;
         gf = gt.index_select(0, sel).reshape({-1, L::kFrameDim});
       }
-      const Pose pp = split_pose(pf);
-      Pose gp;
+      const FramePose pp = split_frames(pf);
+      FramePose gp;
       HandPoints gh;
       {
         torch::NoGradGuard ng;
-        gp = split_pose(gf);
-        gh = both_hands(hands_, gp);
+        gp = split_frames(gf);
+        gh = pose_both_hands(hands_, gp);
       }
       const auto& object = *objects_.at(obj_index);
-      auto ph = both_hands(hands_, pp);
+      auto ph = pose_both_hands(hands_, pp);
       // At the decoded object pose, held fixed: the geometric terms move the hands to the object,
       // never the object away from imprecise hands (which, measured, cost object accuracy).
       const auto oa = pp.angle.detach(), orot = pp.rot.detach(), otr = pp.trans.detach();

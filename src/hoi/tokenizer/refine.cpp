@@ -1,0 +1,92 @@
+#include "hoi/tokenizer/refine.h"
+
+#include <torch/torch.h>
+
+#include "hoi/core/error.h"
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/objects/object.h"
+
+namespace hoi::tokenizer {
+
+namespace L = data::layout;
+
+namespace {
+constexpr double kCm = 100.0;
+
+struct ObjectPose {
+  torch::Tensor angle, rot, trans;
+  ObjectPose select(const torch::Tensor& idx) const {
+    return {angle.index_select(0, idx), rot.index_select(0, idx), trans.index_select(0, idx)};
+  }
+};
+
+// One hand's block [N, 99] posed: vertices [N, K, 3].
+torch::Tensor hand_vertices(const HandSubset& hand, const torch::Tensor& block) {
+  auto rot = geometry::rot6d_to_matrix(block.narrow(1, 0, L::kHandTrans).reshape({-1, L::kJoints, 6}));
+  return pose_subset(hand, rot, block.narrow(1, L::kHandTrans, 3)).vertices;
+}
+torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p, const torch::Tensor& points) {
+  return object.sdf(points, p.angle, p.rot, p.trans);
+}
+}  // namespace
+
+torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object,
+                                 const HandSubset hands[2], const RefineOptions& o, RefineReport* report) {
+  check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
+        "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
+  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
+            o.near_m > 0 && o.pad >= 0,
+        "refine_penetration: steps, stay, smooth, keep, pad and rotation_scale must be >= 0, lr and near_m > 0");
+  check(torch::isfinite(frames).all().item<bool>(), "refine_penetration: the frames hold NaN or infinite values");
+  torch::NoGradGuard no_grad;
+  const int64_t T = frames.size(0);
+  auto out = frames.to(torch::kFloat32).contiguous().clone();
+  const auto fp = split_frames(out);
+  const ObjectPose pose{fp.angle, fp.rot, fp.trans};
+  auto scale = torch::cat({torch::full({L::kHandTrans}, o.rotation_scale), torch::full({3}, 1.0 / kCm)}).to(torch::kFloat32);
+  RefineReport rep;
+  double after_mm[2] = {0, 0};
+  for (int s = 0; s < 2; ++s) {
+    auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);  // a view: written in place below
+    auto d0 = signed_distance(object, pose, hand_vertices(hands[s], block));  // [T, K]
+    const double before = (-d0).clamp_min(0).max().item<double>();
+    rep.depth_before_mm = std::max(rep.depth_before_mm, before * 1000.0);
+    after_mm[s] = before * 1000.0;
+    if (o.steps == 0 || before <= 0) continue;  // nothing inside the object: left as decoded
+    // The hand-frames within near_m of the surface, widened by `pad` frames each way.
+    auto near = (d0.amin(1) < o.near_m).to(torch::kFloat32).view({1, 1, T});
+    if (o.pad > 0) near = torch::max_pool1d(near, 2 * o.pad + 1, 1, o.pad);
+    auto idx = near.view({T}).nonzero().view({-1});
+    const int64_t N = idx.size(0);
+    auto sel = block.index_select(0, idx);
+    auto sp = pose.select(idx);
+    auto touching = (d0.index_select(0, idx) < o.tau_m).to(torch::kFloat32);  // [N, K]: kept on the surface
+    auto consecutive = N > 1 ? (idx.narrow(0, 1, N - 1) - idx.narrow(0, 0, N - 1) == 1).to(torch::kFloat32).unsqueeze(1)
+                             : torch::Tensor();
+    torch::AutoGradMode grad_on(true);
+    // offset [N, 99]: 96 rotation values (times rotation_scale), then the translation in cm.
+    auto offset = torch::zeros({N, L::kHandDim}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
+    torch::optim::Adam opt({offset}, torch::optim::AdamOptions(o.lr));
+    for (int step = 0; step < o.steps; ++step) {
+      opt.zero_grad();
+      auto d = signed_distance(object, sp, hand_vertices(hands[s], sel + offset * scale)) * kCm;  // [N, K] cm
+      auto energy = ((-d).clamp_min(0).pow(2) + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1).mean() +
+                    o.stay * offset.pow(2).sum(1).mean();
+      if (consecutive.defined())
+        energy = energy + o.smooth * (consecutive * (offset.narrow(0, 1, N - 1) - offset.narrow(0, 0, N - 1)).pow(2)).sum(1).mean();
+      energy.backward();
+      opt.step();
+    }
+    torch::NoGradGuard ng;
+    block.index_copy_(0, idx, sel + offset * scale);
+    rep.steps = o.steps;
+    after_mm[s] = (-signed_distance(object, pose, hand_vertices(hands[s], block))).clamp_min(0).max().item<double>() * 1000.0;
+    rep.max_shift_mm = std::max(rep.max_shift_mm, offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() * 10.0);
+  }
+  rep.depth_after_mm = std::max(after_mm[0], after_mm[1]);
+  if (report) *report = rep;
+  return out;
+}
+
+}  // namespace hoi::tokenizer

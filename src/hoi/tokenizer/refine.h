@@ -1,0 +1,51 @@
+// Decode-time penetration refinement: decoded hands are nudged out of the object they sink
+// into, the way HOI synthesis pipelines post-process generated grasps. The tokenizer's network
+// is left alone; this acts on decoded frames only (`tokenizer decode --refine N`,
+// `tokenizer eval --refine N`).
+//
+// Per hand and frame an offset to the wrist translation (in cm) and to the 16 joint rotations
+// (6D) minimises, by Adam,
+//   E = mean over hand-frames of  sum_v relu(-D(v))^2            (D: signed distance, cm)
+//     + stay   * |offset|^2                                       (stay near the decoded pose)
+//     + keep * sum over decoded contact vertices of relu(D - tau)^2  (contact kept)
+//     + smooth * |offset_t - offset_{t-1}|^2                      (no new jitter)
+// at the decoded object pose, which is not changed.
+#pragma once
+#include <torch/types.h>
+
+#include "hoi/tokenizer/geometry_loss.h"
+
+namespace hoi::objects {
+class Object;
+}
+
+namespace hoi::tokenizer {
+
+struct RefineOptions {
+  int steps = 0;             // Adam steps; 0 leaves the frames as decoded
+  double lr = 0.05;          // Adam step size (cm for translations; 6D units for rotations)
+  double rotation_scale = 0.2;  // a rotation offset is rotation_scale * its variable
+  double stay = 0.05;
+  double smooth = 1.0;
+  double keep = 0.1;         // weight holding decoded contact vertices (within tau_m) on the surface
+  double tau_m = 0.005;
+  double near_m = 0.01;      // only hand-frames with a vertex this close to the object are moved,
+  int pad = 2;               //   and `pad` frames either side of them
+  int vertices = 778;        // hand vertices queried (evenly strided; 778 = the whole mesh)
+};
+
+struct RefineReport {
+  int steps = 0;                  // steps run (0 when nothing penetrated)
+  double depth_before_mm = 0;     // deepest decoded vertex inside the object, before and after
+  double depth_after_mm = 0;
+  double max_shift_mm = 0;        // largest wrist translation change
+};
+
+// frames [T, 208] (world units, as decoded) -> refined frames [T, 208]; the object block is
+// copied unchanged. `hands` are the left and the right hand models' subsets
+// (make_hand_subset(model, options.vertices)).
+torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object,
+                                 const HandSubset hands[2], const RefineOptions& options,
+                                 RefineReport* report = nullptr);
+
+}  // namespace hoi::tokenizer
