@@ -27,11 +27,11 @@ struct RefineOptions {
   double rotation_scale = 0.2;  // a rotation offset is rotation_scale * its variable
   double stay = 0.05;
   double smooth = 1.0;
-  double keep = 0.1;         // weight holding decoded contact vertices (within tau_m) on the surface
+  double keep = 0.03;        // weight holding decoded contact vertices (within tau_m) on the surface
   double tau_m = 0.005;
   double near_m = 0.01;      // only hand-frames with a vertex this close to the object are moved,
   int pad = 2;               //   and `pad` frames either side of them
-  int vertices = 778;        // hand vertices queried (evenly strided; 778 = the whole mesh)
+  int vertices = 778;        // hand vertices queried, evenly strided over the mesh (WebXR: 1360)
 };
 
 struct RefineReport {
