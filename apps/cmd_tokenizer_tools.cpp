@@ -70,7 +70,9 @@ struct EvalArgs {
 // Reconstruction FID and Diversity read through the text-HOI evaluator (Table 3's columns): the
 // split's sequences and their reconstructions embedded whole. The sequences are reconstructed a
 // second time here (evaluate_reconstruction keeps only its statistics); the codec runs at ~2k
-// frames/s, a small cost next to the interpenetration volume.
+// frames/s, a small cost next to the interpenetration volume. With --refine the refinement runs
+// again too, which is not small (~1.5-2 s per sequence): keeping the reconstructions from the
+// first pass would avoid it.
 nlohmann::json evaluator_measures(const tokenizer::Tokenizer& tok, const data::Dataset& ds, const EvalArgs& a) {
   auto ev = eval::Evaluator::load(a.evaluator);
   auto infos = ds.split(a.split);

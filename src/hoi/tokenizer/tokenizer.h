@@ -59,7 +59,6 @@ class Tokenizer {
   // Decode-time penetration refinement (refine.h) applied by every later decode; steps 0 = off
   // (the default).
   void set_refinement(const RefineOptions& options);
-  const RefineOptions& refinement() const { return refine_; }
 
  private:
   TokenizerConfig config_;
