@@ -15,7 +15,7 @@ namespace hoi::cli {
 namespace {
 
 struct TrainArgs {
-  std::string data, out, preset = "small", variant = "decomposed";
+  std::string data, out, init, preset = "small", variant = "decomposed";
   int steps = 0, batch = 0, save_every = 0, val_every = 0, log_every = 0, workers = 0, stop_after = 0;
   double lr = 0;
   std::string config;  // JSON file of overrides
@@ -50,6 +50,7 @@ int run_train(const TrainArgs& a, const GlobalOptions& g) {
   o.data_dir = a.data;
   o.out_dir = a.out;
   o.resume = a.resume;
+  o.init_dir = a.init;
   o.workers = a.workers;
   o.stop_after = a.stop_after;
   auto r = tokenizer::train_tokenizer(cfg, o);
@@ -81,6 +82,8 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   tr->add_flag("--no-region", ta->no_region, "drop the contact-region loss (ablation)");
   tr->add_option("--stop-after", ta->stop_after, "checkpoint and stop after N steps of this run (resume later)");
   tr->add_flag("--resume", ta->resume, "continue the run in --out exactly where its last checkpoint left it");
+  tr->add_option("--init", ta->init,
+                 "fine-tune: start from this model folder's weights and sizes (fresh optimizer and schedule)");
   tr->callback([ta, &g] { g.action = [ta, &g] { return run_train(*ta, g); }; });
 
   register_tokenizer_tools(*tok, g);

@@ -499,6 +499,54 @@ TEST(TokenizerTraining, ResumeContinuesExactly) {
   EXPECT_TRUE(fs::exists(root / "straight" / "loss.png"));
 }
 
+TEST(TokenizerTraining, InitFineTunesFromAModelFolder) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("init");
+  write_toy_dataset(root / "data", 6, 2);
+  auto cfg = tiny_config();
+  cfg.train.steps = 6;
+  cfg.train.save_every = 100;
+  cfg.train.val_every = 6;
+  cfg.train.log_every = 3;
+  std::ostringstream quiet;
+  TrainOptions o;
+  o.data_dir = (root / "data").string();
+  o.log = &quiet;
+  o.workers = 1;
+  o.out_dir = (root / "source").string();
+  train_tokenizer(cfg, o);
+  // The fine-tune asks for another width and seed: the sizes come from the source folder, and
+  // with a vanishing learning rate the weights stay the source's, not a fresh initialisation's.
+  auto tune = cfg;
+  tune.model.width = 48;
+  tune.train.lr = 1e-12;
+  tune.train.seed = 7;
+  o.init_dir = (root / "source").string();
+  o.out_dir = (root / "tuned").string();
+  train_tokenizer(tune, o);
+  EXPECT_EQ(load_config(o.out_dir).model.width, cfg.model.width);
+  auto src = io::load_safetensors((root / "source" / "model.safetensors").string()).tensors;
+  auto tuned = io::load_safetensors((root / "tuned" / "model.safetensors").string()).tensors;
+  EXPECT_TRUE(torch::equal(tuned.at("feature_mean"), src.at("feature_mean")));
+  EXPECT_TRUE(torch::equal(tuned.at("feature_std"), src.at("feature_std")));
+  torch::manual_seed(7);
+  auto fresh = model_tensors(*HoiVqVae(cfg.model));
+  int compared = 0;
+  for (const auto& [name, t] : src) {
+    if (name.find("weight") == std::string::npos || name.find("codebook") != std::string::npos) continue;
+    EXPECT_TRUE(torch::allclose(tuned.at(name), t, 0, 1e-6)) << name;
+    if (!torch::allclose(fresh.at(name), t, 0, 1e-3)) ++compared;
+  }
+  EXPECT_GT(compared, 5);  // the check above would have caught a fresh initialisation
+  // --init and --resume together are refused; an --init folder that is no model folder is named.
+  o.resume = true;
+  EXPECT_NE(message_of([&] { train_tokenizer(tune, o); }).find("pass one of them"), std::string::npos);
+  o.resume = false;
+  o.init_dir = (root / "data").string();
+  o.out_dir = (root / "bad").string();
+  EXPECT_NE(message_of([&] { train_tokenizer(tune, o); }).find("config.json"), std::string::npos);
+}
+
 TEST(TokenizerTraining, TinyModelOverfitsAHandfulOfSequences) {
   REQUIRE_WEBXR_ASSETS();
   auto root = temp_dir("overfit");

@@ -265,6 +265,10 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
 
   int64_t start_step = 0;
   std::vector<nlohmann::json> lines;
+  check(!(opt.resume && !opt.init_dir.empty()),
+        "tokenizer train: --resume continues the run in --out, --init starts a new one from a model folder; pass one of them");
+  // A fine-tune keeps the sizes of the model it starts from; losses and schedule are this run's.
+  if (!opt.init_dir.empty()) cfg.model = load_config(opt.init_dir).model;
   torch::manual_seed(cfg.train.seed);  // initial weights depend on the seed only
   HoiVqVae model(cfg.model);
   if (opt.resume) {
@@ -330,6 +334,10 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       }
     }
     log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
+  } else if (!opt.init_dir.empty()) {
+    const auto path = (fs::path(opt.init_dir) / "model.safetensors").string();
+    load_model_tensors(*model, io::load_safetensors(path).tensors, path);  // its feature statistics too
+    log << "tokenizer train: starting from the weights of '" << opt.init_dir << "'\n";
   } else {
     auto [mean, std] = feature_statistics(train, model);
     model->set_normalization(mean, std);

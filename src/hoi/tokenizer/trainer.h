@@ -99,6 +99,7 @@ struct TrainOptions {
   std::string data_dir;
   std::string out_dir;
   bool resume = false;
+  std::string init_dir;         // fine-tune: start from this model folder's weights, statistics and sizes
   int workers = 0;              // data-loading threads (0 = all)
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
