@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <iostream>
+#include <optional>
 #include <random>
 
 #include "apps/cli.h"
@@ -27,13 +28,17 @@ std::set<std::string> library_names() {
   return {lib.names().begin(), lib.names().end()};
 }
 
+// --refine N: decode-time penetration refinement of N steps (tokenizer/refine.h). Without the
+// flag (kModelsRefine) the model folder's decode.refine_steps holds.
+constexpr int kModelsRefine = -1000000;
+
 struct CodecArgs {
   std::string ckpt, data, out, split, tokens;
-  int workers = 0, refine = 0;
+  int workers = 0, refine = kModelsRefine;
 };
 
-// --refine N: decode-time penetration refinement of N steps (tokenizer/refine.h).
 void set_refine(tokenizer::Tokenizer& tok, int steps) {
+  if (steps == kModelsRefine) return;
   check(steps >= 0, "--refine takes a number of steps, 0 (off) or more; got " + std::to_string(steps));
   tokenizer::RefineOptions o;
   o.steps = steps;
@@ -63,28 +68,26 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = 300, workers = 0, refine = 0;
+  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kModelsRefine;
   bool json = false;
 };
 
 // Reconstruction FID and Diversity read through the text-HOI evaluator (Table 3's columns): the
-// split's sequences and their reconstructions embedded whole. The sequences are reconstructed a
-// second time here (evaluate_reconstruction keeps only its statistics); the codec runs at ~2k
-// frames/s, a small cost next to the interpenetration volume. With --refine the refinement runs
-// again too, which is not small (~1.5-2 s per sequence): keeping the reconstructions from the
-// first pass would avoid it.
-nlohmann::json evaluator_measures(const tokenizer::Tokenizer& tok, const data::Dataset& ds, const EvalArgs& a) {
-  auto ev = eval::Evaluator::load(a.evaluator);
+// split's sequences and their reconstructions (those evaluate_reconstruction decoded, in split
+// order) embedded whole.
+nlohmann::json evaluator_measures(const eval::Evaluator& ev, const std::vector<data::HoiSequence>& recon,
+                                  const data::Dataset& ds, const EvalArgs& a) {
   auto infos = ds.split(a.split);
   if (a.max_sequences > 0 && static_cast<int>(infos.size()) > a.max_sequences) infos.resize(a.max_sequences);
   check(infos.size() >= 2, "tokenizer eval --evaluator: FID needs at least 2 sequences in split '" + a.split + "'");
-  std::vector<torch::Tensor> truth, recon;
-  for (const auto& info : infos) {
-    auto seq = ds.load(info.id);
-    recon.push_back(tok.reconstruct(seq).frames);
-    truth.push_back(seq.frames);
+  check(recon.size() == infos.size(), "tokenizer eval --evaluator: " + std::to_string(recon.size()) +
+                                          " reconstructions for " + std::to_string(infos.size()) + " sequences");
+  std::vector<torch::Tensor> truth, frames;
+  for (size_t i = 0; i < infos.size(); ++i) {
+    truth.push_back(ds.load(infos[i].id).frames);
+    frames.push_back(recon[i].frames);
   }
-  auto et = ev.embed_motions(truth), er = ev.embed_motions(recon);
+  auto et = ev.embed_motions(truth), er = ev.embed_motions(frames);
   const int pairs = std::min<int>(300, static_cast<int>(infos.size()));
   return {{"path", a.evaluator}, {"sequences", infos.size()}, {"fid", eval::fid(et, er)},
           {"diversity_recon", eval::diversity(er, pairs, 0)}, {"diversity_truth", eval::diversity(et, pairs, 0)}};
@@ -99,11 +102,15 @@ int run_eval(const EvalArgs& a) {
   o.max_sequences = a.max_sequences;
   o.iv_frames = a.iv_frames;
   o.workers = a.workers;
-  auto j = tokenizer::evaluate_reconstruction(tok, ds, o);
-  if (!a.evaluator.empty()) j["evaluator"] = evaluator_measures(tok, ds, a);
+  // The evaluator is loaded first, so a bad folder is reported before the long pass.
+  std::optional<eval::Evaluator> ev;
+  if (!a.evaluator.empty()) ev.emplace(eval::Evaluator::load(a.evaluator));
+  std::vector<data::HoiSequence> recon;
+  auto j = tokenizer::evaluate_reconstruction(tok, ds, o, ev ? &recon : nullptr);
+  if (ev) j["evaluator"] = evaluator_measures(*ev, recon, ds, a);
   j["tokenizer"] = a.ckpt;
   j["variant"] = to_string(tok.config().model.variant);
-  j["refine_steps"] = a.refine;
+  j["refine_steps"] = tok.refine_steps();
   if (a.json) {
     std::cout << j.dump(2) << "\n";
     return 0;
@@ -190,18 +197,30 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
   if (infos.empty()) infos = ds.split("train");
   std::vector<data::HoiSequence> seqs;
   for (size_t i = 0; i < infos.size() && static_cast<int>(i) < a.sequences; ++i) seqs.push_back(ds.load(infos[i].id));
-  tok->reconstruct(seqs.front());  // warm-up
-  int64_t frames = 0;
-  auto t = std::chrono::steady_clock::now();
-  for (const auto& s : seqs) {
-    tok->reconstruct(s);
-    frames += s.n_frames();
+  // The network alone first; then, for a folder that refines its decodes, with the refinement.
+  const int refine_steps = tok->refine_steps();
+  tok->set_refinement(tokenizer::RefineOptions{});
+  auto time_codec = [&](const char* key, const std::string& what) {
+    tok->reconstruct(seqs.front());  // warm-up
+    int64_t frames = 0;
+    auto t = std::chrono::steady_clock::now();
+    for (const auto& s : seqs) {
+      tok->reconstruct(s);
+      frames += s.n_frames();
+    }
+    const double secs = seconds_since(t);
+    out[key] = {{"model", a.ckpt.empty() ? "small (random weights)" : a.ckpt}, {"sequences", seqs.size()}, {"frames", frames},
+                {"seconds", secs}, {"frames_per_s", frames / secs}, {"refine_steps", tok->refine_steps()}};
+    std::cerr << "tokenizer bench: " << what << " " << frames << " frames of " << seqs.size() << " sequences in " << secs
+              << " s = " << frames / secs << " frames/s\n";
+  };
+  time_codec("codec", "encode+decode");
+  if (refine_steps > 0) {
+    tokenizer::RefineOptions r;
+    r.steps = refine_steps;
+    tok->set_refinement(r);
+    time_codec("codec_refined", "encode+decode+refine (" + std::to_string(refine_steps) + " steps)");
   }
-  const double secs = seconds_since(t);
-  out["codec"] = {{"model", a.ckpt.empty() ? "small (random weights)" : a.ckpt}, {"sequences", seqs.size()}, {"frames", frames},
-                  {"seconds", secs}, {"frames_per_s", frames / secs}};
-  std::cerr << "tokenizer bench: encode+decode " << frames << " frames of " << seqs.size() << " sequences in " << secs << " s = "
-            << frames / secs << " frames/s\n";
   std::cout << (a.json ? out.dump(2) : out.dump()) << "\n";
   return 0;
 }
@@ -224,7 +243,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   dec->add_option("--tokens", da->tokens, "corpus folder (tokenizer encode)")->required();
   dec->add_option("--out", da->out, "dataset folder to write")->required();
   dec->add_option("--workers", da->workers, "threads (0 = all cores)");
-  dec->add_option("--refine", da->refine, "decode-time penetration refinement: N gradient steps (0 = off)");
+  dec->add_option("--refine", da->refine, "decode-time penetration refinement: N gradient steps (0 = off; default: the model folder's decode.refine_steps)");
   dec->callback([da, &g] { g.action = [da] { return run_decode(*da); }; });
 
   auto va = std::make_shared<EvalArgs>();
@@ -235,7 +254,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
-  ev->add_option("--refine", va->refine, "decode with N steps of penetration refinement (0 = off)");
+  ev->add_option("--refine", va->refine, "decode with N steps of penetration refinement (0 = off; default: the model folder's decode.refine_steps)");
   ev->add_option("--evaluator", va->evaluator, "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
   ev->add_flag("--json", va->json, "print JSON");
   ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });

@@ -88,6 +88,17 @@ evr="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 
 grep -q '"refine_steps": 3' <<<"$evr" || fail "tokenizer eval --refine: refine_steps not reported"
 "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/tokens" --out "$OUT/decoded_refined" --refine 3 >/dev/null 2>&1 || fail "tokenizer decode --refine exited non-zero"
 "$BIN" data validate "$OUT/decoded_refined" >/dev/null || fail "tokenizer decode --refine: the decoded dataset does not validate"
+# A model folder's decode.refine_steps is the default; --refine overrides it.
+cp -r "$TOK" "$OUT/tokref" && sed -i 's/"refine_steps": 0/"refine_steps": 2/' "$OUT/tokref/config.json"
+grep -q '"refine_steps": 2' "$OUT/tokref/config.json" || fail "tokenizer config.json has no decode.refine_steps to set"
+evd="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --json 2>/dev/null)" || fail "tokenizer eval (folder refinement) exited non-zero"
+grep -q '"refine_steps": 2' <<<"$evd" || fail "tokenizer eval: the model folder's decode.refine_steps was not used"
+evo="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval --refine 0 exited non-zero"
+grep -q '"refine_steps": 0' <<<"$evo" || fail "tokenizer eval --refine 0 did not turn the folder's refinement off"
+# --init: a fine-tune from a model folder; not together with --resume.
+"$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$OUT/tokft" --init "$TOK" --steps 2 >/dev/null 2>"$OUT/tokft.log" || { fail "tokenizer train --init exited non-zero"; cat "$OUT/tokft.log"; }
+grep -q "starting from the weights of" "$OUT/tokft.log" || fail "tokenizer train --init did not say where it started"
+expect_error "pass one of them" "$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$OUT/tokft" --init "$TOK" --resume
 expect_error "refine takes a number of steps" "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/tokens" --out "$OUT/dec3" --refine -1
 expect_error "needs tokens.safetensors" "$BIN" tokenizer decode --ckpt "$TOK" --tokens "$OUT/none" --out "$OUT/dec2"
 head -c 100 "$TOK/model.safetensors" > "$OUT/trunc.safetensors" && mkdir -p "$OUT/tokbad" && cp "$TOK/config.json" "$OUT/tokbad/" && mv "$OUT/trunc.safetensors" "$OUT/tokbad/model.safetensors"

@@ -247,6 +247,17 @@ TEST(Refine, PushesAPenetratingHandOutAndLeavesAClearOneAlone) {
   EXPECT_TRUE(torch::equal(out.narrow(1, 0, 99), inside.narrow(1, 0, 99)));
   EXPECT_TRUE(torch::equal(out.narrow(1, 198, 10), inside.narrow(1, 198, 10)));
   EXPECT_GT((out - inside).abs().max().item<float>(), 1e-3f);
+  // The linear depth term is what brings the last millimetres out: without it the stay term
+  // holds the palm inside at the default step count.
+  RefineOptions quick;
+  quick.steps = 60;
+  quick.vertices = 300;
+  RefineReport with_linear, without;
+  refine_penetration(inside, *sphere, hands, quick, &with_linear);
+  quick.linear = 0;
+  refine_penetration(inside, *sphere, hands, quick, &without);
+  EXPECT_LT(with_linear.depth_after_mm, 0.5) << "without the linear term: " << without.depth_after_mm << " mm";
+  EXPECT_LT(with_linear.depth_after_mm, without.depth_after_mm);
   // Nothing inside: returned as it came, no step taken.
   auto clear = seq_with(torch::tensor({0.5f, 0.f, 0.f}).expand({T, 3}).clone());
   auto same = refine_penetration(clear, *sphere, hands, o, &rep);
@@ -431,6 +442,25 @@ TEST(Tokenizer, LoadErrorsNameTheProblem) {
   EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("unknown key 'widht'"), std::string::npos);
   EXPECT_NE(message_of([] { preset("huge"); }).find("choose tiny, small or paper"), std::string::npos);
   EXPECT_NE(message_of([] { variant_from_string("fused"); }).find("decomposed, joint or separate"), std::string::npos);
+}
+
+TEST(Tokenizer, ModelFolderSetsTheDecodeRefinement) {
+  REQUIRE_WEBXR_ASSETS();
+  auto cfg = tiny_config();
+  EXPECT_EQ(Tokenizer(cfg, HoiVqVae(cfg.model)).refine_steps(), 0);  // off unless the folder says so
+  cfg.decode.refine_steps = 7;
+  auto back = config_from_json(to_json(cfg), "test");
+  EXPECT_EQ(back.decode.refine_steps, 7);
+  Tokenizer tok(back, HoiVqVae(back.model));
+  EXPECT_EQ(tok.refine_steps(), 7);
+  RefineOptions off;
+  tok.set_refinement(off);
+  EXPECT_EQ(tok.refine_steps(), 0);
+  auto j = to_json(cfg);
+  j["decode"]["refine_steps"] = -2;
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("decode.refine_steps"), std::string::npos);
+  j["decode"] = {{"refine", 3}};
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("unknown key 'refine'"), std::string::npos);
 }
 
 TEST(Tokenizer, RejectsBadInput) {
@@ -663,15 +693,26 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   ReconEvalOptions o;
   o.iv_frames = 6;
   o.workers = 1;
-  auto j = evaluate_reconstruction(tok, ds, o);
+  std::vector<data::HoiSequence> recon;
+  auto j = evaluate_reconstruction(tok, ds, o, &recon);
   EXPECT_EQ(j["sequences"], 3);
+  // The reconstructions handed back are the split's, in order.
+  ASSERT_EQ(recon.size(), 3u);
+  auto infos = ds.split("test");
+  for (size_t i = 0; i < infos.size(); ++i)
+    EXPECT_TRUE(torch::allclose(recon[i].frames, tok.reconstruct(ds.load(infos[i].id)).frames)) << infos[i].id;
   EXPECT_EQ(j["frames"].get<double>(), 36 + 39 + 42);
-  for (const char* k : {"hand_mpjpe_mm", "hand_translation_mm", "object_translation_mm", "object_rotation_deg", "contact_agreement"}) {
+  for (const char* k : {"hand_mpjpe_mm", "hand_mpjpe_root_relative_mm", "hand_translation_mm", "object_translation_mm", "object_rotation_deg", "contact_agreement"}) {
     ASSERT_TRUE(j[k].is_number()) << k;
     EXPECT_TRUE(std::isfinite(j[k].get<double>())) << k;
     EXPECT_GE(j[k].get<double>(), 0) << k;
   }
   EXPECT_GT(j["hand_mpjpe_mm"].get<double>(), 0);  // an untrained model does not reconstruct
+  EXPECT_GT(j["hand_mpjpe_root_relative_mm"].get<double>(), 0);
+  // Keypoint 0 is the wrist, which the translation moves: per keypoint, the root-relative error is
+  // at most the world error plus the wrist's.
+  EXPECT_LE(j["hand_mpjpe_root_relative_mm"].get<double>(),
+            j["hand_mpjpe_mm"].get<double>() + j["hand_translation_mm"].get<double>() + 1e-6);
   EXPECT_LE(j["contact_agreement"].get<double>(), 1.0);
   EXPECT_TRUE(j["articulation_deg"].is_number());  // the box (ARCTIC's) is articulated
   // The wrist error split by state covers every hand-frame once and averages back to the whole.

@@ -95,6 +95,11 @@ void each_train(S& t, F&& f) {
   f("log_every", t.log_every); f("val_windows", t.val_windows); f("seed", t.seed);
 }
 
+template <class S, class F>
+void each_decode(S& d, F&& f) {
+  f("refine_steps", d.refine_steps);
+}
+
 template <class S, class Each>
 nlohmann::json write_section(const S& s, Each each) {
   nlohmann::json j = nlohmann::json::object();
@@ -129,6 +134,7 @@ nlohmann::json to_json(const TokenizerConfig& c) {
   j["model"] = write_section(c.model, [](auto& s, auto&& f) { each_model(s, f); });
   j["loss"] = write_section(c.loss, [](auto& s, auto&& f) { each_loss(s, f); });
   j["train"] = write_section(c.train, [](auto& s, auto&& f) { each_train(s, f); });
+  j["decode"] = write_section(c.decode, [](auto& s, auto&& f) { each_decode(s, f); });
   return j;
 }
 
@@ -141,6 +147,9 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   if (j.contains("model")) read_section(j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");
   if (j.contains("loss")) read_section(j.at("loss"), c.loss, [](auto& s, auto&& f) { each_loss(s, f); }, source + ": loss");
   if (j.contains("train")) read_section(j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
+  if (j.contains("decode"))
+    read_section(j.at("decode"), c.decode, [](auto& s, auto&& f) { each_decode(s, f); }, source + ": decode");
+  check(c.decode.refine_steps >= 0, source + ": decode.refine_steps must be 0 (off) or a positive number of steps");
   const auto& m = c.model;
   check(m.width > 0 && m.depth > 0 && m.code_dim > 0 && m.down_t >= 0 && m.down_t <= 4 && m.hand_codes > 1 &&
             m.object_codes > 1 && m.points > 0 && m.ema_decay > 0 && m.ema_decay < 1,

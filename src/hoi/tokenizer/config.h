@@ -80,11 +80,19 @@ struct TrainConfig {
   uint64_t seed = 0;
 };
 
+// How the model folder decodes; training ignores it.
+struct DecodeConfig {
+  // Steps of decode-time penetration refinement (refine.h) that every decode of this model runs;
+  // 0 = off. The CLI's --refine overrides it.
+  int refine_steps = 0;
+};
+
 struct TokenizerConfig {
   std::string preset = "small";
   ModelConfig model;
   LossConfig loss;
   TrainConfig train;
+  DecodeConfig decode;
 };
 
 // "tiny" (tests), "small" (2 CPU cores, about an hour), "paper" (width 512, 512x512 codebooks).

@@ -54,7 +54,7 @@ std::vector<std::string> action_frames(const data::SequenceInfo& info, const std
 using ErrorSplit = std::map<std::string, std::pair<double, int64_t>>;
 
 struct SeqResult {
-  double kp_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
+  double kp_err = 0, kp_rel_err = 0, trans_err = 0, obj_t = 0, obj_r = 0, art = 0;  // sums
   int64_t frames = 0;
   bool articulated = false;
   double pen_sum[2] = {0, 0}, pen_max[2] = {0, 0};  // [recon, truth], mm
@@ -86,7 +86,8 @@ nlohmann::json error_split(const std::vector<SeqResult>& res, ErrorSplit SeqResu
 }
 }  // namespace
 
-nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o) {
+nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o,
+                                       std::vector<data::HoiSequence>* reconstructions) {
   const auto t0 = std::chrono::steady_clock::now();
   auto infos = dataset.split(o.split);
   if (infos.empty()) throw Error("tokenizer eval: '" + dataset.dir() + "' has no sequences in split '" + o.split + "'");
@@ -109,6 +110,8 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
     for (int s = 0; s < 2; ++s) {
       const auto side = static_cast<hand::Side>(s);
       r.kp_err += (pr.keypoints[s] - pg.keypoints[s]).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
+      auto rel = [](const torch::Tensor& k) { return k - k.narrow(1, 0, 1); };  // keypoint 0 is the wrist
+      r.kp_rel_err += (rel(pr.keypoints[s]) - rel(pg.keypoints[s])).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
       auto err = (r.recon.hand_translation(side) - gt.hand_translation(side)).norm(2, 1).to(torch::kFloat32).contiguous();
       r.trans_err += err.sum().item<double>() * 1000.0 / 2.0;
       auto speed = torch::zeros({r.frames});
@@ -185,10 +188,10 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   });
   ivp.finish();
 
-  double F = 0, kp = 0, tr = 0, ot = 0, orr = 0, art = 0, art_f = 0, pen_r = 0, pen_g = 0, max_r = 0, max_g = 0, agree = 0;
+  double F = 0, kp = 0, kp_rel = 0, tr = 0, ot = 0, orr = 0, art = 0, art_f = 0, pen_r = 0, pen_g = 0, max_r = 0, max_g = 0, agree = 0;
   for (const auto& r : res) {
     F += static_cast<double>(r.frames);
-    kp += r.kp_err; tr += r.trans_err; ot += r.obj_t; orr += r.obj_r;
+    kp += r.kp_err; kp_rel += r.kp_rel_err; tr += r.trans_err; ot += r.obj_t; orr += r.obj_r;
     if (r.articulated) {
       art += r.art;
       art_f += static_cast<double>(r.frames);
@@ -208,6 +211,7 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   j["sequences"] = res.size();
   j["frames"] = F;
   j["hand_mpjpe_mm"] = kp / F;
+  j["hand_mpjpe_root_relative_mm"] = kp_rel / F;
   j["hand_translation_mm"] = tr / F;
   j["object_translation_mm"] = ot / F;
   j["object_rotation_deg"] = orr / F;
@@ -220,6 +224,10 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
   j["hand_translation_by_state"] =
       error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
   j["hand_translation_by_action"] = error_split(res, &SeqResult::by_action, 2 * F, {});
+  if (reconstructions) {
+    reconstructions->clear();
+    for (auto& r : res) reconstructions->push_back(std::move(r.recon));
+  }
   // Codebook usage and perplexity over the split's tokens.
   auto& model = const_cast<Tokenizer&>(tok).model();
   nlohmann::json books = nlohmann::json::array();

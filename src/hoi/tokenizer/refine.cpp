@@ -1,6 +1,7 @@
 #include "hoi/tokenizer/refine.h"
 
 #include <torch/torch.h>
+#include <cmath>
 
 #include "hoi/core/error.h"
 #include "hoi/data/hoi_sequence.h"
@@ -13,6 +14,7 @@ namespace L = data::layout;
 
 namespace {
 constexpr double kCm = 100.0;
+constexpr double kPi = 3.14159265358979323846;
 
 struct ObjectPose {
   torch::Tensor angle, rot, trans;
@@ -36,15 +38,21 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
   check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
         "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
   check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
-            o.near_m > 0 && o.pad >= 0,
-        "refine_penetration: steps, stay, smooth, keep, pad and rotation_scale must be >= 0, lr and near_m > 0");
+            o.linear >= 0 && o.translation_scale > 0 && o.near_m > 0 && o.pad >= 0,
+        "refine_penetration: steps, stay, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
+        "translation_scale and near_m > 0");
   check(torch::isfinite(frames).all().item<bool>(), "refine_penetration: the frames hold NaN or infinite values");
   torch::NoGradGuard no_grad;
   const int64_t T = frames.size(0);
   auto out = frames.to(torch::kFloat32).contiguous().clone();
   const auto fp = split_frames(out);
   const ObjectPose pose{fp.angle, fp.rot, fp.trans};
-  auto scale = torch::cat({torch::full({L::kHandTrans}, o.rotation_scale), torch::full({3}, 1.0 / kCm)}).to(torch::kFloat32);
+  // Adam moves each variable by about lr per step: the translation variables are translation_scale
+  // cm each, the rotation ones rotation_scale 6D units. `phys` turns variables into the units the
+  // stay and smooth terms weigh (cm; the rotation variables themselves).
+  auto scale = torch::cat({torch::full({L::kHandTrans}, o.rotation_scale), torch::full({3}, o.translation_scale / kCm)})
+                   .to(torch::kFloat32);
+  auto phys = torch::cat({torch::ones({L::kHandTrans}), torch::full({3}, o.translation_scale)}).to(torch::kFloat32);
   RefineReport rep;
   double after_mm[2] = {0, 0};
   for (int s = 0; s < 2; ++s) {
@@ -69,12 +77,17 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     auto offset = torch::zeros({N, L::kHandDim}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
     torch::optim::Adam opt({offset}, torch::optim::AdamOptions(o.lr));
     for (int step = 0; step < o.steps; ++step) {
+      // Cosine decay to a tenth of lr, so the last steps settle rather than oscillate.
+      const double c = 0.5 * (1 + std::cos(kPi * step / std::max(1, o.steps - 1)));
+      static_cast<torch::optim::AdamOptions&>(opt.param_groups()[0].options()).lr(o.lr * (0.1 + 0.9 * c));
       opt.zero_grad();
       auto d = signed_distance(object, sp, hand_vertices(hands[s], sel + offset * scale)) * kCm;  // [N, K] cm
-      auto energy = ((-d).clamp_min(0).pow(2) + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1).mean() +
-                    o.stay * offset.pow(2).sum(1).mean();
+      auto depth = (-d).clamp_min(0);
+      auto energy = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1).mean() +
+                    o.stay * (offset * phys).pow(2).sum(1).mean();
       if (consecutive.defined())
-        energy = energy + o.smooth * (consecutive * (offset.narrow(0, 1, N - 1) - offset.narrow(0, 0, N - 1)).pow(2)).sum(1).mean();
+        energy = energy + o.smooth * (consecutive * ((offset.narrow(0, 1, N - 1) - offset.narrow(0, 0, N - 1)) * phys).pow(2))
+                                         .sum(1).mean();
       energy.backward();
       opt.step();
     }
@@ -82,7 +95,8 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     block.index_copy_(0, idx, sel + offset * scale);
     rep.steps = o.steps;
     after_mm[s] = (-signed_distance(object, pose, hand_vertices(hands[s], block))).clamp_min(0).max().item<double>() * 1000.0;
-    rep.max_shift_mm = std::max(rep.max_shift_mm, offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() * 10.0);
+    rep.max_shift_mm = std::max(rep.max_shift_mm,
+                                offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() * o.translation_scale * 10.0);
   }
   rep.depth_after_mm = std::max(after_mm[0], after_mm[1]);
   if (report) *report = rep;

@@ -1,11 +1,11 @@
 // Decode-time penetration refinement: decoded hands are nudged out of the object they sink
 // into, the way HOI synthesis pipelines post-process generated grasps. The tokenizer's network
 // is left alone; this acts on decoded frames only (`tokenizer decode --refine N`,
-// `tokenizer eval --refine N`).
+// `tokenizer eval --refine N`, or a model folder's decode.refine_steps).
 //
 // Per hand and frame an offset to the wrist translation (in cm) and to the 16 joint rotations
-// (6D) minimises, by Adam,
-//   E = mean over hand-frames of  sum_v relu(-D(v))^2            (D: signed distance, cm)
+// (6D) minimises, by Adam with a cosine-decayed step,
+//   E = mean over hand-frames of  sum_v relu(-D(v))^2 + linear * relu(-D(v))   (D: signed distance, cm)
 //     + stay   * |offset|^2                                       (stay near the decoded pose)
 //     + keep * sum over decoded contact vertices of relu(D - tau)^2  (contact kept)
 //     + smooth * |offset_t - offset_{t-1}|^2                      (no new jitter)
@@ -23,8 +23,12 @@ namespace hoi::tokenizer {
 
 struct RefineOptions {
   int steps = 0;             // Adam steps; 0 leaves the frames as decoded
-  double lr = 0.05;          // Adam step size (cm for translations; 6D units for rotations)
+  double lr = 0.05;          // Adam step size of every variable (decayed to a tenth over the steps)
   double rotation_scale = 0.2;  // a rotation offset is rotation_scale * its variable
+  double translation_scale = 4.0;  // a wrist offset is translation_scale cm * its variable
+  // Weight of the depth itself next to its square: the square's pull fades as a vertex nears the
+  // surface, where the stay term would hold it a millimetre or two inside.
+  double linear = 3.0;
   double stay = 0.05;
   double smooth = 1.0;
   double keep = 0.03;        // weight holding decoded contact vertices (within tau_m) on the surface

@@ -60,6 +60,11 @@ void save_model_folder(const std::string& dir, const TokenizerConfig& config, co
 Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
     : config_(std::move(config)), model_(std::move(model)), library_(std::make_shared<objects::ObjectLibrary>()) {
   model_->eval();
+  if (config_.decode.refine_steps > 0) {
+    RefineOptions o;
+    o.steps = config_.decode.refine_steps;
+    set_refinement(o);
+  }
 }
 
 TokenizerConfig load_config(const std::string& dir) {

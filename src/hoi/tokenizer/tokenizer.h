@@ -56,9 +56,10 @@ class Tokenizer {
   // encode then decode.
   data::HoiSequence reconstruct(const data::HoiSequence& seq) const;
 
-  // Decode-time penetration refinement (refine.h) applied by every later decode; steps 0 = off
-  // (the default).
+  // Decode-time penetration refinement (refine.h) applied by every later decode; steps 0 = off.
+  // A model folder's config sets its default (decode.refine_steps).
   void set_refinement(const RefineOptions& options);
+  int refine_steps() const { return refine_.steps; }
 
  private:
   TokenizerConfig config_;
