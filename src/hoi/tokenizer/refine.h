@@ -28,7 +28,7 @@ struct RefineOptions {
   double translation_scale = 4.0;  // a wrist offset is translation_scale cm * its variable
   // Weight of the depth itself next to its square: the square's pull fades as a vertex nears the
   // surface, where the stay term would hold it a millimetre or two inside.
-  double linear = 3.0;
+  double linear = 6.0;
   double stay = 0.05;
   double smooth = 1.0;
   double keep = 0.03;        // weight holding decoded contact vertices (within tau_m) on the surface
