@@ -116,9 +116,12 @@ int run_eval(const EvalArgs& a) {
     return 0;
   }
   auto num = [](const nlohmann::json& v) { return v.is_null() ? std::string("-") : std::to_string(v.get<double>()); };
-  std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ") on " << j["sequences"] << " "
-            << a.split << " sequences, " << j["frames"] << " frames\n"
-            << "  hand MPJPE            " << num(j["hand_mpjpe_mm"]) << " mm\n"
+  const int rs = tok.refine_steps();
+  std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ", "
+            << (rs > 0 ? "decodes refined, " + std::to_string(rs) + " steps" : std::string("no refinement")) << ") on "
+            << j["sequences"] << " " << a.split << " sequences, " << j["frames"] << " frames\n"
+            << "  hand MPJPE            " << num(j["hand_mpjpe_mm"]) << " mm (root-relative "
+            << num(j["hand_mpjpe_root_relative_mm"]) << " mm)\n"
             << "  hand translation      " << num(j["hand_translation_mm"]) << " mm\n"
             << "  object translation    " << num(j["object_translation_mm"]) << " mm\n"
             << "  object rotation       " << num(j["object_rotation_deg"]) << " deg\n"

@@ -479,20 +479,33 @@ TEST(Tokenizer, RejectsBadInput) {
 
 // ---- training ------------------------------------------------------------------------------------
 
-TEST(TokenizerTraining, ResumeContinuesExactly) {
-  REQUIRE_WEBXR_ASSETS();
-  auto root = temp_dir("resume");
-  write_toy_dataset(root / "data", 6, 2);
+namespace {
+// A tiny config of `steps` steps and quiet one-worker options over a toy dataset of 6 + 2
+// sequences written under root/data.
+TokenizerConfig short_run_config(int steps) {
   auto cfg = tiny_config();
-  cfg.train.steps = 12;
+  cfg.train.steps = steps;
   cfg.train.save_every = 100;
   cfg.train.val_every = 6;
   cfg.train.log_every = 3;
-  std::ostringstream quiet;
+  return cfg;
+}
+TrainOptions toy_training(const fs::path& root, std::ostream* log) {
+  write_toy_dataset(root / "data", 6, 2);
   TrainOptions o;
   o.data_dir = (root / "data").string();
-  o.log = &quiet;
+  o.log = log;
   o.workers = 1;
+  return o;
+}
+}  // namespace
+
+TEST(TokenizerTraining, ResumeContinuesExactly) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("resume");
+  auto cfg = short_run_config(12);
+  std::ostringstream quiet;
+  auto o = toy_training(root, &quiet);
   o.out_dir = (root / "straight").string();
   train_tokenizer(cfg, o);
   o.out_dir = (root / "interrupted").string();
@@ -532,17 +545,9 @@ TEST(TokenizerTraining, ResumeContinuesExactly) {
 TEST(TokenizerTraining, InitFineTunesFromAModelFolder) {
   REQUIRE_WEBXR_ASSETS();
   auto root = temp_dir("init");
-  write_toy_dataset(root / "data", 6, 2);
-  auto cfg = tiny_config();
-  cfg.train.steps = 6;
-  cfg.train.save_every = 100;
-  cfg.train.val_every = 6;
-  cfg.train.log_every = 3;
+  auto cfg = short_run_config(6);
   std::ostringstream quiet;
-  TrainOptions o;
-  o.data_dir = (root / "data").string();
-  o.log = &quiet;
-  o.workers = 1;
+  auto o = toy_training(root, &quiet);
   o.out_dir = (root / "source").string();
   train_tokenizer(cfg, o);
   // The fine-tune asks for another width and seed: the sizes come from the source folder, and
