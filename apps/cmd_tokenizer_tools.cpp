@@ -34,8 +34,18 @@ constexpr int kModelsRefine = -1000000;
 
 struct CodecArgs {
   std::string ckpt, data, out, split, tokens;
-  int workers = 0, refine = kModelsRefine;
+  int workers = 0, refine = kModelsRefine, search = kModelsRefine;
 };
+
+// --search N: analysis-by-synthesis code search of N sweeps (tokenizer/search.h); without the
+// flag the model folder's encode.search_sweeps holds.
+void set_search(tokenizer::Tokenizer& tok, int sweeps) {
+  if (sweeps == kModelsRefine) return;
+  check(sweeps >= 0, "--search takes a number of sweeps, 0 (nearest codes) or more; got " + std::to_string(sweeps));
+  auto o = tok.search();
+  o.sweeps = sweeps;
+  tok.set_search(o);
+}
 
 void set_refine(tokenizer::Tokenizer& tok, int steps) {
   if (steps == kModelsRefine) return;
@@ -47,6 +57,7 @@ void set_refine(tokenizer::Tokenizer& tok, int steps) {
 
 int run_encode(const CodecArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
+  set_search(tok, a.search);
   auto ds = data::Dataset::open(a.data, library_names());
   auto corpus = tokenizer::encode_dataset(tok, ds, a.split, a.ckpt, a.workers);
   tokenizer::save_corpus(a.out, corpus);
@@ -68,7 +79,7 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kModelsRefine;
+  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kModelsRefine, search = kModelsRefine;
   bool json = false;
 };
 
@@ -96,6 +107,7 @@ nlohmann::json evaluator_measures(const eval::Evaluator& ev, const std::vector<d
 int run_eval(const EvalArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
   set_refine(tok, a.refine);
+  set_search(tok, a.search);
   auto ds = data::Dataset::open(a.data, library_names());
   tokenizer::ReconEvalOptions o;
   o.split = a.split;
@@ -111,6 +123,8 @@ int run_eval(const EvalArgs& a) {
   j["tokenizer"] = a.ckpt;
   j["variant"] = to_string(tok.config().model.variant);
   j["refine_steps"] = tok.refine_steps();
+  j["search_sweeps"] = tok.search().sweeps;
+  j["search_candidates"] = tok.search().candidates;
   if (a.json) {
     std::cout << j.dump(2) << "\n";
     return 0;
@@ -118,6 +132,9 @@ int run_eval(const EvalArgs& a) {
   auto num = [](const nlohmann::json& v) { return v.is_null() ? std::string("-") : std::to_string(v.get<double>()); };
   const int rs = tok.refine_steps();
   std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ", "
+            << (tok.search().sweeps > 0 ? "code search " + std::to_string(tok.search().sweeps) + " sweep(s) of " +
+                                              std::to_string(tok.search().candidates) + " candidates, "
+                                        : std::string("nearest codes, "))
             << (rs > 0 ? "decodes refined, " + std::to_string(rs) + " steps" : std::string("no refinement")) << ") on "
             << j["sequences"] << " " << a.split << " sequences, " << j["frames"] << " frames\n"
             << "  hand MPJPE            " << num(j["hand_mpjpe_mm"]) << " mm (root-relative "
@@ -238,6 +255,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   enc->add_option("--out", ea->out, "corpus folder to write (tokens.safetensors, tokens.jsonl)")->required();
   enc->add_option("--split", ea->split, "only this split (train, val, test; default all)");
   enc->add_option("--workers", ea->workers, "threads (0 = all cores)");
+  enc->add_option("--search", ea->search, "code search: N sweeps choosing each token by its decoded error (0 = nearest codes; default: the model folder's encode.search_sweeps)");
   enc->callback([ea, &g] { g.action = [ea] { return run_encode(*ea); }; });
 
   auto da = std::make_shared<CodecArgs>();
@@ -258,6 +276,7 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
   ev->add_option("--refine", va->refine, "decode with N steps of penetration refinement (0 = off; default: the model folder's decode.refine_steps)");
+  ev->add_option("--search", va->search, "encode with N sweeps of code search (0 = nearest codes; default: the model folder's encode.search_sweeps)");
   ev->add_option("--evaluator", va->evaluator, "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
   ev->add_flag("--json", va->json, "print JSON");
   ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });

@@ -95,6 +95,15 @@ evd="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-seque
 grep -q '"refine_steps": 2' <<<"$evd" || fail "tokenizer eval: the model folder's decode.refine_steps was not used"
 evo="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval --refine 0 exited non-zero"
 grep -q '"refine_steps": 0' <<<"$evo" || fail "tokenizer eval --refine 0 did not turn the folder's refinement off"
+# Code search: --search N on eval and encode; a model folder's encode.search_sweeps is the default.
+evs="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 --iv-frames 4 --search 1 --json 2>/dev/null)" || fail "tokenizer eval --search exited non-zero"
+grep -q '"search_sweeps": 1' <<<"$evs" || fail "tokenizer eval --search: search_sweeps not reported"
+"$BIN" tokenizer encode --ckpt "$TOK" --data "$OUT/synA" --split test --out "$OUT/tokens_searched" --search 1 >/dev/null 2>&1 || fail "tokenizer encode --search exited non-zero"
+[ "$(grep -c '"tokens":"<hoi> <hand_[0-9]*> <hand_[0-9]*> <obj_[0-9]*>.* </hoi>"' "$OUT/tokens_searched/tokens.jsonl")" = 2 ] || fail "tokenizer encode --search: want 2 test lines with the <hoi> text form"
+sed -i 's/"search_sweeps": 0/"search_sweeps": 1/' "$OUT/tokref/config.json"
+evf="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 1 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval (folder search) exited non-zero"
+grep -q '"search_sweeps": 1' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_sweeps was not used"
+expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
 # --init: a fine-tune from a model folder; not together with --resume.
 "$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$OUT/tokft" --init "$TOK" --steps 2 >/dev/null 2>"$OUT/tokft.log" || { fail "tokenizer train --init exited non-zero"; cat "$OUT/tokft.log"; }
 grep -q "starting from the weights of" "$OUT/tokft.log" || fail "tokenizer train --init did not say where it started"

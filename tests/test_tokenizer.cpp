@@ -752,3 +752,86 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
             }).find("no sequences in split 'val'"),
             std::string::npos);
 }
+
+// ---- code search ---------------------------------------------------------------------------------
+
+TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
+  REQUIRE_WEBXR_ASSETS();
+  for (auto v : {Variant::decomposed, Variant::joint}) {
+    auto cfg = tiny_config(v);
+    auto model = live_model(cfg, 11);
+    model->eval();
+    Tokenizer tok(cfg, model);
+    auto seq = toy_sequence(30, 0.4, "box");
+    auto frames = pad_frames(seq.frames, 4);
+    auto x = model->normalize(frames).unsqueeze(0);
+    auto points = tok.object_points("box").unsqueeze(0);
+    objects::ObjectLibrary lib;
+    HandSubset hands[2];
+    for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
+    // The objective with object_weight 0 is the mean keypoint error of both hands (mm): measured
+    // here independently of the search.
+    auto mpjpe = [&](const torch::Tensor& ids) {
+      torch::NoGradGuard ng;
+      auto dec = model->denormalize(model->decode(ids.unsqueeze(0), points)).squeeze(0);
+      auto pr = pose_both_hands(hands, split_frames(dec)).keypoints;
+      auto gt = pose_both_hands(hands, split_frames(frames)).keypoints;
+      return (pr - gt).norm(2, 2).mean().item<double>() * 1000.0;
+    };
+    SearchOptions o;
+    o.object_weight = 0;
+    o.candidates = 8;
+    SearchReport r0, r2;
+    auto nearest = search_codes(*model, x, points, frames, *lib.get("box"), hands, o, &r0);  // sweeps 0
+    EXPECT_TRUE(torch::equal(nearest, model->encode(x, points).squeeze(0))) << to_string(v);
+    EXPECT_NEAR(r0.error_before_mm, mpjpe(nearest), 1e-3);
+    EXPECT_EQ(r0.swaps, 0);
+    o.sweeps = 2;
+    auto found = search_codes(*model, x, points, frames, *lib.get("box"), hands, o, &r2);
+    ASSERT_EQ(found.sizes(), nearest.sizes());
+    EXPECT_GT(r2.swaps, 0) << to_string(v);
+    EXPECT_LT(r2.error_after_mm, r2.error_before_mm) << to_string(v);
+    EXPECT_NEAR(r2.error_after_mm, mpjpe(found), 1e-3) << to_string(v);
+    EXPECT_LT(found.max().item<int64_t>(), cfg.model.hand_codes);
+    // Through the tokenizer: encode searches once set, and the ids decode as before.
+    tok.set_search(o);
+    auto ids = tok.encode(seq);
+    EXPECT_TRUE(torch::equal(ids, found)) << to_string(v);
+    EXPECT_EQ(tok.decode(ids, "box", 30).frames.size(0), 30);
+  }
+}
+
+TEST(CodeSearch, GivenObjectMotionDecodesAsTheObjectCodes) {
+  auto cfg = tiny_config();
+  auto model = live_model(cfg, 4);
+  model->eval();
+  auto ids = torch::randint(0, cfg.model.hand_codes, {2, 5, 3}, torch::kLong);
+  auto points = torch::rand({2, 64, 3}) * 0.1;
+  auto full = model->decode(ids, points);
+  auto motion = full.narrow(2, 198, 10).contiguous();
+  EXPECT_TRUE(torch::allclose(model->decode(ids, points, {}, motion), full, 1e-5, 1e-6));
+  EXPECT_NE(message_of([&] { model->decode(ids, points, {}, motion.narrow(1, 0, 8)); }).find("[B, T, 10]"),
+            std::string::npos);
+}
+
+TEST(Tokenizer, ModelFolderSetsTheEncodeSearch) {
+  REQUIRE_WEBXR_ASSETS();
+  auto cfg = tiny_config();
+  EXPECT_EQ(Tokenizer(cfg, HoiVqVae(cfg.model)).search().sweeps, 0);  // nearest codes unless the folder says so
+  cfg.encode.search_sweeps = 2;
+  cfg.encode.search_candidates = 5;
+  auto back = config_from_json(to_json(cfg), "test");
+  EXPECT_EQ(back.encode.search_sweeps, 2);
+  EXPECT_EQ(back.encode.search_candidates, 5);
+  Tokenizer tok(back, HoiVqVae(back.model));
+  EXPECT_EQ(tok.search().sweeps, 2);
+  EXPECT_EQ(tok.search().candidates, 5);
+  SearchOptions bad;
+  bad.candidates = 0;
+  EXPECT_NE(message_of([&] { tok.set_search(bad); }).find("candidates > 0"), std::string::npos);
+  auto j = to_json(cfg);
+  j["encode"]["search_sweeps"] = -1;
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("encode.search_sweeps"), std::string::npos);
+  j["encode"] = {{"sweeps", 3}};
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("unknown key 'sweeps'"), std::string::npos);
+}

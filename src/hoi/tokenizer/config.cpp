@@ -96,6 +96,11 @@ void each_train(S& t, F&& f) {
 }
 
 template <class S, class F>
+void each_encode(S& e, F&& f) {
+  f("search_sweeps", e.search_sweeps); f("search_candidates", e.search_candidates);
+}
+
+template <class S, class F>
 void each_decode(S& d, F&& f) {
   f("refine_steps", d.refine_steps);
 }
@@ -134,6 +139,7 @@ nlohmann::json to_json(const TokenizerConfig& c) {
   j["model"] = write_section(c.model, [](auto& s, auto&& f) { each_model(s, f); });
   j["loss"] = write_section(c.loss, [](auto& s, auto&& f) { each_loss(s, f); });
   j["train"] = write_section(c.train, [](auto& s, auto&& f) { each_train(s, f); });
+  j["encode"] = write_section(c.encode, [](auto& s, auto&& f) { each_encode(s, f); });
   j["decode"] = write_section(c.decode, [](auto& s, auto&& f) { each_decode(s, f); });
   return j;
 }
@@ -147,6 +153,10 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   if (j.contains("model")) read_section(j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");
   if (j.contains("loss")) read_section(j.at("loss"), c.loss, [](auto& s, auto&& f) { each_loss(s, f); }, source + ": loss");
   if (j.contains("train")) read_section(j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
+  if (j.contains("encode"))
+    read_section(j.at("encode"), c.encode, [](auto& s, auto&& f) { each_encode(s, f); }, source + ": encode");
+  check(c.encode.search_sweeps >= 0 && c.encode.search_candidates > 0,
+        source + ": encode.search_sweeps must be 0 (nearest codes) or more, and encode.search_candidates positive");
   if (j.contains("decode"))
     read_section(j.at("decode"), c.decode, [](auto& s, auto&& f) { each_decode(s, f); }, source + ": decode");
   check(c.decode.refine_steps >= 0, source + ": decode.refine_steps must be 0 (off) or a positive number of steps");

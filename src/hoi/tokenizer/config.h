@@ -87,11 +87,20 @@ struct DecodeConfig {
   int refine_steps = 0;
 };
 
+// How the model folder encodes; training ignores it.
+struct EncodeConfig {
+  // Sweeps of analysis-by-synthesis code search (search.h) that every encode of this model runs;
+  // 0 = the nearest codes. The CLI's --search overrides it.
+  int search_sweeps = 0;
+  int search_candidates = 16;  // codes considered per token
+};
+
 struct TokenizerConfig {
   std::string preset = "small";
   ModelConfig model;
   LossConfig loss;
   TrainConfig train;
+  EncodeConfig encode;
   DecodeConfig decode;
 };
 

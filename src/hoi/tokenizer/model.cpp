@@ -201,7 +201,7 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
 }
 
 torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c,
-                                          const torch::Tensor& phase) {
+                                          const torch::Tensor& phase, const torch::Tensor& object_motion) {
   if (config_.variant == Variant::joint) return hand_dec_->forward(z[0] + c.unsqueeze(2)).transpose(1, 2);
   if (config_.variant == Variant::separate) {
     const int64_t B = z[0].size(0);
@@ -215,7 +215,8 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
     phase_o = phase_condition(phase_object_dec_, phase, z[2].size(2), 1);
     phase_h = phase_condition(phase_hand_dec_, phase, z[2].size(2), 1);
   }
-  auto obj = object_dec_->forward(z[2] + cc, phase_o);  // D_o(ẑ_o + c_o)
+  auto obj = object_motion.defined() ? object_motion.transpose(1, 2)
+                                     : object_dec_->forward(z[2] + cc, phase_o);  // D_o(ẑ_o + c_o)
   // The hand decoder reads the object latent and the decoded object motion without training
   // them: the object branch learns from the object's reconstruction alone, so hand losses
   // (the geometric ones above all) cannot trade object accuracy for hand accuracy.
@@ -295,19 +296,25 @@ VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& poin
   return out;
 }
 
-torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& points, const torch::Tensor& phase) {
+std::vector<torch::Tensor> HoiVqVaeImpl::encoder_latents(const torch::Tensor& x, const torch::Tensor& points,
+                                                          const torch::Tensor& phase) {
   check_input(x, points, "encode");
   torch::NoGradGuard ng;
   torch::Tensor ph;
   if (config_.code_phases > 0) ph = first_phase(phase, x.size(0), x.device());
-  auto z = latents(x, shape_feature(points), ph);
+  return latents(x, shape_feature(points), ph);
+}
+
+torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& points, const torch::Tensor& phase) {
+  auto z = encoder_latents(x, points, phase);
   std::vector<torch::Tensor> codes;
   for (size_t s = 0; s < z.size(); ++s)
     codes.push_back(codebook(stream_codebook(static_cast<int>(s)))->nearest(flat(z[s])).view({x.size(0), -1}));
   return torch::stack(codes, 2);
 }
 
-torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase) {
+torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase,
+                                  const torch::Tensor& object_motion) {
   check(codes.dim() == 3 && codes.size(2) == num_streams() && codes.size(1) > 0,
         "HoiVqVae::decode: expects token ids [B, T', " + std::to_string(num_streams()) + "], got " +
             c10::str(codes.sizes()));
@@ -318,9 +325,15 @@ torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tens
   std::vector<torch::Tensor> z;
   for (int s = 0; s < num_streams(); ++s)
     z.push_back(codebook(stream_codebook(s))->lookup(codes.select(2, s)).permute({0, 2, 1}));
+  const int64_t B = codes.size(0), W = codes.size(1);
+  if (object_motion.defined())
+    check(config_.variant == Variant::decomposed && object_motion.dim() == 3 && object_motion.size(0) == B &&
+              object_motion.size(1) == W * config_.frames_per_code() && object_motion.size(2) == kObjectFeatures,
+          "HoiVqVae::decode: a given object motion needs the decomposed variant and shape [B, T, 10], got " +
+              c10::str(object_motion.sizes()));
   torch::Tensor ph;
-  if (config_.code_phases > 0) ph = first_phase(phase, codes.size(0), codes.device());
-  return decode_latents(z, shape_feature(points), ph);
+  if (config_.code_phases > 0) ph = first_phase(phase, B, codes.device());
+  return decode_latents(z, shape_feature(points), ph, object_motion);
 }
 
 }  // namespace hoi::tokenizer

@@ -58,8 +58,15 @@ class HoiVqVaeImpl : public torch::nn::Module {
   // Token ids [B, T', S] of normalised features (no codebook update); the first window has
   // phase `phase` (undefined: 0, as for a whole sequence).
   torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& points, const torch::Tensor& phase = {});
-  // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S].
-  torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase = {});
+  // The encoder's latents [B, D, T'] per stream before quantisation (no gradient); `phase` as in
+  // encode.
+  std::vector<torch::Tensor> encoder_latents(const torch::Tensor& x, const torch::Tensor& points,
+                                             const torch::Tensor& phase = {});
+  // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S]. With
+  // `object_motion` (decomposed only: [B, T, 10], the object block of an earlier decode of the
+  // same object codes) the object decoder is skipped and that motion used.
+  torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase = {},
+                       const torch::Tensor& object_motion = {});
   // object_frame_hands: the hand decoder's [B, 218, T] output and the decoded object motion
   // [B, 10, T] (normalised) -> the 198 normalised hand features, each wrist gated between its
   // world prediction and its object-frame prediction carried by the decoded object pose.
@@ -69,7 +76,8 @@ class HoiVqVaeImpl : public torch::nn::Module {
   torch::Tensor shape_feature(const torch::Tensor& points);  // [B, code_dim] or undefined
   // Latents [B, D, T'] per stream; `phase` as in forward (defined when code_phases > 0).
   std::vector<torch::Tensor> latents(const torch::Tensor& x, const torch::Tensor& c, const torch::Tensor& phase);
-  torch::Tensor decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c, const torch::Tensor& phase);
+  torch::Tensor decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c, const torch::Tensor& phase,
+                               const torch::Tensor& object_motion = {});
   // code_phases: the rows' first-window phases [B] (zeros when undefined), checked.
   torch::Tensor first_phase(const torch::Tensor& phase, int64_t B, const torch::Device& device) const;
   // The embedding `table` of each code position's phase, [B, W, windows * repeat]: every

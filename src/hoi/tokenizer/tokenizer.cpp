@@ -65,6 +65,10 @@ Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
     o.steps = config_.decode.refine_steps;
     set_refinement(o);
   }
+  SearchOptions so;
+  so.sweeps = config_.encode.search_sweeps;
+  so.candidates = config_.encode.search_candidates;
+  set_search(so);
 }
 
 TokenizerConfig load_config(const std::string& dir) {
@@ -110,8 +114,11 @@ torch::Tensor pad_frames(const torch::Tensor& frames, int multiple) {
 
 torch::Tensor Tokenizer::encode(const data::HoiSequence& seq) const {
   seq.validate("tokenizer encode: sequence");
-  auto x = model_->normalize(pad_frames(seq.frames, frames_per_code())).unsqueeze(0);
-  return model_->encode(x, object_points(seq.object).unsqueeze(0)).squeeze(0);
+  auto frames = pad_frames(seq.frames, frames_per_code());
+  auto x = model_->normalize(frames).unsqueeze(0);
+  auto points = object_points(seq.object).unsqueeze(0);
+  if (search_.sweeps > 0) return search_codes(*model_, x, points, frames, *library_->get(seq.object), search_hands_, search_);
+  return model_->encode(x, points).squeeze(0);
 }
 
 data::HoiSequence Tokenizer::decode(const torch::Tensor& codes, const std::string& object, int64_t n_frames,
@@ -140,6 +147,16 @@ void Tokenizer::set_refinement(const RefineOptions& options) {
   if (options.steps > 0)
     for (int s = 0; s < 2; ++s)
       refine_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
+}
+
+void Tokenizer::set_search(const SearchOptions& options) {
+  check(options.sweeps >= 0 && options.candidates > 0,
+        "tokenizer: code search sweeps must be >= 0 and candidates > 0 (got " + std::to_string(options.sweeps) + ", " +
+            std::to_string(options.candidates) + ")");
+  search_ = options;
+  if (options.sweeps > 0 && !search_hands_[0].rest_joints.defined())
+    for (int s = 0; s < 2; ++s)
+      search_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
 }
 
 data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {

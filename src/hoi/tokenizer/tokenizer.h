@@ -13,6 +13,7 @@
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/model.h"
 #include "hoi/tokenizer/refine.h"
+#include "hoi/tokenizer/search.h"
 
 namespace hoi::objects {
 class ObjectLibrary;
@@ -60,6 +61,10 @@ class Tokenizer {
   // A model folder's config sets its default (decode.refine_steps).
   void set_refinement(const RefineOptions& options);
   int refine_steps() const { return refine_.steps; }
+  // Analysis-by-synthesis code search (search.h) run by every later encode; sweeps 0 = nearest
+  // codes. A model folder's config sets its default (encode.search_sweeps).
+  void set_search(const SearchOptions& options);
+  const SearchOptions& search() const { return search_; }
 
  private:
   TokenizerConfig config_;
@@ -69,6 +74,8 @@ class Tokenizer {
   mutable std::map<std::string, torch::Tensor> points_;
   RefineOptions refine_;
   HandSubset refine_hands_[2];
+  SearchOptions search_;
+  HandSubset search_hands_[2];
 };
 
 // Frames [T, 208] padded with copies of the last frame to a multiple of `multiple`.

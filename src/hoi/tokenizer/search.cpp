@@ -1,0 +1,118 @@
+#include "hoi/tokenizer/search.h"
+
+#include <torch/torch.h>
+
+#include "hoi/core/error.h"
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/objects/object.h"
+
+namespace hoi::tokenizer {
+namespace {
+
+namespace L = data::layout;
+
+// Hand and object errors (mm per batch row) of decoded normalised features against the truth.
+struct Errors {
+  torch::Tensor hand, obj;  // [B]; obj undefined when not asked for
+};
+
+struct Target {
+  torch::Tensor keypoints, object;  // truth: [T, 42, 3], [T, P', 3]
+  torch::Tensor stride;             // the object surface points used [P']
+};
+
+Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Target& gt, const objects::Object& object,
+               const HandSubset hands[2], bool with_object, double object_weight) {
+  const int64_t B = out.size(0), T = out.size(1);
+  auto p = split_frames(model.denormalize(out).reshape({B * T, -1}));
+  Errors e;
+  auto kp = pose_both_hands(hands, p).keypoints.view({B, T, -1, 3});
+  e.hand = (kp - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
+  if (with_object) {
+    auto op = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, gt.stride).view({B, T, -1, 3});
+    e.obj = (op - gt.object.unsqueeze(0)).norm(2, 3).mean({1, 2}) * (1000.0 * object_weight);
+  }
+  return e;
+}
+
+}  // namespace
+
+torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const torch::Tensor& points,
+                           const torch::Tensor& truth, const objects::Object& object, const HandSubset hands[2],
+                           const SearchOptions& o, SearchReport* report) {
+  check(x.dim() == 3 && x.size(0) == 1, "search_codes: expects one sequence [1, T, 208], got " + c10::str(x.sizes()));
+  check(truth.dim() == 2 && truth.size(0) == x.size(1) && truth.size(1) == L::kFrameDim,
+        "search_codes: truth frames " + c10::str(truth.sizes()) + " do not match the input " + c10::str(x.sizes()));
+  check(o.sweeps >= 0 && o.candidates > 0, "search_codes: sweeps must be >= 0 and candidates > 0");
+  torch::NoGradGuard ng;
+  auto z = model.encoder_latents(x, points);
+  const int S = model.num_streams();
+  const int64_t W = z[0].size(2);
+  // Candidates per stream: the codes nearest the encoder's latent, nearest first [W, K].
+  std::vector<torch::Tensor> cand(S);
+  torch::Tensor codes = torch::empty({W, S}, torch::kLong);
+  for (int s = 0; s < S; ++s) {
+    const auto& book = model.codebook(model.stream_codebook(s))->codebook();
+    auto d = torch::cdist(z[s][0].transpose(0, 1), book);  // [W, N]
+    cand[s] = std::get<1>(d.topk(std::min<int64_t>(o.candidates, book.size(0)), 1, /*largest=*/false));
+    codes.select(1, s).copy_(cand[s].select(1, 0));
+  }
+  Target gt;
+  const int64_t P = object.points().size(0);
+  gt.stride = torch::arange(0, P, std::max<int64_t>(1, P / 128), torch::kLong);
+  {
+    auto p = split_frames(truth.to(torch::kFloat));
+    gt.keypoints = pose_both_hands(hands, p).keypoints;
+    gt.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, gt.stride);
+  }
+  const bool decomposed = model.config().variant == Variant::decomposed;
+  auto out = model.decode(codes.unsqueeze(0), points);
+  auto e0 = measure(model, out, gt, object, hands, true, o.object_weight);
+  double hand_err = e0.hand.item<double>(), obj_err = e0.obj.item<double>();
+  auto object_block = [&](const torch::Tensor& o3) { return o3.narrow(2, L::kObject, L::kObjectDim).contiguous(); };
+  torch::Tensor motion = decomposed ? object_block(out) : torch::Tensor();
+  if (report) report->error_before_mm = hand_err + obj_err;
+  int swaps = 0;
+  // The object stream first: the hand decoder reads the decoded object motion.
+  std::vector<int> order;
+  if (S == 3) order = {2, 0, 1};
+  else
+    for (int s = 0; s < S; ++s) order.push_back(s);
+  for (int sweep = 0; sweep < o.sweeps; ++sweep) {
+    int swaps_this = 0;
+    for (int s : order) {
+      // A hand token leaves the object as decoded; an object (or joint) token moves both.
+      const bool hand_only = decomposed && s != 2;
+      for (int64_t t = 0; t < W; ++t) {
+        auto c = cand[s][t];
+        const int64_t K = c.size(0);
+        auto batch = codes.unsqueeze(0).repeat({K, 1, 1});
+        batch.select(1, t).select(1, s).copy_(c);
+        auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
+                                hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
+        auto e = measure(model, dec, gt, object, hands, !hand_only, o.object_weight);
+        auto total = hand_only ? e.hand : e.hand + e.obj;
+        const int64_t i = total.argmin().item<int64_t>();
+        if (total[i].item<double>() < hand_err + (hand_only ? 0.0 : obj_err) - 1e-6 &&
+            c[i].item<int64_t>() != codes[t][s].item<int64_t>()) {
+          codes[t][s] = c[i];
+          hand_err = e.hand[i].item<double>();
+          if (!hand_only) {
+            obj_err = e.obj[i].item<double>();
+            if (decomposed) motion = object_block(dec.narrow(0, i, 1));
+          }
+          ++swaps_this;
+        }
+      }
+    }
+    swaps += swaps_this;
+    if (swaps_this == 0) break;
+  }
+  if (report) {
+    report->error_after_mm = hand_err + obj_err;
+    report->swaps = swaps;
+  }
+  return codes;
+}
+
+}  // namespace hoi::tokenizer

@@ -1,0 +1,37 @@
+// Analysis-by-synthesis encoding (the codebook search of CELP speech codecs): the encoder's
+// nearest codes are a starting point, and each token is then swapped, one at a time, for the
+// one among its `candidates` nearest codes (to the encoder's latent) whose decoded sequence is
+// closest to the input, measured in millimetres: hand keypoints of both hands plus the object's
+// surface points. The token stream keeps its form (one hand code per hand and one object code
+// per window); only the choice of codes changes. Tokenizer::encode runs it when the model
+// folder's encode.search_sweeps > 0.
+#pragma once
+#include <torch/types.h>
+
+#include "hoi/tokenizer/geometry_loss.h"
+#include "hoi/tokenizer/model.h"
+
+namespace hoi::objects {
+class Object;
+}
+
+namespace hoi::tokenizer {
+
+struct SearchOptions {
+  int sweeps = 0;        // passes over all tokens; 0 = nearest codes only
+  int candidates = 16;   // codes considered per token (nearest to the encoder's latent)
+  double object_weight = 1.0;  // weight of the object's surface-point error next to the hands'
+};
+
+struct SearchReport {
+  double error_before_mm = 0, error_after_mm = 0;  // the objective at the nearest codes and at the end
+  int swaps = 0;
+};
+
+// x [1, T, 208] normalised (T a multiple of frames_per_code), points [1, P, 3] the PointNet input,
+// truth [T, 208] world frames -> token ids [T', S]. `hands` as make_hand_subset (keypoints used).
+torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const torch::Tensor& points,
+                           const torch::Tensor& truth, const objects::Object& object, const HandSubset hands[2],
+                           const SearchOptions& options, SearchReport* report = nullptr);
+
+}  // namespace hoi::tokenizer
