@@ -217,9 +217,14 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
   if (infos.empty()) infos = ds.split("train");
   std::vector<data::HoiSequence> seqs;
   for (size_t i = 0; i < infos.size() && static_cast<int>(i) < a.sequences; ++i) seqs.push_back(ds.load(infos[i].id));
-  // The network alone first; then, for a folder that refines its decodes, with the refinement.
+  // The network alone first (nearest codes, no refinement); then, for a folder that searches its
+  // codes or refines its decodes, with the search, and with both.
   const int refine_steps = tok->refine_steps();
+  const auto search = tok->search();
   tok->set_refinement(tokenizer::RefineOptions{});
+  auto nearest = search;
+  nearest.sweeps = 0;
+  tok->set_search(nearest);
   auto time_codec = [&](const char* key, const std::string& what) {
     tok->reconstruct(seqs.front());  // warm-up
     int64_t frames = 0;
@@ -230,16 +235,24 @@ int run_bench(const BenchArgs& a, const GlobalOptions& g) {
     }
     const double secs = seconds_since(t);
     out[key] = {{"model", a.ckpt.empty() ? "small (random weights)" : a.ckpt}, {"sequences", seqs.size()}, {"frames", frames},
-                {"seconds", secs}, {"frames_per_s", frames / secs}, {"refine_steps", tok->refine_steps()}};
+                {"seconds", secs}, {"frames_per_s", frames / secs}, {"refine_steps", tok->refine_steps()},
+                {"search_sweeps", tok->search().sweeps}};
     std::cerr << "tokenizer bench: " << what << " " << frames << " frames of " << seqs.size() << " sequences in " << secs
               << " s = " << frames / secs << " frames/s\n";
   };
   time_codec("codec", "encode+decode");
+  const std::string searched = "code search (" + std::to_string(search.sweeps) + " sweep(s) of " +
+                               std::to_string(search.candidates) + ")";
+  if (search.sweeps > 0) {
+    tok->set_search(search);
+    time_codec("codec_searched", "encode with " + searched + "+decode");
+  }
   if (refine_steps > 0) {
     tokenizer::RefineOptions r;
     r.steps = refine_steps;
     tok->set_refinement(r);
-    time_codec("codec_refined", "encode+decode+refine (" + std::to_string(refine_steps) + " steps)");
+    time_codec("codec_refined", std::string("encode") + (search.sweeps > 0 ? " with " + searched : "") +
+                                    "+decode+refine (" + std::to_string(refine_steps) + " steps)");
   }
   std::cout << (a.json ? out.dump(2) : out.dump()) << "\n";
   return 0;

@@ -104,6 +104,8 @@ sed -i 's/"search_sweeps": 0/"search_sweeps": 1/' "$OUT/tokref/config.json"
 evf="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 1 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval (folder search) exited non-zero"
 grep -q '"search_sweeps": 1' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_sweeps was not used"
 expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
+tb="$("$BIN" --threads 1 tokenizer bench --data "$OUT/synA" --ckpt "$OUT/tokref" --presets tiny --steps 1 --sequences 2 2>/dev/null)" || fail "tokenizer bench exited non-zero"
+for k in codec codec_searched codec_refined; do grep -q "\"$k\"" <<<"$tb" || fail "tokenizer bench: no $k for a folder that searches and refines"; done
 # --init: a fine-tune from a model folder; not together with --resume.
 "$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$OUT/tokft" --init "$TOK" --steps 2 >/dev/null 2>"$OUT/tokft.log" || { fail "tokenizer train --init exited non-zero"; cat "$OUT/tokft.log"; }
 grep -q "starting from the weights of" "$OUT/tokft.log" || fail "tokenizer train --init did not say where it started"
