@@ -28,27 +28,28 @@ std::set<std::string> library_names() {
   return {lib.names().begin(), lib.names().end()};
 }
 
-// --refine N: decode-time penetration refinement of N steps (tokenizer/refine.h). Without the
-// flag (kModelsRefine) the model folder's decode.refine_steps holds.
-constexpr int kModelsRefine = -1000000;
+// The value of --refine / --search when the flag is not given: the model folder's setting holds.
+constexpr int kFolderDefault = -1000000;
 
 struct CodecArgs {
   std::string ckpt, data, out, split, tokens;
-  int workers = 0, refine = kModelsRefine, search = kModelsRefine;
+  int workers = 0, refine = kFolderDefault, search = kFolderDefault;
 };
 
 // --search N: analysis-by-synthesis code search of N sweeps (tokenizer/search.h); without the
 // flag the model folder's encode.search_sweeps holds.
 void set_search(tokenizer::Tokenizer& tok, int sweeps) {
-  if (sweeps == kModelsRefine) return;
+  if (sweeps == kFolderDefault) return;
   check(sweeps >= 0, "--search takes a number of sweeps, 0 (nearest codes) or more; got " + std::to_string(sweeps));
   auto o = tok.search();
   o.sweeps = sweeps;
   tok.set_search(o);
 }
 
+// --refine N: decode-time penetration refinement of N steps (tokenizer/refine.h); without the
+// flag the model folder's decode.refine_steps holds.
 void set_refine(tokenizer::Tokenizer& tok, int steps) {
-  if (steps == kModelsRefine) return;
+  if (steps == kFolderDefault) return;
   check(steps >= 0, "--refine takes a number of steps, 0 (off) or more; got " + std::to_string(steps));
   tokenizer::RefineOptions o;
   o.steps = steps;
@@ -79,7 +80,7 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kModelsRefine, search = kModelsRefine;
+  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kFolderDefault, search = kFolderDefault;
   bool json = false;
 };
 

@@ -11,27 +11,34 @@ namespace {
 
 namespace L = data::layout;
 
+// Hand keypoints [N, 42, 3] and (with_object) the object's surface points [N, P', 3] of world
+// frames [N, 208]; `stride` picks the surface points used.
+struct Points {
+  torch::Tensor keypoints, object;
+};
+
+Points frame_points(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
+                    const torch::Tensor& stride, bool with_object) {
+  auto p = split_frames(frames);
+  Points out;
+  out.keypoints = pose_both_hands(hands, p).keypoints;
+  if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
+  return out;
+}
+
 // Hand and object errors (mm per batch row) of decoded normalised features against the truth.
 struct Errors {
   torch::Tensor hand, obj;  // [B]; obj undefined when not asked for
 };
 
-struct Target {
-  torch::Tensor keypoints, object;  // truth: [T, 42, 3], [T, P', 3]
-  torch::Tensor stride;             // the object surface points used [P']
-};
-
-Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Target& gt, const objects::Object& object,
-               const HandSubset hands[2], bool with_object, double object_weight) {
+Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, const torch::Tensor& stride,
+               const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight) {
   const int64_t B = out.size(0), T = out.size(1);
-  auto p = split_frames(model.denormalize(out).reshape({B * T, -1}));
+  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object);
   Errors e;
-  auto kp = pose_both_hands(hands, p).keypoints.view({B, T, -1, 3});
-  e.hand = (kp - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
-  if (with_object) {
-    auto op = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, gt.stride).view({B, T, -1, 3});
-    e.obj = (op - gt.object.unsqueeze(0)).norm(2, 3).mean({1, 2}) * (1000.0 * object_weight);
-  }
+  e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
+  if (with_object)
+    e.obj = (pr.object.view({B, T, -1, 3}) - gt.object.unsqueeze(0)).norm(2, 3).mean({1, 2}) * (1000.0 * object_weight);
   return e;
 }
 
@@ -57,17 +64,12 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     cand[s] = std::get<1>(d.topk(std::min<int64_t>(o.candidates, book.size(0)), 1, /*largest=*/false));
     codes.select(1, s).copy_(cand[s].select(1, 0));
   }
-  Target gt;
   const int64_t P = object.points().size(0);
-  gt.stride = torch::arange(0, P, std::max<int64_t>(1, P / 128), torch::kLong);
-  {
-    auto p = split_frames(truth.to(torch::kFloat));
-    gt.keypoints = pose_both_hands(hands, p).keypoints;
-    gt.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, gt.stride);
-  }
+  const auto stride = torch::arange(0, P, std::max<int64_t>(1, P / 128), torch::kLong);
+  const auto gt = frame_points(truth.to(torch::kFloat), object, hands, stride, true);
   const bool decomposed = model.config().variant == Variant::decomposed;
   auto out = model.decode(codes.unsqueeze(0), points);
-  auto e0 = measure(model, out, gt, object, hands, true, o.object_weight);
+  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight);
   double hand_err = e0.hand.item<double>(), obj_err = e0.obj.item<double>();
   auto object_block = [&](const torch::Tensor& o3) { return o3.narrow(2, L::kObject, L::kObjectDim).contiguous(); };
   torch::Tensor motion = decomposed ? object_block(out) : torch::Tensor();
@@ -90,7 +92,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         batch.select(1, t).select(1, s).copy_(c);
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        auto e = measure(model, dec, gt, object, hands, !hand_only, o.object_weight);
+        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight);
         auto total = hand_only ? e.hand : e.hand + e.obj;
         const int64_t i = total.argmin().item<int64_t>();
         if (total[i].item<double>() < hand_err + (hand_only ? 0.0 : obj_err) - 1e-6 &&
