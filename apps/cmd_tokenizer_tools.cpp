@@ -126,6 +126,7 @@ int run_eval(const EvalArgs& a) {
   j["refine_steps"] = tok.refine_steps();
   j["search_sweeps"] = tok.search().sweeps;
   j["search_candidates"] = tok.search().candidates;
+  j["search_penetration"] = tok.search().penetration_weight;
   if (a.json) {
     std::cout << j.dump(2) << "\n";
     return 0;
@@ -134,7 +135,11 @@ int run_eval(const EvalArgs& a) {
   const int rs = tok.refine_steps();
   std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ", "
             << (tok.search().sweeps > 0 ? "code search " + std::to_string(tok.search().sweeps) + " sweep(s) of " +
-                                              std::to_string(tok.search().candidates) + " candidates, "
+                                              std::to_string(tok.search().candidates) + " candidates" +
+                                              (tok.search().penetration_weight > 0
+                                                   ? " with penetration weight " + num(tok.search().penetration_weight)
+                                                   : std::string()) +
+                                              ", "
                                         : std::string("nearest codes, "))
             << (rs > 0 ? "decodes refined, " + std::to_string(rs) + " steps" : std::string("no refinement")) << ") on "
             << j["sequences"] << " " << a.split << " sequences, " << j["frames"] << " frames\n"

@@ -100,9 +100,10 @@ evs="$("$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --max-sequences 2 
 grep -q '"search_sweeps": 1' <<<"$evs" || fail "tokenizer eval --search: search_sweeps not reported"
 "$BIN" tokenizer encode --ckpt "$TOK" --data "$OUT/synA" --split test --out "$OUT/tokens_searched" --search 1 >/dev/null 2>&1 || fail "tokenizer encode --search exited non-zero"
 [ "$(grep -c '"tokens":"<hoi> <hand_[0-9]*> <hand_[0-9]*> <obj_[0-9]*>.* </hoi>"' "$OUT/tokens_searched/tokens.jsonl")" = 2 ] || fail "tokenizer encode --search: want 2 test lines with the <hoi> text form"
-sed -i 's/"search_sweeps": 0/"search_sweeps": 1/' "$OUT/tokref/config.json"
+sed -i 's/"search_sweeps": 0/"search_sweeps": 1/; s/"search_penetration": 0.0/"search_penetration": 2.0/' "$OUT/tokref/config.json"
 evf="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 1 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval (folder search) exited non-zero"
 grep -q '"search_sweeps": 1' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_sweeps was not used"
+grep -q '"search_penetration": 2.0' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_penetration was not used"
 expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
 tb="$("$BIN" --threads 1 tokenizer bench --data "$OUT/synA" --ckpt "$OUT/tokref" --presets tiny --steps 1 --sequences 2 2>/dev/null)" || fail "tokenizer bench exited non-zero"
 for k in codec codec_searched codec_refined; do grep -q "\"$k\"" <<<"$tb" || fail "tokenizer bench: no $k for a folder that searches and refines"; done

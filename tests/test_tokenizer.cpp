@@ -801,6 +801,57 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
   }
 }
 
+TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
+  REQUIRE_WEBXR_ASSETS();
+  auto cfg = tiny_config();
+  auto model = live_model(cfg, 11);
+  model->eval();
+  Tokenizer tok(cfg, model);
+  auto seq = toy_sequence(30, 0.4, "box");
+  auto frames = pad_frames(seq.frames, 4);
+  auto x = model->normalize(frames).unsqueeze(0);
+  auto points = tok.object_points("box").unsqueeze(0);
+  objects::ObjectLibrary lib;
+  const auto& box = *lib.get("box");
+  HandSubset hands[2];
+  for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 256);
+  // The penetration part, measured independently: the mean over hand-frames of the summed depth
+  // of the 256 vertices inside the decoded object times the patch each stands for (cm³).
+  const double hand_area_cm2 = hands[0].vertex_area_m2 * 256 * 1e4;
+  EXPECT_GT(hand_area_cm2, 150);  // an adult hand's skin: ~400 cm² (both sides, fingers included)
+  EXPECT_LT(hand_area_cm2, 800);
+  auto volume = [&](const torch::Tensor& ids) {
+    torch::NoGradGuard ng;
+    auto dec = model->denormalize(model->decode(ids.unsqueeze(0), points)).squeeze(0);
+    auto p = split_frames(dec);
+    auto v = pose_both_hands(hands, p).vertices;
+    auto d = (-box.sdf(v, p.angle, p.rot, p.trans)).clamp_min(0).view({dec.size(0), 2, -1}).sum(2);
+    return d.mean().item<double>() * hands[0].vertex_area_m2 * 1e6;
+  };
+  SearchOptions o;
+  o.sweeps = 2;
+  o.candidates = 8;
+  SearchReport r0, r1;
+  auto plain = search_codes(*model, x, points, frames, box, hands, o, &r0);
+  EXPECT_EQ(r0.volume_before_cm3, 0);  // not measured without a weight
+  o.penetration_weight = 1000;
+  auto deep = search_codes(*model, x, points, frames, box, hands, o, &r1);
+  const auto nearest = model->encode(x, points).squeeze(0);
+  ASSERT_GT(volume(nearest), 0.05) << "the toy's nearest codes must put a hand inside the box for this test";
+  EXPECT_NEAR(r1.volume_before_cm3, volume(nearest), 1e-4);
+  EXPECT_NEAR(r1.volume_after_cm3, volume(deep), 1e-4);
+  EXPECT_LT(r1.volume_after_cm3, r1.volume_before_cm3);
+  EXPECT_LT(volume(deep), volume(plain));
+  EXPECT_LT(r1.error_after_mm, r1.error_before_mm);
+  // Through the tokenizer, which then poses hands with vertices.
+  tok.set_search(o);
+  EXPECT_TRUE(torch::equal(tok.encode(seq), deep));
+  o.penetration_weight = -1;
+  EXPECT_NE(message_of([&] { tok.set_search(o); }).find("penetration weight"), std::string::npos);
+  EXPECT_NE(message_of([&] { search_codes(*model, x, points, frames, box, hands, o); }).find("penetration_weight"),
+            std::string::npos);
+}
+
 TEST(CodeSearch, GivenObjectMotionDecodesAsTheObjectCodes) {
   auto cfg = tiny_config();
   auto model = live_model(cfg, 4);
@@ -829,9 +880,13 @@ TEST(Tokenizer, ModelFolderSetsTheEncodeSearch) {
   SearchOptions bad;
   bad.candidates = 0;
   EXPECT_NE(message_of([&] { tok.set_search(bad); }).find("candidates > 0"), std::string::npos);
+  cfg.encode.search_penetration = 2.5;
+  EXPECT_EQ(Tokenizer(config_from_json(to_json(cfg), "test"), HoiVqVae(cfg.model)).search().penetration_weight, 2.5);
   auto j = to_json(cfg);
   j["encode"]["search_sweeps"] = -1;
   EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("encode.search_sweeps"), std::string::npos);
+  j["encode"] = {{"search_penetration", -1}};
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("encode.search_penetration"), std::string::npos);
   j["encode"] = {{"sweeps", 3}};
   EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("unknown key 'sweeps'"), std::string::npos);
 }

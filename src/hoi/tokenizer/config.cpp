@@ -98,6 +98,7 @@ void each_train(S& t, F&& f) {
 template <class S, class F>
 void each_encode(S& e, F&& f) {
   f("search_sweeps", e.search_sweeps); f("search_candidates", e.search_candidates);
+  f("search_penetration", e.search_penetration);
 }
 
 template <class S, class F>
@@ -155,8 +156,9 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   if (j.contains("train")) read_section(j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
   if (j.contains("encode"))
     read_section(j.at("encode"), c.encode, [](auto& s, auto&& f) { each_encode(s, f); }, source + ": encode");
-  check(c.encode.search_sweeps >= 0 && c.encode.search_candidates > 0,
-        source + ": encode.search_sweeps must be 0 (nearest codes) or more, and encode.search_candidates positive");
+  check(c.encode.search_sweeps >= 0 && c.encode.search_candidates > 0 && c.encode.search_penetration >= 0,
+        source + ": encode.search_sweeps must be 0 (nearest codes) or more, encode.search_candidates positive and "
+                 "encode.search_penetration 0 (off) or more");
   if (j.contains("decode"))
     read_section(j.at("decode"), c.decode, [](auto& s, auto&& f) { each_decode(s, f); }, source + ": decode");
   check(c.decode.refine_steps >= 0, source + ": decode.refine_steps must be 0 (off) or a positive number of steps");

@@ -93,6 +93,9 @@ struct EncodeConfig {
   // 0 = the nearest codes. The CLI's --search overrides it.
   int search_sweeps = 0;
   int search_candidates = 16;  // codes considered per token
+  // Weight (mm per cm³) of the decoded hands' interpenetration volume estimate in the search's
+  // objective (SearchOptions::penetration_weight); 0 = keypoints and object points only.
+  double search_penetration = 0.0;
 };
 
 struct TokenizerConfig {

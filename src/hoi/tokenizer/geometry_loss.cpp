@@ -30,6 +30,11 @@ HandSubset make_hand_subset(const hand::HandModel& model, int n) {
   s.weights = model.skinning_weights().index_select(0, s.vertex_ids).to(torch::kFloat32);
   s.rest_joints = model.rest_joints().to(torch::kFloat32);
   s.rest_tips = model.rest_keypoints().narrow(0, 16, 5).to(torch::kFloat32);
+  const auto v = model.template_vertices().to(torch::kFloat64);
+  const auto f = model.faces();
+  auto a = v.index_select(0, f.select(1, 0)), b = v.index_select(0, f.select(1, 1)), c = v.index_select(0, f.select(1, 2));
+  const double area = 0.5 * torch::cross(b - a, c - a, 1).norm(2, 1).sum().item<double>();
+  s.vertex_area_m2 = area / static_cast<double>(s.vertex_ids.size(0));
   return s;
 }
 

@@ -23,6 +23,7 @@ struct HandSubset {
   torch::Tensor rest_joints;    // [16, 3]
   torch::Tensor rest_tips;      // [5, 3]
   torch::Tensor vertex_ids;     // [K] int64, into the full mesh
+  double vertex_area_m2 = 0;    // the rest mesh's surface area / K: the patch each vertex stands for
 };
 HandSubset make_hand_subset(const hand::HandModel& model, int n);
 

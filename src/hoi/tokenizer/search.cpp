@@ -11,34 +11,45 @@ namespace {
 
 namespace L = data::layout;
 
-// Hand keypoints [N, 42, 3] and (with_object) the object's surface points [N, P', 3] of world
-// frames [N, 208]; `stride` picks the surface points used.
+// Hand keypoints [N, 42, 3], (with_object) the object's surface points [N, P', 3] and (with_volume)
+// the hands' interpenetration volume estimate per hand-frame [N, 2] (cm³), of world frames
+// [N, 208]; `stride` picks the surface points used.
 struct Points {
-  torch::Tensor keypoints, object;
+  torch::Tensor keypoints, object, volume;
 };
 
 Points frame_points(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
-                    const torch::Tensor& stride, bool with_object) {
+                    const torch::Tensor& stride, bool with_object, bool with_volume = false) {
   auto p = split_frames(frames);
   Points out;
-  out.keypoints = pose_both_hands(hands, p).keypoints;
+  auto posed = pose_both_hands(hands, p);
+  out.keypoints = posed.keypoints;
   if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
+  if (with_volume) {
+    const int64_t N = frames.size(0), K = posed.vertices.size(1) / 2;
+    auto depth = (-object.sdf(posed.vertices, p.angle, p.rot, p.trans)).clamp_min(0).view({N, 2, K});
+    out.volume = depth.sum(2) * (hands[0].vertex_area_m2 * 1e6);  // m * m² -> cm³
+  }
   return out;
 }
 
-// Hand and object errors (mm per batch row) of decoded normalised features against the truth.
+// Hand and object errors (mm per batch row) of decoded normalised features against the truth,
+// and (with_volume) the hands' mean interpenetration volume estimate with the decoded object
+// (cm³ per hand-frame, per row).
 struct Errors {
-  torch::Tensor hand, obj;  // [B]; obj undefined when not asked for
+  torch::Tensor hand, obj, volume;  // [B]; obj and volume undefined when not asked for
 };
 
 Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, const torch::Tensor& stride,
-               const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight) {
+               const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
+               bool with_volume) {
   const int64_t B = out.size(0), T = out.size(1);
-  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object);
+  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume);
   Errors e;
   e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
   if (with_object)
     e.obj = (pr.object.view({B, T, -1, 3}) - gt.object.unsqueeze(0)).norm(2, 3).mean({1, 2}) * (1000.0 * object_weight);
+  if (with_volume) e.volume = pr.volume.view({B, -1}).mean(1);
   return e;
 }
 
@@ -50,7 +61,9 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   check(x.dim() == 3 && x.size(0) == 1, "search_codes: expects one sequence [1, T, 208], got " + c10::str(x.sizes()));
   check(truth.dim() == 2 && truth.size(0) == x.size(1) && truth.size(1) == L::kFrameDim,
         "search_codes: truth frames " + c10::str(truth.sizes()) + " do not match the input " + c10::str(x.sizes()));
-  check(o.sweeps >= 0 && o.candidates > 0, "search_codes: sweeps must be >= 0 and candidates > 0");
+  check(o.sweeps >= 0 && o.candidates > 0 && o.penetration_weight >= 0,
+        "search_codes: sweeps and penetration_weight must be >= 0 and candidates > 0");
+  const bool with_volume = o.penetration_weight > 0;
   torch::NoGradGuard ng;
   auto z = model.encoder_latents(x, points);
   const int S = model.num_streams();
@@ -69,11 +82,17 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   const auto gt = frame_points(truth.to(torch::kFloat), object, hands, stride, true);
   const bool decomposed = model.config().variant == Variant::decomposed;
   auto out = model.decode(codes.unsqueeze(0), points);
-  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight);
+  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight, with_volume);
+  // The objective: hand error + object error + penetration_weight * volume (unweighted).
   double hand_err = e0.hand.item<double>(), obj_err = e0.obj.item<double>();
+  double volume = with_volume ? e0.volume.item<double>() : 0.0;
+  const double pw = o.penetration_weight;
   auto object_block = [&](const torch::Tensor& o3) { return o3.narrow(2, L::kObject, L::kObjectDim).contiguous(); };
   torch::Tensor motion = decomposed ? object_block(out) : torch::Tensor();
-  if (report) report->error_before_mm = hand_err + obj_err;
+  if (report) {
+    report->error_before_mm = hand_err + obj_err + pw * volume;
+    report->volume_before_cm3 = volume;
+  }
   int swaps = 0;
   // The object stream first: the hand decoder reads the decoded object motion.
   std::vector<int> order;
@@ -92,13 +111,15 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         batch.select(1, t).select(1, s).copy_(c);
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight);
+        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight, with_volume);
         auto total = hand_only ? e.hand : e.hand + e.obj;
+        if (with_volume) total = total + pw * e.volume;
         const int64_t i = total.argmin().item<int64_t>();
-        if (total[i].item<double>() < hand_err + (hand_only ? 0.0 : obj_err) - 1e-6 &&
+        if (total[i].item<double>() < hand_err + (hand_only ? 0.0 : obj_err) + pw * volume - 1e-6 &&
             c[i].item<int64_t>() != codes[t][s].item<int64_t>()) {
           codes[t][s] = c[i];
           hand_err = e.hand[i].item<double>();
+          if (with_volume) volume = e.volume[i].item<double>();
           if (!hand_only) {
             obj_err = e.obj[i].item<double>();
             if (decomposed) motion = object_block(dec.narrow(0, i, 1));
@@ -111,7 +132,8 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     if (swaps_this == 0) break;
   }
   if (report) {
-    report->error_after_mm = hand_err + obj_err;
+    report->error_after_mm = hand_err + obj_err + pw * volume;
+    report->volume_after_cm3 = volume;
     report->swaps = swaps;
   }
   return codes;

@@ -21,15 +21,23 @@ struct SearchOptions {
   int sweeps = 0;        // passes over all tokens; 0 = nearest codes only
   int candidates = 16;   // codes considered per token (nearest to the encoder's latent)
   double object_weight = 1.0;  // weight of the object's surface-point error next to the hands'
+  // Weight (mm per cm³) of the hands' interpenetration with the decoded object in the objective:
+  // per hand-frame, the volume estimate sum over the subset's vertices of depth * the surface
+  // patch a vertex stands for (HandSubset::vertex_area_m2), averaged over the hand-frames.
+  // Shallow contact over a palm counts as much as a fingertip sunk deep, as in the volume the
+  // evaluation voxelises. 0 leaves penetration out.
+  double penetration_weight = 0.0;
 };
 
 struct SearchReport {
   double error_before_mm = 0, error_after_mm = 0;  // the objective at the nearest codes and at the end
+  double volume_before_cm3 = 0, volume_after_cm3 = 0;  // its penetration part (unweighted), before and after
   int swaps = 0;
 };
 
 // x [1, T, 208] normalised (T a multiple of frames_per_code), points [1, P, 3] the PointNet input,
-// truth [T, 208] world frames -> token ids [T', S]. `hands` as make_hand_subset (keypoints used).
+// truth [T, 208] world frames -> token ids [T', S]. `hands` as make_hand_subset: the keypoints
+// measure the error, the vertices (when penetration_weight > 0) the interpenetration.
 torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const torch::Tensor& points,
                            const torch::Tensor& truth, const objects::Object& object, const HandSubset hands[2],
                            const SearchOptions& options, SearchReport* report = nullptr);

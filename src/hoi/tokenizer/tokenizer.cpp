@@ -68,6 +68,7 @@ Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
   SearchOptions so;
   so.sweeps = config_.encode.search_sweeps;
   so.candidates = config_.encode.search_candidates;
+  so.penetration_weight = config_.encode.search_penetration;
   set_search(so);
 }
 
@@ -150,13 +151,18 @@ void Tokenizer::set_refinement(const RefineOptions& options) {
 }
 
 void Tokenizer::set_search(const SearchOptions& options) {
-  check(options.sweeps >= 0 && options.candidates > 0,
-        "tokenizer: code search sweeps must be >= 0 and candidates > 0 (got " + std::to_string(options.sweeps) + ", " +
+  check(options.sweeps >= 0 && options.candidates > 0 && options.penetration_weight >= 0,
+        "tokenizer: code search sweeps and penetration weight must be >= 0 and candidates > 0 (got " +
+            std::to_string(options.sweeps) + ", " + std::to_string(options.penetration_weight) + ", " +
             std::to_string(options.candidates) + ")");
   search_ = options;
-  if (options.sweeps > 0 && !search_hands_[0].rest_joints.defined())
+  // The keypoints alone measure the error; the penetration term needs vertices too (256 of the
+  // WebXR hand's 1360, evenly strided: the refinement uses 778, the search decodes K at a time).
+  const int64_t vertices = options.penetration_weight > 0 ? 256 : 16;
+  if (options.sweeps > 0 && (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
-      search_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
+      search_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),
+                                          static_cast<int>(vertices));
 }
 
 data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {
