@@ -80,7 +80,7 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = 300, workers = 0, refine = kFolderDefault, search = kFolderDefault;
+  int max_sequences = 0, iv_frames = tokenizer::ReconEvalOptions{}.iv_frames, workers = 0, refine = kFolderDefault, search = kFolderDefault;
   bool json = false;
 };
 

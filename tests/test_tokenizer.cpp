@@ -814,10 +814,11 @@ TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
   objects::ObjectLibrary lib;
   const auto& box = *lib.get("box");
   HandSubset hands[2];
-  for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 256);
-  // The penetration part, measured independently: the mean over hand-frames of the summed depth
-  // of the 256 vertices inside the decoded object times the patch each stands for (cm³).
-  const double hand_area_cm2 = hands[0].vertex_area_m2 * 256 * 1e4;
+  const int V = Tokenizer::kSearchVertices;
+  for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), V);
+  // The penetration part, measured independently over every hand-frame: the mean of the summed
+  // depth of the V vertices inside the decoded object times the patch each stands for (cm³).
+  const double hand_area_cm2 = hands[0].vertex_area_m2 * V * 1e4;
   EXPECT_GT(hand_area_cm2, 150);  // an adult hand's skin: ~400 cm² (both sides, fingers included)
   EXPECT_LT(hand_area_cm2, 800);
   auto volume = [&](const torch::Tensor& ids) {

@@ -15,7 +15,8 @@ class Tokenizer;
 struct ReconEvalOptions {
   std::string split = "test";
   int max_sequences = 0;   // 0 = the whole split
-  int iv_frames = 300;     // hand-frames whose interpenetration volume is measured (both recon and truth)
+  int iv_frames = 2000;    // hand-frames whose interpenetration volume is measured (both recon and truth);
+                           // 300 left the ratio to chance (docs/benchmarks.md, session 10)
   float iv_pitch_m = 0.005f;
   int workers = 0;
 };

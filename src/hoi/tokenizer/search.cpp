@@ -18,8 +18,12 @@ struct Points {
   torch::Tensor keypoints, object, volume;
 };
 
+// `reach` (m): a hand-frame none of whose keypoints is this close to the object's surface cannot
+// touch it (the signed distance changes no faster than the point moves, and every vertex lies
+// within `reach` of a keypoint), so only the keypoints are queried for it (0 or less queries every
+// hand-frame's vertices).
 Points frame_points(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
-                    const torch::Tensor& stride, bool with_object, bool with_volume = false) {
+                    const torch::Tensor& stride, bool with_object, bool with_volume = false, double reach = 0) {
   auto p = split_frames(frames);
   Points out;
   auto posed = pose_both_hands(hands, p);
@@ -27,10 +31,35 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
   if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
   if (with_volume) {
     const int64_t N = frames.size(0), K = posed.vertices.size(1) / 2;
-    auto depth = (-object.sdf(posed.vertices, p.angle, p.rot, p.trans)).clamp_min(0).view({N, 2, K});
-    out.volume = depth.sum(2) * (hands[0].vertex_area_m2 * 1e6);  // m * m² -> cm³
+    auto verts = posed.vertices.view({N * 2, K, 3});  // hand-frames: frame-major, left then right
+    auto rows = torch::arange(N * 2, torch::kLong);
+    if (reach > 0) {
+      auto dist = object.sdf(posed.keypoints, p.angle, p.rot, p.trans).view({N, 2, -1}).amin(2).view({N * 2});
+      rows = (dist < reach).nonzero().view({-1});
+    }
+    out.volume = torch::zeros({N * 2}, frames.options());
+    if (rows.numel() > 0) {
+      auto f = rows.div(2, "floor");
+      auto depth = (-object.sdf(verts.index_select(0, rows), p.angle.index_select(0, f), p.rot.index_select(0, f),
+                                p.trans.index_select(0, f)))
+                       .clamp_min(0);
+      out.volume.index_copy_(0, rows, depth.sum(1) * (hands[0].vertex_area_m2 * 1e6));  // m * m² -> cm³
+    }
+    out.volume = out.volume.view({N, 2});
   }
   return out;
+}
+
+// The farthest a subset vertex lies from its nearest keypoint at rest, with 1 cm to spare for the
+// skinning's stretch: a hand whose keypoints are all farther than this outside the object has no
+// vertex inside it.
+double touch_reach(const HandSubset hands[2]) {
+  double hand = 0;
+  for (int s = 0; s < 2; ++s) {
+    auto kp = torch::cat({hands[s].rest_joints, hands[s].rest_tips}, 0);
+    hand = std::max(hand, torch::cdist(hands[s].rest_vertices, kp).amin(1).max().item<double>());
+  }
+  return hand + 0.01;
 }
 
 // Hand and object errors (mm per batch row) of decoded normalised features against the truth,
@@ -42,9 +71,9 @@ struct Errors {
 
 Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, const torch::Tensor& stride,
                const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
-               bool with_volume) {
+               bool with_volume, double reach) {
   const int64_t B = out.size(0), T = out.size(1);
-  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume);
+  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume, reach);
   Errors e;
   e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
   if (with_object)
@@ -64,6 +93,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   check(o.sweeps >= 0 && o.candidates > 0 && o.penetration_weight >= 0,
         "search_codes: sweeps and penetration_weight must be >= 0 and candidates > 0");
   const bool with_volume = o.penetration_weight > 0;
+  const double reach = with_volume ? touch_reach(hands) : 0.0;
   torch::NoGradGuard ng;
   auto z = model.encoder_latents(x, points);
   const int S = model.num_streams();
@@ -82,7 +112,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   const auto gt = frame_points(truth.to(torch::kFloat), object, hands, stride, true);
   const bool decomposed = model.config().variant == Variant::decomposed;
   auto out = model.decode(codes.unsqueeze(0), points);
-  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight, with_volume);
+  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight, with_volume, reach);
   // The objective: hand error + object error + penetration_weight * volume (unweighted).
   double hand_err = e0.hand.item<double>(), obj_err = e0.obj.item<double>();
   double volume = with_volume ? e0.volume.item<double>() : 0.0;
@@ -111,7 +141,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         batch.select(1, t).select(1, s).copy_(c);
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight, with_volume);
+        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight, with_volume, reach);
         auto total = hand_only ? e.hand : e.hand + e.obj;
         if (with_volume) total = total + pw * e.volume;
         const int64_t i = total.argmin().item<int64_t>();

@@ -156,9 +156,10 @@ void Tokenizer::set_search(const SearchOptions& options) {
             std::to_string(options.sweeps) + ", " + std::to_string(options.penetration_weight) + ", " +
             std::to_string(options.candidates) + ")");
   search_ = options;
-  // The keypoints alone measure the error; the penetration term needs vertices too (256 of the
-  // WebXR hand's 1360, evenly strided: the refinement uses 778, the search decodes K at a time).
-  const int64_t vertices = options.penetration_weight > 0 ? 256 : 16;
+  // The keypoints alone measure the error; the penetration term needs vertices too: kSearchVertices of the
+  // WebXR hand's 1360, evenly strided (the refinement uses 778, but the search poses K decodes
+  // of the whole sequence for every token it tries).
+  const int64_t vertices = options.penetration_weight > 0 ? kSearchVertices : 16;
   if (options.sweeps > 0 && (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
       search_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),

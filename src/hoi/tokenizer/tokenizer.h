@@ -64,6 +64,8 @@ class Tokenizer {
   // Analysis-by-synthesis code search (search.h) run by every later encode; sweeps 0 = nearest
   // codes. A model folder's config sets its default (encode.search_sweeps).
   void set_search(const SearchOptions& options);
+  // Hand vertices the search poses for its penetration term (of the WebXR hand's 1360).
+  static constexpr int kSearchVertices = 128;
   const SearchOptions& search() const { return search_; }
 
  private:
