@@ -755,17 +755,27 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
 
 // ---- code search ---------------------------------------------------------------------------------
 
+// A live tiny model, its tokenizer and a 30-frame toy sequence with a box, as the search reads it.
+struct SearchToy {
+  TokenizerConfig cfg;
+  HoiVqVae model;
+  Tokenizer tok;
+  data::HoiSequence seq;
+  torch::Tensor frames, x, points;
+  explicit SearchToy(Variant v)
+      : cfg(tiny_config(v)), model(live_model(cfg, 11)), tok(cfg, model),  // Tokenizer sets eval mode
+        seq(toy_sequence(30, 0.4, "box")) {
+    frames = pad_frames(seq.frames, 4);
+    x = model->normalize(frames).unsqueeze(0);
+    points = tok.object_points("box").unsqueeze(0);
+  }
+};
+
 TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
   REQUIRE_WEBXR_ASSETS();
   for (auto v : {Variant::decomposed, Variant::joint}) {
-    auto cfg = tiny_config(v);
-    auto model = live_model(cfg, 11);
-    model->eval();
-    Tokenizer tok(cfg, model);
-    auto seq = toy_sequence(30, 0.4, "box");
-    auto frames = pad_frames(seq.frames, 4);
-    auto x = model->normalize(frames).unsqueeze(0);
-    auto points = tok.object_points("box").unsqueeze(0);
+    SearchToy toy(v);
+    auto& [cfg, model, tok, seq, frames, x, points] = toy;
     objects::ObjectLibrary lib;
     HandSubset hands[2];
     for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
@@ -803,14 +813,8 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
 
 TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
   REQUIRE_WEBXR_ASSETS();
-  auto cfg = tiny_config();
-  auto model = live_model(cfg, 11);
-  model->eval();
-  Tokenizer tok(cfg, model);
-  auto seq = toy_sequence(30, 0.4, "box");
-  auto frames = pad_frames(seq.frames, 4);
-  auto x = model->normalize(frames).unsqueeze(0);
-  auto points = tok.object_points("box").unsqueeze(0);
+  SearchToy toy(Variant::decomposed);
+  auto& [cfg, model, tok, seq, frames, x, points] = toy;
   objects::ObjectLibrary lib;
   const auto& box = *lib.get("box");
   HandSubset hands[2];
