@@ -62,7 +62,7 @@ foreach(m ${HOI_MODULES})
   endif()
 endforeach()
 
-target_link_libraries(hoi_core PUBLIC ${TORCH_LIBRARIES})
+target_link_libraries(hoi_core PUBLIC ${TORCH_LIBRARIES} ${CMAKE_DL_LIBS})
 target_compile_definitions(hoi_core PUBLIC
   HOIGPT_VERSION="${PROJECT_VERSION}"
   HOIGPT_DEFAULT_ASSETS="${HOIGPT_DEFAULT_ASSETS}"

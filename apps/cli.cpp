@@ -9,6 +9,7 @@
 
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 
 namespace hoi::cli {
 
@@ -19,7 +20,10 @@ std::vector<Registrar>& registry() {
 
 int run_selected(GlobalOptions& global) {
   try {
-    if (global.threads > 0) at::set_num_threads(global.threads);
+    if (global.threads > 0) {
+      at::set_num_threads(global.threads);
+      set_blas_threads(global.threads);
+    }
     torch::manual_seed(global.seed);
     if (!global.assets.empty()) set_assets_dir(global.assets);
     if (global.device == "cuda" && !torch::cuda::is_available())

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "test_support.h"
 #include "hoi/io/safetensors.h"
 
@@ -134,4 +135,17 @@ TEST(Safetensors, AtomicWriteLeavesNoTempFiles) {
     if (e.path().string().find("atomic.safetensors.tmp") != std::string::npos) ++others;
   EXPECT_EQ(others, 0);
   EXPECT_TRUE(torch::equal(load_safetensors(path).at("a"), torch::zeros({2})));
+}
+
+// The worker pool runs OpenBLAS with one thread while it works and gives the caller's count back.
+TEST(Parallel, WorkersRunBlasSingleThreadedAndRestoreIt) {
+  const int before = hoi::set_blas_threads(0);  // 0: only asks
+  if (before == 0) GTEST_SKIP() << "this LibTorch's BLAS is not OpenBLAS";
+  hoi::set_blas_threads(2);
+  const int pool = hoi::set_blas_threads(0);  // 2 unless this OpenBLAS was built for one thread
+  std::vector<int> inside(4, -1);
+  hoi::parallel_for_each(inside.size(), 2, [&](size_t i) { inside[i] = hoi::set_blas_threads(0); });
+  for (int n : inside) EXPECT_EQ(n, 1);
+  EXPECT_EQ(hoi::set_blas_threads(before), pool);
+  EXPECT_EQ(hoi::set_blas_threads(0), before);
 }

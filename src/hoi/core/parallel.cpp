@@ -2,6 +2,7 @@
 #include "hoi/core/parallel.h"
 
 #include <ATen/Parallel.h>
+#include <dlfcn.h>
 
 #include <algorithm>
 #include <atomic>
@@ -11,6 +12,18 @@
 #include <vector>
 
 namespace hoi {
+
+int set_blas_threads(int n) {
+  // Looked up at run time, so a build against MKL or CUDA LibTorch links and runs unchanged.
+  using Get = int (*)();
+  using Set = void (*)(int);
+  static const auto get = reinterpret_cast<Get>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+  static const auto set = reinterpret_cast<Set>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+  if (!get || !set) return 0;
+  const int before = get();
+  if (n > 0 && n != before) set(n);
+  return before;
+}
 
 int default_workers(int requested) {
   if (requested > 0) return requested;
@@ -39,6 +52,7 @@ void parallel_for_each(size_t n, int workers, const std::function<void(size_t)>&
     work();
   } else {
     const int intra_op = at::get_num_threads();
+    const int blas = set_blas_threads(1);
     std::vector<std::thread> threads;
     for (size_t k = 0; k < w; ++k)
       threads.emplace_back([&] {
@@ -47,6 +61,7 @@ void parallel_for_each(size_t n, int workers, const std::function<void(size_t)>&
       });
     for (auto& t : threads) t.join();
     at::set_num_threads(intra_op);
+    set_blas_threads(blas);
   }
   if (error) std::rethrow_exception(error);
 }
