@@ -762,9 +762,9 @@ struct SearchToy {
   Tokenizer tok;
   data::HoiSequence seq;
   torch::Tensor frames, x, points;
-  explicit SearchToy(Variant v)
+  explicit SearchToy(Variant v, int64_t frames_long = 30)
       : cfg(tiny_config(v)), model(live_model(cfg, 11)), tok(cfg, model),  // Tokenizer sets eval mode
-        seq(toy_sequence(30, 0.4, "box")) {
+        seq(toy_sequence(frames_long, 0.4, "box")) {
     frames = pad_frames(seq.frames, 4);
     x = model->normalize(frames).unsqueeze(0);
     points = tok.object_points("box").unsqueeze(0);
@@ -809,6 +809,66 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
     EXPECT_TRUE(torch::equal(ids, found)) << to_string(v);
     EXPECT_EQ(tok.decode(ids, "box", 30).frames.size(0), 30);
   }
+}
+
+// token_reach_frames bounds where a token moves the decode: outside the bound every frame decodes
+// bit for bit as before, and the bound is tight to within one window.
+TEST(CodeSearch, TokenReachBoundsTheFramesATokenMoves) {
+  for (auto v : {Variant::decomposed, Variant::joint, Variant::separate}) {
+    auto cfg = tiny_config(v);
+    auto model = live_model(cfg, 5);
+    model->eval();
+    const int64_t W = 24, fpc = cfg.model.frames_per_code(), T = W * fpc;
+    auto points = torch::rand({1, cfg.model.points, 3}) * 0.1;
+    torch::manual_seed(3);
+    auto codes = torch::randint(0, 32, {1, W, model->num_streams()}, torch::kLong);  // tiny: 32 codes a book
+    auto base = model->decode(codes, points);
+    for (int s = 0; s < model->num_streams(); ++s) {
+      const int64_t reach = model->token_reach_frames(s);
+      if (reach < 0) {
+        EXPECT_TRUE(v == Variant::decomposed && s == 2);
+        continue;
+      }
+      const int64_t t = W / 2, lo = t * fpc - reach, hi = (t + 1) * fpc + reach;
+      ASSERT_GT(lo, 0);
+      ASSERT_LT(hi, T);
+      auto moved = codes.clone();
+      moved[0][t][s] = (codes[0][t][s].item<int64_t>() + 17) % 32;
+      auto changed = (model->decode(moved, points) - base).abs().amax({0, 2}) > 0;  // [T]
+      EXPECT_FALSE(changed.narrow(0, 0, lo).any().item<bool>()) << to_string(v) << " stream " << s;
+      EXPECT_FALSE(changed.narrow(0, hi, T - hi).any().item<bool>()) << to_string(v) << " stream " << s;
+      auto idx = changed.nonzero().view({-1});
+      ASSERT_GT(idx.numel(), 0);
+      EXPECT_LT(idx.min().item<int64_t>(), lo + fpc) << to_string(v) << " stream " << s;
+      EXPECT_GE(idx.max().item<int64_t>(), hi - fpc) << to_string(v) << " stream " << s;
+    }
+  }
+}
+
+// Judging hand tokens on the frames they reach picks the same codes as measuring every frame.
+TEST(CodeSearch, LocalMeasurementChoosesAsTheWholeSequenceDoes) {
+  REQUIRE_WEBXR_ASSETS();
+  SearchToy toy(Variant::decomposed, 80);
+  auto& [cfg, model, tok, seq, frames, x, points] = toy;
+  objects::ObjectLibrary lib;
+  HandSubset hands[2];
+  for (int s = 0; s < 2; ++s)
+    hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 32);
+  ASSERT_LT(2 * model->token_reach_frames(0) + cfg.model.frames_per_code(), frames.size(0))
+      << "the toy must be longer than a hand token's reach for this test";
+  SearchOptions o;
+  o.sweeps = 1;
+  o.candidates = 4;
+  o.penetration_weight = 10;
+  SearchReport local, whole;
+  auto a = search_codes(*model, x, points, frames, *lib.get("box"), hands, o, &local);
+  o.local = false;
+  auto b = search_codes(*model, x, points, frames, *lib.get("box"), hands, o, &whole);
+  EXPECT_TRUE(torch::equal(a, b));
+  EXPECT_GT(local.swaps, 0);
+  EXPECT_EQ(local.swaps, whole.swaps);
+  EXPECT_NEAR(local.error_after_mm, whole.error_after_mm, 1e-4);
+  EXPECT_NEAR(local.volume_after_cm3, whole.volume_after_cm3, 1e-6);
 }
 
 TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {

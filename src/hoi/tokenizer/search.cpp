@@ -62,23 +62,26 @@ double touch_reach(const HandSubset hands[2]) {
   return hand + 0.01;
 }
 
-// Hand and object errors (mm per batch row) of decoded normalised features against the truth,
-// and (with_volume) the hands' mean interpenetration volume estimate with the decoded object
-// (cm³ per hand-frame, per row).
+// Per-frame parts of the objective for decoded normalised features `out` [B, T', 208] against the
+// truth's frames [f0, f0 + T'): the hand keypoint error (mm, mean over both hands' keypoints), the
+// object's surface-point error (mm, times object_weight; with_object) and the hands' mean
+// interpenetration volume estimate (cm³ per hand-frame; with_volume). [B, T'] each; the objective
+// is their mean over the sequence's frames.
 struct Errors {
-  torch::Tensor hand, obj, volume;  // [B]; obj and volume undefined when not asked for
+  torch::Tensor hand, obj, volume;  // obj and volume undefined when not asked for
 };
 
-Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, const torch::Tensor& stride,
+Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, int64_t f0, const torch::Tensor& stride,
                const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
                bool with_volume, double reach) {
   const int64_t B = out.size(0), T = out.size(1);
   auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume, reach);
   Errors e;
-  e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.unsqueeze(0)).norm(2, 3).mean({1, 2}) * 1000.0;
+  e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.narrow(0, f0, T).unsqueeze(0)).norm(2, 3).mean(2) * 1000.0;
   if (with_object)
-    e.obj = (pr.object.view({B, T, -1, 3}) - gt.object.unsqueeze(0)).norm(2, 3).mean({1, 2}) * (1000.0 * object_weight);
-  if (with_volume) e.volume = pr.volume.view({B, -1}).mean(1);
+    e.obj = (pr.object.view({B, T, -1, 3}) - gt.object.narrow(0, f0, T).unsqueeze(0)).norm(2, 3).mean(2) *
+            (1000.0 * object_weight);
+  if (with_volume) e.volume = pr.volume.view({B, T, 2}).mean(2);
   return e;
 }
 
@@ -111,17 +114,25 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   const auto stride = torch::arange(0, P, std::max<int64_t>(1, P / 128), torch::kLong);
   const auto gt = frame_points(truth.to(torch::kFloat), object, hands, stride, true);
   const bool decomposed = model.config().variant == Variant::decomposed;
-  auto out = model.decode(codes.unsqueeze(0), points);
-  auto e0 = measure(model, out, gt, stride, object, hands, true, o.object_weight, with_volume, reach);
-  // The objective: hand error + object error + penetration_weight * volume (unweighted).
-  double hand_err = e0.hand.item<double>(), obj_err = e0.obj.item<double>();
-  double volume = with_volume ? e0.volume.item<double>() : 0.0;
+  const int64_t T = x.size(1), fpc = model.config().frames_per_code();
   const double pw = o.penetration_weight;
+  // The objective of decoded features [1, T, 208] over the whole sequence.
+  auto objective = [&](const torch::Tensor& dec, Errors* parts) {
+    auto e = measure(model, dec, gt, 0, stride, object, hands, true, o.object_weight, with_volume, reach);
+    if (parts) *parts = e;
+    return e.hand.mean().item<double>() + e.obj.mean().item<double>() + (with_volume ? pw * e.volume.mean().item<double>() : 0.0);
+  };
+  auto out = model.decode(codes.unsqueeze(0), points);
+  // The current decode's per-frame parts [T]; a swap is judged on the frames it can change.
+  Errors cur;
+  const double before = objective(out, &cur);
+  for (auto* part : {&cur.hand, &cur.obj, &cur.volume})
+    if (part->defined()) *part = part->squeeze(0).clone();
   auto object_block = [&](const torch::Tensor& o3) { return o3.narrow(2, L::kObject, L::kObjectDim).contiguous(); };
   torch::Tensor motion = decomposed ? object_block(out) : torch::Tensor();
   if (report) {
-    report->error_before_mm = hand_err + obj_err + pw * volume;
-    report->volume_before_cm3 = volume;
+    report->error_before_mm = before;
+    report->volume_before_cm3 = with_volume ? cur.volume.mean().item<double>() : 0.0;
   }
   int swaps = 0;
   // The object stream first: the hand decoder reads the decoded object motion.
@@ -134,6 +145,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     for (int s : order) {
       // A hand token leaves the object as decoded; an object (or joint) token moves both.
       const bool hand_only = decomposed && s != 2;
+      const int64_t spread = o.local ? model.token_reach_frames(s) : -1;
       for (int64_t t = 0; t < W; ++t) {
         auto c = cand[s][t];
         const int64_t K = c.size(0);
@@ -141,19 +153,30 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         batch.select(1, t).select(1, s).copy_(c);
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        auto e = measure(model, dec, gt, stride, object, hands, !hand_only, o.object_weight, with_volume, reach);
-        auto total = hand_only ? e.hand : e.hand + e.obj;
-        if (with_volume) total = total + pw * e.volume;
+        // Only the frames the token reaches can differ between the candidates and the current codes.
+        const int64_t f0 = spread < 0 ? 0 : std::max<int64_t>(0, t * fpc - spread);
+        const int64_t f1 = spread < 0 ? T : std::min<int64_t>(T, (t + 1) * fpc + spread);
+        const bool with_object = !hand_only;
+        auto e = measure(model, dec.narrow(1, f0, f1 - f0), gt, f0, stride, object, hands, with_object, o.object_weight,
+                         with_volume, reach);
+        auto total = e.hand.sum(1);
+        double now = cur.hand.narrow(0, f0, f1 - f0).sum().item<double>();
+        if (with_object) {
+          total = total + e.obj.sum(1);
+          now += cur.obj.narrow(0, f0, f1 - f0).sum().item<double>();
+        }
+        if (with_volume) {
+          total = total + pw * e.volume.sum(1);
+          now += pw * cur.volume.narrow(0, f0, f1 - f0).sum().item<double>();
+        }
         const int64_t i = total.argmin().item<int64_t>();
-        if (total[i].item<double>() < hand_err + (hand_only ? 0.0 : obj_err) + pw * volume - 1e-6 &&
+        if ((total[i].item<double>() - now) / static_cast<double>(T) < -1e-6 &&
             c[i].item<int64_t>() != codes[t][s].item<int64_t>()) {
           codes[t][s] = c[i];
-          hand_err = e.hand[i].item<double>();
-          if (with_volume) volume = e.volume[i].item<double>();
-          if (!hand_only) {
-            obj_err = e.obj[i].item<double>();
-            if (decomposed) motion = object_block(dec.narrow(0, i, 1));
-          }
+          cur.hand.narrow(0, f0, f1 - f0).copy_(e.hand[i]);
+          if (with_object) cur.obj.narrow(0, f0, f1 - f0).copy_(e.obj[i]);
+          if (with_volume) cur.volume.narrow(0, f0, f1 - f0).copy_(e.volume[i]);
+          if (!hand_only && decomposed) motion = object_block(dec.narrow(0, i, 1));
           ++swaps_this;
         }
       }
@@ -162,8 +185,10 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     if (swaps_this == 0) break;
   }
   if (report) {
-    report->error_after_mm = hand_err + obj_err + pw * volume;
-    report->volume_after_cm3 = volume;
+    // Measured afresh on the final codes' decode, so the report is exact.
+    Errors fin;
+    report->error_after_mm = objective(model.decode(codes.unsqueeze(0), points), &fin);
+    report->volume_after_cm3 = with_volume ? fin.volume.mean().item<double>() : 0.0;
     report->swaps = swaps;
   }
   return codes;

@@ -27,6 +27,10 @@ struct SearchOptions {
   // Shallow contact over a palm counts as much as a fingertip sunk deep, as in the volume the
   // evaluation voxelises. 0 leaves penetration out.
   double penetration_weight = 0.0;
+  // Judge a hand token's candidates on the frames it can change (HoiVqVaeImpl::token_reach_frames)
+  // rather than on the whole sequence: the same choice, at a cost that grows with the length
+  // instead of its square. false measures every frame (the reference it must agree with).
+  bool local = true;
 };
 
 struct SearchReport {
