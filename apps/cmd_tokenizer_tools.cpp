@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include <chrono>
+#include <cstdio>
 #include <iostream>
 #include <optional>
 #include <random>
@@ -131,7 +132,13 @@ int run_eval(const EvalArgs& a) {
     std::cout << j.dump(2) << "\n";
     return 0;
   }
-  auto num = [](const nlohmann::json& v) { return v.is_null() ? std::string("-") : std::to_string(v.get<double>()); };
+  // Shortest form that keeps 6 significant digits ("3", "18.1696"), "-" for a missing value.
+  auto num = [](const nlohmann::json& v) {
+    if (v.is_null()) return std::string("-");
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.6g", v.get<double>());
+    return std::string(buf);
+  };
   const int rs = tok.refine_steps();
   std::cout << "tokenizer " << a.ckpt << " (" << j["variant"].get<std::string>() << ", "
             << (tok.search().sweeps > 0 ? "code search " + std::to_string(tok.search().sweeps) + " sweep(s) of " +

@@ -104,6 +104,9 @@ sed -i 's/"search_sweeps": 0/"search_sweeps": 1/; s/"search_penetration": 0.0/"s
 evf="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 1 --iv-frames 4 --refine 0 --json 2>/dev/null)" || fail "tokenizer eval (folder search) exited non-zero"
 grep -q '"search_sweeps": 1' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_sweeps was not used"
 grep -q '"search_penetration": 2.0' <<<"$evf" || fail "tokenizer eval: the model folder's encode.search_penetration was not used"
+evt="$("$BIN" tokenizer eval --ckpt "$OUT/tokref" --data "$OUT/synA" --max-sequences 1 --iv-frames 4 --refine 0 2>/dev/null)" || fail "tokenizer eval (text) exited non-zero"
+grep -q 'with penetration weight 2[^.0-9]' <<<"$evt" || fail "tokenizer eval: the text header should print the weight as 2, got: $(head -1 <<<"$evt")"
+grep -q 'hand MPJPE  *[0-9.]* mm' <<<"$evt" || fail "tokenizer eval: the text form has no hand MPJPE line"
 expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
 tb="$("$BIN" --threads 1 tokenizer bench --data "$OUT/synA" --ckpt "$OUT/tokref" --presets tiny --steps 1 --sequences 2 2>/dev/null)" || fail "tokenizer bench exited non-zero"
 for k in codec codec_searched codec_refined; do grep -q "\"$k\"" <<<"$tb" || fail "tokenizer bench: no $k for a folder that searches and refines"; done
