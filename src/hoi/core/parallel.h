@@ -19,7 +19,8 @@ int default_workers(int requested = 0);
 
 // Runs fn(i) for i in [0, n) on min(workers, n) threads, each taking the next index when done.
 // Each worker runs LibTorch single-threaded (at::set_num_threads(1), and set_blas_threads(1)
-// for the whole pool); the caller's settings are restored afterwards. The first exception stops the others and is rethrown here.
+// for the whole pool); the caller's settings are restored afterwards. The first exception stops
+// the others and is rethrown here.
 void parallel_for_each(size_t n, int workers, const std::function<void(size_t)>& fn);
 
 }  // namespace hoi

@@ -105,17 +105,9 @@ HoiVqVaeImpl::HoiVqVaeImpl(const ModelConfig& c) : config_(c) {
 int64_t HoiVqVaeImpl::token_reach_frames(int s) const {
   check(s >= 0 && s < num_streams(), "HoiVqVae: no token stream " + std::to_string(s));
   if (config_.variant == Variant::decomposed && s == 2) return -1;
-  // MotionDecoder: `in` (kernel 3) at the token rate, then per stage i a residual stack (kernel 3,
-  // dilations growth^j, j < depth) at 2^i samples per token, a nearest-neighbour doubling and `up`
-  // (kernel 3) at 2^(i+1); `mid` and `out` (kernel 3) at the frame rate. A sample at 2^i per token
-  // spans fpc / 2^i frames. The hands' 1x1 projections and the per-window phase embeddings add
-  // nothing.
-  const int64_t fpc = config_.frames_per_code();
-  int64_t dilations = 0;
-  for (int j = 0, d = 1; j < config_.depth; ++j, d *= config_.dilation_growth) dilations += d;
-  int64_t reach = fpc;  // `in`
-  for (int i = 0; i < config_.down_t; ++i) reach += dilations * (fpc >> i) + (fpc >> (i + 1));
-  return reach + 2;  // `mid`, `out`
+  // A hand token (or the joint one, or either of `separate`) reaches the decode through one
+  // decoder only; the hands' 1x1 projections and the per-window phase embeddings add nothing.
+  return (config_.variant == Variant::separate && s == 2 ? object_dec_ : hand_dec_)->reach_frames();
 }
 
 EmaQuantizer& HoiVqVaeImpl::codebook(int i) {

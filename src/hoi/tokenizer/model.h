@@ -37,7 +37,7 @@ class HoiVqVaeImpl : public torch::nn::Module {
   // How far a token's effect on the decode reaches: frames either side of the token's own
   // frames outside which changing token stream s leaves every decoded frame as it was, or -1
   // where it can move any frame (the decomposed object stream, read by the hand decoder through
-  // the object motion encoder as well). From the decoders' convolution stack.
+  // the object motion encoder as well). From the decoder's layers (MotionDecoder::reach_frames).
   int64_t token_reach_frames(int s) const;
   // Codebook of token stream s.
   int stream_codebook(int s) const { return config_.variant == Variant::joint ? 0 : (s == 2 ? 1 : 0); }

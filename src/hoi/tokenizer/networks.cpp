@@ -13,6 +13,11 @@ namespace {
 nn::Conv1d conv(int in, int out, int k, int stride = 1, int pad = 0, int dilation = 1) {
   return nn::Conv1d(nn::Conv1dOptions(in, out, k).stride(stride).padding(pad).dilation(dilation));
 }
+// Samples either side that a convolution (stride 1) reads: dilation * (kernel - 1) / 2.
+int64_t radius(const nn::Conv1d& c) {
+  const auto& o = c->options;
+  return o.dilation()->at(0) * (o.kernel_size()->at(0) - 1) / 2;
+}
 // c is [B, C] (the same for every time step) or [B, C, T] (one per time step).
 torch::Tensor add_condition(const torch::Tensor& x, const torch::Tensor& c) {
   if (!c.defined()) return x;
@@ -31,6 +36,12 @@ ResStackImpl::ResStackImpl(int width, int depth, int growth) {
 torch::Tensor ResStackImpl::forward(torch::Tensor x) {
   for (size_t i = 0; i < dilated_.size(); ++i) x = x + pointwise_[i]->forward(torch::relu(dilated_[i]->forward(torch::relu(x))));
   return x;
+}
+
+int64_t ResStackImpl::reach() const {
+  int64_t r = 0;
+  for (size_t i = 0; i < dilated_.size(); ++i) r += radius(dilated_[i]) + radius(pointwise_[i]);
+  return r;
 }
 
 MotionEncoderImpl::MotionEncoderImpl(int in_channels, int width, int code_dim, int down_t, int depth, int growth) {
@@ -66,6 +77,16 @@ torch::Tensor MotionDecoderImpl::forward(const torch::Tensor& z, const torch::Te
     h = up_[i]->forward(h);
   }
   return out_->forward(torch::relu(mid_->forward(h)));
+}
+
+int64_t MotionDecoderImpl::reach_frames() const {
+  // `in` and stage i's residual stack run at 2^i samples per code, each sample fpc / 2^i frames
+  // wide; a nearest-neighbour doubling spreads nothing; `up` i runs at 2^(i+1); `mid` and `out`
+  // at the frame rate.
+  const int64_t fpc = int64_t{1} << res_.size();
+  int64_t r = radius(in_) * fpc;
+  for (size_t i = 0; i < res_.size(); ++i) r += res_[i]->reach() * (fpc >> i) + radius(up_[i]) * (fpc >> (i + 1));
+  return r + radius(mid_) + radius(out_);
 }
 
 PointNetImpl::PointNetImpl(int width, int out_dim) {

@@ -15,6 +15,8 @@ class ResStackImpl : public torch::nn::Module {
  public:
   ResStackImpl(int width, int depth, int growth);
   torch::Tensor forward(torch::Tensor x);
+  // Samples either side of an input sample that its change can move in the output.
+  int64_t reach() const;
 
  private:
   std::vector<torch::nn::Conv1d> dilated_, pointwise_;
@@ -41,6 +43,9 @@ class MotionDecoderImpl : public torch::nn::Module {
  public:
   MotionDecoderImpl(int code_dim, int width, int out_channels, int down_t, int depth, int growth);
   torch::Tensor forward(const torch::Tensor& z, const torch::Tensor& condition = {});
+  // Output frames either side of a code's own 2^down_t frames that changing that code can move,
+  // from the layers' kernels and dilations.
+  int64_t reach_frames() const;
 
  private:
   torch::nn::Conv1d in_{nullptr}, mid_{nullptr}, out_{nullptr};
