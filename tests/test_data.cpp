@@ -24,12 +24,7 @@ using hoi::test_support::message_of;
 
 namespace {
 
-std::string temp_dir(const std::string& name) {
-  fs::path dir = fs::temp_directory_path() / ("hoigpt_test_data_" + std::to_string(::getpid())) / name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string temp_dir(const std::string& name) { return hoi::test_support::scratch_dir("data", name).string(); }
 
 torch::Tensor random_rotations(std::vector<int64_t> shape) {
   shape.push_back(3);

@@ -18,12 +18,7 @@ using hoi::test_support::webxr;
 
 namespace {
 
-std::string temp_dir(const std::string& name) {
-  fs::path dir = fs::temp_directory_path() / ("hoigpt_test_data_stats_" + std::to_string(::getpid())) / name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string temp_dir(const std::string& name) { return hoi::test_support::scratch_dir("data_stats", name).string(); }
 
 // Canonical palm (-y) to world -z: +90 degrees about x.
 torch::Tensor palm_down() { return torch::tensor({1.f, 0.f, 0.f, 0.f, 0.f, -1.f, 0.f, 1.f, 0.f}).view({3, 3}); }

@@ -19,11 +19,7 @@ using hoi::test_support::message_of;
 
 namespace {
 
-std::string temp_path(const std::string& name) {
-  fs::path dir = fs::temp_directory_path() / ("hoigpt_test_io_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  return (dir / name).string();
-}
+std::string temp_path(const std::string& name) { return (hoi::test_support::scratch_root("io") / name).string(); }
 
 std::string with_header(const std::string& header, const std::string& data) {
   std::string out;

@@ -389,6 +389,34 @@ TEST(ObjectLibrary, SignedDistanceIsDifferentiable) {
   }
 }
 
+TEST(ObjectLibrary, PlainLoopDistancesMatchTheTensorOnes) {
+  // Every object, at random poses and angles across its range, on points from deep inside to
+  // well outside: sdf_values gives sdf's numbers.
+  torch::manual_seed(11);
+  for (const auto& name : library().names()) {
+    SCOPED_TRACE(name);
+    auto o = library().get(name);
+    const int64_t B = 3, N = 400;
+    auto R = hg::axis_angle_to_matrix(torch::randn({B, 3}));
+    auto t = torch::randn({B, 3}) * 0.1;
+    const auto range = o->articulation_range();
+    auto angle = o->articulated() ? range[0] + (range[1] - range[0]) * torch::rand({B}) : torch::zeros({B});
+    auto pp = o->posed_points(angle, R, t);
+    auto pick = torch::randint(pp.points.size(1), {N}, torch::kLong);
+    auto q = pp.points.index_select(1, pick) +
+             pp.normals.index_select(1, pick) * (torch::rand({B, N, 1}) * 0.06 - 0.02) + torch::randn({B, N, 3}) * 0.003;
+    auto want = o->sdf(q, angle, R, t);
+    auto got = o->sdf_values(q, angle, R, t);
+    ASSERT_EQ(got.sizes(), want.sizes());
+    EXPECT_LT((got - want).abs().max().item<double>(), 2e-6);
+    EXPECT_GT((want < 0).sum().item<int64_t>(), 0);  // the sample reaches inside
+  }
+  auto o = library().get("mug");
+  auto R = torch::eye(3).unsqueeze(0);
+  EXPECT_THROW(o->sdf_values(torch::zeros({1, 4, 3}, torch::kFloat64), torch::zeros({1}), R, torch::zeros({1, 3})),
+               hoi::Error);
+}
+
 TEST(ObjectLibrary, GridCacheRoundTrips) {
   const auto dir = std::filesystem::temp_directory_path() / ("hoigpt_objects_" + std::to_string(getpid()));
   std::filesystem::remove_all(dir);

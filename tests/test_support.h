@@ -1,13 +1,18 @@
-// Helpers the test files share: the message of an expected hoi::Error, and the WebXR hand
-// models with a skip when `make setup` has not fetched them.
+// Helpers the test files share: the message of an expected hoi::Error, the WebXR hand models
+// with a skip when `make setup` has not fetched them, and scratch folders that go away.
 #pragma once
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <functional>
 #include <map>
 #include <memory>
 #include <string>
+#include <system_error>
+#include <vector>
+#include <unistd.h>
 
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
@@ -36,6 +41,33 @@ inline const hoi::hand::HandModel& webxr(hoi::hand::Side side) {
   auto& m = models[side];
   if (!m) m = hoi::hand::load_hand_model("webxr", side);
   return *m;
+}
+
+// This process's scratch folder for `tag`, `<temp>/hoigpt_test_<tag>_<pid>`, created on first use
+// and removed with everything in it when the process exits normally (a crash leaves it behind
+// for inspection, as does HOIGPT_KEEP_TEST_FILES=1).
+inline std::filesystem::path scratch_root(const std::string& tag) {
+  struct Roots {
+    std::vector<std::filesystem::path> paths;
+    ~Roots() {
+      if (const char* keep = std::getenv("HOIGPT_KEEP_TEST_FILES"); keep && std::string(keep) == "1") return;
+      std::error_code ec;
+      for (const auto& p : paths) std::filesystem::remove_all(p, ec);
+    }
+  };
+  static Roots roots;
+  auto root = std::filesystem::temp_directory_path() / ("hoigpt_test_" + tag + "_" + std::to_string(::getpid()));
+  if (std::find(roots.paths.begin(), roots.paths.end(), root) == roots.paths.end()) roots.paths.push_back(root);
+  std::filesystem::create_directories(root);
+  return root;
+}
+
+// An empty folder `name` under scratch_root(tag).
+inline std::filesystem::path scratch_dir(const std::string& tag, const std::string& name) {
+  auto d = scratch_root(tag) / name;
+  std::filesystem::remove_all(d);
+  std::filesystem::create_directories(d);
+  return d;
 }
 
 }  // namespace hoi::test_support

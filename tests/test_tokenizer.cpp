@@ -27,12 +27,7 @@ using test_support::message_of;
 
 namespace {
 
-fs::path temp_dir(const std::string& name) {
-  auto d = fs::temp_directory_path() / ("hoigpt_test_tokenizer_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path temp_dir(const std::string& name) { return hoi::test_support::scratch_dir("tokenizer", name); }
 
 torch::Tensor rot_z(const torch::Tensor& a) {  // [T] -> [T,3,3]
   auto c = a.cos(), s = a.sin(), z = torch::zeros_like(a), o = torch::ones_like(a);
@@ -201,6 +196,24 @@ TEST(GeometryLoss, ZeroForTheTrueContactAndPositiveWhenPushedIn) {
       EXPECT_GT(radial.sum().item<float>(), 0.f);
     }
   }
+}
+
+TEST(GeometryLoss, KeypointErrorIsTheMeanDistanceInCmAndPullsTowardsTheTruth) {
+  auto gt = shell(0.05).keypoints;  // [2, 21, 3]
+  EXPECT_NEAR(keypoint_error_cm(gt, gt).item<float>(), 0.f, 1e-4);
+  // Every keypoint 1 cm off along x, half of them 3 cm more along y: mean distance in cm.
+  auto off = torch::zeros_like(gt);
+  off.select(2, 0).fill_(0.01);
+  off.narrow(1, 0, 10).select(2, 1).fill_(0.03);
+  const double expect = (10 * std::sqrt(0.01 * 0.01 + 0.03 * 0.03) + 11 * 0.01) / 21 * 100;
+  auto pred = (gt + off).requires_grad_(true);
+  auto e = keypoint_error_cm(pred, gt);
+  EXPECT_NEAR(e.item<double>(), expect, 1e-4);
+  e.backward();
+  // Descending it moves each keypoint straight back to its truth.
+  auto toward = (-pred.grad() * -off).sum(-1) / (pred.grad().norm(2, -1) * off.norm(2, -1));
+  EXPECT_GT(toward.min().item<float>(), 0.999f);
+  EXPECT_THROW(keypoint_error_cm(pred, gt.narrow(1, 0, 20)), hoi::Error);
 }
 
 TEST(GeometryLoss, HandSubsetMatchesTheFullModel) {
@@ -679,6 +692,15 @@ TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
   EXPECT_NEAR((w[96] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // left translation
   EXPECT_NEAR((w[205] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // object translation
   EXPECT_NEAR((w[99] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);  // right wrist rotation
+  EXPECT_NEAR((w[199] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);  // object rotation
+  // A wrist weight of its own moves the wrists only.
+  l.wrist_weight = 25;
+  auto ww = feature_weights(l);
+  EXPECT_NEAR(ww.mean().item<float>(), 1.0f, 1e-5);
+  EXPECT_NEAR((ww[0] / ww[10]).item<float>(), 25.f, 1e-3);    // left wrist rotation
+  EXPECT_NEAR((ww[104] / ww[10]).item<float>(), 25.f, 1e-3);  // right wrist rotation
+  EXPECT_NEAR((ww[199] / ww[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);
+  EXPECT_NEAR((ww[96] / ww[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);
   auto c = preset("small");
   c.train.steps = 1000;
   EXPECT_EQ(geometry_scale(c, 0), 0.0);

@@ -336,6 +336,42 @@ torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angl
   return sdf_canonical(local, angle);
 }
 
+torch::Tensor Object::sdf_values(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
+                                 const torch::Tensor& t) const {
+  check_pose(angle, R, t, "sdf_values");
+  check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
+        "hoi::objects::Object::sdf_values: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) + " as R");
+  for (const auto* x : {&points, &angle, &R, &t})
+    check(x->device().is_cpu() && x->scalar_type() == at::kFloat,
+          "hoi::objects::Object::sdf_values: takes CPU float32 tensors; use sdf() for other devices and dtypes");
+  const auto P = points.contiguous(), A = angle.contiguous(), Rc = R.contiguous(), T = t.contiguous();
+  const int64_t B = P.size(0), N = P.size(1);
+  auto out = at::empty({B, N}, P.options());
+  const float *p = P.data_ptr<float>(), *a = A.data_ptr<float>(), *r = Rc.data_ptr<float>(), *tt = T.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  Grids* g = analytic() ? nullptr : &grids();
+  auto part = [&](size_t k, const Vec3f& q) {
+    const Part& pt = def_.parts[k];
+    return pt.solids.empty() ? g->part[k]->query(q) : union_sdf(pt.solids, q);
+  };
+  for (int64_t b = 0; b < B; ++b) {
+    Mat3f Rt;  // R^T: world -> canonical
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) Rt.m[i][j] = r[b * 9 + j * 3 + i];
+    const Vec3f tb{tt[b * 3], tt[b * 3 + 1], tt[b * 3 + 2]};
+    // Into the top's frame: A^T with A = articulation_rotation(angle), as sdf_canonical's rows.
+    const float c = std::cos(a[b]), s = std::sin(a[b]);
+    for (int64_t n = 0; n < N; ++n) {
+      const float* q = p + (b * N + n) * 3;
+      const Vec3f local = Rt * (Vec3f{q[0], q[1], q[2]} - tb);
+      float d = part(0, local);
+      if (articulated()) d = std::min(d, part(1, Vec3f{c * local.x - s * local.y, s * local.x + c * local.y, local.z}));
+      o[b * N + n] = d;
+    }
+  }
+  return out;
+}
+
 torch::Tensor Object::sdf_canonical(const torch::Tensor& points, const torch::Tensor& angle) const {
   check(points.defined() && points.dim() == 3 && points.size(2) == 3,
         "hoi::objects::Object::sdf_canonical: points must be [B, N, 3]");

@@ -108,6 +108,11 @@ class Object {
                     const torch::Tensor& t) const;
   // The same for canonical points [B, N, 3] and angle [B].
   torch::Tensor sdf_canonical(const torch::Tensor& points, const torch::Tensor& angle) const;
+  // sdf() without autograd, in plain float loops over the points: the same values to float
+  // rounding, several times faster for the many small queries of the code search. CPU float32
+  // tensors only (others throw); not differentiable.
+  torch::Tensor sdf_values(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
+                           const torch::Tensor& t) const;
   // One part's signed distance for points in that part's canonical frame: [..., 3] -> [...].
   torch::Tensor part_sdf(int part, const torch::Tensor& points) const;
 

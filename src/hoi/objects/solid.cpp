@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <utility>
 
@@ -339,6 +340,71 @@ TriMesh solid_mesh(const Solid& s) {
     case Solid::Kind::slab: m = extrude(s.outline, s.size.x); break;
   }
   return geometry::transformed(m, s.rotation, s.translation);
+}
+
+namespace {
+
+float safe_sqrt(float s) { return std::sqrt(std::max(s, 1e-24f)); }
+
+// polygon_sdf for one point: the outline's consecutive points are the edges (closed: and the
+// last back to the first), with the same crossing rule and nearest-edge distance.
+float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 2>>& pts, bool closed) {
+  const size_t n = pts.size(), edges = closed ? n : n - 1;
+  float best = std::numeric_limits<float>::infinity();
+  int crossings = 0;
+  for (size_t e = 0; e < edges; ++e) {
+    const float ax = pts[e][0], ay = pts[e][1];
+    const float ex = pts[(e + 1) % n][0] - ax, ey = pts[(e + 1) % n][1] - ay;
+    const float px = qx - ax, py = qy - ay;
+    const float cross = py * (ex / (ey == 0 ? 1.f : ey)) + ax;
+    if (((ay <= qy) != (ay + ey <= qy)) && qx < cross) ++crossings;
+    const float inv_len2 = 1 / std::max(ex * ex + ey * ey, 1e-30f);
+    const float t = std::clamp((px * ex + py * ey) * inv_len2, 0.f, 1.f);
+    const float dx = px - t * ex, dy = py - t * ey;
+    best = std::min(best, dx * dx + dy * dy);
+  }
+  const float dist = safe_sqrt(best);
+  return crossings % 2 == 1 ? -dist : dist;
+}
+
+float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
+  const double bd = (r1 - r2) / h;
+  const float b = static_cast<float>(bd), a = static_cast<float>(std::sqrt(1 - bd * bd));
+  const float qr = safe_sqrt(p.x * p.x + p.y * p.y);
+  const float k = -b * qr + a * p.z;
+  if (k < 0) return safe_sqrt(qr * qr + p.z * p.z) - r1;
+  if (k > a * h) return safe_sqrt(qr * qr + (p.z - h) * (p.z - h)) - r2;
+  return a * qr + b * p.z - r1;
+}
+
+float slab_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
+  const float in_plane = polygon_sdf(p.x, p.y, polygon, true);
+  const float across = std::fabs(p.z) - thickness / 2;
+  const float io = std::max(in_plane, 0.f), ao = std::max(across, 0.f);
+  return std::min(std::max(in_plane, across), 0.f) + (in_plane > 0 || across > 0 ? safe_sqrt(io * io + ao * ao) : 0.f);
+}
+
+}  // namespace
+
+float solid_sdf(const Solid& s, const Vec3f& point) {
+  const Vec3f q = s.rotation.transposed() * (point - s.translation);
+  switch (s.kind) {
+    case Solid::Kind::box: return geometry::sdf_box(q, s.size);
+    case Solid::Kind::sphere: return geometry::sdf_sphere(q, s.size.x);
+    case Solid::Kind::cylinder: return geometry::sdf_cylinder(q, s.size.x, s.size.y);
+    case Solid::Kind::torus: return geometry::sdf_torus(q, s.size.x, s.size.y);
+    case Solid::Kind::round_cone: return round_cone_sdf(q, s.size.x, s.size.y, s.size.z);
+    case Solid::Kind::lathe: return polygon_sdf(safe_sqrt(q.x * q.x + q.y * q.y), q.z, s.outline, false);
+    case Solid::Kind::slab: return slab_sdf(q, s.outline, s.size.x);
+  }
+  throw Error("hoi::objects::solid_sdf: unknown solid kind");
+}
+
+float union_sdf(const std::vector<Solid>& solids, const Vec3f& point) {
+  check(!solids.empty(), "hoi::objects::union_sdf: no solids; pass at least one");
+  float d = solid_sdf(solids[0], point);
+  for (size_t i = 1; i < solids.size(); ++i) d = std::min(d, solid_sdf(solids[i], point));
+  return d;
 }
 
 torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& points) {

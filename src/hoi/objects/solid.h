@@ -52,5 +52,9 @@ torch::Tensor solid_sdf(const Solid& solid, const torch::Tensor& points);
 // Signed distance of a union of solids (min over them; negative inside), points in the part
 // frame: [..., 3] -> [...], in the points' dtype and device, differentiable in the points.
 torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& points);
+// The same two for one point in plain float arithmetic (no LibTorch): the values of the tensor
+// versions to float rounding, for queries too many and too small to pay for tensor operations.
+float solid_sdf(const Solid& solid, const geometry::Vec3f& point);
+float union_sdf(const std::vector<Solid>& solids, const geometry::Vec3f& point);
 
 }  // namespace hoi::objects

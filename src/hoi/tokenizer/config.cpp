@@ -81,9 +81,9 @@ void each_model(S& m, F&& f) {
 }
 template <class S, class F>
 void each_loss(S& l, F&& f) {
-  f("translation_weight", l.translation_weight); f("root_weight", l.root_weight);
+  f("translation_weight", l.translation_weight); f("root_weight", l.root_weight); f("wrist_weight", l.wrist_weight);
   f("recon_velocity", l.recon_velocity); f("commit", l.commit); f("penetration", l.penetration);
-  f("contact", l.contact); f("region", l.region); f("phi_m", l.phi_m); f("tau_m", l.tau_m);
+  f("contact", l.contact); f("region", l.region); f("keypoint", l.keypoint); f("phi_m", l.phi_m); f("tau_m", l.tau_m);
   f("geo_vertices", l.geo_vertices); f("geo_frame_stride", l.geo_frame_stride); f("mask_prob", l.mask_prob);
   f("geo_start", l.geo_start); f("geo_ramp", l.geo_ramp); f("recon", l.recon);
 }
@@ -168,6 +168,8 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
         source + ": model sizes must be positive (down_t 0..4, codebooks of 2+ codes, 0 < ema_decay < 1)");
   check(m.code_phases >= 0 && (m.code_phases == 0 || c.model.variant == Variant::decomposed),
         source + ": model.code_phases must be 0 (off) or a positive count, and needs the decomposed variant");
+  check(c.loss.wrist_weight >= 0, source + ": loss.wrist_weight must be 0 (root_weight's) or a positive weight");
+  check(c.loss.keypoint >= 0, source + ": loss.keypoint must be 0 (off) or a positive weight");
   check(c.loss.recon == "l1" || c.loss.recon == "smooth_l1", source + ": loss.recon must be \"l1\" or \"smooth_l1\"");
   check(c.train.window % m.frames_per_code() == 0,
         source + ": train.window must be a multiple of " + std::to_string(m.frames_per_code()) + " frames");

@@ -48,11 +48,18 @@ struct ModelConfig {
 struct LossConfig {
   double translation_weight = 10;  // reconstruction weight of the hand and object translation features
   double root_weight = 3;          // ... of the wrist and object rotations and the articulation
+  // ... of the wrist rotations alone when positive (0: root_weight's): the wrist's rotation moves
+  // the keypoints through the hand's lever, the object's does not move them at all.
+  double wrist_weight = 0;
   double recon_velocity = 0.5;   // weight of the velocity (frame-difference) reconstruction term
   double commit = 0.02;          // alpha, eq. 3
   double penetration = 0.1;      // lambda, eq. 4 (on squared depth in cm^2)
   double contact = 0.02;         // beta, eq. 5 (Huber of the distance error, cm, of keypoints within phi)
   double region = 0.02;          // gamma, eq. 6 (cm)
+  // Weight of the hand keypoint error (mean distance in cm of both hands' 21 keypoints, world
+  // frame, on the geometric frames; geometry_loss.h keypoint_error_cm). It weighs each hand
+  // feature by what it moves the keypoints, as MPJPE does; 0 = off. Not scaled by geo_start/ramp.
+  double keypoint = 0;
   double phi_m = 0.02;           // contact-approach threshold
   double tau_m = 0.005;          // contact-region threshold
   int geo_vertices = 192;        // hand vertices (evenly strided) used by the geometric losses

@@ -67,6 +67,14 @@ HandPoints pose_both_hands(const HandSubset hands[2], const FramePose& p) {
   return {torch::cat({l.vertices, r.vertices}, 1), torch::cat({l.keypoints, r.keypoints}, 1)};
 }
 
+torch::Tensor keypoint_error_cm(const torch::Tensor& pred, const torch::Tensor& gt) {
+  check(pred.sizes() == gt.sizes() && pred.dim() == 3 && pred.size(2) == 3,
+        "keypoint_error_cm: decoded and true keypoints must both be [N, J, 3], got " + c10::str(pred.sizes()) +
+            " and " + c10::str(gt.sizes()));
+  // The norm's gradient is undefined at zero distance; a 1e-12 m² floor keeps it finite there.
+  return ((pred - gt).square().sum(2) + 1e-12).sqrt().mean() * kCm;
+}
+
 GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf,
                               const SdfFn& gt_sdf, double phi_m, double tau_m) {
   check(pred.vertices.sizes() == gt.vertices.sizes() && pred.keypoints.sizes() == gt.keypoints.sizes(),

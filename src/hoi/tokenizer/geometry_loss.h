@@ -50,6 +50,10 @@ struct GeometryTerms {
   torch::Tensor penetration, contact, region;  // scalars (cm^2, Huber in cm, cm)
 };
 
+// Mean distance (cm) between the decoded and the true hand keypoints [N, 21 or 42, 3]: MPJPE as
+// a loss, differentiable in `pred`.
+torch::Tensor keypoint_error_cm(const torch::Tensor& pred, const torch::Tensor& gt);
+
 // Decoded (pred_*) and ground-truth (gt_*) hand points for N hand-frames; `pred_sdf` measures
 // against the decoded object pose, `gt_sdf` against the true one. Terms with no qualifying point
 // are zero (and keep the graph).

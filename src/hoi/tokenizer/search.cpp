@@ -34,13 +34,13 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
     auto verts = posed.vertices.view({N * 2, K, 3});  // hand-frames: frame-major, left then right
     auto rows = torch::arange(N * 2, torch::kLong);
     if (reach > 0) {
-      auto dist = object.sdf(posed.keypoints, p.angle, p.rot, p.trans).view({N, 2, -1}).amin(2).view({N * 2});
+      auto dist = object.sdf_values(posed.keypoints, p.angle, p.rot, p.trans).view({N, 2, -1}).amin(2).view({N * 2});
       rows = (dist < reach).nonzero().view({-1});
     }
     out.volume = torch::zeros({N * 2}, frames.options());
     if (rows.numel() > 0) {
       auto f = rows.div(2, "floor");
-      auto depth = (-object.sdf(verts.index_select(0, rows), p.angle.index_select(0, f), p.rot.index_select(0, f),
+      auto depth = (-object.sdf_values(verts.index_select(0, rows), p.angle.index_select(0, f), p.rot.index_select(0, f),
                                 p.trans.index_select(0, f)))
                        .clamp_min(0);
       out.volume.index_copy_(0, rows, depth.sum(1) * (hands[0].vertex_area_m2 * 1e6));  // m * m² -> cm³

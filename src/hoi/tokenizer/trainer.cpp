@@ -122,7 +122,7 @@ void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, dou
 torch::Tensor feature_weights(const LossConfig& l) {
   auto w = torch::ones({L::kFrameDim});
   for (int off : {L::kLeft, L::kRight}) {
-    w.narrow(0, off, 6).fill_(l.root_weight);  // wrist (global) rotation
+    w.narrow(0, off, 6).fill_(l.wrist_weight > 0 ? l.wrist_weight : l.root_weight);  // wrist (global) rotation
     w.narrow(0, off + L::kHandTrans, 3).fill_(l.translation_weight);
   }
   w.narrow(0, L::kObject, 7).fill_(l.root_weight);  // articulation and rotation
@@ -167,8 +167,9 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
   st.velocity = vel.item<double>();
   st.commit = out.commit.item<double>();
   for (int i = 0; i < 2; ++i) st.perplexity[i] = out.perplexity[i].defined() ? out.perplexity[i].item<double>() : 0;
-  st.penetration = st.contact = st.region = 0;
-  if (geo_scale > 0 && (lc.penetration > 0 || lc.contact > 0 || lc.region > 0)) {
+  st.penetration = st.contact = st.region = st.keypoint = 0;
+  const bool with_geometry = geo_scale > 0 && (lc.penetration > 0 || lc.contact > 0 || lc.region > 0);
+  if (with_geometry || lc.keypoint > 0) {
     // Decoded and true frames in world units, every geo_frame_stride-th frame.
     const int64_t stride = std::max(1, lc.geo_frame_stride);
     auto idx = torch::arange(0, x.size(1), stride, torch::kLong);
@@ -176,7 +177,7 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
     auto gt = batch.frames.index_select(1, idx);
     std::map<int, std::vector<int64_t>> groups;
     for (size_t i = 0; i < batch.object_index.size(); ++i) groups[batch.object_index[i]].push_back(static_cast<int64_t>(i));
-    torch::Tensor pen = torch::zeros({}), con = torch::zeros({}), reg = torch::zeros({});
+    torch::Tensor pen = torch::zeros({}), con = torch::zeros({}), reg = torch::zeros({}), kp = torch::zeros({});
     const double B = static_cast<double>(batch.object_index.size());
     for (const auto& [obj_index, items] : groups) {
       auto sel = torch::tensor(items, torch::kLong);
@@ -196,18 +197,22 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
       }
       const auto& object = *objects_.at(obj_index);
       auto ph = pose_both_hands(hands_, pp);
+      const double w = static_cast<double>(items.size()) / B;
+      if (lc.keypoint > 0) kp = kp + w * keypoint_error_cm(ph.keypoints, gh.keypoints);
+      if (!with_geometry) continue;
       // At the decoded object pose, held fixed: the geometric terms move the hands to the object,
       // never the object away from imprecise hands (which, measured, cost object accuracy).
       const auto oa = pp.angle.detach(), orot = pp.rot.detach(), otr = pp.trans.detach();
       SdfFn pred_sdf = [&](const torch::Tensor& q) { return object.sdf(q, oa, orot, otr); };
       SdfFn gt_sdf = [&](const torch::Tensor& q) { return object.sdf(q, gp.angle, gp.rot, gp.trans); };
       auto g = geometry_losses(ph, gh, pred_sdf, gt_sdf, lc.phi_m, lc.tau_m);
-      const double w = static_cast<double>(items.size()) / B;
       pen = pen + w * g.penetration;
       con = con + w * g.contact;
       reg = reg + w * g.region;
     }
-    loss = loss + geo_scale * (lc.penetration * pen + lc.contact * con + lc.region * reg);
+    if (with_geometry) loss = loss + geo_scale * (lc.penetration * pen + lc.contact * con + lc.region * reg);
+    if (lc.keypoint > 0) loss = loss + lc.keypoint * kp;
+    st.keypoint = kp.item<double>();
     st.penetration = pen.item<double>();
     st.contact = con.item<double>();
     st.region = reg.item<double>();
@@ -416,6 +421,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
 
     acc.loss += st.loss; acc.recon += st.recon; acc.velocity += st.velocity; acc.commit += st.commit;
     acc.penetration += st.penetration; acc.contact += st.contact; acc.region += st.region;
+    acc.keypoint += st.keypoint;
     acc.perplexity[0] += st.perplexity[0]; acc.perplexity[1] += st.perplexity[1];
     ++acc_n;
     for (int s = 0; s < model->num_streams(); ++s) {
@@ -443,6 +449,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
                        {"velocity", acc.velocity / n}, {"commit", acc.commit / n}, {"penetration", acc.penetration / n},
                        {"contact", acc.contact / n}, {"region", acc.region / n}, {"steps_per_s", n / std::max(secs, 1e-9)},
                        {"usage_hand", usage(0)}, {"perplexity_hand", acc.perplexity[0] / n}};
+      if (cfg.loss.keypoint > 0) j["keypoint_cm"] = acc.keypoint / n;
       if (model->num_codebooks() > 1) {
         j["usage_object"] = usage(1);
         j["perplexity_object"] = acc.perplexity[1] / n;
@@ -451,7 +458,9 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       result.last_loss = acc.loss / n;
       status.str("");
       status << "step " << done << " loss " << acc.loss / n << " recon " << acc.recon / n << " commit " << acc.commit / n << " pen "
-             << acc.penetration / n << " con " << acc.contact / n << " reg " << acc.region / n << " codes "
+             << acc.penetration / n << " con " << acc.contact / n << " reg " << acc.region / n;
+      if (cfg.loss.keypoint > 0) status << " kp " << acc.keypoint / n << " cm";
+      status << " codes "
              << static_cast<int>(100 * usage(0)) << "%";
       if (model->num_codebooks() > 1) status << "/" << static_cast<int>(100 * usage(1)) << "%";
       status << " " << n / std::max(secs, 1e-9) << " steps/s";

@@ -62,7 +62,7 @@ torch::Tensor batch_points(const torch::Tensor& table, const Batch& batch);
 inline const AdamWOptions kTokenizerAdamW{0.9, 0.99, 1e-8, false};
 
 struct StepStats {
-  double loss = 0, recon = 0, velocity = 0, commit = 0, penetration = 0, contact = 0, region = 0;
+  double loss = 0, recon = 0, velocity = 0, commit = 0, penetration = 0, contact = 0, region = 0, keypoint = 0;
   double perplexity[2] = {0, 0};
   torch::Tensor codes;  // [B, T', S]
 };
