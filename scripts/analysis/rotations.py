@@ -1,0 +1,34 @@
+# Where the hand error sits by rotation: on the test split of a decoded dataset, the wrist's
+# (global) rotation error in degrees (mean, median, 90th percentile; held and free hand-frames
+# apart), the wrist translation error (mm), the object's rotation error, and each of the 15
+# finger joints' rotation error (MANO order, docs/formats.md).
+# usage: python3 scripts/analysis/rotations.py DECODED_DATASET [DATA_DIR [MAX_SEQUENCES]]
+#   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
+import json, sys, numpy as np
+from st import load
+R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
+N=int(sys.argv[3]) if len(sys.argv) > 3 else 10**9
+rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l][:N]
+def rot(r6):
+    a=r6.reshape(-1,3,2); a1=a[:,:,0]; a2=a[:,:,1]
+    b1=a1/np.linalg.norm(a1,axis=1,keepdims=True); b2=a2-(b1*a2).sum(1,keepdims=True)*b1
+    b2/=np.linalg.norm(b2,axis=1,keepdims=True); b3=np.cross(b1,b2); return np.stack([b1,b2,b3],-1)
+def geo(A,B):
+    c=(np.einsum('nij,nij->n',A,B)-1)/2; return np.degrees(np.arccos(np.clip(c,-1,1)))
+W=[];T=[];Fj=[];H=[];O=[]
+for r in rows:
+    g=load(D+'/seq/%s.safetensors'%r['id'])['frames']; p=load(R+'/seq/%s.safetensors'%r['id'])['frames']
+    n=len(g)
+    for side,o in (('left',0),('right',99)):
+        held=np.zeros(n,bool)
+        for h in r['held']:
+            if side in h['hands']: held[h['start']:h['end']]=True
+        H+=list(held)
+        W+=list(geo(rot(g[:,o:o+6]),rot(p[:,o:o+6])))
+        T+=list(np.linalg.norm(g[:,o+96:o+99]-p[:,o+96:o+99],axis=1)*1000)
+        Fj.append(geo(rot(g[:,o+6:o+96].reshape(-1,6)),rot(p[:,o+6:o+96].reshape(-1,6))).reshape(-1,15))
+    O+=list(geo(rot(g[:,199:205]),rot(p[:,199:205])))
+W=np.array(W);H=np.array(H);Fj=np.concatenate(Fj)
+print('wrist rot deg mean %.2f median %.2f p90 %.2f | held %.2f free %.2f'%(W.mean(),np.median(W),np.percentile(W,90),W[H].mean(),W[~H].mean()))
+print('wrist trans mm mean %.2f ; object rot %.2f'%(np.mean(T),np.mean(O)))
+print('finger joint deg mean %.2f; per joint'%Fj.mean(), np.round(Fj.mean(0),1))
