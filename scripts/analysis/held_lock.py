@@ -5,15 +5,9 @@
 # object's rotation and translation error on those frames ('objrot', 'objtr').
 # usage: python3 scripts/analysis/held_lock.py DECODED_DATASET [DATA_DIR]
 import json, sys, numpy as np
-from st import load
+from st import load, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l]
-def rot(r6):
-    a=r6.reshape(-1,3,2); a1=a[:,:,0]; a2=a[:,:,1]
-    b1=a1/np.linalg.norm(a1,axis=1,keepdims=True); b2=a2-(b1*a2).sum(1,keepdims=True)*b1
-    b2/=np.linalg.norm(b2,axis=1,keepdims=True); b3=np.cross(b1,b2); return np.stack([b1,b2,b3],-1)
-def geo(A,B):
-    c=(np.einsum('nij,nij->n',A,B)-1)/2; return np.degrees(np.arccos(np.clip(c,-1,1)))
 def proj(M):
     u,s,vt=np.linalg.svd(M); d=np.sign(np.linalg.det(u@vt)); u[:,-1]*=d; return u@vt
 E={k:[] for k in ('rot_dec','rot_lock','tr_dec','tr_lock','objrot','objtr')}

@@ -5,16 +5,10 @@
 # usage: python3 scripts/analysis/rotations.py DECODED_DATASET [DATA_DIR [MAX_SEQUENCES]]
 #   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
 import json, sys, numpy as np
-from st import load
+from st import load, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 N=int(sys.argv[3]) if len(sys.argv) > 3 else 10**9
 rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l][:N]
-def rot(r6):
-    a=r6.reshape(-1,3,2); a1=a[:,:,0]; a2=a[:,:,1]
-    b1=a1/np.linalg.norm(a1,axis=1,keepdims=True); b2=a2-(b1*a2).sum(1,keepdims=True)*b1
-    b2/=np.linalg.norm(b2,axis=1,keepdims=True); b3=np.cross(b1,b2); return np.stack([b1,b2,b3],-1)
-def geo(A,B):
-    c=(np.einsum('nij,nij->n',A,B)-1)/2; return np.degrees(np.arccos(np.clip(c,-1,1)))
 W=[];T=[];Fj=[];H=[];O=[]
 for r in rows:
     g=load(D+'/seq/%s.safetensors'%r['id'])['frames']; p=load(R+'/seq/%s.safetensors'%r['id'])['frames']
