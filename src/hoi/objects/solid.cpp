@@ -199,12 +199,55 @@ at::Tensor to_solid_frame(const Solid& s, const at::Tensor& p) {
   return at::matmul(p - t, R);
 }
 
-}  // namespace
+// Scalar versions of the shapes above, for one point.
+float safe_sqrt(float s) { return std::sqrt(std::max(s, 1e-24f)); }
 
-torch::Tensor solid_sdf(const Solid& s, const torch::Tensor& p) {
-  check(p.dim() >= 1 && p.size(-1) == 3,
-        "hoi::objects::solid_sdf: points must be [..., 3], got " + std::to_string(p.dim()) + "-d");
-  const auto q = to_solid_frame(s, p);
+// polygon_sdf for one point: the outline's consecutive points are the edges (closed: and the
+// last back to the first), with the same crossing rule and nearest-edge distance.
+float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 2>>& pts, bool closed) {
+  const size_t n = pts.size(), edges = closed ? n : n - 1;
+  float best = std::numeric_limits<float>::infinity();
+  int crossings = 0;
+  for (size_t e = 0; e < edges; ++e) {
+    const float ax = pts[e][0], ay = pts[e][1];
+    const float ex = pts[(e + 1) % n][0] - ax, ey = pts[(e + 1) % n][1] - ay;
+    const float px = qx - ax, py = qy - ay;
+    const float cross = py * (ex / (ey == 0 ? 1.f : ey)) + ax;
+    if (((ay <= qy) != (ay + ey <= qy)) && qx < cross) ++crossings;
+    const float inv_len2 = 1 / std::max(ex * ex + ey * ey, 1e-30f);
+    const float t = std::clamp((px * ex + py * ey) * inv_len2, 0.f, 1.f);
+    const float dx = px - t * ex, dy = py - t * ey;
+    best = std::min(best, dx * dx + dy * dy);
+  }
+  const float dist = safe_sqrt(best);
+  return crossings % 2 == 1 ? -dist : dist;
+}
+
+float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
+  const double bd = (r1 - r2) / h;
+  const float b = static_cast<float>(bd), a = static_cast<float>(std::sqrt(1 - bd * bd));
+  const float qr = safe_sqrt(p.x * p.x + p.y * p.y);
+  const float k = -b * qr + a * p.z;
+  if (k < 0) return safe_sqrt(qr * qr + p.z * p.z) - r1;
+  if (k > a * h) return safe_sqrt(qr * qr + (p.z - h) * (p.z - h)) - r2;
+  return a * qr + b * p.z - r1;
+}
+
+float lathe_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& outline) {
+  return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline, false);
+}
+
+float slab_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
+  const float in_plane = polygon_sdf(p.x, p.y, polygon, true);
+  const float across = std::fabs(p.z) - thickness / 2;
+  const float io = std::max(in_plane, 0.f), ao = std::max(across, 0.f);
+  return std::min(std::max(in_plane, across), 0.f) + (in_plane > 0 || across > 0 ? safe_sqrt(io * io + ao * ao) : 0.f);
+}
+
+// One solid's distance for points already in its own frame: the tensor and the scalar overloads
+// of each shape share this dispatch.
+template <class P>
+auto sdf_in_own_frame(const Solid& s, const P& q) {
   switch (s.kind) {
     case Solid::Kind::box: return geometry::sdf_box(q, s.size);
     case Solid::Kind::sphere: return geometry::sdf_sphere(q, s.size.x);
@@ -215,6 +258,14 @@ torch::Tensor solid_sdf(const Solid& s, const torch::Tensor& p) {
     case Solid::Kind::slab: return slab_sdf(q, s.outline, s.size.x);
   }
   throw Error("hoi::objects::solid_sdf: unknown solid kind");
+}
+
+}  // namespace
+
+torch::Tensor solid_sdf(const Solid& s, const torch::Tensor& p) {
+  check(p.dim() >= 1 && p.size(-1) == 3,
+        "hoi::objects::solid_sdf: points must be [..., 3], got " + std::to_string(p.dim()) + "-d");
+  return sdf_in_own_frame(s, to_solid_frame(s, p));
 }
 
 Solid Solid::box(const Vec3f& size) {
@@ -342,62 +393,9 @@ TriMesh solid_mesh(const Solid& s) {
   return geometry::transformed(m, s.rotation, s.translation);
 }
 
-namespace {
-
-float safe_sqrt(float s) { return std::sqrt(std::max(s, 1e-24f)); }
-
-// polygon_sdf for one point: the outline's consecutive points are the edges (closed: and the
-// last back to the first), with the same crossing rule and nearest-edge distance.
-float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 2>>& pts, bool closed) {
-  const size_t n = pts.size(), edges = closed ? n : n - 1;
-  float best = std::numeric_limits<float>::infinity();
-  int crossings = 0;
-  for (size_t e = 0; e < edges; ++e) {
-    const float ax = pts[e][0], ay = pts[e][1];
-    const float ex = pts[(e + 1) % n][0] - ax, ey = pts[(e + 1) % n][1] - ay;
-    const float px = qx - ax, py = qy - ay;
-    const float cross = py * (ex / (ey == 0 ? 1.f : ey)) + ax;
-    if (((ay <= qy) != (ay + ey <= qy)) && qx < cross) ++crossings;
-    const float inv_len2 = 1 / std::max(ex * ex + ey * ey, 1e-30f);
-    const float t = std::clamp((px * ex + py * ey) * inv_len2, 0.f, 1.f);
-    const float dx = px - t * ex, dy = py - t * ey;
-    best = std::min(best, dx * dx + dy * dy);
-  }
-  const float dist = safe_sqrt(best);
-  return crossings % 2 == 1 ? -dist : dist;
-}
-
-float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
-  const double bd = (r1 - r2) / h;
-  const float b = static_cast<float>(bd), a = static_cast<float>(std::sqrt(1 - bd * bd));
-  const float qr = safe_sqrt(p.x * p.x + p.y * p.y);
-  const float k = -b * qr + a * p.z;
-  if (k < 0) return safe_sqrt(qr * qr + p.z * p.z) - r1;
-  if (k > a * h) return safe_sqrt(qr * qr + (p.z - h) * (p.z - h)) - r2;
-  return a * qr + b * p.z - r1;
-}
-
-float slab_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
-  const float in_plane = polygon_sdf(p.x, p.y, polygon, true);
-  const float across = std::fabs(p.z) - thickness / 2;
-  const float io = std::max(in_plane, 0.f), ao = std::max(across, 0.f);
-  return std::min(std::max(in_plane, across), 0.f) + (in_plane > 0 || across > 0 ? safe_sqrt(io * io + ao * ao) : 0.f);
-}
-
-}  // namespace
 
 float solid_sdf(const Solid& s, const Vec3f& point) {
-  const Vec3f q = s.rotation.transposed() * (point - s.translation);
-  switch (s.kind) {
-    case Solid::Kind::box: return geometry::sdf_box(q, s.size);
-    case Solid::Kind::sphere: return geometry::sdf_sphere(q, s.size.x);
-    case Solid::Kind::cylinder: return geometry::sdf_cylinder(q, s.size.x, s.size.y);
-    case Solid::Kind::torus: return geometry::sdf_torus(q, s.size.x, s.size.y);
-    case Solid::Kind::round_cone: return round_cone_sdf(q, s.size.x, s.size.y, s.size.z);
-    case Solid::Kind::lathe: return polygon_sdf(safe_sqrt(q.x * q.x + q.y * q.y), q.z, s.outline, false);
-    case Solid::Kind::slab: return slab_sdf(q, s.outline, s.size.x);
-  }
-  throw Error("hoi::objects::solid_sdf: unknown solid kind");
+  return sdf_in_own_frame(s, s.rotation.transposed() * (point - s.translation));
 }
 
 float union_sdf(const std::vector<Solid>& solids, const Vec3f& point) {
