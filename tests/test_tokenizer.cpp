@@ -709,6 +709,30 @@ TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
   EXPECT_EQ(geometry_scale(c, 999), 1.0);
 }
 
+TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("keypoint");
+  write_toy_dataset(root / "data", 3, 1, 32);
+  objects::ObjectLibrary library;
+  auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
+  auto split = load_split(ds, "train", library, 1);
+  std::mt19937_64 rng(3);
+  auto batch = sample_batch(split, 4, 32, rng, 2);
+  auto points = batch_points(object_point_table(split.objects, tiny_config().model.points), batch);
+  auto cfg = tiny_config();
+  auto model = live_model(cfg, 8);
+  model->eval();
+  // With the geometric terms off (geo_scale 0), the loss differs by exactly keypoint * error.
+  StepStats off, on;
+  const double base = LossComputer(cfg, split.objects).compute(model, batch, points, false, off, 0.0).item<double>();
+  EXPECT_EQ(off.keypoint, 0.0);
+  cfg.loss.keypoint = 0.5;
+  const double with = LossComputer(cfg, split.objects).compute(model, batch, points, false, on, 0.0).item<double>();
+  EXPECT_GT(on.keypoint, 0.1);  // an untrained model's hands are centimetres off
+  EXPECT_NEAR(with - base, 0.5 * on.keypoint, 1e-4 * std::max(1.0, with));
+  EXPECT_EQ(on.penetration, 0.0);  // the geometric terms stay off
+}
+
 TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   REQUIRE_WEBXR_ASSETS();
   auto root = temp_dir("eval");
