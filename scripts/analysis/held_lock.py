@@ -5,14 +5,12 @@
 # object's rotation and translation error on those frames ('objrot', 'objtr').
 # usage: python3 scripts/analysis/held_lock.py DECODED_DATASET [DATA_DIR]
 import json, sys, numpy as np
-from st import load, rot, geo
+from st import test_sequences, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
-rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l]
 def proj(M):
     u,s,vt=np.linalg.svd(M); d=np.sign(np.linalg.det(u@vt)); u[:,-1]*=d; return u@vt
 E={k:[] for k in ('rot_dec','rot_lock','tr_dec','tr_lock','objrot','objtr')}
-for r in rows:
-    g=load(D+'/seq/%s.safetensors'%r['id'])['frames']; p=load(R+'/seq/%s.safetensors'%r['id'])['frames']
+for r, g, p in test_sequences(R, D):
     Rog=rot(g[:,199:205]); Rop=rot(p[:,199:205]); tog=g[:,205:208]; top=p[:,205:208]
     for h in r['held']:
         s,e=h['start'],h['end']

@@ -5,12 +5,10 @@
 # usage: python3 scripts/analysis/oracle.py DECODED_DATASET [DATA_DIR]
 #   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
 import json, sys, numpy as np
-from st import load, rot
+from st import test_sequences, rot
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
-rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l]
 E={'dec':[],'oracle_frame':[],'oracle_span':[],'obj':[],'objrot':[]}
-for r in rows:
-    g=load(D+'/seq/%s.safetensors'%r['id'])['frames']; p=load(R+'/seq/%s.safetensors'%r['id'])['frames']
+for r, g, p in test_sequences(R, D):
     Rg=rot(g[:,199:205]); Rp=rot(p[:,199:205]); tg=g[:,205:208]; tp=p[:,205:208]
     for h in r['held']:
         s,e=h['start'],h['end']

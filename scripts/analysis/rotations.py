@@ -5,13 +5,11 @@
 # usage: python3 scripts/analysis/rotations.py DECODED_DATASET [DATA_DIR [MAX_SEQUENCES]]
 #   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
 import json, sys, numpy as np
-from st import load, rot, geo
+from st import test_sequences, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 N=int(sys.argv[3]) if len(sys.argv) > 3 else 10**9
-rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l][:N]
 W=[];T=[];Fj=[];H=[];O=[]
-for r in rows:
-    g=load(D+'/seq/%s.safetensors'%r['id'])['frames']; p=load(R+'/seq/%s.safetensors'%r['id'])['frames']
+for r, g, p in test_sequences(R, D, N):
     n=len(g)
     for side,o in (('left',0),('right',99)):
         held=np.zeros(n,bool)

@@ -16,3 +16,9 @@ def rot(r6):
 def geo(A,B):
     """Geodesic angle (degrees) between rotation matrices [N, 3, 3]."""
     c=(np.einsum('nij,nij->n',A,B)-1)/2; return np.degrees(np.arccos(np.clip(c,-1,1)))
+def test_sequences(R, D, limit=None):
+    """(manifest row, true frames, decoded frames) of each test sequence: truth from dataset D,
+    the decoded copy from dataset R (first `limit` only, when given)."""
+    rows=[json.loads(l) for l in open(D+'/manifest.jsonl') if '"test"' in l][:limit]
+    for r in rows:
+        yield r, load(D+'/seq/%s.safetensors'%r['id'])['frames'], load(R+'/seq/%s.safetensors'%r['id'])['frames']
