@@ -4,7 +4,7 @@
 # ('rot_dec', 'rot_lock', deg), wrist translation error ('tr_dec', 'tr_lock', mm), and the decoded
 # object's rotation and translation error on those frames ('objrot', 'objtr').
 # usage: python3 scripts/analysis/held_lock.py DECODED_DATASET [DATA_DIR]
-import json, sys, numpy as np
+import sys, numpy as np
 from st import test_sequences, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 def proj(M):

@@ -4,7 +4,7 @@
 # and the decoded object's translation (mm) and rotation (deg) error on those frames.
 # usage: python3 scripts/analysis/oracle.py DECODED_DATASET [DATA_DIR]
 #   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
-import json, sys, numpy as np
+import sys, numpy as np
 from st import test_sequences, rot
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 E={'dec':[],'oracle_frame':[],'oracle_span':[],'obj':[],'objrot':[]}

@@ -4,7 +4,7 @@
 # finger joints' rotation error (MANO order, docs/formats.md).
 # usage: python3 scripts/analysis/rotations.py DECODED_DATASET [DATA_DIR [MAX_SEQUENCES]]
 #   (DECODED_DATASET: `hoigpt tokenizer encode --split test` then `tokenizer decode`)
-import json, sys, numpy as np
+import sys, numpy as np
 from st import test_sequences, rot, geo
 R=sys.argv[1]; D=sys.argv[2] if len(sys.argv) > 2 else 'data/default'
 N=int(sys.argv[3]) if len(sys.argv) > 3 else 10**9
