@@ -709,6 +709,47 @@ TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
   EXPECT_EQ(geometry_scale(c, 999), 1.0);
 }
 
+TEST(TokenizerTraining, FrameSamplingDrawsSequencesByLength) {
+  // Two objects; sequence i is filled with the value i so a window says where it came from.
+  SplitData split;
+  const std::vector<int64_t> lengths = {8, 72, 16, 48};
+  for (size_t i = 0; i < lengths.size(); ++i) {
+    split.frames.push_back(torch::full({lengths[i], 208}, static_cast<float>(i)));
+    split.object_index.push_back(static_cast<int>(i % 2));
+  }
+  split.by_object = {{0, 2}, {1, 3}};
+  auto shares = [&](bool by_length) {
+    std::vector<double> n(lengths.size(), 0.0);
+    std::mt19937_64 rng(11);
+    const int batches = 500, batch = 8;
+    for (int k = 0; k < batches; ++k) {
+      auto b = sample_batch(split, batch, 16, rng, 2, by_length);
+      EXPECT_EQ(b.frames.sizes(), (std::vector<int64_t>{batch, 16, 208}));
+      for (int w = 0; w < batch; ++w) {
+        const int s = static_cast<int>(b.frames[w][0][0].item<float>());
+        EXPECT_EQ(b.object_index[static_cast<size_t>(w)], s % 2);
+        EXPECT_EQ(b.object_index[static_cast<size_t>(w)], b.object_index[static_cast<size_t>(w / 4 * 4)]);  // blocks share an object
+        n[static_cast<size_t>(s)] += 1.0 / (batches * batch);
+      }
+    }
+    return n;
+  };
+  const auto uniform = shares(false), by_length = shares(true);
+  const double total = 8 + 72 + 16 + 48;
+  for (size_t i = 0; i < lengths.size(); ++i) {
+    EXPECT_NEAR(uniform[i], 0.25, 0.03) << "sequence " << i;
+    EXPECT_NEAR(by_length[i], static_cast<double>(lengths[i]) / total, 0.03) << "sequence " << i;
+  }
+  // The config names the choice and rejects anything else.
+  auto cfg = tiny_config();
+  EXPECT_EQ(cfg.train.sampling, "sequence");
+  cfg.train.sampling = "frame";
+  EXPECT_EQ(config_from_json(to_json(cfg), "test").train.sampling, "frame");
+  auto j = to_json(cfg);
+  j["train"]["sampling"] = "frames";
+  EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("train.sampling"), std::string::npos);
+}
+
 TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
   REQUIRE_WEBXR_ASSETS();
   auto root = temp_dir("keypoint");

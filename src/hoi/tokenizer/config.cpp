@@ -90,6 +90,7 @@ void each_loss(S& l, F&& f) {
 template <class S, class F>
 void each_train(S& t, F&& f) {
   f("steps", t.steps); f("batch", t.batch); f("window", t.window); f("objects_per_batch", t.objects_per_batch); f("lr", t.lr);
+  f("sampling", t.sampling);
   f("weight_decay", t.weight_decay); f("warmup", t.warmup); f("min_lr_ratio", t.min_lr_ratio);
   f("clip", t.clip); f("val_every", t.val_every); f("save_every", t.save_every);
   f("log_every", t.log_every); f("val_windows", t.val_windows); f("seed", t.seed);
@@ -171,6 +172,8 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   check(c.loss.wrist_weight >= 0, source + ": loss.wrist_weight must be 0 (root_weight's) or a positive weight");
   check(c.loss.keypoint >= 0, source + ": loss.keypoint must be 0 (off) or a positive weight");
   check(c.loss.recon == "l1" || c.loss.recon == "smooth_l1", source + ": loss.recon must be \"l1\" or \"smooth_l1\"");
+  check(c.train.sampling == "sequence" || c.train.sampling == "frame",
+        source + ": train.sampling must be \"sequence\" (each sequence equally likely) or \"frame\" (by length)");
   check(c.train.window % m.frames_per_code() == 0,
         source + ": train.window must be a multiple of " + std::to_string(m.frames_per_code()) + " frames");
   return c;

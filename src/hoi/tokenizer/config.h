@@ -75,6 +75,11 @@ struct TrainConfig {
   int batch = 32;
   int window = 64;               // frames per training window
   int objects_per_batch = 4;     // windows come in this many same-object blocks (0 = independent)
+  // Which sequence a training window comes from: "sequence" (each sequence equally likely) or
+  // "frame" (each sequence with probability proportional to its length, so every frame is about
+  // equally likely to be trained on, as the evaluation weighs frames). Validation windows always
+  // use "sequence", so validation numbers stay comparable across runs.
+  std::string sampling = "sequence";
   double lr = 1e-3;
   double weight_decay = 0.0;
   int warmup = 300;

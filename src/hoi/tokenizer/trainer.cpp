@@ -71,17 +71,39 @@ std::pair<torch::Tensor, torch::Tensor> feature_statistics(const SplitData& data
   return {mean.to(torch::kFloat32), var.sqrt().clamp_min(min_std).to(torch::kFloat32)};
 }
 
-Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups) {
+namespace {
+// One of `candidates` (sequence indices into `data`), uniformly or by length.
+size_t draw_sequence(const SplitData& data, const std::vector<size_t>& candidates, bool by_length,
+                     std::mt19937_64& rng) {
+  if (!by_length) return candidates[std::uniform_int_distribution<size_t>(0, candidates.size() - 1)(rng)];
+  int64_t total = 0;
+  for (size_t c : candidates) total += data.frames[c].size(0);
+  int64_t u = std::uniform_int_distribution<int64_t>(0, total - 1)(rng);
+  for (size_t c : candidates) {
+    u -= data.frames[c].size(0);
+    if (u < 0) return c;
+  }
+  return candidates.back();
+}
+}  // namespace
+
+Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups,
+                   bool by_length) {
   std::vector<torch::Tensor> windows;
   Batch b;
   const int per_group = groups > 0 ? (batch + groups - 1) / groups : 1;
+  std::vector<size_t> all;
+  if (by_length) {
+    all.resize(data.size());
+    for (size_t i = 0; i < all.size(); ++i) all[i] = i;
+  }
   size_t s = 0;
   for (int i = 0; i < batch; ++i) {
     if (i % per_group == 0) {
-      s = std::uniform_int_distribution<size_t>(0, data.size() - 1)(rng);
+      s = by_length ? draw_sequence(data, all, true, rng)
+                    : std::uniform_int_distribution<size_t>(0, data.size() - 1)(rng);
     } else {
-      const auto& same = data.by_object[static_cast<size_t>(data.object_index[s])];
-      s = same[std::uniform_int_distribution<size_t>(0, same.size() - 1)(rng)];
+      s = draw_sequence(data, data.by_object[static_cast<size_t>(data.object_index[s])], by_length, rng);
     }
     const auto& f = data.frames[s];
     const int64_t T = f.size(0);
@@ -411,7 +433,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   for (int64_t step = start_step; step < cfg.train.steps; ++step) {
     torch::manual_seed(step_seed(cfg.train.seed, step));
     std::mt19937_64 rng(step_seed(cfg.train.seed, step));
-    auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch);
+    auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
+                              cfg.train.sampling == "frame");
     StepStats st;
     auto loss = losses.compute(model, batch, batch_points(all_points, batch), true, st, geometry_scale(cfg, step));
     check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +

@@ -48,10 +48,13 @@ struct Batch {
   std::vector<int> object_index;
 };
 // `batch` windows of `window` frames drawn with `rng`, in `groups` blocks that share an object:
-// each block's first sequence is drawn uniformly, the rest uniformly among the sequences of its
-// object, so every window is still uniform over sequences while the geometric losses query only
-// `groups` objects per step. Starts are uniform; shorter sequences are padded.
-Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups = 0);
+// each block's first sequence is drawn from the whole split, the rest from the sequences of its
+// object, so every window still follows the split-wide distribution while the geometric losses
+// query only `groups` objects per step. Sequences are equally likely, or, with `by_length`,
+// drawn with probability proportional to their frames (TrainConfig::sampling "frame"). Starts are
+// uniform; shorter sequences are padded with their last frame.
+Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups = 0,
+                   bool by_length = false);
 
 // PointNet inputs of `objects`, in order: [O, n, 3] (subsample_points of each), and the rows of
 // a batch's windows: [B, n, 3].
