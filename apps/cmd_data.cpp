@@ -13,6 +13,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
+#include "hoi/data/motion.h"
 #include "hoi/data/stats.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/objects/library.h"
@@ -64,6 +65,39 @@ std::string fixed(double v, int digits) {
 
 std::string where(const data::FrameRef& r) {
   return r.id.empty() ? "-" : r.id + " frame " + std::to_string(r.frame) + " (" + r.hand + " hand)";
+}
+
+// The motion block: each statistic per column, then the range captured data (ARCTIC/GRAB) shows.
+void print_motion(const std::vector<std::pair<std::string, const data::GroupStats*>>& cols) {
+  constexpr int kName = 34, kCol = 12;
+  std::vector<nlohmann::json> js;
+  for (const auto& c : cols) js.push_back(data::to_json(c.second->motion));
+  auto row = [&](const std::string& name, const std::function<std::string(const nlohmann::json&)>& cell,
+                 const std::string& tail) {
+    std::cout << std::left << std::setw(kName) << name << std::right;
+    for (const auto& j : js) std::cout << std::setw(kCol) << cell(j);
+    std::cout << (tail.empty() ? "" : "   " + tail) << "\n";
+  };
+  std::cout << "\n" << std::left << std::setw(kName) << "motion" << std::right;
+  for (const auto& c : cols) std::cout << std::setw(kCol) << c.first;
+  std::cout << "   captured\n";
+  auto count = [](const char* key) {
+    return [key](const nlohmann::json& j) { return std::to_string(j.at(key).get<int64_t>()); };
+  };
+  row("  hand speed samples", count("hand_speed_samples"), "");
+  for (const auto& r : data::motion_references()) {
+    const std::string range = fixed(r.lo, 2) + "-" + fixed(r.hi, 2) + (*r.note ? std::string(" (") + r.note + ")" : "");
+    row(std::string("  ") + r.label, [&r](const nlohmann::json& j) { return fixed(j.at(r.key).get<double>(), 3); },
+        range);
+    if (std::string(r.key) == "articulation_range_median_rad") row("  articulated sequences", count("articulation_sequences"), "");
+    if (std::string(r.key) == "object_bout_median_s") row("  object motion bouts", count("object_bouts"), "");
+  }
+  row("  length p90 / max (s)", [](const nlohmann::json& j) {
+    return fixed(j.at("length_p90_s").get<double>(), 1) + "/" + fixed(j.at("length_max_s").get<double>(), 1);
+  }, "");
+  row("  share over 20 s / 30 s", [](const nlohmann::json& j) {
+    return fixed(j.at("share_over_20s").get<double>(), 2) + "/" + fixed(j.at("share_over_30s").get<double>(), 2);
+  }, "");
 }
 
 void print_stats(const data::DatasetStats& s) {
@@ -126,6 +160,7 @@ void print_stats(const data::DatasetStats& s) {
   row("contact flag != measured L/R", [](const auto& g) {
     return std::to_string(g.contact_flag_disagreements[0]) + "/" + std::to_string(g.contact_flag_disagreements[1]);
   });
+  print_motion(cols);
   std::cout << "\ndeepest penetration: " << fixed(s.all.penetration_max_mm, 2) << " mm in "
             << where(s.all.penetration_max_at) << "\n"
             << "largest interpenetration volume: " << fixed(s.all.iv_max_cm3, 3) << " cm3 in " << where(s.all.iv_max_at)
@@ -227,7 +262,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
     };
   });
   auto sa = std::make_shared<StatsArgs>();
-  auto* st = data->add_subcommand("stats", "counts, lengths, vocabulary, penetration, volume, contact and slip");
+  auto* st = data->add_subcommand("stats", "counts, lengths, vocabulary, penetration, volume, contact, slip and motion");
   st->add_option("dir", sa->dir, "dataset folder")->required();
   st->add_flag("--json", sa->json, "print every statistic as JSON");
   st->add_option("--iv-frames", sa->iv_frames, "hand-frames near the object whose interpenetration volume is sampled")

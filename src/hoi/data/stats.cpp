@@ -1,5 +1,6 @@
-// Dataset statistics: two parallel passes over the sequences (measure every frame, then the
-// interpenetration volume of a few sampled hand-frames), then one aggregation per split.
+// Dataset statistics: two parallel passes over the sequences (measure every frame and take the
+// motion samples, then the interpenetration volume of a few sampled hand-frames), then one
+// aggregation per split.
 #include "hoi/data/stats.h"
 
 #include <ATen/Parallel.h>
@@ -42,15 +43,17 @@ const char* side_name(int s) { return s == 0 ? "left" : "right"; }
 // The statistics of the sequences `members` (indices into infos); near[i] counts sequence i's
 // candidate hand-frames for the volume.
 GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<SequenceMeasures>& measures,
-                     const std::vector<int64_t>& near, const std::vector<Sample>& samples,
-                     const std::vector<size_t>& members) {
+                     const std::vector<MotionSamples>& motion, const std::vector<int64_t>& near,
+                     const std::vector<Sample>& samples, const std::vector<size_t>& members) {
   GroupStats g;
+  std::vector<const MotionSamples*> group_motion;
   std::set<std::string> words;
   std::vector<float> depths;  // [hand-frames] mm
   double depth_sum = 0;
   std::vector<uint8_t> member(infos.size(), 0);
   for (size_t i : members) {
     member[i] = 1;
+    group_motion.push_back(&motion[i]);
     const SequenceInfo& info = infos[i];
     const SequenceMeasures& m = measures[i];
     g.min_frames = g.sequences ? std::min(g.min_frames, info.n_frames) : info.n_frames;
@@ -98,6 +101,7 @@ GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<S
     if (m.slip_frames > 0 && g.slip_examples.size() < kMaxExamples) g.slip_examples.push_back(info.id);
   }
   g.vocabulary = static_cast<int64_t>(words.size());
+  g.motion = motion_stats(group_motion);
   if (!depths.empty()) {
     g.penetration_mean_mm = depth_sum / depths.size();
     // p99 by nearest rank: the smallest value at or above 99 % of the hand-frames.
@@ -238,12 +242,15 @@ DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, 
     options.progress(pass, done, total);
   };
 
-  // Pass 1: every frame of every sequence.
+  // Pass 1: every frame of every sequence, and its motion samples.
   std::vector<SequenceMeasures> measures(infos.size());
+  std::vector<MotionSamples> motion(infos.size());
   std::atomic<size_t> done{0};
   parallel_for_each(infos.size(), out.workers, [&](size_t i) {
     const SequenceInfo& info = infos[i];
-    measures[i] = measure_sequence(info, dataset.load(info.id), left, right, *objects.at(info.object), options);
+    const HoiSequence seq = dataset.load(info.id);
+    motion[i] = motion_samples(info.id, seq);
+    measures[i] = measure_sequence(info, seq, left, right, *objects.at(info.object), options);
     report("measure", ++done, infos.size());
   });
 
@@ -291,8 +298,9 @@ DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, 
     all[i] = i;
     splits[infos[i].split].push_back(i);
   }
-  out.all = aggregate(infos, measures, near, samples, all);
-  for (const auto& [name, members] : splits) out.splits[name] = aggregate(infos, measures, near, samples, members);
+  out.all = aggregate(infos, measures, motion, near, samples, all);
+  for (const auto& [name, members] : splits)
+    out.splits[name] = aggregate(infos, measures, motion, near, samples, members);
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return out;
 }
@@ -336,6 +344,7 @@ nlohmann::json to_json(const GroupStats& g) {
         {"disagree_right", g.contact_flag_disagreements[1]},
         {"disagreeing_sequences", g.contact_flag_disagreeing_sequences},
         {"examples", g.contact_flag_examples}}},
+      {"motion", to_json(g.motion)},
   };
 }
 
@@ -351,7 +360,10 @@ nlohmann::json to_json(const DatasetStats& s) {
             {"slip_mm", 1000.0 * s.options.slip_m},
             {"iv_pitch_mm", 1000.0 * s.options.iv_pitch_m},
             {"contact_mm", 1000.0 * s.options.contact.contact_threshold_m},
-            {"contact_vertices", s.options.contact.min_contact_vertices}}},
+            {"contact_vertices", s.options.contact.min_contact_vertices},
+            {"object_moving_mps", kObjectMovingMps},
+            {"articulation_min_rad", kArticulationMinRad}}},
+          {"motion_reference", motion_reference_json()},
           {"all", to_json(s.all)},
           {"splits", splits}};
 }

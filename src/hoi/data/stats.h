@@ -1,7 +1,8 @@
 // Statistics of a dataset folder, for the whole dataset and per split: lengths, actions, objects,
 // caption vocabulary, and what is measured on the posed sequences (penetration depth,
 // interpenetration volume, contact ratio, held-object slip, contact flags that disagree with
-// the geometry). `hoigpt data stats` prints them; docs/formats.md lists the JSON keys.
+// the geometry) and the motion statistics of motion.h (speeds, bouts, articulation, lengths in
+// seconds). `hoigpt data stats` prints them; docs/formats.md lists the JSON keys.
 #pragma once
 #include <nlohmann/json_fwd.hpp>
 
@@ -14,6 +15,7 @@
 
 #include "hoi/data/contact.h"
 #include "hoi/data/dataset.h"
+#include "hoi/data/motion.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/objects/library.h"
 
@@ -101,6 +103,8 @@ struct GroupStats {
   std::vector<std::string> contact_flag_examples;  // the first few such ids
   std::vector<std::string> slip_examples;          // the first few sequences with slip frames
 
+  MotionStats motion;  // wrist and object speeds, object bouts, articulation range, lengths (motion.h)
+
   double contact_ratio(Side s) const { return frames ? double(contact_frames[static_cast<int>(s)]) / frames : 0.0; }
 };
 
@@ -114,13 +118,14 @@ struct DatasetStats {
 };
 
 // Measures every sequence of `dataset` (in parallel over sequences, `options.workers` threads,
-// LibTorch single-threaded inside each), samples the interpenetration volume on `options.iv_frames` hand-frames
+// LibTorch single-threaded inside each) and takes its motion samples, samples the interpenetration volume on `options.iv_frames` hand-frames
 // spread evenly over the candidates in manifest order, and aggregates. Objects come from
 // `library`; a sequence of an object the library lacks throws hoi::Error naming it.
 DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
                            const objects::ObjectLibrary& library, const StatsOptions& options = {});
 
 nlohmann::json to_json(const GroupStats& stats);
+// Also holds "motion_reference" (motion_reference_json()) once, at top level.
 nlohmann::json to_json(const DatasetStats& stats);
 
 }  // namespace hoi::data
