@@ -7,6 +7,8 @@
 #include <filesystem>
 #include <iostream>
 #include <map>
+#include <mutex>
+#include <set>
 #include <sstream>
 
 #include "apps/cli.h"
@@ -23,14 +25,31 @@
 namespace hoi::cli {
 namespace {
 
+// A profile's defaults; explicit options override them.
+struct Profile {
+  int train, test, min_frames, max_frames, min_actions, max_actions;
+  double pause_min_s, pause_max_s;
+  int max_repeats;
+};
+// default: the evaluation protocol's 24-196 frames (HOIGPT, T2M); long: whole multi-action
+// interactions like ARCTIC's and GRAB's (up to 40 s), as a data set of its own.
+const std::map<std::string, Profile>& profiles() {
+  static const std::map<std::string, Profile> p = {
+      {"default", {5600, 500, 24, 196, 1, 4, 0.1, 0.5, 1}},
+      {"long", {1000, 200, 60, 800, 2, 8, 0.2, 0.8, 3}},
+  };
+  return p;
+}
+
 struct SynthArgs {
   std::string out;
-  int train = 5600;
-  int test = 500;
+  std::string profile = "default";
+  int train = -1;  // -1: the profile's
+  int test = -1;
   uint64_t seed = 0;
-  int min_frames = 24;
-  int max_frames = 196;
-  int max_actions = 4;
+  int min_frames = -1;
+  int max_frames = -1;
+  int max_actions = -1;
   int captions = 3;
   std::vector<std::string> objects;  // empty: the whole library
   std::string grasp_cache;           // "" = default cache folder
@@ -47,8 +66,17 @@ std::vector<std::string> split_list(const std::vector<std::string>& items) {
   return out;
 }
 
-int run_synth(const SynthArgs& a, int threads) {
+int run_synth(SynthArgs a, int threads) {
   namespace fs = std::filesystem;
+  auto prof = profiles().find(a.profile);
+  check(prof != profiles().end(), "data synth: unknown --profile '" + a.profile + "'; use default or long");
+  const Profile& pr = prof->second;
+  if (a.train < 0) a.train = pr.train;
+  if (a.test < 0) a.test = pr.test;
+  if (a.min_frames < 0) a.min_frames = pr.min_frames;
+  if (a.max_frames < 0) a.max_frames = pr.max_frames;
+  if (a.max_actions < 0) a.max_actions = pr.max_actions;
+  const int min_actions = std::min(pr.min_actions, a.max_actions);
   check(!a.out.empty(), "data synth: give the output folder with --out DIR");
   check(a.train >= 0 && a.test >= 0 && a.train + a.test > 0, "data synth: --train and --test must be >= 0, not both 0");
   check(a.max_actions >= 1 && a.max_actions <= 12, "data synth: --max-actions must be 1..12");
@@ -85,6 +113,8 @@ int run_synth(const SynthArgs& a, int threads) {
   popt.n_train = a.train;
   popt.n_test = a.test;
   popt.seed = a.seed;
+  popt.min_steps = min_actions;
+  popt.favour_long = a.profile == "long";
   popt.max_steps = a.max_actions;
   auto plan = synth::plan_dataset(traits, popt);
 
@@ -92,6 +122,9 @@ int run_synth(const SynthArgs& a, int threads) {
   bopt.min_frames = a.min_frames;
   bopt.max_frames = a.max_frames;
   bopt.n_captions = a.captions;
+  bopt.pause_min_s = pr.pause_min_s;
+  bopt.pause_max_s = pr.pause_max_s;
+  bopt.max_repeats = pr.max_repeats;
 
   fs::remove_all(fs::path(a.out) / "seq");
   data::DatasetWriter writer(a.out);
@@ -103,11 +136,37 @@ int run_synth(const SynthArgs& a, int threads) {
                        {"articulation_max", std::to_string(o->articulation_range()[1])}});
   }
 
+  // Test sequences first: a script cut to fit the frame limit plays fewer actions, so the test
+  // combinations are the played ones, and a training sequence that plays one of them draws
+  // another script.
   Progress progress("data synth", static_cast<int64_t>(plan.size()), "sequences");
   std::atomic<int64_t> frames{0};
-  parallel_for_each(plan.size(), default_workers(threads), [&](size_t i) {
+  std::mutex mutex;
+  std::set<std::string> test_played;
+  const size_t n_test = static_cast<size_t>(a.test);
+  auto combo = [](const synth::PlannedSequence& p, const synth::Script& s) { return p.object.name + "|" + s.key(); };
+  parallel_for_each(n_test, default_workers(threads), [&](size_t i) {
     const auto& p = plan[i];
     auto built = builders.at(p.object.name)->build(p, bopt);
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      test_played.insert(combo(p, built.played));
+    }
+    frames += built.sequence.n_frames();
+    writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
+    progress.advance(1);
+  });
+  std::atomic<int64_t> redrawn{0};
+  parallel_for_each(plan.size() - n_test, default_workers(threads), [&](size_t k) {
+    const size_t i = n_test + k;
+    synth::PlannedSequence p = plan[i];
+    auto built = builders.at(p.object.name)->build(p, bopt);
+    for (int attempt = 1; test_played.count(combo(p, built.played)); ++attempt) {
+      check(attempt <= 100, "data synth: every script drawn for " + p.id + " plays a test combination; use fewer test sequences");
+      synth::redraw_script(p, attempt, popt);
+      built = builders.at(p.object.name)->build(p, bopt);
+      if (attempt == 1) ++redrawn;
+    }
     frames += built.sequence.n_frames();
     writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
     progress.advance(1);
@@ -116,7 +175,8 @@ int run_synth(const SynthArgs& a, int threads) {
   writer.finish();
   std::cout << a.out << ": " << plan.size() << " sequences (" << a.train << " train, " << a.test << " test), "
             << frames.load() << " frames, " << objs.size() << " objects, in "
-            << Progress::format_duration(progress.elapsed_s()) << "\n";
+            << Progress::format_duration(progress.elapsed_s()) << " (profile " << a.profile << "; "
+            << redrawn.load() << " training scripts redrawn to keep test combinations unseen)\n";
   return 0;
 }
 
@@ -126,14 +186,17 @@ void register_data_synth(CLI::App& data, GlobalOptions& g) {
   auto a = std::make_shared<SynthArgs>();
   auto* s = data.add_subcommand("synth", "synthesise a dataset of hand-object interaction sequences (all cores)");
   s->add_option("--out", a->out, "output dataset folder")->required();
-  s->add_option("--train", a->train, "training sequences")->capture_default_str();
-  s->add_option("--test", a->test, "test sequences (their object+script combinations never appear in training)")
+  s->add_option("--profile", a->profile,
+                "default: 24-196-frame sequences of 1-4 actions, 5600 + 500 (the evaluation protocol); long: "
+                "2-8 actions, manipulations repeated up to 3 times, up to 800 frames (40 s), 1000 + 200, pauses 0.2-0.8 s (docs/data-engine.md)")
       ->capture_default_str();
+  s->add_option("--train", a->train, "training sequences (default: the profile's)");
+  s->add_option("--test", a->test, "test sequences (their object+script combinations never appear in training; default: the profile's)");
   s->add_option("--seed", a->seed, "seed: the same seed and arguments give byte-identical files")->capture_default_str();
-  s->add_option("--min-frames", a->min_frames, "shortest sequence (frames at 20 fps)")->capture_default_str();
-  s->add_option("--max-frames", a->max_frames, "longest sequence; longer scripts play faster (e.g. 600 for long work)")
-      ->capture_default_str();
-  s->add_option("--max-actions", a->max_actions, "actions per sequence at most (1..12)")->capture_default_str();
+  s->add_option("--min-frames", a->min_frames, "shortest sequence (frames at 20 fps; default: the profile's)");
+  s->add_option("--max-frames", a->max_frames,
+                "longest sequence; a longer script keeps the actions that fit, at natural speed (default: the profile's)");
+  s->add_option("--max-actions", a->max_actions, "actions per sequence at most (1..12; default: the profile's)");
   s->add_option("--captions", a->captions, "paraphrases per sequence")->capture_default_str();
   s->add_option("--objects", a->objects, "comma-separated object names (default: the whole library)");
   s->add_option("--grasp-cache", a->grasp_cache, "folder of cached grasp libraries (default: <assets>/cache)");

@@ -143,8 +143,9 @@ TEST(SequenceBuilder, MeasuresAgreeWithAnIndependentPosing) {
     for (int s = 0; s < 2; ++s) {
       EXPECT_LT((m.penetration_m[s] - b.measures.penetration_m[s]).abs().max().item<float>(), 1e-4f) << key;
       EXPECT_EQ((m.contact[s] != b.measures.contact[s]).sum().item<int64_t>(), 0) << key;
-      // Penetration stays shallow: grasps are at most 2 mm deep and reaching closes onto them.
-      EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.004f) << key;
+      // Penetration stays shallow: grasps are at most 2 mm deep and reaching closes onto them
+      // (the data set's guarantee is a p99 under 5 mm).
+      EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.005f) << key;
     }
     // No slip: a held object is within 5 mm of a holding hand in every held frame.
     for (const auto& span : b.held)
@@ -181,7 +182,11 @@ TEST(SequenceBuilder, ManifestLinesValidateAndSpansTileTheSequence) {
     auto info = b.info;
     info.n_frames = b.sequence.n_frames();
     auto back = hd::sequence_info_from_json(hd::to_json(info), key);
-    ASSERT_EQ(back.actions.size(), planned("mug", key, 17).script.steps.size());
+    // The played script is the planned one or, when it does not fit, its first actions.
+    ASSERT_EQ(back.actions.size(), b.played.steps.size());
+    ASSERT_GE(back.actions.size(), 1u);
+    EXPECT_EQ(key.rfind(b.played.key(), 0), 0u) << b.played.key();
+    EXPECT_EQ(back.extra["script"], b.played.key());
     EXPECT_EQ(back.actions.front().start, 0);
     for (size_t i = 1; i < back.actions.size(); ++i) EXPECT_EQ(back.actions[i].start, back.actions[i - 1].end);
     EXPECT_EQ(back.actions.back().end, b.sequence.n_frames());
@@ -194,23 +199,90 @@ TEST(SequenceBuilder, LengthsStayWithinTheLimits) {
   hs::BuildOptions o;
   auto shortest = builder("mug").build(planned("mug", "approach:R", 1), o);
   EXPECT_EQ(shortest.sequence.n_frames(), o.min_frames);
-  o.max_frames = 80;
-  auto squeezed = builder("mug").build(planned("mug", mug_scripts()[0], 1), o);
-  EXPECT_LE(squeezed.sequence.n_frames(), 80);
-  EXPECT_GE(squeezed.sequence.n_frames(), 40);
-  o.max_frames = 196;
-  auto normal = builder("mug").build(planned("mug", mug_scripts()[0], 1), o);
-  EXPECT_GT(normal.sequence.n_frames(), squeezed.sequence.n_frames());
+  const auto plan = planned("mug", mug_scripts()[0], 1);
+  o.max_frames = 800;
+  auto whole = builder("mug").build(plan, o);
+  ASSERT_EQ(whole.played.key(), plan.script.key());
+  // A script that does not fit keeps the whole actions that do, played as fast as before: the
+  // same frames, cut after the last action that ends within the limit.
+  const int64_t end_of_first_two = whole.info.actions[1].end;
+  o.max_frames = static_cast<int>(end_of_first_two + 5);
+  auto cut = builder("mug").build(plan, o);
+  ASSERT_EQ(cut.played.steps.size(), 2u);
+  EXPECT_EQ(cut.info.extra["script"], cut.played.key());
+  EXPECT_EQ(cut.info.actions.size(), 2u);
+  EXPECT_EQ(cut.sequence.n_frames(), std::max<int64_t>(end_of_first_two, o.min_frames));
+  EXPECT_TRUE(torch::equal(cut.sequence.frames, whole.sequence.frames.narrow(0, 0, cut.sequence.n_frames())));
+  // Only a first action that alone is too long is played faster.
+  o.max_frames = 30;
+  auto squeezed = builder("mug").build(planned("mug", "lift:R,tilt:R", 1), o);
+  EXPECT_LE(squeezed.sequence.n_frames(), 30);
+  EXPECT_EQ(squeezed.played.steps.size(), 1u);
+}
+
+// Wrist speeds (m/s) as data stats measures them: centred differences over three frames.
+std::vector<double> wrist_speeds(const hs::BuiltSequence& b, Side s) {
+  auto p = b.sequence.hand_translation(s).to(torch::kFloat64);
+  std::vector<double> v;
+  for (int64_t t = 1; t + 1 < p.size(0); ++t) v.push_back((p[t + 1] - p[t - 1]).norm().item<double>() * 20.0 / 2.0);
+  return v;
+}
+
+TEST(SequenceBuilder, IdleHandsRestOnTheTableAndKeepMoving) {
+  REQUIRE_WEBXR_ASSETS();
+  for (const std::string key : {"lift:R,use:R,inspect:R,move:R", "approach:L,grasp:L,rotate:L,release:L"}) {
+    const auto b = builder("mug").build(planned("mug", key, 4));
+    const Side idle_side = key[key.find(':') + 1] == 'R' ? Side::kLeft : Side::kRight;
+    const int s = static_cast<int>(idle_side);
+    const auto v = wrist_speeds(b, idle_side);
+    auto posed = hd::pose_sequence(b.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+    // [T] lowest hand vertex above the table (the pose is relative to the first-frame object)
+    const auto lowest = std::get<0>(posed.vertices[s].select(2, 2).min(1)) + b.sequence.origin[2];
+    int64_t still = 0, longest_still = 0, idle_frames = 0;
+    for (int64_t t = 1; t + 1 < b.sequence.n_frames(); ++t) {
+      if (!b.idle[s][t]) continue;
+      ++idle_frames;
+      // Resting on the table: the lowest vertex within 15 cm of it, never below it.
+      EXPECT_LT(lowest[t].item<float>(), 0.15f) << key << " frame " << t;
+      EXPECT_GT(lowest[t].item<float>(), -0.002f) << key << " frame " << t;
+      still = v[t - 1] < 0.01 ? still + 1 : 0;
+      longest_still = std::max(longest_still, still);
+    }
+    EXPECT_EQ(idle_frames, b.sequence.n_frames() - 2) << key << ": the other hand does nothing else";
+    EXPECT_LE(longest_still, 20) << key << ": the idle hand is still for more than a second";
+    double sum = 0;
+    for (double x : v) sum += x;
+    EXPECT_GT(sum / v.size(), 0.02) << key << ": the idle hand hardly moves";
+  }
+}
+
+TEST(SequenceBuilder, ReachesPeakAtCapturedSpeeds) {
+  REQUIRE_WEBXR_ASSETS();
+  for (uint64_t seed : {1, 2, 3}) {
+    const auto b = builder("mug").build(planned("mug", "lift:R,move:R,put_down:R,release:R,retreat:R", seed));
+    const auto v = wrist_speeds(b, Side::kRight);
+    const double peak = *std::max_element(v.begin(), v.end());
+    EXPECT_GT(peak, 1.0) << seed;
+    EXPECT_LT(peak, 2.2) << seed;
+    const auto o = b.sequence.object_translation().to(torch::kFloat64);
+    double object_peak = 0;
+    for (int64_t t = 1; t + 1 < o.size(0); ++t) object_peak = std::max(object_peak, (o[t + 1] - o[t - 1]).norm().item<double>() * 10.0);
+    EXPECT_GT(object_peak, 0.4) << seed;
+    EXPECT_LT(object_peak, 1.6) << seed;
+  }
 }
 
 TEST(SequenceBuilder, LidsOpenAndCloseWithAHandOnEachPart) {
   REQUIRE_WEBXR_ASSETS();
   const auto& b = builder("box");
   ASSERT_TRUE(b.traits().articulated) << "the box has no lid grasps under the test settings";
-  auto built = b.build(planned("box", "open:LR,close:LR", 2));
+  hs::BuildOptions o;
+  o.max_frames = 400;  // two lid actions take longer than the default 9.8 s
+  auto built = b.build(planned("box", "open:LR,close:LR", 2), o);
+  ASSERT_EQ(built.played.steps.size(), 2u);
   auto angle = built.sequence.object_articulation();
   const auto range = objects().get("box")->articulation_range();
-  EXPECT_GT(angle.max().item<float>(), range[0] + 0.5f * (range[1] - range[0]));
+  EXPECT_GT(angle.max().item<float>(), range[0] + 0.8f * (range[1] - range[0]));
   EXPECT_NEAR(angle[-1].item<float>(), range[0], 1e-5);
   EXPECT_TRUE(built.info.contact_left && built.info.contact_right);
   auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));

@@ -80,3 +80,28 @@ TEST(Plan, BadRequestsRejected) {
   tight.n_train = 10;
   EXPECT_THROW(plan_dataset({object_traits("cube", false, 0.06f)}, tight), hoi::Error);
 }
+
+TEST(Plan, RedrawnScriptsAreValidDeterministicAndNew) {
+  PlanOptions o;
+  o.n_train = 30;
+  o.n_test = 0;
+  o.max_steps = 8;
+  auto plan = plan_dataset(objects(), o);
+  int changed = 0;
+  for (const auto& p : plan) {
+    PlannedSequence a = p, b = p;
+    redraw_script(a, 1, o);
+    redraw_script(b, 1, o);
+    EXPECT_EQ(a.script.key(), b.script.key());
+    EXPECT_NO_THROW(check_script(a.object, a.script));
+    EXPECT_GE(a.script.steps.size(), 1u);
+    EXPECT_LE(a.script.steps.size(), 8u);
+    changed += a.script.key() != p.script.key();
+    PlannedSequence c = p;
+    redraw_script(c, 2, o);
+    changed += c.script.key() != a.script.key();
+  }
+  EXPECT_GT(changed, 40);
+  PlannedSequence p = plan[0];
+  EXPECT_THROW(redraw_script(p, 0, o), hoi::Error);
+}

@@ -2,6 +2,7 @@
 // the hands that touch the object.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <set>
 
@@ -122,6 +123,39 @@ TEST(Caption, NamedHandsAgreeWithContactOnSampledScripts) {
   }
 }
 
+// Long scripts (up to eight actions): one clause per action in order, the last one introduced by
+// "finally" or "at the end", and exactly the touching hands named.
+TEST(Caption, LongScriptsNameEveryActionInOrder) {
+  for (const auto& obj : sample_objects()) {
+    std::mt19937_64 rng(5);
+    for (int i = 0; i < 60; ++i) {
+      Script s = sample_script(obj, rng, 5, 8);
+      auto steps = contact_steps(s);
+      std::set<Side> touched;
+      for (const auto& st : steps) touched.insert(st.hands.begin(), st.hands.end());
+      for (const auto& c : make_captions(obj, steps, rng, 3)) {
+        EXPECT_EQ(hands_named(c), touched) << s.key() << ": " << c;
+        EXPECT_TRUE(c.find("finally") != std::string::npos || c.find("Finally") != std::string::npos ||
+                    c.find("at the end") != std::string::npos) << c;
+        size_t at = 0;
+        for (const auto& st : steps) {
+          size_t found = std::string::npos;
+          for (std::string vp : verb_phrases(st.action, obj)) {
+            // The phrase's words before its first placeholder, searched from where the last one ended.
+            vp = vp.substr(0, std::min({vp.find('{'), vp.find(" it"), vp.find(" them")}));
+            while (!vp.empty() && vp.back() == ' ') vp.pop_back();
+            const size_t p = vp.empty() ? at : c.find(vp, at);
+            if (p != std::string::npos) found = std::min(found, p);
+          }
+          ASSERT_NE(found, std::string::npos) << "no clause for " << action_name(st.action) << " after position " << at
+                                              << " in: " << c << " (" << s.key() << ")";
+          at = found + 1;
+        }
+      }
+    }
+  }
+}
+
 TEST(Caption, HandsNamedParsesSubjects) {
   EXPECT_EQ(hands_named("The left hand lifts the cup."), std::set<Side>{Side::kLeft});
   EXPECT_EQ(hands_named("The person opens the box with both hands."), (std::set<Side>{Side::kLeft, Side::kRight}));
@@ -129,4 +163,20 @@ TEST(Caption, HandsNamedParsesSubjects) {
   EXPECT_TRUE(hands_named("A hand reaches toward the mug.").empty());
   std::mt19937_64 rng(1);
   EXPECT_THROW(make_captions(object_traits("cube", false, 0.06f), {{Action::use, {Side::kRight}}}, rng), hoi::Error);
+}
+
+TEST(Script, FavourLongDrawsMoreActionsMoreOften) {
+  const auto mug = object_traits("mug", false, 0.118f);
+  std::mt19937_64 a(9), b(9);
+  std::map<size_t, int> uniform, favoured;
+  for (int i = 0; i < 3000; ++i) {
+    ++uniform[sample_script(mug, a, 1, 8).steps.size()];
+    ++favoured[sample_script(mug, b, 1, 8, true).steps.size()];
+  }
+  // Uniform: ~375 each; favoured: weight n, 1/36 of the draws for one action, 8/36 for eight.
+  EXPECT_NEAR(uniform[1], 375, 80);
+  EXPECT_NEAR(uniform[8], 375, 80);
+  EXPECT_NEAR(favoured[1], 3000 / 36.0, 40);
+  EXPECT_NEAR(favoured[8], 3000 * 8 / 36.0, 100);
+  for (const auto& [n, count] : favoured) EXPECT_TRUE(n >= 1 && n <= 8) << n;
 }

@@ -198,6 +198,7 @@ struct Frame {
   ObjState obj;
   HandState hand[2];
   bool held[2] = {false, false};  // attached to the object this frame
+  bool idle[2] = {false, false};  // resting: no action, not holding, not waiting at a pre-grasp pose
   int grasp[2][2] = {{-1, 0}, {-1, 0}};  // the entry and hand of the grasp holding, when held
 };
 
@@ -282,8 +283,9 @@ double naturalness(Side side, const Pose& hand) {
 // The playing of one script: a growing list of frames and what each hand is doing.
 class Run {
  public:
-  Run(const Data& d, const PlannedSequence& plan, double fps, double time_scale)
-      : d_(d), plan_(plan), rng_(plan.seed), fps_(fps), scale_(time_scale) {}
+  Run(const Data& d, const PlannedSequence& plan, const BuildOptions& options, double time_scale)
+      : d_(d), plan_(plan), rng_(plan.seed), fps_(options.fps), scale_(time_scale),
+        pause_{options.pause_min_s, options.pause_max_s}, repeats_(options.max_repeats) {}
 
   void play();
   const std::vector<Frame>& frames() const { return frames_; }
@@ -291,6 +293,16 @@ class Run {
   void pad_to(int64_t n) {
     while (static_cast<int64_t>(frames_.size()) < n) phase(1.0 / fps_, nullptr, {});
     if (!spans_.empty()) spans_.back().second = static_cast<int64_t>(frames_.size());
+  }
+  // Keeps the longest run of whole actions that ends within `max_frames`; returns how many
+  // actions that is (0: not even the first fits).
+  size_t cut_to(int64_t max_frames) {
+    size_t k = 0;
+    while (k < spans_.size() && spans_[k].second <= max_frames) ++k;
+    if (k == 0) return 0;
+    frames_.resize(static_cast<size_t>(spans_[k - 1].second));
+    spans_.resize(k);
+    return k;
   }
 
  private:
@@ -321,10 +333,33 @@ class Run {
     const double t = static_cast<double>(f) / fps_;
     return dr.amp[3] * std::sin(2 * kPi * dr.freq[3] * t + dr.phase[3]);
   }
-  // The idle hand at frame f: its anchor pose moved by the drift since the anchor was set.
-  HandState idle(int s, int64_t f) const {
-    HandState h = anchor_[s];
-    h.pose.t = h.pose.t + drift_offset(s, f) - drift_offset(s, anchor_frame_[s]);
+  // A resting hand moves between rest spots on the table: small re-adjustments near where it is
+  // and, now and then, a repositioning across its side of the table, each a minimum-jerk move
+  // with the wrist rising a little on the way, with short pauses between (drift continues).
+  struct Rest {
+    HandState from, to;
+    int64_t start = 0, n = 1;  // the move's frames
+    int64_t until = 0;         // the next move starts at this frame
+    double lift = 0;           // the wrist rises this much halfway (m)
+  };
+  HandState rest_pose(int s, int64_t f) {
+    while (f >= rest_[s].until) next_rest_move(s);
+    const Rest& r = rest_[s];
+    const double u = std::clamp(static_cast<double>(f - r.start) / static_cast<double>(r.n), 0.0, 1.0);
+    HandState h = interpolate(r.from, r.to, min_jerk(u));
+    h.pose.t.z += r.lift * std::sin(kPi * u);
+    return h;
+  }
+  void next_rest_move(int s);
+  // Smallest signed distance (m) from the object to the relaxed hand's vertex sample at `h`.
+  double rest_clearance(int s, const HandState& h, const ObjState& o) const;
+  bool waiting(int s) const { return near_[s].entry >= 0; }
+  // The idle hand at frame f: resting (moving between rest spots) or waiting at a pre-grasp pose,
+  // plus the drift since it became idle.
+  HandState idle(int s, int64_t f) {
+    HandState h = waiting(s) ? anchor_[s] : rest_pose(s, f);
+    const double gain = waiting(s) ? 2.0 : 1.0;  // a hand hovering at a pre-grasp pose sways more
+    h.pose.t = h.pose.t + (drift_offset(s, f) - drift_offset(s, anchor_frame_[s])) * gain;
     const double da = drift_angle(s, f) - drift_angle(s, anchor_frame_[s]);
     h.pose.R = rot_axis(drift_axis_[s], da) * h.pose.R;
     for (int j = 1; j < 16; ++j) h.angles[3 * j + 2] += 0.6 * da;  // fingers flex a little with it
@@ -333,7 +368,10 @@ class Run {
   void set_anchor(int s) {
     anchor_[s] = frames_.back().hand[s];
     anchor_frame_[s] = static_cast<int64_t>(frames_.size()) - 1;
+    const int64_t f = anchor_frame_[s];
+    rest_[s] = {anchor_[s], anchor_[s], f, 1, f + frames_for_s(uniform(0.15, 0.6)), 0.0};
   }
+  int64_t frames_for_s(double seconds) const { return std::max<int64_t>(1, std::lround(seconds * fps_)); }
 
   // Appends the frames of a phase of `duration_s` (scaled): the object follows `obj` (or stays),
   // hands with a path follow it, held hands follow the object, the others idle.
@@ -346,6 +384,7 @@ class Run {
       if (obj) f.obj = obj(u);
       for (int s = 0; s < 2; ++s) {
         f.held[s] = hold_[s].entry >= 0;
+        f.idle[s] = !hands[s] && !f.held[s] && !waiting(s);
         f.grasp[s][0] = hold_[s].entry;
         f.grasp[s][1] = hold_[s].hand;
         if (hands[s]) {
@@ -364,7 +403,7 @@ class Run {
   }
 
   // The current hand state as a path would start from it (the idle pose at the next frame).
-  HandState start_of(int s) const {
+  HandState start_of(int s) {
     if (hold_[s].entry >= 0) return frames_.back().hand[s];
     return idle(s, static_cast<int64_t>(frames_.size()));
   }
@@ -374,7 +413,11 @@ class Run {
   // and arrives at `b` along that of `to`. Candidates lead further out and higher until the hand,
   // checked as a rigid sample of its vertices at nine points of the path, stays out of the object
   // and above the table.
-  HandPath travel(int s, const HandState& a, const HandState& b, const Hold& from, const Hold& to) const {
+  struct Travel {
+    HandPath path;
+    double length_m = 0;  // of the wrist's curve
+  };
+  Travel travel(int s, const HandState& a, const HandState& b, const Hold& from, const Hold& to) const {
     const ObjState& o = frames_.back().obj;
     const V3 none{0, 0, 0}, up{0, 0, 1};
     const V3 lead_a = from.entry >= 0 ? approach_world(gh(from), o) : none;
@@ -391,12 +434,16 @@ class Run {
       if (depth < best) best = depth, c1 = k1, c2 = k2;
       if (depth <= 0) break;
     }
-    return [a, b, c1, c2](double u) {
+    double length = 0;
+    for (int k = 1; k <= 16; ++k)
+      length += norm(bezier(a.pose.t, c1, c2, b.pose.t, k / 16.0) - bezier(a.pose.t, c1, c2, b.pose.t, (k - 1) / 16.0));
+    HandPath path = [a, b, c1, c2](double u) {
       const double s = min_jerk(u);
       HandState h = interpolate(a, b, s);
       h.pose.t = bezier(a.pose.t, c1, c2, b.pose.t, s);
       return h;
     };
+    return {path, length};
   }
   // Moving in from the pre-grasp pose while the fingers close: of three timings (fingers closing
   // over the last 75 %, the wrist arriving first, both together) the one whose hand, skinned at six
@@ -419,9 +466,11 @@ class Run {
   static constexpr double kPathClearance = 0.006;
   double path_depth(const HandState& a, const HandState& b, const V3& c1, const V3& c2, const std::vector<V3>& samples,
                     const ObjState& o) const;
-  double travel_time(const HandState& a, const HandState& b, double lo, double hi) {
-    const double dist = norm(b.pose.t - a.pose.t) + 0.05 * angle_between(a.pose.R, b.pose.R);
-    return duration_for(dist, uniform(0.9, 1.4), lo, hi);
+  // Duration of a reach or withdrawal along `t`: minimum-jerk with a peak wrist speed of
+  // v_lo..v_hi m/s (captured reaches peak at 1-1.7 m/s, hoi-facts.md).
+  double travel_time(const Travel& t, const HandState& a, const HandState& b, double v_lo, double v_hi) {
+    const double dist = t.length_m + 0.05 * angle_between(a.pose.R, b.pose.R);
+    return duration_for(dist, uniform(v_lo, v_hi), 0.4, 1.6);
   }
 
   V3 object_center() const { return frames_.back().obj.pose.R * d_.center + frames_.back().obj.pose.t; }
@@ -505,10 +554,16 @@ class Run {
   void retreat(const std::vector<Side>& sides);
   void carry(double duration_s, const ObjPath& path) { phase(duration_s, path, {}); }
   void manipulate(const ScriptStep& step);
+  void manipulate_repeatedly(const ScriptStep& step);
   void pass(Side giver, Side taker);
   void lid(const ScriptStep& step, double target);
   void put_down();
   void choose_start_pose(const ScriptStep& first);
+  void pause(double duration_s);
+  // How deep (m) one hand of a grasp goes into the object at articulation `angle`, and whether it
+  // still touches.
+  Fit hand_fit(const Data::GraspHand& g, double angle) const;
+  void sweep_lid(double from, double to);
 
   // Rigid motion of the object about its centre by delta (world), plus a translation.
   ObjState moved(const ObjState& o, const M3& delta, const V3& shift) const {
@@ -542,6 +597,11 @@ class Run {
   int64_t anchor_frame_[2] = {0, 0};
   Drift drift_[2];
   V3 drift_axis_[2];
+  Rest rest_[2];
+  ObjState landing_;           // where a put_down being played sets the object (resting hands keep clear)
+  bool landing_set_ = false;
+  double pause_[2] = {0.1, 0.5};
+  int repeats_ = 1;
 };
 
 double Run::path_depth(const HandState& a, const HandState& b, const V3& c1, const V3& c2,
@@ -600,18 +660,86 @@ Run::HandPath Run::closing(int s, const HandState& a, const HandState& b, const 
   return [a, b, k](double u) { return closing_state(a, b, k, u); };
 }
 
-Run::Fit Run::entry_fit(int e, double angle) const {
+Run::Fit Run::hand_fit(const Data::GraspHand& g, double angle) const {
   torch::NoGradGuard no_grad;
+  auto v = g.vertices;  // part frame = canonical for the bottom part
+  if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
+  auto m = data::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
+                                  torch::zeros({1, 3}), *d_.object);
+  return {m.penetration_m.item<double>(), m.contact.item<bool>()};
+}
+
+Run::Fit Run::entry_fit(int e, double angle) const {
   Fit fit;
   for (const auto& g : d_.entries[e].hands) {
-    auto v = g.vertices;  // part frame = canonical for the bottom part
-    if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
-    auto m = data::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
-                                    torch::zeros({1, 3}), *d_.object);
-    fit.depth = std::max(fit.depth, m.penetration_m.item<double>());
-    fit.touching = fit.touching && m.contact.item<bool>();
+    const Fit h = hand_fit(g, angle);
+    fit.depth = std::max(fit.depth, h.depth);
+    fit.touching = fit.touching && h.touching;
   }
   return fit;
+}
+
+double Run::rest_clearance(int s, const HandState& h, const ObjState& o) const {
+  torch::NoGradGuard no_grad;
+  const auto& samples = d_.relaxed_samples[s];
+  const int64_t n = static_cast<int64_t>(samples.size());
+  auto pts = torch::empty({1, n, 3}, torch::kFloat32);
+  float* p = pts.data_ptr<float>();
+  const M3 Rt = o.pose.R.t();
+  for (int64_t i = 0; i < n; ++i) {
+    const V3 c = Rt * (h.pose.R * samples[i] + h.pose.t - o.pose.t);
+    p[3 * i] = static_cast<float>(c.x), p[3 * i + 1] = static_cast<float>(c.y), p[3 * i + 2] = static_cast<float>(c.z);
+  }
+  return d_.object->sdf_canonical(pts, torch::full({1}, static_cast<float>(o.angle))).min().item<double>();
+}
+
+void Run::next_rest_move(int s) {
+  Rest& r = rest_[s];
+  const HandState from = r.to;
+  const int64_t start = r.until;
+  const ObjState& o = frames_.back().obj;
+  const double sign = s == idx(Side::kRight) ? 1 : -1;
+  const bool reposition = uniform(0, 1) < 0.35;
+  HandState to = from;
+  bool found = false;
+  for (int k = 0; k < 8 && !found; ++k) {
+    V3 t;
+    if (reposition) {  // anywhere on the hand's side of the table, toward the person
+      t = {sign * uniform(0.08, 0.4), uniform(-0.48, -0.16), d_.home_height[s]};
+    } else {  // a re-adjustment near where it rests
+      const double dir = uniform(0, 2 * kPi), dist = uniform(0.04, 0.12);
+      t = from.pose.t + V3{dist * std::cos(dir), dist * std::sin(dir), 0};
+      t.z = d_.home_height[s];
+    }
+    to.pose = {rot_z(sign * uniform(0.0, 0.45)) * d_.home_rotation[s], t};
+    to.angles = d_.relaxed;
+    found = rest_clearance(s, to, o) > 0.03 && (!landing_set_ || rest_clearance(s, to, landing_) > 0.03);
+  }
+  if (!found) to = from;
+  const double dist = norm(to.pose.t - from.pose.t);
+  const double peak = reposition ? uniform(0.6, 1.2) : uniform(0.35, 0.7);
+  r.from = from;
+  r.to = to;
+  r.start = start;
+  r.n = frames_for_s(duration_for(dist, peak, 0.5, 1.4));
+  r.lift = found ? std::min(0.3 * dist, uniform(0.005, 0.03)) : 0.0;
+  r.until = start + r.n + frames_for_s(uniform(0.05, 0.3));
+}
+
+// A pause between actions: a held object hovers a few millimetres (a hand never holds perfectly
+// still) while idle hands rest; a hand holding the object on the table does not pause.
+void Run::pause(double duration_s) {
+  const ObjState a = frames_.back().obj;
+  const bool holding = hold_[0].entry >= 0 || hold_[1].entry >= 0;
+  const bool in_air = holding && a.pose.t.z > d_.rest_height + 1e-3;
+  if (holding && !in_air) return;  // a hand holding the object on the table goes straight on
+  ObjPath hover;
+  if (in_air) {
+    const V3 dir = unit({uniform(-1, 1), uniform(-1, 1), uniform(-0.5, 0.5)});
+    const double amp = std::min(uniform(0.002, 0.006), 0.004 * duration_s);  // under 0.02 m/s: no motion bout
+    hover = [this, a, dir, amp](double u) { return moved(a, M3{}, dir * (amp * 0.5 * (1 - std::cos(2 * kPi * u)))); };
+  }
+  phase(duration_s, hover, {});
 }
 
 std::array<Run::Hold, 2> Run::plan_grasp(const ScriptStep& step, const ObjState& o) {
@@ -653,8 +781,9 @@ void Run::reach_and_close(const std::array<Hold, 2>& holds) {
     const bool waiting = near_[s].entry == holds[s].entry && near_[s].hand == holds[s].hand;
     if (waiting) continue;
     HandState a = start_of(s), b = pregrasp(holds[s], o);
-    go[s] = travel(s, a, b, near_[s], holds[s]);
-    t_go = std::max(t_go, travel_time(a, b, 0.7, 1.5));
+    const Travel tr = travel(s, a, b, near_[s], holds[s]);
+    go[s] = tr.path;
+    t_go = std::max(t_go, travel_time(tr, a, b, 1.1, 1.7));
   }
   if (go[0] || go[1]) {
     for (int s = 0; s < 2; ++s)
@@ -709,8 +838,9 @@ void Run::retreat(const std::vector<Side>& sides) {
     const int s = idx(side);
     if (hold_[s].entry >= 0) continue;
     HandState a = start_of(s), b = home_state(s);
-    back[s] = travel(s, a, b, near_[s], Hold{});
-    t = std::max(t, travel_time(a, b, 0.6, 1.3));
+    const Travel tr = travel(s, a, b, near_[s], Hold{});
+    back[s] = tr.path;
+    t = std::max(t, travel_time(tr, a, b, 0.9, 1.5));
     near_[s] = {};
   }
   if (t > 0) phase(t, nullptr, back);
@@ -718,18 +848,40 @@ void Run::retreat(const std::vector<Side>& sides) {
 
 void Run::put_down() {
   const ObjState a = frames_.back().obj;
-  // Upright again, turned about z as little as possible, lowest point on the table.
+  // Upright again, turned about z as little as possible, lowest point on the table, clear of the
+  // resting hands (where they are and where they are going): of up to eight spots near the
+  // current one, the first at least 3 cm from them, else the clearest.
   M3 M = a.pose.R * d_.rest_rotation.t();
   const double yaw = std::atan2(M.m[1][0] - M.m[0][1], M.m[0][0] + M.m[1][1]);
-  ObjState b = a;
+  ObjState b = a, best = a;
   b.pose.R = rot_z(yaw) * d_.rest_rotation;
   const V3 c = a.pose.R * d_.center + a.pose.t;
-  V3 xy{std::clamp(c.x + uniform(-0.08, 0.08), -0.25, 0.25), std::clamp(c.y + uniform(-0.06, 0.06), -0.1, 0.2), 0};
-  // Place the centre's horizontal position at xy.
-  V3 c_rest = b.pose.R * d_.center;
-  b.pose.t = {xy.x - c_rest.x, xy.y - c_rest.y, d_.rest_height};
-  const double dist = norm(b.pose.t - a.pose.t) + 0.05 * angle_between(a.pose.R, b.pose.R);
-  carry(duration_for(dist, uniform(0.5, 0.9), 0.8, 1.8), rigid(a, b));
+  const V3 c_rest = b.pose.R * d_.center;
+  double best_clear = -1e9;
+  for (int k = 0; k < 8 && best_clear < 0.03; ++k) {
+    const double spread = 1.0 + 0.5 * k;
+    V3 xy{std::clamp(c.x + spread * uniform(-0.08, 0.08), -0.3, 0.3), std::clamp(c.y + spread * uniform(-0.06, 0.06), -0.1, 0.25), 0};
+    b.pose.t = {xy.x - c_rest.x, xy.y - c_rest.y, d_.rest_height};  // the centre's horizontal position at xy
+    double clear = 1e9;
+    for (int s = 0; s < 2; ++s)
+      if (hold_[s].entry < 0 && !waiting(s))
+        clear = std::min({clear, rest_clearance(s, frames_.back().hand[s], b), rest_clearance(s, rest_[s].to, b)});
+    if (clear > best_clear) best_clear = clear, best = b;
+  }
+  landing_ = best;
+  landing_set_ = true;
+  const double dist = norm(best.pose.t - a.pose.t) + 0.05 * angle_between(a.pose.R, best.pose.R);
+  carry(duration_for(dist, uniform(0.6, 1.1), 0.6, 1.6), rigid(a, best));
+  landing_set_ = false;
+}
+
+// A manipulation played once or, up to the options' max_repeats, again from where it ended (moved
+// on to another spot, turned further, shaken or used or poured for longer); inspecting and turning
+// over are done once.
+void Run::manipulate_repeatedly(const ScriptStep& step) {
+  const bool repeatable = step.action != Action::inspect && step.action != Action::turn_over;
+  const int n = repeatable && repeats_ > 1 ? 1 + pick(repeats_) : 1;
+  for (int k = 0; k < n; ++k) manipulate(step);
 }
 
 void Run::manipulate(const ScriptStep& step) {
@@ -739,11 +891,11 @@ void Run::manipulate(const ScriptStep& step) {
   switch (step.action) {
     case Action::move: {
       const V3 c = object_center();
-      const double dir = uniform(0, 2 * kPi), dist = uniform(0.12, 0.28);
+      const double dir = uniform(0, 2 * kPi), dist = uniform(0.2, 0.4);
       V3 target{std::clamp(c.x + dist * std::cos(dir), -0.3, 0.3), std::clamp(c.y + dist * std::sin(dir), -0.15, 0.25),
                 std::max(min_center_height(), c.z + uniform(-0.05, 0.08))};
       ObjState b = moved(a, rot_z(uniform(-0.4, 0.4)), target - c);
-      carry(duration_for(norm(target - c), uniform(0.5, 1.0), 0.8, 1.6), rigid(a, b));
+      carry(duration_for(norm(target - c), uniform(0.7, 1.3), 0.7, 1.5), rigid(a, b));
       break;
     }
     case Action::rotate: {
@@ -758,11 +910,14 @@ void Run::manipulate(const ScriptStep& step) {
       break;
     }
     case Action::shake: {
+      // Back and forth along one axis with a little sideways sway, so the object keeps moving
+      // through the turns as a shaken object does.
       const V3 axis = uniform(0, 1) < 0.5 ? horizontal : V3{0, 0, 1};
+      const V3 side = axis.z > 0.5 ? horizontal : V3{0, 0, 1};
       const double amp = uniform(0.02, 0.04), hz = uniform(2.0, 3.0), dur = uniform(1.0, 1.5);
-      carry(dur, [this, a, axis, amp, hz, dur](double u) {
-        const double w = std::sin(kPi * u);
-        return moved(a, M3{}, axis * (amp * w * w * std::sin(2 * kPi * hz * dur * u)));
+      carry(dur, [this, a, axis, side, amp, hz, dur](double u) {
+        const double w = std::sin(kPi * u), ph = 2 * kPi * hz * dur * u;
+        return moved(a, M3{}, (axis * std::sin(ph) + side * (0.4 * (1 - std::cos(ph)))) * (amp * w * w));
       });
       break;
     }
@@ -812,9 +967,10 @@ void Run::manipulate(const ScriptStep& step) {
       } else {
         // Strokes back and forth (cutting, brushing, peeling).
         const double amp = uniform(0.025, 0.045), n = std::floor(uniform(2, 5)), dur = uniform(1.5, 2.2);
-        carry(dur, [this, a, horizontal, amp, n](double u) {
-          const double w = std::sin(kPi * u);
-          return moved(a, M3{}, horizontal * (amp * w * std::sin(2 * kPi * n * u)));
+        const V3 up{0, 0, 1};
+        carry(dur, [this, a, horizontal, up, amp, n](double u) {
+          const double w = std::sin(kPi * u), ph = 2 * kPi * n * u;
+          return moved(a, M3{}, (horizontal * std::sin(ph) + up * (0.3 * (1 - std::cos(ph)))) * (amp * w));
         });
       }
       break;
@@ -830,7 +986,7 @@ void Run::pass(Side giver, Side taker) {
   const V3 c = object_center();
   V3 target{uniform(-0.04, 0.04), uniform(-0.08, 0.02), std::max(min_center_height(), c.z)};
   ObjState b = moved(a, rot_z(uniform(-0.3, 0.3)), target - c);
-  carry(duration_for(norm(target - c), uniform(0.5, 0.9), 0.7, 1.4), rigid(a, b));
+  carry(duration_for(norm(target - c), uniform(0.6, 1.1), 0.8, 1.4), rigid(a, b));
   const ObjState o = frames_.back().obj;
   const auto& held = gh(hold_[idx(giver)]);
   auto free_of_giver = [&](int e) { return hands_gap(held, d_.entries[e].hands[0], o) > 0.015; };
@@ -851,39 +1007,65 @@ void Run::pass(Side giver, Side taker) {
   retreat({giver});
 }
 
-// Opening or closing: both hands take the lid grasp that can turn the lid farthest toward
-// `target` without a hand going deeper than 2 mm into the object (checked at six angles of the
-// sweep; shallower, then more natural, breaks ties), turn it, let go and withdraw.
+// Opening or closing: both hands take the lid grasp whose lid hand can turn the lid farthest
+// toward `target` without going deeper than 2 mm into the object (checked at ten angles of the
+// sweep; then the base hand that stays out of the lid's way longest, then shallower, then more
+// natural). The base hand steadies the object while the lid turns; when the lid would sweep into
+// it, it lets go and withdraws first and the lid hand turns the lid the rest of the way alone.
 void Run::lid(const ScriptStep& step, double target) {
   const ObjState o = frames_.back().obj;
   const double from = o.angle;
-  constexpr int kChecks = 6;
+  constexpr int kChecks = 10;
   int best = -1;
-  double best_cost = 1e18, best_reach = 0;
+  double best_cost = 1e18, best_lid = 0, best_base = 0;
   for (int e : d_.entries_of(GraspKind::lid)) {
-    double worst = entry_fit(e, from).depth, reach = 0;
+    const auto& base = d_.entries[e].hands[0];
+    const auto& top = d_.entries[e].hands[1];
+    double worst = entry_fit(e, from).depth, lid_reach = 0, base_reach = 0;
+    bool base_clear = true;
     for (int k = 1; k <= kChecks; ++k) {
-      const double depth = entry_fit(e, from + (target - from) * k / kChecks).depth;
+      const double angle = from + (target - from) * k / kChecks;
+      const double depth = hand_fit(top, angle).depth;
       if (depth > 0.002) break;
       worst = std::max(worst, depth);
-      reach = static_cast<double>(k) / kChecks;
+      lid_reach = static_cast<double>(k) / kChecks;
+      if (base_clear && hand_fit(base, angle).depth <= 0.002) base_reach = lid_reach;
+      else base_clear = false;
     }
-    const double cost = 10.0 * (1.0 - reach) + worst - 1e-3 * entry_score(e, o);
-    if (cost < best_cost) best_cost = cost, best = e, best_reach = reach;
+    const double cost = 10.0 * (1.0 - lid_reach) + 0.5 * (1.0 - base_reach) + worst - 1e-3 * entry_score(e, o);
+    if (cost < best_cost) best_cost = cost, best = e, best_lid = lid_reach, best_base = base_reach;
   }
   check(best >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "'");
   std::array<Hold, 2> holds{};
   for (int h = 0; h < 2; ++h) holds[idx(d_.entries[best].hands[h].side)] = {best, h};
   reach_and_close(holds);
+  const double to = from + (target - from) * std::max(best_lid, 1.0 / kChecks);
+  const Side base_side = d_.entries[best].hands[0].side, top_side = d_.entries[best].hands[1].side;
+  if (best_base >= best_lid) {
+    sweep_lid(from, to);
+    release(step.hands);
+    retreat(step.hands);
+    return;
+  }
+  // The base hand steadies the object while the lid is clear of it, then gets out of the way.
+  const double safe = from + (target - from) * std::max(0.0, best_base - 1.0 / kChecks);
+  if (std::abs(safe - from) > 0.05) sweep_lid(from, safe);
+  release({base_side});
+  retreat({base_side});
+  sweep_lid(frames_.back().obj.angle, to);
+  release({top_side});
+  retreat({top_side});
+}
+
+// The lid turns from `from` to `to` with the hands holding it (minimum jerk, its free edge moving
+// at about 0.25-0.45 m/s at the peak).
+void Run::sweep_lid(double from, double to) {
   const ObjState a = frames_.back().obj;
-  const double to = from + (target - from) * std::max(best_reach, 1.0 / kChecks);
-  carry(duration_for(std::abs(to - from) * 0.15, uniform(0.25, 0.45), 1.0, 1.8), [a, from, to](double u) {
+  carry(duration_for(std::abs(to - from) * 0.15, uniform(0.25, 0.45), 0.6, 1.8), [a, from, to](double u) {
     ObjState s = a;
     s.angle = from + (to - from) * min_jerk(u);
     return s;
   });
-  release(step.hands);
-  retreat(step.hands);
 }
 
 // The object's first pose: upright on the table, turned about z so that the first grasp is
@@ -904,7 +1086,7 @@ void Run::choose_start_pose(const ScriptStep& first) {
     const double sign = s == idx(Side::kRight) ? 1 : -1;
     const double yaw = sign * uniform(0.1, 0.35);  // wrists turned a little toward the middle
     home_[s].R = rot_z(yaw) * d_.home_rotation[s];
-    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.12, 0.18)), c.y - uniform(0.14, 0.22), d_.home_height[s]};
+    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.1, 0.2)), c.y - d_.radius_xy - uniform(0.2, 0.3), d_.home_height[s]};
   }
   std::vector<int> cands;
   if (first.action == Action::open || first.action == Action::close) cands = d_.entries_of(GraspKind::lid);
@@ -927,11 +1109,13 @@ void Run::choose_start_pose(const ScriptStep& first) {
   f.obj = o;
   for (int s = 0; s < 2; ++s) {
     f.hand[s] = home_state(s);
+    f.idle[s] = true;
     anchor_[s] = f.hand[s];
+    rest_[s] = {f.hand[s], f.hand[s], 0, 1, frames_for_s(uniform(0.1, 0.6)), 0.0};
     auto& dr = drift_[s];
     for (int k = 0; k < 6; ++k) {
-      dr.amp[k] = k < 3 ? uniform(0.002, 0.006) : uniform(0.01, 0.025);
-      dr.freq[k] = uniform(0.15, 0.5);
+      dr.amp[k] = k < 3 ? uniform(0.003, 0.008) : uniform(0.01, 0.025);
+      dr.freq[k] = uniform(0.2, 0.6);
       dr.phase[k] = uniform(0, 2 * kPi);
     }
     dr.amp[2] *= 0.4;  // the wrist barely rises and sinks while the hand rests on the table
@@ -959,9 +1143,10 @@ void Run::play() {
         check(h.entry >= 0, "sequence " + plan_.id + ": no grasp to approach with");
         HandState a = start_of(idx(s)), b = pregrasp(h, o);
         std::array<HandPath, 2> go{};
-        go[idx(s)] = travel(idx(s), a, b, near_[idx(s)], h);
+        const Travel tr = travel(idx(s), a, b, near_[idx(s)], h);
+        go[idx(s)] = tr.path;
         near_[idx(s)] = h;
-        phase(travel_time(a, b, 0.7, 1.5), nullptr, go);
+        phase(travel_time(tr, a, b, 1.1, 1.7), nullptr, go);
         break;
       }
       case Action::grasp:
@@ -973,9 +1158,9 @@ void Run::play() {
         if (!holding) reach_and_close(plan_grasp(step, o));
         const ObjState a = frames_.back().obj;
         const V3 c = object_center();
-        const double h = uniform(0.1, 0.25);
-        V3 target{c.x * 0.8, c.y - uniform(0.0, 0.06), std::max(min_center_height(), c.z + h)};
-        carry(duration_for(norm(target - c), uniform(0.4, 0.8), 0.7, 1.5), rigid(a, moved(a, M3{}, target - c)));
+        const double h = uniform(0.15, 0.35);  // captured lifts: 0.1-0.5 m (hoi-facts.md)
+        V3 target{c.x * 0.8, c.y - uniform(0.03, 0.12), std::max(min_center_height(), c.z + h)};
+        carry(duration_for(norm(target - c), uniform(0.7, 1.1), 0.7, 1.5), rigid(a, moved(a, M3{}, target - c)));
         break;
       }
       case Action::put_down: put_down(); break;
@@ -986,7 +1171,7 @@ void Run::play() {
           const ObjState a = frames_.back().obj;
           carry(uniform(1.0, 1.6), rigid(a, moved(a, rot_z((uniform(0, 1) < 0.5 ? -1 : 1) * uniform(0.8, 1.8)), {0, 0, 0})));
         } else {
-          manipulate(step);
+          manipulate_repeatedly(step);
         }
         break;
       case Action::move:
@@ -994,11 +1179,12 @@ void Run::play() {
       case Action::shake:
       case Action::tilt:
       case Action::inspect:
-      case Action::use: manipulate(step); break;
+      case Action::use: manipulate_repeatedly(step); break;
       case Action::pass: pass(step.hands[0], step.hands[1]); break;
-      case Action::open: lid(step, d_.range[0] + (d_.range[1] - d_.range[0]) * uniform(0.55, 0.9)); break;
+      case Action::open: lid(step, d_.range[0] + (d_.range[1] - d_.range[0]) * uniform(0.85, 1.0)); break;
       case Action::close: lid(step, d_.range[0]); break;
     }
+    if (i + 1 < script.steps.size()) pause(uniform(pause_[0], pause_[1]));  // none while holding on the table
     spans_.push_back({start == 0 ? 0 : start + 1, static_cast<int64_t>(frames_.size())});
   }
 }
@@ -1207,15 +1393,25 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
   check_script(d.traits, plan.script);
   torch::NoGradGuard no_grad;
 
-  // Play the script; when it is longer than max_frames play it faster until it fits.
+  // Play the script at natural speed and keep the actions that fit in max_frames; only when not
+  // even the first one fits, play it faster until it does.
+  check(options.pause_min_s >= 0 && options.pause_max_s >= options.pause_min_s,
+        "build options: need 0 <= pause_min_s <= pause_max_s");
+  check(options.max_repeats >= 1, "build options: max_repeats must be >= 1");
   double scale = 1.0;
   std::unique_ptr<Run> run;
+  size_t kept = 0;
   for (int attempt = 0; attempt < 6; ++attempt) {
-    run = std::make_unique<Run>(d, plan, options.fps, scale);
+    run = std::make_unique<Run>(d, plan, options, scale);
     run->play();
     const auto n = static_cast<int64_t>(run->frames().size());
-    if (n <= options.max_frames) break;
-    scale *= 0.97 * (options.max_frames - 1) / static_cast<double>(n - 1);
+    if (n <= options.max_frames) {
+      kept = plan.script.steps.size();
+      break;
+    }
+    kept = run->cut_to(options.max_frames);
+    if (kept > 0) break;
+    scale *= 0.97 * (options.max_frames - 1) / static_cast<double>(run->spans().front().second - 1);
   }
   check(static_cast<int64_t>(run->frames().size()) <= options.max_frames,
         "sequence " + plan.id + ": script '" + plan.script.key() + "' does not fit in " +
@@ -1223,6 +1419,7 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
   run->pad_to(options.min_frames);
 
   BuiltSequence out;
+  out.played.steps.assign(plan.script.steps.begin(), plan.script.steps.begin() + static_cast<std::ptrdiff_t>(kept));
   Components comps;
   out.sequence = to_sequence(run->frames(), d, options.fps, comps);
   out.measures = measure(run->frames(), comps, d, options.contact);
@@ -1242,7 +1439,7 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
   std::vector<CaptionStep> caption_steps;
   const auto& spans = run->spans();
   for (size_t i = 0; i < spans.size(); ++i) {
-    const ScriptStep& step = plan.script.steps[i];
+    const ScriptStep& step = out.played.steps[i];
     CaptionStep cs{step.action, {}};
     data::ActionSpan span;
     span.name = action_name(step.action);
@@ -1272,7 +1469,7 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
   for (size_t i = 0; i < caption_steps.size(); ++i) {
     auto& cs = caption_steps[i];
     if (!cs.hands.empty()) continue;
-    for (Side s : plan.script.steps[i].hands)
+    for (Side s : out.played.steps[i].hands)
       if (s == Side::kLeft ? info.contact_left : info.contact_right) cs.hands.push_back(s);
   }
   std::mt19937_64 caption_rng(plan.seed ^ 0x9e3779b97f4a7c15ull);
@@ -1280,6 +1477,10 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
 
   // Held spans: runs of frames with the same set of holding hands.
   const auto& frames = run->frames();
+  for (int s = 0; s < 2; ++s) {
+    out.idle[s].resize(static_cast<size_t>(T));
+    for (int64_t t = 0; t < T; ++t) out.idle[s][static_cast<size_t>(t)] = frames[static_cast<size_t>(t)].idle[s] ? 1 : 0;
+  }
   for (int64_t t = 0; t < T;) {
     if (!frames[t].held[0] && !frames[t].held[1]) {
       ++t;
@@ -1300,7 +1501,7 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
     held.push_back({{"start", h.start}, {"end", h.end}, {"hands", hands}});
   }
   info.extra["held"] = held;
-  info.extra["script"] = plan.script.key();
+  info.extra["script"] = out.played.key();
   info.extra["seed"] = plan.seed;
   return out;
 }

@@ -20,9 +20,12 @@ namespace hoi::synth {
 
 struct BuildOptions {
   double fps = 20.0;
-  int min_frames = 24;    // shorter scripts end with the hands holding still until then
-  int max_frames = 196;   // longer ones are played faster until they fit (the HOIGPT limits)
+  int min_frames = 24;    // shorter scripts end with the last pose (and idle hands moving) until then
+  int max_frames = 196;   // longer ones keep the actions that fit, at natural speed (the HOIGPT limits)
   int n_captions = 3;     // paraphrases per sequence
+  double pause_min_s = 0.1;  // pause between two actions: the held object hovers, idle hands rest
+  double pause_max_s = 0.5;
+  int max_repeats = 1;       // a manipulation (move, rotate, shake, tilt, use) is played 1..this many times
   data::ContactOptions contact;
 };
 
@@ -34,10 +37,12 @@ struct HeldSpan {
 };
 
 struct BuiltSequence {
+  Script played;                 // the script as played: the plan's, or its longest prefix that fits
   data::HoiSequence sequence;
   data::SequenceInfo info;       // captions, actions (hands measured), contact flags, extra.held
   std::vector<HeldSpan> held;
   data::FrameMeasures measures;  // per-frame penetration, distance and contact of both hands
+  std::vector<uint8_t> idle[2];  // [T] per side: 1 where the hand rests (no action, not holding, not waiting)
 };
 
 // Everything about one object that every sequence of it shares: its grasps in plain numbers, the
@@ -53,8 +58,10 @@ class SequenceBuilder {
   // grasps, articulated (open/close) only with lid grasps.
   const ObjectTraits& traits() const;
 
-  // Makes the sequence of `plan` (whose object must be this builder's). Throws hoi::Error naming
-  // the sequence when the script cannot be played (e.g. the object has no grasp for a hand).
+  // Makes the sequence of `plan` (whose object must be this builder's). A script longer than
+  // max_frames at natural speed is cut after its last action that fits (`played`); only a first
+  // action that alone does not fit is played faster. Throws hoi::Error naming the sequence when
+  // the script cannot be played (e.g. the object has no grasp for a hand).
   BuiltSequence build(const PlannedSequence& plan, const BuildOptions& options = {}) const;
 
   struct Data;  // defined in builder.cpp

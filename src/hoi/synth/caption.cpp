@@ -11,8 +11,9 @@ namespace {
 
 using hand::Side;
 
-// Verb phrases in the third person singular; "{o}" is the object ("the mug" or "it").
-std::vector<std::string> phrases(Action a, const ObjectTraits& obj) {
+}  // namespace
+
+std::vector<std::string> verb_phrases(Action a, const ObjectTraits& obj) {
   switch (a) {
     case Action::approach: return {"reaches toward {o}", "moves toward {o}", "approaches {o}"};
     case Action::grasp: return {"grasps {o}", "takes hold of {o}", "grabs {o}"};
@@ -35,6 +36,8 @@ std::vector<std::string> phrases(Action a, const ObjectTraits& obj) {
   }
   return {};
 }
+
+namespace {
 
 std::string side_word(Side s) { return s == Side::kLeft ? "left hand" : "right hand"; }
 
@@ -69,7 +72,7 @@ std::string one_caption(const ObjectTraits& obj, const std::vector<CaptionStep>&
   bool mentioned = false;  // the object has been named once: later clauses say "it"
   for (size_t i = 0; i < steps.size(); ++i) {
     const auto& st = steps[i];
-    const auto vps = phrases(st.action, obj);
+    const auto vps = verb_phrases(st.action, obj);
     std::string vp = vps[rng() % vps.size()];
     const bool plural = obj.name == "scissors";
     const std::string it = plural ? "them" : "it";
@@ -79,8 +82,15 @@ std::string one_caption(const ObjectTraits& obj, const std::vector<CaptionStep>&
     if (st.action != Action::retreat) mentioned = true;
     Subject subj = subject_of(st, rng);
     std::string clause;
+    const bool last = steps.size() >= 3 && i + 1 == steps.size();  // long captions end "…, and finally …"
     if (i == 0) {
       clause = capitalised(subj.noun) + " " + vp + subj.suffix;
+    } else if (last) {
+      // A new sentence names its subject again; a clause goes on with the same one.
+      static const char* joins[] = {", and finally ", ", and at the end ", ". Finally, "};
+      const int j = static_cast<int>(rng() % 3);
+      const bool same = subj.id == last_subject && j < 2;
+      clause = joins[j] + (same ? vp : subj.noun + " " + vp + subj.suffix);
     } else if (subj.id == last_subject) {
       static const char* joins[] = {", then ", " and ", ", and then ", ", then "};
       clause = joins[rng() % 4] + vp;  // "with both hands" is said once per run of clauses

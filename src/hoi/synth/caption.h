@@ -20,9 +20,14 @@ struct CaptionStep {
 };
 
 // `n` distinct paraphrases (fewer only if the grammar cannot make more), e.g.
-// "The right hand picks up the mug and tilts it, then puts it down."
+// "The right hand picks up the mug and tilts it, and finally puts it down." (three or more
+// clauses end with "and finally", "and at the end" or "Finally,").
 std::vector<std::string> make_captions(const ObjectTraits& object, const std::vector<CaptionStep>& steps,
                                        std::mt19937_64& rng, int n = 3);
+
+// The verb phrases a clause of `action` is drawn from, third person singular; "{o}" stands for the
+// object ("the mug" the first time, then "it"), "{t}" for the hand that takes it in a pass.
+std::vector<std::string> verb_phrases(Action action, const ObjectTraits& object);
 
 // The hands a caption names ("left hand", "right hand", "both hands", …): what checks compare with
 // the measured contact flags.

@@ -31,6 +31,12 @@ uint64_t sequence_seed(uint64_t seed, const std::string& split, int64_t index) {
   return splitmix64(h ^ static_cast<uint64_t>(index));
 }
 
+void redraw_script(PlannedSequence& p, int attempt, const PlanOptions& options) {
+  check(attempt >= 1, "redraw_script: attempts count from 1");
+  std::mt19937_64 rng(splitmix64(p.seed ^ splitmix64(static_cast<uint64_t>(attempt))));
+  p.script = sample_script(p.object, rng, options.min_steps, options.max_steps, options.favour_long);
+}
+
 std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objects, const PlanOptions& o) {
   if (objects.empty()) throw Error("plan_dataset: no objects to plan sequences for");
   if (o.n_train < 0 || o.n_test < 0) throw Error("plan_dataset: --train and --test must be >= 0");
@@ -41,7 +47,7 @@ std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objec
   for (int i = 0; i < o.n_test; ++i) {
     PlannedSequence p{make_id("test", i), "test", objects[i % objects.size()], {}, sequence_seed(o.seed, "test", i)};
     std::mt19937_64 rng(p.seed);
-    p.script = sample_script(p.object, rng, o.min_steps, o.max_steps);
+    p.script = sample_script(p.object, rng, o.min_steps, o.max_steps, o.favour_long);
     test_combos.insert(combo(p.object, p.script));
     out.push_back(std::move(p));
   }
@@ -53,7 +59,7 @@ std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objec
       if (++tries > 1000)
         throw Error("plan_dataset: every script drawn for the " + p.object.display +
                     " is used by a test sequence; use fewer test sequences or more actions per sequence");
-      p.script = sample_script(p.object, rng, o.min_steps, o.max_steps);
+      p.script = sample_script(p.object, rng, o.min_steps, o.max_steps, o.favour_long);
     } while (test_combos.count(combo(p.object, p.script)));
     out.push_back(std::move(p));
   }

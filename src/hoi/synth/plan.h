@@ -24,12 +24,17 @@ struct PlanOptions {
   uint64_t seed = 0;
   int min_steps = 1;      // actions per sequence
   int max_steps = 4;
+  bool favour_long = false;  // more actions drawn more often (sample_script)
 };
 
 // Test sequences first, objects in turn (so every object appears in both splits when there are
 // enough sequences), then training sequences, redrawing any script whose (object, key) a test
 // sequence uses. Throws hoi::Error when `objects` is empty or no unseen script can be drawn.
 std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objects, const PlanOptions& options);
+
+// Draws another script for `p` (attempt 1, 2, …), deterministically from its seed: for a training
+// sequence whose played script (cut to fit the frame limit) turned out to be a test combination.
+void redraw_script(PlannedSequence& p, int attempt, const PlanOptions& options);
 
 // A seed per (global seed, split, index), well mixed (SplitMix64), independent of thread order.
 uint64_t sequence_seed(uint64_t seed, const std::string& split, int64_t index);

@@ -204,11 +204,17 @@ std::string Script::key() const {
   return k;
 }
 
-Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_steps, int max_steps) {
+Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_steps, int max_steps, bool favour_long) {
   if (min_steps < 1 || max_steps < min_steps)
     throw Error("sample_script: need 1 <= min_steps <= max_steps, got " + std::to_string(min_steps) + ".." +
                 std::to_string(max_steps));
-  const int n = min_steps + static_cast<int>(rng() % static_cast<uint64_t>(max_steps - min_steps + 1));
+  const uint64_t span = static_cast<uint64_t>(max_steps - min_steps + 1);
+  int n = min_steps + static_cast<int>(rng() % span);
+  if (favour_long) {  // weight k + 1 for n = min_steps + k: the k-th of span (span + 1) / 2 tickets
+    uint64_t ticket = rng() % (span * (span + 1) / 2), k = 0;
+    while (ticket >= k + 1) ticket -= ++k;
+    n = min_steps + static_cast<int>(k);
+  }
   Script script;
   State st;
   Action last = Action::retreat;

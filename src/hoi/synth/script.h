@@ -48,7 +48,10 @@ struct Script {
 // machine over (hand far / near / holding on the table / holding in the air, lid open or closed):
 // e.g. `lift` needs the object on the table, `tilt` needs it held in the air, `pass` needs it held
 // by one hand, `open` needs a closed articulated object. Deterministic for the generator's state.
-Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_steps = 1, int max_steps = 4);
+// The number of actions is uniform in [min_steps, max_steps], or with `favour_long` drawn with
+// weight (n - min_steps + 1) so that long scripts are common (the long profile).
+Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_steps = 1, int max_steps = 4,
+                     bool favour_long = false);
 // Throws hoi::Error naming the step when `script` breaks the state machine for the object.
 void check_script(const ObjectTraits& object, const Script& script);
 
