@@ -36,7 +36,7 @@ struct Profile {
 const std::map<std::string, Profile>& profiles() {
   static const std::map<std::string, Profile> p = {
       {"default", {5600, 500, 24, 196, 1, 4, 0.1, 0.5, 1}},
-      {"long", {1000, 200, 60, 800, 2, 8, 0.2, 0.8, 3}},
+      {"long", {1000, 200, 60, 800, 1, 8, 0.2, 0.8, 4}},
   };
   return p;
 }
@@ -188,7 +188,7 @@ void register_data_synth(CLI::App& data, GlobalOptions& g) {
   s->add_option("--out", a->out, "output dataset folder")->required();
   s->add_option("--profile", a->profile,
                 "default: 24-196-frame sequences of 1-4 actions, 5600 + 500 (the evaluation protocol); long: "
-                "2-8 actions, manipulations repeated up to 3 times, up to 800 frames (40 s), 1000 + 200, pauses 0.2-0.8 s (docs/data-engine.md)")
+                "1-8 actions (more often many), manipulations repeated up to 4 times, up to 800 frames (40 s), 1000 + 200, pauses 0.2-0.8 s (docs/data-engine.md)")
       ->capture_default_str();
   s->add_option("--train", a->train, "training sequences (default: the profile's)");
   s->add_option("--test", a->test, "test sequences (their object+script combinations never appear in training; default: the profile's)");

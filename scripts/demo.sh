@@ -26,6 +26,11 @@ LINE="$(grep -m 1 '"name".*"name".*"name"' "$OUT/data/manifest.jsonl" || head -n
 ID="$(sed 's/.*"id":"\([^"]*\)".*/\1/' <<<"$LINE")"
 "$BIN" data show "$OUT/data" "$ID" --png "$OUT/sequence.png" --glb "$OUT/sequence.glb"
 echo
+echo "== hoigpt data synth --profile long (whole multi-action interactions, 10-40 s; a few of them)"
+"$BIN" data synth --profile long --out "$OUT/long" --train 4 --test 2 --seed 0 --force
+LONG_ID="$(sed -n 's/.*"id":"\([^"]*\)".*/\1/p' "$OUT/long/manifest.jsonl" | head -n 1)"
+"$BIN" data show "$OUT/long" "$LONG_ID" --png "$OUT/long_sequence.png" --glb "$OUT/long_sequence.glb" --panels 10
+echo
 MODEL="${HOIGPT_TOKENIZER:-models/tokenizer-small}"
 echo "== hoigpt tokenizer (the shipped small model, $MODEL)"
 "$BIN" tokenizer eval --ckpt "$MODEL" --data "$OUT/data" --split test --iv-frames 60 --evaluator models/evaluator-small
@@ -41,5 +46,5 @@ echo "   (R-Precision batches of 5 here: the demo's test split holds 10 sequence
 "$BIN" eval motion --data "$OUT/data" --generated "$OUT/decoded" --evaluator models/evaluator-small --batch 5 \
   --repeats 5 --iv-sequences 4 --name "tokenizer reconstruction"
 echo "demo: wrote $OUT/hand_poses.png, $OUT/hand_poses.glb, $OUT/objects.png, the dataset $OUT/data,"
-echo "      $OUT/sequence.png / $OUT/sequence.glb (sequence $ID),"
+echo "      $OUT/sequence.png / $OUT/sequence.glb (sequence $ID), $OUT/long_sequence.png / .glb (long sequence $LONG_ID),"
 echo "      the token corpus $OUT/tokens, and $OUT/original.png next to $OUT/reconstruction.png (.glb) of $TID"

@@ -301,3 +301,37 @@ TEST(SequenceBuilder, RejectsScriptsAndObjectsThatDoNotFit) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(SequenceBuilder, AnOpenLidIsWorkedBackAndForth) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& b = builder("box");
+  ASSERT_TRUE(b.traits().articulated);
+  hs::BuildOptions o;
+  o.max_frames = 800;
+  auto built = b.build(planned("box", "open:LR,work_lid:LR", 3), o);
+  ASSERT_EQ(built.played.steps.size(), 2u);
+  const auto range = objects().get("box")->articulation_range();
+  const auto& work = built.info.actions[1];
+  auto angle = built.sequence.object_articulation().narrow(0, work.start, work.end - work.start).contiguous();
+  const float* a = angle.data_ptr<float>();
+  const float open = a[0];
+  EXPECT_GT(open, range[0] + 0.8f * (range[1] - range[0]));
+  // Turns toward closed and back at least twice: count the descents below the middle.
+  int dips = 0;
+  bool low = false;
+  const float mid = open - 0.3f * (open - range[0]);
+  for (int64_t t = 0; t < angle.size(0); ++t) {
+    if (!low && a[t] < mid) ++dips, low = true;
+    if (low && a[t] > open - 0.02f) low = false;
+  }
+  EXPECT_GE(dips, 2);
+  EXPECT_NEAR(a[angle.size(0) - 1], open, 1e-4);
+  auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+  auto m = hd::measure_frames(posed, *objects().get("box"));
+  for (int s = 0; s < 2; ++s) EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.005f);
+  for (const auto& c : built.info.captions) EXPECT_NE(c.find("opens and closes"), std::string::npos) << c;
+}
+
+}  // namespace

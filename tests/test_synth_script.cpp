@@ -180,3 +180,23 @@ TEST(Script, FavourLongDrawsMoreActionsMoreOften) {
   EXPECT_NEAR(favoured[8], 3000 * 8 / 36.0, 100);
   for (const auto& [n, count] : favoured) EXPECT_TRUE(n >= 1 && n <= 8) << n;
 }
+
+TEST(Script, LargeLiddedObjectsAreClosedBeforeBothHandsTakeThem) {
+  const auto box = object_traits("box", true, 0.34f);
+  ASSERT_TRUE(box.two_handed && box.articulated);
+  Script open_lift{{{Action::open, {Side::kLeft, Side::kRight}}, {Action::lift, {Side::kLeft, Side::kRight}}}};
+  EXPECT_THROW(check_script(box, open_lift), hoi::Error);
+  Script closed_first{{{Action::open, {Side::kLeft, Side::kRight}}, {Action::close, {Side::kLeft, Side::kRight}},
+                       {Action::lift, {Side::kLeft, Side::kRight}}}};
+  EXPECT_NO_THROW(check_script(box, closed_first));
+  std::mt19937_64 rng(2);
+  for (int i = 0; i < 300; ++i) {
+    const Script s = sample_script(box, rng, 1, 8, true);
+    bool open = false;
+    for (const auto& st : s.steps) {
+      if (st.action == Action::open) open = true;
+      if (st.action == Action::close) open = false;
+      if (st.action == Action::grasp || st.action == Action::lift) EXPECT_FALSE(open) << s.key();
+    }
+  }
+}

@@ -563,7 +563,15 @@ class Run {
   // How deep (m) one hand of a grasp goes into the object at articulation `angle`, and whether it
   // still touches.
   Fit hand_fit(const Data::GraspHand& g, double angle) const;
-  void sweep_lid(double from, double to);
+  void sweep_lid(double from, double to, double min_s = 0.6);
+  // The lid grasp to turn the lid from `from` toward `target`, how far of the way its lid hand can
+  // turn it (at least one check step) and how far the base hand stays out of the lid's way.
+  struct LidChoice {
+    int entry = -1;
+    double lid_reach = 0, base_reach = 0, step = 0.1;
+  };
+  LidChoice choose_lid(double from, double target) const;
+  void work_lid(const ScriptStep& step);
 
   // Rigid motion of the object about its centre by delta (world), plus a translation.
   ObjState moved(const ObjState& o, const M3& delta, const V3& shift) const {
@@ -745,7 +753,7 @@ void Run::pause(double duration_s) {
 std::array<Run::Hold, 2> Run::plan_grasp(const ScriptStep& step, const ObjState& o) {
   std::array<Hold, 2> out;
   auto need_two = step.hands.size() == 2;
-  const bool lid = step.action == Action::open || step.action == Action::close;
+  const bool lid = step.action == Action::open || step.action == Action::close || step.action == Action::work_lid;
   if (lid || need_two) {
     // A grasp for both hands: reuse one a hand already waits at, else choose one.
     const GraspKind kind = lid ? GraspKind::lid : GraspKind::two_hand;
@@ -1012,12 +1020,11 @@ void Run::pass(Side giver, Side taker) {
 // sweep; then the base hand that stays out of the lid's way longest, then shallower, then more
 // natural). The base hand steadies the object while the lid turns; when the lid would sweep into
 // it, it lets go and withdraws first and the lid hand turns the lid the rest of the way alone.
-void Run::lid(const ScriptStep& step, double target) {
-  const ObjState o = frames_.back().obj;
-  const double from = o.angle;
+Run::LidChoice Run::choose_lid(double from, double target) const {
+  const ObjState& o = frames_.back().obj;
   constexpr int kChecks = 10;
-  int best = -1;
-  double best_cost = 1e18, best_lid = 0, best_base = 0;
+  LidChoice best;
+  double best_cost = 1e18;
   for (int e : d_.entries_of(GraspKind::lid)) {
     const auto& base = d_.entries[e].hands[0];
     const auto& top = d_.entries[e].hands[1];
@@ -1033,22 +1040,30 @@ void Run::lid(const ScriptStep& step, double target) {
       else base_clear = false;
     }
     const double cost = 10.0 * (1.0 - lid_reach) + 0.5 * (1.0 - base_reach) + worst - 1e-3 * entry_score(e, o);
-    if (cost < best_cost) best_cost = cost, best = e, best_lid = lid_reach, best_base = base_reach;
+    if (cost < best_cost) best_cost = cost, best = {e, lid_reach, base_reach};
   }
-  check(best >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "'");
+  check(best.entry >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "'");
+  best.lid_reach = std::max(best.lid_reach, 1.0 / kChecks);
+  best.step = 1.0 / kChecks;
+  return best;
+}
+
+void Run::lid(const ScriptStep& step, double target) {
+  const double from = frames_.back().obj.angle;
+  const LidChoice c = choose_lid(from, target);
   std::array<Hold, 2> holds{};
-  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[best].hands[h].side)] = {best, h};
+  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[c.entry].hands[h].side)] = {c.entry, h};
   reach_and_close(holds);
-  const double to = from + (target - from) * std::max(best_lid, 1.0 / kChecks);
-  const Side base_side = d_.entries[best].hands[0].side, top_side = d_.entries[best].hands[1].side;
-  if (best_base >= best_lid) {
+  const double to = from + (target - from) * c.lid_reach;
+  const Side base_side = d_.entries[c.entry].hands[0].side, top_side = d_.entries[c.entry].hands[1].side;
+  if (c.base_reach >= c.lid_reach) {
     sweep_lid(from, to);
     release(step.hands);
     retreat(step.hands);
     return;
   }
   // The base hand steadies the object while the lid is clear of it, then gets out of the way.
-  const double safe = from + (target - from) * std::max(0.0, best_base - 1.0 / kChecks);
+  const double safe = from + (target - from) * std::max(0.0, c.base_reach - c.step);
   if (std::abs(safe - from) > 0.05) sweep_lid(from, safe);
   release({base_side});
   retreat({base_side});
@@ -1057,11 +1072,37 @@ void Run::lid(const ScriptStep& step, double target) {
   retreat({top_side});
 }
 
+// Working an open lid: both hands take it, turn it 45-80% of the way closed and open again two
+// or three times (the base hand leaves first when the lid would reach it), let go and withdraw.
+void Run::work_lid(const ScriptStep& step) {
+  const double from = frames_.back().obj.angle;
+  const double target = from - (from - d_.range[0]) * uniform(0.45, 0.8);
+  const LidChoice c = choose_lid(from, target);
+  std::array<Hold, 2> holds{};
+  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[c.entry].hands[h].side)] = {c.entry, h};
+  reach_and_close(holds);
+  const Side base_side = d_.entries[c.entry].hands[0].side, top_side = d_.entries[c.entry].hands[1].side;
+  const bool alone = c.base_reach < c.lid_reach;
+  if (alone) {
+    release({base_side});
+    retreat({base_side});
+  }
+  const double to = from + (target - from) * c.lid_reach;
+  const int cycles = 2 + pick(2);
+  for (int k = 0; k < cycles; ++k) {
+    sweep_lid(from, to, 0.5);
+    sweep_lid(to, from, 0.5);
+  }
+  const std::vector<Side> still = alone ? std::vector<Side>{top_side} : step.hands;
+  release(still);
+  retreat(still);
+}
+
 // The lid turns from `from` to `to` with the hands holding it (minimum jerk, its free edge moving
-// at about 0.25-0.45 m/s at the peak).
-void Run::sweep_lid(double from, double to) {
+// at about 0.25-0.45 m/s at the peak, at least min_s seconds).
+void Run::sweep_lid(double from, double to, double min_s) {
   const ObjState a = frames_.back().obj;
-  carry(duration_for(std::abs(to - from) * 0.15, uniform(0.25, 0.45), 0.6, 1.8), [a, from, to](double u) {
+  carry(duration_for(std::abs(to - from) * 0.15, uniform(0.25, 0.45), min_s, 1.8), [a, from, to](double u) {
     ObjState s = a;
     s.angle = from + (to - from) * min_jerk(u);
     return s;
@@ -1183,6 +1224,7 @@ void Run::play() {
       case Action::pass: pass(step.hands[0], step.hands[1]); break;
       case Action::open: lid(step, d_.range[0] + (d_.range[1] - d_.range[0]) * uniform(0.85, 1.0)); break;
       case Action::close: lid(step, d_.range[0]); break;
+      case Action::work_lid: work_lid(step); break;
     }
     if (i + 1 < script.steps.size()) pause(uniform(pause_[0], pause_[1]));  // none while holding on the table
     spans_.push_back({start == 0 ? 0 : start + 1, static_cast<int64_t>(frames_.size())});

@@ -33,6 +33,7 @@ std::vector<std::string> verb_phrases(Action a, const ObjectTraits& obj) {
     case Action::use: return {obj.use, obj.use + " for a moment", obj.use + " briefly"};
     case Action::release: return {"lets go of {o}", "releases {o}", "opens the hand and lets go of {o}"};
     case Action::retreat: return {"pulls back", "moves away", "withdraws"};
+    case Action::work_lid: return {obj.lid_use, obj.lid_use, "opens and closes {o} a few times"};
   }
   return {};
 }
@@ -112,6 +113,8 @@ std::vector<std::string> make_captions(const ObjectTraits& object, const std::ve
   for (const auto& s : steps) {
     if (s.action == Action::use && object.use.empty())
       throw Error("make_captions: the " + object.display + " has no specific use to describe");
+    if (s.action == Action::work_lid && object.lid_use.empty())
+      throw Error("make_captions: the " + object.display + " has no lid to work");
     if (s.hands.size() > 2) throw Error("make_captions: a step has more than two hands");
   }
   std::vector<std::string> out;

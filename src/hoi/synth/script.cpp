@@ -18,7 +18,7 @@ const std::vector<std::pair<Action, const char*>>& action_table() {
       {Action::turn_over, "turn_over"}, {Action::shake, "shake"},     {Action::tilt, "tilt"},
       {Action::inspect, "inspect"},   {Action::pass, "pass"},         {Action::open, "open"},
       {Action::close, "close"},       {Action::use, "use"},           {Action::release, "release"},
-      {Action::retreat, "retreat"},
+      {Action::retreat, "retreat"},   {Action::work_lid, "work_lid"},
   };
   return t;
 }
@@ -33,6 +33,10 @@ struct State {
 
 Side other(Side s) { return s == Side::kLeft ? Side::kRight : Side::kLeft; }
 
+// A large articulated object (box, laptop, notebook) is closed before both hands take it: its
+// two-hand grasps hold the closed shape.
+bool closed_to_carry(const ObjectTraits& obj, const State& st) { return obj.two_handed && obj.articulated && st.lid_open; }
+
 // The actions possible from `st` for `obj`, with the hands that would do them.
 std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::mt19937_64& rng) {
   std::vector<ScriptStep> out;
@@ -43,15 +47,21 @@ std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::m
   switch (st.hold) {
     case State::far:
       out.push_back({Action::approach, {pick}});
-      out.push_back({Action::grasp, hands_for_lift(pick)});
-      out.push_back({Action::lift, hands_for_lift(pick)});
+      if (!closed_to_carry(obj, st)) {
+        out.push_back({Action::grasp, hands_for_lift(pick)});
+        out.push_back({Action::lift, hands_for_lift(pick)});
+      }
       if (obj.articulated) out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
+      if (obj.articulated && st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
       break;
     case State::near:
-      out.push_back({Action::grasp, hands_for_lift(st.near_hand)});
-      out.push_back({Action::lift, hands_for_lift(st.near_hand)});
+      if (!closed_to_carry(obj, st)) {
+        out.push_back({Action::grasp, hands_for_lift(st.near_hand)});
+        out.push_back({Action::lift, hands_for_lift(st.near_hand)});
+      }
       out.push_back({Action::retreat, {st.near_hand}});
       if (obj.articulated) out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
+      if (obj.articulated && st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
       break;
     case State::on_table:
       out.push_back({Action::lift, st.holders});
@@ -85,7 +95,7 @@ bool apply(const ObjectTraits& obj, State& st, const ScriptStep& step) {
     case Action::grasp:
     case Action::lift:
       if (st.hold == State::far || st.hold == State::near) {
-        if (obj.two_handed != (step.hands.size() == 2)) return false;
+        if (obj.two_handed != (step.hands.size() == 2) || closed_to_carry(obj, st)) return false;
         if (st.hold == State::near && !obj.two_handed && step.hands[0] != st.near_hand) return false;
       } else if (!(step.action == Action::lift && st.hold == State::on_table && same(step.hands, st.holders))) {
         return false;
@@ -129,6 +139,11 @@ bool apply(const ObjectTraits& obj, State& st, const ScriptStep& step) {
       if (st.lid_open != (step.action == Action::close)) return false;
       st.lid_open = step.action == Action::open;
       st.hold = State::far;  // both hands let go of base and lid when done
+      return true;
+    case Action::work_lid:
+      if (!obj.articulated || !st.lid_open || (st.hold != State::far && st.hold != State::near) || step.hands.size() != 2)
+        return false;
+      st.hold = State::far;
       return true;
   }
   return false;
@@ -190,6 +205,15 @@ ObjectTraits object_traits(const std::string& name, bool articulated, float max_
   if (u != uses.end()) t.use = u->second;
   auto p = pours.find(name);
   if (p != pours.end()) t.pour = p->second;
+  static const std::map<std::string, std::string> lid_uses = {
+      {"laptop", "tilts the screen back and forth"}, {"box", "opens and closes the lid a few times"},
+      {"notebook", "flips the cover back and forth"}, {"microwave", "swings the door back and forth"},
+      {"scissors", "snips with them"},               {"phone", "flips it open and shut a few times"},
+  };
+  if (articulated) {
+    auto l = lid_uses.find(name);
+    t.lid_use = l == lid_uses.end() ? "moves the lid back and forth" : l->second;
+  }
   return t;
 }
 
