@@ -335,3 +335,36 @@ TEST(SequenceBuilder, AnOpenLidIsWorkedBackAndForth) {
 }
 
 }  // namespace
+
+namespace {
+
+// A long script (eight actions, the long profile's options): played whole, spans tiling the
+// sequence, the captions naming exactly the hands measured in contact and ending "finally".
+TEST(SequenceBuilder, LongScriptsPlayWholeWithCaptionsOfMeasuredHands) {
+  REQUIRE_WEBXR_ASSETS();
+  hs::BuildOptions o;
+  o.min_frames = 60;
+  o.max_frames = 800;
+  o.pause_min_s = 0.2;
+  o.pause_max_s = 0.8;
+  o.max_repeats = 4;
+  const std::string key = "lift:R,shake:R,pass:RL,move:L,put_down:L,release:L,retreat:L,lift:R";
+  auto b = builder("mug").build(planned("mug", key, 21), o);
+  ASSERT_EQ(b.played.key(), key);
+  EXPECT_GT(b.sequence.n_frames(), 200);  // 10 s and more
+  EXPECT_LE(b.sequence.n_frames(), 800);
+  ASSERT_EQ(b.info.actions.size(), 8u);
+  for (size_t i = 1; i < b.info.actions.size(); ++i) EXPECT_EQ(b.info.actions[i].start, b.info.actions[i - 1].end);
+  EXPECT_EQ(b.info.actions.back().end, b.sequence.n_frames());
+  std::set<Side> touched;
+  for (int s = 0; s < 2; ++s)
+    if (b.measures.contact[s].any().item<bool>()) touched.insert(static_cast<Side>(s));
+  EXPECT_EQ(touched.size(), 2u);
+  for (const auto& c : b.info.captions) {
+    EXPECT_EQ(hs::hands_named(c), touched) << c;
+    EXPECT_TRUE(c.find("finally") != std::string::npos || c.find("Finally") != std::string::npos ||
+                c.find("at the end") != std::string::npos) << c;
+  }
+}
+
+}  // namespace
