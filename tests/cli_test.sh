@@ -67,6 +67,13 @@ cmp -s "$OUT/synA/manifest.jsonl" "$OUT/synC/manifest.jsonl" && fail "data synth
 grep -q "progress\|sequences" "$OUT/synth.log" || fail "data synth: no progress on stderr"
 expect_error "already holds a dataset" "$BIN" data synth --objects mug --train 2 --test 1 --out "$OUT/synA"
 expect_error "unknown object 'spaceship'" "$BIN" data synth --objects spaceship --train 2 --test 1 --out "$OUT/synD"
+expect_error "unknown --profile 'huge'" "$BIN" data synth --profile huge --objects mug --train 2 --test 1 --out "$OUT/synE"
+# the long profile: whole multi-action interactions, longer than the default's 196 frames
+"$BIN" data synth --profile long --objects mug --train 3 --test 1 --seed 1 --out "$OUT/synL" >/dev/null 2>&1 || fail "data synth --profile long exited non-zero"
+[ "$(wc -l <"$OUT/synL/manifest.jsonl")" = 4 ] || fail "data synth --profile long: want 4 manifest lines"
+"$BIN" data stats "$OUT/synL" --json >"$OUT/synL.json" 2>/dev/null || fail "data stats of the long set exited non-zero"
+grep -q '"hand_peak_speed_median_mps"' "$OUT/synL.json" || fail "data stats: no motion group in the JSON"
+"$BIN" data stats "$OUT/synA" 2>/dev/null | grep -q "hand speed median" || fail "data stats: no motion table in the text output"
 # tokenizer: a tiny model trains with checkpoints, resumes, refuses to overwrite, encodes a
 # corpus with the <hoi> text form, decodes it to a valid dataset and evaluates it
 TOK="$OUT/tok"
