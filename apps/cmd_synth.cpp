@@ -144,32 +144,32 @@ int run_synth(SynthArgs a, int threads) {
   std::mutex mutex;
   std::set<std::string> test_played;
   const size_t n_test = static_cast<size_t>(a.test);
-  auto combo = [](const synth::PlannedSequence& p, const synth::Script& s) { return p.object.name + "|" + s.key(); };
+  auto write = [&](synth::BuiltSequence& built, size_t i) {
+    frames += built.sequence.n_frames();
+    writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
+    progress.advance(1);
+  };
   parallel_for_each(n_test, default_workers(threads), [&](size_t i) {
     const auto& p = plan[i];
     auto built = builders.at(p.object.name)->build(p, bopt);
     {
       std::lock_guard<std::mutex> lock(mutex);
-      test_played.insert(combo(p, built.played));
+      test_played.insert(synth::combination_key(p.object, built.played));
     }
-    frames += built.sequence.n_frames();
-    writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
-    progress.advance(1);
+    write(built, i);
   });
   std::atomic<int64_t> redrawn{0};
   parallel_for_each(plan.size() - n_test, default_workers(threads), [&](size_t k) {
     const size_t i = n_test + k;
     synth::PlannedSequence p = plan[i];
     auto built = builders.at(p.object.name)->build(p, bopt);
-    for (int attempt = 1; test_played.count(combo(p, built.played)); ++attempt) {
+    for (int attempt = 1; test_played.count(synth::combination_key(p.object, built.played)); ++attempt) {
       check(attempt <= 100, "data synth: every script drawn for " + p.id + " plays a test combination; use fewer test sequences");
       synth::redraw_script(p, attempt, popt);
       built = builders.at(p.object.name)->build(p, bopt);
       if (attempt == 1) ++redrawn;
     }
-    frames += built.sequence.n_frames();
-    writer.add(std::move(built.info), built.sequence, static_cast<int64_t>(i));
-    progress.advance(1);
+    write(built, i);
   });
   progress.finish();
   writer.finish();

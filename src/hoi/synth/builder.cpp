@@ -10,6 +10,7 @@
 #include <cmath>
 #include <functional>
 #include <map>
+#include <optional>
 #include <tuple>
 #include <random>
 
@@ -565,12 +566,15 @@ class Run {
   Fit hand_fit(const Data::GraspHand& g, double angle) const;
   void sweep_lid(double from, double to, double min_s = 0.6);
   // The lid grasp to turn the lid from `from` toward `target`, how far of the way its lid hand can
-  // turn it (at least one check step) and how far the base hand stays out of the lid's way.
+  // turn it (at least one of kLidChecks steps) and how far the base hand stays out of the lid's way.
+  static constexpr int kLidChecks = 10;
   struct LidChoice {
     int entry = -1;
-    double lid_reach = 0, base_reach = 0, step = 0.1;
+    double lid_reach = 0, base_reach = 0;
   };
   LidChoice choose_lid(double from, double target) const;
+  // Both hands take the chosen lid grasp; returns the base hand's side and the lid hand's.
+  std::pair<Side, Side> take_lid(const LidChoice& c);
   void work_lid(const ScriptStep& step);
 
   // Rigid motion of the object about its centre by delta (world), plus a translation.
@@ -606,8 +610,7 @@ class Run {
   Drift drift_[2];
   V3 drift_axis_[2];
   Rest rest_[2];
-  ObjState landing_;           // where a put_down being played sets the object (resting hands keep clear)
-  bool landing_set_ = false;
+  std::optional<ObjState> landing_;  // where a put_down being played sets the object (resting hands keep clear)
   double pause_[2] = {0.1, 0.5};
   int repeats_ = 1;
 };
@@ -721,7 +724,7 @@ void Run::next_rest_move(int s) {
     }
     to.pose = {rot_z(sign * uniform(0.0, 0.45)) * d_.home_rotation[s], t};
     to.angles = d_.relaxed;
-    found = rest_clearance(s, to, o) > 0.03 && (!landing_set_ || rest_clearance(s, to, landing_) > 0.03);
+    found = rest_clearance(s, to, o) > 0.03 && (!landing_ || rest_clearance(s, to, *landing_) > 0.03);
   }
   if (!found) to = from;
   const double dist = norm(to.pose.t - from.pose.t);
@@ -877,10 +880,9 @@ void Run::put_down() {
     if (clear > best_clear) best_clear = clear, best = b;
   }
   landing_ = best;
-  landing_set_ = true;
   const double dist = norm(best.pose.t - a.pose.t) + 0.05 * angle_between(a.pose.R, best.pose.R);
   carry(duration_for(dist, uniform(0.6, 1.1), 0.6, 1.6), rigid(a, best));
-  landing_set_ = false;
+  landing_.reset();
 }
 
 // A manipulation played once or, up to the options' max_repeats, again from where it ended (moved
@@ -1022,7 +1024,6 @@ void Run::pass(Side giver, Side taker) {
 // it, it lets go and withdraws first and the lid hand turns the lid the rest of the way alone.
 Run::LidChoice Run::choose_lid(double from, double target) const {
   const ObjState& o = frames_.back().obj;
-  constexpr int kChecks = 10;
   LidChoice best;
   double best_cost = 1e18;
   for (int e : d_.entries_of(GraspKind::lid)) {
@@ -1030,12 +1031,12 @@ Run::LidChoice Run::choose_lid(double from, double target) const {
     const auto& top = d_.entries[e].hands[1];
     double worst = entry_fit(e, from).depth, lid_reach = 0, base_reach = 0;
     bool base_clear = true;
-    for (int k = 1; k <= kChecks; ++k) {
-      const double angle = from + (target - from) * k / kChecks;
+    for (int k = 1; k <= kLidChecks; ++k) {
+      const double angle = from + (target - from) * k / kLidChecks;
       const double depth = hand_fit(top, angle).depth;
       if (depth > 0.002) break;
       worst = std::max(worst, depth);
-      lid_reach = static_cast<double>(k) / kChecks;
+      lid_reach = static_cast<double>(k) / kLidChecks;
       if (base_clear && hand_fit(base, angle).depth <= 0.002) base_reach = lid_reach;
       else base_clear = false;
     }
@@ -1043,19 +1044,23 @@ Run::LidChoice Run::choose_lid(double from, double target) const {
     if (cost < best_cost) best_cost = cost, best = {e, lid_reach, base_reach};
   }
   check(best.entry >= 0, "sequence " + plan_.id + ": no lid grasp of '" + d_.object->name() + "'");
-  best.lid_reach = std::max(best.lid_reach, 1.0 / kChecks);
-  best.step = 1.0 / kChecks;
+  best.lid_reach = std::max(best.lid_reach, 1.0 / kLidChecks);
   return best;
+}
+
+std::pair<Side, Side> Run::take_lid(const LidChoice& c) {
+  const auto& hands = d_.entries[c.entry].hands;
+  std::array<Hold, 2> holds{};
+  for (int h = 0; h < 2; ++h) holds[idx(hands[h].side)] = {c.entry, h};
+  reach_and_close(holds);
+  return {hands[0].side, hands[1].side};
 }
 
 void Run::lid(const ScriptStep& step, double target) {
   const double from = frames_.back().obj.angle;
   const LidChoice c = choose_lid(from, target);
-  std::array<Hold, 2> holds{};
-  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[c.entry].hands[h].side)] = {c.entry, h};
-  reach_and_close(holds);
+  const auto [base_side, top_side] = take_lid(c);
   const double to = from + (target - from) * c.lid_reach;
-  const Side base_side = d_.entries[c.entry].hands[0].side, top_side = d_.entries[c.entry].hands[1].side;
   if (c.base_reach >= c.lid_reach) {
     sweep_lid(from, to);
     release(step.hands);
@@ -1063,7 +1068,7 @@ void Run::lid(const ScriptStep& step, double target) {
     return;
   }
   // The base hand steadies the object while the lid is clear of it, then gets out of the way.
-  const double safe = from + (target - from) * std::max(0.0, c.base_reach - c.step);
+  const double safe = from + (target - from) * std::max(0.0, c.base_reach - 1.0 / kLidChecks);
   if (std::abs(safe - from) > 0.05) sweep_lid(from, safe);
   release({base_side});
   retreat({base_side});
@@ -1078,10 +1083,7 @@ void Run::work_lid(const ScriptStep& step) {
   const double from = frames_.back().obj.angle;
   const double target = from - (from - d_.range[0]) * uniform(0.45, 0.8);
   const LidChoice c = choose_lid(from, target);
-  std::array<Hold, 2> holds{};
-  for (int h = 0; h < 2; ++h) holds[idx(d_.entries[c.entry].hands[h].side)] = {c.entry, h};
-  reach_and_close(holds);
-  const Side base_side = d_.entries[c.entry].hands[0].side, top_side = d_.entries[c.entry].hands[1].side;
+  const auto [base_side, top_side] = take_lid(c);
   const bool alone = c.base_reach < c.lid_reach;
   if (alone) {
     release({base_side});

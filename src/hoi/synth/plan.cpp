@@ -31,6 +31,8 @@ uint64_t sequence_seed(uint64_t seed, const std::string& split, int64_t index) {
   return splitmix64(h ^ static_cast<uint64_t>(index));
 }
 
+std::string combination_key(const ObjectTraits& object, const Script& script) { return object.name + "|" + script.key(); }
+
 void redraw_script(PlannedSequence& p, int attempt, const PlanOptions& options) {
   check(attempt >= 1, "redraw_script: attempts count from 1");
   std::mt19937_64 rng(splitmix64(p.seed ^ splitmix64(static_cast<uint64_t>(attempt))));
@@ -43,12 +45,11 @@ std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objec
   std::vector<PlannedSequence> out;
   out.reserve(static_cast<size_t>(o.n_train) + static_cast<size_t>(o.n_test));
   std::set<std::string> test_combos;
-  auto combo = [](const ObjectTraits& obj, const Script& s) { return obj.name + "|" + s.key(); };
   for (int i = 0; i < o.n_test; ++i) {
     PlannedSequence p{make_id("test", i), "test", objects[i % objects.size()], {}, sequence_seed(o.seed, "test", i)};
     std::mt19937_64 rng(p.seed);
     p.script = sample_script(p.object, rng, o.min_steps, o.max_steps, o.favour_long);
-    test_combos.insert(combo(p.object, p.script));
+    test_combos.insert(combination_key(p.object, p.script));
     out.push_back(std::move(p));
   }
   for (int i = 0; i < o.n_train; ++i) {
@@ -60,7 +61,7 @@ std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objec
         throw Error("plan_dataset: every script drawn for the " + p.object.display +
                     " is used by a test sequence; use fewer test sequences or more actions per sequence");
       p.script = sample_script(p.object, rng, o.min_steps, o.max_steps, o.favour_long);
-    } while (test_combos.count(combo(p.object, p.script)));
+    } while (test_combos.count(combination_key(p.object, p.script)));
     out.push_back(std::move(p));
   }
   return out;

@@ -32,6 +32,9 @@ struct PlanOptions {
 // sequence uses. Throws hoi::Error when `objects` is empty or no unseen script can be drawn.
 std::vector<PlannedSequence> plan_dataset(const std::vector<ObjectTraits>& objects, const PlanOptions& options);
 
+// What must not be shared between the splits: "mug|lift:R,tilt:R".
+std::string combination_key(const ObjectTraits& object, const Script& script);
+
 // Draws another script for `p` (attempt 1, 2, …), deterministically from its seed: for a training
 // sequence whose played script (cut to fit the frame limit) turned out to be a test combination.
 void redraw_script(PlannedSequence& p, int attempt, const PlanOptions& options);

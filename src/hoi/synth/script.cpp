@@ -37,6 +37,13 @@ Side other(Side s) { return s == Side::kLeft ? Side::kRight : Side::kLeft; }
 // two-hand grasps hold the closed shape.
 bool closed_to_carry(const ObjectTraits& obj, const State& st) { return obj.two_handed && obj.articulated && st.lid_open; }
 
+// The lid actions possible with both hands free: open or close, and working an open lid.
+void add_lid_steps(const ObjectTraits& obj, const State& st, std::vector<ScriptStep>& out) {
+  if (!obj.articulated) return;
+  out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
+  if (st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
+}
+
 // The actions possible from `st` for `obj`, with the hands that would do them.
 std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::mt19937_64& rng) {
   std::vector<ScriptStep> out;
@@ -51,8 +58,7 @@ std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::m
         out.push_back({Action::grasp, hands_for_lift(pick)});
         out.push_back({Action::lift, hands_for_lift(pick)});
       }
-      if (obj.articulated) out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
-      if (obj.articulated && st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
+      add_lid_steps(obj, st, out);
       break;
     case State::near:
       if (!closed_to_carry(obj, st)) {
@@ -60,8 +66,7 @@ std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::m
         out.push_back({Action::lift, hands_for_lift(st.near_hand)});
       }
       out.push_back({Action::retreat, {st.near_hand}});
-      if (obj.articulated) out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
-      if (obj.articulated && st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
+      add_lid_steps(obj, st, out);
       break;
     case State::on_table:
       out.push_back({Action::lift, st.holders});
