@@ -11,6 +11,9 @@
 #include "hoi/eval/protocol.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
+#include "hoi/tasks/corpus.h"
+#include "hoi/tasks/hoigpt.h"
+#include "hoi/tasks/outputs.h"
 
 namespace hoi::cli {
 namespace {
@@ -121,6 +124,25 @@ void add_protocol_options(CLI::App* c, ProtocolArgs& a, const char* generated_he
   c->add_flag("--json", a.json, "print JSON instead of the table row");
 }
 
+struct GenerateArgs {
+  std::string model = "models/hoigpt-small", data, out, task = "t2hoi", corpus;
+  tasks::EvalGenerateOptions options;
+  int workers = 0;
+};
+
+int run_generate(GenerateArgs a, const GlobalOptions& g) {
+  a.options.task = tasks::task_from_name(a.task);
+  a.options.decode.seed = g.seed;
+  auto model = tasks::HoiGpt::load(a.model, g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU));
+  objects::ObjectLibrary lib;
+  auto ds = data::Dataset::open(a.data, std::set<std::string>(lib.names().begin(), lib.names().end()));
+  const auto corpus = a.corpus.empty() ? tasks::default_corpus_dir(a.data, model.tokenizer_dir()) : a.corpus;
+  auto test = tasks::cached_task_corpus(corpus, "test", model.tokenizer(), model.tokenizer_dir(), ds, a.workers);
+  auto summary = tasks::eval_generate(model, test, a.options, a.out);
+  std::cout << summary.dump() << "\n";
+  return 0;
+}
+
 Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* ev = app.add_subcommand("eval", "the paper's evaluation (§4.3): the text-HOI evaluator and its embeddings");
   ev->require_subcommand(1);
@@ -161,6 +183,23 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* ct = ev->add_subcommand("text", "generated captions against a split's motion: R-Precision top-1/2/3, MM-Dist (Table 4)");
   add_protocol_options(ct, *te, "JSON lines {\"id\": TEST_ID, \"text\": CAPTION}");
   ct->callback([te, &g] { g.action = [te, &g] { return run_text(*te, g); }; });
+
+  auto ge = std::make_shared<GenerateArgs>();
+  auto* cg = ev->add_subcommand("generate", "answer the whole test split with a hoigpt model, in the layout eval motion / eval text read");
+  cg->add_option("--model", ge->model, "hoigpt model folder")->capture_default_str();
+  cg->add_option("--data", ge->data, "dataset folder")->required();
+  cg->add_option("--task", ge->task, "t2hoi | hoi2t | predict | interpolate | handgen")->capture_default_str();
+  cg->add_option("--out", ge->out, "generated folder (motion tasks) or JSON-lines file (hoi2t)")->required();
+  cg->add_option("--samples", ge->options.samples, "generations per test sequence (>= 2 for MultiModality; sampled)")->capture_default_str();
+  cg->add_option("--batch", ge->options.batch, "test sequences per generation batch")->capture_default_str();
+  cg->add_option("--max-sequences", ge->options.max_sequences, "answer only the first N test sequences (0 = all)")->capture_default_str();
+  cg->add_flag("--held-out-templates", ge->options.held_out_templates, "prompts from the held-out fifth of the templates");
+  cg->add_flag("--sample", ge->options.decode.do_sample, "sample instead of greedy decoding");
+  cg->add_option("--temperature", ge->options.decode.temperature, "sampling temperature")->capture_default_str();
+  cg->add_option("--top-k", ge->options.decode.top_k, "sampling: keep the k most likely tokens (0 = all)")->capture_default_str();
+  cg->add_option("--corpus", ge->corpus, "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
+  cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();
+  cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
 
   auto ba = std::make_shared<BaselineArgs>();
   auto* cb = ev->add_subcommand("baseline", "write baseline generations: real, random, retrieval, noise (motion) or real, random (--text)");

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "hoi/core/hoi_tokens.h"
 #include "hoi/lm/t5.h"
 
 namespace hoi::lm {
@@ -38,33 +39,10 @@ class LogitsProcessor {
   virtual void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const = 0;
 };
 
-// Ids of the HOI tokens in the LM vocabulary.
-struct HoiVocab {
-  int64_t open = -1;         // <hoi>
-  int64_t close = -1;        // </hoi>
-  int64_t mask = -1;         // <hoi_mask> (an input-side token, never generated inside a stream)
-  int64_t hand_first = -1;   // <hand_0>
-  int64_t hand_count = 0;
-  int64_t object_first = -1; // <obj_0>
-  int64_t object_count = 0;
-  int64_t eos = 1;
-  bool is_hand(int64_t id) const { return id >= hand_first && id < hand_first + hand_count; }
-  bool is_object(int64_t id) const { return id >= object_first && id < object_first + object_count; }
-  // Looks the tokens up by name (`<hoi>`, `<hand_0>` …); throws hoi::Error when one is missing or the
-  // code tokens are not consecutive.
-  static HoiVocab lookup(const std::function<std::optional<int64_t>(const std::string&)>& id_of, int64_t eos);
-};
-
-// Where HOI streams may appear in the output.
-enum class HoiMode {
-  kFree,     // text with any number of <hoi> … </hoi> spans
-  kHoiOnly,  // exactly one <hoi> … </hoi>, then eos (text -> HOI tasks)
-};
-
-// Why `ids` is not a valid HOI output ("" when it is): inside <hoi> … </hoi> the tokens go hand,
-// hand, object per window, </hoi> closes only after a whole (and at least one) window, code tokens
-// appear only inside a stream. A stream cut by the end of `ids` is valid unless `complete`.
-std::string hoi_stream_error(const std::vector<int64_t>& ids, const HoiVocab& v, HoiMode mode, bool complete);
+// The HOI token contract (vocabulary, modes, validator) lives in hoi/core/hoi_tokens.h.
+using hoi::HoiMode;
+using hoi::HoiVocab;
+using hoi::hoi_stream_error;
 
 // The grammar as a logits processor: every token that would break hoi_stream_error gets -inf.
 // With max_new_tokens it also closes a stream early enough that </hoi> (and eos in kHoiOnly) fit.

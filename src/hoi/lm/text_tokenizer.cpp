@@ -11,6 +11,7 @@
 #include <limits>
 
 #include "hoi/core/error.h"
+#include "hoi/core/hoi_tokens.h"
 #include "hoi/io/safetensors.h"
 
 namespace fs = std::filesystem;
@@ -231,12 +232,7 @@ int TextTokenizer::add_tokens(const std::vector<std::string>& tokens) {
 }
 
 std::vector<std::string> TextTokenizer::hoi_tokens(int hand_codes, int object_codes) {
-  check(hand_codes >= 0 && object_codes >= 0, "HOI token counts " + std::to_string(hand_codes) + "," +
-                                                  std::to_string(object_codes) + " must not be negative");
-  std::vector<std::string> t = {"<hoi>", "</hoi>", "<hoi_mask>"};
-  for (int i = 0; i < hand_codes; ++i) t.push_back("<hand_" + std::to_string(i) + ">");
-  for (int i = 0; i < object_codes; ++i) t.push_back("<obj_" + std::to_string(i) + ">");
-  return t;
+  return hoi_token_names(hand_codes, object_codes);
 }
 
 // ---- encode / decode ------------------------------------------------------------------------

@@ -16,50 +16,6 @@ namespace hoi::tokenizer {
 
 namespace fs = std::filesystem;
 
-std::string hoi_text(const torch::Tensor& ids) {
-  check(ids.dim() == 2 && ids.size(1) == 3, "hoi_text: expects ids [windows, 3] (left, right, object)");
-  auto a = ids.to(torch::kLong).contiguous();
-  auto acc = a.accessor<int64_t, 2>();
-  std::string s = "<hoi>";
-  for (int64_t t = 0; t < a.size(0); ++t) {
-    s += " <hand_" + std::to_string(acc[t][0]) + "> <hand_" + std::to_string(acc[t][1]) + "> <obj_" +
-         std::to_string(acc[t][2]) + ">";
-  }
-  return s + " </hoi>";
-}
-
-torch::Tensor parse_hoi_text(const std::string& text, int64_t hand_codes, int64_t object_codes) {
-  std::istringstream in(text);
-  std::vector<std::string> toks;
-  for (std::string t; in >> t;) toks.push_back(t);
-  auto where = [&](size_t i) { return "HOI token " + std::to_string(i) + " ('" + (i < toks.size() ? toks[i] : "") + "')"; };
-  if (toks.empty() || toks.front() != "<hoi>")
-    throw Error("HOI token stream must start with <hoi>" + (toks.empty() ? std::string(" (it is empty)") : ", not '" + toks.front() + "'"));
-  std::vector<int64_t> ids;
-  size_t i = 1;
-  for (; i < toks.size() && toks[i] != "</hoi>"; ++i) {
-    const int pos = static_cast<int>(ids.size() % 3);
-    const std::string prefix = pos == 2 ? "<obj_" : "<hand_";
-    const auto& t = toks[i];
-    if (t.rfind(prefix, 0) != 0 || t.back() != '>')
-      throw Error(where(i) + ": expected a " + prefix + "N> token (windows are left hand, right hand, object)");
-    const std::string num = t.substr(prefix.size(), t.size() - prefix.size() - 1);
-    if (num.empty() || num.size() > 9 || num.find_first_not_of("0123456789") != std::string::npos)
-      throw Error(where(i) + ": the code id is not a number");
-    const int64_t id = std::stoll(num), limit = pos == 2 ? object_codes : hand_codes;
-    if (id >= limit)
-      throw Error(where(i) + ": code " + num + " is outside the codebook of " + std::to_string(limit) + " codes");
-    ids.push_back(id);
-  }
-  if (i >= toks.size()) throw Error("HOI token stream has no closing </hoi>");
-  if (i + 1 != toks.size()) throw Error(where(i + 1) + ": nothing may follow </hoi>");
-  if (ids.empty()) throw Error("HOI token stream holds no window between <hoi> and </hoi>");
-  if (ids.size() % 3 != 0)
-    throw Error("HOI token stream ends inside a window: " + std::to_string(ids.size()) +
-                " ids, not a multiple of 3 (left hand, right hand, object)");
-  return torch::tensor(ids, torch::kLong).view({-1, 3});
-}
-
 TokenCorpus encode_dataset(const Tokenizer& tok, const data::Dataset& dataset, const std::string& split,
                            const std::string& tokenizer_dir, int workers) {
   TokenCorpus c;

@@ -11,18 +11,16 @@
 #include <string>
 #include <vector>
 
+#include "hoi/core/hoi_tokens.h"
 #include "hoi/data/dataset.h"
 
 namespace hoi::tokenizer {
 
 class Tokenizer;
 
-// The LM's text form of ids [T', 3] (left hand, right hand, object per window).
-std::string hoi_text(const torch::Tensor& ids);
-// Parses the text form back into ids [T', 3]; a malformed stream (missing <hoi> or </hoi>, a
-// token out of place or out of range, an incomplete window, an empty stream) is an error that
-// names the token and its position.
-torch::Tensor parse_hoi_text(const std::string& text, int64_t hand_codes, int64_t object_codes);
+// The text form of a stream (hoi_text / parse_hoi_text) is the token contract of hoi/core/hoi_tokens.h.
+using hoi::hoi_text;
+using hoi::parse_hoi_text;
 
 struct TokenCorpus {
   std::vector<data::SequenceInfo> infos;  // manifest fields of each sequence

@@ -1,0 +1,281 @@
+// The HOIGPT commands: `train` (both stages), `corpus`, `generate` (text → HOI), `caption`,
+// `complete` (prediction, interpolation) and `handgen`. Flags map onto hoi/tasks/*.h.
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+
+#include "apps/cli.h"
+#include "hoi/core/error.h"
+#include "hoi/data/dataset.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/objects/library.h"
+#include "hoi/tasks/hoigpt.h"
+#include "hoi/tasks/outputs.h"
+#include "hoi/tasks/trainer.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+torch::Device device_of(const GlobalOptions& g) { return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU); }
+
+data::Dataset open_dataset(const std::string& dir) {
+  objects::ObjectLibrary lib;
+  return data::Dataset::open(dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
+}
+
+// Decoding flags every task command shares.
+void add_decoding(CLI::App* c, tasks::TaskOptions& o) {
+  c->add_option("--samples", o.samples, "outputs per input (more than one are sampled)")->capture_default_str();
+  c->add_flag("--sample", o.do_sample, "sample instead of taking the most likely token");
+  c->add_option("--temperature", o.temperature, "sampling temperature")->capture_default_str();
+  c->add_option("--top-k", o.top_k, "sampling: keep the k most likely tokens (0 = all)")->capture_default_str();
+  c->add_option("--top-p", o.top_p, "sampling: nucleus probability mass (1 = all)")->capture_default_str();
+  c->add_option("--num-beams", o.num_beams, "beam search width")->capture_default_str();
+  c->add_option("--template", o.templ, "prompt template (default: the model's first seen template of the task)");
+}
+
+// ---- corpus ---------------------------------------------------------------------------------
+
+struct CorpusArgs {
+  std::string data, tokenizer, out, splits = "train,test";
+  int workers = 0;
+};
+
+int run_corpus(const CorpusArgs& a) {
+  auto ds = open_dataset(a.data);
+  tokenizer::Tokenizer tok = tokenizer::Tokenizer::load(a.tokenizer);
+  auto search = tok.search();
+  search.sweeps = 0;  // the corpus uses nearest codes (docs/hoigpt.md)
+  tok.set_search(search);
+  const auto out = a.out.empty() ? tasks::default_corpus_dir(a.data, a.tokenizer) : a.out;
+  std::stringstream ss(a.splits);
+  for (std::string split; std::getline(ss, split, ',');) {
+    auto c = tasks::cached_task_corpus(out, split, tok, a.tokenizer, ds, a.workers);
+    std::cout << "corpus: " << split << " " << c.size() << " sequences -> " << out << "\n";
+  }
+  return 0;
+}
+
+// ---- train ----------------------------------------------------------------------------------
+
+struct TrainArgs {
+  std::string data, tokenizer, out, init, lm = "small", corpus, mixture;
+  int spm_vocab = 1000, workers = 0;
+  bool resume = false;
+  tasks::LmTrainOptions o;
+};
+
+int run_train(TrainArgs a, const GlobalOptions& g) {
+  a.o.device = device_of(g);
+  if (!a.mixture.empty()) a.o.mixture = tasks::Mixture::from_json_text(a.mixture, "--mixture");
+  a.o.validate();
+  auto ds = open_dataset(a.data);
+  tokenizer::Tokenizer tok = tokenizer::Tokenizer::load(a.tokenizer);
+  auto search = tok.search();
+  search.sweeps = 0;
+  tok.set_search(search);
+  const auto corpus = a.corpus.empty() ? tasks::default_corpus_dir(a.data, a.tokenizer) : a.corpus;
+  auto train = tasks::cached_task_corpus(corpus, "train", tok, a.tokenizer, ds, a.workers);
+  auto val = tasks::cached_task_corpus(corpus, "test", tok, a.tokenizer, ds, a.workers);
+  if (!a.resume) {
+    check(!fs::exists(fs::path(a.out) / "config.json"),
+          a.out + " already holds a model; continue it with --resume or give a new --out");
+    tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed);
+  }
+  auto r = tasks::train_lm(a.out, train, val, a.o, a.resume);
+  std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss << "; model folder "
+            << a.out << "\n";
+  return 0;
+}
+
+// ---- generate -------------------------------------------------------------------------------
+
+struct GenerateArgs {
+  std::string model = "models/hoigpt-small", out, png, glb;
+  std::vector<std::string> texts;
+  tasks::T2HoiRequest request;
+  tasks::TaskOptions o;
+};
+
+int run_generate(GenerateArgs a, const GlobalOptions& g) {
+  check(!a.texts.empty(), "give a sentence, e.g. hoigpt generate \"The right hand picks up the mug.\" --out DIR");
+  auto model = tasks::HoiGpt::load(a.model, device_of(g));
+  a.o.seed = g.seed;
+  std::vector<std::pair<data::SequenceInfo, data::HoiSequence>> seqs;
+  std::vector<data::HoiSequence> views;
+  std::vector<std::string> titles;
+  for (size_t t = 0; t < a.texts.size(); ++t) {
+    auto req = a.request;
+    req.text = a.texts[t];
+    auto out = model.generate(req, a.o);
+    for (size_t k = 0; k < out.size(); ++k) {
+      data::SequenceInfo info;
+      char id[32];
+      std::snprintf(id, sizeof id, "gen_%03zu", seqs.size());
+      info.id = id;
+      info.split = "test";
+      info.captions = {req.text};
+      info.extra["source"] = "hoigpt:t2hoi";
+      info.extra["model"] = a.model;
+      std::cout << info.id << ": " << out[k].object << ", " << out[k].n_frames() << " frames (" << std::fixed
+                << std::setprecision(2) << out[k].n_frames() / out[k].fps << " s): " << req.text << "\n";
+      titles.push_back(info.id + ": " + req.text);
+      views.push_back(out[k]);
+      seqs.emplace_back(info, std::move(out[k]));
+    }
+  }
+  tasks::write_sequences(a.out, seqs);
+  tasks::write_views(views, titles, a.png, a.glb);
+  std::cout << "generate: " << seqs.size() << " sequence(s) -> " << a.out << (a.png.empty() ? "" : ", " + a.png)
+            << (a.glb.empty() ? "" : ", " + a.glb) << "\n";
+  return 0;
+}
+
+// ---- caption / complete / handgen -----------------------------------------------------------
+
+struct SequenceArgs {
+  std::string model = "models/hoigpt-small", data, id, out, png, glb;
+  bool predict = false, interpolate = false;
+  tasks::TaskOptions o;
+};
+
+std::pair<data::SequenceInfo, data::HoiSequence> load_one(const SequenceArgs& a) {
+  auto ds = open_dataset(a.data);
+  const auto& info = ds.info(a.id);
+  return {info, ds.load(a.id)};
+}
+
+int run_caption(SequenceArgs a, const GlobalOptions& g) {
+  auto model = tasks::HoiGpt::load(a.model, device_of(g));
+  a.o.seed = g.seed;
+  auto [info, seq] = load_one(a);
+  auto caps = model.caption(seq, a.o);
+  for (const auto& c : caps) std::cout << c << "\n";
+  if (!info.captions.empty()) std::cout << "(the data set's caption: " << info.captions.front() << ")\n";
+  return 0;
+}
+
+int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
+  check(!a.out.empty(), "give --out DIR for the completed sequences");
+  auto model = tasks::HoiGpt::load(a.model, device_of(g));
+  a.o.seed = g.seed;
+  auto [info, seq] = load_one(a);
+  auto out = model.complete(task, seq, a.o);
+  std::vector<std::pair<data::SequenceInfo, data::HoiSequence>> seqs;
+  std::vector<std::string> titles{a.id + " (given)"};
+  std::vector<data::HoiSequence> views{seq};
+  for (size_t k = 0; k < out.size(); ++k) {
+    data::SequenceInfo gi = info;
+    gi.id = out.size() > 1 ? info.id + "__" + std::to_string(k) : info.id;
+    gi.extra["source"] = "hoigpt:" + tasks::task_name(task);
+    titles.push_back(gi.id + " (" + tasks::task_name(task) + ")");
+    views.push_back(out[k]);
+    seqs.emplace_back(gi, std::move(out[k]));
+  }
+  tasks::write_sequences(a.out, seqs);
+  tasks::write_views(views, titles, a.png, a.glb.empty() ? "" : a.glb);
+  std::cout << tasks::task_name(task) << ": " << seqs.size() << " sequence(s) of " << seq.n_frames() << " frames -> " << a.out
+            << "\n";
+  return 0;
+}
+
+}  // namespace
+
+static Register reg([](CLI::App& app, GlobalOptions& g) {
+  auto cor = std::make_shared<CorpusArgs>();
+  auto* cc = app.add_subcommand("corpus", "encode a dataset's splits once for the language model (both stages read it)");
+  cc->add_option("--data", cor->data, "dataset folder")->required();
+  cc->add_option("--tokenizer", cor->tokenizer, "HOI tokenizer folder")->required();
+  cc->add_option("--out", cor->out, "corpus folder (default: DATA/lm-corpus/<tokenizer digest>)");
+  cc->add_option("--splits", cor->splits, "splits to encode")->capture_default_str();
+  cc->add_option("--workers", cor->workers, "threads (0 = all cores)")->capture_default_str();
+  cc->callback([cor, &g] { g.action = [cor] { return run_corpus(*cor); }; });
+
+  auto tr = std::make_shared<TrainArgs>();
+  auto* ct = app.add_subcommand("train", "train HOIGPT's language model: --stage pretrain (span corruption) or instruct (the five tasks)");
+  ct->add_option("--data", tr->data, "dataset folder")->required();
+  ct->add_option("--tokenizer", tr->tokenizer, "HOI tokenizer folder (e.g. models/tokenizer-small)")->required();
+  ct->add_option("--out", tr->out, "model folder to write (config.json, tokenizer/, lm/, templates.json, log.jsonl, loss.png)")->required();
+  ct->add_option("--stage", tr->o.stage, "pretrain or instruct")->check(CLI::IsMember({"pretrain", "instruct"}))->capture_default_str();
+  ct->add_option("--init", tr->init, "start from this hoigpt model folder (e.g. the pretrain stage's)");
+  ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, small, base) or a Hugging Face T5 folder")->capture_default_str();
+  ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")->capture_default_str();
+  ct->add_option("--corpus", tr->corpus, "corpus folder (default: DATA/lm-corpus/<tokenizer digest>, built when missing)");
+  ct->add_option("--steps", tr->o.steps, "optimizer steps in all")->capture_default_str();
+  ct->add_option("--batch", tr->o.batch, "examples per step")->capture_default_str();
+  ct->add_option("--lr", tr->o.lr, "peak learning rate")->capture_default_str();
+  ct->add_option("--warmup", tr->o.warmup, "warm-up steps")->capture_default_str();
+  ct->add_option("--min-lr-ratio", tr->o.min_lr_ratio, "cosine floor, of --lr")->capture_default_str();
+  ct->add_option("--clip", tr->o.clip, "gradient-norm clip (0 = off)")->capture_default_str();
+  ct->add_option("--weight-decay", tr->o.weight_decay, "AdamW decoupled weight decay (matrices only)")->capture_default_str();
+  ct->add_option("--val-examples", tr->o.val_examples, "validation examples per task kind")->capture_default_str();
+  ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")->capture_default_str();
+  ct->add_option("--length-prob", tr->o.examples.length_prob, "share of text->HOI prompts that state the length")->capture_default_str();
+  ct->add_option("--noise-density", tr->o.examples.spans.noise_density, "span corruption: masked share of tokens")->capture_default_str();
+  ct->add_option("--mean-span", tr->o.examples.spans.mean_span, "span corruption: mean span length")->capture_default_str();
+  ct->add_option("--mixture", tr->mixture, "task mixture as JSON, e.g. {\"t2hoi\": 0.5, \"hoi2t\": 0.5}");
+  ct->add_option("--evaluator", tr->o.evaluator, "evaluator folder for the validation's text->HOI R-Precision");
+  ct->add_option("--val-every", tr->o.val_every, "steps per validation")->capture_default_str();
+  ct->add_option("--save-every", tr->o.save_every, "steps per checkpoint")->capture_default_str();
+  ct->add_option("--log-every", tr->o.log_every, "steps per log line")->capture_default_str();
+  ct->add_option("--stop-after", tr->o.stop_after, "stop with a checkpoint after this many steps of this run (0 = run to the end)")->capture_default_str();
+  ct->add_option("--workers", tr->workers, "threads for building the corpus")->capture_default_str();
+  ct->add_flag("--resume", tr->resume, "continue the run in --out exactly from its last checkpoint");
+  ct->callback([tr, &g] { tr->o.seed = g.seed; g.action = [tr, &g] { return run_train(*tr, g); }; });
+
+  auto ge = std::make_shared<GenerateArgs>();
+  auto* cg = app.add_subcommand("generate", "text -> HOI: an interaction from a sentence, written as a dataset folder");
+  cg->add_option("text", ge->texts, "sentence(s), each naming an object of the library")->required();
+  cg->add_option("--model", ge->model, "hoigpt model folder")->capture_default_str();
+  cg->add_option("--out", ge->out, "dataset folder to write")->required();
+  cg->add_option("--seconds", ge->request.seconds, "length in seconds (0 = the model decides; beyond 9.8 s by continuation)")->capture_default_str();
+  cg->add_option("--object", ge->request.object, "object library name (default: the object the sentence names)");
+  cg->add_option("--png", ge->png, "filmstrip picture of the results");
+  cg->add_option("--glb", ge->glb, "animated glTF of the first result");
+  add_decoding(cg, ge->o);
+  cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
+
+  auto ca = std::make_shared<SequenceArgs>();
+  auto* cc2 = app.add_subcommand("caption", "HOI -> text: describe a sequence of a dataset");
+  cc2->add_option("--model", ca->model, "hoigpt model folder")->capture_default_str();
+  cc2->add_option("--data", ca->data, "dataset folder")->required();
+  cc2->add_option("id", ca->id, "sequence id")->required();
+  add_decoding(cc2, ca->o);
+  cc2->callback([ca, &g] { g.action = [ca, &g] { return run_caption(*ca, g); }; });
+
+  auto co = std::make_shared<SequenceArgs>();
+  auto* cm = app.add_subcommand("complete", "prediction (--predict: the first fifth given) or in-betweening (--interpolate: 25-75% hidden)");
+  cm->add_option("--model", co->model, "hoigpt model folder")->capture_default_str();
+  cm->add_option("--data", co->data, "dataset folder")->required();
+  cm->add_option("id", co->id, "sequence id")->required();
+  cm->add_option("--out", co->out, "dataset folder to write")->required();
+  cm->add_option("--png", co->png, "filmstrip: the given sequence, then the completions");
+  cm->add_option("--glb", co->glb, "animated glTF of the given sequence");
+  auto* fp = cm->add_flag("--predict", co->predict, "generate the rest from the first fifth");
+  auto* fi = cm->add_flag("--interpolate", co->interpolate, "fill in frames 25%-75%");
+  fp->excludes(fi);
+  add_decoding(cm, co->o);
+  cm->callback([co, &g] {
+    check(co->predict || co->interpolate, "complete: give --predict or --interpolate");
+    g.action = [co, &g] { return run_complete(*co, co->predict ? tasks::Task::kPredict : tasks::Task::kInterpolate, g); };
+  });
+
+  auto hg = std::make_shared<SequenceArgs>();
+  auto* ch = app.add_subcommand("handgen", "hands for the object motion of a sequence");
+  ch->add_option("--model", hg->model, "hoigpt model folder")->capture_default_str();
+  ch->add_option("--data", hg->data, "dataset folder")->required();
+  ch->add_option("id", hg->id, "sequence id")->required();
+  ch->add_option("--out", hg->out, "dataset folder to write")->required();
+  ch->add_option("--png", hg->png, "filmstrip: the given sequence, then the generated hands");
+  ch->add_option("--glb", hg->glb, "animated glTF of the given sequence");
+  add_decoding(ch, hg->o);
+  ch->callback([hg, &g] { g.action = [hg, &g] { return run_complete(*hg, tasks::Task::kHandGen, g); }; });
+});
+
+}  // namespace hoi::cli

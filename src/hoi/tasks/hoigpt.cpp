@@ -1,0 +1,366 @@
+#include "hoi/tasks/hoigpt.h"
+
+#include <ATen/ATen.h>
+#include <torch/utils.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+
+#include "hoi/core/error.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/lm/hf_checkpoint.h"
+#include "hoi/objects/library.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::tasks {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kModelFormat = "hoigpt-model-1";
+constexpr double kNegInf = -std::numeric_limits<double>::infinity();
+
+// Captions are text: every HOI token is masked out.
+class TextOnly : public lm::LogitsProcessor {
+ public:
+  explicit TextOnly(const HoiVocab& v) : v_(v) {}
+  void apply(const std::vector<std::vector<int64_t>>&, torch::Tensor& scores) const override {
+    for (int64_t id : {v_.open, v_.close, v_.mask}) scores.select(1, id).fill_(kNegInf);
+    scores.narrow(1, v_.hand_first, v_.hand_count).fill_(kNegInf);
+    scores.narrow(1, v_.object_first, v_.object_count).fill_(kNegInf);
+  }
+
+ private:
+  HoiVocab v_;
+};
+
+std::string resolve(const std::string& dir, const std::string& path) {
+  return fs::path(path).is_absolute() ? path : (fs::path(dir) / path).string();
+}
+
+lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_tokens) {
+  check(o.samples >= 1, "samples must be at least 1, got " + std::to_string(o.samples));
+  lm::GenerationOptions g;
+  g.max_new_tokens = max_new_tokens;
+  g.num_beams = o.num_beams;
+  // Several samples of one prompt only differ when they are sampled.
+  g.do_sample = o.do_sample || (o.samples > 1 && o.num_beams == 1);
+  g.temperature = o.temperature;
+  g.top_k = o.top_k;
+  g.top_p = o.top_p;
+  g.num_return_sequences = o.samples;
+  g.seed = o.seed;
+  g.validate();
+  return g;
+}
+
+// The prompt template: the caller's, else the first seen one of `list`.
+std::string template_of(const ExampleMaker& ex, const TaskOptions& o, const std::string& list) {
+  if (!o.templ.empty()) return o.templ;
+  auto seen = ex.templates_of(list);
+  check(!seen.empty(), "the model's templates hold no seen template in list '" + list + "'");
+  return seen.front();
+}
+
+}  // namespace
+
+// ---- the constraint -------------------------------------------------------------------------
+
+StreamConstraint::StreamConstraint(HoiVocab vocab, std::vector<Row> rows, int64_t rows_per_input)
+    : v_(vocab), rows_(std::move(rows)), per_(rows_per_input) {
+  check(per_ >= 1, "StreamConstraint: rows_per_input must be at least 1");
+}
+
+void StreamConstraint::apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const {
+  for (size_t r = 0; r < prefixes.size(); ++r) {
+    const auto& row = rows_.at(r / static_cast<size_t>(per_));
+    const auto& p = prefixes[r];
+    if (p.empty() || p.front() != v_.open) continue;  // <hoi> comes first (the grammar's job)
+    if (std::find(p.begin() + 1, p.end(), v_.close) != p.end()) continue;  // stream closed: eos next
+    const int64_t q = static_cast<int64_t>(p.size()) - 1;  // stream position of the next token
+    auto s = scores[static_cast<int64_t>(r)];
+    auto force = [&](int64_t id) {
+      s.fill_(kNegInf);
+      s[id] = 0.0;
+    };
+    if (row.windows > 0 && q == 3 * row.windows) {
+      force(v_.close);
+    } else if (q < static_cast<int64_t>(row.fixed.size()) && row.fixed[q] >= 0) {
+      force(row.fixed[q]);
+    } else if (row.windows > 0) {
+      s[v_.close] = kNegInf;
+    }
+  }
+}
+
+// ---- the model folder -----------------------------------------------------------------------
+
+void HoiGpt::write_config(const std::string& dir, const PromptTemplates& templates, const nlohmann::json& extra) {
+  nlohmann::json j = {{"format", kModelFormat}, {"tokenizer", "tokenizer"}, {"lm", "lm"}, {"templates", "templates.json"},
+                      {"corpus_search_sweeps", 0}};
+  for (const auto& [k, v] : extra.items()) j[k] = v;
+  fs::create_directories(dir);
+  io::write_file_atomic((fs::path(dir) / "templates.json").string(), templates.to_json());
+  io::write_file_atomic((fs::path(dir) / "config.json").string(), j.dump(2) + "\n");
+}
+
+HoiGpt HoiGpt::from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer> tokenizer, lm::T5Model lm,
+                          std::shared_ptr<lm::TextTokenizer> text, PromptTemplates templates) {
+  HoiGpt m;
+  m.dir_ = std::move(dir);
+  m.tokenizer_ = std::move(tokenizer);
+  m.lm_ = std::move(lm);
+  m.text_ = std::move(text);
+  check(m.lm_->config().vocab_size >= m.text_->size(),
+        m.dir_ + ": the LM has " + std::to_string(m.lm_->config().vocab_size) + " vocabulary rows but its text tokenizer " +
+            std::to_string(m.text_->size()) + " tokens; the lm folder is inconsistent");
+  const auto& mc = m.tokenizer_->config().model;
+  m.examples_ = std::make_shared<ExampleMaker>(*m.text_, std::move(templates), ExampleOptions{}, mc.hand_codes, mc.object_codes);
+  objects::ObjectLibrary library;
+  m.objects_ = object_names(library);
+  std::map<std::string, std::string> display;
+  for (const auto& o : m.objects_) display[o.name] = o.display;
+  m.examples_->set_display_names(display);
+  return m;
+}
+
+HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
+  const auto cpath = (fs::path(dir) / "config.json").string();
+  check(fs::is_directory(dir), "model folder '" + dir + "' does not exist; train one with `hoigpt train` or use models/hoigpt-small");
+  check(fs::exists(cpath), "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(io::read_file(cpath));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(cpath + ": not valid JSON (" + e.what() + "); restore the folder or train it again");
+  }
+  check(j.is_object() && j.value("format", "") == kModelFormat,
+        cpath + ": not a hoigpt model config (want \"format\": \"" + kModelFormat + "\")");
+  for (const char* key : {"tokenizer", "lm"})
+    check(j.contains(key) && j[key].is_string(), cpath + ": key \"" + key + "\" (a folder path) is missing");
+  const auto tok_dir = resolve(dir, j["tokenizer"].get<std::string>());
+  const auto lm_dir = resolve(dir, j["lm"].get<std::string>());
+  auto tok = std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load(tok_dir));
+  auto search = tok->search();
+  search.sweeps = j.value("corpus_search_sweeps", 0);
+  tok->set_search(search);
+  auto text = std::make_shared<lm::TextTokenizer>(lm::TextTokenizer::load(lm_dir));
+  auto model = lm::load_t5(lm_dir, device);
+  model->eval();
+  const auto tpath = resolve(dir, j.value("templates", std::string("templates.json")));
+  auto templates = fs::exists(tpath) ? PromptTemplates::load(tpath) : PromptTemplates::builtin();
+  auto m = from_parts(dir, std::move(tok), std::move(model), std::move(text), std::move(templates));
+  m.tokenizer_dir_ = tok_dir;
+  return m;
+}
+
+// ---- generation -----------------------------------------------------------------------------
+
+std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vector<StreamRequest>& requests,
+                                                                 const TaskOptions& options) const {
+  check(!requests.empty(), "generate: no prompts were given");
+  int64_t longest = 0;
+  std::vector<std::vector<int64_t>> prompts;
+  std::vector<StreamConstraint::Row> rows;
+  for (const auto& r : requests) {
+    check(r.constraint.windows >= 0 && r.constraint.windows <= kMaxWindows,
+          "generate: " + std::to_string(r.constraint.windows) + " windows asked for; one stream holds at most " +
+              std::to_string(kMaxWindows));
+    longest = std::max(longest, r.constraint.windows > 0 ? r.constraint.windows : kMaxWindows);
+    prompts.push_back(r.prompt);
+    rows.push_back(r.constraint);
+  }
+  const auto& v = examples_->vocab();
+  auto g = generation_options(options, static_cast<int>(3 * longest + 3));
+  torch::NoGradGuard no_grad;
+  lm::HoiGrammar grammar(v, lm_->config().vocab_size, HoiMode::kHoiOnly, g.max_new_tokens);
+  StreamConstraint constraint(v, rows, g.num_beams > 1 ? g.num_beams : g.num_return_sequences);
+  auto out = lm::generate(*lm_.ptr(), prompts, g, {&grammar, &constraint});
+  std::vector<std::vector<torch::Tensor>> codes(out.size());
+  for (size_t i = 0; i < out.size(); ++i) {
+    for (const auto& gen : out[i]) {
+      const auto err = hoi_stream_error(gen.ids, v, HoiMode::kHoiOnly, true);
+      check(err.empty(), "the model generated an invalid HOI stream (" + err + ")");
+      auto c = v.codes(gen.ids);
+      check(rows[i].windows == 0 || c.size(0) == rows[i].windows, "the model generated " + std::to_string(c.size(0)) +
+                                                                      " windows, not the " + std::to_string(rows[i].windows) + " asked for");
+      codes[i].push_back(c);
+    }
+  }
+  return codes;
+}
+
+std::vector<torch::Tensor> HoiGpt::generate_codes(const std::vector<int64_t>& prompt, int64_t windows,
+                                                  const TaskOptions& options) const {
+  return generate_streams({{prompt, {windows, {}}}}, options).front();
+}
+
+std::vector<int64_t> HoiGpt::text_prompt(const std::string& text, const std::string& object, double seconds,
+                                         const TaskOptions& options) const {
+  PromptFields f;
+  f.caption = text;
+  f.object = examples_->display_name(object);
+  f.seconds = seconds;
+  f.frames = static_cast<int64_t>(std::llround(seconds * 20.0));
+  return examples_->prompt(template_of(*examples_, options, seconds > 0 ? "t2hoi_length" : "t2hoi"), f);
+}
+
+std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, const TaskOptions& options) const {
+  check(request.text.find_first_not_of(" \t\n\r") != std::string::npos, "the prompt is empty; give a sentence such as "
+                                                                          "\"The right hand picks up the mug.\"");
+  check(std::isfinite(request.seconds) && request.seconds >= 0 && request.seconds <= kMaxSeconds,
+        "--seconds must lie in (0, " + std::to_string(static_cast<int>(kMaxSeconds)) + "] (0 or absent: the model decides)");
+  std::string object = request.object;
+  if (object.empty()) {
+    object = require_object(request.text, objects_);
+  } else {
+    const bool known = std::any_of(objects_.begin(), objects_.end(), [&](const ObjectName& o) { return o.name == object; });
+    if (!known) {
+      std::string names;
+      for (const auto& o : objects_) names += (names.empty() ? "" : ", ") + o.name;
+      throw Error("--object '" + object + "' is not in the object library; use one of: " + names);
+    }
+  }
+  const int64_t fpc = tokenizer_->frames_per_code();
+  const int64_t frames = request.seconds > 0 ? std::max<int64_t>(1, std::llround(request.seconds * 20.0)) : 0;
+  const int64_t windows = frames > 0 ? (frames + fpc - 1) / fpc : 0;
+  if (frames > 0 && frames < 3 * fpc)
+    throw Error("--seconds " + std::to_string(request.seconds) + " is shorter than the shortest interaction (" +
+                std::to_string(3 * fpc) + " frames, 0.6 s)");
+  const double first_seconds = windows > kMaxWindows ? kMaxWindows * fpc / 20.0 : request.seconds;
+  auto first = generate_codes(text_prompt(request.text, object, first_seconds, options),
+                              windows > kMaxWindows ? kMaxWindows : windows, options);
+  std::vector<data::HoiSequence> out;
+  for (size_t k = 0; k < first.size(); ++k) {
+    auto seq = tokenizer_->decode(first[k], object, first[k].size(0) * fpc);
+    if (windows > kMaxWindows) {
+      TaskOptions one = options;
+      one.samples = 1;
+      one.seed = options.seed + 7919 * (k + 1);
+      seq = continue_to(seq, frames, one);
+    } else if (frames > 0) {
+      seq = slice_frames(seq, 0, frames);
+    }
+    out.push_back(std::move(seq));
+  }
+  return out;
+}
+
+data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options) const {
+  const int64_t fpc = tokenizer_->frames_per_code();
+  const int64_t given_windows = prediction_windows(kMaxWindows);
+  const int64_t overlap = given_windows * fpc;
+  while (seq.n_frames() < frames) {
+    // The tail of what exists, encoded alone, is the given part of a prediction.
+    auto tail = slice_frames(seq, seq.n_frames() - overlap, seq.n_frames());
+    auto given = tokenizer_->encode(tail);
+    const int64_t need = (frames - seq.n_frames() + fpc - 1) / fpc;
+    const int64_t windows = std::min(kMaxWindows - given_windows, need);
+    PromptFields f;
+    f.motion = hoi_text(given);
+    f.object = examples_->display_name(seq.object);
+    f.frames = (given_windows + windows) * fpc;
+    f.seconds = f.frames / 20.0;
+    auto gen = generate_codes(examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f), windows, options);
+    auto chunk = tokenizer_->decode(torch::cat({given, gen.front()}, 0), seq.object, (given_windows + windows) * fpc,
+                                    seq.origin, seq.fps);
+    // Cross-fade the overlap from what exists to the chunk's own reconstruction of it.
+    auto old_part = seq.frames.narrow(0, seq.n_frames() - overlap, overlap);
+    auto new_part = chunk.frames.narrow(0, 0, overlap);
+    auto w = torch::linspace(0.0, 1.0, overlap).unsqueeze(1);
+    auto blended = old_part * (1 - w) + new_part * w;
+    seq.frames = torch::cat({seq.frames.narrow(0, 0, seq.n_frames() - overlap), blended,
+                             chunk.frames.narrow(0, overlap, chunk.n_frames() - overlap)},
+                            0);
+    options.seed += 1;
+  }
+  return slice_frames(seq, 0, frames);
+}
+
+std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const TaskOptions& options) const {
+  check(seq.n_frames() >= 1, "caption: the sequence has no frames");
+  TaskSequence s;
+  s.info.id = "input";
+  s.info.object = seq.object;
+  s.info.n_frames = seq.n_frames();
+  s.info.fps = seq.fps;
+  s.codes = tokenizer_->encode(seq);
+  return caption_codes({&s}, options).front();
+}
+
+std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
+                                                            const TaskOptions& options) const {
+  check(!seqs.empty(), "caption: no sequences were given");
+  std::vector<std::vector<int64_t>> prompts;
+  for (const TaskSequence* s : seqs) {
+    PromptFields f;
+    f.motion = hoi_text(s->codes);
+    f.object = examples_->display_name(s->info.object);
+    f.frames = s->info.n_frames;
+    f.seconds = s->info.n_frames / s->info.fps;
+    prompts.push_back(examples_->prompt(template_of(*examples_, options, "hoi2t"), f));
+  }
+  auto g = generation_options(options, options.max_caption_tokens);
+  torch::NoGradGuard no_grad;
+  TextOnly text_only(examples_->vocab());
+  auto out = lm::generate(*lm_.ptr(), prompts, g, {&text_only});
+  std::vector<std::vector<std::string>> captions(out.size());
+  for (size_t i = 0; i < out.size(); ++i)
+    for (const auto& gen : out[i]) captions[i].push_back(text_->decode(gen.ids));
+  return captions;
+}
+
+std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const std::vector<const TaskSequence*>& seqs,
+                                                               const TaskOptions& options) const {
+  check(task == Task::kPredict || task == Task::kInterpolate || task == Task::kHandGen,
+        "complete: the task must be predict, interpolate or handgen, not " + task_name(task));
+  const auto& v = examples_->vocab();
+  std::vector<StreamRequest> requests;
+  for (const TaskSequence* s : seqs) {
+    const int64_t W = s->windows();
+    check(W <= kMaxWindows, "sequence '" + s->info.id + "' has " + std::to_string(W) + " windows; a completion handles at most " +
+                                std::to_string(kMaxWindows) + " (" + std::to_string(kMaxWindows * 4 / 20.0) + " s)");
+    auto given = given_codes(task, *s).to(torch::kLong).contiguous();
+    PromptFields f;
+    f.motion = hoi_text(given);
+    f.object = examples_->display_name(s->info.object);
+    f.frames = s->info.n_frames;
+    f.seconds = s->info.n_frames / s->info.fps;
+    StreamRequest r;
+    r.prompt = examples_->prompt(template_of(*examples_, options, task_name(task)), f);
+    if (task == Task::kPredict) {
+      r.constraint.windows = W - given.size(0);
+    } else {
+      r.constraint.windows = W;
+      auto ga = given.accessor<int64_t, 2>();
+      r.constraint.fixed.assign(static_cast<size_t>(3 * W), -1);
+      for (int64_t t = 0; t < W; ++t)
+        for (int k = 0; k < kWindowStreams; ++k)
+          if (ga[t][k] >= 0) r.constraint.fixed[3 * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + ga[t][k];
+    }
+    requests.push_back(std::move(r));
+  }
+  auto out = generate_streams(requests, options);
+  if (task == Task::kPredict)
+    for (size_t i = 0; i < out.size(); ++i)
+      for (auto& c : out[i]) c = torch::cat({seqs[i]->prefix.to(torch::kLong), c}, 0);
+  return out;
+}
+
+std::vector<data::HoiSequence> HoiGpt::complete(Task task, const data::HoiSequence& seq, const TaskOptions& options) const {
+  data::SequenceInfo info;
+  info.id = "input";
+  info.object = seq.object;
+  info.n_frames = seq.n_frames();
+  info.fps = seq.fps;
+  auto s = encode_task_sequence(*tokenizer_, info, seq);
+  auto codes = complete_codes(task, {&s}, options).front();
+  std::vector<data::HoiSequence> out;
+  for (const auto& c : codes) out.push_back(tokenizer_->decode(c, seq.object, seq.n_frames(), seq.origin, seq.fps));
+  return out;
+}
+
+}  // namespace hoi::tasks

@@ -1,0 +1,138 @@
+// HOIGPT as users hold it: an HOI tokenizer folder and a T5 language model folder together, and
+// the one place the five tasks run (prompt → generate under the grammar → parse → decode).
+//
+// A model folder:
+//   config.json      {"format": "hoigpt-model-1", "tokenizer": "tokenizer", "lm": "lm",
+//                     "corpus_search_sweeps": 0, "stage": "instruct", …}; "tokenizer" and "lm" are
+//                     paths relative to the folder (or absolute)
+//   tokenizer/       the HOI tokenizer folder (a copy)
+//   lm/              a Hugging Face T5 folder whose text tokenizer holds the HOI tokens
+//   templates.json   the prompt templates the model was trained with
+#pragma once
+#include <torch/types.h>
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "hoi/data/hoi_sequence.h"
+#include "hoi/lm/generate.h"
+#include "hoi/tasks/examples.h"
+#include "hoi/tasks/object_match.h"
+
+namespace hoi::tokenizer {
+class Tokenizer;
+}
+
+namespace hoi::tasks {
+
+struct TaskOptions {
+  int samples = 1;               // outputs per input (> 1 samples; 1 with do_sample off is greedy)
+  bool do_sample = false;        // sample instead of the most likely token
+  double temperature = 1.0;      // sampling temperature
+  int top_k = 0;                 // sampling: keep the k most likely tokens (0 = all)
+  double top_p = 1.0;            // sampling: nucleus mass (1 = all)
+  int num_beams = 1;             // beam search width (greedy decoding when 1 and not sampling)
+  uint64_t seed = 0;             // sampling seed
+  std::string templ;             // the prompt template ("" = the first seen template of the task)
+  int max_caption_tokens = 64;   // hoi2t: tokens generated at most
+};
+
+struct T2HoiRequest {
+  std::string text;              // the sentence
+  std::string object;            // library name; "" = matched in the text
+  double seconds = 0;            // requested length (0 = the model decides); beyond the training
+                                 // length the sequence is continued chunk by chunk
+};
+
+// One chunk limit: the longest stream the model generates in one go (the data engine's 196-frame
+// limit rounded up to whole windows).
+inline constexpr int64_t kMaxWindows = 49;
+// Longest sequence a request may ask for.
+inline constexpr double kMaxSeconds = 120.0;
+
+// Forces the parts of an HOI-only output a task fixes: the number of windows (then </hoi>), and
+// per stream position a given token. Row r of a batch belongs to input r / rows_per_input.
+class StreamConstraint : public lm::LogitsProcessor {
+ public:
+  struct Row {
+    int64_t windows = 0;               // exact window count (0 = any, up to the generation limit)
+    std::vector<int64_t> fixed;        // per stream position (0 = first token after <hoi>) the forced id, or -1
+  };
+  StreamConstraint(HoiVocab vocab, std::vector<Row> rows, int64_t rows_per_input);
+  void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const override;
+
+ private:
+  HoiVocab v_;
+  std::vector<Row> rows_;
+  int64_t per_;
+};
+
+class HoiGpt {
+ public:
+  // Loads a model folder; a missing part, a mismatched HOI vocabulary (the LM's code tokens must
+  // be the tokenizer's code counts) or a corrupt file is an error naming the folder and the fix.
+  static HoiGpt load(const std::string& dir, torch::Device device = torch::kCPU);
+  // A model held in memory (a trainer's current weights); `dir` names it in messages.
+  static HoiGpt from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer> tokenizer, lm::T5Model lm,
+                           std::shared_ptr<lm::TextTokenizer> text, PromptTemplates templates);
+  // Writes DIR/config.json and DIR/templates.json of a model folder whose tokenizer/ and lm/ are
+  // in place; `extra` keys (stage, steps, corpus_search_sweeps …) are merged in.
+  static void write_config(const std::string& dir, const PromptTemplates& templates,
+                           const nlohmann::json& extra = nlohmann::json::object());
+
+  const std::string& dir() const { return dir_; }
+  const std::string& tokenizer_dir() const { return tokenizer_dir_; }  // "" for a model held in memory
+  tokenizer::Tokenizer& tokenizer() const { return *tokenizer_; }
+  lm::T5ModelImpl& lm() const { return *lm_.ptr(); }
+  const lm::TextTokenizer& text() const { return *text_; }
+  const ExampleMaker& examples() const { return *examples_; }
+  const std::vector<ObjectName>& objects() const { return objects_; }
+
+  // Text → HOI: `samples` sequences of the object the text names.
+  std::vector<data::HoiSequence> generate(const T2HoiRequest& request, const TaskOptions& options = {}) const;
+  // One stream to generate: a prompt and what the task fixes of the output.
+  struct StreamRequest {
+    std::vector<int64_t> prompt;          // input ids (eos-terminated)
+    StreamConstraint::Row constraint;     // window count and forced tokens
+  };
+  // Batched, under the grammar and each request's constraint: codes [W, 3] per request and sample.
+  std::vector<std::vector<torch::Tensor>> generate_streams(const std::vector<StreamRequest>& requests,
+                                                           const TaskOptions& options) const;
+  // The text → HOI prompt of a sentence (the length stated when seconds > 0).
+  std::vector<int64_t> text_prompt(const std::string& text, const std::string& object, double seconds,
+                                   const TaskOptions& options) const;
+  // Token-level: the codes [W, 3] of each sample, for a prompt and a window count (0 = free).
+  std::vector<torch::Tensor> generate_codes(const std::vector<int64_t>& prompt, int64_t windows,
+                                            const TaskOptions& options) const;
+  // HOI → text.
+  std::vector<std::string> caption(const data::HoiSequence& seq, const TaskOptions& options = {}) const;
+  // Captions of encoded sequences, batched: per input, `samples` captions.
+  std::vector<std::vector<std::string>> caption_codes(const std::vector<const TaskSequence*>& seqs,
+                                                      const TaskOptions& options) const;
+  // Prediction (the first fifth given, the rest generated), interpolation (frames 25–75% hidden)
+  // and object-conditioned hands; each returns whole sequences of the input's length.
+  std::vector<data::HoiSequence> complete(Task task, const data::HoiSequence& seq, const TaskOptions& options = {}) const;
+
+  // The same tasks on corpus entries (already encoded), batched: codes [W, 3] per input and sample.
+  std::vector<std::vector<torch::Tensor>> complete_codes(Task task, const std::vector<const TaskSequence*>& seqs,
+                                                         const TaskOptions& options) const;
+
+ private:
+  // Continues `seq` to `frames` frames chunk by chunk: each chunk is a prediction given the last
+  // frames (encoded alone), cross-faded into the sequence over those frames.
+  data::HoiSequence continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options) const;
+
+  std::string dir_, tokenizer_dir_;
+  std::shared_ptr<tokenizer::Tokenizer> tokenizer_;
+  lm::T5Model lm_{nullptr};
+  std::shared_ptr<lm::TextTokenizer> text_;
+  std::shared_ptr<ExampleMaker> examples_;
+  std::vector<ObjectName> objects_;
+};
+
+}  // namespace hoi::tasks

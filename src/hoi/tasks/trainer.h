@@ -1,0 +1,88 @@
+// Training the language model (`hoigpt train`): stage 1 pre-training (span corruption plus the
+// supervised text <-> HOI pairs) and stage 2 instruction tuning (the five tasks), and the model
+// folder both stages train in place. AdamW with warm-up and cosine decay, gradient clipping,
+// per-task validation losses, text -> HOI R-Precision through the evaluator, atomic checkpoints and
+// exact --resume.
+#pragma once
+#include <torch/types.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <iosfwd>
+#include <string>
+
+#include "hoi/tasks/corpus.h"
+#include "hoi/tasks/examples.h"
+
+namespace hoi::tasks {
+
+struct LmTrainOptions {
+  std::string stage = "instruct";   // "pretrain" (span corruption + supervised pairs) or "instruct" (the five tasks)
+  int64_t steps = 2000;             // optimizer steps (the total; --resume continues to it)
+  int64_t batch = 16;               // examples per step
+  double lr = 5e-4;                 // peak learning rate
+  int64_t warmup = 100;             // linear warm-up steps
+  double min_lr_ratio = 0.1;        // cosine floor, of lr
+  double clip = 1.0;                // global gradient-norm clip (0 = off)
+  double weight_decay = 0.01;       // AdamW decoupled decay (matrices only)
+  uint64_t seed = 0;                // example draws, dropout
+  Mixture mixture;                  // empty = Mixture::pretrain() / instruct() for the stage
+  ExampleOptions examples;          // template split, length prompts, span noise
+  int64_t log_every = 20;           // steps per log.jsonl line (and per running-loss reset)
+  int64_t val_every = 250;          // steps per validation
+  int64_t save_every = 250;         // steps per checkpoint
+  int64_t val_examples = 32;        // fixed validation examples per kind of the mixture (loss per task)
+  int64_t val_rprecision = 32;      // test sequences for text→HOI R-Precision through the evaluator at each validation (0 = off)
+  std::string evaluator;            // evaluator folder for that R-Precision ("" = off)
+  // Not part of the run's record (to_json leaves them out):
+  int64_t stop_after = 0;           // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
+  torch::Device device = torch::kCPU;  // where the LM trains
+  std::ostream* log = nullptr;      // progress and summaries (nullptr = std::cerr)
+
+  // Throws hoi::Error naming the field (as its --flag) and the range it must be in.
+  void validate() const;
+  // Every field above the "not part of the record" line; the mixture as the stage resolves it.
+  nlohmann::json to_json() const;
+  // Unknown keys and wrong types are errors naming `source` and the key; the result is validated.
+  static LmTrainOptions from_json(const nlohmann::json& j, const std::string& source);
+  // The mixture a run draws from: `mixture`, or the stage's default when it is empty.
+  Mixture resolved_mixture() const;
+};
+
+// Creates model folder `out`: copies the tokenizer folder into out/tokenizer; the LM from `lm_start`, which is either a
+// preset name of lm::t5_preset_names() (then a SentencePiece model of `spm_vocab` pieces is trained on the training
+// captions of `train` plus the words of the templates, the HOI tokens for the corpus's code counts are added, and the
+// vocabulary is set to the tokenizer's size), or a Hugging Face T5 folder with spiece.model (e.g. Flan-T5; the HOI
+// tokens are added and the vocabulary resized as `hoigpt lm add-hoi-tokens` does), or an existing hoigpt model
+// folder (its lm/ is copied: stage 2 starting from stage 1; its templates.json is kept). Writes config.json via
+// HoiGpt::write_config. The folder is assembled beside `out` and renamed into place, so a failure leaves no half
+// folder; an existing `out` is an error.
+void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
+                          const TaskCorpus& train, int spm_vocab, uint64_t seed);
+
+struct LmTrainResult {
+  int64_t steps = 0;                 // the step reached
+  double last_loss = 0;              // mean training loss over the last log interval
+  nlohmann::json last_validation;    // the last validation line of log.jsonl (null when none ran)
+};
+
+// Trains out/lm in place. Each step draws `batch` examples: kind from the mixture, a random training sequence, then
+// ExampleMaker::make — every example draws its own kind, so the tasks are shuffled inside each batch. Inputs and
+// targets are padded per batch (pad id 0, mask, labels -100 on padding). AdamW (decay on matrices only), warm-up +
+// cosine, clipping. Every step re-seeds torch (dropout) and its example generator from (seed, step), so a resumed
+// run draws what the uninterrupted one would have and no generator state needs saving.
+// Progress line: step, rate, ETA, loss, tokens/s and the running loss per kind. log.jsonl lines {step, lr, loss,
+// loss_<kind>…, tokens_per_s} and validation lines {step, val_loss, val_loss_<kind>…, val_rprecision_top1/2/3};
+// out/loss.png plots them. Checkpoints every save_every steps, at a stop and at the end: out/lm (save_t5 + the text
+// tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors (AdamW moments, step, a copy of the
+// weights, the options JSON in metadata "options"), each atomic. `resume` continues from train_state exactly; a
+// different stage / batch / seed is an error naming the flag, other changed settings are reported and used.
+// Validation (eval mode): val_examples fixed examples per kind of the mixture, drawn once from `val` with a fixed
+// seed, loss per kind; with an evaluator and val_rprecision > 0, the first val_rprecision sequences of `val` are
+// generated greedily from the first seen t2hoi_length template (caption and true length, the true window count),
+// decoded by out/tokenizer and ranked by eval::r_precision in batches of min(32, N).
+LmTrainResult train_lm(const std::string& out, const TaskCorpus& train, const TaskCorpus& val, const LmTrainOptions& o,
+                       bool resume);
+
+}  // namespace hoi::tasks

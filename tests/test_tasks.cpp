@@ -1,0 +1,426 @@
+// The tasks layer: the token contract's streams, the corpus pieces (no leak of hidden frames into
+// the given tokens), every task's example, the constraints (window counts, kept windows, given
+// object tokens) on a random model, a tiny model that learns text <-> HOI pairs, and the model
+// folder's and the requests' errors.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "hoi/core/hoi_tokens.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/lm/hf_checkpoint.h"
+#include "hoi/lm/text_tokenizer.h"
+#include "hoi/tasks/corpus.h"
+#include "hoi/tasks/examples.h"
+#include "hoi/tasks/hoigpt.h"
+#include "hoi/tasks/trainer.h"
+#include "hoi/tokenizer/tokenizer.h"
+#include "test_support.h"
+
+namespace fs = std::filesystem;
+using namespace hoi;
+using namespace hoi::tasks;
+using test_support::message_of;
+
+namespace {
+
+fs::path temp_dir(const std::string& name) { return test_support::scratch_dir("tasks", name); }
+
+torch::Tensor rot_z(const torch::Tensor& a) {  // [T] -> [T,3,3]
+  auto c = a.cos(), s = a.sin(), z = torch::zeros_like(a), o = torch::ones_like(a);
+  return torch::stack({torch::stack({c, -s, z}, 1), torch::stack({s, c, z}, 1), torch::stack({z, z, o}, 1)}, 1);
+}
+
+// A smooth toy sequence: both hands circling near the object, which bobs.
+data::HoiSequence toy_sequence(int64_t T, double phase, const std::string& object = "box") {
+  auto t = torch::arange(T, torch::kFloat32) / 20.0f;
+  auto w = t * 3.0f + static_cast<float>(phase);
+  auto hand_rot = [&](float sign) {
+    auto r = torch::eye(3).expand({T, 16, 3, 3}).clone();
+    r.select(1, 0).copy_(rot_z(0.4f * sign * w.sin()));
+    return r;
+  };
+  auto lt = torch::stack({-0.15f + 0.03f * w.sin(), 0.02f * w.cos(), torch::full({T}, 0.1f)}, 1);
+  auto rt = torch::stack({0.15f + 0.03f * w.cos(), 0.02f * w.sin(), torch::full({T}, 0.1f)}, 1);
+  auto ot = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.05f + 0.02f * w.sin()}, 1);
+  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, torch::zeros({T}), rot_z(0.5f * w.sin()), ot,
+                                            object, 20.0);
+}
+
+// A random tiny tokenizer whose codebooks a few training-mode passes brought to life.
+std::shared_ptr<tokenizer::Tokenizer> tiny_tokenizer() {
+  auto cfg = tokenizer::preset("tiny");
+  torch::manual_seed(3);
+  tokenizer::HoiVqVae model(cfg.model);
+  model->train();
+  for (int i = 0; i < 3; ++i) model->forward(torch::randn({4, 32, 208}), torch::rand({4, 64, 3}) * 0.1);
+  model->eval();
+  return std::make_shared<tokenizer::Tokenizer>(cfg, model);
+}
+
+const std::vector<std::string> kCaptions = {"The right hand picks up the box.", "Both hands turn the box over.",
+                                            "The left hand pushes the box away.", "The right hand taps the box twice."};
+
+// A text tokenizer trained on the captions and the templates' words, with the HOI tokens.
+std::shared_ptr<lm::TextTokenizer> tiny_text(const fs::path& dir, int64_t hand, int64_t object) {
+  fs::create_directories(dir);
+  const auto file = dir / "text.txt";
+  {
+    std::ofstream f(file);
+    for (int r = 0; r < 3; ++r)
+      for (const auto& c : kCaptions) f << c << "\n";
+    for (const auto& list : PromptTemplates::list_names())
+      for (const auto& t : PromptTemplates::builtin().all(list)) f << t << "\n";
+  }
+  lm::train_sentencepiece(file.string(), 300, (dir / "spm").string(), 100, 0);
+  auto text = std::make_shared<lm::TextTokenizer>(lm::TextTokenizer::load((dir / "spm").string()));
+  text->add_tokens(hoi_token_names(hand, object));
+  return text;
+}
+
+struct Tiny {
+  std::shared_ptr<tokenizer::Tokenizer> tok;
+  std::shared_ptr<lm::TextTokenizer> text;
+  lm::T5Model lm{nullptr};
+};
+
+Tiny tiny_parts(const fs::path& dir) {
+  Tiny t;
+  t.tok = tiny_tokenizer();
+  const auto& m = t.tok->config().model;
+  t.text = tiny_text(dir, m.hand_codes, m.object_codes);
+  auto c = lm::t5_preset("tiny");
+  c.vocab_size = t.text->size();
+  c.dropout_rate = 0;
+  t.lm = lm::T5Model(c);
+  t.lm->reset_parameters(5);
+  t.lm->eval();
+  return t;
+}
+
+HoiGpt tiny_model(const fs::path& dir) {
+  auto t = tiny_parts(dir);
+  return HoiGpt::from_parts(dir.string(), t.tok, t.lm, t.text, PromptTemplates::builtin());
+}
+
+TaskSequence task_sequence(const tokenizer::Tokenizer& tok, int64_t T, double phase, int caption = 0) {
+  data::SequenceInfo info;
+  info.id = "seq_" + std::to_string(T) + "_" + std::to_string(caption);
+  info.split = "train";
+  info.object = "box";
+  info.n_frames = T;
+  info.captions = {kCaptions[caption % kCaptions.size()]};
+  return encode_task_sequence(tok, info, toy_sequence(T, phase));
+}
+
+}  // namespace
+
+// ---- the token contract ---------------------------------------------------------------------
+
+TEST(HoiTokens, StreamAndCodesRoundTripAndMasks) {
+  HoiVocab v;
+  v.open = 10, v.close = 11, v.mask = 12, v.hand_first = 20, v.hand_count = 8, v.object_first = 40, v.object_count = 4, v.eos = 1;
+  auto codes = torch::tensor({{1, 7, 3}, {0, 2, 0}}, torch::kLong);
+  auto ids = v.stream(codes);
+  EXPECT_EQ(ids, (std::vector<int64_t>{10, 21, 27, 43, 20, 22, 40, 11}));
+  EXPECT_EQ(hoi_stream_error(ids, v, HoiMode::kHoiOnly, true), "");
+  EXPECT_TRUE(torch::equal(v.codes(ids), codes));
+  auto masked = torch::tensor({{-1, -1, 3}, {-1, -1, -1}}, torch::kLong);
+  EXPECT_EQ(v.stream(masked), (std::vector<int64_t>{10, 12, 12, 43, 12, 12, 12, 11}));
+  EXPECT_EQ(hoi_text(masked), "<hoi> <hoi_mask> <hoi_mask> <obj_3> <hoi_mask> <hoi_mask> <hoi_mask> </hoi>");
+  EXPECT_NE(message_of([&] { v.codes({10, 43, 21, 22, 11}); }).find("not a hand code"), std::string::npos);
+  EXPECT_NE(message_of([&] { v.codes({10, 21, 22, 11}); }).find("whole windows"), std::string::npos);
+  EXPECT_NE(message_of([&] { v.stream(torch::tensor({{8, 0, 0}}, torch::kLong)); }).find("outside the codebook"), std::string::npos);
+  EXPECT_EQ(hoi_token_names(2, 1), (std::vector<std::string>{"<hoi>", "</hoi>", "<hoi_mask>", "<hand_0>", "<hand_1>", "<obj_0>"}));
+}
+
+// ---- the corpus -----------------------------------------------------------------------------
+
+TEST(TaskCorpus, SplitPointsInWindows) {
+  EXPECT_EQ(prediction_windows(2), 1);
+  EXPECT_EQ(prediction_windows(10), 2);
+  EXPECT_EQ(prediction_windows(49), 10);
+  EXPECT_EQ(interpolation_windows(3), (std::pair<int64_t, int64_t>{1, 2}));
+  EXPECT_EQ(interpolation_windows(8), (std::pair<int64_t, int64_t>{2, 6}));
+  EXPECT_EQ(interpolation_windows(49), (std::pair<int64_t, int64_t>{12, 37}));
+  EXPECT_NE(message_of([] { interpolation_windows(2); }).find("at least 3 windows"), std::string::npos);
+}
+
+TEST(TaskCorpus, GivenTokensDoNotSeeTheHiddenFrames) {
+  auto tok = tiny_tokenizer();
+  data::SequenceInfo info;
+  info.id = "a";
+  info.object = "box";
+  info.n_frames = 40;
+  auto seq = toy_sequence(40, 0.3);
+  auto other = seq;
+  other.frames = seq.frames.clone();
+  other.frames.narrow(0, 8, 32).add_(torch::randn({32, 208}) * 0.5);  // the hidden 80% replaced
+  auto a = encode_task_sequence(*tok, info, seq), b = encode_task_sequence(*tok, info, other);
+  ASSERT_EQ(a.prefix.size(0), prediction_windows(10));
+  EXPECT_TRUE(torch::equal(a.prefix, b.prefix));  // identical whether or not the hidden frames exist
+  EXPECT_TRUE(torch::equal(a.prefix, tok->encode(slice_frames(seq, 0, 8))));
+  // Interpolation's given ends are encoded alone too.
+  const auto [first, second] = interpolation_windows(10);
+  auto c = encode_task_sequence(*tok, info, seq);
+  auto hidden = seq;
+  hidden.frames = seq.frames.clone();
+  hidden.frames.narrow(0, first * 4, (second - first) * 4).add_(torch::randn({(second - first) * 4, 208}) * 0.5);
+  auto d = encode_task_sequence(*tok, info, hidden);
+  EXPECT_TRUE(torch::equal(c.head, d.head));
+  EXPECT_TRUE(torch::equal(c.tail, d.tail));
+}
+
+TEST(TaskCorpus, SaveLoadRoundTripAndCorruptFiles) {
+  auto tok = tiny_tokenizer();
+  const auto dir = temp_dir("corpus");
+  TaskCorpus c;
+  c.tokenizer = "tok";
+  c.tokenizer_digest = "0123";
+  c.hand_codes = tok->config().model.hand_codes;
+  c.object_codes = tok->config().model.object_codes;
+  for (int i = 0; i < 3; ++i) c.sequences.push_back(task_sequence(*tok, 24 + 9 * i, 0.2 * i, i));
+  save_task_corpus(dir.string(), "train", c);
+  auto back = load_task_corpus(dir.string(), "train");
+  ASSERT_EQ(back.size(), 3u);
+  EXPECT_EQ(back.tokenizer_digest, "0123");
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_TRUE(torch::equal(back.sequences[i].codes, c.sequences[i].codes.to(torch::kLong)));
+    EXPECT_TRUE(torch::equal(back.sequences[i].tail, c.sequences[i].tail.to(torch::kLong)));
+    EXPECT_EQ(back.sequences[i].info.captions, c.sequences[i].info.captions);
+  }
+  EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "test"); }).find("has no split 'test'"), std::string::npos);
+  const auto path = dir / "train.safetensors";
+  auto bytes = io::read_file(path.string());
+  io::write_file_atomic(path.string(), bytes.substr(0, bytes.size() / 2));
+  EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "train"); }), "");
+  save_task_corpus(dir.string(), "train", c);
+  std::ofstream(dir / "train.jsonl", std::ios::app) << data::to_json(c.sequences[0].info).dump() << "\n";
+  EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "train"); }).find("offsets"), std::string::npos);
+}
+
+// ---- examples -------------------------------------------------------------------------------
+
+TEST(Examples, EveryTaskHasItsInputAndTarget) {
+  const auto dir = temp_dir("examples");
+  auto t = tiny_parts(dir);
+  const auto& mc = t.tok->config().model;
+  ExampleMaker ex(*t.text, PromptTemplates::builtin(), {}, mc.hand_codes, mc.object_codes);
+  const auto& v = ex.vocab();
+  auto s = task_sequence(*t.tok, 40, 0.1);
+  const int64_t W = s.windows(), P = prediction_windows(W);
+  const auto [first, second] = interpolation_windows(W);
+  std::mt19937_64 rng(1);
+  auto count = [](const std::vector<int64_t>& ids, int64_t id) { return std::count(ids.begin(), ids.end(), id); };
+  auto with_eos = [&](std::vector<int64_t> ids) { ids.push_back(v.eos); return ids; };
+  for (int rep = 0; rep < 5; ++rep) {
+    auto e = ex.make(ExampleKind::kTextToHoi, s, rng);
+    EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
+    EXPECT_EQ(count(e.input, v.open), 0);
+    e = ex.make(ExampleKind::kHoiToText, s, rng);
+    EXPECT_EQ(e.target, t.text->encode(kCaptions[0]));
+    EXPECT_EQ(count(e.input, v.open), 1);
+    e = ex.make(ExampleKind::kPredict, s, rng);
+    EXPECT_EQ(e.target, with_eos(v.stream(s.codes.narrow(0, P, W - P))));
+    EXPECT_EQ(hoi_stream_error(std::vector<int64_t>(e.target.begin(), e.target.end() - 1), v, HoiMode::kHoiOnly, true), "");
+    e = ex.make(ExampleKind::kInterpolate, s, rng);
+    EXPECT_EQ(count(e.input, v.mask), 3 * (second - first));
+    auto target = v.codes(std::vector<int64_t>(e.target.begin(), e.target.end() - 1));
+    EXPECT_TRUE(torch::equal(target.narrow(0, 0, first), s.head.to(torch::kLong)));
+    EXPECT_TRUE(torch::equal(target.narrow(0, second, W - second), s.tail.to(torch::kLong)));
+    EXPECT_TRUE(torch::equal(target.narrow(0, first, second - first), s.codes.narrow(0, first, second - first).to(torch::kLong)));
+    e = ex.make(ExampleKind::kHandGen, s, rng);
+    EXPECT_EQ(count(e.input, v.mask), 2 * W);
+    EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
+    for (auto k : {ExampleKind::kSpanText, ExampleKind::kSpanHoi, ExampleKind::kSpanPair}) {
+      e = ex.make(k, s, rng);
+      EXPECT_EQ(e.input.back(), v.eos);
+      EXPECT_EQ(e.target.back(), v.eos);
+      const auto sentinel = t.text->extra_id(0);
+      EXPECT_EQ(e.target.front(), sentinel);
+      EXPECT_GE(count(e.input, sentinel), 1);
+    }
+  }
+  // The held-out fifth of the templates gives other prompts.
+  ExampleOptions held;
+  held.held_out_templates = true;
+  ExampleMaker hx(*t.text, PromptTemplates::builtin(), held, mc.hand_codes, mc.object_codes);
+  const auto seen = ex.templates_of("hoi2t"), unseen = hx.templates_of("hoi2t");
+  for (const auto& u : unseen) EXPECT_EQ(std::count(seen.begin(), seen.end(), u), 0);
+  EXPECT_EQ(unseen.size() * 5, PromptTemplates::builtin().all("hoi2t").size() / 5 * 5);
+  // A text tokenizer of other code counts is refused.
+  EXPECT_NE(message_of([&] { ExampleMaker(*t.text, PromptTemplates::builtin(), {}, mc.hand_codes + 1, mc.object_codes); })
+                .find("pair the LM with the tokenizer"),
+            std::string::npos);
+}
+
+TEST(Examples, MixtureDrawsItsWeightsAndRejectsBadOnes) {
+  auto m = Mixture::from_json_text(R"({"t2hoi": 3, "hoi2t": 1, "predict": 0})", "--mixture");
+  std::mt19937_64 rng(0);
+  int t2hoi = 0;
+  for (int i = 0; i < 4000; ++i) {
+    auto k = m.draw(rng);
+    EXPECT_NE(k, ExampleKind::kPredict);
+    t2hoi += k == ExampleKind::kTextToHoi;
+  }
+  EXPECT_NEAR(t2hoi / 4000.0, 0.75, 0.03);
+  EXPECT_NE(message_of([] { Mixture::from_json_text(R"({"dance": 1})", "x"); }).find("span_text"), std::string::npos);
+  EXPECT_NE(message_of([] { Mixture::from_json_text(R"({"t2hoi": 0})", "x"); }).find("positive"), std::string::npos);
+  EXPECT_NE(message_of([] { Mixture::from_json_text(R"({"t2hoi": -1})", "x"); }).find(">= 0"), std::string::npos);
+}
+
+// ---- constraints on a random model ----------------------------------------------------------
+
+TEST(HoiGptTasks, ConstraintsHoldOnARandomModel) {
+  const auto dir = temp_dir("constraints");
+  auto model = tiny_model(dir);
+  const auto& v = model.examples().vocab();
+  auto a = task_sequence(model.tokenizer(), 40, 0.1), b = task_sequence(model.tokenizer(), 29, 0.7, 1);
+  TaskOptions o;
+  o.samples = 2;
+  o.seed = 4;
+  // Interpolation keeps the given windows exactly; the output has every window.
+  auto interp = model.complete_codes(Task::kInterpolate, {&a, &b}, o);
+  for (int i = 0; i < 2; ++i) {
+    const auto& s = i ? b : a;
+    const auto [first, second] = interpolation_windows(s.windows());
+    ASSERT_EQ(interp[i].size(), 2u);
+    for (const auto& c : interp[i]) {
+      ASSERT_EQ(c.size(0), s.windows());
+      EXPECT_TRUE(torch::equal(c.narrow(0, 0, first), s.head.to(torch::kLong)));
+      EXPECT_TRUE(torch::equal(c.narrow(0, second, s.windows() - second), s.tail.to(torch::kLong)));
+    }
+  }
+  // Object-conditioned hands carry exactly the given object tokens.
+  auto hands = model.complete_codes(Task::kHandGen, {&a, &b}, o);
+  for (int i = 0; i < 2; ++i)
+    for (const auto& c : hands[i]) EXPECT_TRUE(torch::equal(c.select(1, 2), (i ? b : a).codes.select(1, 2).to(torch::kLong)));
+  // Prediction: the given windows, then the rest up to the sequence's length.
+  auto pred = model.complete_codes(Task::kPredict, {&a}, o);
+  for (const auto& c : pred[0]) {
+    ASSERT_EQ(c.size(0), a.windows());
+    EXPECT_TRUE(torch::equal(c.narrow(0, 0, a.prefix.size(0)), a.prefix.to(torch::kLong)));
+  }
+  // Text -> HOI at a requested window count, greedy and beam search.
+  for (int beams : {1, 3}) {
+    TaskOptions g;
+    g.num_beams = beams;
+    auto codes = model.generate_codes(model.text_prompt("The right hand picks up the box.", "box", 1.4, g), 7, g);
+    ASSERT_EQ(codes.size(), 1u);
+    EXPECT_EQ(codes[0].size(0), 7);
+  }
+  // Decoded sequences have the requested length.
+  T2HoiRequest r;
+  r.text = "Grab the box with your left hand.";
+  r.seconds = 2.1;
+  auto seqs = model.generate(r);
+  ASSERT_EQ(seqs.size(), 1u);
+  EXPECT_EQ(seqs[0].n_frames(), 42);
+  EXPECT_EQ(seqs[0].object, "box");
+  EXPECT_EQ(hoi_stream_error(v.stream(model.tokenizer().encode(seqs[0])), v, HoiMode::kHoiOnly, true), "");
+  auto caps = model.caption(seqs[0]);
+  ASSERT_EQ(caps.size(), 1u);
+  EXPECT_EQ(caps[0].find("<hoi"), std::string::npos);  // captions hold no HOI token
+}
+
+TEST(HoiGptTasks, LongRequestsAreContinuedChunkByChunk) {
+  const auto dir = temp_dir("long");
+  auto model = tiny_model(dir);
+  T2HoiRequest r;
+  r.text = "Both hands turn the box over.";
+  r.seconds = 14.0;  // beyond one 49-window stream
+  auto seqs = model.generate(r);
+  ASSERT_EQ(seqs.size(), 1u);
+  EXPECT_EQ(seqs[0].n_frames(), 280);
+  EXPECT_TRUE(torch::isfinite(seqs[0].frames).all().item<bool>());
+}
+
+TEST(HoiGptTasks, BadRequestsAreClearErrors) {
+  const auto dir = temp_dir("requests");
+  auto model = tiny_model(dir);
+  T2HoiRequest r;
+  r.text = "   ";
+  EXPECT_NE(message_of([&] { model.generate(r); }).find("the prompt is empty"), std::string::npos);
+  r.text = "Wave at the camera.";
+  EXPECT_NE(message_of([&] { model.generate(r); }).find("names no known object"), std::string::npos);
+  r.text = "Pick up the box.";
+  r.seconds = 0.3;
+  EXPECT_NE(message_of([&] { model.generate(r); }).find("shorter than the shortest"), std::string::npos);
+  r.seconds = 500;
+  EXPECT_NE(message_of([&] { model.generate(r); }).find("--seconds must lie in"), std::string::npos);
+  r.seconds = 0;
+  r.object = "spaceship";
+  EXPECT_NE(message_of([&] { model.generate(r); }).find("not in the object library"), std::string::npos);
+}
+
+// ---- model folders --------------------------------------------------------------------------
+
+TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
+  const auto dir = temp_dir("folder");
+  auto t = tiny_parts(dir);
+  const auto model_dir = dir / "model";
+  tokenizer::save_model_folder((model_dir / "tokenizer").string(), t.tok->config(), t.tok->model());
+  lm::save_t5(*t.lm, (model_dir / "lm").string());
+  t.text->save((model_dir / "lm").string());
+  HoiGpt::write_config(model_dir.string(), PromptTemplates::builtin());
+  auto m = HoiGpt::load(model_dir.string());
+  EXPECT_EQ(m.examples().vocab().hand_count, t.tok->config().model.hand_codes);
+  EXPECT_EQ(fs::path(m.tokenizer_dir()), model_dir / "tokenizer");
+
+  EXPECT_NE(message_of([&] { HoiGpt::load((dir / "nowhere").string()); }).find("does not exist"), std::string::npos);
+  const auto cfg = (model_dir / "config.json").string();
+  const auto good = io::read_file(cfg);
+  io::write_file_atomic(cfg, "{ not json");
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not valid JSON"), std::string::npos);
+  io::write_file_atomic(cfg, R"({"format": "something-else"})");
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not a hoigpt model config"), std::string::npos);
+  io::write_file_atomic(cfg, good);
+  // An LM whose text tokenizer holds other code counts than the tokenizer.
+  auto other = tiny_text(dir / "other", t.tok->config().model.hand_codes / 2, t.tok->config().model.object_codes);
+  other->save((model_dir / "lm").string());
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("pair the LM with the tokenizer"), std::string::npos);
+}
+
+// ---- a tiny model learns text <-> HOI pairs --------------------------------------------------
+
+TEST(HoiGptTraining, ATinyModelLearnsPairsThroughBothStages) {
+  const auto dir = temp_dir("learn");
+  auto t = tiny_parts(dir);
+  TaskCorpus corpus;
+  corpus.tokenizer = (dir / "model" / "tokenizer").string();
+  corpus.hand_codes = t.tok->config().model.hand_codes;
+  corpus.object_codes = t.tok->config().model.object_codes;
+  for (int i = 0; i < 3; ++i) corpus.sequences.push_back(task_sequence(*t.tok, 24 + 4 * i, 0.9 * i, i));
+  const auto model_dir = (dir / "model").string();
+  tokenizer::save_model_folder((dir / "tok").string(), t.tok->config(), t.tok->model());
+  prepare_model_folder((dir / "pre").string(), (dir / "tok").string(), "tiny", corpus, 200, 0);
+  LmTrainOptions o;
+  o.stage = "pretrain";
+  o.steps = 150;
+  o.batch = 8;
+  o.lr = 3e-3;
+  o.warmup = 10;
+  o.val_every = 1000;
+  o.save_every = 1000;
+  o.val_rprecision = 0;
+  train_lm((dir / "pre").string(), corpus, corpus, o, false);
+  prepare_model_folder(model_dir, (dir / "tok").string(), (dir / "pre").string(), corpus, 200, 0);
+  o.stage = "instruct";
+  o.steps = 400;
+  o.mixture = Mixture::from_json_text(R"({"t2hoi": 1, "hoi2t": 1})", "test");
+  auto r = train_lm(model_dir, corpus, corpus, o, false);
+  EXPECT_LT(r.last_loss, 0.5);
+  auto m = HoiGpt::load(model_dir);
+  int reproduced = 0, captioned = 0;
+  for (const auto& s : corpus.sequences) {
+    TaskOptions g;
+    auto codes = m.generate_codes(m.text_prompt(s.info.captions[0], "box", s.info.n_frames / 20.0, g), s.windows(), g);
+    reproduced += torch::equal(codes[0], s.codes.to(torch::kLong));
+    captioned += m.caption_codes({&s}, g)[0][0] == s.info.captions[0];
+  }
+  EXPECT_EQ(reproduced, 3);
+  EXPECT_EQ(captioned, 3);
+}

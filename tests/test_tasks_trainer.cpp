@@ -1,0 +1,378 @@
+// The LM trainer on a hand-made corpus of random codes: model folders from a preset, a Hugging
+// Face folder and a stage-1 folder; the loss falls in both stages; --resume continues exactly and
+// refuses a changed batch; option checks; R-Precision through an (untrained) evaluator.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "hoi/eval/evaluator.h"
+#include "hoi/io/safetensors.h"
+#include "hoi/lm/hf_checkpoint.h"
+#include "hoi/lm/text_tokenizer.h"
+#include "hoi/tasks/trainer.h"
+#include "hoi/tokenizer/tokenizer.h"
+#include "test_support.h"
+
+namespace fs = std::filesystem;
+using namespace hoi;
+using namespace hoi::tasks;
+using test_support::message_of;
+
+namespace {
+
+constexpr int64_t kHandCodes = 16, kObjectCodes = 8;
+
+fs::path temp_dir(const std::string& name) { return test_support::scratch_dir("tasks_trainer", name); }
+
+const char* const kCaptions[] = {"The right hand picks up the box.", "Both hands turn the box over.",
+                                 "The left hand pushes the box away.", "The right hand taps the box twice.",
+                                 "The left hand lifts the box and puts it down."};
+
+// `n` sequences of random codes, 6–10 windows, with the pieces sliced as corpus.h defines them.
+TaskCorpus fake_corpus(int n, uint64_t seed, const std::string& split) {
+  std::mt19937_64 rng(seed);
+  TaskCorpus c;
+  c.tokenizer = "tokenizer";
+  c.hand_codes = kHandCodes;
+  c.object_codes = kObjectCodes;
+  for (int i = 0; i < n; ++i) {
+    const int64_t W = 6 + static_cast<int64_t>(rng() % 5);
+    auto codes = torch::zeros({W, 3}, torch::kLong);
+    auto a = codes.accessor<int64_t, 2>();
+    for (int64_t w = 0; w < W; ++w) {
+      a[w][0] = static_cast<int64_t>(rng() % kHandCodes);
+      a[w][1] = static_cast<int64_t>(rng() % kHandCodes);
+      a[w][2] = static_cast<int64_t>(rng() % kObjectCodes);
+    }
+    TaskSequence s;
+    s.info.id = split + "_" + std::to_string(i);
+    s.info.split = split;
+    s.info.object = "box";
+    s.info.n_frames = 4 * W - static_cast<int64_t>(rng() % 3);
+    s.info.captions = {kCaptions[i % 5], kCaptions[(i + 2) % 5]};
+    s.codes = codes;
+    s.prefix = codes.narrow(0, 0, prediction_windows(W)).clone();
+    const auto [first, second] = interpolation_windows(W);
+    s.head = codes.narrow(0, 0, first).clone();
+    s.tail = codes.narrow(0, second, W - second).clone();
+    c.sequences.push_back(s);
+  }
+  return c;
+}
+
+// A tiny HOI tokenizer folder (untrained weights) with the fake corpus's code counts.
+fs::path tokenizer_folder() {
+  static const fs::path dir = [] {
+    auto d = temp_dir("tokenizer");
+    auto cfg = tokenizer::preset("tiny");
+    cfg.model.hand_codes = kHandCodes;
+    cfg.model.object_codes = kObjectCodes;
+    torch::manual_seed(3);
+    tokenizer::save_model_folder(d.string(), cfg, tokenizer::HoiVqVae(cfg.model));
+    return d;
+  }();
+  return dir;
+}
+
+const TaskCorpus& train_corpus() {
+  static const TaskCorpus c = fake_corpus(4, 1, "train");
+  return c;
+}
+const TaskCorpus& val_corpus() {
+  static const TaskCorpus c = fake_corpus(4, 2, "val");
+  return c;
+}
+
+// A model folder prepared once from the tiny preset; each test trains a copy.
+fs::path prepared_copy(const std::string& name) {
+  static const fs::path source = [] {
+    auto d = temp_dir("prepared") / "model";
+    prepare_model_folder(d.string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5);
+    return d;
+  }();
+  auto d = temp_dir(name) / "model";
+  fs::copy(source, d, fs::copy_options::recursive);
+  return d;
+}
+
+// Quiet, short options for the tiny model.
+LmTrainOptions short_options(const std::string& stage, int64_t steps, std::ostream& log) {
+  LmTrainOptions o;
+  o.stage = stage;
+  o.steps = steps;
+  o.batch = 8;
+  o.lr = 3e-3;
+  o.warmup = 5;
+  o.log_every = 10;
+  o.val_every = steps;
+  o.save_every = steps;
+  o.val_examples = 4;
+  o.val_rprecision = 0;
+  o.log = &log;
+  return o;
+}
+
+std::vector<nlohmann::json> log_lines(const fs::path& dir) {
+  std::vector<nlohmann::json> lines;
+  std::ifstream in(dir / "log.jsonl");
+  for (std::string l; std::getline(in, l);) lines.push_back(nlohmann::json::parse(l));
+  return lines;
+}
+
+nlohmann::json read_config(const fs::path& dir) { return nlohmann::json::parse(io::read_file((dir / "config.json").string())); }
+
+}  // namespace
+
+// ---- model folders --------------------------------------------------------------------------
+
+TEST(PrepareModelFolder, FromPresetTrainsTheTextTokenizerAndAddsTheHoiTokens) {
+  auto dir = prepared_copy("preset");
+  for (const char* f : {"config.json", "templates.json", "tokenizer/config.json", "tokenizer/model.safetensors",
+                        "lm/config.json", "lm/model.safetensors", "lm/spiece.model"})
+    EXPECT_TRUE(fs::exists(dir / f)) << f;
+  EXPECT_FALSE(fs::exists(dir / "spm_input.txt"));
+  EXPECT_EQ(read_config(dir)["format"], "hoigpt-model-1");
+  EXPECT_EQ(read_config(dir)["lm_start"], "tiny");
+  auto text = lm::TextTokenizer::load((dir / "lm").string());
+  EXPECT_EQ(text.sp_size(), 150);
+  EXPECT_EQ(lm::load_t5_config((dir / "lm").string()).vocab_size, text.size());
+  for (const auto& t : hoi_token_names(kHandCodes, kObjectCodes)) EXPECT_TRUE(text.token_id(t).has_value()) << t;
+  // The templates' words were learned too: their letters ('G', '-') are not unknown.
+  for (auto id : text.encode("Generate a hand-object interaction", false)) EXPECT_NE(id, text.unk_id());
+
+  auto msg = message_of([&] {
+    prepare_model_folder(dir.string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5);
+  });
+  EXPECT_NE(msg.find("already exists"), std::string::npos) << msg;
+}
+
+TEST(PrepareModelFolder, FromHuggingFaceFolderAndFromStageOneFolder) {
+  auto root = temp_dir("hf");
+  // A Hugging Face style folder: a text tokenizer without HOI tokens, an LM with 4 spare rows.
+  {
+    std::ofstream f(root / "captions.txt");
+    for (int r = 0; r < 4; ++r)
+      for (const char* c : kCaptions) f << c << "\n";
+  }
+  lm::train_sentencepiece((root / "captions.txt").string(), 40, (root / "hf").string(), 10, 1);
+  auto hf_text = lm::TextTokenizer::load((root / "hf").string());
+  auto cfg = lm::t5_preset("tiny");
+  cfg.vocab_size = hf_text.size() + 4;
+  lm::T5Model hf(cfg);
+  hf->reset_parameters(2);
+  lm::save_t5(*hf, (root / "hf").string());
+
+  prepare_model_folder((root / "from_hf").string(), tokenizer_folder().string(), (root / "hf").string(), train_corpus(),
+                       0, 0);
+  auto text = lm::TextTokenizer::load((root / "from_hf" / "lm").string());
+  EXPECT_EQ(text.size(), hf_text.size() + 3 + kHandCodes + kObjectCodes);
+  auto lm = lm::load_t5((root / "from_hf" / "lm").string());
+  EXPECT_EQ(lm->config().vocab_size, text.size());
+  // The pretrained rows are kept.
+  EXPECT_TRUE(torch::equal(lm->shared->weight.narrow(0, 0, hf_text.size()), hf->shared->weight.narrow(0, 0, hf_text.size())));
+
+  // Stage 2 from a stage-1 folder: its lm/ is copied unchanged.
+  prepare_model_folder((root / "stage2").string(), tokenizer_folder().string(), (root / "from_hf").string(),
+                       train_corpus(), 0, 0);
+  auto copied = lm::load_t5((root / "stage2" / "lm").string());
+  EXPECT_TRUE(torch::equal(copied->shared->weight, lm->shared->weight));
+  EXPECT_EQ(lm::TextTokenizer::load((root / "stage2" / "lm").string()).size(), text.size());
+
+  // A corpus of other code counts than the tokenizer is refused, and leaves no folder behind.
+  auto other = train_corpus();
+  other.hand_codes = 32;
+  auto msg = message_of([&] {
+    prepare_model_folder((root / "bad").string(), tokenizer_folder().string(), (root / "from_hf").string(), other, 0, 0);
+  });
+  EXPECT_NE(msg.find("the corpus 32 and 8"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(root / "bad"));
+  msg = message_of([&] {
+    prepare_model_folder((root / "bad").string(), tokenizer_folder().string(), (root / "nowhere").string(),
+                         train_corpus(), 0, 0);
+  });
+  EXPECT_NE(msg.find("neither a preset"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(root / "bad"));
+  EXPECT_FALSE(fs::exists(root / "bad.partial"));
+}
+
+// ---- training -------------------------------------------------------------------------------
+
+TEST(TrainLm, LossFallsInBothStages) {
+  for (const std::string stage : {"pretrain", "instruct"}) {
+    auto dir = prepared_copy("falls_" + stage);
+    std::ostringstream log;
+    auto o = short_options(stage, 60, log);
+    auto r = train_lm(dir.string(), train_corpus(), val_corpus(), o, false);
+    EXPECT_EQ(r.steps, 60);
+    auto lines = log_lines(dir);
+    ASSERT_GE(lines.size(), 2u);
+    const double first = lines.front()["loss"].get<double>();
+    EXPECT_LT(r.last_loss, 0.6 * first) << stage << ": " << first << " -> " << r.last_loss;
+    // Every kind of the stage's mixture is logged, in training and in validation.
+    for (const auto& [kind, w] : o.resolved_mixture().weights) {
+      EXPECT_TRUE(lines.front().contains("loss_" + kind_name(kind))) << kind_name(kind);
+      EXPECT_TRUE(r.last_validation.contains("val_loss_" + kind_name(kind))) << kind_name(kind);
+    }
+    EXPECT_TRUE(r.last_validation.contains("val_loss"));
+    EXPECT_TRUE(fs::exists(dir / "loss.png"));
+    EXPECT_TRUE(fs::exists(dir / "train_state.safetensors"));
+    auto config = read_config(dir);
+    EXPECT_EQ(config["stage"], stage);
+    EXPECT_EQ(config["steps"], 60);
+    EXPECT_EQ(config["lm_start"], "tiny");  // prepare's keys are kept
+    EXPECT_NE(log.str().find("tok/s"), std::string::npos);
+  }
+}
+
+TEST(TrainLm, ResumeContinuesExactly) {
+  auto straight = prepared_copy("straight"), stopped = prepared_copy("stopped");
+  std::ostringstream log;
+  auto o = short_options("instruct", 12, log);
+  o.val_every = 4;
+  o.save_every = 5;
+  train_lm(straight.string(), train_corpus(), val_corpus(), o, false);
+  auto first = o;
+  first.stop_after = 6;
+  EXPECT_EQ(train_lm(stopped.string(), train_corpus(), val_corpus(), first, false).steps, 6);
+  EXPECT_EQ(train_lm(stopped.string(), train_corpus(), val_corpus(), o, true).steps, 12);
+
+  auto a = io::load_safetensors((straight / "lm" / "model.safetensors").string());
+  auto b = io::load_safetensors((stopped / "lm" / "model.safetensors").string());
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  for (const auto& [name, t] : a.tensors) EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
+  auto sa = io::load_safetensors((straight / "train_state.safetensors").string());
+  auto sb = io::load_safetensors((stopped / "train_state.safetensors").string());
+  for (const auto& [name, t] : sa.tensors) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
+  // The log holds each step once: the resumed run drops nothing and repeats nothing.
+  std::vector<int64_t> steps_a, steps_b;
+  for (const auto& l : log_lines(straight)) steps_a.push_back(l["step"].get<int64_t>());
+  for (const auto& l : log_lines(stopped)) steps_b.push_back(l["step"].get<int64_t>());
+  EXPECT_EQ(steps_a, steps_b);
+}
+
+TEST(TrainLm, ResumeRefusesAChangedBatchStageOrSeed) {
+  auto dir = prepared_copy("changed");
+  std::ostringstream log;
+  auto o = short_options("instruct", 8, log);
+  o.stop_after = 2;
+  train_lm(dir.string(), train_corpus(), val_corpus(), o, false);
+  o.stop_after = 0;
+  auto other = o;
+  other.batch = 4;
+  auto msg = message_of([&] { train_lm(dir.string(), train_corpus(), val_corpus(), other, true); });
+  EXPECT_NE(msg.find("--batch 8"), std::string::npos) << msg;
+  other = o;
+  other.stage = "pretrain";
+  msg = message_of([&] { train_lm(dir.string(), train_corpus(), val_corpus(), other, true); });
+  EXPECT_NE(msg.find("--stage"), std::string::npos) << msg;
+  other = o;
+  other.seed = 9;
+  msg = message_of([&] { train_lm(dir.string(), train_corpus(), val_corpus(), other, true); });
+  EXPECT_NE(msg.find("--seed"), std::string::npos) << msg;
+  // A new run in a folder that holds one, and a resume of a folder that holds none.
+  msg = message_of([&] { train_lm(dir.string(), train_corpus(), val_corpus(), o, false); });
+  EXPECT_NE(msg.find("--resume"), std::string::npos) << msg;
+  auto fresh = prepared_copy("fresh");
+  msg = message_of([&] { train_lm(fresh.string(), train_corpus(), val_corpus(), o, true); });
+  EXPECT_NE(msg.find("no train_state"), std::string::npos) << msg;
+  // A changed learning rate is allowed and reported.
+  other = o;
+  other.lr = 1e-3;
+  EXPECT_EQ(train_lm(dir.string(), train_corpus(), val_corpus(), other, true).steps, 8);
+  EXPECT_NE(log.str().find("--lr changed"), std::string::npos);
+}
+
+TEST(TrainLm, RPrecisionThroughTheEvaluator) {
+  auto dir = prepared_copy("rprecision");
+  auto ev_dir = temp_dir("evaluator");
+  eval::EvaluatorConfig ec;
+  ec.word_dim = ec.text_hidden = ec.motion_channels = ec.motion_hidden = 8;
+  ec.embed_dim = 8;
+  std::vector<std::string> captions(std::begin(kCaptions), std::end(kCaptions));
+  auto vocab = eval::Vocabulary::from_captions(captions);
+  ec.vocab = vocab.size();
+  torch::manual_seed(4);
+  eval::Evaluator(ec, vocab, eval::EvaluatorNet(ec)).save(ev_dir.string());
+
+  std::ostringstream log;
+  auto o = short_options("instruct", 4, log);
+  o.evaluator = ev_dir.string();
+  o.val_rprecision = 4;
+  auto r = train_lm(dir.string(), train_corpus(), val_corpus(), o, false);
+  for (const char* k : {"val_rprecision_top1", "val_rprecision_top2", "val_rprecision_top3"}) {
+    ASSERT_TRUE(r.last_validation.contains(k)) << r.last_validation.dump();
+    const double v = r.last_validation[k].get<double>();
+    EXPECT_GE(v, 0.0);
+    EXPECT_LE(v, 1.0);
+  }
+  EXPECT_LE(r.last_validation["val_rprecision_top1"].get<double>(), r.last_validation["val_rprecision_top3"].get<double>());
+}
+
+// ---- options and errors ---------------------------------------------------------------------
+
+TEST(LmTrainOptions, ValidationNamesTheFlag) {
+  auto bad = [](const std::function<void(LmTrainOptions&)>& edit) {
+    LmTrainOptions o;
+    edit(o);
+    return message_of([&] { o.validate(); });
+  };
+  EXPECT_EQ(bad([](LmTrainOptions&) {}), "");
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.stage = "finetune"; }).find("--stage"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.steps = 0; }).find("--steps"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.batch = 0; }).find("--batch"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.lr = 0; }).find("--lr"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.warmup = -1; }).find("--warmup"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.min_lr_ratio = 1.5; }).find("--min-lr-ratio"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.clip = -1; }).find("--clip"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.weight_decay = -0.1; }).find("--weight-decay"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.save_every = 0; }).find("--save-every"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.val_examples = -1; }).find("--val-examples"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.length_prob = 2; }).find("--length-prob"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.mixture.weights = {{ExampleKind::kTextToHoi, 0}}; }).find("--mixture"),
+            std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.spans.noise_density = 1.5; }), "");
+}
+
+TEST(LmTrainOptions, JsonRoundTrip) {
+  LmTrainOptions o;
+  o.stage = "pretrain";
+  o.steps = 77;
+  o.lr = 1e-4;
+  o.seed = 12;
+  o.examples.held_out_templates = true;
+  o.examples.spans.mean_span = 2.5;
+  o.evaluator = "evaluator";
+  auto back = LmTrainOptions::from_json(o.to_json(), "options.json");
+  EXPECT_EQ(back.to_json(), o.to_json());
+  EXPECT_EQ(back.mixture.to_json_text(), Mixture::pretrain().to_json_text());
+  auto msg = message_of([] { LmTrainOptions::from_json({{"steps", 10}, {"bogus", 1}}, "options.json"); });
+  EXPECT_NE(msg.find("options.json"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("bogus"), std::string::npos) << msg;
+  msg = message_of([] { LmTrainOptions::from_json({{"batch", "eight"}}, "options.json"); });
+  EXPECT_NE(msg.find("'batch'"), std::string::npos) << msg;
+  msg = message_of([] { LmTrainOptions::from_json({{"batch", 0}}, "options.json"); });
+  EXPECT_NE(msg.find("--batch"), std::string::npos) << msg;
+}
+
+TEST(TrainLm, EmptyCorpusOrUnpreparedFolderIsAnError) {
+  auto dir = prepared_copy("empty");
+  std::ostringstream log;
+  auto o = short_options("instruct", 4, log);
+  TaskCorpus empty;
+  empty.hand_codes = kHandCodes;
+  empty.object_codes = kObjectCodes;
+  auto msg = message_of([&] { train_lm(dir.string(), empty, val_corpus(), o, false); });
+  EXPECT_NE(msg.find("training corpus is empty"), std::string::npos) << msg;
+  msg = message_of([&] { train_lm(dir.string(), train_corpus(), empty, o, false); });
+  EXPECT_NE(msg.find("validation corpus is empty"), std::string::npos) << msg;
+  msg = message_of([&] {
+    prepare_model_folder((temp_dir("empty_prepare") / "m").string(), tokenizer_folder().string(), "tiny", empty, 150, 0);
+  });
+  EXPECT_NE(msg.find("training corpus is empty"), std::string::npos) << msg;
+  msg = message_of([&] { train_lm(temp_dir("unprepared").string(), train_corpus(), val_corpus(), o, false); });
+  EXPECT_NE(msg.find("not a prepared model folder"), std::string::npos) << msg;
+}
