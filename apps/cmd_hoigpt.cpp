@@ -66,7 +66,7 @@ int run_corpus(const CorpusArgs& a) {
 
 struct TrainArgs {
   std::string data, tokenizer, out, init, lm = "small", corpus, mixture;
-  int spm_vocab = 1000, workers = 0;
+  int spm_vocab = 256, workers = 0;
   bool resume = false;
   tasks::LmTrainOptions o;
 };
@@ -113,8 +113,14 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
   for (size_t t = 0; t < a.texts.size(); ++t) {
     auto req = a.request;
     req.text = a.texts[t];
-    auto out = model.generate(req, a.o);
+    std::vector<std::vector<int64_t>> joins;
+    auto out = model.generate(req, a.o, &joins);
     for (size_t k = 0; k < out.size(); ++k) {
+      if (!joins[k].empty()) {
+        const auto r = tasks::measure_joins(out[k], joins[k]);
+        std::cout << "  " << r.joins << " join(s): largest velocity change at a join " << std::setprecision(3) << r.max_jump
+                  << " m/s per frame; inside the chunks, 99th percentile " << r.p99_inside << "\n";
+      }
       data::SequenceInfo info;
       char id[32];
       std::snprintf(id, sizeof id, "gen_%03zu", seqs.size());
@@ -185,6 +191,17 @@ int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
   return 0;
 }
 
+struct ExportArgs {
+  std::string model, out, dtype = "bfloat16";
+};
+
+int run_export(const ExportArgs& a) {
+  check(a.dtype == "bfloat16" || a.dtype == "float32", "--dtype '" + a.dtype + "': use bfloat16 or float32");
+  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat);
+  std::cout << "export: " << a.model << " -> " << a.out << " (LM weights in " << a.dtype << ")\n";
+  return 0;
+}
+
 }  // namespace
 
 static Register reg([](CLI::App& app, GlobalOptions& g) {
@@ -228,6 +245,13 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ct->add_option("--workers", tr->workers, "threads for building the corpus")->capture_default_str();
   ct->add_flag("--resume", tr->resume, "continue the run in --out exactly from its last checkpoint");
   ct->callback([tr, &g] { tr->o.seed = g.seed; g.action = [tr, &g] { return run_train(*tr, g); }; });
+
+  auto ex = std::make_shared<ExportArgs>();
+  auto* ce = app.add_subcommand("export", "copy a trained model folder for shipping: LM weights in bfloat16, no training state");
+  ce->add_option("--model", ex->model, "trained hoigpt model folder")->required();
+  ce->add_option("--out", ex->out, "folder to write")->required();
+  ce->add_option("--dtype", ex->dtype, "bfloat16 or float32")->capture_default_str();
+  ce->callback([ex, &g] { g.action = [ex] { return run_export(*ex); }; });
 
   auto ge = std::make_shared<GenerateArgs>();
   auto* cg = app.add_subcommand("generate", "text -> HOI: an interaction from a sentence, written as a dataset folder");

@@ -253,5 +253,37 @@ echo '{"id": 3}' >"$OUT/bad.jsonl"
 expect_error "bad.jsonl:1" "$BIN" eval text --data "$OUT/synA" --generated "$OUT/bad.jsonl" --evaluator "$EVS" --split train --batch 3
 expect_error "use real, random, retrieval or noise" "$BIN" eval baseline --data "$OUT/synA" --kind nope --out "$OUT/gen_nope"
 
+# HOIGPT on the small set with the tiny tokenizer and a tiny LM: both stages, --resume, every task
+# command, eval generate, and bad requests answered with a message
+"$BIN" corpus --data "$OUT/synA" --tokenizer "$TOK" --out "$OUT/corpus" >"$OUT/corpus.txt" 2>"$OUT/corpus.log" || { fail "corpus exited non-zero"; cat "$OUT/corpus.log"; }
+grep -q "train 6 sequences" "$OUT/corpus.txt" || fail "corpus: want 6 training sequences, got: $(cat "$OUT/corpus.txt")"
+lmt() { "$BIN" train --data "$OUT/synA" --tokenizer "$TOK" --corpus "$OUT/corpus" --batch 4 --log-every 1 --val-every 2 --save-every 2 --val-examples 2 --val-rprecision 0 --spm-vocab 120 "$@"; }
+lmt --out "$OUT/pre" --stage pretrain --lm tiny --steps 4 >/dev/null 2>"$OUT/pre.log" || { fail "train --stage pretrain exited non-zero"; cat "$OUT/pre.log"; }
+lmt --out "$OUT/hg" --stage instruct --init "$OUT/pre" --steps 4 --stop-after 2 >/dev/null 2>"$OUT/hg.log" || { fail "train --stage instruct exited non-zero"; cat "$OUT/hg.log"; }
+lmt --out "$OUT/hg" --stage instruct --steps 4 --resume 2>/dev/null | grep -q "reached step 4" || fail "train --resume did not reach step 4"
+for f in config.json templates.json tokenizer/model.safetensors lm/config.json lm/spiece.model log.jsonl loss.png; do [ -s "$OUT/hg/$f" ] || fail "train: no $f"; done
+expect_error "already holds a model" lmt --out "$OUT/hg" --stage instruct --init "$OUT/pre" --steps 4
+"$BIN" generate --model "$OUT/hg" "The right hand picks up the mug." --seconds 2 --out "$OUT/gen1" --png "$OUT/gen1.png" --glb "$OUT/gen1.glb" >/dev/null 2>&1 || fail "generate exited non-zero"
+"$BIN" data validate "$OUT/gen1" >/dev/null || fail "generate: the output is not a valid dataset"
+grep -q '"object":"mug"' "$OUT/gen1/manifest.jsonl" && grep -q '"n_frames":40' "$OUT/gen1/manifest.jsonl" || fail "generate: want a 40-frame mug sequence"
+[ "$(head -c 4 "$OUT/gen1.glb")" = "glTF" ] && [ -s "$OUT/gen1.png" ] || fail "generate: no picture or glb"
+"$BIN" generate --model "$OUT/hg" "Grab it with your left hand." --object box --samples 2 --out "$OUT/gen2" >/dev/null 2>&1 || fail "generate --object --samples 2"
+[ "$(wc -l <"$OUT/gen2/manifest.jsonl")" = 2 ] || fail "generate --samples 2: want 2 sequences"
+test_id="$(grep -o '"id":"test_[^"]*"' "$OUT/synA/manifest.jsonl" | head -1 | cut -d'"' -f4)"
+"$BIN" caption --model "$OUT/hg" --data "$OUT/synA" "$test_id" >/dev/null 2>&1 || fail "caption exited non-zero"
+"$BIN" complete --model "$OUT/hg" --data "$OUT/synA" "$test_id" --predict --out "$OUT/pred" >/dev/null 2>&1 || fail "complete --predict exited non-zero"
+"$BIN" complete --model "$OUT/hg" --data "$OUT/synA" "$test_id" --interpolate --out "$OUT/interp" >/dev/null 2>&1 || fail "complete --interpolate exited non-zero"
+"$BIN" handgen --model "$OUT/hg" --data "$OUT/synA" "$test_id" --out "$OUT/hands" --png "$OUT/hands.png" >/dev/null 2>&1 || fail "handgen exited non-zero"
+"$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task t2hoi --samples 2 --out "$OUT/eg" 2>/dev/null | grep -q '"length_within_one_window":1' || fail "eval generate t2hoi: want every length within one window"
+[ "$(wc -l <"$OUT/eg/manifest.jsonl")" = 4 ] || fail "eval generate --samples 2: want 2 x 2 test sequences"
+"$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task hoi2t --out "$OUT/eg.jsonl" >/dev/null 2>&1 || fail "eval generate hoi2t exited non-zero"
+[ "$(wc -l <"$OUT/eg.jsonl")" = 2 ] || fail "eval generate hoi2t: want 2 captions"
+expect_error "names no known object" "$BIN" generate --model "$OUT/hg" "Wave hello." --out "$OUT/x1"
+expect_error "the prompt is empty" "$BIN" generate --model "$OUT/hg" "  " --out "$OUT/x2"
+expect_error "shorter than the shortest" "$BIN" generate --model "$OUT/hg" "Lift the mug." --seconds 0.2 --out "$OUT/x3"
+expect_error "--seconds must lie in" "$BIN" generate --model "$OUT/hg" "Lift the mug." --seconds 900 --out "$OUT/x4"
+expect_error "not a hoigpt model" "$BIN" generate --model "$TOK" "Lift the mug." --out "$OUT/x5"
+expect_error "unknown task" "$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task dance --out "$OUT/x6"
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

@@ -59,15 +59,24 @@ T5Config t5_preset(const std::string& name) {
     c.d_ff = 1024;
     c.num_layers = c.num_decoder_layers = 4;
     c.num_heads = 6;
+  } else if (name == "mini") {
+    // HOIGPT on one CPU core: ~10M parameters besides the embeddings; the vocabulary is set from
+    // the text tokenizer (a few hundred caption pieces + 100 extra ids + the HOI tokens).
+    c.vocab_size = 9000;
+    c.d_model = 256;
+    c.d_kv = 64;
+    c.d_ff = 768;
+    c.num_layers = c.num_decoder_layers = 3;
+    c.num_heads = 4;
   } else if (name == "base") {
     // google/flan-t5-base
   } else {
-    throw Error("unknown LM preset '" + name + "'; use tiny, small or base");
+    throw Error("unknown LM preset '" + name + "'; use tiny, mini, small or base");
   }
   return c;
 }
 
-std::vector<std::string> t5_preset_names() { return {"tiny", "small", "base"}; }
+std::vector<std::string> t5_preset_names() { return {"tiny", "mini", "small", "base"}; }
 
 nlohmann::json to_hf_json(const T5Config& c) {
   nlohmann::json j;

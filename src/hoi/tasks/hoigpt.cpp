@@ -96,6 +96,58 @@ void StreamConstraint::apply(const std::vector<std::vector<int64_t>>& prefixes, 
   }
 }
 
+// ---- joins and export ----------------------------------------------------------------------
+
+JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins, int64_t overlap) {
+  JoinReport r;
+  r.joins = static_cast<int64_t>(joins.size());
+  const int64_t T = seq.n_frames();
+  if (T < 4) return r;
+  // Points: both wrists and the object, [T, 3, 3]; velocity change |x[t+1] - 2 x[t] + x[t-1]| * fps.
+  auto p = torch::stack({seq.hand_translation(data::Side::kLeft), seq.hand_translation(data::Side::kRight),
+                         seq.object_translation()},
+                        1).to(torch::kDouble);
+  auto acc = (p.narrow(0, 2, T - 2) - 2 * p.narrow(0, 1, T - 2) + p.narrow(0, 0, T - 2)).norm(2, -1).amax(-1) * seq.fps;
+  auto a = acc.contiguous();
+  const double* d = a.data_ptr<double>();
+  std::vector<bool> at_join(static_cast<size_t>(T - 2), false);
+  for (int64_t j : joins)
+    for (int64_t t = j - 2; t <= j + overlap; ++t)
+      if (t >= 0 && t < T - 2) at_join[static_cast<size_t>(t)] = true;
+  std::vector<double> inside;
+  for (int64_t t = 0; t < T - 2; ++t) {
+    if (at_join[static_cast<size_t>(t)]) r.max_jump = std::max(r.max_jump, d[t]);
+    else inside.push_back(d[t]);
+  }
+  if (!inside.empty()) {
+    std::sort(inside.begin(), inside.end());
+    r.p99_inside = inside[std::min(inside.size() - 1, static_cast<size_t>(0.99 * static_cast<double>(inside.size())))];
+  }
+  return r;
+}
+
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype) {
+  auto m = HoiGpt::load(src);  // validates the folder
+  check(!fs::exists(dst), dst + " already exists; give a new folder to export to");
+  const auto tmp = dst + ".partial";
+  fs::remove_all(tmp);
+  fs::create_directories(fs::path(tmp) / "tokenizer");
+  for (const char* f : {"config.json", "model.safetensors"})
+    fs::copy_file(fs::path(m.tokenizer_dir()) / f, fs::path(tmp) / "tokenizer" / f);
+  const auto lm_dir = (fs::path(tmp) / "lm").string();
+  m.lm().to(dtype);
+  lm::save_t5(m.lm(), lm_dir);
+  m.text().save(lm_dir);
+  auto config = nlohmann::json::parse(io::read_file((fs::path(src) / "config.json").string()));
+  config["tokenizer"] = "tokenizer";
+  config["lm"] = "lm";
+  config["templates"] = "templates.json";
+  HoiGpt::write_config(tmp, m.examples().templates(), config);
+  for (const char* f : {"log.jsonl", "loss.png"})
+    if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
+  fs::rename(tmp, dst);
+}
+
 // ---- the model folder -----------------------------------------------------------------------
 
 void HoiGpt::write_config(const std::string& dir, const PromptTemplates& templates, const nlohmann::json& extra) {
@@ -208,7 +260,8 @@ std::vector<int64_t> HoiGpt::text_prompt(const std::string& text, const std::str
   return examples_->prompt(template_of(*examples_, options, seconds > 0 ? "t2hoi_length" : "t2hoi"), f);
 }
 
-std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, const TaskOptions& options) const {
+std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, const TaskOptions& options,
+                                                std::vector<std::vector<int64_t>>* joins) const {
   check(request.text.find_first_not_of(" \t\n\r") != std::string::npos, "the prompt is empty; give a sentence such as "
                                                                           "\"The right hand picks up the mug.\"");
   check(std::isfinite(request.seconds) && request.seconds >= 0 && request.seconds <= kMaxSeconds,
@@ -234,13 +287,14 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
   auto first = generate_codes(text_prompt(request.text, object, first_seconds, options),
                               windows > kMaxWindows ? kMaxWindows : windows, options);
   std::vector<data::HoiSequence> out;
+  if (joins) joins->assign(first.size(), {});
   for (size_t k = 0; k < first.size(); ++k) {
     auto seq = tokenizer_->decode(first[k], object, first[k].size(0) * fpc);
     if (windows > kMaxWindows) {
       TaskOptions one = options;
       one.samples = 1;
       one.seed = options.seed + 7919 * (k + 1);
-      seq = continue_to(seq, frames, one);
+      seq = continue_to(seq, frames, one, joins ? &(*joins)[k] : nullptr);
     } else if (frames > 0) {
       seq = slice_frames(seq, 0, frames);
     }
@@ -249,10 +303,12 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
   return out;
 }
 
-data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options) const {
+data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options,
+                                      std::vector<int64_t>* joins) const {
   const int64_t fpc = tokenizer_->frames_per_code();
   const int64_t given_windows = prediction_windows(kMaxWindows);
   const int64_t overlap = given_windows * fpc;
+  check(overlap == kJoinFrames, "continuation: the join length disagrees with the prediction prompt");
   while (seq.n_frames() < frames) {
     // The tail of what exists, encoded alone, is the given part of a prediction.
     auto tail = slice_frames(seq, seq.n_frames() - overlap, seq.n_frames());
@@ -272,6 +328,7 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     auto new_part = chunk.frames.narrow(0, 0, overlap);
     auto w = torch::linspace(0.0, 1.0, overlap).unsqueeze(1);
     auto blended = old_part * (1 - w) + new_part * w;
+    if (joins && seq.n_frames() - overlap < frames) joins->push_back(seq.n_frames() - overlap);
     seq.frames = torch::cat({seq.frames.narrow(0, 0, seq.n_frames() - overlap), blended,
                              chunk.frames.narrow(0, overlap, chunk.n_frames() - overlap)},
                             0);

@@ -55,6 +55,23 @@ inline constexpr int64_t kMaxWindows = 49;
 // Longest sequence a request may ask for.
 inline constexpr double kMaxSeconds = 120.0;
 
+// Frames a continuation chunk is cross-faded over (the prediction prompt's 10 windows).
+inline constexpr int64_t kJoinFrames = 40;
+
+// How smooth the joins of a continued sequence are: the velocity change per frame (m/s per
+// frame, the largest of the two wrists and the object) inside each join's cross-fade and one
+// frame either side, against the 99th percentile of the same measure everywhere else.
+struct JoinReport {
+  int64_t joins = 0;
+  double max_jump = 0;      // largest velocity change at a join
+  double p99_inside = 0;    // 99th percentile inside the chunks
+};
+JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins, int64_t overlap = kJoinFrames);
+
+// Copies model folder `src` to `dst` for shipping: the LM's weights in `dtype` (bfloat16 halves
+// them), the tokenizer's config and weights, the templates and config; no training state.
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype);
+
 // Forces the parts of an HOI-only output a task fixes: the number of windows (then </hoi>), and
 // per stream position a given token. Row r of a batch belongs to input r / rows_per_input.
 class StreamConstraint : public lm::LogitsProcessor {
@@ -93,8 +110,10 @@ class HoiGpt {
   const ExampleMaker& examples() const { return *examples_; }
   const std::vector<ObjectName>& objects() const { return objects_; }
 
-  // Text → HOI: `samples` sequences of the object the text names.
-  std::vector<data::HoiSequence> generate(const T2HoiRequest& request, const TaskOptions& options = {}) const;
+  // Text → HOI: `samples` sequences of the object the text names. With `joins`, the first frame
+  // of every continuation chunk's cross-fade, per sample (empty for one-chunk sequences).
+  std::vector<data::HoiSequence> generate(const T2HoiRequest& request, const TaskOptions& options = {},
+                                          std::vector<std::vector<int64_t>>* joins = nullptr) const;
   // One stream to generate: a prompt and what the task fixes of the output.
   struct StreamRequest {
     std::vector<int64_t> prompt;          // input ids (eos-terminated)
@@ -124,8 +143,10 @@ class HoiGpt {
 
  private:
   // Continues `seq` to `frames` frames chunk by chunk: each chunk is a prediction given the last
-  // frames (encoded alone), cross-faded into the sequence over those frames.
-  data::HoiSequence continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options) const;
+  // frames (encoded alone), cross-faded into the sequence over those frames (their first frames
+  // appended to `joins`).
+  data::HoiSequence continue_to(data::HoiSequence seq, int64_t frames, TaskOptions options,
+                                std::vector<int64_t>* joins) const;
 
   std::string dir_, tokenizer_dir_;
   std::shared_ptr<tokenizer::Tokenizer> tokenizer_;

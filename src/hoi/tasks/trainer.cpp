@@ -273,6 +273,12 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
       config.vocab_size = text.size();
       lm::T5Model model(config);
       model->reset_parameters(seed);
+      // Hugging Face's N(0, 1) lm_head makes the first logits ~sqrt(D) wide (a first loss near 60
+      // for `small`); from scratch it starts at N(0, 1/D), logits of unit scale, a loss near ln V.
+      if (model->lm_head) {
+        torch::NoGradGuard no_grad;
+        model->lm_head->weight.mul_(1.0 / std::sqrt(static_cast<double>(config.d_model)));
+      }
       lm::save_t5(*model, lm_dir.string());
       text.save(lm_dir.string());
     } else if (is_hoigpt_folder(start)) {
