@@ -171,13 +171,12 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
 
   std::unique_ptr<lm::HoiGrammar> grammar;
   std::vector<const lm::LogitsProcessor*> processors;
-  const bool hoi_vocab = tok && tok->token_id("<hoi>").has_value();
+  const auto hoi_vocab = tok ? tok->hoi_vocab() : std::nullopt;
   if (a.grammar == "auto") a.grammar = hoi_vocab ? "free" : "none";
   if (a.grammar != "none") {
     check(a.grammar == "free" || a.grammar == "hoi", "--grammar '" + a.grammar + "': use auto, none, free or hoi");
-    check(hoi_vocab, "--grammar " + a.grammar + " needs the HOI tokens in " + a.model + "'s tokenizer");
-    auto v = lm::HoiVocab::lookup([&](const std::string& t) { return tok->token_id(t); }, model->config().eos_token_id);
-    grammar = std::make_unique<lm::HoiGrammar>(v, model->config().vocab_size,
+    check(hoi_vocab.has_value(), "--grammar " + a.grammar + " needs the HOI tokens in " + a.model + "'s tokenizer");
+    grammar = std::make_unique<lm::HoiGrammar>(*hoi_vocab, model->config().vocab_size,
                                                a.grammar == "hoi" ? lm::HoiMode::kHoiOnly : lm::HoiMode::kFree,
                                                a.options.max_new_tokens);
     processors.push_back(grammar.get());

@@ -45,6 +45,19 @@ echo "== hoigpt eval (the shipped evaluator): the reconstructions read through t
 echo "   (R-Precision batches of 5 here: the demo's test split holds 10 sequences, the protocol uses 32)"
 "$BIN" eval motion --data "$OUT/data" --generated "$OUT/decoded" --evaluator models/evaluator-small --batch 5 \
   --repeats 5 --iv-sequences 4 --name "tokenizer reconstruction"
+echo
+HOIGPT_MODEL="${HOIGPT_MODEL:-models/hoigpt-small}"
+rm -rf "$OUT/generated" "$OUT/predicted"  # earlier demo runs
+echo "== hoigpt generate (the shipped HOIGPT model, $HOIGPT_MODEL): text -> HOI"
+echo "   (the second sentence is a test-split caption: an object/action combination no training sequence has)"
+"$BIN" generate --model "$HOIGPT_MODEL" --seconds 4 --out "$OUT/generated" --png "$OUT/generated.png" --glb "$OUT/generated.glb" \
+  "The right hand picks up the mug and drinks from it." \
+  "The right hand picks the bowl up, and then turns it over."
+echo
+echo "== hoigpt caption / complete --predict (test sequence $TID of the small set)"
+"$BIN" caption --model "$HOIGPT_MODEL" --data "$OUT/data" "$TID"
+"$BIN" complete --model "$HOIGPT_MODEL" --data "$OUT/data" "$TID" --predict --out "$OUT/predicted" --png "$OUT/predicted.png"
 echo "demo: wrote $OUT/hand_poses.png, $OUT/hand_poses.glb, $OUT/objects.png, the dataset $OUT/data,"
 echo "      $OUT/sequence.png / $OUT/sequence.glb (sequence $ID), $OUT/long_sequence.png / .glb (long sequence $LONG_ID),"
-echo "      the token corpus $OUT/tokens, and $OUT/original.png next to $OUT/reconstruction.png (.glb) of $TID"
+echo "      the token corpus $OUT/tokens, $OUT/original.png next to $OUT/reconstruction.png (.glb) of $TID,"
+echo "      and HOIGPT's $OUT/generated.png / .glb (two sentences) and $OUT/predicted.png ($TID predicted from its first fifth)"

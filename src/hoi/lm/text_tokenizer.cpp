@@ -235,6 +235,11 @@ std::vector<std::string> TextTokenizer::hoi_tokens(int hand_codes, int object_co
   return hoi_token_names(hand_codes, object_codes);
 }
 
+std::optional<HoiVocab> TextTokenizer::hoi_vocab() const {
+  if (!token_id(kHoiOpen)) return std::nullopt;
+  return HoiVocab::lookup([&](const std::string& t) { return token_id(t); }, eos_id());
+}
+
 // ---- encode / decode ------------------------------------------------------------------------
 
 std::vector<int64_t> TextTokenizer::encode(const std::string& text, bool add_eos) const {

@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "hoi/core/hoi_tokens.h"
 #include "hoi/lm/sentencepiece_model.h"
 
 namespace hoi::lm {
@@ -64,6 +65,8 @@ class TextTokenizer {
 
   // <hoi>, </hoi>, <hoi_mask>, <hand_0>…<hand_{hand_codes-1}>, <obj_0>…<obj_{object_codes-1}>.
   static std::vector<std::string> hoi_tokens(int hand_codes, int object_codes);
+  // The ids of the HOI tokens (core/hoi_tokens.h), or nullopt when the vocabulary has no <hoi>.
+  std::optional<HoiVocab> hoi_vocab() const;
 
  private:
   TextTokenizer() = default;

@@ -147,7 +147,10 @@ ExampleMaker::ExampleMaker(const lm::TextTokenizer& text, PromptTemplates templa
     : text_(text), templates_(std::move(templates)), o_(options) {
   o_.spans.validate();
   check(o_.length_prob >= 0 && o_.length_prob <= 1, "length_prob must lie in [0, 1]");
-  vocab_ = HoiVocab::lookup([&](const std::string& t) { return text_.token_id(t); }, text_.eos_id());
+  auto v = text_.hoi_vocab();
+  check(v.has_value(), "the LM's text tokenizer has no HOI tokens (<hoi> …); make the model folder with `hoigpt train`, "
+                       "or add them with `hoigpt lm add-hoi-tokens`");
+  vocab_ = *v;
   check(vocab_.hand_count == hand_codes && vocab_.object_count == object_codes,
         "the LM's text tokenizer holds " + std::to_string(vocab_.hand_count) + " hand and " +
             std::to_string(vocab_.object_count) + " object code tokens, but the HOI tokenizer has " +
