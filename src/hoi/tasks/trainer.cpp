@@ -522,6 +522,12 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   check(fs::exists(lm_dir / "config.json") && fs::exists(lm_dir / "spiece.model"),
         "lm train: '" + out_dir + "' is not a prepared model folder (no lm/config.json and lm/spiece.model); prepare "
         "it from a tokenizer and an LM start (a preset, a Hugging Face T5 folder or a stage-1 model folder) first");
+  // The corpus must come from the tokenizer the model folder holds (a later fine-tune of the
+  // tokenizer folder given on the command line changes every code).
+  if (!train.tokenizer_digest.empty() && fs::exists(out / "tokenizer" / "model.safetensors"))
+    check(train.tokenizer_digest == tokenizer_digest((out / "tokenizer").string()),
+          "lm train: the corpus was encoded by other tokenizer weights than " + (out / "tokenizer").string() +
+              " (the model's own copy); pass --tokenizer " + (out / "tokenizer").string());
   check(train.size() > 0, "lm train: the training corpus is empty (0 sequences); build it from a dataset split that "
                           "holds sequences");
   check(train.hand_codes > 0 && train.object_codes > 0,
