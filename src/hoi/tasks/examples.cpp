@@ -163,6 +163,14 @@ std::string ExampleMaker::display_name(const std::string& object) const {
   return it == display_.end() ? object : it->second;
 }
 
+PromptFields ExampleMaker::fields_of(const data::SequenceInfo& info) const {
+  PromptFields f;
+  f.object = display_name(info.object);
+  f.frames = info.n_frames;
+  f.seconds = static_cast<double>(info.n_frames) / info.fps;
+  return f;
+}
+
 std::vector<std::string> ExampleMaker::templates_of(const std::string& list) const {
   return o_.held_out_templates ? templates_.held_out(list) : templates_.seen(list);
 }
@@ -185,11 +193,8 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
     auto c = span_corrupt(tokens, o_.spans, rng, [&](int k) { return text_.extra_id(k); }, text_.extra_ids(), eos);
     return Example{std::move(c.input), std::move(c.target), kind};
   };
-  PromptFields f;
+  PromptFields f = fields_of(s.info);
   f.caption = caption;
-  f.object = display_name(s.info.object);
-  f.frames = s.info.n_frames;
-  f.seconds = static_cast<double>(s.info.n_frames) / s.info.fps;
   switch (kind) {
     case ExampleKind::kSpanText: return span(text_.encode(caption, false));
     case ExampleKind::kSpanHoi: return span(vocab_.stream(s.codes));

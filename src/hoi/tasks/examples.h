@@ -77,6 +77,8 @@ class ExampleMaker {
   // listed are used as they are.
   void set_display_names(std::map<std::string, std::string> names) { display_ = std::move(names); }
   std::string display_name(const std::string& object) const;
+  // The fields a sequence gives every template: its object's display name, frames and seconds.
+  PromptFields fields_of(const data::SequenceInfo& info) const;
   // The template list a task draws from ("t2hoi", "t2hoi_length", …) under these options.
   std::vector<std::string> templates_of(const std::string& list) const;
 

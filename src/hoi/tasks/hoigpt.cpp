@@ -328,7 +328,7 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     auto new_part = chunk.frames.narrow(0, 0, overlap);
     auto w = torch::linspace(0.0, 1.0, overlap).unsqueeze(1);
     auto blended = old_part * (1 - w) + new_part * w;
-    if (joins && seq.n_frames() - overlap < frames) joins->push_back(seq.n_frames() - overlap);
+    if (joins) joins->push_back(seq.n_frames() - overlap);
     seq.frames = torch::cat({seq.frames.narrow(0, 0, seq.n_frames() - overlap), blended,
                              chunk.frames.narrow(0, overlap, chunk.n_frames() - overlap)},
                             0);
@@ -353,11 +353,8 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   check(!seqs.empty(), "caption: no sequences were given");
   std::vector<std::vector<int64_t>> prompts;
   for (const TaskSequence* s : seqs) {
-    PromptFields f;
+    PromptFields f = examples_->fields_of(s->info);
     f.motion = hoi_text(s->codes);
-    f.object = examples_->display_name(s->info.object);
-    f.frames = s->info.n_frames;
-    f.seconds = s->info.n_frames / s->info.fps;
     prompts.push_back(examples_->prompt(template_of(*examples_, options, "hoi2t"), f));
   }
   auto g = generation_options(options, options.max_caption_tokens);
@@ -381,11 +378,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
     check(W <= kMaxWindows, "sequence '" + s->info.id + "' has " + std::to_string(W) + " windows; a completion handles at most " +
                                 std::to_string(kMaxWindows) + " (" + std::to_string(kMaxWindows * 4 / 20.0) + " s)");
     auto given = given_codes(task, *s).to(torch::kLong).contiguous();
-    PromptFields f;
+    PromptFields f = examples_->fields_of(s->info);
     f.motion = hoi_text(given);
-    f.object = examples_->display_name(s->info.object);
-    f.frames = s->info.n_frames;
-    f.seconds = s->info.n_frames / s->info.fps;
     StreamRequest r;
     r.prompt = examples_->prompt(template_of(*examples_, options, task_name(task)), f);
     if (task == Task::kPredict) {

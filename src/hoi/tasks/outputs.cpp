@@ -95,11 +95,8 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
     if (o.task == Task::kTextToHoi) {
       std::vector<HoiGpt::StreamRequest> reqs;
       for (const auto* s : batch) {
-        PromptFields f;
+        PromptFields f = ex.fields_of(s->info);
         f.caption = s->info.captions.empty() ? s->info.object : s->info.captions.front();
-        f.object = ex.display_name(s->info.object);
-        f.frames = s->info.n_frames;
-        f.seconds = s->info.n_frames / s->info.fps;
         reqs.push_back({ex.prompt(d.templ, f), {s->windows(), {}}});
       }
       codes = model.generate_streams(reqs, d);
