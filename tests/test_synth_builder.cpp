@@ -334,6 +334,38 @@ TEST(SequenceBuilder, AnOpenLidIsWorkedBackAndForth) {
   for (const auto& c : built.info.captions) EXPECT_NE(c.find("opens and closes"), std::string::npos) << c;
 }
 
+// Typing: after opening, both hands rest on the keyboard (touching it, not inside it), the
+// fingers move while the laptop and its lid stay still, and the captions say so.
+TEST(SequenceBuilder, AnOpenLaptopIsTypedOn) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& b = builder("laptop");
+  ASSERT_TRUE(b.traits().keyboard);
+  hs::BuildOptions o;
+  o.max_frames = 800;
+  auto built = b.build(planned("laptop", "open:LR,type:LR", 4), o);
+  ASSERT_EQ(built.played.steps.size(), 2u);
+  const auto& typing = built.info.actions[1];
+  const int64_t n = typing.end - typing.start;
+  ASSERT_GT(n, 40);  // 2 s of typing and more
+  auto angle = built.sequence.object_articulation().narrow(0, typing.start, n);
+  EXPECT_LT((angle.max() - angle.min()).item<float>(), 1e-5f);
+  auto obj_t = built.sequence.object_translation().narrow(0, typing.start, n);
+  EXPECT_LT((obj_t - obj_t[0]).abs().max().item<float>(), 1e-5f);
+  auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+  auto m = hd::measure_frames(posed, *objects().get("laptop"));
+  for (int s = 0; s < 2; ++s) {
+    EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.005f);
+    // In contact for most of the action (the reach there and the withdrawal are not).
+    auto touching = m.contact[s].narrow(0, typing.start, n).to(torch::kFloat32).mean().item<float>();
+    EXPECT_GT(touching, 0.4f) << "side " << s;
+    // The fingers strike keys: the finger angles change from frame to frame while typing.
+    auto pose = built.sequence.hand_rot6d(s == 0 ? Side::kLeft : Side::kRight).narrow(0, typing.start, n).narrow(1, 1, 15).reshape({n, -1});
+    EXPECT_GT((pose.slice(0, 1) - pose.slice(0, 0, -1)).abs().amax(1).gt(1e-3).sum().item<int64_t>(), n / 4);
+  }
+  for (const auto& c : built.info.captions) EXPECT_NE(c.find("types"), std::string::npos) << c;
+  EXPECT_TRUE(built.info.contact_left && built.info.contact_right);
+}
+
 }  // namespace
 
 namespace {

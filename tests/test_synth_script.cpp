@@ -181,6 +181,36 @@ TEST(Script, FavourLongDrawsMoreActionsMoreOften) {
   for (const auto& [n, count] : favoured) EXPECT_TRUE(n >= 1 && n <= 8) << n;
 }
 
+// A laptop is typed on with its lid open, by both hands; nothing else has a keyboard.
+TEST(Script, OnlyAnOpenLaptopIsTypedOn) {
+  const auto laptop = object_traits("laptop", true, 0.33f);
+  ASSERT_TRUE(laptop.keyboard);
+  EXPECT_FALSE(object_traits("box", true, 0.34f).keyboard);
+  EXPECT_FALSE(object_traits("mug", false, 0.118f).keyboard);
+  const std::vector<Side> both{Side::kLeft, Side::kRight};
+  EXPECT_NO_THROW(check_script(laptop, Script{{{Action::open, both}, {Action::type_on, both}}}));
+  EXPECT_THROW(check_script(laptop, Script{{{Action::type_on, both}}}), hoi::Error);  // still closed
+  EXPECT_THROW(check_script(laptop, Script{{{Action::open, both}, {Action::type_on, {Side::kRight}}}}), hoi::Error);
+  EXPECT_THROW(check_script(object_traits("box", true, 0.34f), Script{{{Action::open, both}, {Action::type_on, both}}}),
+               hoi::Error);
+  EXPECT_EQ(parse_action("type"), Action::type_on);
+  std::mt19937_64 rng(5);
+  int typed = 0;
+  for (int i = 0; i < 300; ++i) {
+    const Script s = sample_script(laptop, rng, 1, 8, true);
+    bool open = false;
+    for (const auto& st : s.steps) {
+      if (st.action == Action::open) open = true;
+      if (st.action == Action::close) open = false;
+      if (st.action == Action::type_on) {
+        EXPECT_TRUE(open) << s.key();
+        ++typed;
+      }
+    }
+  }
+  EXPECT_GT(typed, 10);
+}
+
 TEST(Script, LargeLiddedObjectsAreClosedBeforeBothHandsTakeThem) {
   const auto box = object_traits("box", true, 0.34f);
   ASSERT_TRUE(box.two_handed && box.articulated);

@@ -202,6 +202,44 @@ TEST(TaskCorpus, SaveLoadRoundTripAndCorruptFiles) {
   EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "train"); }).find("offsets"), std::string::npos);
 }
 
+// A cached corpus is reused only for the same tokenizer weights and the same sequences: a data
+// set synthesised again (other manifest lines) or another tokenizer rebuilds it.
+TEST(TaskCorpus, CacheIsRebuiltForOtherDataOrWeights) {
+  auto tok = tiny_tokenizer();
+  const auto root = temp_dir("cache");
+  const auto tok_dir = root / "tok";
+  tokenizer::save_model_folder(tok_dir.string(), tok->config(), tok->model());
+  auto write_data = [&](int frames) {
+    const auto ds_dir = root / "data";
+    fs::remove_all(ds_dir);
+    data::DatasetWriter w(ds_dir.string());
+    for (int i = 0; i < 2; ++i) {
+      data::SequenceInfo info;
+      info.id = "test_00000" + std::to_string(i);
+      info.split = "test";
+      info.captions = {kCaptions[i]};
+      w.add(info, toy_sequence(frames + 8 * i, 0.3 * i));
+    }
+    w.finish();
+    return data::Dataset::open(ds_dir.string(), {"box"});
+  };
+  const auto cache = (root / "corpus").string();
+  auto ds = write_data(32);
+  auto first = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);
+  ASSERT_EQ(first.size(), 2u);
+  EXPECT_EQ(first.sequences[0].info.n_frames, 32);
+  auto again = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);  // reused
+  EXPECT_TRUE(torch::equal(again.sequences[1].codes, first.sequences[1].codes));
+  ds = write_data(40);  // the same ids, other sequences
+  auto rebuilt = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);
+  EXPECT_EQ(rebuilt.sequences[0].info.n_frames, 40);
+  EXPECT_EQ(load_task_corpus(cache, "test").sequences[0].info.n_frames, 40);  // and saved
+  io::write_file_atomic((tok_dir / "config.json").string(), io::read_file((tok_dir / "config.json").string()) + "\n");
+  auto other = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);
+  EXPECT_EQ(other.tokenizer_digest, tokenizer_digest(tok_dir.string()));
+  EXPECT_EQ(load_task_corpus(cache, "test").tokenizer_digest, tokenizer_digest(tok_dir.string()));
+}
+
 // ---- examples -------------------------------------------------------------------------------
 
 TEST(Examples, EveryTaskHasItsInputAndTarget) {

@@ -245,6 +245,9 @@ struct SequenceBuilder::Data {
   M3 home_rotation[2];
   double home_height[2] = {0, 0};
   Angles relaxed{};     // fingers of a hand at rest on the table
+  // The base's top face where typing hands go (keyboard objects): canonical x from the front
+  // edge to the hinge, the face's height y, and its z extent (left to right as the typist sees it).
+  double keys_x[2] = {0, 0}, keys_y = 0, keys_z[2] = {0, 0};
   std::vector<V3> relaxed_samples[2];  // every 8th vertex of the relaxed hand, hand frame
 
   std::vector<int> entries_of(GraspKind kind, int side = -1) const {
@@ -576,6 +579,10 @@ class Run {
   // Both hands take the chosen lid grasp; returns the base hand's side and the lid hand's.
   std::pair<Side, Side> take_lid(const LidChoice& c);
   void work_lid(const ScriptStep& step);
+  void type_on(const ScriptStep& step);
+  // The hand of side s at rest on the keyboard (palm down over the keys, its lowest sampled vertex
+  // 2 mm above them), `lateral` metres toward the typist's right of its home spot.
+  HandState typing_pose(int s, const ObjState& o, double lateral, double yaw) const;
 
   // Rigid motion of the object about its centre by delta (world), plus a translation.
   ObjState moved(const ObjState& o, const M3& delta, const V3& shift) const {
@@ -1100,6 +1107,83 @@ void Run::work_lid(const ScriptStep& step) {
   retreat(still);
 }
 
+// Typing on an open laptop: both hands travel to the keyboard and rest there palm down, then the
+// fingers strike keys in turn (a finger lifts 1-2 cm and comes down again, 3-6 strikes a second
+// per hand) while the wrists drift slowly along the rows, for 2-4 s; then both withdraw.
+void Run::type_on(const ScriptStep& step) {
+  const ObjState o = frames_.back().obj;
+  check(d_.traits.keyboard, "sequence " + plan_.id + ": '" + d_.object->name() + "' has no keyboard to type on");
+  HandState key[2];
+  std::array<HandPath, 2> go{};
+  double t_go = 0;
+  for (Side side : step.hands) {
+    const int s = idx(side);
+    const double yaw = (s == idx(Side::kRight) ? 1 : -1) * uniform(0.1, 0.3);  // wrists turned in a little
+    key[s] = typing_pose(s, o, uniform(-0.01, 0.01), yaw);
+    const HandState a = start_of(s);
+    const Travel tr = travel(s, a, key[s], near_[s], Hold{});
+    go[s] = tr.path;
+    t_go = std::max(t_go, travel_time(tr, a, key[s], 0.9, 1.5));
+    near_[s] = {};
+  }
+  phase(t_go, nullptr, go);
+
+  // Strikes: (time in [0,1] of the phase, finger chain 0-3: index, middle, pinky, ring; height).
+  struct Strike {
+    double at, lift;
+    int chain;
+  };
+  const double duration = uniform(2.0, 4.0);
+  std::array<HandPath, 2> typing{};
+  for (Side side : step.hands) {
+    const int s = idx(side);
+    std::vector<Strike> strikes;
+    const double rate = uniform(3.0, 6.0);  // per second
+    for (double t = uniform(0.0, 0.3); t < duration - 0.2; t += uniform(0.5, 1.5) / rate)
+      strikes.push_back({t / duration, uniform(0.25, 0.45), pick(4)});
+    const double wander = uniform(0.005, 0.02), wander_hz = uniform(0.2, 0.5), phase0 = uniform(0, 2 * kPi);
+    const HandState rest = key[s];
+    const V3 across = frames_.back().obj.pose.R * V3{0, 0, 1};  // along the rows
+    const double strike_u = 0.2 / duration;                       // one strike lasts 0.2 s
+    typing[s] = [rest, strikes, across, wander, wander_hz, phase0, duration, strike_u](double u) {
+      HandState h = rest;
+      const double t = u * duration;
+      const double ramp = std::min(1.0, std::min(t, duration - t) / 0.3);
+      h.pose.t = h.pose.t + across * (wander * ramp * std::sin(2 * kPi * wander_hz * t + phase0));
+      for (const Strike& k : strikes) {
+        const double v = (u - k.at) / strike_u;
+        if (v <= 0 || v >= 1) continue;
+        const double bump = 0.5 * (1 - std::cos(2 * kPi * v));  // up and down again
+        const int mcp = 1 + 3 * k.chain;
+        h.angles[3 * mcp + 2] -= k.lift * bump;            // the finger lifts at its knuckle
+        h.angles[3 * (mcp + 1) + 2] -= 0.5 * k.lift * bump;  // and straightens a little
+      }
+      return h;
+    };
+  }
+  phase(duration, nullptr, typing);
+  retreat(step.hands);
+}
+
+HandState Run::typing_pose(int s, const ObjState& o, double lateral, double yaw) const {
+  // Canonical -x is the laptop's front and +z the typist's right; y is up from the base.
+  const double sign = s == idx(Side::kRight) ? 1 : -1;
+  const double x = d_.keys_x[0] + 0.45 * (d_.keys_x[1] - d_.keys_x[0]);
+  const double zc = 0.5 * (d_.keys_z[0] + d_.keys_z[1]), half = 0.5 * (d_.keys_z[1] - d_.keys_z[0]);
+  const V3 spot = o.pose.R * V3{x, d_.keys_y, zc + sign * 0.45 * half + lateral} + o.pose.t;
+  // The hand turned with the laptop: its yaw away from rest, plus a little inward.
+  const M3 M = o.pose.R * d_.rest_rotation.t();
+  const double laptop_yaw = std::atan2(M.m[1][0] - M.m[0][1], M.m[0][0] + M.m[1][1]);
+  HandState h{{rot_z(laptop_yaw + yaw) * d_.home_rotation[s], {0, 0, 0}}, d_.relaxed};
+  // The centroid of the hand's sample over the spot, then lowered until it is 2 mm above the keys.
+  V3 c{0, 0, 0};
+  for (const V3& v : d_.relaxed_samples[s]) c = c + v;
+  c = h.pose.R * (c * (1.0 / static_cast<double>(d_.relaxed_samples[s].size())));
+  h.pose.t = {spot.x - c.x, spot.y - c.y, spot.z + d_.home_height[s]};
+  for (int k = 0; k < 3; ++k) h.pose.t.z -= rest_clearance(s, h, o) - 0.002;
+  return h;
+}
+
 // The lid turns from `from` to `to` with the hands holding it (minimum jerk, its free edge moving
 // at about 0.25-0.45 m/s at the peak, at least min_s seconds).
 void Run::sweep_lid(double from, double to, double min_s) {
@@ -1227,6 +1311,7 @@ void Run::play() {
       case Action::open: lid(step, d_.range[0] + (d_.range[1] - d_.range[0]) * uniform(0.85, 1.0)); break;
       case Action::close: lid(step, d_.range[0]); break;
       case Action::work_lid: work_lid(step); break;
+      case Action::type_on: type_on(step); break;
     }
     if (i + 1 < script.steps.size()) pause(uniform(pause_[0], pause_[1]));  // none while holding on the table
     spans_.push_back({start == 0 ? 0 : start + 1, static_cast<int64_t>(frames_.size())});
@@ -1406,7 +1491,12 @@ SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, 
 
   d.traits = object_traits(object->name(), object->articulated(), std::max({size.x, size.y, size.z}));
   if (d.entries_of(GraspKind::two_hand).empty()) d.traits.two_handed = false;
-  if (d.entries_of(GraspKind::lid).empty()) d.traits.articulated = false;
+  if (d.entries_of(GraspKind::lid).empty()) d.traits.articulated = false, d.traits.keyboard = false;
+  if (d.traits.keyboard) {
+    const auto b = geometry::bounds(object->parts()[0].mesh.vertices);
+    d.keys_x[0] = b.lo.x, d.keys_x[1] = b.hi.x, d.keys_y = b.hi.y;
+    d.keys_z[0] = b.lo.z, d.keys_z[1] = b.hi.z;
+  }
 
   // Hands at rest: palm down on the table, fingers pointing away from the person (+y).
   d.home_rotation[idx(Side::kRight)] = from_columns({0, -1, 0}, {0, 0, 1}, {-1, 0, 0});

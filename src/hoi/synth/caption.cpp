@@ -34,6 +34,7 @@ std::vector<std::string> verb_phrases(Action a, const ObjectTraits& obj) {
     case Action::release: return {"lets go of {o}", "releases {o}", "opens the hand and lets go of {o}"};
     case Action::retreat: return {"pulls back", "moves away", "withdraws"};
     case Action::work_lid: return {obj.lid_use, obj.lid_use, "opens and closes {o} a few times"};
+    case Action::type_on: return {"types on {o}", "types something on {o}", "types a few lines on {o}"};
   }
   return {};
 }
@@ -115,6 +116,8 @@ std::vector<std::string> make_captions(const ObjectTraits& object, const std::ve
       throw Error("make_captions: the " + object.display + " has no specific use to describe");
     if (s.action == Action::work_lid && object.lid_use.empty())
       throw Error("make_captions: the " + object.display + " has no lid to work");
+    if (s.action == Action::type_on && !object.keyboard)
+      throw Error("make_captions: the " + object.display + " has no keyboard to type on");
     if (s.hands.size() > 2) throw Error("make_captions: a step has more than two hands");
   }
   std::vector<std::string> out;

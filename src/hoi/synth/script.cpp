@@ -19,6 +19,7 @@ const std::vector<std::pair<Action, const char*>>& action_table() {
       {Action::inspect, "inspect"},   {Action::pass, "pass"},         {Action::open, "open"},
       {Action::close, "close"},       {Action::use, "use"},           {Action::release, "release"},
       {Action::retreat, "retreat"},   {Action::work_lid, "work_lid"},
+      {Action::type_on, "type"},
   };
   return t;
 }
@@ -42,6 +43,7 @@ void add_lid_steps(const ObjectTraits& obj, const State& st, std::vector<ScriptS
   if (!obj.articulated) return;
   out.push_back({st.lid_open ? Action::close : Action::open, {Side::kLeft, Side::kRight}});
   if (st.lid_open) out.push_back({Action::work_lid, {Side::kLeft, Side::kRight}});
+  if (st.lid_open && obj.keyboard) out.push_back({Action::type_on, {Side::kLeft, Side::kRight}});
 }
 
 // The actions possible from `st` for `obj`, with the hands that would do them.
@@ -150,6 +152,11 @@ bool apply(const ObjectTraits& obj, State& st, const ScriptStep& step) {
         return false;
       st.hold = State::far;
       return true;
+    case Action::type_on:
+      if (!obj.keyboard || !st.lid_open || (st.hold != State::far && st.hold != State::near) || step.hands.size() != 2)
+        return false;
+      st.hold = State::far;
+      return true;
   }
   return false;
 }
@@ -218,6 +225,7 @@ ObjectTraits object_traits(const std::string& name, bool articulated, float max_
   if (articulated) {
     auto l = lid_uses.find(name);
     t.lid_use = l == lid_uses.end() ? "moves the lid back and forth" : l->second;
+    t.keyboard = name == "laptop";
   }
   return t;
 }

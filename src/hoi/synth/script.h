@@ -12,9 +12,9 @@ namespace hoi::synth {
 
 enum class Action {
   approach, grasp, lift, put_down, move, rotate, turn_over, shake, tilt, inspect, pass, open, close,
-  use, release, retreat, work_lid,
+  use, release, retreat, work_lid, type_on,
 };
-constexpr int kNumActions = 17;
+constexpr int kNumActions = 18;
 const std::vector<Action>& all_actions();
 const char* action_name(Action a);               // "put_down", …
 Action parse_action(const std::string& name);    // throws hoi::Error listing the names
@@ -28,6 +28,7 @@ struct ObjectTraits {
   std::string use;           // object-specific use clause ("drinks from it"), "" when none
   std::string pour;          // what tilting does ("pours from it"), "" when tilting is just tilting
   std::string lid_use;       // working the open lid back and forth ("tilts the screen back and forth"); articulated only
+  bool keyboard = false;     // has keys on its base to type on while the lid is open (laptop)
 };
 // Traits of a library object from its name and size (metres, extents at rest).
 ObjectTraits object_traits(const std::string& name, bool articulated, float max_extent_m);
@@ -49,7 +50,8 @@ struct Script {
 // machine over (hand far / near / holding on the table / holding in the air, lid open or closed):
 // e.g. `lift` needs the object on the table, `tilt` needs it held in the air, `pass` needs it held
 // by one hand, `open` needs a closed articulated object, `work_lid` an open one (both hands turn
-// the lid part way closed and open again, a few times). Deterministic for the generator's state.
+// the lid part way closed and open again, a few times), `type_on` an open object with a keyboard
+// (both hands type on it, the action named "type"). Deterministic for the generator's state.
 // The number of actions is uniform in [min_steps, max_steps], or with `favour_long` drawn with
 // weight (n - min_steps + 1) so that long scripts are common (the long profile).
 Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_steps = 1, int max_steps = 4,

@@ -213,8 +213,16 @@ TaskCorpus cached_task_corpus(const std::string& dir, const std::string& split, 
   const auto digest = tokenizer_digest(tokenizer_dir);
   if (fs::exists(fs::path(dir) / (split + ".safetensors"))) {
     auto c = load_task_corpus(dir, split);
-    if (c.tokenizer_digest == digest && c.search_sweeps == tok.search().sweeps) return c;
-    std::cerr << "corpus " << dir << "/" << split << " was made by other tokenizer weights; rebuilding it\n";
+    // The same sequences: the manifest lines it was made from (ids, scripts, captions, lengths).
+    const auto infos = dataset.split(split);
+    bool same_data = c.sequences.size() == infos.size();
+    for (size_t i = 0; same_data && i < infos.size(); ++i)
+      same_data = data::to_json(c.sequences[i].info).dump() == data::to_json(infos[i]).dump();
+    const bool same_tokenizer = c.tokenizer_digest == digest && c.search_sweeps == tok.search().sweeps;
+    if (same_tokenizer && same_data) return c;
+    std::cerr << "corpus " << dir << "/" << split << " was made "
+              << (same_tokenizer ? "from other sequences than " + dataset.dir() + "'s" : std::string("by other tokenizer weights"))
+              << "; rebuilding it\n";
   }
   auto c = build_task_corpus(tok, dataset, split, tokenizer_dir, workers);
   save_task_corpus(dir, split, c);

@@ -66,7 +66,8 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split);
 // Where a dataset keeps the corpus of a tokenizer: DATA/lm-corpus/<tokenizer_digest>, so any
 // copy of the same tokenizer finds it and other weights never do.
 std::string default_corpus_dir(const std::string& data_dir, const std::string& tokenizer_dir);
-// DIR/<split> when it exists and was made by this tokenizer folder (same digest), else built and
+// DIR/<split> when it exists and was made by this tokenizer folder (same digest) from the split's
+// current manifest lines (a re-synthesised or edited data set differs there), else built and
 // saved there first.
 TaskCorpus cached_task_corpus(const std::string& dir, const std::string& split, const tokenizer::Tokenizer& tok,
                               const std::string& tokenizer_dir, const data::Dataset& dataset, int workers = 0);
