@@ -2,6 +2,8 @@
 // greedy, the HOI grammar under random logits, Hugging Face folders (save/load, shards, HF names),
 // errors, and a tiny model that overfits a few pairs.
 #include <gtest/gtest.h>
+
+#include <set>
 #include <nlohmann/json.hpp>
 #include <torch/optim/adamw.h>
 #include <torch/torch.h>
@@ -231,6 +233,37 @@ TEST(HoiGrammar, ConstrainedGenerationFromARandomModel) {
   o.num_beams = 3;
   auto beams = generate(*m, {{4, 5, 6}}, o, {&g});
   EXPECT_EQ(hoi_stream_error(beams[0][0].ids, v, HoiMode::kHoiOnly, true), "");
+}
+
+// Hand-made prefixes: exactly the tokens that would complete an n-gram already generated are
+// banned; and a random model's greedy output under the processor never repeats a trigram.
+TEST(NoRepeatNGram, BansTheTokensThatRepeatAnNGram) {
+  auto banned = [](int n, std::vector<int64_t> prefix) {
+    auto scores = torch::zeros({1, 10});
+    NoRepeatNGram(n).apply({prefix}, scores);
+    std::vector<int64_t> out;
+    for (int64_t t = 0; t < 10; ++t)
+      if (std::isinf(scores[0][t].item<float>())) out.push_back(t);
+    return out;
+  };
+  EXPECT_EQ(banned(3, {5, 6, 7, 5, 6}), (std::vector<int64_t>{7}));
+  EXPECT_EQ(banned(3, {5, 6, 7, 5, 8}), (std::vector<int64_t>{}));
+  EXPECT_EQ(banned(2, {5, 6, 5, 8, 5}), (std::vector<int64_t>{6, 8}));
+  EXPECT_EQ(banned(1, {2, 4, 4}), (std::vector<int64_t>{2, 4}));
+  EXPECT_EQ(banned(3, {9, 9}), (std::vector<int64_t>{}));
+  EXPECT_EQ(banned(3, {9, 9, 9}), (std::vector<int64_t>{9}));
+  EXPECT_THROW(NoRepeatNGram(0), hoi::Error);
+  auto m = random_model(tiny(), 8);
+  GenerationOptions o;
+  o.max_new_tokens = 40;
+  NoRepeatNGram three(3);
+  auto out = generate(*m, {{4, 5, 6}, {7, 8}}, o, {&three});
+  for (auto& per : out) {
+    std::set<std::vector<int64_t>> seen;
+    const auto& ids = per[0].ids;
+    for (size_t i = 0; i + 3 <= ids.size(); ++i)
+      EXPECT_TRUE(seen.insert({ids[i], ids[i + 1], ids[i + 2]}).second) << "trigram repeated at " << i;
+  }
 }
 
 TEST(T5Checkpoint, SaveLoadGivesIdenticalLogits) {

@@ -71,6 +71,12 @@ TEST(Templates, TheBuiltinFileParsesWithAtLeast24PerList) {
   for (const auto& list : PromptTemplates::list_names()) EXPECT_GE(t.all(list).size(), 24u) << list;
 }
 
+// A caption is asked for with the sequence's object named (a sequence file always names it), so
+// the model need not guess the object from motion tokens alone.
+TEST(Templates, EveryBuiltinCaptionTemplateNamesTheObject) {
+  for (const auto& t : PromptTemplates::builtin().all("hoi2t")) EXPECT_TRUE(contains(t, "{object}")) << t;
+}
+
 TEST(Templates, LengthTemplatesSplitBetweenSecondsAndFrames) {
   int seconds = 0, frames = 0;
   for (const auto& s : PromptTemplates::builtin().all("t2hoi_length")) {

@@ -104,6 +104,26 @@ void HoiGrammar::apply(const std::vector<std::vector<int64_t>>& prefixes, torch:
   scores.masked_fill_(mask.logical_not(), kNegInf);
 }
 
+NoRepeatNGram::NoRepeatNGram(int n) : n_(n) {
+  check(n >= 1, "NoRepeatNGram: n must be at least 1, got " + std::to_string(n));
+}
+
+void NoRepeatNGram::apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const {
+  const auto k = static_cast<size_t>(n_ - 1);  // the n-gram's first n - 1 tokens end the prefix
+  for (size_t r = 0; r < prefixes.size(); ++r) {
+    const auto& p = prefixes[r];
+    if (p.size() < k + 1 && n_ > 1) continue;  // no complete n-gram yet
+    std::vector<int64_t> banned;
+    for (size_t i = 0; i + k < p.size(); ++i)
+      if (std::equal(p.begin() + static_cast<std::ptrdiff_t>(i), p.begin() + static_cast<std::ptrdiff_t>(i + k),
+                     p.end() - static_cast<std::ptrdiff_t>(k)))
+        banned.push_back(p[i + k]);
+    if (banned.empty()) continue;
+    auto row = scores.select(0, static_cast<int64_t>(r));
+    row.index_fill_(0, torch::tensor(banned, torch::kLong).to(scores.device()), kNegInf);
+  }
+}
+
 // ---- decoding -------------------------------------------------------------------------------
 
 namespace {

@@ -62,6 +62,17 @@ class HoiGrammar : public LogitsProcessor {
   std::vector<torch::Tensor> masks_;  // [V] bool per state
 };
 
+// Hugging Face's no_repeat_ngram_size: a token that would complete an n-gram the row has already
+// generated gets -inf (n = 3 stops a greedy caption from looping "and and and ...").
+class NoRepeatNGram : public LogitsProcessor {
+ public:
+  explicit NoRepeatNGram(int n);  // n >= 1
+  void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const override;
+
+ private:
+  int n_;
+};
+
 struct Generation {
   std::vector<int64_t> ids;  // generated tokens, without the start token and the final eos
   bool finished = false;     // ended with eos (false: stopped at max_new_tokens)

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <limits>
+#include <optional>
 
 #include "hoi/core/error.h"
 #include "hoi/io/safetensors.h"
@@ -360,7 +361,10 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   auto g = generation_options(options, options.max_caption_tokens);
   torch::NoGradGuard no_grad;
   TextOnly text_only(examples_->vocab());
-  auto out = lm::generate(*lm_.ptr(), prompts, g, {&text_only});
+  std::vector<const lm::LogitsProcessor*> processors{&text_only};
+  std::optional<lm::NoRepeatNGram> no_repeat;
+  if (options.no_repeat_ngram > 0) processors.push_back(&no_repeat.emplace(options.no_repeat_ngram));
+  auto out = lm::generate(*lm_.ptr(), prompts, g, processors);
   std::vector<std::vector<std::string>> captions(out.size());
   for (size_t i = 0; i < out.size(); ++i)
     for (const auto& gen : out[i]) captions[i].push_back(text_->decode(gen.ids));

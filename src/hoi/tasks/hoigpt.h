@@ -40,6 +40,7 @@ struct TaskOptions {
   uint64_t seed = 0;             // sampling seed
   std::string templ;             // the prompt template ("" = the first seen template of the task)
   int max_caption_tokens = 64;   // hoi2t: tokens generated at most
+  int no_repeat_ngram = 3;       // hoi2t: a caption never repeats a run of this many tokens (0 = off)
 };
 
 struct T2HoiRequest {
