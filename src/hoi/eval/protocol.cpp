@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/eval/caption_metrics.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
@@ -196,11 +197,13 @@ nlohmann::json evaluate_text(const Evaluator& ev, const data::Dataset& real, con
   std::map<std::string, std::string> by_id;
   for (const auto& t : texts) by_id[t.id] = t.text;
   std::vector<std::string> ids, captions;
+  std::vector<std::vector<std::string>> references;
   for (const auto& info : real.split(o.split)) {
     auto it = by_id.find(info.id);
     if (it == by_id.end()) continue;
     ids.push_back(info.id);
     captions.push_back(it->second);
+    references.push_back(info.captions);
     by_id.erase(it);
   }
   check(by_id.empty(), "generated caption for '" + (by_id.empty() ? std::string() : by_id.begin()->first) +
@@ -221,8 +224,17 @@ nlohmann::json evaluate_text(const Evaluator& ev, const data::Dataset& real, con
     top3.push_back(rp.top3);
     mmd.push_back(rp.mm_dist);
   }
-  return {{"sequences", N}, {"repeats", o.repeats}, {"r_precision_top1", interval_json(top1)},
-          {"r_precision_top2", interval_json(top2)}, {"r_precision_top3", interval_json(top3)}, {"mm_dist", interval_json(mmd)}};
+  nlohmann::json j{{"sequences", N}, {"repeats", o.repeats}, {"r_precision_top1", interval_json(top1)},
+                    {"r_precision_top2", interval_json(top2)}, {"r_precision_top3", interval_json(top3)}, {"mm_dist", interval_json(mmd)}};
+  // Overlap with the sequences' reference captions (fixed by the captions: no interval).
+  bool have_refs = true;
+  for (const auto& r : references) have_refs = have_refs && !r.empty();
+  if (have_refs) {
+    const auto s = caption_scores(captions, references);
+    for (const auto& [key, v] : {std::pair<const char*, double>{"bleu1", s.bleu1}, {"bleu4", s.bleu4}, {"rouge_l", s.rouge_l}, {"cider", s.cider}})
+      j[key] = {{"mean", v}, {"ci95", 0.0}};
+  }
+  return j;
 }
 
 namespace {
@@ -335,10 +347,12 @@ std::string motion_table(const std::vector<std::pair<std::string, nlohmann::json
 }
 
 std::string text_table(const std::vector<std::pair<std::string, nlohmann::json>>& rows) {
-  std::string t = "| method | R-Precision top-1 ↑ | top-2 ↑ | top-3 ↑ | MM-Dist ↓ |\n| --- | --- | --- | --- | --- |\n";
+  std::string t = "| method | R-Precision top-1 ↑ | top-2 ↑ | top-3 ↑ | MM-Dist ↓ | BLEU-1 ↑ | BLEU-4 ↑ | ROUGE-L ↑ | CIDEr ↑ |\n"
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& [name, j] : rows)
     t += "| " + name + " | " + cell(j, "r_precision_top1", 100.0, 2) + "% | " + cell(j, "r_precision_top2", 100.0, 2) + "% | " +
-         cell(j, "r_precision_top3", 100.0, 2) + "% | " + cell(j, "mm_dist") + " |\n";
+         cell(j, "r_precision_top3", 100.0, 2) + "% | " + cell(j, "mm_dist") + " | " + cell(j, "bleu1", 100.0) + " | " +
+         cell(j, "bleu4", 100.0) + " | " + cell(j, "rouge_l", 100.0) + " | " + cell(j, "cider") + " |\n";
   return t;
 }
 

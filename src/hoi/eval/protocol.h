@@ -39,7 +39,9 @@ struct GeneratedText {
   std::string id, text;
 };
 std::vector<GeneratedText> load_generated_text(const std::string& path);
-// R-Precision top-1/2/3 and MM-Dist of the generated captions against the real motions (Table 4).
+// R-Precision top-1/2/3 and MM-Dist of the generated captions against the real motions (Table 4),
+// and, when every sequence has reference captions, BLEU-1/4, ROUGE-L and CIDEr-D against them
+// (caption_metrics.h; "bleu1", "bleu4", "rouge_l", "cider" with ci95 0).
 nlohmann::json evaluate_text(const Evaluator& evaluator, const data::Dataset& real, const std::vector<GeneratedText>& texts,
                              const MotionProtocolOptions& options);
 
