@@ -6,11 +6,15 @@
 #include <iostream>
 
 #include "apps/cli.h"
+#include "hoi/core/error.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
+#include "hoi/eval/metrics.h"
 #include "hoi/eval/protocol.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
+#include "hoi/tasks/completion.h"
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/outputs.h"
@@ -98,18 +102,55 @@ int run_text(ProtocolArgs a, const GlobalOptions& g) {
 }
 
 struct BaselineArgs {
-  std::string data, kind = "real", out, split = "test";
+  std::string data, kind = "real", out, split = "test", task = "t2hoi";
   double sigma = 0.1;
   bool text = false;
 };
 
 int run_baseline(const BaselineArgs& a, const GlobalOptions& g) {
   auto ds = open_dataset(a.data);
+  const auto task = tasks::task_from_name(a.task);
+  if (task == tasks::Task::kPredict || task == tasks::Task::kInterpolate) {
+    tasks::write_completion_baseline(ds, task, a.kind, a.out, a.split);
+    std::cout << "eval baseline: " << a.kind << " " << a.task << " for the " << a.split << " split of " << a.data << " -> "
+              << a.out << "\n";
+    return 0;
+  }
+  check(task == tasks::Task::kTextToHoi || task == tasks::Task::kHoiToText,
+        "eval baseline: --task " + a.task + " has no baselines (t2hoi, hoi2t with --text, predict, interpolate)");
   if (a.text) eval::write_text_baseline(ds, a.kind, a.out, a.split, g.seed);
   else eval::write_motion_baseline(ds, a.kind, a.sigma, a.out, a.split, g.seed);
   std::cout << "eval baseline: " << a.kind << (a.text ? " captions" : " motion") << " for the " << a.split << " split of "
             << a.data << " -> " << a.out << "\n";
   return 0;
+}
+
+struct CompleteArgs {
+  std::string data, generated, task = "predict", split = "test", name = "generated", markdown;
+  bool json = false;
+};
+
+// Table 2's columns for one completion result.
+std::string completion_table(const std::string& name, const nlohmann::json& j) {
+  auto cell = [&](const char* key) {
+    if (!j.contains(key)) return std::string("–");
+    return eval::format_interval({j[key]["mean"].get<double>(), j[key]["ci95"].get<double>(), 2}, 1);
+  };
+  return "| method | ADE mm ↓ | FDE mm ↓ | object mm ↓ | object deg ↓ |\n| --- | --- | --- | --- | --- |\n| " + name + " | " +
+         cell("ade_mm") + " | " + cell("fde_mm") + " | " + cell("object_translation_mm") + " | " + cell("object_rotation_deg") +
+         " |\n";
+}
+
+int run_complete(const CompleteArgs& a) {
+  const auto task = tasks::task_from_name(a.task);
+  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
+  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  auto j = tasks::evaluate_completion(open_dataset(a.data), open_dataset(a.generated), task, *left, *right, a.split);
+  j["name"] = a.name;
+  ProtocolArgs p;
+  p.markdown = a.markdown;
+  p.json = a.json;
+  return report(p, j, completion_table(a.name, j));
 }
 
 void add_protocol_options(CLI::App* c, ProtocolArgs& a, const char* generated_help) {
@@ -201,10 +242,23 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();
   cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
 
+  auto ca = std::make_shared<CompleteArgs>();
+  auto* cc = ev->add_subcommand("complete", "completions against a split on the frames the task produced: ADE, FDE, object error (Table 2)");
+  cc->add_option("--data", ca->data, "dataset folder with the real split")->required();
+  cc->add_option("--generated", ca->generated, "generated dataset folder (ids <test id> or <test id>__<k>, the real lengths)")->required();
+  cc->add_option("--task", ca->task, "predict | interpolate | handgen")->capture_default_str();
+  cc->add_option("--split", ca->split, "real split the completions answer")->capture_default_str();
+  cc->add_option("--name", ca->name, "row name in the table")->capture_default_str();
+  cc->add_option("--markdown", ca->markdown, "append the table row to this Markdown file");
+  cc->add_flag("--json", ca->json, "print JSON instead of the table row");
+  cc->callback([ca, &g] { g.action = [ca] { return run_complete(*ca); }; });
+
   auto ba = std::make_shared<BaselineArgs>();
-  auto* cb = ev->add_subcommand("baseline", "write baseline generations: real, random, retrieval, noise (motion) or real, random (--text)");
+  auto* cb = ev->add_subcommand("baseline", "write baseline generations: real, random, retrieval, noise (motion), real, random (--text), "
+                                            "hold, velocity (--task predict), linear (--task interpolate)");
   cb->add_option("--data", ba->data, "dataset folder")->required();
-  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise")->capture_default_str();
+  cb->add_option("--task", ba->task, "t2hoi | predict | interpolate")->capture_default_str();
+  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise; hold | velocity (predict); linear (interpolate)")->capture_default_str();
   cb->add_option("--sigma", ba->sigma, "noise: standard deviations of each feature")->capture_default_str();
   cb->add_option("--split", ba->split, "split to answer")->capture_default_str();
   cb->add_option("--out", ba->out, "generated folder (motion) or JSON-lines file (--text)")->required();
