@@ -4,6 +4,7 @@
 
 #include <filesystem>
 #include <iostream>
+#include <optional>
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
@@ -102,7 +103,7 @@ int run_text(ProtocolArgs a, const GlobalOptions& g) {
 }
 
 struct BaselineArgs {
-  std::string data, kind = "real", out, split = "test", task = "t2hoi";
+  std::string data, kind = "real", out, split = "test", task = "t2hoi", evaluator = "models/evaluator-small";
   double sigma = 0.1;
   bool text = false;
 };
@@ -118,7 +119,11 @@ int run_baseline(const BaselineArgs& a, const GlobalOptions& g) {
   }
   check(task == tasks::Task::kTextToHoi || task == tasks::Task::kHoiToText,
         "eval baseline: --task " + a.task + " has no baselines (t2hoi, hoi2t with --text, predict, interpolate)");
-  if (a.text) eval::write_text_baseline(ds, a.kind, a.out, a.split, g.seed);
+  if (a.text) {
+    std::optional<eval::Evaluator> ev;
+    if (a.kind == "nearest") ev.emplace(eval::Evaluator::load(a.evaluator));
+    eval::write_text_baseline(ds, a.kind, a.out, a.split, g.seed, ev ? &*ev : nullptr);
+  }
   else eval::write_motion_baseline(ds, a.kind, a.sigma, a.out, a.split, g.seed);
   std::cout << "eval baseline: " << a.kind << (a.text ? " captions" : " motion") << " for the " << a.split << " split of "
             << a.data << " -> " << a.out << "\n";
@@ -258,11 +263,12 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
                                             "hold, velocity (--task predict), linear (--task interpolate)");
   cb->add_option("--data", ba->data, "dataset folder")->required();
   cb->add_option("--task", ba->task, "t2hoi | predict | interpolate")->capture_default_str();
-  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise; hold | velocity (predict); linear (interpolate)")->capture_default_str();
+  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise | mean; --text: real | random | nearest; hold | velocity (predict); linear (interpolate)")->capture_default_str();
   cb->add_option("--sigma", ba->sigma, "noise: standard deviations of each feature")->capture_default_str();
   cb->add_option("--split", ba->split, "split to answer")->capture_default_str();
   cb->add_option("--out", ba->out, "generated folder (motion) or JSON-lines file (--text)")->required();
   cb->add_flag("--text", ba->text, "captions instead of motion");
+  cb->add_option("--evaluator", ba->evaluator, "evaluator folder (the nearest-caption baseline)")->capture_default_str();
   cb->callback([ba, &g] { g.action = [ba, &g] { return run_baseline(*ba, g); }; });
 });
 

@@ -253,6 +253,15 @@ echo '{"id": 3}' >"$OUT/bad.jsonl"
 expect_error "bad.jsonl:1" "$BIN" eval text --data "$OUT/synA" --generated "$OUT/bad.jsonl" --evaluator "$EVS" --split train --batch 3
 expect_error "use real, random, retrieval or noise" "$BIN" eval baseline --data "$OUT/synA" --kind nope --out "$OUT/gen_nope"
 
+# completions (Table 2) on the small set's training split: a baseline gets a row, the truth scores 0,
+# a baseline of the wrong task is a clear error
+"$BIN" eval baseline --data "$OUT/synA" --task predict --kind hold --split train --out "$OUT/gen_hold" >/dev/null || fail "eval baseline --task predict --kind hold"
+"$BIN" eval complete --data "$OUT/synA" --generated "$OUT/gen_hold" --task predict --split train | grep -q "^| generated |" || fail "eval complete: no table row"
+pz="$("$BIN" eval complete --data "$OUT/synA" --generated "$OUT/gen_real" --task interpolate --split train --json)" || fail "eval complete (truth) exited non-zero"
+ade_real="$(sed -n '/"ade_mm"/,/}/p' <<<"$pz" | grep '"mean"' | grep -o '[-0-9.e]*$')"
+awk -v a="$ade_real" 'BEGIN { exit !(a < 1e-6) }' || fail "eval complete: want ADE 0 for the truth, got $ade_real"
+expect_error "does not answer interpolate" "$BIN" eval baseline --data "$OUT/synA" --task interpolate --kind hold --split train --out "$OUT/gen_bad"
+
 # HOIGPT on the small set with the tiny tokenizer and a tiny LM: both stages, --resume, every task
 # command, eval generate, and bad requests answered with a message
 "$BIN" corpus --data "$OUT/synA" --tokenizer "$TOK" --out "$OUT/corpus" >"$OUT/corpus.txt" 2>"$OUT/corpus.log" || { fail "corpus exited non-zero"; cat "$OUT/corpus.log"; }

@@ -256,10 +256,36 @@ size_t nearest_by_caption(const std::vector<std::set<std::string>>& train_words,
 
 }  // namespace
 
+namespace {
+
+// The mean motion of `seqs` at n frames: each resampled linearly in time to n frames, the 208
+// features averaged, and every 6D rotation block made a rotation again (Gram-Schmidt).
+data::HoiSequence mean_motion(const std::vector<data::HoiSequence>& seqs, int64_t n) {
+  auto sum = torch::zeros({n, seqs.front().frames.size(1)});
+  for (const auto& s : seqs) {
+    auto f = s.frames.t().unsqueeze(0);  // [1, 208, T]
+    if (s.n_frames() == 1) f = f.expand({1, f.size(1), 2});
+    namespace F = torch::nn::functional;
+    sum += F::interpolate(f, F::InterpolateFuncOptions().size(std::vector<int64_t>{n}).mode(torch::kLinear).align_corners(true))[0].t();
+  }
+  data::HoiSequence m;
+  m.frames = sum / static_cast<double>(seqs.size());
+  m.object = seqs.front().object;
+  m.fps = seqs.front().fps;
+  using hand::Side;
+  auto out = data::HoiSequence::from_components(m.hand_rotations(Side::kLeft), m.hand_translation(Side::kLeft),
+                                                m.hand_rotations(Side::kRight), m.hand_translation(Side::kRight),
+                                                m.object_articulation(), m.object_rotation(), m.object_translation(), m.object,
+                                                m.fps);
+  return out;
+}
+
+}  // namespace
+
 void write_motion_baseline(const data::Dataset& ds, const std::string& kind, double sigma, const std::string& out,
                            const std::string& split, uint64_t seed) {
-  check(kind == "real" || kind == "random" || kind == "retrieval" || kind == "noise",
-        "--kind '" + kind + "': use real, random, retrieval or noise");
+  check(kind == "real" || kind == "random" || kind == "retrieval" || kind == "noise" || kind == "mean",
+        "--kind '" + kind + "': use real, random, retrieval, noise or mean");
   check(!std::filesystem::exists(std::filesystem::path(out) / "manifest.jsonl"),
         out + " already holds a dataset; choose a new --out");
   const auto test = ds.split(split);
@@ -281,6 +307,26 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
   std::mt19937_64 rng(seed);
   torch::manual_seed(seed);
   data::DatasetWriter w(out);
+  if (kind == "mean") {  // per object: its training sequences, loaded once, averaged at each test length
+    std::map<std::string, std::vector<size_t>> test_of, train_of;
+    for (size_t i = 0; i < test.size(); ++i) test_of[test[i].object].push_back(i);
+    for (size_t i = 0; i < train.size(); ++i) train_of[train[i].object].push_back(i);
+    for (const auto& [object, tests] : test_of) {
+      std::vector<data::HoiSequence> pool;
+      const auto it = train_of.find(object);
+      check(it != train_of.end(), ds.dir() + " has no training sequence of '" + object + "' for the mean-motion baseline");
+      for (size_t k : it->second) pool.push_back(ds.load(train[k].id));
+      for (size_t i : tests) {
+        data::SequenceInfo gen = test[i];
+        gen.actions.clear();
+        gen.extra = nlohmann::json::object();
+        gen.extra["source"] = kind;
+        w.add(gen, mean_motion(pool, test[i].n_frames), static_cast<int64_t>(i));
+      }
+    }
+    w.finish();
+    return;
+  }
   for (const auto& info : test) {
     data::SequenceInfo gen = info;
     data::HoiSequence seq;
@@ -301,16 +347,31 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
 }
 
 void write_text_baseline(const data::Dataset& ds, const std::string& kind, const std::string& out, const std::string& split,
-                         uint64_t seed) {
-  check(kind == "real" || kind == "random", "--kind '" + kind + "' for captions: use real or random");
+                         uint64_t seed, const Evaluator* evaluator) {
+  check(kind == "real" || kind == "random" || kind == "nearest", "--kind '" + kind + "' for captions: use real, random or nearest");
+  check(kind != "nearest" || evaluator != nullptr, "the nearest-caption baseline needs an evaluator (--evaluator)");
   const auto test = ds.split(split);
   const auto train = ds.split("train");
   check(!test.empty(), ds.dir() + " has no " + split + " sequences");
+  std::vector<int64_t> nearest;
+  if (kind == "nearest") {  // the training sequence closest in the evaluator's motion space
+    check(!train.empty(), ds.dir() + " has no training sequences for the nearest-caption baseline");
+    std::vector<std::string> test_ids, train_ids;
+    for (const auto& t : test) test_ids.push_back(t.id);
+    for (const auto& t : train) train_ids.push_back(t.id);
+    const auto d = torch::cdist(embed_frames(*evaluator, ds, test_ids), embed_frames(*evaluator, ds, train_ids));
+    const auto idx = d.argmin(1).contiguous();
+    nearest.assign(idx.data_ptr<int64_t>(), idx.data_ptr<int64_t>() + idx.numel());
+  }
   std::mt19937_64 rng(seed);
   std::string text;
-  for (const auto& info : test) {
+  for (size_t i = 0; i < test.size(); ++i) {
+    const auto& info = test[i];
     std::string caption;
-    if (kind == "real") {
+    if (kind == "nearest") {
+      const auto& t = train[static_cast<size_t>(nearest[i])];
+      caption = t.captions.empty() ? "" : t.captions.front();
+    } else if (kind == "real") {
       check(!info.captions.empty(), "sequence '" + info.id + "' has no caption");
       caption = info.captions.front();
     } else {

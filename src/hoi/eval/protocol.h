@@ -48,11 +48,14 @@ nlohmann::json evaluate_text(const Evaluator& evaluator, const data::Dataset& re
 // Baseline "generations" for a split, written as a generated folder (or text file for captions):
 // "real" (the sequences themselves), "random" (a random training sequence per test sequence),
 // "retrieval" (the training sequence whose captions share the most words), "noise" (the truth plus
-// Gaussian noise of `sigma` feature standard deviations).
+// Gaussian noise of `sigma` feature standard deviations), "mean" (the mean motion of the object's
+// training sequences, each resampled to the test length, rotations re-orthonormalised).
+// Captions: "real" (the first caption), "random" (a random training caption), "nearest" (the first
+// caption of the training sequence nearest in the evaluator's motion space; needs `evaluator`).
 void write_motion_baseline(const data::Dataset& dataset, const std::string& kind, double sigma, const std::string& out,
                            const std::string& split = "test", uint64_t seed = 0);
 void write_text_baseline(const data::Dataset& dataset, const std::string& kind, const std::string& out,
-                         const std::string& split = "test", uint64_t seed = 0);
+                         const std::string& split = "test", uint64_t seed = 0, const Evaluator* evaluator = nullptr);
 
 // A Markdown table row per result: Table 1's columns (FID, Diversity, R-Precision top-3, MM-Dist,
 // MModality, IV) or Table 4's (R-Precision top-1/2/3, MM-Dist).
