@@ -6,8 +6,11 @@
 
 #include "hoi/core/error.h"
 #include "hoi/synth/plan.h"
+#include "test_support.h"
 
 using namespace hoi::synth;
+
+using hoi::test_support::message_of;
 
 namespace {
 
@@ -70,15 +73,16 @@ TEST(Plan, DeterministicAndSeedDependent) {
 
 TEST(Plan, BadRequestsRejected) {
   PlanOptions o;
-  EXPECT_THROW(plan_dataset({}, o), hoi::Error);
+  EXPECT_NE(message_of([&] { plan_dataset({}, o); }).find("no objects"), std::string::npos);
   o.n_train = -1;
-  EXPECT_THROW(plan_dataset(objects(), o), hoi::Error);
+  EXPECT_NE(message_of([&] { plan_dataset(objects(), o); }).find("--train and --test must be >= 0"), std::string::npos);
   // Only one-action scripts and every one of them taken by the test split: training cannot be unseen.
   PlanOptions tight;
   tight.max_steps = 1;
   tight.n_test = 200;
   tight.n_train = 10;
-  EXPECT_THROW(plan_dataset({object_traits("cube", false, 0.06f)}, tight), hoi::Error);
+  const auto msg = message_of([&] { plan_dataset({object_traits("cube", false, 0.06f)}, tight); });
+  EXPECT_NE(msg.find("is used by a test sequence; use fewer test sequences"), std::string::npos) << msg;
 }
 
 TEST(Plan, RedrawnScriptsAreValidDeterministicAndNew) {
@@ -103,5 +107,5 @@ TEST(Plan, RedrawnScriptsAreValidDeterministicAndNew) {
   }
   EXPECT_GT(changed, 40);
   PlannedSequence p = plan[0];
-  EXPECT_THROW(redraw_script(p, 0, o), hoi::Error);
+  EXPECT_NE(message_of([&] { redraw_script(p, 0, o); }).find("attempts count from 1"), std::string::npos);
 }

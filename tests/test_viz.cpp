@@ -1,7 +1,10 @@
 // HoiSequence -> render::MeshSequence: frame and vertex counts, part tracks, and posed parts that
 // match Object::posed_meshes.
 #include <gtest/gtest.h>
+#include <tiny_gltf.h>
 #include <torch/torch.h>
+
+#include <algorithm>
 
 #include "hoi/data/contact.h"
 #include "hoi/geometry/rotation.h"
@@ -64,7 +67,20 @@ TEST(SequenceView, TracksFramesAndParts) {
   EXPECT_NEAR(m.hands[1].frames[2][7].x, v[0].item<float>(), 1e-6);
   EXPECT_NEAR(m.hands[1].frames[2][7].z, v[2].item<float>(), 1e-6);
 
-  EXPECT_GT(render::encode_glb(m).size(), 1000u);
+  // The .glb reads back with a node per hand and part under a root, their meshes and one animation.
+  const auto glb = render::encode_glb(m);
+  tinygltf::TinyGLTF loader;
+  tinygltf::Model g;
+  std::string err, warn;
+  ASSERT_TRUE(loader.LoadBinaryFromMemory(&g, &err, &warn, glb.data(), static_cast<unsigned int>(glb.size()))) << err;
+  EXPECT_EQ(g.nodes.size(), 5u);
+  EXPECT_EQ(g.meshes.size(), 4u);
+  ASSERT_EQ(g.animations.size(), 1u);
+  EXPECT_FALSE(g.animations[0].channels.empty());
+  std::vector<std::string> names;
+  for (const auto& n : g.nodes) names.push_back(n.name);
+  for (const char* want : {"left_hand", "right_hand", "bottom", "top"})
+    EXPECT_NE(std::find(names.begin(), names.end(), want), names.end()) << want;
 }
 
 TEST(SequenceView, PosedPartsMatchPosedMeshes) {

@@ -6,7 +6,9 @@
 #include <optional>
 #include <vector>
 
-#include "hoi/synth/grasp.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/objects/object.h"
+#include "hoi/synth/grasp_types.h"
 
 namespace hoi::synth::detail {
 
