@@ -251,7 +251,7 @@ sed -n '/"multimodality"/,/}/p' <<<"$pm" | grep -q '"mean"' || fail "eval motion
 expect_error "is not a test sequence" "$BIN" eval motion --data "$OUT/synA" --generated "$OUT/gen_real" --evaluator "$EVS" --batch 3
 echo '{"id": 3}' >"$OUT/bad.jsonl"
 expect_error "bad.jsonl:1" "$BIN" eval text --data "$OUT/synA" --generated "$OUT/bad.jsonl" --evaluator "$EVS" --split train --batch 3
-expect_error "use real, random, retrieval or noise" "$BIN" eval baseline --data "$OUT/synA" --kind nope --out "$OUT/gen_nope"
+expect_error "use real, random, retrieval, noise or mean" "$BIN" eval baseline --data "$OUT/synA" --kind nope --out "$OUT/gen_nope"
 
 # completions (Table 2) on the small set's training split: a baseline gets a row, the truth scores 0,
 # a baseline of the wrong task is a clear error

@@ -16,7 +16,8 @@ struct ReconEvalOptions {
   std::string split = "test";
   int max_sequences = 0;   // 0 = the whole split
   int iv_frames = 2000;    // hand-frames whose interpenetration volume is measured (both recon and truth);
-                           // 300 left the ratio to chance (docs/benchmarks.md, session 10)
+                           // 300 left the ratio to chance (docs/benchmarks.md, "The volume ratio on
+                           // 2000 hand-frames")
   float iv_pitch_m = 0.005f;
   int workers = 0;
 };
