@@ -19,6 +19,7 @@
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/outputs.h"
+#include "hoi/viz/train_plots.h"
 
 namespace hoi::cli {
 namespace {
@@ -38,6 +39,7 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   o.resume = a.resume;
   o.workers = a.workers;
   o.stop_after = a.stop_after;
+  o.on_checkpoint = viz::evaluator_loss_plot();
   auto r = eval::train_evaluator(eval::EvaluatorConfig{}, a.train, o);
   const auto& v = r.validation;
   std::cout << "eval train-evaluator: " << r.steps << " steps, last loss " << r.last_loss << "; " << r.split;

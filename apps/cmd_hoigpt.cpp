@@ -16,6 +16,7 @@
 #include "hoi/tasks/outputs.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/viz/train_plots.h"
 
 namespace hoi::cli {
 namespace {
@@ -88,6 +89,7 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
           a.out + " already holds a model; continue it with --resume or give a new --out");
     tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed);
   }
+  a.o.on_checkpoint = viz::lm_loss_plot();
   auto r = tasks::train_lm(a.out, train, val, a.o, a.resume);
   std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss << "; model folder "
             << a.out << "\n";

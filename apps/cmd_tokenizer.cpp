@@ -10,6 +10,7 @@
 #include "hoi/io/safetensors.h"
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/trainer.h"
+#include "hoi/viz/train_plots.h"
 
 namespace hoi::cli {
 namespace {
@@ -53,6 +54,7 @@ int run_train(const TrainArgs& a, const GlobalOptions& g) {
   o.init_dir = a.init;
   o.workers = a.workers;
   o.stop_after = a.stop_after;
+  o.on_checkpoint = viz::tokenizer_loss_plot();
   auto r = tokenizer::train_tokenizer(cfg, o);
   std::cout << "tokenizer train: " << r.steps << " steps, last loss " << r.last_loss << ", validation recon "
             << r.val_recon << "; model folder " << a.out << "\n";

@@ -11,6 +11,7 @@
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
 #include "hoi/io/safetensors.h"
+#include "hoi/viz/train_plots.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
@@ -237,6 +238,7 @@ TEST(EvaluatorTraining, ToyClassesLearnedAndResumeIsExact) {
   o.out_dir = (root / "full").string();
   o.workers = 1;
   o.log = &quiet;
+  o.on_checkpoint = viz::evaluator_loss_plot();  // what the CLI passes
   auto r = train_evaluator(tiny_model(), toy_training(120), o);
   EXPECT_EQ(r.steps, 120);
   EXPECT_EQ(r.split, "test");

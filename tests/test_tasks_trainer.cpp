@@ -15,6 +15,7 @@
 #include "hoi/lm/text_tokenizer.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/viz/train_plots.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
@@ -206,6 +207,7 @@ TEST(TrainLm, LossFallsInBothStages) {
     auto dir = prepared_copy("falls_" + stage);
     std::ostringstream log;
     auto o = short_options(stage, 60, log);
+    o.on_checkpoint = viz::lm_loss_plot();  // what the CLI passes
     auto r = train_lm(dir.string(), train_corpus(), val_corpus(), o, false);
     EXPECT_EQ(r.steps, 60);
     auto lines = log_lines(dir);

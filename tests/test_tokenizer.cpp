@@ -8,6 +8,7 @@
 
 #include "hoi/data/dataset.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
@@ -520,7 +521,15 @@ TEST(TokenizerTraining, ResumeContinuesExactly) {
   std::ostringstream quiet;
   auto o = toy_training(root, &quiet);
   o.out_dir = (root / "straight").string();
+  // The checkpoint hook sees every checkpoint with the log so far (the CLI draws loss.png there).
+  std::vector<int64_t> hooked;
+  o.on_checkpoint = [&](const std::string& dir, const std::vector<nlohmann::json>& lines) {
+    EXPECT_EQ(dir, (root / "straight").string());
+    hooked.push_back(lines.empty() ? -1 : lines.back()["step"].get<int64_t>());
+  };
   train_tokenizer(cfg, o);
+  EXPECT_EQ(hooked, (std::vector<int64_t>{12}));  // save_every is past the run: the last step only
+  o.on_checkpoint = nullptr;
   o.out_dir = (root / "interrupted").string();
   o.stop_after = 5;
   train_tokenizer(cfg, o);
@@ -552,7 +561,6 @@ TEST(TokenizerTraining, ResumeContinuesExactly) {
   // A second run into the same folder without --resume is refused, naming the fix.
   o.resume = false;
   EXPECT_NE(message_of([&] { train_tokenizer(cfg, o); }).find("--resume"), std::string::npos);
-  EXPECT_TRUE(fs::exists(root / "straight" / "loss.png"));
 }
 
 TEST(TokenizerTraining, InitFineTunesFromAModelFolder) {
@@ -578,7 +586,7 @@ TEST(TokenizerTraining, InitFineTunesFromAModelFolder) {
   EXPECT_TRUE(torch::equal(tuned.at("feature_mean"), src.at("feature_mean")));
   EXPECT_TRUE(torch::equal(tuned.at("feature_std"), src.at("feature_std")));
   torch::manual_seed(7);
-  auto fresh = model_tensors(*HoiVqVae(cfg.model));
+  auto fresh = io::module_tensors(*HoiVqVae(cfg.model));
   int compared = 0;
   for (const auto& [name, t] : src) {
     if (name.find("weight") == std::string::npos || name.find("codebook") != std::string::npos) continue;

@@ -10,7 +10,9 @@
 #include "hoi/geometry/rotation.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/glb_writer.h"
+#include "hoi/render/png.h"
 #include "hoi/viz/sequence_view.h"
+#include "hoi/viz/train_plots.h"
 #include "test_support.h"
 
 using namespace hoi;
@@ -118,4 +120,38 @@ TEST(SequenceView, WrongObjectNamed) {
     viz::sequence_meshes(box_sequence(2), webxr(hand::Side::kLeft), webxr(hand::Side::kRight), *lib.get("cube"));
   });
   EXPECT_NE(msg.find("of object 'box' but object 'cube'"), std::string::npos) << msg;
+}
+
+// ---- loss plots of the trainers' logs ------------------------------------------------------
+
+TEST(TrainPlots, TheHooksDrawLossPngFromTheLogAndNothingBeforeTheFirstLoss) {
+  auto dir = hoi::test_support::scratch_dir("viz", "plots");
+  const auto png = dir / "loss.png";
+  std::vector<nlohmann::json> lines{{{"step", 5}, {"val_recon", 0.3}}};
+  viz::tokenizer_loss_plot()(dir.string(), lines);
+  EXPECT_FALSE(std::filesystem::exists(png));  // validation alone: no training loss yet
+  for (int s = 10; s <= 50; s += 10)
+    lines.push_back({{"step", s}, {"loss", 1.0 / s}, {"recon", 0.5 / s}, {"val_loss_t2hoi", 2.0}, {"val_top3", 0.5}});
+  lines.push_back({{"step", 50}, {"val_recon", 0.02}, {"val_loss_hoi2t", 1.0}});
+  for (const auto& hook : {viz::tokenizer_loss_plot(), viz::evaluator_loss_plot(), viz::lm_loss_plot()}) {
+    std::filesystem::remove(png);
+    hook(dir.string(), lines);
+    ASSERT_TRUE(std::filesystem::exists(png));
+    if (!render::have_libpng()) continue;
+    auto image = render::read_png(png.string());
+    EXPECT_EQ(image.width, 640);
+    EXPECT_EQ(image.height, 400);
+  }
+}
+
+TEST(TrainPlots, ACurveWithoutPointsIsLeftOutAndUnwritableFilesAreErrors) {
+  auto dir = hoi::test_support::scratch_dir("viz", "plot_errors");
+  std::vector<nlohmann::json> lines{{{"step", 1}, {"loss", 2.0}}, {{"step", 2}, {"loss", 1.0}}};
+  render::PlotOptions o;
+  viz::write_log_plot((dir / "a.png").string(), lines, {{"loss", "train"}, {"val_loss", "val"}}, o);
+  EXPECT_TRUE(std::filesystem::exists(dir / "a.png"));
+  std::filesystem::create_directories(dir / "taken.png");  // a folder where the file should go
+  EXPECT_NE(message_of([&] { viz::write_log_plot((dir / "taken.png").string(), lines, {{"loss", "train"}}, o); })
+                .find("taken.png"),
+            std::string::npos);
 }

@@ -13,6 +13,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 #include "hoi/data/hoi_sequence.h"
+#include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
 
 namespace hoi::eval {
@@ -236,32 +237,10 @@ Evaluator::Evaluator(EvaluatorConfig config, Vocabulary vocab, EvaluatorNet net)
   net_->eval();
 }
 
-std::map<std::string, torch::Tensor> net_tensors(const EvaluatorNet& net) {
-  std::map<std::string, torch::Tensor> out;
-  for (const auto& p : net->named_parameters(true)) out[p.key()] = p.value().detach().cpu().contiguous();
-  for (const auto& b : net->named_buffers(true)) out[b.key()] = b.value().detach().cpu().contiguous();
-  return out;
-}
+std::map<std::string, torch::Tensor> net_tensors(const EvaluatorNet& net) { return io::module_tensors(*net); }
 
 void load_net_tensors(EvaluatorNet& net, const std::map<std::string, torch::Tensor>& tensors, const std::string& source) {
-  torch::NoGradGuard ng;
-  std::set<std::string> used;
-  auto copy = [&](const std::string& name, torch::Tensor& dst) {
-    auto it = tensors.find(name);
-    if (it == tensors.end())
-      throw Error(source + ": tensor '" + name + "' is missing (written by another model size? retrain or use its config.json)");
-    if (it->second.sizes() != dst.sizes())
-      throw Error(source + ": tensor '" + name + "' has shape " + c10::str(it->second.sizes()) + ", config.json needs " +
-                  c10::str(dst.sizes()));
-    if (!torch::isfinite(it->second.to(torch::kFloat64)).all().item<bool>())
-      throw Error(source + ": tensor '" + name + "' holds NaN or Inf values (a diverged run? retrain with a lower --lr)");
-    dst.copy_(it->second.to(dst.scalar_type()));
-    used.insert(name);
-  };
-  for (auto& p : net->named_parameters(true)) copy(p.key(), p.value());
-  for (auto& b : net->named_buffers(true)) copy(b.key(), b.value());
-  for (const auto& kv : tensors)
-    if (!used.count(kv.first)) throw Error(source + ": unexpected tensor '" + kv.first + "' (not part of the evaluator)");
+  io::load_module_tensors(*net, tensors, source, "written by another model size? retrain or use its config.json");
   check((net->motion_std > 0).all().item<bool>(), source + ": 'motion_std' must be positive");
 }
 

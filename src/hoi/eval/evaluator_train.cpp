@@ -17,8 +17,7 @@
 #include "hoi/core/progress.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
-#include "hoi/render/plot.h"
-#include "hoi/render/png.h"
+#include "hoi/train/run.h"
 
 namespace hoi::eval {
 
@@ -77,9 +76,7 @@ namespace {
 // β = (0.9, 0.999); weight decay on weight matrices only, not biases or norms.
 const AdamWOptions kEvaluatorAdamW{0.9, 0.999, 1e-8, true};
 
-// Every step draws from its own seed, so a resumed run sees the batches and dropout masks the
-// uninterrupted run would have.
-uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 29; }
+constexpr uint64_t kStepSalt = 29;  // train::step_seed's salt of the evaluator's batches
 
 struct Split {
   std::vector<torch::Tensor> frames;                // [T_i, 208]
@@ -162,32 +159,6 @@ ValidationScores score_pairs(const torch::Tensor& text, const torch::Tensor& mot
   return s;
 }
 
-void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
-  std::string s;
-  for (const auto& l : lines) s += l.dump() + "\n";
-  io::write_file_atomic(path, s);
-}
-
-void plot_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
-  render::Series loss{"train loss", {}, {}, {}}, top3{"val top-3 x 5", {}, {}, {}};
-  for (const auto& l : lines) {
-    if (l.contains("loss")) {
-      loss.xs.push_back(l["step"].get<double>());
-      loss.ys.push_back(l["loss"].get<double>());
-    }
-    if (l.contains("val_top3")) {  // scaled so both curves share one axis (loss starts near ln 64 ~ 4.2)
-      top3.xs.push_back(l["step"].get<double>());
-      top3.ys.push_back(5 * l["val_top3"].get<double>());
-    }
-  }
-  if (loss.xs.empty()) return;
-  render::PlotOptions o;
-  o.title = "evaluator training";
-  o.x_label = "step";
-  o.y_label = "InfoNCE loss / 5 x R-Precision top-3";
-  render::write_png(path, render::plot({loss, top3}, o));
-}
-
 nlohmann::json read_json(const std::string& path) {
   try {
     return nlohmann::json::parse(io::read_file(path));
@@ -196,78 +167,86 @@ nlohmann::json read_json(const std::string& path) {
   }
 }
 
-}  // namespace
-
-EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg, const EvaluatorTrainOptions& opt) {
-  std::ostream& log = opt.log ? *opt.log : std::cerr;
-  check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
-  const fs::path out(opt.out_dir);
-  const std::string state_path = (out / "train_state.safetensors").string();
-  const std::string log_path = (out / "log.jsonl").string();
-  const std::string cfg_path = (out / "config.json").string();
-
-  objects::ObjectLibrary library;
-  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
-  if (!opt.resume && fs::exists(state_path))
-    throw Error("eval train-evaluator: '" + opt.out_dir +
-                "' already holds a training run; pass --resume to continue it or choose another --out");
-  if (opt.resume && !fs::exists(state_path))
-    throw Error("eval train-evaluator --resume: '" + opt.out_dir + "' holds no train_state.safetensors to resume from");
-
-  log << "eval train-evaluator: loading '" << opt.data_dir << "'\n";
-  auto train = load_split(dataset, "train", opt.workers);
-  const std::string val_name = dataset.split("val").empty() ? "test" : "val";
-  auto val = load_split(dataset, val_name, opt.workers);
-
+// The model, vocabulary and optimizer a run starts from: a resume's own config, vocabulary and
+// weights (only the step count may change), or fresh ones with the training split's vocabulary
+// and motion statistics.
+struct Start {
+  EvaluatorConfig model_config;
+  EvaluatorTrainConfig train_config;
   Vocabulary vocab;
   EvaluatorNet model{nullptr};
   std::unique_ptr<AdamW> adam;
-  int64_t start_step = 0;
-  std::vector<nlohmann::json> lines;
-  if (opt.resume) {
+  int64_t step = 0;
+};
+
+Start start_run(train::Run& run, EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg, const Split& train) {
+  Start s;
+  const fs::path out(run.out_dir());
+  if (run.resuming()) {
+    const std::string cfg_path = (out / "config.json").string();
     const int steps = tcfg.steps;  // the one setting a resume may change: run on further
     auto j = read_json(cfg_path);
     check(j.contains("model") && j.contains("train"), cfg_path + ": needs 'model' and 'train' to resume");
-    mcfg = evaluator_config_from_json(j["model"], cfg_path);
-    tcfg = train_config_from_json(j["train"], cfg_path);
-    tcfg.steps = steps;
-    vocab = vocabulary_from_metadata(io::load_safetensors((out / "model.safetensors").string()).metadata,
-                                     (out / "model.safetensors").string());
-    model = EvaluatorNet(mcfg);
-    adam = std::make_unique<AdamW>(*model, kEvaluatorAdamW);
-    auto st = io::load_safetensors(state_path);
-    adam->load_state(st.tensors, state_path);
-    start_step = adam->steps();
-    // train_state carries its own copy of the weights ("model.<name>"), so a stop between the
-    // two files' writes cannot pair weights and moments of different steps.
-    std::map<std::string, torch::Tensor> weights;
-    for (const auto& [k, t] : st.tensors)
-      if (k.rfind("model.", 0) == 0) weights[k.substr(6)] = t;
-    load_net_tensors(model, weights, state_path);
-    if (fs::exists(log_path)) {
-      std::ifstream in(log_path);
-      for (std::string line; std::getline(in, line);) {
-        auto l = nlohmann::json::parse(line, nullptr, false);
-        if (!l.is_discarded() && l.value("step", int64_t{0}) <= start_step) lines.push_back(l);
-      }
-    }
-    log << "eval train-evaluator: resuming at step " << start_step << " of " << tcfg.steps << "\n";
-  } else {
-    std::vector<std::string> all;
-    for (const auto& c : train.captions) all.insert(all.end(), c.begin(), c.end());
-    vocab = Vocabulary::from_captions(all);
-    mcfg.vocab = vocab.size();
-    torch::manual_seed(tcfg.seed);  // initial weights depend on the seed only
-    model = EvaluatorNet(mcfg);
-    auto [mean, std] = feature_statistics(train);
-    torch::NoGradGuard ng;
-    model->motion_mean.copy_(mean);
-    model->motion_std.copy_(std);
-    adam = std::make_unique<AdamW>(*model, kEvaluatorAdamW);
+    s.model_config = evaluator_config_from_json(j["model"], cfg_path);
+    s.train_config = train_config_from_json(j["train"], cfg_path);
+    s.train_config.steps = steps;
+    const auto model_path = (out / "model.safetensors").string();
+    s.vocab = vocabulary_from_metadata(io::load_safetensors(model_path).metadata, model_path);
+    s.model = EvaluatorNet(s.model_config);
+    s.adam = std::make_unique<AdamW>(*s.model, kEvaluatorAdamW);
+    auto saved = run.resume(*s.adam);
+    s.step = saved.step;
+    load_net_tensors(s.model, saved.weights, run.state_path());
+    return s;
   }
-  check(tcfg.batch >= 2 && static_cast<size_t>(tcfg.batch) <= train.size(),
-        "eval train-evaluator: --batch " + std::to_string(tcfg.batch) + " needs between 2 and " +
-            std::to_string(train.size()) + " (the training sequences); contrastive batches hold distinct sequences");
+  std::vector<std::string> all;
+  for (const auto& c : train.captions) all.insert(all.end(), c.begin(), c.end());
+  s.vocab = Vocabulary::from_captions(all);
+  mcfg.vocab = s.vocab.size();
+  s.model_config = mcfg;
+  s.train_config = tcfg;
+  torch::manual_seed(tcfg.seed);  // initial weights depend on the seed only
+  s.model = EvaluatorNet(mcfg);
+  auto [mean, std] = feature_statistics(train);
+  {
+    torch::NoGradGuard ng;
+    s.model->motion_mean.copy_(mean);
+    s.model->motion_std.copy_(std);
+  }
+  s.adam = std::make_unique<AdamW>(*s.model, kEvaluatorAdamW);
+  return s;
+}
+
+// One contrastive step's batch: B distinct sequences (a partial Fisher-Yates over the indices),
+// a random paraphrase each, and the pairs whose caption another sequence shares (false negatives).
+struct PairBatch {
+  std::vector<torch::Tensor> frames;
+  std::vector<std::string> text;
+  torch::Tensor false_negatives;  // [B, B] bool
+};
+
+PairBatch draw_pairs(const Split& train, int B, std::mt19937_64& rng) {
+  PairBatch p;
+  std::vector<size_t> pick(train.size());
+  std::iota(pick.begin(), pick.end(), size_t{0});
+  for (int i = 0; i < B; ++i) {
+    const auto u = static_cast<size_t>(i);
+    std::swap(pick[u], pick[std::uniform_int_distribution<size_t>(u, pick.size() - 1)(rng)]);
+    p.frames.push_back(train.frames[pick[u]]);
+    const auto& cs = train.captions[pick[u]];
+    p.text.push_back(cs[std::uniform_int_distribution<size_t>(0, cs.size() - 1)(rng)]);
+  }
+  p.false_negatives = torch::zeros({B, B}, torch::kBool);
+  for (int i = 0; i < B; ++i)
+    for (int k = 0; k < B; ++k) {
+      const auto& cs = train.captions[pick[static_cast<size_t>(k)]];
+      if (i != k && std::find(cs.begin(), cs.end(), p.text[static_cast<size_t>(i)]) != cs.end()) p.false_negatives[i][k] = true;
+    }
+  return p;
+}
+
+// "(n of m val caption words unknown)": how much of the validation text the vocabulary covers.
+std::string unknown_words(const Vocabulary& vocab, const Split& val, const std::string& val_name) {
   size_t unknown = 0, words = 0;
   for (const auto& cs : val.captions)
     for (const auto& c : cs)
@@ -275,127 +254,121 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
         ++words;
         unknown += vocab.id(w) == Vocabulary::kUnk;
       }
+  return "(" + std::to_string(unknown) + " of " + std::to_string(words) + " " + val_name + " caption words unknown)";
+}
+
+}  // namespace
+
+EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg, const EvaluatorTrainOptions& opt) {
+  std::ostream& log = opt.log ? *opt.log : std::cerr;
+  check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
+  train::Run run("eval train-evaluator", opt.out_dir, opt.resume);
+  run.hook = opt.on_checkpoint;
+  objects::ObjectLibrary library;
+  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
+  log << "eval train-evaluator: loading '" << opt.data_dir << "'\n";
+  auto train = load_split(dataset, "train", opt.workers);
+  const std::string val_name = dataset.split("val").empty() ? "test" : "val";
+  auto val = load_split(dataset, val_name, opt.workers);
+  auto s = start_run(run, mcfg, tcfg, train);
+  auto& model = s.model;
+  const auto& tc = s.train_config;
+  if (run.resuming()) log << "eval train-evaluator: resuming at step " << s.step << " of " << tc.steps << "\n";
+  check(tc.batch >= 2 && static_cast<size_t>(tc.batch) <= train.size(),
+        "eval train-evaluator: --batch " + std::to_string(tc.batch) + " needs between 2 and " +
+            std::to_string(train.size()) + " (the training sequences); contrastive batches hold distinct sequences");
   int64_t params = 0;
   for (const auto& p : model->parameters()) params += p.numel();
   log << "eval train-evaluator: " << train.size() << " training sequences, " << val.size() << " " << val_name
-      << " sequences, vocabulary " << vocab.size() << " words (" << unknown << " of " << words << " " << val_name
-      << " caption words unknown), " << params << " parameters\n";
+      << " sequences, vocabulary " << s.vocab.size() << " words " << unknown_words(s.vocab, val, val_name) << ", "
+      << params << " parameters\n";
 
   // Validation: the first caption of each sequence, fixed order.
   std::vector<std::string> val_text;
   for (const auto& cs : val.captions) val_text.push_back(cs.front());
   const auto val_order = validation_order(val.size());
   auto validate = [&](int64_t step) {
-    Evaluator ev(mcfg, vocab, model);  // shares the weights; eval mode for the pass
-    auto s = score_pairs(ev.embed_texts(val_text), ev.embed_motions(val.frames), val_order);
+    Evaluator ev(s.model_config, s.vocab, model);  // shares the weights; eval mode for the pass
+    auto v = score_pairs(ev.embed_texts(val_text), ev.embed_motions(val.frames), val_order);
     model->train();
-    if (s.batches == 0) {
+    if (v.batches == 0) {
       log << "\neval train-evaluator: step " << step << ": the " << val_name << " split has " << val.size()
           << " sequences, fewer than one batch of 32; R-Precision is not scored\n";
-      return s;
+      return v;
     }
-    lines.push_back(s.to_json(step));
-    log << "\neval train-evaluator: step " << step << " " << val_name << " R-Precision top-1 " << s.top[0] << " top-2 "
-        << s.top[1] << " top-3 " << s.top[2] << ", MM-Dist " << s.mm_dist << " (" << s.batches << " batches of 32)\n";
-    return s;
-  };
-  auto save = [&](int64_t step) {
-    Evaluator ev(mcfg, vocab, model);
-    ev.save(opt.out_dir, {{"step", std::to_string(step)}, {"data", opt.data_dir}}, to_json(tcfg));
-    auto state = adam->state();
-    for (auto& [k, t] : net_tensors(model)) state["model." + k] = t;
-    io::save_safetensors(state_path, state, {{"step", std::to_string(step)}});
-    write_log(log_path, lines);
-    try {
-      plot_log((out / "loss.png").string(), lines);
-    } catch (const Error& e) {
-      log << "eval train-evaluator: could not draw loss.png (" << e.what() << ")\n";
-    }
-    model->train();
+    run.add(v.to_json(step));
+    log << "\neval train-evaluator: step " << step << " " << val_name << " R-Precision top-1 " << v.top[0] << " top-2 "
+        << v.top[1] << " top-3 " << v.top[2] << ", MM-Dist " << v.mm_dist << " (" << v.batches << " batches of 32)\n";
+    return v;
   };
 
   EvaluatorTrainResult result;
   result.split = val_name;
-  if (start_step >= tcfg.steps) {
-    log << "eval train-evaluator: already at step " << start_step << "; validating only\n";
-    result.steps = start_step;
-    result.validation = validate(start_step);
+  if (s.step >= tc.steps) {
+    log << "eval train-evaluator: already at step " << s.step << "; validating only\n";
+    result.steps = s.step;
+    result.validation = validate(s.step);
     return result;
   }
-
   model->train();
-  Progress progress("eval train-evaluator", tcfg.steps - start_step, "steps", &log);
+  Progress progress("eval train-evaluator", tc.steps - s.step, "steps", &log);
   double acc_loss = 0, acc_top1 = 0;
   int acc_n = 0;
   bool first_interval = true;
   auto t_last = std::chrono::steady_clock::now();
-  const int B = tcfg.batch;
-  for (int64_t step = start_step; step < tcfg.steps; ++step) {
-    const uint64_t seed = step_seed(tcfg.seed, step);
+  for (int64_t step = s.step; step < tc.steps; ++step) {
+    const uint64_t seed = train::step_seed(tc.seed, step, kStepSalt);
     torch::manual_seed(seed);
     std::mt19937_64 rng(seed);
-    // B distinct sequences (a partial Fisher-Yates over the indices), a random paraphrase each.
-    std::vector<size_t> pick(train.size());
-    std::iota(pick.begin(), pick.end(), size_t{0});
-    std::vector<torch::Tensor> frames;
-    std::vector<std::string> text;
-    for (int i = 0; i < B; ++i) {
-      std::swap(pick[static_cast<size_t>(i)], pick[std::uniform_int_distribution<size_t>(static_cast<size_t>(i), pick.size() - 1)(rng)]);
-      const size_t s = pick[static_cast<size_t>(i)];
-      frames.push_back(train.frames[s]);
-      const auto& cs = train.captions[s];
-      text.push_back(cs[std::uniform_int_distribution<size_t>(0, cs.size() - 1)(rng)]);
-    }
-    auto false_neg = torch::zeros({B, B}, torch::kBool);
-    for (int i = 0; i < B; ++i)
-      for (int k = 0; k < B; ++k) {
-        const auto& cs = train.captions[pick[static_cast<size_t>(k)]];
-        if (i != k && std::find(cs.begin(), cs.end(), text[static_cast<size_t>(i)]) != cs.end()) false_neg[i][k] = true;
-      }
-    auto tb = make_text_batch(vocab, text);
-    auto mb = make_motion_batch(model, frames);
+    auto pairs = draw_pairs(train, tc.batch, rng);
+    auto tb = make_text_batch(s.vocab, pairs.text);
+    auto mb = make_motion_batch(model, pairs.frames);
     auto t = model->text->forward(tb.ids, tb.lengths);     // [B, D]
     auto m = model->motion->forward(mb.x, mb.lengths);     // [B, D]
     // Unit vectors: ||t - m||^2 = 2 - 2 t.m, so these logits are InfoNCE on negative squared
     // Euclidean distances (up to a constant), the distance R-Precision and MM-Dist rank by.
-    auto logits = torch::matmul(t, m.t()) / tcfg.temperature;  // [B, B]
-    auto loss = info_nce(logits, false_neg);
+    auto logits = torch::matmul(t, m.t()) / tc.temperature;  // [B, B]
+    auto loss = info_nce(logits, pairs.false_negatives);
     const double lv = loss.item<double>();
     check(std::isfinite(lv), "eval train-evaluator: the loss became " + std::to_string(lv) + " at step " +
                                  std::to_string(step) + "; lower --lr or resume from the last checkpoint");
     model->zero_grad();
     loss.backward();
-    if (tcfg.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tcfg.clip);
-    const double lr = warmup_cosine_lr(tcfg.lr, tcfg.warmup, tcfg.steps, tcfg.min_lr_ratio, step);
-    adam->step(lr, tcfg.weight_decay);
+    if (tc.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tc.clip);
+    const double lr = warmup_cosine_lr(tc.lr, tc.warmup, tc.steps, tc.min_lr_ratio, step);
+    s.adam->step(lr, tc.weight_decay);
 
     acc_loss += lv;
-    acc_top1 += (logits.detach().argmax(1) == torch::arange(B, torch::kLong)).to(torch::kFloat64).mean().item<double>();
+    acc_top1 += (logits.detach().argmax(1) == torch::arange(tc.batch, torch::kLong)).to(torch::kFloat64).mean().item<double>();
     ++acc_n;
     const int64_t done = step + 1;
     std::ostringstream status;
     status.precision(4);
     status << "step " << done << " loss " << lv << " lr " << lr;
-    if (done % tcfg.log_every == 0 || done == tcfg.steps) {
+    if (train::due(done, tc.log_every, tc.steps)) {
       const auto now = std::chrono::steady_clock::now();
-      const double secs = std::chrono::duration<double>(now - t_last).count();
+      const double rate = acc_n / std::max(std::chrono::duration<double>(now - t_last).count(), 1e-9);
       t_last = now;
-      const double n = acc_n;
-      lines.push_back({{"step", done}, {"lr", lr}, {"loss", acc_loss / n}, {"batch_top1", acc_top1 / n},
-                       {"steps_per_s", n / std::max(secs, 1e-9)}});
-      if (first_interval) result.first_loss = acc_loss / n;
+      run.add({{"step", done}, {"lr", lr}, {"loss", acc_loss / acc_n}, {"batch_top1", acc_top1 / acc_n},
+               {"steps_per_s", rate}});
+      if (first_interval) result.first_loss = acc_loss / acc_n;
       first_interval = false;
-      result.last_loss = acc_loss / n;
+      result.last_loss = acc_loss / acc_n;
       status.str("");
-      status << "step " << done << " loss " << acc_loss / n << " batch top-1 " << acc_top1 / n << " lr " << lr << " "
-             << n / std::max(secs, 1e-9) << " steps/s";
+      status << "step " << done << " loss " << acc_loss / acc_n << " batch top-1 " << acc_top1 / acc_n << " lr " << lr
+             << " " << rate << " steps/s";
       acc_loss = acc_top1 = 0;
       acc_n = 0;
     }
     progress.advance(1, status.str());
-    if (done % tcfg.val_every == 0 || done == tcfg.steps) result.validation = validate(done);
-    const bool stopping = opt.stop_after > 0 && done - start_step >= opt.stop_after;
-    if (done % tcfg.save_every == 0 || done == tcfg.steps || stopping) save(done);
+    if (train::due(done, tc.val_every, tc.steps)) result.validation = validate(done);
+    const bool stopping = opt.stop_after > 0 && done - s.step >= opt.stop_after;
+    if (train::due(done, tc.save_every, tc.steps) || stopping) {
+      Evaluator(s.model_config, s.vocab, model).save(opt.out_dir, {{"step", std::to_string(done)}, {"data", opt.data_dir}},
+                                                     to_json(tc));
+      model->train();
+      run.checkpoint(done, *s.adam, net_tensors(model), {}, log);
+    }
     result.steps = done;
     if (stopping) {
       log << "\neval train-evaluator: stopped after " << opt.stop_after << " steps at step " << done << " (continue with --resume)\n";

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "hoi/eval/evaluator.h"
+#include "hoi/train/run.h"
 
 namespace hoi::eval {
 
@@ -37,6 +38,7 @@ struct EvaluatorTrainOptions {
   int workers = 0;              // data-loading threads (0 = all)
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
+  train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::evaluator_loss_plot()
 };
 
 // R-Precision and MM-Dist on the validation split: each sequence with its first caption, in a
@@ -58,8 +60,9 @@ struct EvaluatorTrainResult {
 };
 
 // Trains (or resumes) into options.out_dir: an evaluator folder (config.json, model.safetensors),
-// train_state.safetensors (AdamW moments, step and a copy of the weights), log.jsonl and
-// loss.png, every save_every steps and at the end. `model.vocab` is set from the training captions.
+// train_state.safetensors (AdamW moments, step and a copy of the weights) and log.jsonl, every
+// save_every steps and at the end, then options.on_checkpoint. `model.vocab` is set from the
+// training captions.
 // A resumed run that is already at `train.steps` only validates.
 EvaluatorTrainResult train_evaluator(EvaluatorConfig model, EvaluatorTrainConfig train, const EvaluatorTrainOptions& options);
 

@@ -24,10 +24,9 @@
 #include "hoi/lm/t5_config.h"
 #include "hoi/lm/text_tokenizer.h"
 #include "hoi/objects/library.h"
-#include "hoi/render/plot.h"
-#include "hoi/render/png.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/templates.h"
+#include "hoi/train/run.h"
 #include "hoi/tokenizer/tokenizer.h"
 
 namespace hoi::tasks {
@@ -326,7 +325,7 @@ const AdamWOptions kLmAdamW{0.9, 0.999, 1e-8, true};
 
 // Every step draws from its own seed, so a resumed run sees the examples and dropout masks the
 // uninterrupted run would have.
-uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 41; }
+constexpr uint64_t kStepSalt = 41;  // train::step_seed's salt of the LM's batches
 // The fixed validation examples of a kind.
 uint64_t validation_seed(uint64_t seed, ExampleKind kind) {
   return seed * 1000003ull + 900001ull + static_cast<uint64_t>(kind) * 7919ull;
@@ -403,46 +402,6 @@ struct KindLosses {
   double mean(ExampleKind k) const { return sum[static_cast<size_t>(k)] / count[static_cast<size_t>(k)]; }
 };
 
-void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
-  std::string s;
-  for (const auto& l : lines) s += l.dump() + "\n";
-  io::write_file_atomic(path, s);
-}
-
-void plot_log(const std::string& path, const std::vector<nlohmann::json>& lines, const std::vector<ExampleKind>& kinds) {
-  render::Series train{"train loss", {}, {}, {}}, val{"val loss", {}, {}, {}};
-  std::vector<render::Series> per_kind;
-  for (auto k : kinds) per_kind.push_back({"val " + kind_name(k), {}, {}, {}});
-  for (const auto& l : lines) {
-    const double step = l["step"].get<double>();
-    if (l.contains("loss")) {
-      train.xs.push_back(step);
-      train.ys.push_back(l["loss"].get<double>());
-    }
-    if (l.contains("val_loss")) {
-      val.xs.push_back(step);
-      val.ys.push_back(l["val_loss"].get<double>());
-    }
-    for (size_t i = 0; i < kinds.size(); ++i) {
-      const auto key = "val_loss_" + kind_name(kinds[i]);
-      if (!l.contains(key)) continue;
-      per_kind[i].xs.push_back(step);
-      per_kind[i].ys.push_back(l[key].get<double>());
-    }
-  }
-  if (train.xs.empty()) return;
-  std::vector<render::Series> series{train, val};
-  if (kinds.size() > 1)
-    for (auto& s : per_kind)
-      if (!s.xs.empty()) series.push_back(s);
-  render::PlotOptions o;
-  o.title = "language model training";
-  o.x_label = "step";
-  o.y_label = "cross-entropy per target token";
-  o.log_y = true;
-  render::write_png(path, render::plot(series, o));
-}
-
 // "--min-lr-ratio" for the options key "min_lr_ratio".
 std::string flag_of(const std::string& key) {
   std::string f = "--" + key;
@@ -481,18 +440,6 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
   }
 }
 
-std::vector<nlohmann::json> read_log(const std::string& path, int64_t up_to) {
-  std::vector<nlohmann::json> lines;
-  if (!fs::exists(path)) return lines;
-  std::ifstream in(path);
-  for (std::string line; std::getline(in, line);) {
-    if (line.empty()) continue;
-    auto j = nlohmann::json::parse(line, nullptr, false);
-    if (!j.is_discarded() && j.value("step", int64_t{0}) <= up_to) lines.push_back(j);
-  }
-  return lines;
-}
-
 // config.json with the stage and step reached; the keys prepare_model_folder wrote are kept.
 void write_model_config(const fs::path& out, const PromptTemplates& templates, const std::string& stage, int64_t step) {
   nlohmann::json extra = nlohmann::json::object();
@@ -510,18 +457,16 @@ void write_model_config(const fs::path& out, const PromptTemplates& templates, c
 
 }  // namespace
 
-LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, const TaskCorpus& val,
-                       const LmTrainOptions& o, bool resume) {
-  std::ostream& log = o.log ? *o.log : std::cerr;
-  o.validate();
-  check(!out_dir.empty(), "lm train: give the model folder to train (--out DIR)");
-  const fs::path out(out_dir);
+namespace {
+
+// Refuses what cannot train, naming the fix: an unprepared folder, a corpus that another
+// tokenizer's weights encoded, empty corpora, and corpora of different code counts.
+void check_inputs(const fs::path& out, const TaskCorpus& train, const TaskCorpus& val, const LmTrainOptions& o) {
   const fs::path lm_dir = out / "lm";
-  const std::string state_path = (out / "train_state.safetensors").string();
-  const std::string log_path = (out / "log.jsonl").string();
   check(fs::exists(lm_dir / "config.json") && fs::exists(lm_dir / "spiece.model"),
-        "lm train: '" + out_dir + "' is not a prepared model folder (no lm/config.json and lm/spiece.model); prepare "
-        "it from a tokenizer and an LM start (a preset, a Hugging Face T5 folder or a stage-1 model folder) first");
+        "lm train: '" + out.string() + "' is not a prepared model folder (no lm/config.json and lm/spiece.model); "
+        "prepare it from a tokenizer and an LM start (a preset, a Hugging Face T5 folder or a stage-1 model folder) "
+        "first");
   // The corpus must come from the tokenizer the model folder holds (a later fine-tune of the
   // tokenizer folder given on the command line changes every code).
   if (!train.tokenizer_digest.empty() && fs::exists(out / "tokenizer" / "model.safetensors"))
@@ -539,101 +484,81 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
         "lm train: the validation corpus has " + std::to_string(val.hand_codes) + " hand and " +
             std::to_string(val.object_codes) + " object codes, the training corpus " + std::to_string(train.hand_codes) +
             " and " + std::to_string(train.object_codes) + "; encode both with the same tokenizer");
-  if (!resume && fs::exists(state_path))
-    throw Error("lm train: '" + out_dir + "' already holds a training run; pass --resume to continue it or prepare "
-                "another model folder");
-  if (resume && !fs::exists(state_path))
-    throw Error("lm train --resume: '" + out_dir + "' holds no train_state.safetensors to resume from");
+}
 
-  auto text = std::make_shared<lm::TextTokenizer>(lm::TextTokenizer::load(lm_dir.string()));
-  check_hoi_tokens(*text, train.hand_codes, train.object_codes, lm_dir.string());
-  const PromptTemplates templates = fs::exists(out / "templates.json")
-                                        ? PromptTemplates::load((out / "templates.json").string())
-                                        : PromptTemplates::builtin();
-  ExampleMaker maker(*text, templates, o.examples, train.hand_codes, train.object_codes);
-  {
-    // {object} as inference fills it (HoiGpt::from_parts): the captions' names of the objects.
-    std::map<std::string, std::string> display;
-    for (const auto& n : object_names(objects::ObjectLibrary())) display[n.name] = n.display;
-    maker.set_display_names(std::move(display));
+// The text tokenizer, templates and example maker of a prepared folder; {object} is filled as
+// inference fills it (HoiGpt::from_parts): with the captions' names of the objects.
+struct Prompting {
+  std::shared_ptr<lm::TextTokenizer> text;
+  PromptTemplates templates;
+  std::unique_ptr<ExampleMaker> maker;
+};
+
+Prompting load_prompting(const fs::path& out, const TaskCorpus& train, const LmTrainOptions& o) {
+  Prompting p;
+  const fs::path lm_dir = out / "lm";
+  p.text = std::make_shared<lm::TextTokenizer>(lm::TextTokenizer::load(lm_dir.string()));
+  check_hoi_tokens(*p.text, train.hand_codes, train.object_codes, lm_dir.string());
+  p.templates = fs::exists(out / "templates.json") ? PromptTemplates::load((out / "templates.json").string())
+                                                   : PromptTemplates::builtin();
+  p.maker = std::make_unique<ExampleMaker>(*p.text, p.templates, o.examples, train.hand_codes, train.object_codes);
+  std::map<std::string, std::string> display;
+  for (const auto& n : object_names(objects::ObjectLibrary())) display[n.name] = n.display;
+  p.maker->set_display_names(std::move(display));
+  return p;
+}
+
+// A resume: the moments from train_state and the weights of the same step (its own copy, not
+// lm/'s, which a stop may have left a step ahead), after checking that the run's options allow an
+// exact continuation. Returns the step.
+int64_t resume_state(train::Run& run, lm::T5ModelImpl& model, AdamW& adam, const nlohmann::json& options,
+                     const std::string& lm_dir, std::ostream& log) {
+  const auto state_path = run.state_path();
+  auto saved = run.resume(adam);
+  auto it = saved.metadata.find("options");
+  check(it != saved.metadata.end(), state_path + ": metadata 'options' is missing; the run cannot be resumed exactly");
+  auto saved_options = nlohmann::json::parse(it->second, nullptr, false);
+  check(saved_options.is_object(), state_path + ": metadata 'options' is not a JSON object; the run cannot be resumed");
+  check_resume_options(saved_options, options, state_path, log);
+  torch::NoGradGuard ng;
+  for (auto& p : model.named_parameters()) {
+    auto w = saved.weights.find(p.key());
+    check(w != saved.weights.end(),
+          state_path + ": weight copy 'model." + p.key() + "' is missing; the run cannot be resumed exactly");
+    check(w->second.sizes() == p.value().sizes(),
+          state_path + ": weight copy 'model." + p.key() + "' has the wrong shape for '" + lm_dir +
+              "'; the folder and its train state do not belong together");
+    p.value().copy_(w->second);
   }
-  lm::T5Model model = lm::load_t5(lm_dir.string(), o.device);
-  check(model->config().vocab_size >= text->size(),
-        "lm train: '" + lm_dir.string() + "' has a vocabulary of " + std::to_string(model->config().vocab_size) +
-            " rows for a text tokenizer of " + std::to_string(text->size()) + " tokens; prepare the folder again");
-  AdamW adam(*model, kLmAdamW);
+  return saved.step;
+}
 
-  int64_t start_step = 0;
-  std::vector<nlohmann::json> lines;
-  const nlohmann::json options_json = o.to_json();
-  if (resume) {
-    auto st = io::load_safetensors(state_path);
-    auto it = st.metadata.find("options");
-    check(it != st.metadata.end(), state_path + ": metadata 'options' is missing; the run cannot be resumed exactly");
-    auto saved = nlohmann::json::parse(it->second, nullptr, false);
-    check(saved.is_object(), state_path + ": metadata 'options' is not a JSON object; the run cannot be resumed");
-    check_resume_options(saved, options_json, state_path, log);
-    adam.load_state(st.tensors, state_path);
-    start_step = adam.steps();
-    // The weights of the same step: train_state holds its own copy ("model.<name>"), so a stop
-    // between the writes of lm/ and train_state cannot pair weights and moments of different steps.
-    torch::NoGradGuard ng;
-    for (auto& p : model->named_parameters()) {
-      const auto key = "model." + p.key();
-      check(st.has(key), state_path + ": weight copy '" + key + "' is missing; the run cannot be resumed exactly");
-      const auto& t = st.tensors.at(key);
-      check(t.sizes() == p.value().sizes(), state_path + ": weight copy '" + key + "' has the wrong shape for '" +
-                                                lm_dir.string() + "'; the folder and its train state do not belong together");
-      p.value().copy_(t);
-    }
-    lines = read_log(log_path, start_step);
-    log << "lm train: resuming at step " << start_step << " of " << o.steps << "\n";
-  }
-
-  const Mixture mixture = o.resolved_mixture();
-  std::vector<ExampleKind> kinds;
-  for (const auto& [k, w] : mixture.weights)
-    if (w > 0 && std::find(kinds.begin(), kinds.end(), k) == kinds.end()) kinds.push_back(k);
-
-  // Fixed validation examples: the validation sequences in turn, each kind from its own seed.
-  std::vector<Example> val_examples;
-  if (o.val_examples > 0)
-    for (auto k : kinds) {
-      std::mt19937_64 vrng(validation_seed(o.seed, k));
-      for (int64_t i = 0; i < o.val_examples; ++i)
-        val_examples.push_back(maker.make(k, val.sequences[static_cast<size_t>(i) % val.size()], vrng));
-    }
-
-  // R-Precision: the evaluator and the HOI tokenizer are loaded up front, so a wrong path fails now.
-  std::optional<eval::Evaluator> evaluator;
-  std::shared_ptr<tokenizer::Tokenizer> hoi_tokenizer;
-  if (!o.evaluator.empty() && o.val_rprecision > 0) {
-    evaluator = eval::Evaluator::load(o.evaluator);
-    hoi_tokenizer = std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load((out / "tokenizer").string()));
-    const auto& mc = hoi_tokenizer->config().model;
+// Text -> HOI R-Precision through the evaluator on the first `count` validation sequences that
+// one stream can hold: generated at their true lengths, decoded, ranked against their captions.
+// The evaluator and the folder's HOI tokenizer load up front, so a wrong path fails at once.
+class RPrecisionCheck {
+ public:
+  RPrecisionCheck(const fs::path& out, const TaskCorpus& train, const std::string& evaluator)
+      : evaluator_(eval::Evaluator::load(evaluator)),
+        tokenizer_(std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load((out / "tokenizer").string()))) {
+    const auto& mc = tokenizer_->config().model;
     check(mc.hand_codes == train.hand_codes && mc.object_codes == train.object_codes,
           "lm train: '" + (out / "tokenizer").string() + "' has " + std::to_string(mc.hand_codes) + " hand and " +
               std::to_string(mc.object_codes) + " object codes, the corpus " + std::to_string(train.hand_codes) +
               " and " + std::to_string(train.object_codes) + "; the corpus was encoded by another tokenizer");
   }
 
-  int64_t params = 0;
-  for (const auto& p : model->parameters()) params += p.numel();
-  log << "lm train: stage " << o.stage << ", " << train.size() << " training and " << val.size()
-      << " validation sequences, " << params << " parameters, vocabulary " << model->config().vocab_size
-      << ", mixture " << mixture.to_json_text() << "\n";
-
-  auto rprecision = [&](nlohmann::json& j) {
-    // The first val_rprecision sequences that one stream can hold.
+  void measure(nlohmann::json& j, const std::string& out_dir, const lm::T5Model& model, const Prompting& p,
+               const TaskCorpus& val, int64_t count, std::ostream& log) {
     std::vector<const TaskSequence*> seqs;
     for (const auto& s : val.sequences)
-      if (static_cast<int64_t>(seqs.size()) < o.val_rprecision && s.windows() <= kMaxWindows) seqs.push_back(&s);
+      if (static_cast<int64_t>(seqs.size()) < count && s.windows() <= kMaxWindows) seqs.push_back(&s);
     if (seqs.size() < 2) {
       log << "\nlm train: R-Precision needs at least 2 validation sequences of at most " << kMaxWindows
           << " windows (there are " << seqs.size() << "); skipped\n";
       return;
     }
-    auto gpt = HoiGpt::from_parts(out_dir, hoi_tokenizer, model, text, templates);
+    auto gpt = HoiGpt::from_parts(out_dir, tokenizer_, model, p.text, p.templates);
     std::vector<std::string> captions;
     std::vector<HoiGpt::StreamRequest> requests;
     for (const auto* s : seqs) {
@@ -647,60 +572,133 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
     const auto streams = gpt.generate_streams(requests, TaskOptions{});
     std::vector<torch::Tensor> frames;
     for (size_t i = 0; i < seqs.size(); ++i)
-      frames.push_back(hoi_tokenizer->decode(streams[i].front().cpu(), seqs[i]->info.object, seqs[i]->info.n_frames).frames);
-    auto r = eval::r_precision(evaluator->embed_texts(captions), evaluator->embed_motions(frames),
+      frames.push_back(tokenizer_->decode(streams[i].front().cpu(), seqs[i]->info.object, seqs[i]->info.n_frames).frames);
+    auto r = eval::r_precision(evaluator_.embed_texts(captions), evaluator_.embed_motions(frames),
                                static_cast<int>(std::min<size_t>(32, seqs.size())), 3);
     j["val_rprecision_top1"] = r.top1;
     j["val_rprecision_top2"] = r.top2;
     j["val_rprecision_top3"] = r.top3;
-  };
+  }
+
+ private:
+  eval::Evaluator evaluator_;
+  std::shared_ptr<tokenizer::Tokenizer> tokenizer_;
+};
+
+// Fixed validation examples: the validation sequences in turn, each kind from its own seed.
+std::vector<Example> validation_examples(const ExampleMaker& maker, const TaskCorpus& val,
+                                         const std::vector<ExampleKind>& kinds, const LmTrainOptions& o) {
+  std::vector<Example> out;
+  if (o.val_examples <= 0) return out;
+  for (auto k : kinds) {
+    std::mt19937_64 vrng(validation_seed(o.seed, k));
+    for (int64_t i = 0; i < o.val_examples; ++i)
+      out.push_back(maker.make(k, val.sequences[static_cast<size_t>(i) % val.size()], vrng));
+  }
+  return out;
+}
+
+// val_loss_<kind> for each kind and val_loss, their mean (every kind weighs the same).
+void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std::vector<Example>& examples,
+                           const std::vector<ExampleKind>& kinds, int64_t batch, torch::Device device) {
+  torch::NoGradGuard ng;
+  KindLosses kl;
+  for (size_t from = 0; from < examples.size(); from += static_cast<size_t>(batch)) {
+    std::vector<const Example*> chunk;
+    std::vector<ExampleKind> ck;
+    for (size_t i = from; i < std::min(examples.size(), from + static_cast<size_t>(batch)); ++i) {
+      chunk.push_back(&examples[i]);
+      ck.push_back(examples[i].kind);
+    }
+    kl.add(batch_loss(model, make_batch(chunk, device)), ck);
+  }
+  double total = 0;
+  int n = 0;
+  for (auto k : kinds)
+    if (kl.has(k)) {
+      j["val_loss_" + kind_name(k)] = kl.mean(k);
+      total += kl.mean(k);
+      ++n;
+    }
+  if (n > 0) j["val_loss"] = total / n;
+}
+
+// A training batch: `batch` examples, each of a kind drawn from the mixture and on a sequence
+// drawn uniformly (as examples.cpp draws).
+std::vector<Example> draw_examples(const ExampleMaker& maker, const TaskCorpus& train, const Mixture& mixture,
+                                   int64_t batch, std::mt19937_64& rng) {
+  std::vector<Example> examples;
+  examples.reserve(static_cast<size_t>(batch));
+  for (int64_t i = 0; i < batch; ++i) {
+    const auto kind = mixture.draw(rng);
+    const auto& s = train.sequences[static_cast<size_t>(rng() % train.size())];
+    examples.push_back(maker.make(kind, s, rng));
+  }
+  return examples;
+}
+
+// "step N loss L (t2hoi a hoi2t b …) T tok/s lr R": the progress line's status.
+std::string status_text(int64_t done, double loss, const KindLosses& running, const std::vector<ExampleKind>& kinds,
+                        double tokens_per_s, double lr) {
+  std::ostringstream status;
+  status.precision(4);
+  status << "step " << done << " loss " << loss << " (";
+  bool first = true;
+  for (auto k : kinds)
+    if (running.has(k)) {
+      status << (first ? "" : " ") << kind_name(k) << " " << running.mean(k);
+      first = false;
+    }
+  status << ") " << static_cast<int64_t>(tokens_per_s) << " tok/s lr " << lr;
+  return status.str();
+}
+
+}  // namespace
+
+LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, const TaskCorpus& val,
+                       const LmTrainOptions& o, bool resume) {
+  std::ostream& log = o.log ? *o.log : std::cerr;
+  o.validate();
+  check(!out_dir.empty(), "lm train: give the model folder to train (--out DIR)");
+  const fs::path out(out_dir);
+  const fs::path lm_dir = out / "lm";
+  check_inputs(out, train, val, o);
+  train::Run run("lm train", out_dir, resume, "prepare another model folder");
+  run.hook = o.on_checkpoint;
+  const auto prompting = load_prompting(out, train, o);
+  lm::T5Model model = lm::load_t5(lm_dir.string(), o.device);
+  check(model->config().vocab_size >= prompting.text->size(),
+        "lm train: '" + lm_dir.string() + "' has a vocabulary of " + std::to_string(model->config().vocab_size) +
+            " rows for a text tokenizer of " + std::to_string(prompting.text->size()) + " tokens; prepare the folder again");
+  AdamW adam(*model, kLmAdamW);
+  const nlohmann::json options_json = o.to_json();
+  const int64_t start_step = resume ? resume_state(run, *model, adam, options_json, lm_dir.string(), log) : 0;
+  if (resume) log << "lm train: resuming at step " << start_step << " of " << o.steps << "\n";
+
+  const Mixture mixture = o.resolved_mixture();
+  std::vector<ExampleKind> kinds;
+  for (const auto& [k, w] : mixture.weights)
+    if (w > 0 && std::find(kinds.begin(), kinds.end(), k) == kinds.end()) kinds.push_back(k);
+  const auto val_examples = validation_examples(*prompting.maker, val, kinds, o);
+  std::optional<RPrecisionCheck> rprecision;
+  if (!o.evaluator.empty() && o.val_rprecision > 0) rprecision.emplace(out, train, o.evaluator);
+  int64_t params = 0;
+  for (const auto& p : model->parameters()) params += p.numel();
+  log << "lm train: stage " << o.stage << ", " << train.size() << " training and " << val.size()
+      << " validation sequences, " << params << " parameters, vocabulary " << model->config().vocab_size
+      << ", mixture " << mixture.to_json_text() << "\n";
 
   auto validate = [&](int64_t step) {
     nlohmann::json j{{"step", step}};
     model->eval();
-    {
+    add_validation_losses(j, *model, val_examples, kinds, o.batch, o.device);
+    if (rprecision) {
       torch::NoGradGuard ng;
-      KindLosses kl;
-      for (size_t from = 0; from < val_examples.size(); from += static_cast<size_t>(o.batch)) {
-        std::vector<const Example*> chunk;
-        std::vector<ExampleKind> ck;
-        for (size_t i = from; i < std::min(val_examples.size(), from + static_cast<size_t>(o.batch)); ++i) {
-          chunk.push_back(&val_examples[i]);
-          ck.push_back(val_examples[i].kind);
-        }
-        kl.add(batch_loss(*model, make_batch(chunk, o.device)), ck);
-      }
-      double total = 0;
-      int n = 0;
-      for (auto k : kinds)
-        if (kl.has(k)) {
-          j["val_loss_" + kind_name(k)] = kl.mean(k);
-          total += kl.mean(k);
-          ++n;
-        }
-      if (n > 0) j["val_loss"] = total / n;  // every kind weighs the same
-      if (evaluator) rprecision(j);
+      rprecision->measure(j, out_dir, model, prompting, val, o.val_rprecision, log);
     }
     model->train();
     return j;
   };
-
-  fs::create_directories(out);
-  auto save = [&](int64_t step) {
-    lm::save_t5(*model, lm_dir.string());
-    text->save(lm_dir.string());
-    write_model_config(out, templates, o.stage, step);
-    auto state = adam.state();
-    for (auto& [k, t] : lm::t5_state_dict(*model)) state["model." + k] = t.cpu().contiguous();
-    io::save_safetensors(state_path, state, {{"step", std::to_string(step)}, {"options", options_json.dump()}});
-    write_log(log_path, lines);
-    try {
-      plot_log((out / "loss.png").string(), lines, kinds);
-    } catch (const Error& e) {
-      log << "lm train: could not draw loss.png (" << e.what() << ")\n";
-    }
-  };
-
   LmTrainResult result;
   if (start_step >= o.steps) {
     log << "lm train: already at step " << start_step << " of " << o.steps << "; validating only\n";
@@ -718,16 +716,10 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   int64_t acc_n = 0, acc_tokens = 0;
   for (int64_t step = start_step; step < o.steps; ++step) {
     const auto t0 = std::chrono::steady_clock::now();
-    const uint64_t seed = step_seed(o.seed, step);
+    const uint64_t seed = train::step_seed(o.seed, step, kStepSalt);
     torch::manual_seed(seed);
     std::mt19937_64 rng(seed);
-    std::vector<Example> examples;
-    examples.reserve(static_cast<size_t>(o.batch));
-    for (int64_t i = 0; i < o.batch; ++i) {
-      const auto kind = mixture.draw(rng);
-      const auto& s = train.sequences[static_cast<size_t>(rng() % train.size())];  // as examples.cpp draws
-      examples.push_back(maker.make(kind, s, rng));
-    }
+    const auto examples = draw_examples(*prompting.maker, train, mixture, o.batch, rng);
     std::vector<const Example*> ptrs;
     std::vector<ExampleKind> batch_kinds;
     for (const auto& e : examples) {
@@ -752,38 +744,34 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
     acc_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const int64_t done = step + 1;
     const double tokens_per_s = static_cast<double>(acc_tokens) / std::max(acc_seconds, 1e-9);
-    std::ostringstream status;
-    status.precision(4);
-    status << "step " << done << " loss " << acc_loss / static_cast<double>(acc_n) << " (";
-    bool first = true;
-    for (auto k : kinds)
-      if (running.has(k)) {
-        status << (first ? "" : " ") << kind_name(k) << " " << running.mean(k);
-        first = false;
-      }
-    status << ") " << static_cast<int64_t>(tokens_per_s) << " tok/s lr " << lr;
-    if (done % o.log_every == 0 || done == o.steps) {
+    const auto status = status_text(done, acc_loss / static_cast<double>(acc_n), running, kinds, tokens_per_s, lr);
+    if (train::due(done, o.log_every, o.steps)) {
       nlohmann::json j{{"step", done}, {"lr", lr}, {"loss", acc_loss / static_cast<double>(acc_n)},
                        {"tokens_per_s", tokens_per_s}};
       for (auto k : kinds)
         if (running.has(k)) j["loss_" + kind_name(k)] = running.mean(k);
-      lines.push_back(j);
+      run.add(j);
       result.last_loss = acc_loss / static_cast<double>(acc_n);
       running = KindLosses{};
       acc_loss = acc_seconds = 0;
       acc_n = acc_tokens = 0;
     }
-    if (done % o.val_every == 0 || done == o.steps) {
+    if (train::due(done, o.val_every, o.steps)) {
       auto j = validate(done);
       if (j.size() > 1) {
-        lines.push_back(j);
+        run.add(j);
         result.last_validation = j;
         log << "\nlm train: step " << done << " " << j.dump() << "\n";
       }
     }
-    progress.advance(1, status.str());
+    progress.advance(1, status);
     const bool stopping = o.stop_after > 0 && done - start_step >= o.stop_after;
-    if (done % o.save_every == 0 || done == o.steps || stopping) save(done);
+    if (train::due(done, o.save_every, o.steps) || stopping) {
+      lm::save_t5(*model, lm_dir.string());
+      prompting.text->save(lm_dir.string());
+      write_model_config(out, prompting.templates, o.stage, done);
+      run.checkpoint(done, adam, lm::t5_state_dict(*model), {{"options", options_json.dump()}}, log);
+    }
     result.steps = done;
     if (stopping && done < o.steps) {
       log << "\nlm train: stopped after " << o.stop_after << " steps at step " << done << " (continue with --resume)\n";

@@ -14,6 +14,7 @@
 
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/examples.h"
+#include "hoi/train/run.h"
 
 namespace hoi::tasks {
 
@@ -39,6 +40,7 @@ struct LmTrainOptions {
   int64_t stop_after = 0;           // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   torch::Device device = torch::kCPU;  // where the LM trains
   std::ostream* log = nullptr;      // progress and summaries (nullptr = std::cerr)
+  train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::lm_loss_plot()
 
   // Throws hoi::Error naming the field (as its --flag) and the range it must be in.
   void validate() const;
@@ -74,8 +76,8 @@ struct LmTrainResult {
 // run draws what the uninterrupted one would have and no generator state needs saving.
 // Progress line: step, rate, ETA, loss, tokens/s and the running loss per kind. log.jsonl lines {step, lr, loss,
 // loss_<kind>…, tokens_per_s} and validation lines {step, val_loss, val_loss_<kind>…, val_rprecision_top1/2/3};
-// out/loss.png plots them. Checkpoints every save_every steps, at a stop and at the end: out/lm (save_t5 + the text
-// tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors (AdamW moments, step, a copy of the
+// options.on_checkpoint may plot them (viz::lm_loss_plot). Checkpoints every save_every steps, at a stop and at
+// the end: out/lm (save_t5 + the text tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors (AdamW moments, step, a copy of the
 // weights, the options JSON in metadata "options"), each atomic. `resume` continues from train_state exactly; a
 // different stage / batch / seed is an error naming the flag, other changed settings are reported and used.
 // Validation (eval mode): val_examples fixed examples per kind of the mixture, drawn once from `val` with a fixed

@@ -7,6 +7,7 @@
 
 #include "hoi/core/error.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 
@@ -14,46 +15,13 @@ namespace hoi::tokenizer {
 
 namespace fs = std::filesystem;
 
-std::map<std::string, torch::Tensor> model_tensors(const torch::nn::Module& model) {
-  std::map<std::string, torch::Tensor> out;
-  for (const auto& p : model.named_parameters(true)) out[p.key()] = p.value().detach().cpu().contiguous();
-  for (const auto& b : model.named_buffers(true)) {
-    auto t = b.value().detach().cpu();
-    if (t.scalar_type() == torch::kBool) t = t.to(torch::kUInt8);
-    out[b.key()] = t.contiguous();
-  }
-  return out;
-}
-
-void load_model_tensors(torch::nn::Module& model, const std::map<std::string, torch::Tensor>& tensors,
-                        const std::string& source) {
-  torch::NoGradGuard ng;
-  std::set<std::string> used;
-  auto copy = [&](const std::string& name, torch::Tensor& dst) {
-    auto it = tensors.find(name);
-    if (it == tensors.end())
-      throw Error(source + ": tensor '" + name + "' is missing (the file was written by another model variant or size?)");
-    if (it->second.sizes() != dst.sizes())
-      throw Error(source + ": tensor '" + name + "' has shape " + c10::str(it->second.sizes()) + ", the config needs " +
-                  c10::str(dst.sizes()));
-    if (!torch::isfinite(it->second.to(torch::kFloat64)).all().item<bool>())
-      throw Error(source + ": tensor '" + name + "' holds NaN or Inf values");
-    dst.copy_(it->second.to(dst.scalar_type()));
-    used.insert(name);
-  };
-  for (auto& p : model.named_parameters(true)) copy(p.key(), p.value());
-  for (auto& b : model.named_buffers(true)) copy(b.key(), b.value());
-  for (const auto& [name, t] : tensors)
-    if (!used.count(name)) throw Error(source + ": unexpected tensor '" + name + "' (not part of this model)");
-}
-
 void save_model_folder(const std::string& dir, const TokenizerConfig& config, const HoiVqVae& model,
                        const std::map<std::string, std::string>& metadata) {
   fs::create_directories(dir);
   auto meta = metadata;
   meta["format"] = "hoigpt-tokenizer-1";
   meta["variant"] = to_string(config.model.variant);
-  io::save_safetensors((fs::path(dir) / "model.safetensors").string(), model_tensors(*model), meta);
+  io::save_safetensors((fs::path(dir) / "model.safetensors").string(), io::module_tensors(*model), meta);
   io::write_file_atomic((fs::path(dir) / "config.json").string(), to_json(config).dump(2) + "\n");
 }
 
@@ -92,7 +60,7 @@ Tokenizer Tokenizer::load(const std::string& dir) {
   const auto model_path = (fs::path(dir) / "model.safetensors").string();
   HoiVqVae model(cfg.model);
   auto file = io::load_safetensors(model_path);
-  load_model_tensors(*model, file.tensors, model_path);
+  io::load_module_tensors(*model, file.tensors, model_path);
   return Tokenizer(std::move(cfg), std::move(model));
 }
 

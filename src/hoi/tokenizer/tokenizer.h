@@ -21,13 +21,6 @@ class ObjectLibrary;
 
 namespace hoi::tokenizer {
 
-// Every parameter and buffer by its module path (e.g. "hand_codebook.codebook").
-std::map<std::string, torch::Tensor> model_tensors(const torch::nn::Module& model);
-// Copies `tensors` into the model; a missing, extra or mis-shaped tensor is an error naming it
-// and `source`.
-void load_model_tensors(torch::nn::Module& model, const std::map<std::string, torch::Tensor>& tensors,
-                        const std::string& source);
-
 // DIR/config.json of a model folder; errors name the folder and what is wrong or missing.
 TokenizerConfig load_config(const std::string& dir);
 

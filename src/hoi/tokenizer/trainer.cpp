@@ -14,11 +14,11 @@
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
-#include "hoi/render/plot.h"
-#include "hoi/render/png.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/train/run.h"
 
 namespace hoi::tokenizer {
 
@@ -248,258 +248,238 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
 
 namespace {
 
-uint64_t step_seed(uint64_t seed, int64_t step) { return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + 17; }
+constexpr uint64_t kStepSalt = 17;  // train::step_seed's salt of the tokenizer's batches
 
-void write_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
-  std::string s;
-  for (const auto& l : lines) s += l.dump() + "\n";
-  io::write_file_atomic(path, s);
-}
+// The training and validation splits, with the validation objects that training never saw given
+// their points and SDF too; `points` [objects, P, 3] is the point table of all of them.
+struct RunData {
+  SplitData train, val;
+  std::vector<std::shared_ptr<const objects::Object>> objects;
+  torch::Tensor points;
+};
 
-void plot_log(const std::string& path, const std::vector<nlohmann::json>& lines) {
-  render::Series train{"train loss", {}, {}, {}}, val{"val recon", {}, {}, {}}, rec{"train recon", {}, {}, {}};
-  for (const auto& l : lines) {
-    if (l.contains("loss")) {
-      train.xs.push_back(l["step"].get<double>());
-      train.ys.push_back(l["loss"].get<double>());
-      rec.xs.push_back(l["step"].get<double>());
-      rec.ys.push_back(l["recon"].get<double>());
-    }
-    if (l.contains("val_recon")) {
-      val.xs.push_back(l["step"].get<double>());
-      val.ys.push_back(l["val_recon"].get<double>());
+RunData load_run_data(const data::Dataset& dataset, const objects::ObjectLibrary& library, int points, int workers) {
+  RunData d;
+  d.train = load_split(dataset, "train", library, workers);
+  d.val = load_split(dataset, dataset.split("val").empty() ? "test" : "val", library, workers);
+  d.objects = d.train.objects;
+  std::vector<std::string> names = d.train.object_names;
+  for (auto& index : d.val.object_index) {
+    const auto& n = d.val.object_names[static_cast<size_t>(index)];
+    auto it = std::find(names.begin(), names.end(), n);
+    index = static_cast<int>(it - names.begin());
+    if (it == names.end()) {
+      names.push_back(n);
+      d.objects.push_back(library.get(n));
     }
   }
-  if (train.xs.empty()) return;
-  render::PlotOptions o;
-  o.title = "tokenizer training";
-  o.x_label = "step";
-  o.y_label = "loss";
-  o.log_y = true;
-  render::write_png(path, render::plot({train, rec, val}, o));
+  d.points = object_point_table(d.objects, points);
+  return d;
 }
+
+// The weights a run starts from: a resume's own copy (or, from a train_state that did not carry
+// one, model.safetensors of the same step), a fine-tune's folder, or fresh feature statistics.
+void start_weights(HoiVqVae& model, train::Run& run, AdamW& adam, const TrainOptions& opt, const SplitData& train,
+                   int64_t& start_step) {
+  if (run.resuming()) {
+    auto saved = run.resume(adam);
+    start_step = saved.step;
+    if (!saved.weights.empty()) {
+      io::load_module_tensors(*model, saved.weights, run.state_path());
+      return;
+    }
+    const auto model_path = (fs::path(opt.out_dir) / "model.safetensors").string();
+    auto m = io::load_safetensors(model_path);
+    auto it = m.metadata.find("step");
+    if (it == m.metadata.end() || it->second != std::to_string(start_step))
+      throw Error("tokenizer train --resume: model.safetensors and train_state.safetensors in '" + opt.out_dir +
+                  "' are from different steps (a stop during a checkpoint?); the run cannot be resumed exactly");
+    io::load_module_tensors(*model, m.tensors, model_path);
+  } else if (!opt.init_dir.empty()) {
+    const auto path = (fs::path(opt.init_dir) / "model.safetensors").string();
+    io::load_module_tensors(*model, io::load_safetensors(path).tensors, path);  // its feature statistics too
+  } else {
+    auto [mean, std] = feature_statistics(train, model);
+    model->set_normalization(mean, std);
+  }
+}
+
+// The validation line of log.jsonl: reconstruction loss, hand and object translation error (mm)
+// and the codes used, over fixed windows.
+nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batches, const torch::Tensor& points,
+                               const TokenizerConfig& cfg, int64_t step) {
+  model->eval();
+  torch::NoGradGuard ng;
+  double rec = 0, hand_mm = 0, obj_mm = 0;
+  std::set<int64_t> used[2];
+  for (const auto& b : batches) {
+    auto x = model->normalize(b.frames);
+    auto o = model->forward(x, batch_points(points, b));
+    rec += recon_error(cfg.loss.recon, o.recon, x).mean().item<double>();
+    auto pred = model->denormalize(o.recon);
+    auto translation_mm = [&](int off) {
+      return 1000.0 * (pred.narrow(2, off, 3) - b.frames.narrow(2, off, 3)).norm(2, 2).mean().item<double>();
+    };
+    hand_mm += 0.5 * (translation_mm(L::kLeft + L::kHandTrans) + translation_mm(L::kRight + L::kHandTrans));
+    obj_mm += translation_mm(L::kObject + 7);
+    for (int s = 0; s < model->num_streams(); ++s) {
+      auto c = o.codes.select(2, s).flatten();
+      auto acc = c.accessor<int64_t, 1>();
+      for (int64_t i = 0; i < c.size(0); ++i) used[model->stream_codebook(s)].insert(acc[i]);
+    }
+  }
+  const double n = static_cast<double>(batches.size());
+  nlohmann::json j{{"step", step}, {"val_recon", rec / n}, {"val_hand_translation_mm", hand_mm / n},
+                   {"val_object_translation_mm", obj_mm / n}};
+  for (int i = 0; i < model->num_codebooks(); ++i)
+    j[i == 0 ? "val_hand_codes_used" : "val_object_codes_used"] = used[i].size();
+  model->train();
+  return j;
+}
+
+// The training losses and code hits of one log interval, and its log line and status text.
+class Interval {
+ public:
+  explicit Interval(HoiVqVae model) : model_(std::move(model)) {
+    for (int i = 0; i < model_->num_codebooks(); ++i) hits_[i].assign(static_cast<size_t>(model_->codebook(i)->num_codes()), 0);
+  }
+  void add(const StepStats& st) {
+    sum_.loss += st.loss; sum_.recon += st.recon; sum_.velocity += st.velocity; sum_.commit += st.commit;
+    sum_.penetration += st.penetration; sum_.contact += st.contact; sum_.region += st.region;
+    sum_.keypoint += st.keypoint;
+    sum_.perplexity[0] += st.perplexity[0]; sum_.perplexity[1] += st.perplexity[1];
+    ++n_;
+    for (int s = 0; s < model_->num_streams(); ++s) {
+      auto c = st.codes.select(2, s).flatten().contiguous();
+      auto a = c.accessor<int64_t, 1>();
+      auto& h = hits_[model_->stream_codebook(s)];
+      for (int64_t i = 0; i < c.size(0); ++i) ++h[static_cast<size_t>(a[i])];
+    }
+  }
+  double mean_loss() const { return sum_.loss / n_; }
+  // The log line and status of the interval ending at `step`; starts the next interval.
+  nlohmann::json close(int64_t step, double lr, bool keypoint, std::string& status) {
+    const auto now = std::chrono::steady_clock::now();
+    const double rate = n_ / std::max(std::chrono::duration<double>(now - since_).count(), 1e-9);
+    since_ = now;
+    const double n = n_;
+    nlohmann::json j{{"step", step}, {"lr", lr}, {"loss", sum_.loss / n}, {"recon", sum_.recon / n},
+                     {"velocity", sum_.velocity / n}, {"commit", sum_.commit / n}, {"penetration", sum_.penetration / n},
+                     {"contact", sum_.contact / n}, {"region", sum_.region / n}, {"steps_per_s", rate},
+                     {"usage_hand", usage(0)}, {"perplexity_hand", sum_.perplexity[0] / n}};
+    if (keypoint) j["keypoint_cm"] = sum_.keypoint / n;
+    const bool objects = model_->num_codebooks() > 1;
+    if (objects) {
+      j["usage_object"] = usage(1);
+      j["perplexity_object"] = sum_.perplexity[1] / n;
+    }
+    std::ostringstream o;
+    o.precision(4);
+    o << "step " << step << " loss " << sum_.loss / n << " recon " << sum_.recon / n << " commit " << sum_.commit / n
+      << " pen " << sum_.penetration / n << " con " << sum_.contact / n << " reg " << sum_.region / n;
+    if (keypoint) o << " kp " << sum_.keypoint / n << " cm";
+    o << " codes " << static_cast<int>(100 * usage(0)) << "%";
+    if (objects) o << "/" << static_cast<int>(100 * usage(1)) << "%";
+    o << " " << rate << " steps/s";
+    status = o.str();
+    sum_ = StepStats{};
+    n_ = 0;
+    for (auto& h : hits_) std::fill(h.begin(), h.end(), 0);
+    return j;
+  }
+
+ private:
+  double usage(int i) const {
+    if (hits_[i].empty()) return 0.0;
+    int64_t u = 0;
+    for (auto v : hits_[i]) u += v > 0;
+    return static_cast<double>(u) / static_cast<double>(hits_[i].size());
+  }
+  HoiVqVae model_;
+  StepStats sum_;
+  int n_ = 0;
+  std::vector<int64_t> hits_[2];
+  std::chrono::steady_clock::time_point since_ = std::chrono::steady_clock::now();
+};
 
 }  // namespace
 
 TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "tokenizer train: give --data DIR and --out DIR");
-  const fs::path out(opt.out_dir);
-  const std::string state_path = (out / "train_state.safetensors").string();
-  const std::string log_path = (out / "log.jsonl").string();
-  objects::ObjectLibrary library;
-  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
-
-  int64_t start_step = 0;
-  std::vector<nlohmann::json> lines;
   check(!(opt.resume && !opt.init_dir.empty()),
         "tokenizer train: --resume continues the run in --out, --init starts a new one from a model folder; pass one of them");
+  train::Run run("tokenizer train", opt.out_dir, opt.resume);
+  run.hook = opt.on_checkpoint;
+  objects::ObjectLibrary library;
+  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
   // A fine-tune keeps the sizes of the model it starts from; losses and schedule are this run's.
+  // A resume takes the run's own config; only the step count may change.
   if (!opt.init_dir.empty()) cfg.model = load_config(opt.init_dir).model;
+  if (opt.resume) {
+    const int steps = cfg.train.steps;
+    cfg = load_config(opt.out_dir);
+    cfg.train.steps = steps;
+  }
   torch::manual_seed(cfg.train.seed);  // initial weights depend on the seed only
   HoiVqVae model(cfg.model);
-  if (opt.resume) {
-    if (!fs::exists(state_path))
-      throw Error("tokenizer train --resume: '" + opt.out_dir + "' holds no train_state.safetensors to resume from");
-    const int steps = cfg.train.steps;
-    cfg = load_config(opt.out_dir);  // the weights come with the optimizer state below
-    cfg.train.steps = steps;
-    model = HoiVqVae(cfg.model);
-  } else if (fs::exists(state_path)) {
-    throw Error("tokenizer train: '" + opt.out_dir + "' already holds a training run; pass --resume to continue it or choose another --out");
-  }
 
   log << "tokenizer train: loading '" << opt.data_dir << "'\n";
-  auto train = load_split(dataset, "train", library, opt.workers);
-  const bool has_val = !dataset.split("val").empty();
-  auto val = load_split(dataset, has_val ? "val" : "test", library, opt.workers);
-  // Objects of the validation split that training never saw still need their points and SDF.
-  std::vector<std::shared_ptr<const objects::Object>> objs = train.objects;
-  std::vector<std::string> names = train.object_names;
-  for (size_t i = 0; i < val.object_index.size(); ++i) {
-    const auto& n = val.object_names[val.object_index[i]];
-    auto it = std::find(names.begin(), names.end(), n);
-    int idx = static_cast<int>(it - names.begin());
-    if (it == names.end()) {
-      names.push_back(n);
-      objs.push_back(library.get(n));
-    }
-    val.object_index[i] = idx;
-  }
-  auto all_points = object_point_table(objs, cfg.model.points);
-  log << "tokenizer train: " << train.size() << " training sequences (" << train.total_frames() << " frames), "
-      << val.size() << " validation sequences, " << objs.size() << " objects; variant " << to_string(cfg.model.variant)
-      << ", preset " << cfg.preset << "\n";
-
+  auto d = load_run_data(dataset, library, cfg.model.points, opt.workers);
+  log << "tokenizer train: " << d.train.size() << " training sequences (" << d.train.total_frames() << " frames), "
+      << d.val.size() << " validation sequences, " << d.objects.size() << " objects; variant "
+      << to_string(cfg.model.variant) << ", preset " << cfg.preset << "\n";
   AdamW adam(*model, kTokenizerAdamW);
-  if (opt.resume) {
-    auto st = io::load_safetensors(state_path);
-    adam.load_state(st.tensors, state_path);
-    start_step = adam.steps();
-    // The weights of the same step: train_state holds its own copy ("model.<name>"), so a stop
-    // between the two files' writes cannot pair weights and optimizer state of different steps.
-    std::map<std::string, torch::Tensor> weights;
-    for (const auto& [k, t] : st.tensors)
-      if (k.rfind("model.", 0) == 0) weights[k.substr(6)] = t;
-    if (!weights.empty()) {
-      load_model_tensors(*model, weights, state_path);
-    } else {  // a train_state written before it carried the weights
-      const auto model_path = (out / "model.safetensors").string();
-      auto m = io::load_safetensors(model_path);
-      auto it = m.metadata.find("step");
-      if (it == m.metadata.end() || it->second != std::to_string(start_step))
-        throw Error("tokenizer train --resume: model.safetensors and train_state.safetensors in '" + opt.out_dir +
-                    "' are from different steps (a stop during a checkpoint?); the run cannot be resumed exactly");
-      load_model_tensors(*model, m.tensors, model_path);
-    }
-    if (fs::exists(log_path)) {
-      std::ifstream in(log_path);
-      for (std::string line; std::getline(in, line);) {
-        if (line.empty()) continue;
-        auto j = nlohmann::json::parse(line, nullptr, false);
-        if (!j.is_discarded() && j.value("step", int64_t{0}) <= start_step) lines.push_back(j);
-      }
-    }
-    log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
-  } else if (!opt.init_dir.empty()) {
-    const auto path = (fs::path(opt.init_dir) / "model.safetensors").string();
-    load_model_tensors(*model, io::load_safetensors(path).tensors, path);  // its feature statistics too
-    log << "tokenizer train: starting from the weights of '" << opt.init_dir << "'\n";
-  } else {
-    auto [mean, std] = feature_statistics(train, model);
-    model->set_normalization(mean, std);
-  }
-  fs::create_directories(out);
-  LossComputer losses(cfg, objs);
-
-  // Fixed validation windows.
-  std::mt19937_64 vrng(cfg.train.seed + 424242);
+  int64_t start_step = 0;
+  start_weights(model, run, adam, opt, d.train, start_step);
+  if (run.resuming()) log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
+  else if (!opt.init_dir.empty()) log << "tokenizer train: starting from the weights of '" << opt.init_dir << "'\n";
+  LossComputer losses(cfg, d.objects);
+  std::mt19937_64 vrng(cfg.train.seed + 424242);  // fixed validation windows
   std::vector<Batch> val_batches;
   for (int n = 0; n < cfg.train.val_windows; n += cfg.train.batch)
-    val_batches.push_back(sample_batch(val, std::min(cfg.train.batch, cfg.train.val_windows - n), cfg.train.window, vrng));
-
-  auto validate = [&](int64_t step) {
-    model->eval();
-    torch::NoGradGuard ng;
-    double rec = 0, hand_mm = 0, obj_mm = 0;
-    std::set<int64_t> used[2];
-    for (const auto& b : val_batches) {
-      auto x = model->normalize(b.frames);
-      auto o = model->forward(x, batch_points(all_points, b));
-      rec += recon_error(cfg.loss.recon, o.recon, x).mean().item<double>();
-      auto pred = model->denormalize(o.recon);
-      auto hand_err = [&](int off) {
-        return (pred.narrow(2, off + L::kHandTrans, 3) - b.frames.narrow(2, off + L::kHandTrans, 3)).norm(2, 2).mean().item<double>();
-      };
-      hand_mm += 500.0 * (hand_err(L::kLeft) + hand_err(L::kRight));
-      obj_mm += 1000.0 * (pred.narrow(2, L::kObject + 7, 3) - b.frames.narrow(2, L::kObject + 7, 3)).norm(2, 2).mean().item<double>();
-      for (int s = 0; s < model->num_streams(); ++s) {
-        auto c = o.codes.select(2, s).flatten();
-        auto acc = c.accessor<int64_t, 1>();
-        for (int64_t i = 0; i < c.size(0); ++i) used[model->stream_codebook(s)].insert(acc[i]);
-      }
-    }
-    const double n = static_cast<double>(val_batches.size());
-    nlohmann::json j{{"step", step}, {"val_recon", rec / n}, {"val_hand_translation_mm", hand_mm / n},
-                     {"val_object_translation_mm", obj_mm / n}};
-    for (int i = 0; i < model->num_codebooks(); ++i)
-      j[i == 0 ? "val_hand_codes_used" : "val_object_codes_used"] = used[i].size();
-    model->train();
-    return j;
-  };
-
-  auto save = [&](int64_t step) {
-    save_model_folder(opt.out_dir, cfg, model, {{"step", std::to_string(step)}, {"data", opt.data_dir}});
-    auto state = adam.state();
-    for (auto& [k, t] : model_tensors(*model)) state["model." + k] = t;
-    io::save_safetensors(state_path, state, {{"step", std::to_string(step)}});
-    write_log(log_path, lines);
-    try {
-      plot_log((out / "loss.png").string(), lines);
-    } catch (const Error& e) {
-      log << "tokenizer train: could not draw loss.png (" << e.what() << ")\n";
-    }
-  };
+    val_batches.push_back(sample_batch(d.val, std::min(cfg.train.batch, cfg.train.val_windows - n), cfg.train.window, vrng));
 
   model->train();
   TrainResult result;
   // Counts this run's steps (so rate and ETA are right after a resume); the status names the step.
   Progress progress("tokenizer train", cfg.train.steps - start_step, "steps", &log);
-  StepStats acc;
-  int acc_n = 0;
-  std::vector<int64_t> hits[2];
-  for (int i = 0; i < model->num_codebooks(); ++i) hits[i].assign(static_cast<size_t>(model->codebook(i)->num_codes()), 0);
-  auto t_last = std::chrono::steady_clock::now();
-  for (int64_t step = start_step; step < cfg.train.steps; ++step) {
-    torch::manual_seed(step_seed(cfg.train.seed, step));
-    std::mt19937_64 rng(step_seed(cfg.train.seed, step));
-    auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
+  Interval interval(model);
+  const int64_t last = cfg.train.steps;
+  for (int64_t step = start_step; step < last; ++step) {
+    const uint64_t seed = train::step_seed(cfg.train.seed, step, kStepSalt);
+    torch::manual_seed(seed);
+    std::mt19937_64 rng(seed);
+    auto batch = sample_batch(d.train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
                               cfg.train.sampling == "frame");
     StepStats st;
-    auto loss = losses.compute(model, batch, batch_points(all_points, batch), true, st, geometry_scale(cfg, step));
+    auto loss = losses.compute(model, batch, batch_points(d.points, batch), true, st, geometry_scale(cfg, step));
     check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +
                                       std::to_string(step) + "; lower --lr or resume from the last checkpoint");
-    const double lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
+    const double lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, last, cfg.train.min_lr_ratio, step);
     optimizer_step(model, adam, loss, cfg.train.clip, lr, cfg.train.weight_decay);
-
-    acc.loss += st.loss; acc.recon += st.recon; acc.velocity += st.velocity; acc.commit += st.commit;
-    acc.penetration += st.penetration; acc.contact += st.contact; acc.region += st.region;
-    acc.keypoint += st.keypoint;
-    acc.perplexity[0] += st.perplexity[0]; acc.perplexity[1] += st.perplexity[1];
-    ++acc_n;
-    for (int s = 0; s < model->num_streams(); ++s) {
-      auto c = st.codes.select(2, s).flatten().contiguous();
-      auto a = c.accessor<int64_t, 1>();
-      auto& h = hits[model->stream_codebook(s)];
-      for (int64_t i = 0; i < c.size(0); ++i) ++h[static_cast<size_t>(a[i])];
-    }
+    interval.add(st);
     const int64_t done = step + 1;
-    auto usage = [&](int i) {
-      if (hits[i].empty()) return 0.0;
-      int64_t u = 0;
-      for (auto v : hits[i]) u += v > 0;
-      return static_cast<double>(u) / static_cast<double>(hits[i].size());
-    };
     std::ostringstream status;
     status.precision(4);
     status << "step " << done << " loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr " << lr;
-    if (done % cfg.train.log_every == 0 || done == cfg.train.steps) {
-      const auto now = std::chrono::steady_clock::now();
-      const double secs = std::chrono::duration<double>(now - t_last).count();
-      t_last = now;
-      const double n = acc_n;
-      nlohmann::json j{{"step", done}, {"lr", lr}, {"loss", acc.loss / n}, {"recon", acc.recon / n},
-                       {"velocity", acc.velocity / n}, {"commit", acc.commit / n}, {"penetration", acc.penetration / n},
-                       {"contact", acc.contact / n}, {"region", acc.region / n}, {"steps_per_s", n / std::max(secs, 1e-9)},
-                       {"usage_hand", usage(0)}, {"perplexity_hand", acc.perplexity[0] / n}};
-      if (cfg.loss.keypoint > 0) j["keypoint_cm"] = acc.keypoint / n;
-      if (model->num_codebooks() > 1) {
-        j["usage_object"] = usage(1);
-        j["perplexity_object"] = acc.perplexity[1] / n;
-      }
-      lines.push_back(j);
-      result.last_loss = acc.loss / n;
-      status.str("");
-      status << "step " << done << " loss " << acc.loss / n << " recon " << acc.recon / n << " commit " << acc.commit / n << " pen "
-             << acc.penetration / n << " con " << acc.contact / n << " reg " << acc.region / n;
-      if (cfg.loss.keypoint > 0) status << " kp " << acc.keypoint / n << " cm";
-      status << " codes "
-             << static_cast<int>(100 * usage(0)) << "%";
-      if (model->num_codebooks() > 1) status << "/" << static_cast<int>(100 * usage(1)) << "%";
-      status << " " << n / std::max(secs, 1e-9) << " steps/s";
-      acc = StepStats{};
-      acc_n = 0;
-      for (auto& h : hits) std::fill(h.begin(), h.end(), 0);
+    std::string text = status.str();
+    if (train::due(done, cfg.train.log_every, last)) {
+      result.last_loss = interval.mean_loss();
+      run.add(interval.close(done, lr, cfg.loss.keypoint > 0, text));
     }
-    if (done % cfg.train.val_every == 0 || done == cfg.train.steps) {
-      auto j = validate(done);
+    if (train::due(done, cfg.train.val_every, last)) {
+      auto j = validation_line(model, val_batches, d.points, cfg, done);
       result.val_recon = j["val_recon"].get<double>();
-      lines.push_back(j);
+      run.add(j);
       log << "\ntokenizer train: step " << done << " " << j.dump() << "\n";
     }
-    progress.advance(1, status.str());
+    progress.advance(1, text);
     const bool stopping = opt.stop_after > 0 && done - start_step >= opt.stop_after;
-    if (done % cfg.train.save_every == 0 || done == cfg.train.steps || stopping) save(done);
+    if (train::due(done, cfg.train.save_every, last) || stopping) {
+      save_model_folder(opt.out_dir, cfg, model, {{"step", std::to_string(done)}, {"data", opt.data_dir}});
+      run.checkpoint(done, adam, io::module_tensors(*model), {}, log);
+    }
     if (stopping) {
       result.steps = done;
       log << "\ntokenizer train: stopped after " << opt.stop_after << " steps at step " << done << " (continue with --resume)\n";
@@ -507,8 +487,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     }
   }
   progress.finish();
-  result.steps = cfg.train.steps;
-  if (start_step >= cfg.train.steps) log << "tokenizer train: already at step " << start_step << "; nothing to do\n";
+  result.steps = last;
+  if (start_step >= last) log << "tokenizer train: already at step " << start_step << "; nothing to do\n";
   return result;
 }
 

@@ -15,6 +15,7 @@
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/geometry_loss.h"
 #include "hoi/tokenizer/model.h"
+#include "hoi/train/run.h"
 
 namespace hoi::objects {
 class Object;
@@ -106,6 +107,7 @@ struct TrainOptions {
   int workers = 0;              // data-loading threads (0 = all)
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
+  train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::tokenizer_loss_plot()
 };
 
 struct TrainResult {
@@ -115,8 +117,8 @@ struct TrainResult {
 };
 
 // Trains (or resumes) into options.out_dir: model.safetensors + config.json (a model folder),
-// train_state.safetensors (optimizer and step), log.jsonl and loss.png, every save_every steps
-// and at the end.
+// train_state.safetensors (optimizer and step) and log.jsonl, every save_every steps and at the
+// end, then options.on_checkpoint.
 TrainResult train_tokenizer(TokenizerConfig config, const TrainOptions& options);
 
 }  // namespace hoi::tokenizer
