@@ -1,4 +1,5 @@
-// The LM's text tokenizer: a small unigram model trained here (spm_train) on generated captions;
+// The LM's text tokenizer: a small unigram model trained on generated captions (committed as
+// tests/fixtures/lm_text_captions, so the tests that only read it need no spm_train);
 // our SentencePiece reader against spm_encode / spm_decode; T5's ids, extra ids counting down,
 // round trips with HOI tokens and extra ids in text, added tokens, save → load, Hugging Face
 // folders, and clear errors for bad files, ids and training input.
@@ -96,13 +97,15 @@ std::string captions() {
   return out;
 }
 
-// The model every test reads, trained once per process.
+// The model every test reads: spm_train's unigram model of captions() with kVocab pieces and
+// seed 0 (captions() written to captions.txt, then in its folder `hoigpt lm train-spm --input
+// captions.txt --vocab 100 --out lm_text_captions`, the trainer spec's input path then removed),
+// copied once per process so no test can change the committed files.
 const fs::path& model_dir() {
   static const fs::path dir = [] {
-    auto root = temp_dir("shared");
-    write(root / "captions.txt", captions());
-    hoi::lm::train_sentencepiece((root / "captions.txt").string(), kVocab, (root / "model").string());
-    return root / "model";
+    auto copy = temp_dir("shared") / "model";
+    fs::copy(fs::path(HOIGPT_TEST_SOURCE_DIR) / "fixtures" / "lm_text_captions", copy, fs::copy_options::recursive);
+    return copy;
   }();
   return dir;
 }
@@ -117,7 +120,6 @@ const std::vector<std::string> kTexts = {
 };
 
 TEST(LmText, T5SpecialIdsAndNoBos) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   EXPECT_EQ(t.sp_size(), kVocab);
   EXPECT_EQ(t.size(), kVocab + 100);
@@ -143,7 +145,6 @@ TEST(LmText, T5SpecialIdsAndNoBos) {
 }
 
 TEST(LmText, ExtraIdsCountDownFromTheTop) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   EXPECT_EQ(t.extra_ids(), 100);
   EXPECT_EQ(t.extra_id(0), kVocab + 99);
@@ -157,7 +158,6 @@ TEST(LmText, ExtraIdsCountDownFromTheTop) {
 }
 
 TEST(LmText, PlainTextRoundTrips) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   for (const auto& text : kTexts) EXPECT_EQ(t.decode(t.encode(text)), text);
   // Pieces are SentencePiece's, words starting with "▁".
@@ -172,7 +172,6 @@ TEST(LmText, PlainTextRoundTrips) {
 }
 
 TEST(LmText, HoiTokensEncodeToSingleIds) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   auto hoi = TextTokenizer::hoi_tokens(512, 512);
   ASSERT_EQ(hoi.size(), 3u + 1024u);
@@ -201,7 +200,6 @@ TEST(LmText, HoiTokensEncodeToSingleIds) {
 }
 
 TEST(LmText, TextMixedWithHoiTokensAndExtraIdsRoundTrips) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   t.add_tokens(TextTokenizer::hoi_tokens(16, 8));
   const std::string s =
@@ -226,7 +224,6 @@ TEST(LmText, TextMixedWithHoiTokensAndExtraIdsRoundTrips) {
 }
 
 TEST(LmText, AddTokensAppendsOnceWithIdsFromSize) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   const int64_t base = t.size();
   EXPECT_EQ(t.add_tokens({"<a>", "<b>", "<a>"}), 2);
@@ -248,7 +245,6 @@ TEST(LmText, AddTokensAppendsOnceWithIdsFromSize) {
 }
 
 TEST(LmText, SaveThenLoadEncodesIdentically) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   t.add_tokens(TextTokenizer::hoi_tokens(32, 16));
   t.add_tokens({"<caption>"});
@@ -282,7 +278,6 @@ TEST(LmText, SaveThenLoadEncodesIdentically) {
 }
 
 TEST(LmText, LoadsHuggingFaceT5Folders) {
-  REQUIRE_SPM_TRAIN();
   // flan-t5-base's folder: spiece.model, tokenizer_config.json (newer transformers add
   // added_tokens_decoder and write model_max_length 1e30 for "no limit"), no added_tokens.json.
   auto dir = temp_dir("hf");
@@ -316,7 +311,6 @@ TEST(LmText, LoadsHuggingFaceT5Folders) {
 }
 
 TEST(LmText, BadFoldersAndIdsAreErrors) {
-  REQUIRE_SPM_TRAIN();
   auto t = trained();
   EXPECT_TRUE(contains(message_of([&] { t.decode({5, t.size()}); }), "outside this tokenizer's vocabulary"));
   EXPECT_TRUE(contains(message_of([&] { t.decode({-1}); }), "token id -1"));
@@ -464,6 +458,23 @@ TEST(LmText, ModelsWithOtherIdsAreRefused) {
   auto msg = message_of([&] { TextTokenizer::from_serialized(hoi::io::read_file(path.string()), 100, "default.model"); });
   EXPECT_TRUE(contains(msg, "default.model starts with pieces 0 '<unk>' (unknown), 1 '<s>' (control), 2 '</s>' (control)"))
       << msg;
+}
+
+TEST(LmText, TheFixtureIsWhatTrainingMakes) {
+  REQUIRE_SPM_TRAIN();
+  auto dir = temp_dir("fixture");
+  write(dir / "captions.txt", captions());
+  hoi::lm::train_sentencepiece((dir / "captions.txt").string(), kVocab, (dir / "model").string());
+  // spiece.model records the input's path, so the two are compared by what they do: every
+  // piece and every caption's ids.
+  const auto fresh = TextTokenizer::load((dir / "model").string()), fixture = trained();
+  ASSERT_EQ(fresh.size(), fixture.size());
+  for (int64_t id = 0; id < fresh.size(); ++id) EXPECT_EQ(fresh.id_to_token(id), fixture.id_to_token(id)) << id;
+  for (const auto& line : lines(captions()))
+    EXPECT_EQ(fresh.encode(line), fixture.encode(line))
+        << line << ": tests/fixtures/lm_text_captions is stale; regenerate it with the command above model_dir()";
+  for (const char* f : {"tokenizer_config.json", "special_tokens_map.json", "added_tokens.json"})
+    EXPECT_EQ(hoi::io::read_file((dir / "model" / f).string()), hoi::io::read_file((model_dir() / f).string())) << f;
 }
 
 TEST(LmText, TrainingIsDeterministicAndChecksItsInput) {
