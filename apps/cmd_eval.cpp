@@ -91,7 +91,7 @@ int report(const ProtocolArgs& a, const nlohmann::json& j, const std::string& ta
 int run_motion(ProtocolArgs a, const GlobalOptions& g) {
   a.options.seed = g.seed;
   auto ev = eval::Evaluator::load(a.evaluator);
-  auto j = eval::evaluate_motion(ev, open_dataset(a.data), open_dataset(a.generated), a.options);
+  auto j = eval::evaluate_motion(ev, open_dataset(a.data), open_dataset(a.generated), a.options).to_json();
   j["name"] = a.name;
   return report(a, j, eval::motion_table({{a.name, j}}));
 }
@@ -99,7 +99,7 @@ int run_motion(ProtocolArgs a, const GlobalOptions& g) {
 int run_text(ProtocolArgs a, const GlobalOptions& g) {
   a.options.seed = g.seed;
   auto ev = eval::Evaluator::load(a.evaluator);
-  auto j = eval::evaluate_text(ev, open_dataset(a.data), eval::load_generated_text(a.generated), a.options);
+  auto j = eval::evaluate_text(ev, open_dataset(a.data), eval::load_generated_text(a.generated), a.options).to_json();
   j["name"] = a.name;
   return report(a, j, eval::text_table({{a.name, j}}));
 }

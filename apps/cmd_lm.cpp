@@ -221,8 +221,7 @@ int run_bench(BenchArgs a, const GlobalOptions& g) {
     check(b > 0, "--batches: batch sizes must be positive");
     a.options.batches.push_back(static_cast<int>(b));
   }
-  auto r = lm::run_lm_bench(a.options);
-  std::cout << r.dump(2) << "\n";
+  std::cout << lm::run_lm_bench(a.options).to_json().dump(2) << "\n";
   return 0;
 }
 

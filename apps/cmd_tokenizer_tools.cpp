@@ -120,7 +120,7 @@ int run_eval(const EvalArgs& a) {
   std::optional<eval::Evaluator> ev;
   if (!a.evaluator.empty()) ev.emplace(eval::Evaluator::load(a.evaluator));
   std::vector<data::HoiSequence> recon;
-  auto j = tokenizer::evaluate_reconstruction(tok, ds, o, ev ? &recon : nullptr);
+  auto j = tokenizer::evaluate_reconstruction(tok, ds, o, ev ? &recon : nullptr).to_json();
   if (ev) j["evaluator"] = evaluator_measures(*ev, recon, ds, a);
   j["tokenizer"] = a.ckpt;
   j["variant"] = to_string(tok.config().model.variant);

@@ -10,6 +10,7 @@
 #include "hoi/data/contact.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/eval/metrics.h"
+#include "hoi/eval/protocol.h"
 #include "hoi/objects/library.h"
 #include "test_support.h"
 
@@ -437,4 +438,35 @@ TEST(Interval, BadInput) {
   EXPECT_TRUE(contains(message_of([] { mean_ci95({1.0}); }), "run at least 2"));
   EXPECT_TRUE(contains(message_of([] { mean_ci95({1.0, std::nan("")}); }), "repeat 1"));
   EXPECT_TRUE(contains(message_of([] { format_interval({}, -1); }), "decimals = -1"));
+}
+
+// ---- typed protocol results ------------------------------------------------------------------
+
+TEST(ProtocolScores, JsonHasTheTableKeysAndNullForWhatWasNotMeasured) {
+  hoi::eval::MotionScores m;
+  m.sequences = 500;
+  m.repeats = 20;
+  m.fid = {0.5, 0.0};
+  m.r_precision[2] = {0.7, 0.01};
+  auto j = m.to_json();
+  EXPECT_EQ(j["sequences"], 500);
+  EXPECT_DOUBLE_EQ(j["r_precision_top3"]["mean"].get<double>(), 0.7);
+  EXPECT_DOUBLE_EQ(j["r_precision_top3"]["ci95"].get<double>(), 0.01);
+  EXPECT_TRUE(j["multimodality"].is_null());
+  EXPECT_TRUE(j["iv_cm3"].is_null());
+  m.multimodality = hoi::eval::Estimate{0.3, 0.02};
+  m.iv_cm3 = hoi::eval::Estimate{1.5, 0.0};
+  m.iv_sequences = 32;
+  j = m.to_json();
+  EXPECT_DOUBLE_EQ(j["multimodality"]["mean"].get<double>(), 0.3);
+  EXPECT_EQ(j["iv_cm3"]["sequences"], 32);
+  // The tables read the JSON: every column of Table 1 is filled.
+  const auto row = hoi::eval::motion_table({{"x", j}});
+  EXPECT_NE(row.find("70.00"), std::string::npos) << row;
+
+  hoi::eval::TextScores t;
+  t.sequences = 100;
+  EXPECT_FALSE(t.to_json().contains("bleu1"));  // no references: no overlap columns
+  t.overlap = hoi::eval::CaptionScores{0.5, 0.2, 0.4, 1.1};
+  EXPECT_DOUBLE_EQ(t.to_json()["cider"]["mean"].get<double>(), 1.1);
 }

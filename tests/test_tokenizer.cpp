@@ -794,7 +794,12 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   o.iv_frames = 6;
   o.workers = 1;
   std::vector<data::HoiSequence> recon;
-  auto j = evaluate_reconstruction(tok, ds, o, &recon);
+  const auto scores = evaluate_reconstruction(tok, ds, o, &recon);
+  auto j = scores.to_json();  // the typed result and its JSON agree
+  EXPECT_EQ(scores.sequences, 3);
+  EXPECT_EQ(j["hand_mpjpe_mm"].get<double>(), scores.hand_mpjpe_mm);
+  ASSERT_TRUE(scores.iv_ratio.has_value() || scores.iv_cm3[1] == 0);
+  EXPECT_EQ(scores.translation_by_state.size(), 3u);
   EXPECT_EQ(j["sequences"], 3);
   // The reconstructions handed back are the split's, in order.
   ASSERT_EQ(recon.size(), 3u);

@@ -25,10 +25,10 @@ std::string generated_source_id(const std::string& generated_id) {
 
 namespace {
 
-nlohmann::json interval_json(const std::vector<double>& values) {
-  if (values.size() < 2) return {{"mean", values.empty() ? 0.0 : values[0]}, {"ci95", 0.0}};
+Estimate estimate(const std::vector<double>& values) {
+  if (values.size() < 2) return {values.empty() ? 0.0 : values[0], 0.0};
   auto ci = mean_ci95(values);
-  return {{"mean", ci.mean}, {"ci95", ci.half_width}};
+  return {ci.mean, ci.half_width};
 }
 
 // Real sequences of the split that have at least one generation, with their generations.
@@ -91,8 +91,8 @@ Captions embed_captions(const Evaluator& ev, const std::vector<data::SequenceInf
 
 }  // namespace
 
-nlohmann::json evaluate_motion(const Evaluator& ev, const data::Dataset& real, const data::Dataset& generated,
-                               const MotionProtocolOptions& o) {
+MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, const data::Dataset& generated,
+                             const MotionProtocolOptions& o) {
   check(o.repeats >= 1, "--repeats must be at least 1");
   auto m = match(real, generated, o.split);
   const int64_t N = static_cast<int64_t>(m.real.size());
@@ -139,34 +139,51 @@ nlohmann::json evaluate_motion(const Evaluator& ev, const data::Dataset& real, c
     if (multi.defined())
       mmod.push_back(multimodality(multi, std::min<int>(o.multimodality_pairs, static_cast<int>(per_text)), o.seed + r));
   }
-  nlohmann::json j;
-  j["sequences"] = N;
-  j["repeats"] = o.repeats;
-  j["fid"] = {{"mean", fid_value}, {"ci95", 0.0}};
-  j["diversity"] = interval_json(div);
-  j["diversity_real"] = diversity(real_emb, pairs, o.seed);
-  j["r_precision_top1"] = interval_json(top1);
-  j["r_precision_top2"] = interval_json(top2);
-  j["r_precision_top3"] = interval_json(top3);
-  j["mm_dist"] = interval_json(mmd);
-  j["multimodality"] = multi.defined() ? interval_json(mmod) : nlohmann::json(nullptr);
-  j["iv_cm3"] = nullptr;
+  MotionScores out;
+  out.sequences = N;
+  out.repeats = o.repeats;
+  out.fid = {fid_value, 0.0};
+  out.diversity = estimate(div);
+  out.diversity_real = diversity(real_emb, pairs, o.seed);
+  out.r_precision[0] = estimate(top1);
+  out.r_precision[1] = estimate(top2);
+  out.r_precision[2] = estimate(top3);
+  out.mm_dist = estimate(mmd);
+  if (multi.defined()) out.multimodality = estimate(mmod);
   if (o.iv_sequences > 0) {
     objects::ObjectLibrary library;
     auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
     auto right = hand::load_hand_model("webxr", hand::Side::kRight);
     GeometryOptions g;
     g.iv_frames = o.iv_frames;
-    std::vector<double> iv;
+    double sum = 0;
     const int64_t n = std::min<int64_t>(o.iv_sequences, N);
     for (int64_t k = 0; k < n; ++k) {  // evenly spread over the matched sequences
       const auto& id = first_ids[static_cast<size_t>(k * N / n)];
       auto seq = generated.load(id);
-      iv.push_back(hand_object_geometry(seq, *left, *right, *library.get(seq.object), g).iv_cm3);
+      sum += hand_object_geometry(seq, *left, *right, *library.get(seq.object), g).iv_cm3;
     }
-    double sum = 0;
-    for (double v : iv) sum += v;
-    j["iv_cm3"] = {{"mean", sum / static_cast<double>(iv.size())}, {"ci95", 0.0}, {"sequences", n}};
+    out.iv_cm3 = Estimate{sum / static_cast<double>(n), 0.0};
+    out.iv_sequences = n;
+  }
+  return out;
+}
+
+nlohmann::json MotionScores::to_json() const {
+  nlohmann::json j{{"sequences", sequences},
+                   {"repeats", repeats},
+                   {"fid", fid.to_json()},
+                   {"diversity", diversity.to_json()},
+                   {"diversity_real", diversity_real},
+                   {"r_precision_top1", r_precision[0].to_json()},
+                   {"r_precision_top2", r_precision[1].to_json()},
+                   {"r_precision_top3", r_precision[2].to_json()},
+                   {"mm_dist", mm_dist.to_json()}};
+  j["multimodality"] = multimodality ? multimodality->to_json() : nlohmann::json(nullptr);
+  j["iv_cm3"] = nullptr;
+  if (iv_cm3) {
+    j["iv_cm3"] = iv_cm3->to_json();
+    j["iv_cm3"]["sequences"] = iv_sequences;
   }
   return j;
 }
@@ -192,8 +209,8 @@ std::vector<GeneratedText> load_generated_text(const std::string& path) {
   return out;
 }
 
-nlohmann::json evaluate_text(const Evaluator& ev, const data::Dataset& real, const std::vector<GeneratedText>& texts,
-                             const MotionProtocolOptions& o) {
+TextScores evaluate_text(const Evaluator& ev, const data::Dataset& real, const std::vector<GeneratedText>& texts,
+                         const MotionProtocolOptions& o) {
   std::map<std::string, std::string> by_id;
   for (const auto& t : texts) by_id[t.id] = t.text;
   std::vector<std::string> ids, captions;
@@ -224,16 +241,31 @@ nlohmann::json evaluate_text(const Evaluator& ev, const data::Dataset& real, con
     top3.push_back(rp.top3);
     mmd.push_back(rp.mm_dist);
   }
-  nlohmann::json j{{"sequences", N}, {"repeats", o.repeats}, {"r_precision_top1", interval_json(top1)},
-                    {"r_precision_top2", interval_json(top2)}, {"r_precision_top3", interval_json(top3)}, {"mm_dist", interval_json(mmd)}};
+  TextScores out;
+  out.sequences = N;
+  out.repeats = o.repeats;
+  out.r_precision[0] = estimate(top1);
+  out.r_precision[1] = estimate(top2);
+  out.r_precision[2] = estimate(top3);
+  out.mm_dist = estimate(mmd);
   // Overlap with the sequences' reference captions (fixed by the captions: no interval).
   bool have_refs = true;
   for (const auto& r : references) have_refs = have_refs && !r.empty();
-  if (have_refs) {
-    const auto s = caption_scores(captions, references);
-    for (const auto& [key, v] : {std::pair<const char*, double>{"bleu1", s.bleu1}, {"bleu4", s.bleu4}, {"rouge_l", s.rouge_l}, {"cider", s.cider}})
-      j[key] = {{"mean", v}, {"ci95", 0.0}};
-  }
+  if (have_refs) out.overlap = caption_scores(captions, references);
+  return out;
+}
+
+nlohmann::json TextScores::to_json() const {
+  nlohmann::json j{{"sequences", sequences},
+                   {"repeats", repeats},
+                   {"r_precision_top1", r_precision[0].to_json()},
+                   {"r_precision_top2", r_precision[1].to_json()},
+                   {"r_precision_top3", r_precision[2].to_json()},
+                   {"mm_dist", mm_dist.to_json()}};
+  if (overlap)
+    for (const auto& [key, v] : {std::pair<const char*, double>{"bleu1", overlap->bleu1}, {"bleu4", overlap->bleu4},
+                                 {"rouge_l", overlap->rouge_l}, {"cider", overlap->cider}})
+      j[key] = Estimate{v, 0.0}.to_json();
   return j;
 }
 

@@ -5,10 +5,13 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "hoi/data/dataset.h"
+#include "hoi/eval/caption_metrics.h"
 #include "hoi/eval/evaluator.h"
 
 namespace hoi::eval {
@@ -28,22 +31,55 @@ struct MotionProtocolOptions {
   uint64_t seed = 0;
 };
 
-// JSON: {"sequences", "repeats", "fid", "diversity", "r_precision_top1/2/3", "mm_dist",
-// "multimodality" (null without several generations per text), "iv_cm3" (null when not measured)},
-// each metric {"mean", "ci95"}; plus "diversity_real" (the real split's diversity).
-nlohmann::json evaluate_motion(const Evaluator& evaluator, const data::Dataset& real, const data::Dataset& generated,
-                               const MotionProtocolOptions& options);
+// A metric over the repeats: the mean and the half-width of its 95% interval (0 where the inputs
+// fix the value, e.g. FID of fixed generations). JSON {"mean", "ci95"}.
+struct Estimate {
+  double mean = 0;
+  double ci95 = 0;
+  nlohmann::json to_json() const { return {{"mean", mean}, {"ci95", ci95}}; }
+};
+
+// Table 1's measures of generated motion.
+struct MotionScores {
+  int64_t sequences = 0;                   // matched test sequences
+  int repeats = 0;
+  Estimate fid;                            // generations against the real split (fixed: ci95 0)
+  Estimate diversity;                      // of the generations
+  double diversity_real = 0;               // of the real split, the value Diversity should approach
+  Estimate r_precision[3];                 // top-1/2/3, captions against generations, batches of `batch`
+  Estimate mm_dist;                        // mean distance of matched caption and generation
+  std::optional<Estimate> multimodality;   // only with several generations per text
+  std::optional<Estimate> iv_cm3;          // interpenetration volume, when measured
+  int64_t iv_sequences = 0;                // the generations iv_cm3 was measured on
+  // {"sequences", "repeats", "fid", "diversity", "diversity_real", "r_precision_top1/2/3",
+  // "mm_dist", "multimodality" (null when absent), "iv_cm3" (null, or with "sequences")}.
+  nlohmann::json to_json() const;
+};
+
+MotionScores evaluate_motion(const Evaluator& evaluator, const data::Dataset& real, const data::Dataset& generated,
+                             const MotionProtocolOptions& options);
 
 // Generated captions: one per test id (JSON lines {"id", "text"}).
 struct GeneratedText {
   std::string id, text;
 };
 std::vector<GeneratedText> load_generated_text(const std::string& path);
+// Table 4's measures of generated captions.
+struct TextScores {
+  int64_t sequences = 0;                   // test sequences with a generated caption
+  int repeats = 0;
+  Estimate r_precision[3];                 // top-1/2/3, captions against the real motions
+  Estimate mm_dist;
+  std::optional<CaptionScores> overlap;    // against the reference captions, when every sequence has some
+  // {"sequences", "repeats", "r_precision_top1/2/3", "mm_dist"} and, with overlap, "bleu1",
+  // "bleu4", "rouge_l", "cider" as {"mean", "ci95": 0}.
+  nlohmann::json to_json() const;
+};
+
 // R-Precision top-1/2/3 and MM-Dist of the generated captions against the real motions (Table 4),
-// and, when every sequence has reference captions, BLEU-1/4, ROUGE-L and CIDEr-D against them
-// (caption_metrics.h; "bleu1", "bleu4", "rouge_l", "cider" with ci95 0).
-nlohmann::json evaluate_text(const Evaluator& evaluator, const data::Dataset& real, const std::vector<GeneratedText>& texts,
-                             const MotionProtocolOptions& options);
+// and, when every sequence has reference captions, BLEU-1/4, ROUGE-L and CIDEr-D against them.
+TextScores evaluate_text(const Evaluator& evaluator, const data::Dataset& real, const std::vector<GeneratedText>& texts,
+                         const MotionProtocolOptions& options);
 
 // Baseline "generations" for a split, written as a generated folder (or text file for captions):
 // "real" (the sequences themselves), "random" (a random training sequence per test sequence),

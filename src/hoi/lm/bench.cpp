@@ -61,14 +61,14 @@ double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_
   return 2.0 * static_cast<double>(batch) * (enc + dec + head);
 }
 
-nlohmann::json run_lm_bench(const LmBenchOptions& o) {
-  nlohmann::json out;
+LmBenchResult run_lm_bench(const LmBenchOptions& o) {
+  LmBenchResult out;
   std::cerr << "lm bench: GEMM " << o.gemm_size << "^3 ..." << std::flush;
   const double roof = gemm_gflops(o.gemm_size, o.device);
   std::cerr << " " << roof << " GFLOP/s\n";
-  out["gemm_gflops"] = roof;
-  out["gemm_size"] = o.gemm_size;
-  out["threads"] = at::get_num_threads();
+  out.gemm_gflops = roof;
+  out.gemm_size = o.gemm_size;
+  out.threads = at::get_num_threads();
   std::vector<std::pair<std::string, T5Model>> models;
   if (!o.model_dir.empty()) {
     models.emplace_back(o.model_dir, load_t5(o.model_dir, o.device));
@@ -80,11 +80,9 @@ nlohmann::json run_lm_bench(const LmBenchOptions& o) {
     }
   }
   for (auto& [name, model] : models) {
-    nlohmann::json entry;
-    entry["name"] = name;
-    int64_t params = 0;
-    for (auto& p : model->parameters()) params += p.numel();
-    entry["parameters"] = params;
+    ModelSpeed entry;
+    entry.name = name;
+    for (auto& p : model->parameters()) entry.parameters += p.numel();
     const int tokens = name == "base" ? o.base_tokens : o.small_tokens;
     for (int b : o.batches) {
       std::cerr << "lm bench: " << name << " decode batch " << b << ", " << tokens << " tokens: cached ..." << std::flush;
@@ -92,8 +90,7 @@ nlohmann::json run_lm_bench(const LmBenchOptions& o) {
       std::cerr << " " << cached << " tok/s, uncached ..." << std::flush;
       const double uncached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, false);
       std::cerr << " " << uncached << " tok/s\n";
-      entry["decode"].push_back({{"batch", b}, {"tokens", tokens}, {"cached_tokens_per_s", cached},
-                                 {"uncached_tokens_per_s", uncached}, {"speedup", cached / uncached}});
+      entry.decode.push_back({b, tokens, cached, uncached});
     }
     // One training step: forward, backward, AdamW.
     model->train();
@@ -118,13 +115,30 @@ nlohmann::json run_lm_bench(const LmBenchOptions& o) {
     const double flops = 3.0 * t5_forward_flops(model->config(), o.train_batch, o.train_source, o.train_target);
     const double tps = static_cast<double>(o.train_batch) * (o.train_source + o.train_target) / per_step;
     std::cerr << " " << per_step << " s/step, " << tps << " tok/s, " << flops / per_step / 1e9 << " GFLOP/s\n";
-    entry["train"] = {{"seconds_per_step", per_step}, {"tokens_per_s", tps}, {"gflops", flops / per_step / 1e9},
-                      {"roofline_fraction", flops / per_step / 1e9 / roof}, {"batch", o.train_batch},
-                      {"source", o.train_source}, {"target", o.train_target}};
+    entry.train = {per_step, tps, flops / per_step / 1e9, flops / per_step / 1e9 / roof, o.train_batch, o.train_source,
+                   o.train_target};
     model->eval();
-    out["models"].push_back(entry);
+    out.models.push_back(entry);
   }
   return out;
+}
+
+nlohmann::json LmBenchResult::to_json() const {
+  nlohmann::json j{{"gemm_gflops", gemm_gflops}, {"gemm_size", gemm_size}, {"threads", threads}};
+  j["models"] = nlohmann::json::array();
+  for (const auto& m : models) {
+    nlohmann::json e{{"name", m.name}, {"parameters", m.parameters}};
+    e["decode"] = nlohmann::json::array();
+    for (const auto& d : m.decode)
+      e["decode"].push_back({{"batch", d.batch}, {"tokens", d.tokens}, {"cached_tokens_per_s", d.cached_tokens_per_s},
+                             {"uncached_tokens_per_s", d.uncached_tokens_per_s},
+                             {"speedup", d.cached_tokens_per_s / d.uncached_tokens_per_s}});
+    const auto& t = m.train;
+    e["train"] = {{"seconds_per_step", t.seconds_per_step}, {"tokens_per_s", t.tokens_per_s}, {"gflops", t.gflops},
+                  {"roofline_fraction", t.roofline_fraction}, {"batch", t.batch}, {"source", t.source}, {"target", t.target}};
+    j["models"].push_back(e);
+  }
+  return j;
 }
 
 }  // namespace hoi::lm

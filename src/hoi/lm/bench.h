@@ -25,10 +25,39 @@ struct LmBenchOptions {
   torch::Device device = torch::kCPU;
 };
 
-// Runs every measurement; progress lines go to stderr. JSON: {"gemm_gflops", "models": [{"name",
-// "parameters", "decode": [{"batch", "tokens", "cached_tokens_per_s", "uncached_tokens_per_s",
-// "speedup"}], "train": {"tokens_per_s", "gflops", "roofline_fraction"}}]}.
-nlohmann::json run_lm_bench(const LmBenchOptions& options);
+// Decoding speed at one batch size, with and without the KV cache.
+struct DecodeSpeed {
+  int batch = 0, tokens = 0;
+  double cached_tokens_per_s = 0, uncached_tokens_per_s = 0;
+};
+
+// One training step (forward, backward, AdamW) of a batch of random ids.
+struct TrainSpeed {
+  double seconds_per_step = 0, tokens_per_s = 0, gflops = 0;
+  double roofline_fraction = 0;  // gflops / the GEMM roofline
+  int batch = 0, source = 0, target = 0;
+};
+
+struct ModelSpeed {
+  std::string name;  // preset or folder
+  int64_t parameters = 0;
+  std::vector<DecodeSpeed> decode;
+  TrainSpeed train;
+};
+
+struct LmBenchResult {
+  double gemm_gflops = 0;  // the machine's roofline: an n x n x n float GEMM
+  int gemm_size = 0;
+  int threads = 0;
+  std::vector<ModelSpeed> models;
+  // {"gemm_gflops", "gemm_size", "threads", "models": [{"name", "parameters", "decode": [{"batch",
+  // "tokens", "cached_tokens_per_s", "uncached_tokens_per_s", "speedup"}], "train":
+  // {"seconds_per_step", "tokens_per_s", "gflops", "roofline_fraction", "batch", "source", "target"}}]}.
+  nlohmann::json to_json() const;
+};
+
+// Runs every measurement; progress lines go to stderr.
+LmBenchResult run_lm_bench(const LmBenchOptions& options);
 
 // Analytic FLOPs of one forward pass (matrix products only) for a batch of `batch` pairs.
 double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_t target);

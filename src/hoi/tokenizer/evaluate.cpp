@@ -67,10 +67,10 @@ struct SeqResult {
   data::HoiSequence recon;
 };
 
-// One split summed over the sequences: {name: {share of the hand-frames, mm}}, with the names in
-// `always` listed even when no hand-frame falls in them (mm null).
-nlohmann::json error_split(const std::vector<SeqResult>& res, ErrorSplit SeqResult::*split, double hand_frames,
-                           const std::vector<std::string>& always) {
+// One split summed over the sequences: its parts' shares of the hand-frames and errors, with the
+// names in `always` listed even when no hand-frame falls in them.
+std::map<std::string, ErrorShare> error_split(const std::vector<SeqResult>& res, ErrorSplit SeqResult::*split,
+                                              double hand_frames, const std::vector<std::string>& always) {
   ErrorSplit total;
   for (const auto& name : always) total[name];
   for (const auto& r : res)
@@ -78,16 +78,18 @@ nlohmann::json error_split(const std::vector<SeqResult>& res, ErrorSplit SeqResu
       total[name].first += v.first;
       total[name].second += v.second;
     }
-  nlohmann::json j = nlohmann::json::object();
-  for (const auto& [name, v] : total)
-    j[name] = {{"share", static_cast<double>(v.second) / hand_frames},
-               {"mm", v.second > 0 ? nlohmann::json(v.first / static_cast<double>(v.second)) : nlohmann::json(nullptr)}};
-  return j;
+  std::map<std::string, ErrorShare> out;
+  for (const auto& [name, v] : total) {
+    auto& e = out[name];
+    e.share = static_cast<double>(v.second) / hand_frames;
+    if (v.second > 0) e.mm = v.first / static_cast<double>(v.second);
+  }
+  return out;
 }
 }  // namespace
 
-nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o,
-                                       std::vector<data::HoiSequence>* reconstructions) {
+ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& dataset, const ReconEvalOptions& o,
+                                    std::vector<data::HoiSequence>* reconstructions) {
   const auto t0 = std::chrono::steady_clock::now();
   auto infos = dataset.split(o.split);
   if (infos.empty()) throw Error("tokenizer eval: '" + dataset.dir() + "' has no sequences in split '" + o.split + "'");
@@ -206,31 +208,33 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
     ivg += iv_g[j];
   }
   const double ns = std::max<double>(1, static_cast<double>(samples.size()));
-  nlohmann::json j;
-  j["split"] = o.split;
-  j["sequences"] = res.size();
-  j["frames"] = F;
-  j["hand_mpjpe_mm"] = kp / F;
-  j["hand_mpjpe_root_relative_mm"] = kp_rel / F;
-  j["hand_translation_mm"] = tr / F;
-  j["object_translation_mm"] = ot / F;
-  j["object_rotation_deg"] = orr / F;
-  j["articulation_deg"] = art_f > 0 ? nlohmann::json(art / art_f) : nlohmann::json(nullptr);
-  j["penetration_depth_mm"] = {{"recon", {{"mean", pen_r / (2 * F)}, {"max", max_r}}},
-                               {"truth", {{"mean", pen_g / (2 * F)}, {"max", max_g}}}};
-  j["interpenetration_cm3"] = {{"frames", samples.size()}, {"recon", ivr / ns}, {"truth", ivg / ns},
-                               {"ratio", ivg > 0 ? nlohmann::json(ivr / ivg) : nlohmann::json(nullptr)}};
-  j["contact_agreement"] = agree / (2 * F);
-  j["hand_translation_by_state"] =
-      error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
-  j["hand_translation_by_action"] = error_split(res, &SeqResult::by_action, 2 * F, {});
+  ReconScores out;
+  out.split = o.split;
+  out.sequences = static_cast<int64_t>(res.size());
+  out.frames = static_cast<int64_t>(F);
+  out.hand_mpjpe_mm = kp / F;
+  out.hand_mpjpe_root_relative_mm = kp_rel / F;
+  out.hand_translation_mm = tr / F;
+  out.object_translation_mm = ot / F;
+  out.object_rotation_deg = orr / F;
+  if (art_f > 0) out.articulation_deg = art / art_f;
+  out.depth_mean_mm[0] = pen_r / (2 * F);
+  out.depth_mean_mm[1] = pen_g / (2 * F);
+  out.depth_max_mm[0] = max_r;
+  out.depth_max_mm[1] = max_g;
+  out.iv_frames = static_cast<int64_t>(samples.size());
+  out.iv_cm3[0] = ivr / ns;
+  out.iv_cm3[1] = ivg / ns;
+  if (ivg > 0) out.iv_ratio = ivr / ivg;
+  out.contact_agreement = agree / (2 * F);
+  out.translation_by_state = error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
+  out.translation_by_action = error_split(res, &SeqResult::by_action, 2 * F, {});
   if (reconstructions) {
     reconstructions->clear();
     for (auto& r : res) reconstructions->push_back(std::move(r.recon));
   }
   // Codebook usage and perplexity over the split's tokens.
   auto& model = const_cast<Tokenizer&>(tok).model();
-  nlohmann::json books = nlohmann::json::array();
   for (int b = 0; b < model->num_codebooks(); ++b) {
     const int64_t K = model->codebook(b)->num_codes();
     auto hist = torch::zeros({K}, torch::kFloat64);
@@ -238,15 +242,46 @@ nlohmann::json evaluate_reconstruction(const Tokenizer& tok, const data::Dataset
       for (int s = 0; s < model->num_streams(); ++s)
         if (model->stream_codebook(s) == b) hist += torch::bincount(r.codes.select(1, s).contiguous(), {}, K).to(torch::kFloat64);
     auto p = hist / hist.sum().clamp_min(1);
-    const int64_t used = (hist > 0).sum().item<int64_t>();
-    books.push_back({{"name", model->num_codebooks() == 1 ? "joint" : (b == 0 ? "hand" : "object")},
-                     {"codes", K},
-                     {"used", used},
-                     {"usage", static_cast<double>(used) / static_cast<double>(K)},
-                     {"perplexity", torch::exp(-(p * (p + 1e-12).log()).sum()).item<double>()}});
+    CodebookUse use;
+    use.name = model->num_codebooks() == 1 ? "joint" : (b == 0 ? "hand" : "object");
+    use.codes = K;
+    use.used = (hist > 0).sum().item<int64_t>();
+    use.usage = static_cast<double>(use.used) / static_cast<double>(K);
+    use.perplexity = torch::exp(-(p * (p + 1e-12).log()).sum()).item<double>();
+    out.codebooks.push_back(use);
   }
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+nlohmann::json ReconScores::to_json() const {
+  auto optional = [](const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); };
+  auto shares = [&](const std::map<std::string, ErrorShare>& m) {
+    nlohmann::json j = nlohmann::json::object();
+    for (const auto& [name, e] : m) j[name] = {{"share", e.share}, {"mm", optional(e.mm)}};
+    return j;
+  };
+  nlohmann::json j;
+  j["split"] = split;
+  j["sequences"] = sequences;
+  j["frames"] = frames;
+  j["hand_mpjpe_mm"] = hand_mpjpe_mm;
+  j["hand_mpjpe_root_relative_mm"] = hand_mpjpe_root_relative_mm;
+  j["hand_translation_mm"] = hand_translation_mm;
+  j["object_translation_mm"] = object_translation_mm;
+  j["object_rotation_deg"] = object_rotation_deg;
+  j["articulation_deg"] = optional(articulation_deg);
+  j["penetration_depth_mm"] = {{"recon", {{"mean", depth_mean_mm[0]}, {"max", depth_max_mm[0]}}},
+                               {"truth", {{"mean", depth_mean_mm[1]}, {"max", depth_max_mm[1]}}}};
+  j["interpenetration_cm3"] = {{"frames", iv_frames}, {"recon", iv_cm3[0]}, {"truth", iv_cm3[1]}, {"ratio", optional(iv_ratio)}};
+  j["contact_agreement"] = contact_agreement;
+  j["hand_translation_by_state"] = shares(translation_by_state);
+  j["hand_translation_by_action"] = shares(translation_by_action);
+  nlohmann::json books = nlohmann::json::array();
+  for (const auto& b : codebooks)
+    books.push_back({{"name", b.name}, {"codes", b.codes}, {"used", b.used}, {"usage", b.usage}, {"perplexity", b.perplexity}});
   j["codebooks"] = books;
-  j["seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  j["seconds"] = seconds;
   return j;
 }
 
