@@ -14,8 +14,8 @@
 #include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/motion.h"
-#include "hoi/data/stats.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/stats.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/glb_writer.h"
 #include "hoi/render/png.h"
@@ -63,12 +63,12 @@ std::string fixed(double v, int digits) {
   return o.str();
 }
 
-std::string where(const data::FrameRef& r) {
+std::string where(const measure::FrameRef& r) {
   return r.id.empty() ? "-" : r.id + " frame " + std::to_string(r.frame) + " (" + r.hand + " hand)";
 }
 
 // The motion block: each statistic per column, then the range captured data (ARCTIC/GRAB) shows.
-void print_motion(const std::vector<std::pair<std::string, const data::GroupStats*>>& cols) {
+void print_motion(const std::vector<std::pair<std::string, const measure::GroupStats*>>& cols) {
   constexpr int kName = 34, kCol = 12;
   std::vector<nlohmann::json> js;
   for (const auto& c : cols) js.push_back(data::to_json(c.second->motion));
@@ -100,22 +100,22 @@ void print_motion(const std::vector<std::pair<std::string, const data::GroupStat
   }, "");
 }
 
-void print_stats(const data::DatasetStats& s) {
-  std::vector<std::pair<std::string, const data::GroupStats*>> cols = {{"all", &s.all}};
+void print_stats(const measure::DatasetStats& s) {
+  std::vector<std::pair<std::string, const measure::GroupStats*>> cols = {{"all", &s.all}};
   for (const char* split : {"train", "val", "test"})
     if (s.splits.count(split)) cols.push_back({split, &s.splits.at(split)});
   constexpr int kName = 30, kCol = 12;
-  auto row = [&](const std::string& name, const std::function<std::string(const data::GroupStats&)>& cell) {
+  auto row = [&](const std::string& name, const std::function<std::string(const measure::GroupStats&)>& cell) {
     std::cout << std::left << std::setw(kName) << name << std::right;
     for (const auto& c : cols) std::cout << std::setw(kCol) << cell(*c.second);
     std::cout << "\n";
   };
-  auto count = [&](const std::map<std::string, int64_t> data::GroupStats::*field) {
+  auto count = [&](const std::map<std::string, int64_t> measure::GroupStats::*field) {
     std::set<std::string> keys;
     for (const auto& c : cols)
       for (const auto& [k, _] : c.second->*field) keys.insert(k);
     for (const auto& k : keys)
-      row("  " + k, [&](const data::GroupStats& g) {
+      row("  " + k, [&](const measure::GroupStats& g) {
         auto it = (g.*field).find(k);
         return std::to_string(it == (g.*field).end() ? 0 : it->second);
       });
@@ -132,16 +132,16 @@ void print_stats(const data::DatasetStats& s) {
            std::to_string(g.max_frames);
   });
   std::cout << "length histogram (frames)\n";
-  for (int b = 0; b < data::kLengthBins; ++b) {
-    const int lo = b * data::kLengthBinWidth;
-    const std::string name = b + 1 < data::kLengthBins ? std::to_string(lo) + "-" + std::to_string(lo + data::kLengthBinWidth)
+  for (int b = 0; b < measure::kLengthBins; ++b) {
+    const int lo = b * measure::kLengthBinWidth;
+    const std::string name = b + 1 < measure::kLengthBins ? std::to_string(lo) + "-" + std::to_string(lo + measure::kLengthBinWidth)
                                                        : std::to_string(lo) + "+";
     row("  " + name, [b](const auto& g) { return std::to_string(g.length_histogram[b]); });
   }
   std::cout << "actions (spans)\n";
-  count(&data::GroupStats::actions);
+  count(&measure::GroupStats::actions);
   std::cout << "objects (sequences)\n";
-  count(&data::GroupStats::objects);
+  count(&measure::GroupStats::objects);
   row("captions per sequence", [](const auto& g) { return fixed(double(g.captions) / std::max<int64_t>(1, g.sequences), 2); });
   row("caption vocabulary (words)", [](const auto& g) { return std::to_string(g.vocabulary); });
   row("penetration mean (mm)", [](const auto& g) { return fixed(g.penetration_mean_mm, 2); });
@@ -178,7 +178,7 @@ int run_stats(const StatsArgs& a, int threads) {
   auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
   auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
   auto right = hand::load_hand_model("webxr", hand::Side::kRight);
-  data::StatsOptions opt;
+  measure::StatsOptions opt;
   opt.iv_frames = a.iv_frames;
   opt.workers = threads;  // --threads, 0 = every core
   // One progress line per pass on stderr ("data stats measure: 120/6100 (1%) sequences, ..., ETA").
@@ -192,10 +192,10 @@ int run_stats(const StatsArgs& a, int threads) {
     }
     (*progress)->advance(1);
   };
-  auto stats = data::dataset_stats(d, *left, *right, lib, opt);
+  auto stats = measure::dataset_stats(d, *left, *right, lib, opt);
   progress->reset();
   if (a.json)
-    std::cout << data::to_json(stats).dump(2) << "\n";
+    std::cout << measure::to_json(stats).dump(2) << "\n";
   else
     print_stats(stats);
   return 0;

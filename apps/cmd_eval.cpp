@@ -8,6 +8,7 @@
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
 #include "hoi/eval/metrics.h"
@@ -81,8 +82,8 @@ struct ProtocolArgs {
 // Prints the result (JSON or the Markdown row) and appends the row to --markdown when given.
 int report(const ProtocolArgs& a, const nlohmann::json& j, const std::string& table) {
   if (!a.markdown.empty()) {
-    std::string old = std::filesystem::exists(a.markdown) ? io::read_file(a.markdown) : "";
-    io::write_file_atomic(a.markdown, old.empty() ? table : old + table.substr(table.find('\n', table.find('\n') + 1) + 1));
+    std::string old = std::filesystem::exists(a.markdown) ? hoi::read_file(a.markdown) : "";
+    hoi::write_file_atomic(a.markdown, old.empty() ? table : old + table.substr(table.find('\n', table.find('\n') + 1) + 1));
   }
   std::cout << (a.json ? j.dump(2) + "\n" : table);
   return 0;

@@ -7,6 +7,7 @@
 #include "apps/cli.h"
 #include "apps/cmd_tokenizer.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/trainer.h"
@@ -30,7 +31,7 @@ int run_train(const TrainArgs& a, const GlobalOptions& g) {
     auto j = tokenizer::to_json(cfg);
     nlohmann::json over;
     try {
-      over = nlohmann::json::parse(io::read_file(a.config));
+      over = nlohmann::json::parse(hoi::read_file(a.config));
     } catch (const nlohmann::json::exception& e) {
       throw Error(a.config + ": not valid JSON (" + e.what() + ")");
     }

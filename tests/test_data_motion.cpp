@@ -10,11 +10,12 @@
 
 #include "hoi/data/dataset.h"
 #include "hoi/data/motion.h"
-#include "hoi/data/stats.h"
+#include "hoi/measure/stats.h"
 #include "hoi/objects/library.h"
 #include "test_support.h"
 
 using namespace hoi::data;
+using namespace hoi::measure;
 using hoi::test_support::message_of;
 using hoi::test_support::webxr;
 namespace mc = hoi::data::motion_columns;

@@ -7,12 +7,13 @@
 #include <filesystem>
 
 #include "hoi/data/dataset.h"
-#include "hoi/data/stats.h"
+#include "hoi/measure/stats.h"
 #include "hoi/objects/library.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
 using namespace hoi::data;
+using namespace hoi::measure;
 using hoi::test_support::message_of;
 using hoi::test_support::webxr;
 

@@ -7,10 +7,10 @@
 #include <limits>
 
 #include "hoi/core/error.h"
-#include "hoi/data/contact.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/eval/protocol.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 #include "test_support.h"
 
@@ -385,13 +385,13 @@ TEST(Geometry, SequenceMeasuresAgreeWithTheFrameFunctions) {
   EXPECT_DOUBLE_EQ(g.contact_ratio, 0.8);
   EXPECT_NEAR(g.max_depth_mm, 20.0, 2.0);
 
-  // The volume is the mean over frames of both hands' data::interpenetration_volume, computed
+  // The volume is the mean over frames of both hands' measure::interpenetration_volume, computed
   // here on every hand and frame (no distance filter) in m³ -> cm³.
-  auto posed = hoi::data::pose_sequence(seq, left, right);
+  auto posed = hoi::measure::pose_sequence(seq, left, right);
   std::vector<double> frame_cm3(5, 0.0);
   for (int64_t t = 0; t < 5; ++t)
-    frame_cm3[t] = (hoi::data::interpenetration_volume(posed, left, Side::kLeft, t, *scene.cube) +
-                    hoi::data::interpenetration_volume(posed, right, Side::kRight, t, *scene.cube)) * 1e6;
+    frame_cm3[t] = (hoi::measure::interpenetration_volume(posed, left, Side::kLeft, t, *scene.cube) +
+                    hoi::measure::interpenetration_volume(posed, right, Side::kRight, t, *scene.cube)) * 1e6;
   double sum = 0;
   for (double v : frame_cm3) sum += v;
   ASSERT_GT(frame_cm3[3], 0.0);

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hoi/core/files.h"
 #include "hoi/data/dataset.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
@@ -180,28 +181,28 @@ TEST(Evaluator, CorruptFoldersAreClearErrors) {
   EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("needs config.json and model.safetensors"), std::string::npos);
 
   ev.save(dir.string());
-  const std::string bytes = io::read_file(model);
-  io::write_file_atomic(model, bytes.substr(0, bytes.size() / 2));  // truncated
+  const std::string bytes = hoi::read_file(model);
+  hoi::write_file_atomic(model, bytes.substr(0, bytes.size() / 2));  // truncated
   auto m = message_of([&] { Evaluator::load(dir.string()); });
   EXPECT_NE(m.find("model.safetensors"), std::string::npos) << m;
 
   ev.save(dir.string());
-  io::write_file_atomic(cfg, "{\"format\": \"hoigpt-evaluator-1\", \"model\": ");
+  hoi::write_file_atomic(cfg, "{\"format\": \"hoigpt-evaluator-1\", \"model\": ");
   EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("not valid JSON"), std::string::npos);
 
   ev.save(dir.string());
-  io::write_file_atomic(cfg, "{\"format\": \"hoigpt-tokenizer-1\", \"model\": {}}");
+  hoi::write_file_atomic(cfg, "{\"format\": \"hoigpt-tokenizer-1\", \"model\": {}}");
   EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("not an evaluator config"), std::string::npos);
 
   ev.save(dir.string());
-  auto j = nlohmann::json::parse(io::read_file(cfg));
+  auto j = nlohmann::json::parse(hoi::read_file(cfg));
   j["model"]["text_hidden"] = 48;  // weights of another size
-  io::write_file_atomic(cfg, j.dump());
+  hoi::write_file_atomic(cfg, j.dump());
   m = message_of([&] { Evaluator::load(dir.string()); });
   EXPECT_NE(m.find("has shape"), std::string::npos) << m;
   j["model"]["text_hidden"] = 24;
   j["model"]["layers"] = 2;
-  io::write_file_atomic(cfg, j.dump());
+  hoi::write_file_atomic(cfg, j.dump());
   EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("unknown evaluator model key 'layers'"), std::string::npos);
 
   ev.save(dir.string());

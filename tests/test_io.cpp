@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/parallel.h"
 #include "test_support.h"
 #include "hoi/io/safetensors.h"
@@ -73,7 +74,7 @@ TEST(Safetensors, HeaderIsEightByteAligned) {
 TEST(Safetensors, TruncatedFileRejectedWithItsName) {
   std::string bytes = serialize_safetensors({{"weights", torch::randn({64})}});
   std::string path = temp_path("truncated.safetensors");
-  hoi::io::write_file_atomic(path, bytes.substr(0, bytes.size() - 10));
+  hoi::write_file_atomic(path, bytes.substr(0, bytes.size() - 10));
   std::string msg = message_of([&] { load_safetensors(path); });
   EXPECT_NE(msg.find("truncated.safetensors"), std::string::npos) << msg;
   EXPECT_NE(msg.find("weights"), std::string::npos) << msg;

@@ -12,6 +12,7 @@
 #include <random>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -279,7 +280,7 @@ TEST(T5Checkpoint, SaveLoadGivesIdenticalLogits) {
       auto back = load_t5((dir / sub).string());
       EXPECT_TRUE(torch::equal(ref, logits_of(*back, {3, 4, 5, 6}, {0, 7, 8}))) << sub << " tied " << tied;
     }
-    auto j = nlohmann::json::parse(hoi::io::read_file((dir / "one" / "config.json").string()));
+    auto j = nlohmann::json::parse(hoi::read_file((dir / "one" / "config.json").string()));
     EXPECT_EQ(j["model_type"], "t5");
     EXPECT_EQ(j["tie_word_embeddings"], tied);
     auto st = hoi::io::load_safetensors((dir / "one" / "model.safetensors").string());
@@ -312,7 +313,7 @@ TEST(T5Checkpoint, HuggingFaceStyleFolderLoads) {
                       {"relative_attention_num_buckets", 32}, {"tie_word_embeddings", false},
                       {"torch_dtype", "float32"}, {"transformers_version", "4.27.0"}, {"use_cache", true},
                       {"vocab_size", c.vocab_size}};
-  hoi::io::write_file_atomic((dir / "config.json").string(), j.dump());
+  hoi::write_file_atomic((dir / "config.json").string(), j.dump());
   auto back = load_t5(dir.string());
   EXPECT_EQ(back->config().num_decoder_layers, c.num_layers);
   EXPECT_TRUE(torch::equal(logits_of(*m, {3, 9, 27}, {0, 5}), logits_of(*back, {3, 9, 27}, {0, 5})));
@@ -328,19 +329,19 @@ TEST(T5Checkpoint, BadFoldersAreClearErrors) {
   EXPECT_NE(message_of([&] { load_t5((dir / "nothing").string()); }).find("config.json is missing"), std::string::npos);
   auto m = random_model(tiny(), 11);
   save_t5(*m, dir.string());
-  auto cfg = nlohmann::json::parse(hoi::io::read_file((dir / "config.json").string()));
+  auto cfg = nlohmann::json::parse(hoi::read_file((dir / "config.json").string()));
   // wrong width: every tensor mismatches; the message names the tensor and the file
   auto wide = cfg;
   wide["d_ff"] = 96;
-  hoi::io::write_file_atomic((dir / "config.json").string(), wide.dump());
+  hoi::write_file_atomic((dir / "config.json").string(), wide.dump());
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("DenseReluDense"), std::string::npos);
   auto missing = cfg;
   missing.erase("d_model");
-  hoi::io::write_file_atomic((dir / "config.json").string(), missing.dump());
+  hoi::write_file_atomic((dir / "config.json").string(), missing.dump());
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("'d_model' is missing"), std::string::npos);
-  hoi::io::write_file_atomic((dir / "config.json").string(), cfg.dump());
-  auto bytes = hoi::io::read_file((dir / "model.safetensors").string());
-  hoi::io::write_file_atomic((dir / "model.safetensors").string(), bytes.substr(0, bytes.size() / 2));
+  hoi::write_file_atomic((dir / "config.json").string(), cfg.dump());
+  auto bytes = hoi::read_file((dir / "model.safetensors").string());
+  hoi::write_file_atomic((dir / "model.safetensors").string(), bytes.substr(0, bytes.size() / 2));
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("model.safetensors"), std::string::npos);
   fs::remove_all(dir);
 }
@@ -414,7 +415,7 @@ TEST(T5Train, TinyModelOverfitsTextPairsThroughTheTokenizer) {
   for (int i = 0; i < 300; ++i) {
     for (int w = 0; w < 6; ++w) lines += std::string(words[(i * 7 + w * 5) % 18]) + (w < 5 ? " " : "\n");
   }
-  hoi::io::write_file_atomic((dir / "text.txt").string(), lines);
+  hoi::write_file_atomic((dir / "text.txt").string(), lines);
   train_sentencepiece((dir / "text.txt").string(), 40, (dir / "tok").string(), 8, 1);
   auto tok = TextTokenizer::load((dir / "tok").string());
   tok.add_tokens(TextTokenizer::hoi_tokens(8, 8));

@@ -16,6 +16,7 @@
 #include <sstream>
 #include <nlohmann/json.hpp>
 
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/sentencepiece_model.h"
 #include "hoi/lm/text_tokenizer.h"
@@ -252,9 +253,9 @@ TEST(LmText, SaveThenLoadEncodesIdentically) {
   t.save(dir.string());
   for (const char* f : {"spiece.model", "tokenizer_config.json", "special_tokens_map.json", "added_tokens.json"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
-  EXPECT_EQ(hoi::io::read_file((dir / "spiece.model").string()),
-            hoi::io::read_file((model_dir() / "spiece.model").string()));
-  auto config = nlohmann::json::parse(hoi::io::read_file((dir / "tokenizer_config.json").string()));
+  EXPECT_EQ(hoi::read_file((dir / "spiece.model").string()),
+            hoi::read_file((model_dir() / "spiece.model").string()));
+  auto config = nlohmann::json::parse(hoi::read_file((dir / "tokenizer_config.json").string()));
   EXPECT_EQ(config["tokenizer_class"], "T5Tokenizer");
   EXPECT_EQ(config["extra_ids"], 100);
   EXPECT_EQ(config["eos_token"], "</s>");
@@ -263,7 +264,7 @@ TEST(LmText, SaveThenLoadEncodesIdentically) {
   EXPECT_EQ(config["model_max_length"], 512);
   EXPECT_EQ(config["additional_special_tokens"].size(), 100u);
   EXPECT_EQ(config["additional_special_tokens"][0], "<extra_id_0>");
-  auto added = nlohmann::json::parse(hoi::io::read_file((dir / "added_tokens.json").string()));
+  auto added = nlohmann::json::parse(hoi::read_file((dir / "added_tokens.json").string()));
   EXPECT_EQ(added.size(), 3u + 32 + 16 + 1) << "only the tokens beyond the extra ids";
   EXPECT_EQ(added["<hoi>"], kVocab + 100);
   EXPECT_EQ(added["<caption>"], kVocab + 100 + 51);
@@ -325,7 +326,7 @@ TEST(LmText, BadFoldersAndIdsAreErrors) {
   auto msg = message_of([&] { TextTokenizer::load(dir.string()); });
   EXPECT_TRUE(contains(msg, (dir / "spiece.model").string())) << msg;
   EXPECT_TRUE(contains(msg, "not a valid SentencePiece model")) << msg;
-  auto bytes = hoi::io::read_file((model_dir() / "spiece.model").string());
+  auto bytes = hoi::read_file((model_dir() / "spiece.model").string());
   write(dir / "spiece.model", bytes.substr(0, bytes.size() / 2));
   EXPECT_TRUE(contains(message_of([&] { TextTokenizer::load(dir.string()); }), "not a valid SentencePiece model"));
 
@@ -358,7 +359,7 @@ fs::path train_model(const std::string& name, const std::string& flags) {
   write(dir / "in.txt", captions() + "Ｆｕｌｌｗｉｄｔｈ ＡＢＣ and café, naïve ﬁne words.\n<obj> xyz marks\n");
   const std::string cmd = "spm_train --input=" + (dir / "in.txt").string() + " --model_prefix=" + (dir / "m").string() +
                           " --minloglevel=2 --num_threads=1 " + flags + " >/dev/null 2>" + (dir / "err.txt").string();
-  EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd << "\n" << hoi::io::read_file((dir / "err.txt").string());
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd << "\n" << hoi::read_file((dir / "err.txt").string());
   return dir / "m.model";
 }
 
@@ -378,7 +379,7 @@ std::vector<std::string> tricky_lines() {
 
 // Our reader gives spm_encode's ids and spm_decode's text for `model`.
 void expect_matches_reference_tools(const fs::path& model) {
-  const auto m = hoi::lm::SentencePieceModel::from_bytes(hoi::io::read_file(model.string()), model.string());
+  const auto m = hoi::lm::SentencePieceModel::from_bytes(hoi::read_file(model.string()), model.string());
   const auto dir = model.parent_path();
   const auto input = tricky_lines();
   std::string all;
@@ -438,14 +439,14 @@ TEST(SentencePiece, CorruptAndUnsupportedModelsAreErrors) {
   EXPECT_TRUE(contains(msg, "x.model is not a valid SentencePiece model")) << msg;
   msg = message_of([] { SentencePieceModel::from_bytes("", "empty.model"); });
   EXPECT_TRUE(contains(msg, "empty.model is not a valid SentencePiece model: it has no pieces")) << msg;
-  const auto bytes = hoi::io::read_file((model_dir() / "spiece.model").string());
+  const auto bytes = hoi::read_file((model_dir() / "spiece.model").string());
   msg = message_of([&] { SentencePieceModel::from_bytes(bytes.substr(0, bytes.size() - 100), "cut.model"); });
   EXPECT_TRUE(contains(msg, "cut.model is not a valid SentencePiece model")) << msg;
   EXPECT_TRUE(contains(msg, "running past the end")) << msg;
   msg = message_of([&] { TextTokenizer::from_serialized(bytes.substr(0, 5000), 100, "dir/spiece.model"); });
   EXPECT_TRUE(contains(msg, "dir/spiece.model is not a valid SentencePiece model")) << msg;
   const auto bpe = train_model("bpe", "--vocab_size=80 --model_type=bpe");
-  msg = message_of([&] { SentencePieceModel::from_bytes(hoi::io::read_file(bpe.string()), "bpe.model"); });
+  msg = message_of([&] { SentencePieceModel::from_bytes(hoi::read_file(bpe.string()), "bpe.model"); });
   EXPECT_TRUE(contains(msg, "bpe.model is a BPE SentencePiece model; hoigpt reads unigram models")) << msg;
   const auto m = SentencePieceModel::from_bytes(bytes, "spiece.model");
   EXPECT_TRUE(contains(message_of([&] { m.decode({m.size()}); }), "outside [0, " + std::to_string(m.size()) + ")"));
@@ -455,7 +456,7 @@ TEST(LmText, ModelsWithOtherIdsAreRefused) {
   REQUIRE_SPM_TRAIN();
   // spm_train's defaults (unk 0, bos 1, eos 2) are not T5's.
   const auto path = train_model("default_ids", "--vocab_size=60");
-  auto msg = message_of([&] { TextTokenizer::from_serialized(hoi::io::read_file(path.string()), 100, "default.model"); });
+  auto msg = message_of([&] { TextTokenizer::from_serialized(hoi::read_file(path.string()), 100, "default.model"); });
   EXPECT_TRUE(contains(msg, "default.model starts with pieces 0 '<unk>' (unknown), 1 '<s>' (control), 2 '</s>' (control)"))
       << msg;
 }
@@ -474,7 +475,7 @@ TEST(LmText, TheFixtureIsWhatTrainingMakes) {
     EXPECT_EQ(fresh.encode(line), fixture.encode(line))
         << line << ": tests/fixtures/lm_text_captions is stale; regenerate it with the command above model_dir()";
   for (const char* f : {"tokenizer_config.json", "special_tokens_map.json", "added_tokens.json"})
-    EXPECT_EQ(hoi::io::read_file((dir / "model" / f).string()), hoi::io::read_file((model_dir() / f).string())) << f;
+    EXPECT_EQ(hoi::read_file((dir / "model" / f).string()), hoi::read_file((model_dir() / f).string())) << f;
 }
 
 TEST(LmText, TrainingIsDeterministicAndChecksItsInput) {
@@ -483,8 +484,8 @@ TEST(LmText, TrainingIsDeterministicAndChecksItsInput) {
   write(dir / "in.txt", captions());
   hoi::lm::train_sentencepiece((dir / "in.txt").string(), 80, (dir / "a").string(), 10, 3);
   hoi::lm::train_sentencepiece((dir / "in.txt").string(), 80, (dir / "b").string(), 10, 3);
-  EXPECT_EQ(hoi::io::read_file((dir / "a" / "spiece.model").string()),
-            hoi::io::read_file((dir / "b" / "spiece.model").string()));
+  EXPECT_EQ(hoi::read_file((dir / "a" / "spiece.model").string()),
+            hoi::read_file((dir / "b" / "spiece.model").string()));
   EXPECT_EQ(TextTokenizer::load((dir / "a").string()).size(), 90);
 
   auto msg = message_of([&] { hoi::lm::train_sentencepiece((dir / "none.txt").string(), 80, (dir / "c").string()); });

@@ -1,12 +1,12 @@
 // Tests of the sequence builder: determinism, a held object keeping its pose in the holding hand,
 // the object resting on the table whenever no hand holds it, no slip, shallow penetration, lengths
 // within the limits, manifest lines that validate, and captions that name exactly the hands
-// measured in contact. Everything is re-measured here with data::pose_sequence/measure_frames.
+// measured in contact. Everything is re-measured here with measure::pose_sequence/measure_frames.
 #include <gtest/gtest.h>
 
 #include <set>
 
-#include "hoi/data/contact.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 #include "hoi/synth/builder.h"
 #include "hoi/synth/caption.h"
@@ -138,8 +138,8 @@ TEST(SequenceBuilder, MeasuresAgreeWithAnIndependentPosing) {
   const auto& obj = *objects().get("mug");
   for (const auto& key : mug_scripts()) {
     auto b = builder("mug").build(planned("mug", key, 11));
-    auto posed = hd::pose_sequence(b.sequence, webxr(Side::kLeft), webxr(Side::kRight));
-    auto m = hd::measure_frames(posed, obj);
+    auto posed = hoi::measure::pose_sequence(b.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+    auto m = hoi::measure::measure_frames(posed, obj);
     for (int s = 0; s < 2; ++s) {
       EXPECT_LT((m.penetration_m[s] - b.measures.penetration_m[s]).abs().max().item<float>(), 1e-4f) << key;
       EXPECT_EQ((m.contact[s] != b.measures.contact[s]).sum().item<int64_t>(), 0) << key;
@@ -235,7 +235,7 @@ TEST(SequenceBuilder, IdleHandsRestOnTheTableAndKeepMoving) {
     const Side idle_side = key[key.find(':') + 1] == 'R' ? Side::kLeft : Side::kRight;
     const int s = static_cast<int>(idle_side);
     const auto v = wrist_speeds(b, idle_side);
-    auto posed = hd::pose_sequence(b.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+    auto posed = hoi::measure::pose_sequence(b.sequence, webxr(Side::kLeft), webxr(Side::kRight));
     // [T] lowest hand vertex above the table (the pose is relative to the first-frame object)
     const auto lowest = std::get<0>(posed.vertices[s].select(2, 2).min(1)) + b.sequence.origin[2];
     int64_t still = 0, longest_still = 0, idle_frames = 0;
@@ -285,8 +285,8 @@ TEST(SequenceBuilder, LidsOpenAndCloseWithAHandOnEachPart) {
   EXPECT_GT(angle.max().item<float>(), range[0] + 0.8f * (range[1] - range[0]));
   EXPECT_NEAR(angle[-1].item<float>(), range[0], 1e-5);
   EXPECT_TRUE(built.info.contact_left && built.info.contact_right);
-  auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
-  auto m = hd::measure_frames(posed, *objects().get("box"));
+  auto posed = hoi::measure::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+  auto m = hoi::measure::measure_frames(posed, *objects().get("box"));
   for (int s = 0; s < 2; ++s) EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.004f);
 }
 
@@ -328,8 +328,8 @@ TEST(SequenceBuilder, AnOpenLidIsWorkedBackAndForth) {
   }
   EXPECT_GE(dips, 2);
   EXPECT_NEAR(a[angle.size(0) - 1], open, 1e-4);
-  auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
-  auto m = hd::measure_frames(posed, *objects().get("box"));
+  auto posed = hoi::measure::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+  auto m = hoi::measure::measure_frames(posed, *objects().get("box"));
   for (int s = 0; s < 2; ++s) EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.005f);
   for (const auto& c : built.info.captions) EXPECT_NE(c.find("opens and closes"), std::string::npos) << c;
 }
@@ -351,8 +351,8 @@ TEST(SequenceBuilder, AnOpenLaptopIsTypedOn) {
   EXPECT_LT((angle.max() - angle.min()).item<float>(), 1e-5f);
   auto obj_t = built.sequence.object_translation().narrow(0, typing.start, n);
   EXPECT_LT((obj_t - obj_t[0]).abs().max().item<float>(), 1e-5f);
-  auto posed = hd::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
-  auto m = hd::measure_frames(posed, *objects().get("laptop"));
+  auto posed = hoi::measure::pose_sequence(built.sequence, webxr(Side::kLeft), webxr(Side::kRight));
+  auto m = hoi::measure::measure_frames(posed, *objects().get("laptop"));
   for (int s = 0; s < 2; ++s) {
     EXPECT_LT(m.penetration_m[s].max().item<float>(), 0.005f);
     // In contact for most of the action (the reach there and the withdrawal are not).

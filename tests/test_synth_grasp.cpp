@@ -8,6 +8,7 @@
 
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
 #include "test_support.h"
@@ -261,8 +262,8 @@ TEST(GraspLibrary, CacheRoundTripsAndRejectsBadFiles) {
   other.seed = 7;
   EXPECT_EQ(hs::GraspLibrary::load(path, *laptop, l, r, other), nullptr);
   // A truncated file is an error naming the file.
-  auto bytes = hoi::io::read_file(path);
-  hoi::io::write_file_atomic(path, bytes.substr(0, bytes.size() / 2));
+  auto bytes = hoi::read_file(path);
+  hoi::write_file_atomic(path, bytes.substr(0, bytes.size() / 2));
   try {
     hs::GraspLibrary::load(path, *laptop, l, r, opts);
     ADD_FAILURE() << "a truncated grasp cache loaded";

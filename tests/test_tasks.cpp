@@ -9,6 +9,7 @@
 #include <fstream>
 #include <random>
 
+#include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -194,8 +195,8 @@ TEST(TaskCorpus, SaveLoadRoundTripAndCorruptFiles) {
   }
   EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "test"); }).find("has no split 'test'"), std::string::npos);
   const auto path = dir / "train.safetensors";
-  auto bytes = io::read_file(path.string());
-  io::write_file_atomic(path.string(), bytes.substr(0, bytes.size() / 2));
+  auto bytes = hoi::read_file(path.string());
+  hoi::write_file_atomic(path.string(), bytes.substr(0, bytes.size() / 2));
   EXPECT_NE(message_of([&] { load_task_corpus(dir.string(), "train"); }), "");
   save_task_corpus(dir.string(), "train", c);
   std::ofstream(dir / "train.jsonl", std::ios::app) << data::to_json(c.sequences[0].info).dump() << "\n";
@@ -234,7 +235,7 @@ TEST(TaskCorpus, CacheIsRebuiltForOtherDataOrWeights) {
   auto rebuilt = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);
   EXPECT_EQ(rebuilt.sequences[0].info.n_frames, 40);
   EXPECT_EQ(load_task_corpus(cache, "test").sequences[0].info.n_frames, 40);  // and saved
-  io::write_file_atomic((tok_dir / "config.json").string(), io::read_file((tok_dir / "config.json").string()) + "\n");
+  hoi::write_file_atomic((tok_dir / "config.json").string(), hoi::read_file((tok_dir / "config.json").string()) + "\n");
   auto other = cached_task_corpus(cache, "test", *tok, tok_dir.string(), ds, 1);
   EXPECT_EQ(other.tokenizer_digest, tokenizer_digest(tok_dir.string()));
   EXPECT_EQ(load_task_corpus(cache, "test").tokenizer_digest, tokenizer_digest(tok_dir.string()));
@@ -410,12 +411,12 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
 
   EXPECT_NE(message_of([&] { HoiGpt::load((dir / "nowhere").string()); }).find("does not exist"), std::string::npos);
   const auto cfg = (model_dir / "config.json").string();
-  const auto good = io::read_file(cfg);
-  io::write_file_atomic(cfg, "{ not json");
+  const auto good = hoi::read_file(cfg);
+  hoi::write_file_atomic(cfg, "{ not json");
   EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not valid JSON"), std::string::npos);
-  io::write_file_atomic(cfg, R"({"format": "something-else"})");
+  hoi::write_file_atomic(cfg, R"({"format": "something-else"})");
   EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not a hoigpt model config"), std::string::npos);
-  io::write_file_atomic(cfg, good);
+  hoi::write_file_atomic(cfg, good);
   // An LM whose text tokenizer holds other code counts than the tokenizer.
   auto other = tiny_text(dir / "other", t.tok->config().model.hand_codes / 2, t.tok->config().model.object_codes);
   other->save((model_dir / "lm").string());

@@ -9,6 +9,7 @@
 #include <random>
 #include <sstream>
 
+#include "hoi/core/files.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -124,7 +125,7 @@ std::vector<nlohmann::json> log_lines(const fs::path& dir) {
   return lines;
 }
 
-nlohmann::json read_config(const fs::path& dir) { return nlohmann::json::parse(io::read_file((dir / "config.json").string())); }
+nlohmann::json read_config(const fs::path& dir) { return nlohmann::json::parse(hoi::read_file((dir / "config.json").string())); }
 
 }  // namespace
 

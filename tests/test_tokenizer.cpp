@@ -6,15 +6,16 @@
 #include <filesystem>
 #include <fstream>
 
+#include "hoi/core/files.h"
 #include "hoi/data/dataset.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
+#include "hoi/objects/library.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
 #include "hoi/tokenizer/geometry_loss.h"
 #include "hoi/tokenizer/model.h"
-#include "hoi/objects/library.h"
 #include "hoi/tokenizer/quantizer.h"
 #include "hoi/tokenizer/refine.h"
 #include "hoi/tokenizer/tokenizer.h"
@@ -440,19 +441,19 @@ TEST(Tokenizer, LoadErrorsNameTheProblem) {
   save_model_folder(dir.string(), cfg, model);
   // Truncated weights.
   auto path = (dir / "model.safetensors").string();
-  auto bytes = io::read_file(path);
+  auto bytes = hoi::read_file(path);
   { std::ofstream(path, std::ios::binary) << bytes.substr(0, bytes.size() / 2); }
   EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("model.safetensors"), std::string::npos);
   // Weights of another size.
   auto other = tiny_config();
   other.model.width = 48;
   save_model_folder(dir.string(), other, HoiVqVae(other.model));
-  io::write_file_atomic((dir / "config.json").string(), to_json(cfg).dump());
+  hoi::write_file_atomic((dir / "config.json").string(), to_json(cfg).dump());
   EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("has shape"), std::string::npos);
   // A config with an unknown key.
   auto j = to_json(cfg);
   j["model"]["widht"] = 3;
-  io::write_file_atomic((dir / "config.json").string(), j.dump());
+  hoi::write_file_atomic((dir / "config.json").string(), j.dump());
   EXPECT_NE(message_of([&] { Tokenizer::load(dir.string()); }).find("unknown key 'widht'"), std::string::npos);
   EXPECT_NE(message_of([] { preset("huge"); }).find("choose tiny, small or paper"), std::string::npos);
   EXPECT_NE(message_of([] { variant_from_string("fused"); }).find("decomposed, joint or separate"), std::string::npos);
@@ -686,7 +687,7 @@ TEST(TokenCorpus, EncodeSaveLoadDecode) {
   EXPECT_TRUE(torch::allclose(s0.frames, tok.decode(c.ids[0], c.infos[0].object, c.infos[0].n_frames).frames));
   // A corrupted corpus is refused with its file named.
   auto tpath = (root / "tokens" / "tokens.safetensors").string();
-  auto bytes = io::read_file(tpath);
+  auto bytes = hoi::read_file(tpath);
   { std::ofstream(tpath, std::ios::binary) << bytes.substr(0, bytes.size() - 7); }
   EXPECT_NE(message_of([&] { load_corpus((root / "tokens").string()); }).find("tokens.safetensors"), std::string::npos);
 }

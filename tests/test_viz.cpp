@@ -6,8 +6,8 @@
 
 #include <algorithm>
 
-#include "hoi/data/contact.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/glb_writer.h"
 #include "hoi/render/png.h"
@@ -64,7 +64,7 @@ TEST(SequenceView, TracksFramesAndParts) {
   EXPECT_EQ(m.parts[1].mesh.vertices.size(), box->parts()[1].mesh.vertices.size());
 
   // Hand vertices are pose_sequence's world vertices.
-  auto posed = data::pose_sequence(seq, left, right);
+  auto posed = measure::pose_sequence(seq, left, right);
   auto v = posed.vertices[1][2][7];
   EXPECT_NEAR(m.hands[1].frames[2][7].x, v[0].item<float>(), 1e-6);
   EXPECT_NEAR(m.hands[1].frames[2][7].z, v[2].item<float>(), 1e-6);

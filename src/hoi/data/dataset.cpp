@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 
 namespace hoi::data {
@@ -216,7 +217,7 @@ void DatasetWriter::finish() {
   std::ostringstream out;
   std::lock_guard<std::mutex> lock(mu_);
   for (const auto& [position, info] : infos_) out << to_json(info).dump() << "\n";
-  io::write_file_atomic((fs::path(dir_) / "manifest.jsonl").string(), out.str());
+  hoi::write_file_atomic((fs::path(dir_) / "manifest.jsonl").string(), out.str());
 }
 
 }  // namespace hoi::data

@@ -7,11 +7,11 @@
 
 #include <string>
 
-#include "hoi/hand/topology.h"
+#include "hoi/core/side.h"
 
 namespace hoi::data {
 
-using hand::Side;  // kLeft, kRight (hoi/hand/topology.h, shared with the hand model)
+using hoi::Side;  // kLeft, kRight (hoi/core/side.h, shared with the hand model)
 
 namespace layout {
 constexpr int kJoints = 16;

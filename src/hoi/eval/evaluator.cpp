@@ -11,6 +11,7 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/parallel.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/io/module_tensors.h"
@@ -268,7 +269,7 @@ Evaluator Evaluator::load(const std::string& dir) {
   check(fs::exists(cfg_path) && fs::exists(model_path), "evaluator: '" + dir + "' needs config.json and model.safetensors");
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(io::read_file(cfg_path));
+    j = nlohmann::json::parse(hoi::read_file(cfg_path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(cfg_path + ": not valid JSON (" + e.what() + ")");
   }
@@ -297,7 +298,7 @@ void Evaluator::save(const std::string& dir, const std::map<std::string, std::st
   io::save_safetensors((fs::path(dir) / "model.safetensors").string(), net_tensors(net_), meta);
   nlohmann::json j{{"format", kFormat}, {"model", to_json(config_)}};
   if (!train.is_null()) j["train"] = train;
-  io::write_file_atomic((fs::path(dir) / "config.json").string(), j.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "config.json").string(), j.dump(2) + "\n");
 }
 
 torch::Tensor Evaluator::embed_texts(const std::vector<std::string>& captions) const {

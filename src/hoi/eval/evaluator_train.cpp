@@ -13,6 +13,7 @@
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/io/safetensors.h"
@@ -161,7 +162,7 @@ ValidationScores score_pairs(const torch::Tensor& text, const torch::Tensor& mot
 
 nlohmann::json read_json(const std::string& path) {
   try {
-    return nlohmann::json::parse(io::read_file(path));
+    return nlohmann::json::parse(hoi::read_file(path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(path + ": not valid JSON (" + e.what() + ")");
   }

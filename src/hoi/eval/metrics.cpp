@@ -262,7 +262,7 @@ AdeFde ade_fde(const torch::Tensor& pred, const torch::Tensor& truth, const torc
 
 // ---- hand-object geometry --------------------------------------------------------------------
 
-GeometryMeasures hand_object_geometry(const data::PosedSequence& posed, const hand::HandModel& left,
+GeometryMeasures hand_object_geometry(const measure::PosedSequence& posed, const hand::HandModel& left,
                                       const hand::HandModel& right, const objects::Object& object,
                                       const GeometryOptions& options) {
   if (left.side() != hand::Side::kLeft || right.side() != hand::Side::kRight)
@@ -273,10 +273,10 @@ GeometryMeasures hand_object_geometry(const data::PosedSequence& posed, const ha
   if (!(options.iv_pitch_m > 0) || !(options.near_m >= 0))
     throw Error("hand_object_geometry: iv_pitch_m must be > 0 and near_m >= 0");
   if (!posed.angle.defined() || posed.angle.dim() != 1 || posed.angle.size(0) < 1)
-    throw Error("hand_object_geometry: the posed sequence has no frames: pose it with data::pose_sequence");
+    throw Error("hand_object_geometry: the posed sequence has no frames: pose it with measure::pose_sequence");
   torch::NoGradGuard no_grad;
   const int64_t T = posed.angle.size(0);
-  const data::FrameMeasures fm = data::measure_frames(posed, object, options.contact);
+  const measure::FrameMeasures fm = measure::measure_frames(posed, object, options.contact);
   GeometryMeasures g;
   g.frames = T;
   for (int s = 0; s < 2; ++s)
@@ -286,7 +286,7 @@ GeometryMeasures hand_object_geometry(const data::PosedSequence& posed, const ha
   // Frames spread evenly (the centre of each of k equal spans). A hand not within near_m of the
   // object is given no volume without voxelising it: to overlap, the object's surface would have
   // to cross a hand triangle while keeping more than near_m from all three of its corners, and
-  // the hand's triangles are smaller than that (the sampling rule of data::dataset_stats).
+  // the hand's triangles are smaller than that (the sampling rule of measure::dataset_stats).
   const int64_t k = options.iv_frames == 0 ? T : std::min<int64_t>(options.iv_frames, T);
   const hand::HandModel* models[2] = {&left, &right};
   double volume_m3 = 0;
@@ -294,7 +294,7 @@ GeometryMeasures hand_object_geometry(const data::PosedSequence& posed, const ha
     const int64_t t = (2 * j + 1) * T / (2 * k);
     for (int s = 0; s < 2; ++s)
       if (fm.distance_m[s][t].item<float>() < options.near_m)
-        volume_m3 += data::interpenetration_volume(posed, *models[s], static_cast<hand::Side>(s), t, object,
+        volume_m3 += measure::interpenetration_volume(posed, *models[s], static_cast<hand::Side>(s), t, object,
                                                    options.iv_pitch_m);
   }
   g.iv_sampled = k;
@@ -309,7 +309,7 @@ GeometryMeasures hand_object_geometry(const data::HoiSequence& seq, const hand::
     throw Error("hand_object_geometry: the sequence is of object '" + seq.object + "', not '" + object.name() +
                 "': pass the sequence's own object from the library");
   seq.validate("hand_object_geometry: argument 'seq'");
-  return hand_object_geometry(data::pose_sequence(seq, left, right), left, right, object, options);
+  return hand_object_geometry(measure::pose_sequence(seq, left, right), left, right, object, options);
 }
 
 // ---- repeats ---------------------------------------------------------------------------------

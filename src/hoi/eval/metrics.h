@@ -12,9 +12,9 @@
 #include <string>
 #include <vector>
 
-#include "hoi/data/contact.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/object.h"
 
 namespace hoi::eval {
@@ -80,9 +80,9 @@ AdeFde ade_fde(const torch::Tensor& pred, const torch::Tensor& truth, const torc
 // ---- hand-object geometry of a sequence -----------------------------------------------------
 
 struct GeometryOptions {
-  data::ContactOptions contact;  // what counts as touching (5 mm, 8 vertices)
+  measure::ContactOptions contact;  // what counts as touching (5 mm, 8 vertices)
   int iv_frames = 32;            // frames spread evenly over the sequence whose volume is measured; 0 = all
-  float near_m = 0.005f;         // a hand farther than this from the object has no volume (data::StatsOptions)
+  float near_m = 0.005f;         // a hand farther than this from the object has no volume (measure::StatsOptions)
   float iv_pitch_m = 0.005f;     // voxel pitch of the interpenetration volume
 };
 
@@ -94,9 +94,9 @@ struct GeometryMeasures {
   int64_t iv_sampled = 0;     // frames whose volume was sampled
 };
 
-// Measures a sequence posed with data::pose_sequence: depth and contact from data::measure_frames
-// on every frame, the volume from data::interpenetration_volume on the sampled frames.
-GeometryMeasures hand_object_geometry(const data::PosedSequence& posed, const hand::HandModel& left,
+// Measures a sequence posed with measure::pose_sequence: depth and contact from measure::measure_frames
+// on every frame, the volume from measure::interpenetration_volume on the sampled frames.
+GeometryMeasures hand_object_geometry(const measure::PosedSequence& posed, const hand::HandModel& left,
                                       const hand::HandModel& right, const objects::Object& object,
                                       const GeometryOptions& options = {});
 // Poses `seq` (left hand model first) and measures it; `object` must be the sequence's object.

@@ -10,10 +10,10 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/eval/caption_metrics.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/hand/hand_model.h"
-#include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 
 namespace hoi::eval {
@@ -189,7 +189,7 @@ nlohmann::json MotionScores::to_json() const {
 }
 
 std::vector<GeneratedText> load_generated_text(const std::string& path) {
-  std::istringstream in(io::read_file(path));
+  std::istringstream in(hoi::read_file(path));
   std::vector<GeneratedText> out;
   std::string line;
   for (int n = 1; std::getline(in, line); ++n) {
@@ -413,7 +413,7 @@ void write_text_baseline(const data::Dataset& ds, const std::string& kind, const
     }
     text += nlohmann::json({{"id", info.id}, {"text", caption}}).dump() + "\n";
   }
-  io::write_file_atomic(out, text);
+  hoi::write_file_atomic(out, text);
 }
 
 namespace {

@@ -5,14 +5,6 @@
 
 namespace hoi::hand {
 
-std::string side_name(Side side) { return side == Side::kLeft ? "left" : "right"; }
-
-Side parse_side(const std::string& name) {
-  if (name == "left" || name == "l") return Side::kLeft;
-  if (name == "right" || name == "r") return Side::kRight;
-  throw Error("unknown hand side '" + name + "': use 'left' or 'right'");
-}
-
 const std::array<int, kNumJoints>& mano_parents() {
   static const std::array<int, kNumJoints> parents = {-1, 0, 1, 2, 0, 4, 5, 0,
                                                       7,  8, 0, 10, 11, 0, 13, 14};

@@ -4,11 +4,13 @@
 #include <array>
 #include <string>
 
+#include "hoi/core/side.h"
+
 namespace hoi::hand {
 
-enum class Side { kLeft, kRight };
-std::string side_name(Side side);          // "left" / "right"
-Side parse_side(const std::string& name);  // "left"/"l"/"right"/"r"; throws hoi::Error otherwise
+using hoi::Side;  // core/side.h, with side_name and parse_side
+using hoi::side_name;
+using hoi::parse_side;
 
 constexpr int kNumJoints = 16;
 constexpr int kNumTips = 5;

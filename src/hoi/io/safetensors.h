@@ -30,9 +30,5 @@ void save_safetensors(const std::string& path, const std::map<std::string, torch
 std::string serialize_safetensors(const std::map<std::string, torch::Tensor>& tensors,
                                   const std::map<std::string, std::string>& metadata = {});
 
-// Writes `bytes` to `path` atomically: temp file + fsync + rename.
-void write_file_atomic(const std::string& path, const std::string& bytes);
-// Whole file as bytes; throws hoi::Error naming the file when it cannot be read.
-std::string read_file(const std::string& path);
 
 }  // namespace hoi::io

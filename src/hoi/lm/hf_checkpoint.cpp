@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 
 namespace hoi::lm {
@@ -21,7 +22,7 @@ T5Config load_t5_config(const std::string& dir) {
   check(fs::exists(path), "'" + dir + "' is not a T5 model folder: config.json is missing (create one with `hoigpt lm init`)");
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(io::read_file(path));
+    j = nlohmann::json::parse(hoi::read_file(path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(path + ": not valid JSON (" + e.what() + ")");
   }
@@ -47,7 +48,7 @@ std::map<std::string, std::pair<torch::Tensor, std::string>> read_weights(const 
   } else if (fs::exists(index)) {
     nlohmann::json j;
     try {
-      j = nlohmann::json::parse(io::read_file(index.string()));
+      j = nlohmann::json::parse(hoi::read_file(index.string()));
     } catch (const nlohmann::json::exception& e) {
       throw Error(index.string() + ": not valid JSON (" + e.what() + ")");
     }
@@ -119,7 +120,7 @@ void save_t5(T5ModelImpl& model, const std::string& dir, int64_t max_shard_bytes
   auto config = to_hf_json(model.config());
   const auto dtype = model.shared->weight.scalar_type();
   config["torch_dtype"] = dtype == torch::kBFloat16 ? "bfloat16" : dtype == torch::kHalf ? "float16" : "float32";
-  io::write_file_atomic((fs::path(dir) / "config.json").string(), config.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "config.json").string(), config.dump(2) + "\n");
 
   auto tensors = t5_state_dict(model);
   const std::map<std::string, std::string> meta = {{"format", "pt"}};  // transformers requires it
@@ -152,7 +153,7 @@ void save_t5(T5ModelImpl& model, const std::string& dir, int64_t max_shard_bytes
     for (auto& [n, t] : shards[i]) weight_map[n] = name.str();
   }
   nlohmann::json j = {{"metadata", {{"total_size", total}}}, {"weight_map", weight_map}};
-  io::write_file_atomic(index.string(), j.dump(2) + "\n");
+  hoi::write_file_atomic(index.string(), j.dump(2) + "\n");
   if (fs::exists(single)) fs::remove(single);
 }
 

@@ -20,7 +20,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
-#include "hoi/io/safetensors.h"
+#include "hoi/core/files.h"
 
 extern char** environ;
 
@@ -577,12 +577,12 @@ void train_unigram(const std::string& input_file, int vocab_size, const std::str
   while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
   }
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
-    const auto msg = spm_train_message(fs::exists(log) ? io::read_file(log) : "");
+    const auto msg = spm_train_message(fs::exists(log) ? hoi::read_file(log) : "");
     const bool vocab = msg.find("ocabulary size") != std::string::npos;
     throw Error("spm_train could not train a vocabulary of " + std::to_string(vocab_size) + " pieces on " + input_file +
                 ": " + msg + (vocab ? " Choose a --vocab that fits the text." : ""));
   }
-  io::write_file_atomic(model_path, io::read_file(dir + "/spm.model"));
+  hoi::write_file_atomic(model_path, hoi::read_file(dir + "/spm.model"));
 }
 
 }  // namespace hoi::lm

@@ -11,8 +11,8 @@
 #include <limits>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
-#include "hoi/io/safetensors.h"
 
 namespace fs = std::filesystem;
 
@@ -32,7 +32,7 @@ std::string extra_id_token(int i) { return "<extra_id_" + std::to_string(i) + ">
 
 nlohmann::json read_json(const std::string& path) {
   try {
-    return nlohmann::json::parse(io::read_file(path));
+    return nlohmann::json::parse(hoi::read_file(path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(path + ": not valid JSON (" + e.what() + "); fix or delete the file");
   }
@@ -148,7 +148,7 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
     }
   }
 
-  auto t = from_serialized(io::read_file(model_path), extra_ids, model_path);
+  auto t = from_serialized(hoi::read_file(model_path), extra_ids, model_path);
   t.model_max_length_ = max_length;
   const int64_t base = t.sp_size() + extra_ids;
   for (const auto& [id, entry] : listed) {
@@ -331,10 +331,10 @@ void TextTokenizer::save(const std::string& dir) const {
       {"eos_token", eos}, {"pad_token", pad}, {"unk_token", unk}, {"additional_special_tokens", extras}};
   nlohmann::ordered_json added = nlohmann::ordered_json::object();
   for (size_t i = 0; i < added_.size(); ++i) added[added_[i]] = sp_size() + extra_ids_ + static_cast<int64_t>(i);
-  io::write_file_atomic((fs::path(dir) / "spiece.model").string(), model_bytes_);
-  io::write_file_atomic((fs::path(dir) / "tokenizer_config.json").string(), config.dump(2) + "\n");
-  io::write_file_atomic((fs::path(dir) / "special_tokens_map.json").string(), special.dump(2) + "\n");
-  io::write_file_atomic((fs::path(dir) / "added_tokens.json").string(), added.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "spiece.model").string(), model_bytes_);
+  hoi::write_file_atomic((fs::path(dir) / "tokenizer_config.json").string(), config.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "special_tokens_map.json").string(), special.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "added_tokens.json").string(), added.dump(2) + "\n");
 }
 
 // ---- training -------------------------------------------------------------------------------
@@ -348,7 +348,7 @@ void train_sentencepiece(const std::string& input_file, int vocab_size, const st
                     ("hoigpt-spiece-" + std::to_string(::getpid()) + "-" + std::to_string(calls++) + ".model"))
                        .string();
   train_unigram(input_file, vocab_size, tmp, seed);
-  auto bytes = io::read_file(tmp);
+  auto bytes = hoi::read_file(tmp);
   fs::remove(tmp);
   TextTokenizer::from_serialized(bytes, extra_ids, (fs::path(out_dir) / "spiece.model").string()).save(out_dir);
 }

@@ -1,5 +1,5 @@
 // Posing HOI sequences and measuring penetration, distance, contact and interpenetration volume.
-#include "hoi/data/contact.h"
+#include "hoi/measure/contact.h"
 
 #include <torch/torch.h>
 
@@ -8,9 +8,9 @@
 #include "hoi/core/error.h"
 #include "hoi/geometry/sdf.h"
 
-namespace hoi::data {
+namespace hoi::measure {
 
-PosedSequence pose_sequence(const HoiSequence& seq, const hand::HandModel& left, const hand::HandModel& right) {
+PosedSequence pose_sequence(const data::HoiSequence& seq, const hand::HandModel& left, const hand::HandModel& right) {
   if (left.side() != hand::Side::kLeft || right.side() != hand::Side::kRight)
     throw Error("pose_sequence: pass the left hand model first, then the right one");
   torch::NoGradGuard no_grad;
@@ -110,4 +110,4 @@ double interpenetration_volume(const PosedSequence& posed, const hand::HandModel
   return static_cast<double>(n) * pitch * pitch * pitch;
 }
 
-}  // namespace hoi::data
+}  // namespace hoi::measure

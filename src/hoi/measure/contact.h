@@ -8,7 +8,7 @@
 #include "hoi/hand/hand_model.h"
 #include "hoi/objects/object.h"
 
-namespace hoi::data {
+namespace hoi::measure {
 
 // World-frame geometry of a sequence (translations plus the sequence's origin).
 struct PosedSequence {
@@ -20,7 +20,7 @@ struct PosedSequence {
 };
 
 // Skins both hands for every frame (in chunks, without autograd).
-PosedSequence pose_sequence(const HoiSequence& seq, const hand::HandModel& left, const hand::HandModel& right);
+PosedSequence pose_sequence(const data::HoiSequence& seq, const hand::HandModel& left, const hand::HandModel& right);
 
 struct ContactOptions {
   float contact_threshold_m = 0.005f;  // a hand touches the object where a vertex is this close
@@ -55,4 +55,4 @@ SideMeasures measure_vertices(const torch::Tensor& vertices, const torch::Tensor
 double interpenetration_volume(const PosedSequence& posed, const hand::HandModel& hand_model, hand::Side side,
                                int64_t t, const objects::Object& object, float pitch = 0.005f);
 
-}  // namespace hoi::data
+}  // namespace hoi::measure

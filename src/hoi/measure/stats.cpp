@@ -1,7 +1,7 @@
 // Dataset statistics: two parallel passes over the sequences (measure every frame and take the
 // motion samples, then the interpenetration volume of a few sampled hand-frames), then one
 // aggregation per split.
-#include "hoi/data/stats.h"
+#include "hoi/measure/stats.h"
 
 #include <ATen/Parallel.h>
 #include <nlohmann/json.hpp>
@@ -19,7 +19,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 
-namespace hoi::data {
+namespace hoi::measure {
 namespace {
 
 constexpr size_t kMaxExamples = 10;
@@ -42,11 +42,11 @@ const char* side_name(int s) { return s == 0 ? "left" : "right"; }
 
 // The statistics of the sequences `members` (indices into infos); near[i] counts sequence i's
 // candidate hand-frames for the volume.
-GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<SequenceMeasures>& measures,
-                     const std::vector<MotionSamples>& motion, const std::vector<int64_t>& near,
+GroupStats aggregate(const std::vector<data::SequenceInfo>& infos, const std::vector<SequenceMeasures>& measures,
+                     const std::vector<data::MotionSamples>& motion, const std::vector<int64_t>& near,
                      const std::vector<Sample>& samples, const std::vector<size_t>& members) {
   GroupStats g;
-  std::vector<const MotionSamples*> group_motion;
+  std::vector<const data::MotionSamples*> group_motion;
   std::set<std::string> words;
   std::vector<float> depths;  // [hand-frames] mm
   double depth_sum = 0;
@@ -54,7 +54,7 @@ GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<S
   for (size_t i : members) {
     member[i] = 1;
     group_motion.push_back(&motion[i]);
-    const SequenceInfo& info = infos[i];
+    const data::SequenceInfo& info = infos[i];
     const SequenceMeasures& m = measures[i];
     g.min_frames = g.sequences ? std::min(g.min_frames, info.n_frames) : info.n_frames;
     g.max_frames = g.sequences ? std::max(g.max_frames, info.n_frames) : info.n_frames;
@@ -101,7 +101,7 @@ GroupStats aggregate(const std::vector<SequenceInfo>& infos, const std::vector<S
     if (m.slip_frames > 0 && g.slip_examples.size() < kMaxExamples) g.slip_examples.push_back(info.id);
   }
   g.vocabulary = static_cast<int64_t>(words.size());
-  g.motion = motion_stats(group_motion);
+  g.motion = data::motion_stats(group_motion);
   if (!depths.empty()) {
     g.penetration_mean_mm = depth_sum / depths.size();
     // p99 by nearest rank: the smallest value at or above 99 % of the hand-frames.
@@ -131,7 +131,7 @@ nlohmann::json ref_json(const FrameRef& r) {
 
 }  // namespace
 
-std::vector<HeldSpan> held_spans(const SequenceInfo& info) {
+std::vector<HeldSpan> held_spans(const data::SequenceInfo& info) {
   std::vector<HeldSpan> out;
   if (!info.extra.contains("held")) return out;
   const auto fail = [&](const std::string& what) {
@@ -185,7 +185,7 @@ std::vector<std::string> caption_words(const std::vector<std::string>& captions)
   return {words.begin(), words.end()};
 }
 
-SequenceMeasures measure_sequence(const SequenceInfo& info, const HoiSequence& seq, const hand::HandModel& left,
+SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq, const hand::HandModel& left,
                                   const hand::HandModel& right, const objects::Object& object,
                                   const StatsOptions& options) {
   if (seq.object != object.name())
@@ -212,12 +212,12 @@ SequenceMeasures measure_sequence(const SequenceInfo& info, const HoiSequence& s
   return m;
 }
 
-DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
+DatasetStats dataset_stats(const data::Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
                            const objects::ObjectLibrary& library, const StatsOptions& options) {
   if (options.iv_frames < 0)
     throw Error("dataset_stats: iv_frames = " + std::to_string(options.iv_frames) + " must be >= 0");
   const auto start = std::chrono::steady_clock::now();
-  const std::vector<SequenceInfo>& infos = dataset.sequences();
+  const std::vector<data::SequenceInfo>& infos = dataset.sequences();
   DatasetStats out;
   out.dir = dataset.dir();
   out.options = options;
@@ -244,12 +244,12 @@ DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, 
 
   // Pass 1: every frame of every sequence, and its motion samples.
   std::vector<SequenceMeasures> measures(infos.size());
-  std::vector<MotionSamples> motion(infos.size());
+  std::vector<data::MotionSamples> motion(infos.size());
   std::atomic<size_t> done{0};
   parallel_for_each(infos.size(), out.workers, [&](size_t i) {
-    const SequenceInfo& info = infos[i];
-    const HoiSequence seq = dataset.load(info.id);
-    motion[i] = motion_samples(info.id, seq);
+    const data::SequenceInfo& info = infos[i];
+    const data::HoiSequence seq = dataset.load(info.id);
+    motion[i] = data::motion_samples(info.id, seq);
     measures[i] = measure_sequence(info, seq, left, right, *objects.at(info.object), options);
     report("measure", ++done, infos.size());
   });
@@ -276,10 +276,10 @@ DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, 
     torch::NoGradGuard no_grad;
     const size_t i = sampled[n];
     const std::vector<size_t>& picks = by_sequence.at(i);
-    HoiSequence seq = dataset.load(infos[i].id);
+    data::HoiSequence seq = dataset.load(infos[i].id);
     std::vector<int64_t> frames;
     for (size_t j : picks) frames.push_back(samples[j].frame);
-    HoiSequence sub = seq;
+    data::HoiSequence sub = seq;
     sub.frames = seq.frames.index_select(0, torch::tensor(frames, torch::kInt64));  // [picks, 208]
     const PosedSequence posed = pose_sequence(sub, left, right);
     const hand::HandModel* models[2] = {&left, &right};
@@ -361,11 +361,11 @@ nlohmann::json to_json(const DatasetStats& s) {
             {"iv_pitch_mm", 1000.0 * s.options.iv_pitch_m},
             {"contact_mm", 1000.0 * s.options.contact.contact_threshold_m},
             {"contact_vertices", s.options.contact.min_contact_vertices},
-            {"object_moving_mps", kObjectMovingMps},
-            {"articulation_min_rad", kArticulationMinRad}}},
-          {"motion_reference", motion_reference_json()},
+            {"object_moving_mps", data::kObjectMovingMps},
+            {"articulation_min_rad", data::kArticulationMinRad}}},
+          {"motion_reference", data::motion_reference_json()},
           {"all", to_json(s.all)},
           {"splits", splits}};
 }
 
-}  // namespace hoi::data
+}  // namespace hoi::measure

@@ -13,13 +13,13 @@
 #include <string>
 #include <vector>
 
-#include "hoi/data/contact.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/motion.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 
-namespace hoi::data {
+namespace hoi::measure {
 
 // A manifest line's optional "held" entry: the object is held by `hands` in frames [start, end).
 struct HeldSpan {
@@ -30,7 +30,7 @@ struct HeldSpan {
 
 // The "held" spans of a manifest line (its `extra`); none when the field is absent. Throws
 // hoi::Error naming the sequence and the span when one is malformed or outside the sequence.
-std::vector<HeldSpan> held_spans(const SequenceInfo& info);
+std::vector<HeldSpan> held_spans(const data::SequenceInfo& info);
 
 // Distinct lower-cased words (runs of letters, digits and inner apostrophes) of the captions.
 std::vector<std::string> caption_words(const std::vector<std::string>& captions);
@@ -56,7 +56,7 @@ struct SequenceMeasures {
   int64_t slip_frames = 0;                          // ... where both hands are farther than slip_m
 };
 
-SequenceMeasures measure_sequence(const SequenceInfo& info, const HoiSequence& seq, const hand::HandModel& left,
+SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq, const hand::HandModel& left,
                                   const hand::HandModel& right, const objects::Object& object,
                                   const StatsOptions& options = {});
 
@@ -103,7 +103,7 @@ struct GroupStats {
   std::vector<std::string> contact_flag_examples;  // the first few such ids
   std::vector<std::string> slip_examples;          // the first few sequences with slip frames
 
-  MotionStats motion;  // wrist and object speeds, object bouts, articulation range, lengths (motion.h)
+  data::MotionStats motion;  // wrist and object speeds, object bouts, articulation range, lengths (motion.h)
 
   double contact_ratio(Side s) const { return frames ? double(contact_frames[static_cast<int>(s)]) / frames : 0.0; }
 };
@@ -121,11 +121,11 @@ struct DatasetStats {
 // LibTorch single-threaded inside each) and takes its motion samples, samples the interpenetration volume on `options.iv_frames` hand-frames
 // spread evenly over the candidates in manifest order, and aggregates. Objects come from
 // `library`; a sequence of an object the library lacks throws hoi::Error naming it.
-DatasetStats dataset_stats(const Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
+DatasetStats dataset_stats(const data::Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
                            const objects::ObjectLibrary& library, const StatsOptions& options = {});
 
 nlohmann::json to_json(const GroupStats& stats);
-// Also holds "motion_reference" (motion_reference_json()) once, at top level.
+// Also holds "motion_reference" (data::motion_reference_json()) once, at top level.
 nlohmann::json to_json(const DatasetStats& stats);
 
-}  // namespace hoi::data
+}  // namespace hoi::measure

@@ -10,7 +10,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
-#include "hoi/io/safetensors.h"
+#include "hoi/core/files.h"
 #include "hoi/render/normals.h"
 
 namespace hoi::render {
@@ -274,7 +274,7 @@ std::vector<uint8_t> encode_glb(const MeshSequence& seq, const GlbOptions& optio
 
 void write_glb(const std::string& path, const MeshSequence& seq, const GlbOptions& options) {
   const auto bytes = encode_glb(seq, options);
-  io::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
+  hoi::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 }  // namespace hoi::render

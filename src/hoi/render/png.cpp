@@ -12,7 +12,7 @@
 #endif
 
 #include "hoi/core/error.h"
-#include "hoi/io/safetensors.h"
+#include "hoi/core/files.h"
 
 namespace hoi::render {
 namespace {
@@ -169,7 +169,7 @@ Image read_png(const std::string& path) {
 
 void write_png(const std::string& path, const Image& image) {
   const auto bytes = encode_png(image);
-  io::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
+  hoi::write_file_atomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 }  // namespace hoi::render

@@ -682,7 +682,7 @@ Run::Fit Run::hand_fit(const Data::GraspHand& g, double angle) const {
   torch::NoGradGuard no_grad;
   auto v = g.vertices;  // part frame = canonical for the bottom part
   if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
-  auto m = data::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
+  auto m = measure::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
                                   torch::zeros({1, 3}), *d_.object);
   return {m.penetration_m.item<double>(), m.contact.item<bool>()};
 }
@@ -1367,11 +1367,11 @@ data::HoiSequence to_sequence(const std::vector<Frame>& frames, const Data& d, d
 // its pose in the frame of the part it holds, so its measures depend only on the grasp and the
 // articulation: they are measured once per (grasp, angle) there, and every free frame is skinned
 // and measured in the world.
-data::FrameMeasures measure(const std::vector<Frame>& frames, const Components& c, const Data& d,
-                            const data::ContactOptions& options) {
+measure::FrameMeasures measure(const std::vector<Frame>& frames, const Components& c, const Data& d,
+                            const measure::ContactOptions& options) {
   torch::NoGradGuard no_grad;
   const int64_t T = static_cast<int64_t>(frames.size());
-  data::FrameMeasures m;
+  measure::FrameMeasures m;
   for (int s = 0; s < 2; ++s) {
     auto pen = torch::zeros({T}), dist = torch::zeros({T});
     auto contact = torch::zeros({T}, torch::kBool);
@@ -1391,7 +1391,7 @@ data::FrameMeasures measure(const std::vector<Frame>& frames, const Components& 
         const int64_t n = std::min(kChunk, idx.size(0) - a);
         verts.push_back(d.models[s]->forward(rot.narrow(0, a, n), trans.narrow(0, a, n)).vertices);
       }
-      auto r = data::measure_vertices(torch::cat(verts, 0), c.angle.index_select(0, idx), c.R.index_select(0, idx),
+      auto r = measure::measure_vertices(torch::cat(verts, 0), c.angle.index_select(0, idx), c.R.index_select(0, idx),
                                       c.t.index_select(0, idx), *d.object, options);
       pen.index_copy_(0, idx, r.penetration_m);
       dist.index_copy_(0, idx, r.distance_m);
@@ -1402,7 +1402,7 @@ data::FrameMeasures measure(const std::vector<Frame>& frames, const Components& 
       const float angle = std::get<2>(key);
       auto v = g.vertices;  // part frame = canonical for the bottom part
       if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, angle))[0].t());
-      auto r = data::measure_vertices(v.unsqueeze(0), torch::full({1}, angle), torch::eye(3).unsqueeze(0),
+      auto r = measure::measure_vertices(v.unsqueeze(0), torch::full({1}, angle), torch::eye(3).unsqueeze(0),
                                       torch::zeros({1, 3}), *d.object, options);
       auto idx = torch::tensor(ts, torch::kInt64);
       pen.index_fill_(0, idx, r.penetration_m.item<float>());

@@ -8,10 +8,10 @@
 #include <string>
 #include <vector>
 
-#include "hoi/data/contact.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/object.h"
 #include "hoi/synth/grasp.h"
 #include "hoi/synth/plan.h"
@@ -26,7 +26,7 @@ struct BuildOptions {
   double pause_min_s = 0.1;  // pause between two actions: the held object hovers, idle hands rest
   double pause_max_s = 0.5;
   int max_repeats = 1;       // a manipulation (move, rotate, shake, tilt, use) is played 1..this many times
-  data::ContactOptions contact;
+  measure::ContactOptions contact;
 };
 
 // Frames [start, end) in which the object is held by `hands` (manifest "held", docs/formats.md).
@@ -41,7 +41,7 @@ struct BuiltSequence {
   data::HoiSequence sequence;
   data::SequenceInfo info;       // captions, actions (hands measured), contact flags, extra.held
   std::vector<HeldSpan> held;
-  data::FrameMeasures measures;  // per-frame penetration, distance and contact of both hands
+  measure::FrameMeasures measures;  // per-frame penetration, distance and contact of both hands
   std::vector<uint8_t> idle[2];  // [T] per side: 1 where the hand rests (no action, not holding, not waiting)
 };
 

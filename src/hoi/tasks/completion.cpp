@@ -8,9 +8,9 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/progress.h"
-#include "hoi/data/contact.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/measure/contact.h"
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/outputs.h"
 
@@ -171,8 +171,8 @@ nlohmann::json evaluate_completion(const data::Dataset& real, const data::Datase
     const int64_t len = span.end - span.begin;
     if (len <= 0) continue;
     const auto truth = real.load(info.id), gen = generated.load(g.id);
-    const auto pt = data::pose_sequence(truth, left, right), pg = data::pose_sequence(gen, left, right);
-    auto kp = [&](const data::PosedSequence& p) {  // [len, 42, 3]
+    const auto pt = measure::pose_sequence(truth, left, right), pg = measure::pose_sequence(gen, left, right);
+    auto kp = [&](const measure::PosedSequence& p) {  // [len, 42, 3]
       return torch::cat({p.keypoints[0], p.keypoints[1]}, 1).narrow(0, span.begin, len);
     };
     const auto r = eval::ade_fde(kp(pg).unsqueeze(0), kp(pt).unsqueeze(0));

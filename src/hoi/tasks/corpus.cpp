@@ -12,6 +12,7 @@
 #include <map>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
@@ -72,7 +73,7 @@ TaskSequence encode_task_sequence(const tokenizer::Tokenizer& tok, const data::S
 std::string tokenizer_digest(const std::string& tokenizer_dir) {
   uint64_t h = 1469598103934665603ull;
   for (const char* name : {"config.json", "model.safetensors"}) {
-    const auto bytes = io::read_file((fs::path(tokenizer_dir) / name).string());
+    const auto bytes = hoi::read_file((fs::path(tokenizer_dir) / name).string());
     for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
   }
   char buf[17];
@@ -128,7 +129,7 @@ void save_task_corpus(const std::string& dir, const std::string& split, const Ta
                                           {"frames_per_code", std::to_string(c.frames_per_code)},
                                           {"search_sweeps", std::to_string(c.search_sweeps)}};
   io::save_safetensors((fs::path(dir) / (split + ".safetensors")).string(), t, meta);
-  io::write_file_atomic((fs::path(dir) / (split + ".jsonl")).string(), lines);
+  hoi::write_file_atomic((fs::path(dir) / (split + ".jsonl")).string(), lines);
 }
 
 TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {

@@ -10,7 +10,7 @@
 #include <optional>
 
 #include "hoi/core/error.h"
-#include "hoi/io/safetensors.h"
+#include "hoi/core/files.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
@@ -139,7 +139,7 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
   m.lm().to(dtype);
   lm::save_t5(m.lm(), lm_dir);
   m.text().save(lm_dir);
-  auto config = nlohmann::json::parse(io::read_file((fs::path(src) / "config.json").string()));
+  auto config = nlohmann::json::parse(hoi::read_file((fs::path(src) / "config.json").string()));
   config["tokenizer"] = "tokenizer";
   config["lm"] = "lm";
   config["templates"] = "templates.json";
@@ -156,8 +156,8 @@ void HoiGpt::write_config(const std::string& dir, const PromptTemplates& templat
                       {"corpus_search_sweeps", 0}};
   for (const auto& [k, v] : extra.items()) j[k] = v;
   fs::create_directories(dir);
-  io::write_file_atomic((fs::path(dir) / "templates.json").string(), templates.to_json());
-  io::write_file_atomic((fs::path(dir) / "config.json").string(), j.dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "templates.json").string(), templates.to_json());
+  hoi::write_file_atomic((fs::path(dir) / "config.json").string(), j.dump(2) + "\n");
 }
 
 HoiGpt HoiGpt::from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer> tokenizer, lm::T5Model lm,
@@ -186,7 +186,7 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   check(fs::exists(cpath), "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(io::read_file(cpath));
+    j = nlohmann::json::parse(hoi::read_file(cpath));
   } catch (const nlohmann::json::exception& e) {
     throw Error(cpath + ": not valid JSON (" + e.what() + "); restore the folder or train it again");
   }

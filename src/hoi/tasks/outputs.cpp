@@ -9,9 +9,9 @@
 #include <iostream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/progress.h"
 #include "hoi/hand/hand_model.h"
-#include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/glb_writer.h"
 #include "hoi/render/mesh_sequence.h"
@@ -119,7 +119,7 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
   }
   if (o.task == Task::kHoiToText) {
     if (fs::path(out).has_parent_path()) fs::create_directories(fs::path(out).parent_path());
-    io::write_file_atomic(out, text_lines);
+    hoi::write_file_atomic(out, text_lines);
   } else {
     write_sequences(out, motions);
   }

@@ -8,7 +8,7 @@
 #include <utility>
 
 #include "hoi/core/error.h"
-#include "hoi/io/safetensors.h"
+#include "hoi/core/files.h"
 
 namespace hoi::tasks {
 
@@ -190,7 +190,7 @@ PromptTemplates PromptTemplates::parse(const std::string& json_text, const std::
   return out;
 }
 
-PromptTemplates PromptTemplates::load(const std::string& path) { return parse(io::read_file(path), path); }
+PromptTemplates PromptTemplates::load(const std::string& path) { return parse(hoi::read_file(path), path); }
 
 const PromptTemplates& PromptTemplates::builtin() {
   static const PromptTemplates t = parse(builtin_templates_json(), "src/hoi/tasks/templates.json (built in)");

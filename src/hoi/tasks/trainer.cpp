@@ -15,19 +15,19 @@
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/core/progress.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/metrics.h"
-#include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5_config.h"
 #include "hoi/lm/text_tokenizer.h"
 #include "hoi/objects/library.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/templates.h"
-#include "hoi/train/run.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/train/run.h"
 
 namespace hoi::tasks {
 
@@ -172,7 +172,7 @@ namespace {
 
 nlohmann::json read_json(const std::string& path) {
   try {
-    return nlohmann::json::parse(io::read_file(path));
+    return nlohmann::json::parse(hoi::read_file(path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(path + ": not valid JSON (" + e.what() + ")");
   }
@@ -181,7 +181,7 @@ nlohmann::json read_json(const std::string& path) {
 bool is_hoigpt_folder(const fs::path& dir) {
   const auto cfg = dir / "config.json";
   if (!fs::exists(cfg)) return false;
-  auto j = nlohmann::json::parse(io::read_file(cfg.string()), nullptr, false);
+  auto j = nlohmann::json::parse(hoi::read_file(cfg.string()), nullptr, false);
   return j.is_object() && j.value("format", std::string()) == "hoigpt-model-1";
 }
 
@@ -263,7 +263,7 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
     const fs::path start(lm_start);
     if (std::find(presets.begin(), presets.end(), lm_start) != presets.end()) {
       const auto text_path = dir / "spm_input.txt";
-      io::write_file_atomic(text_path.string(), spm_training_text(train, templates));
+      hoi::write_file_atomic(text_path.string(), spm_training_text(train, templates));
       lm::train_sentencepiece(text_path.string(), spm_vocab, lm_dir.string(), 100, seed);
       fs::remove(text_path);
       auto text = lm::TextTokenizer::load(lm_dir.string());

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/io/safetensors.h"
@@ -66,7 +67,7 @@ void save_corpus(const std::string& dir, const TokenCorpus& c) {
     if (c.streams == 3) j["tokens"] = hoi_text(c.ids[i]);
     lines += j.dump() + "\n";
   }
-  io::write_file_atomic((fs::path(dir) / "tokens.jsonl").string(), lines);
+  hoi::write_file_atomic((fs::path(dir) / "tokens.jsonl").string(), lines);
 }
 
 TokenCorpus load_corpus(const std::string& dir) {

@@ -10,8 +10,8 @@
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
-#include "hoi/data/contact.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
 
@@ -106,8 +106,8 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
     r.codes = tok.encode(gt);
     r.recon = tok.decode(r.codes, gt.object, gt.n_frames(), gt.origin, gt.fps);
     auto obj = library.get(gt.object);
-    auto pg = data::pose_sequence(gt, *left, *right);
-    auto pr = data::pose_sequence(r.recon, *left, *right);
+    auto pg = measure::pose_sequence(gt, *left, *right);
+    auto pr = measure::pose_sequence(r.recon, *left, *right);
     r.frames = gt.n_frames();
     for (int s = 0; s < 2; ++s) {
       const auto side = static_cast<hand::Side>(s);
@@ -136,8 +136,8 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
     r.obj_r = torch::acos(cosang).sum().item<double>() * 180.0 / M_PI;
     r.articulated = obj->articulated();
     if (r.articulated) r.art = (pr.angle - pg.angle).abs().sum().item<double>() * 180.0 / M_PI;
-    auto mr = data::measure_frames(pr, *obj);
-    auto mg = data::measure_frames(pg, *obj);
+    auto mr = measure::measure_frames(pr, *obj);
+    auto mg = measure::measure_frames(pg, *obj);
     for (int s = 0; s < 2; ++s) {
       r.pen_sum[0] += mr.penetration_m[s].sum().item<double>() * 1000.0;
       r.pen_sum[1] += mg.penetration_m[s].sum().item<double>() * 1000.0;
@@ -178,13 +178,13 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
     const size_t i = seqs[q];
     auto gt = dataset.load(infos[i].id);
     auto obj = library.get(gt.object);
-    auto pg = data::pose_sequence(gt, *left, *right);
-    auto pr = data::pose_sequence(res[i].recon, *left, *right);
+    auto pg = measure::pose_sequence(gt, *left, *right);
+    auto pr = measure::pose_sequence(res[i].recon, *left, *right);
     for (size_t j : by_seq[i]) {
       const auto& s = samples[j];
       const hand::HandModel& m = s.side == 0 ? *left : *right;
-      iv_r[j] = data::interpenetration_volume(pr, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
-      iv_g[j] = data::interpenetration_volume(pg, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      iv_r[j] = measure::interpenetration_volume(pr, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      iv_g[j] = measure::interpenetration_volume(pg, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
       ivp.advance(1);
     }
   });

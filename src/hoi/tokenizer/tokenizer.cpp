@@ -6,6 +6,7 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
@@ -22,7 +23,7 @@ void save_model_folder(const std::string& dir, const TokenizerConfig& config, co
   meta["format"] = "hoigpt-tokenizer-1";
   meta["variant"] = to_string(config.model.variant);
   io::save_safetensors((fs::path(dir) / "model.safetensors").string(), io::module_tensors(*model), meta);
-  io::write_file_atomic((fs::path(dir) / "config.json").string(), to_json(config).dump(2) + "\n");
+  hoi::write_file_atomic((fs::path(dir) / "config.json").string(), to_json(config).dump(2) + "\n");
 }
 
 Tokenizer::Tokenizer(TokenizerConfig config, HoiVqVae model)
@@ -48,7 +49,7 @@ TokenizerConfig load_config(const std::string& dir) {
     throw Error("tokenizer: '" + dir + "' needs config.json and model.safetensors");
   nlohmann::json j;
   try {
-    j = nlohmann::json::parse(io::read_file(cfg_path));
+    j = nlohmann::json::parse(hoi::read_file(cfg_path));
   } catch (const nlohmann::json::exception& e) {
     throw Error(cfg_path + ": not valid JSON (" + e.what() + ")");
   }

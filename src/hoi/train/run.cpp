@@ -6,6 +6,7 @@
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 
 namespace fs = std::filesystem;
@@ -68,7 +69,7 @@ void Run::checkpoint(int64_t step, const AdamW& adam, const std::map<std::string
   io::save_safetensors(state_path(), state, metadata);
   std::string text;
   for (const auto& l : lines_) text += l.dump() + "\n";
-  io::write_file_atomic(log_path(), text);
+  hoi::write_file_atomic(log_path(), text);
   if (!hook) return;
   try {
     hook(out_dir_, lines_);

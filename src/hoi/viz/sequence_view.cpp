@@ -36,7 +36,7 @@ geometry::Mat3f to_mat3(const float* r) {  // row-major 3x3
 
 }  // namespace
 
-render::MeshSequence sequence_meshes(const data::PosedSequence& posed, const hand::HandModel& left,
+render::MeshSequence sequence_meshes(const measure::PosedSequence& posed, const hand::HandModel& left,
                                      const hand::HandModel& right, const objects::Object& object, float fps) {
   if (left.side() != hand::Side::kLeft || right.side() != hand::Side::kRight)
     throw Error("viz::sequence_meshes: pass the left hand model first, then the right one");
@@ -71,7 +71,7 @@ render::MeshSequence sequence_meshes(const data::HoiSequence& seq, const hand::H
   if (seq.object != object.name())
     throw Error("viz::sequence_meshes: the sequence is of object '" + seq.object + "' but object '" +
                 object.name() + "' was given");
-  return sequence_meshes(data::pose_sequence(seq, left, right), left, right, object, static_cast<float>(seq.fps));
+  return sequence_meshes(measure::pose_sequence(seq, left, right), left, right, object, static_cast<float>(seq.fps));
 }
 
 }  // namespace hoi::viz

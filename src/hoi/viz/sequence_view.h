@@ -1,9 +1,9 @@
 // An HOI sequence as the renderers see it: both hands skinned per frame and the object's parts on
 // their rigid poses (render::MeshSequence), for filmstrips and animated .glb files of datasets.
 #pragma once
-#include "hoi/data/contact.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/object.h"
 #include "hoi/render/mesh_sequence.h"
 
@@ -16,8 +16,8 @@ namespace hoi::viz {
 render::MeshSequence sequence_meshes(const data::HoiSequence& seq, const hand::HandModel& left,
                                      const hand::HandModel& right, const objects::Object& object);
 
-// The same for a sequence already posed (data::pose_sequence).
-render::MeshSequence sequence_meshes(const data::PosedSequence& posed, const hand::HandModel& left,
+// The same for a sequence already posed (measure::pose_sequence).
+render::MeshSequence sequence_meshes(const measure::PosedSequence& posed, const hand::HandModel& left,
                                      const hand::HandModel& right, const objects::Object& object, float fps);
 
 }  // namespace hoi::viz
