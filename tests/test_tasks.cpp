@@ -20,6 +20,7 @@
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "test_support.h"
+#include "toy_sequences.h"
 
 namespace fs = std::filesystem;
 using namespace hoi;
@@ -30,25 +31,9 @@ namespace {
 
 fs::path temp_dir(const std::string& name) { return test_support::scratch_dir("tasks", name); }
 
-torch::Tensor rot_z(const torch::Tensor& a) {  // [T] -> [T,3,3]
-  auto c = a.cos(), s = a.sin(), z = torch::zeros_like(a), o = torch::ones_like(a);
-  return torch::stack({torch::stack({c, -s, z}, 1), torch::stack({s, c, z}, 1), torch::stack({z, z, o}, 1)}, 1);
-}
-
-// A smooth toy sequence: both hands circling near the object, which bobs.
+// Both hands circling near the object, which bobs.
 data::HoiSequence toy_sequence(int64_t T, double phase, const std::string& object = "box") {
-  auto t = torch::arange(T, torch::kFloat32) / 20.0f;
-  auto w = t * 3.0f + static_cast<float>(phase);
-  auto hand_rot = [&](float sign) {
-    auto r = torch::eye(3).expand({T, 16, 3, 3}).clone();
-    r.select(1, 0).copy_(rot_z(0.4f * sign * w.sin()));
-    return r;
-  };
-  auto lt = torch::stack({-0.15f + 0.03f * w.sin(), 0.02f * w.cos(), torch::full({T}, 0.1f)}, 1);
-  auto rt = torch::stack({0.15f + 0.03f * w.cos(), 0.02f * w.sin(), torch::full({T}, 0.1f)}, 1);
-  auto ot = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.05f + 0.02f * w.sin()}, 1);
-  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, torch::zeros({T}), rot_z(0.5f * w.sin()), ot,
-                                            object, 20.0);
+  return hoi::test_support::toy_sequence(T, phase, object);
 }
 
 // A random tiny tokenizer whose codebooks a few training-mode passes brought to life.
