@@ -217,3 +217,23 @@ TEST(Dataset, TruncatedSequenceFileNamed) {
   EXPECT_NE(msg.find("a.safetensors"), std::string::npos) << msg;
   EXPECT_NE(msg.find("truncated"), std::string::npos) << msg;
 }
+
+TEST(Dataset, InfoLinesSkipBlanksDropCorpusKeysAndNameTheLine) {
+  std::string dir = temp_dir("infolines");
+  auto ia = info_for("a"), ib = info_for("b");
+  ia.object = ib.object = "mug";
+  ia.n_frames = ib.n_frames = 10;
+  auto a = to_json(ia), b = to_json(ib);
+  b["tokens"] = "<hoi> </hoi>";  // a corpus's own field, not a manifest one
+  std::ofstream(dir + "/lines.jsonl") << a.dump() << "\n\n" << b.dump() << "\n";
+  auto lines = read_info_lines(dir + "/lines.jsonl", {"tokens"});
+  ASSERT_EQ(lines.size(), 2u);
+  EXPECT_EQ(lines[1].info.id, "b");
+  EXPECT_EQ(lines[1].where, dir + "/lines.jsonl:3");
+  EXPECT_FALSE(lines[1].info.extra.contains("tokens"));
+  std::ofstream(dir + "/bad.jsonl") << a.dump() << "\n{oops\n";
+  auto msg = message_of([&] { read_info_lines(dir + "/bad.jsonl", {}, "; rebuild the corpus"); });
+  EXPECT_NE(msg.find("bad.jsonl:2: not valid JSON"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("; rebuild the corpus"), std::string::npos) << msg;
+  EXPECT_NE(message_of([&] { read_info_lines(dir + "/none.jsonl"); }).find("none.jsonl"), std::string::npos);
+}

@@ -15,6 +15,7 @@ using hoi::io::load_safetensors;
 using hoi::io::parse_safetensors;
 using hoi::io::save_safetensors;
 using hoi::io::serialize_safetensors;
+using hoi::io::SafetensorsFile;
 
 using hoi::test_support::message_of;
 
@@ -145,4 +146,16 @@ TEST(Parallel, WorkersRunBlasSingleThreadedAndRestoreIt) {
   for (int n : inside) EXPECT_EQ(n, 1);
   EXPECT_EQ(hoi::set_blas_threads(before), pool);
   EXPECT_EQ(hoi::set_blas_threads(0), before);
+}
+
+TEST(Safetensors, MetadataAccessorsNameTheKeyAndTheFix) {
+  SafetensorsFile f;
+  f.metadata = {{"steps", "120"}, {"name", "tok"}, {"bad", "12x"}};
+  EXPECT_EQ(f.meta("name", "m.safetensors"), "tok");
+  EXPECT_EQ(f.meta_int("steps", "m.safetensors"), 120);
+  auto msg = message_of([&] { f.meta("gone", "m.safetensors", "; rebuild it"); });
+  EXPECT_NE(msg.find("'m.safetensors': metadata 'gone' is missing; rebuild it"), std::string::npos) << msg;
+  msg = message_of([&] { f.meta_int("bad", "m.safetensors"); });
+  EXPECT_NE(msg.find("metadata 'bad' is '12x', not an integer"), std::string::npos) << msg;
+  EXPECT_NE(message_of([&] { f.meta_int("name", "m.safetensors"); }).find("not an integer"), std::string::npos);
 }

@@ -103,29 +103,38 @@ SequenceInfo sequence_info_from_json(const nlohmann::json& j, const std::string&
   return s;
 }
 
+std::vector<InfoLine> read_info_lines(const std::string& path, const std::vector<std::string>& drop,
+                                      const std::string& fix) {
+  std::ifstream in(path);
+  if (!in) throw Error("cannot open '" + path + "' for reading" + fix);
+  std::vector<InfoLine> out;
+  std::string line;
+  for (size_t line_no = 1; std::getline(in, line); ++line_no) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    const std::string where = path + ":" + std::to_string(line_no);
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(line);
+    } catch (const nlohmann::json::exception& e) {
+      throw Error(where + ": not valid JSON (" + e.what() + ")" + fix);
+    }
+    for (const auto& k : drop)
+      if (j.is_object()) j.erase(k);
+    out.push_back({where, sequence_info_from_json(j, where)});
+  }
+  return out;
+}
+
 Dataset Dataset::open(const std::string& dir, const std::set<std::string>& known_objects) {
   Dataset d;
   d.dir_ = dir;
   const std::string manifest = (fs::path(dir) / "manifest.jsonl").string();
   if (!fs::is_directory(dir)) throw Error("dataset folder '" + dir + "' does not exist");
-  std::ifstream in(manifest);
-  if (!in)
+  if (!fs::exists(manifest))
     throw Error("'" + manifest + "' not found: a dataset folder needs manifest.jsonl (make one with `hoigpt data synth`)");
   std::set<std::string> objects = known_objects;
   for (const auto& o : d.stored_objects()) objects.insert(o);
-  std::string line;
-  size_t line_no = 0;
-  while (std::getline(in, line)) {
-    ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::string where = manifest + ":" + std::to_string(line_no);
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(line);
-    } catch (const nlohmann::json::exception& e) {
-      throw Error(where + ": not valid JSON (" + e.what() + ")");
-    }
-    SequenceInfo info = sequence_info_from_json(j, where);
+  for (auto& [where, info] : read_info_lines(manifest)) {
     if (d.index_.count(info.id)) throw Error(where + ": id '" + info.id + "' appears twice");
     if (!objects.count(info.object)) {
       std::string names;

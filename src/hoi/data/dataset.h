@@ -38,6 +38,18 @@ nlohmann::json to_json(const SequenceInfo& info);
 // Parses and validates one manifest line; `where` (e.g. "DIR/manifest.jsonl:12") prefixes errors.
 SequenceInfo sequence_info_from_json(const nlohmann::json& j, const std::string& where);
 
+// One line of a JSON-lines file of sequence infos, and where it is ("PATH:LINE") for messages.
+struct InfoLine {
+  std::string where;
+  SequenceInfo info;
+};
+
+// Every line of a JSON-lines file of sequence infos (a manifest, a token corpus's lines), blank
+// lines skipped, keys in `drop` removed before parsing (a corpus's own fields). Errors name the
+// file and line; `fix` is appended to them (e.g. "; rebuild the corpus").
+std::vector<InfoLine> read_info_lines(const std::string& path, const std::vector<std::string>& drop = {},
+                                      const std::string& fix = "");
+
 class Dataset {
  public:
   // Reads DIR/manifest.jsonl. `known_objects` (e.g. the object library's names) widens the set

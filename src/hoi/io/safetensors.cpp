@@ -67,6 +67,26 @@ void append_u64_le(std::string& out, uint64_t v) {
 
 }  // namespace
 
+const std::string& SafetensorsFile::meta(const std::string& key, const std::string& source, const std::string& fix) const {
+  auto it = metadata.find(key);
+  if (it == metadata.end()) throw Error(where(source) + ": metadata '" + key + "' is missing" + fix);
+  return it->second;
+}
+
+int64_t SafetensorsFile::meta_int(const std::string& key, const std::string& source, const std::string& fix) const {
+  const auto& text = meta(key, source, fix);
+  size_t used = 0;
+  int64_t v = 0;
+  try {
+    v = std::stoll(text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != text.size())
+    throw Error(where(source) + ": metadata '" + key + "' is '" + text + "', not an integer" + fix);
+  return v;
+}
+
 const torch::Tensor& SafetensorsFile::at(const std::string& name, const std::string& source) const {
   auto it = tensors.find(name);
   if (it == tensors.end()) {

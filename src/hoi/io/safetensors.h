@@ -6,6 +6,7 @@
 #pragma once
 #include <torch/types.h>
 
+#include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
@@ -19,6 +20,10 @@ struct SafetensorsFile {
   bool has(const std::string& name) const { return tensors.count(name) > 0; }
   // The tensor `name`; throws hoi::Error naming `source` and the missing tensor.
   const torch::Tensor& at(const std::string& name, const std::string& source = "") const;
+  // Metadata `key` as text, or as an integer; throws hoi::Error naming `source` and the key when
+  // it is missing (or not an integer), with `fix` appended (e.g. "; rebuild the corpus").
+  const std::string& meta(const std::string& key, const std::string& source, const std::string& fix = "") const;
+  int64_t meta_int(const std::string& key, const std::string& source, const std::string& fix = "") const;
 };
 
 // Supported dtypes: F32, F16, BF16, F64, I64, I32, I16, I8, U8, BOOL.

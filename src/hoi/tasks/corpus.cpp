@@ -138,33 +138,19 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
   check(fs::exists(tpath) && fs::exists(jpath), "LM corpus '" + dir + "' has no split '" + split + "' (" + split +
                                                     ".safetensors and " + split + ".jsonl); build it with `hoigpt corpus`");
   auto f = io::load_safetensors(tpath);
-  auto meta = [&](const char* k) {
-    auto it = f.metadata.find(k);
-    check(it != f.metadata.end(), tpath + ": metadata '" + std::string(k) + "' is missing; rebuild the corpus");
-    return it->second;
-  };
-  check(meta("format") == kFormat, tpath + ": not an LM corpus (format '" + meta("format") + "'); rebuild it with `hoigpt corpus`");
+  const std::string fix = "; rebuild the corpus";
+  check(f.meta("format", tpath, fix) == kFormat,
+        tpath + ": not an LM corpus (format '" + f.meta("format", tpath) + "'); rebuild it with `hoigpt corpus`");
   TaskCorpus c;
-  c.tokenizer = meta("tokenizer");
-  c.tokenizer_digest = meta("tokenizer_digest");
-  try {
-    c.hand_codes = std::stoll(meta("hand_codes"));
-    c.object_codes = std::stoll(meta("object_codes"));
-    c.frames_per_code = std::stoll(meta("frames_per_code"));
-    c.search_sweeps = std::stoi(meta("search_sweeps"));
-  } catch (const std::exception&) {
-    throw Error(tpath + ": a numeric metadata field is not a number; rebuild the corpus");
-  }
-  std::ifstream in(jpath);
-  int line_no = 0;
-  for (std::string line; std::getline(in, line);) {
-    ++line_no;
-    if (line.empty()) continue;
-    const std::string where = jpath + ":" + std::to_string(line_no);
-    auto j = nlohmann::json::parse(line, nullptr, false);
-    check(!j.is_discarded(), where + ": not valid JSON; rebuild the corpus");
+  c.tokenizer = f.meta("tokenizer", tpath, fix);
+  c.tokenizer_digest = f.meta("tokenizer_digest", tpath, fix);
+  c.hand_codes = f.meta_int("hand_codes", tpath, fix);
+  c.object_codes = f.meta_int("object_codes", tpath, fix);
+  c.frames_per_code = f.meta_int("frames_per_code", tpath, fix);
+  c.search_sweeps = static_cast<int>(f.meta_int("search_sweeps", tpath, fix));
+  for (auto& line : data::read_info_lines(jpath, {}, "; rebuild the corpus")) {
     TaskSequence s;
-    s.info = data::sequence_info_from_json(j, where);
+    s.info = std::move(line.info);
     c.sequences.push_back(std::move(s));
   }
   const int64_t n = static_cast<int64_t>(c.sequences.size());

@@ -76,23 +76,15 @@ TokenCorpus load_corpus(const std::string& dir) {
   if (!fs::exists(tpath) || !fs::exists(jpath))
     throw Error("token corpus '" + dir + "' needs tokens.safetensors and tokens.jsonl (write one with `hoigpt tokenizer encode`)");
   auto f = io::load_safetensors(tpath);
-  auto meta = [&](const char* k) {
-    auto it = f.metadata.find(k);
-    if (it == f.metadata.end()) throw Error(tpath + ": metadata '" + k + "' is missing");
-    return it->second;
-  };
-  if (meta("format") != "hoigpt-tokens-1") throw Error(tpath + ": not a hoigpt token corpus (format " + meta("format") + ")");
+  if (f.meta("format", tpath) != "hoigpt-tokens-1")
+    throw Error(tpath + ": not a hoigpt token corpus (format " + f.meta("format", tpath) + ")");
   TokenCorpus c;
-  c.variant = meta("variant");
-  c.tokenizer = meta("tokenizer");
-  try {
-    c.streams = std::stoll(meta("streams"));
-    c.frames_per_code = std::stoll(meta("frames_per_code"));
-    c.hand_codes = std::stoll(meta("hand_codes"));
-    c.object_codes = std::stoll(meta("object_codes"));
-  } catch (const std::exception&) {
-    throw Error(tpath + ": a numeric metadata field is not a number");
-  }
+  c.variant = f.meta("variant", tpath);
+  c.tokenizer = f.meta("tokenizer", tpath);
+  c.streams = f.meta_int("streams", tpath);
+  c.frames_per_code = f.meta_int("frames_per_code", tpath);
+  c.hand_codes = f.meta_int("hand_codes", tpath);
+  c.object_codes = f.meta_int("object_codes", tpath);
   const auto& ids = f.at("ids", tpath);
   const auto& offsets = f.at("offsets", tpath);
   const auto& frames = f.at("n_frames", tpath);
@@ -105,18 +97,7 @@ TokenCorpus load_corpus(const std::string& dir) {
   if (oa[0] != 0 || oa[n] != ids.size(0)) throw Error(tpath + ": offsets do not cover the ids");
   auto ids64 = ids.to(torch::kLong);
   if (ids64.numel() > 0 && ids64.min().item<int64_t>() < 0) throw Error(tpath + ": negative code id");
-  std::ifstream in(jpath);
-  int line_no = 0;
-  for (std::string line; std::getline(in, line);) {
-    ++line_no;
-    if (line.empty()) continue;
-    const std::string where = jpath + ":" + std::to_string(line_no);
-    auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded()) throw Error(where + ": not valid JSON");
-    j.erase("tokens");
-    j.erase("windows");
-    c.infos.push_back(data::sequence_info_from_json(j, where));
-  }
+  for (auto& line : data::read_info_lines(jpath, {"tokens", "windows"})) c.infos.push_back(std::move(line.info));
   if (static_cast<int64_t>(c.infos.size()) != n)
     throw Error(jpath + ": " + std::to_string(c.infos.size()) + " lines, but tokens.safetensors holds " + std::to_string(n) + " sequences");
   auto fa = frames.to(torch::kLong);
