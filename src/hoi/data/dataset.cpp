@@ -8,6 +8,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
+#include "hoi/data/json_lines.h"
 
 namespace hoi::data {
 namespace fs = std::filesystem;
@@ -103,21 +104,26 @@ SequenceInfo sequence_info_from_json(const nlohmann::json& j, const std::string&
   return s;
 }
 
-std::vector<InfoLine> read_info_lines(const std::string& path, const std::vector<std::string>& drop,
-                                      const std::string& fix) {
-  std::ifstream in(path);
-  if (!in) throw Error("cannot open '" + path + "' for reading" + fix);
-  std::vector<InfoLine> out;
+std::vector<JsonLine> read_json_lines(const std::string& path, const std::string& fix) {
+  std::istringstream in(hoi::read_file(path));
+  std::vector<JsonLine> out;
   std::string line;
   for (size_t line_no = 1; std::getline(in, line); ++line_no) {
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::string where = path + ":" + std::to_string(line_no);
-    nlohmann::json j;
     try {
-      j = nlohmann::json::parse(line);
+      out.push_back({where, nlohmann::json::parse(line)});
     } catch (const nlohmann::json::exception& e) {
       throw Error(where + ": not valid JSON (" + e.what() + ")" + fix);
     }
+  }
+  return out;
+}
+
+std::vector<InfoLine> read_info_lines(const std::string& path, const std::vector<std::string>& drop,
+                                      const std::string& fix) {
+  std::vector<InfoLine> out;
+  for (auto& [where, j] : read_json_lines(path, fix)) {
     for (const auto& k : drop)
       if (j.is_object()) j.erase(k);
     out.push_back({where, sequence_info_from_json(j, where)});

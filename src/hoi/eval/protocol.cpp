@@ -11,6 +11,7 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
+#include "hoi/data/json_lines.h"
 #include "hoi/eval/caption_metrics.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/hand/hand_model.h"
@@ -189,18 +190,8 @@ nlohmann::json MotionScores::to_json() const {
 }
 
 std::vector<GeneratedText> load_generated_text(const std::string& path) {
-  std::istringstream in(hoi::read_file(path));
   std::vector<GeneratedText> out;
-  std::string line;
-  for (int n = 1; std::getline(in, line); ++n) {
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    const std::string where = path + ":" + std::to_string(n);
-    nlohmann::json j;
-    try {
-      j = nlohmann::json::parse(line);
-    } catch (const nlohmann::json::exception& e) {
-      throw Error(where + ": not valid JSON (" + e.what() + ")");
-    }
+  for (const auto& [where, j] : data::read_json_lines(path)) {
     check(j.is_object() && j.contains("id") && j["id"].is_string() && j.contains("text") && j["text"].is_string(),
           where + ": each line must be {\"id\": TEST_ID, \"text\": CAPTION}");
     out.push_back({j["id"].get<std::string>(), j["text"].get<std::string>()});
