@@ -120,8 +120,9 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
     for (size_t k = 0; k < out.size(); ++k) {
       if (!joins[k].empty()) {
         const auto r = tasks::measure_joins(out[k], joins[k]);
-        std::cout << "  " << r.joins << " join(s): largest velocity change at a join " << std::setprecision(3) << r.max_jump
-                  << " m/s per frame; inside the chunks, 99th percentile " << r.p99_inside << "\n";
+        std::cout << "  " << r.joins << " join(s): largest velocity change at a seam " << std::setprecision(3)
+                  << r.max_jump << " m/s per frame; 99th percentile inside the chunks " << r.p99_inside
+                  << ", inside the cross-fades " << r.p99_fade << "\n";
       }
       data::SequenceInfo info;
       char id[32];

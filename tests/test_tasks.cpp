@@ -362,6 +362,56 @@ TEST(HoiGptTasks, LongRequestsAreContinuedChunkByChunk) {
   EXPECT_TRUE(torch::isfinite(seqs[0].frames).all().item<bool>());
 }
 
+// A sequence whose three tracked points move at constant velocity, except for a velocity kink
+// of `kink` m/s at frame `at` (none when at < 0).
+static data::HoiSequence straight_sequence(int64_t T, int64_t at, float kink) {
+  auto seq = test_support::toy_sequence(T, 0.0, "box");
+  auto x = torch::arange(T, torch::kFloat32) * 0.01f;
+  if (at >= 0) x = x + torch::clamp(torch::arange(T, torch::kFloat32) - at, 0) * (kink / 20.0f);
+  namespace L = data::layout;
+  for (int at3 : {L::kLeft + L::kHandTrans, L::kRight + L::kHandTrans, L::kObject + 7}) {
+    seq.frames.select(1, at3).copy_(x);
+    seq.frames.select(1, at3 + 1).fill_(0.0f);
+    seq.frames.select(1, at3 + 2).fill_(0.1f);
+  }
+  return seq;
+}
+
+TEST(Joins, TheCrossFadeKeepsEachSidesVelocityAtTheSeams) {
+  // Two parallel straight motions 5 cm apart: what exists before the join, the chunk after it.
+  const int64_t n = tasks::kJoinFrames;
+  auto t = torch::arange(3 * n, torch::kDouble).unsqueeze(1) * 0.01;
+  auto existing = t.narrow(0, 0, 2 * n), fresh = t.narrow(0, n, 2 * n) + 0.05;
+  auto blended = tasks::cross_fade(existing.narrow(0, n, n), fresh.narrow(0, 0, n));
+  EXPECT_NEAR(blended[0].item<double>(), existing[n].item<double>(), 1e-12);
+  EXPECT_NEAR(blended[n - 1].item<double>(), fresh[n - 1].item<double>(), 1e-12);
+  auto path = torch::cat({existing.narrow(0, 0, n), blended, fresh.narrow(0, n, n)}, 0);
+  auto acc = (path.narrow(0, 2, 3 * n - 2) - 2 * path.narrow(0, 1, 3 * n - 2) + path.narrow(0, 0, 3 * n - 2)).abs();
+  // At the seams (centres n and 2n) the velocity is continuous to well under the 0.05/n a linear
+  // fade would add there; the largest change anywhere is the fade's own curvature, 5.77·0.05/(n−1)².
+  EXPECT_LT(acc[n - 1].item<double>(), 0.05 / n / 20);
+  EXPECT_LT(acc[2 * n - 1].item<double>(), 0.05 / n / 20);
+  EXPECT_LT(acc.max().item<double>(), 6.0 * 0.05 / ((n - 1) * (n - 1)));
+  EXPECT_THROW(tasks::cross_fade(existing, fresh.narrow(0, 0, n)), Error);
+}
+
+TEST(Joins, AKinkAtASeamIsTheJumpAndOneInsideAChunkIsNot) {
+  const int64_t T = 200, j = 80;  // float32 frames: a straight line's second differences are ~1e-5
+  auto smooth = tasks::measure_joins(straight_sequence(T, -1, 0), {j});
+  EXPECT_EQ(smooth.joins, 1);
+  EXPECT_NEAR(smooth.max_jump, 0.0, 1e-4);
+  for (int64_t at : {j, j + tasks::kJoinFrames}) {  // both seams
+    auto r = tasks::measure_joins(straight_sequence(T, at, 0.5f), {j});
+    EXPECT_NEAR(r.max_jump, 0.5, 1e-4) << at;  // a change of 0.5 m/s within one frame
+    EXPECT_NEAR(r.p99_inside, 0.0, 1e-4) << at;
+  }
+  auto inside = tasks::measure_joins(straight_sequence(T, 20, 0.5f), {j});
+  EXPECT_NEAR(inside.max_jump, 0.0, 1e-4);
+  auto in_fade = tasks::measure_joins(straight_sequence(T, j + 20, 0.5f), {j});
+  EXPECT_NEAR(in_fade.max_jump, 0.0, 1e-4);
+  EXPECT_NEAR(in_fade.p99_inside, 0.0, 1e-4);
+}
+
 TEST(HoiGptTasks, BadRequestsAreClearErrors) {
   const auto dir = temp_dir("requests");
   auto model = tiny_model(dir);

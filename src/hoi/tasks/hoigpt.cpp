@@ -99,31 +99,50 @@ void StreamConstraint::apply(const std::vector<std::vector<int64_t>>& prefixes, 
 
 // ---- joins and export ----------------------------------------------------------------------
 
+torch::Tensor cross_fade(const torch::Tensor& existing, const torch::Tensor& fresh) {
+  check(existing.dim() == 2 && existing.sizes() == fresh.sizes() && existing.size(0) >= 2,
+        "cross_fade: expected two [n >= 2, D] frame blocks of one shape");
+  auto tau = torch::linspace(0.0, 1.0, existing.size(0), existing.options()).unsqueeze(1);
+  auto w = tau * tau * tau * (10 + tau * (-15 + 6 * tau));
+  return existing * (1 - w) + fresh * w;
+}
+
 JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins, int64_t overlap) {
   JoinReport r;
   r.joins = static_cast<int64_t>(joins.size());
   const int64_t T = seq.n_frames();
   if (T < 4) return r;
-  // Points: both wrists and the object, [T, 3, 3]; velocity change |x[t+1] - 2 x[t] + x[t-1]| * fps.
+  // Points: both wrists and the object, [T, 3, 3]; acc[t] is centred on frame t + 1.
   auto p = torch::stack({seq.hand_translation(data::Side::kLeft), seq.hand_translation(data::Side::kRight),
                          seq.object_translation()},
                         1).to(torch::kDouble);
   auto acc = (p.narrow(0, 2, T - 2) - 2 * p.narrow(0, 1, T - 2) + p.narrow(0, 0, T - 2)).norm(2, -1).amax(-1) * seq.fps;
   auto a = acc.contiguous();
   const double* d = a.data_ptr<double>();
-  std::vector<bool> at_join(static_cast<size_t>(T - 2), false);
+  enum Kind : char { kInside, kFade, kSeam };
+  std::vector<char> kind(static_cast<size_t>(T - 2), kInside);
+  auto mark = [&](int64_t centre, Kind k) {
+    const int64_t t = centre - 1;
+    if (t >= 0 && t < T - 2 && kind[static_cast<size_t>(t)] != kSeam) kind[static_cast<size_t>(t)] = k;
+  };
   for (int64_t j : joins)
-    for (int64_t t = j - 2; t <= j + overlap; ++t)
-      if (t >= 0 && t < T - 2) at_join[static_cast<size_t>(t)] = true;
-  std::vector<double> inside;
+    for (int64_t f = j + 2; f <= j + overlap - 2; ++f) mark(f, kFade);
+  for (int64_t j : joins)
+    for (int64_t seam : {j, j + overlap})
+      for (int64_t f = seam - 1; f <= seam + 1; ++f) mark(f, kSeam);
+  std::vector<double> inside, fade;
   for (int64_t t = 0; t < T - 2; ++t) {
-    if (at_join[static_cast<size_t>(t)]) r.max_jump = std::max(r.max_jump, d[t]);
-    else inside.push_back(d[t]);
+    const auto k = kind[static_cast<size_t>(t)];
+    if (k == kSeam) r.max_jump = std::max(r.max_jump, d[t]);
+    else (k == kFade ? fade : inside).push_back(d[t]);
   }
-  if (!inside.empty()) {
-    std::sort(inside.begin(), inside.end());
-    r.p99_inside = inside[std::min(inside.size() - 1, static_cast<size_t>(0.99 * static_cast<double>(inside.size())))];
-  }
+  auto p99 = [](std::vector<double>& v) {
+    if (v.empty()) return 0.0;
+    std::sort(v.begin(), v.end());
+    return v[std::min(v.size() - 1, static_cast<size_t>(0.99 * static_cast<double>(v.size())))];
+  };
+  r.p99_inside = p99(inside);
+  r.p99_fade = p99(fade);
   return r;
 }
 
@@ -324,11 +343,10 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     auto gen = generate_codes(examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f), windows, options);
     auto chunk = tokenizer_->decode(torch::cat({given, gen.front()}, 0), seq.object, (given_windows + windows) * fpc,
                                     seq.origin, seq.fps);
-    // Cross-fade the overlap from what exists to the chunk's own reconstruction of it.
+    // Fade the overlap from what exists to the chunk's own reconstruction of it.
     auto old_part = seq.frames.narrow(0, seq.n_frames() - overlap, overlap);
     auto new_part = chunk.frames.narrow(0, 0, overlap);
-    auto w = torch::linspace(0.0, 1.0, overlap).unsqueeze(1);
-    auto blended = old_part * (1 - w) + new_part * w;
+    auto blended = cross_fade(old_part, new_part);
     if (joins) joins->push_back(seq.n_frames() - overlap);
     seq.frames = torch::cat({seq.frames.narrow(0, 0, seq.n_frames() - overlap), blended,
                              chunk.frames.narrow(0, overlap, chunk.n_frames() - overlap)},

@@ -59,13 +59,24 @@ inline constexpr double kMaxSeconds = 120.0;
 // Frames a continuation chunk is cross-faded over (the prediction prompt's 10 windows).
 inline constexpr int64_t kJoinFrames = 40;
 
-// How smooth the joins of a continued sequence are: the velocity change per frame (m/s per
-// frame, the largest of the two wrists and the object) inside each join's cross-fade and one
-// frame either side, against the 99th percentile of the same measure everywhere else.
+// Blends the `overlap` frames where a continuation chunk meets what exists: from `existing`
+// [n, D] to `fresh` [n, D] (the chunk's own reconstruction of the same frames) with minimum-jerk
+// weights 10τ³ − 15τ⁴ + 6τ⁵, whose first and second derivatives vanish at both ends, so the
+// blend leaves each side with that side's own velocity (a linear fade adds (fresh − existing)/n
+// to the velocity at both seams).
+torch::Tensor cross_fade(const torch::Tensor& existing, const torch::Tensor& fresh);
+
+// How smooth the joins of a continued sequence are, as velocity changes per frame (m/s per frame,
+// |x[t+1] − 2x[t] + x[t−1]|·fps, the largest of the two wrists and the object). A join starting
+// at frame j has two seams, j (the fade starts) and j + overlap (the chunk's own frames begin,
+// and with them its generated part); the jump at a join is the largest change centred on a seam
+// or one frame either side. "Inside" is every frame outside the fades and seams; the fades'
+// interior, a blend of two motions, is reported on its own.
 struct JoinReport {
   int64_t joins = 0;
-  double max_jump = 0;      // largest velocity change at a join
+  double max_jump = 0;      // largest velocity change at a seam
   double p99_inside = 0;    // 99th percentile inside the chunks
+  double p99_fade = 0;      // 99th percentile inside the cross-fades
 };
 JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins, int64_t overlap = kJoinFrames);
 
