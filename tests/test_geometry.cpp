@@ -13,7 +13,7 @@
 #include "hoi/geometry/mesh.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/geometry/sdf.h"
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 
 namespace hg = hoi::geometry;
 using torch::indexing::Ellipsis;
@@ -125,12 +125,44 @@ TEST(Rotation, RoundTripsOnRandomRotations) {
   auto qr = random_quaternions(1000);
   EXPECT_LT(max_abs(hg::matrix_to_quaternion(hg::quaternion_to_matrix(qr)), qr), 1e-5);
   EXPECT_LT(max_abs(hg::axis_angle_to_quaternion(hg::quaternion_to_axis_angle(qr)), qr), 1e-5);
-  // Rodrigues agrees with the float reference in vec3.h.
-  hg::Mat3f Rref = hg::rotation_about({1, 2, 3}, 0.7f);
+  // Rodrigues agrees with the float reference in rigid.h.
+  hg::Mat3f Rref = hg::rotation_about(hg::Vec3f{1, 2, 3}, 0.7f);
   auto axis = torch::tensor({1.0, 2.0, 3.0}, kF64);
   auto Rt = hg::axis_angle_to_matrix(axis / axis.norm() * 0.7);
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) EXPECT_NEAR(Rt[i][j].item<double>(), Rref.m[i][j], 1e-6);
+}
+
+// The plain-number rigid maths (rigid.h) agree with the batched tensor ops, for both scalars.
+TEST(Rigid, QuaternionsAndSlerpAgreeWithTheTensorOps) {
+  auto to_tensor = [](const hg::Mat3d& m) {
+    auto t = torch::empty({3, 3}, kF64);
+    for (int i = 0; i < 9; ++i) t.data_ptr<double>()[i] = m.m[i / 3][i % 3];
+    return t;
+  };
+  const hg::Mat3d A = hg::rotation_about(hg::Vec3d{1, 2, 3}, 0.7);
+  const hg::Mat3d B = hg::rotation_about(hg::Vec3d{-2, 0.5, 1}, 2.9);  // an angle past pi/2 from A
+  // Matrix -> quaternion -> matrix, through each of Shepperd's branches (traces above and below 0).
+  for (const auto& R : {A, B, hg::rotation_about(hg::Vec3d{0, 1, 0}, 3.0), hg::rotation_about(hg::Vec3d{0, 0, 1}, 3.1)}) {
+    const auto back = hg::matrix_from_quat(hg::quat_from_matrix(R));
+    EXPECT_LT(max_abs(to_tensor(back), to_tensor(R)), 1e-12);
+  }
+  for (double s : {0.0, 0.25, 0.5, 1.0}) {
+    const auto mine = to_tensor(hg::slerp(A, B, s));
+    const auto ref = hg::matrix_slerp(to_tensor(A), to_tensor(B), torch::tensor(s, kF64));
+    EXPECT_LT(max_abs(mine, ref), 1e-9) << s;
+  }
+  EXPECT_NEAR(hg::angle_between(A, hg::slerp(A, B, 0.5)), 0.5 * hg::angle_between(A, B), 1e-9);
+  // The float instantiation gives the same rotation to float precision.
+  const hg::Mat3f Af = hg::mat_cast<float>(A), Bf = hg::mat_cast<float>(B);
+  const auto half_f = hg::mat_cast<double>(hg::slerp(Af, Bf, 0.5f));
+  EXPECT_LT(max_abs(to_tensor(half_f), to_tensor(hg::slerp(A, B, 0.5))), 1e-5);
+  // direction() never fails: +z for a zero vector; normalized() keeps zero.
+  EXPECT_DOUBLE_EQ(hg::direction(hg::Vec3d{0, 0, 0}).z, 1.0);
+  EXPECT_DOUBLE_EQ(hg::norm(hg::normalized(hg::Vec3d{0, 0, 0})), 0.0);
+  EXPECT_NEAR(hg::norm(hg::direction(hg::Vec3d{3, -4, 12})), 1.0, 1e-15);
+  const auto cols = hg::from_columns(hg::Vec3d{0, -1, 0}, hg::Vec3d{0, 0, 1}, hg::Vec3d{-1, 0, 0});
+  EXPECT_EQ((cols * hg::Vec3d{1, 0, 0}).y, -1.0);
 }
 
 TEST(Rotation, BatchedOverLeadingDimsAndFloat32) {
@@ -376,7 +408,7 @@ TEST(Mesh, VertexNormalsOfSpherePointOutward) {
 
 TEST(Mesh, TransformScaleMergeKeepOrientation) {
   auto box = hg::make_box({1, 2, 3});
-  hg::Mat3f R = hg::rotation_about({1, 1, 0}, 0.8f);
+  hg::Mat3f R = hg::rotation_about(hg::Vec3f{1, 1, 0}, 0.8f);
   auto moved = hg::transformed(box, R, {1, 2, 3});
   EXPECT_NEAR(hg::surface_area(moved), hg::surface_area(box), 1e-4);
   auto c = hg::bounds(moved.vertices).center();

@@ -139,7 +139,7 @@ MeshSequence three_frame_sequence() {
     p.name = k == 0 ? "bottom" : "top";
     p.color = k == 0 ? colors::object : colors::object_top;
     p.mesh = box_mesh({-0.05f, -0.03f, 0.0f}, {0.05f, 0.03f, 0.02f + 0.01f * k});
-    for (int t = 0; t < 3; ++t) p.poses.push_back({rotation_about({0, 0, 1}, 0.4f * t + k), {0.01f * t, 0.0f, 0.02f * k}});
+    for (int t = 0; t < 3; ++t) p.poses.push_back({rotation_about(Vec3f{0, 0, 1}, 0.4f * t + k), {0.01f * t, 0.0f, 0.02f * k}});
     seq.parts.push_back(p);
   }
   return seq;

@@ -3,7 +3,6 @@
 #include <torch/torch.h>
 
 #include "hoi/core/error.h"
-#include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/hand/poses.h"
 #include "hoi/objects/object.h"
@@ -14,65 +13,74 @@ namespace geo = hoi::geometry;
 
 namespace {
 
-HandGrasp some_grasp(int part) {
-  HandGrasp g;
-  g.part = part;
-  g.angles = hoi::hand::pose_angles("power");
-  g.rotation = geo::axis_angle_to_matrix(torch::tensor({0.3f, -1.1f, 0.4f}));
-  g.translation = torch::tensor({0.05f, -0.08f, 0.02f});
-  return g;
+geo::Posed some_grasp() {
+  return {geo::rotation_about(geo::Vec3d{0.3, -1.1, 0.4}, 1.2), {0.05, -0.08, 0.02}};
 }
 
-struct Motion {
-  torch::Tensor R, t, angle;
-};
-
-Motion random_motion(int64_t n) {
-  torch::manual_seed(5);
-  return {geo::axis_angle_to_matrix(torch::randn({n, 3})), torch::randn({n, 3}) * 0.3, torch::rand({n}) * 1.5};
+geo::Posed some_object_pose(int k) {
+  return {geo::rotation_about(geo::Vec3d{1.0 + k, -0.5, 0.7 * k}, 0.4 + 0.3 * k), {0.1 * k, -0.2 + 0.05 * k, 0.3}};
 }
+
+torch::Tensor mat_tensor(const geo::Mat3d& m) {
+  auto t = torch::empty({3, 3}, torch::kFloat64);
+  for (int i = 0; i < 9; ++i) t.data_ptr<double>()[i] = m.m[i / 3][i % 3];
+  return t.to(torch::kFloat32);
+}
+torch::Tensor vec_tensor(const geo::Vec3d& v) { return torch::tensor({v.x, v.y, v.z}, torch::kFloat64).to(torch::kFloat32); }
 
 }  // namespace
 
-TEST(Hold, HeldObjectKeepsItsPoseRelativeToTheHand) {
+TEST(Hold, HeldHandKeepsItsPoseInTheObjectsFrame) {
   auto hand = hoi::hand::load_hand_model("webxr", hoi::hand::Side::kRight);
-  auto g = some_grasp(0);
-  auto m = random_motion(8);
-  auto pose = hand_from_object(g, m.R, m.t, m.angle);
-  auto rot = hand_joint_rotations(hand->anatomy(), g.angles, pose.rotation);  // [8,16,3,3]
-  auto verts = hand->forward(rot, pose.wrist).vertices;                      // [8,V,3]
-  // Hand vertices in the object's frame: R^T (v - t), the same in every frame.
-  auto local = torch::matmul(verts - m.t.unsqueeze(1), m.R);  // [8,V,3] (row vectors times R = R^T v)
-  EXPECT_LT((local - local[0]).abs().max().item<float>(), 1e-5);
-  // ... and equal to the grasp applied at the identity pose.
-  auto ident = hand_from_object(g, torch::eye(3).unsqueeze(0), torch::zeros({1, 3}), torch::zeros({1}));
-  auto v0 = hand->forward(hand_joint_rotations(hand->anatomy(), g.angles, ident.rotation), ident.wrist).vertices;
-  EXPECT_LT((local[3] - v0[0]).abs().max().item<float>(), 1e-5);
-}
-
-TEST(Hold, ObjectFromHandInvertsHandFromObject) {
-  auto g = some_grasp(0);
-  auto m = random_motion(6);
-  auto back = object_from_hand(g, hand_from_object(g, m.R, m.t, m.angle));
-  EXPECT_LT((back.rotation - m.R).abs().max().item<float>(), 1e-5);
-  EXPECT_LT((back.translation - m.t).abs().max().item<float>(), 1e-5);
-  EXPECT_THROW(object_from_hand(some_grasp(1), hand_from_object(some_grasp(1), m.R, m.t, m.angle)), hoi::Error);
+  const auto g = some_grasp();
+  const auto angles = hoi::hand::pose_angles("power");
+  torch::Tensor first;
+  for (int k = 0; k < 5; ++k) {
+    const auto o = some_object_pose(k);
+    const auto h = hand_world_pose(g, 0, o, 0.3 * k);  // the bottom part ignores the articulation
+    auto rot = hand_joint_rotations(hand->anatomy(), angles, mat_tensor(h.R).unsqueeze(0));
+    auto verts = hand->forward(rot, vec_tensor(h.t).view({1, 3})).vertices[0];  // [V,3]
+    // Vertices in the object's frame, R^T (v - t), are the same for every object pose ...
+    auto local = torch::matmul(verts - vec_tensor(o.t), mat_tensor(o.R));
+    if (k == 0) first = local;
+    EXPECT_LT((local - first).abs().max().item<float>(), 2e-5) << k;
+  }
+  // ... and are the grasp applied at the identity pose.
+  auto rot = hand_joint_rotations(hand->anatomy(), angles, mat_tensor(g.R).unsqueeze(0));
+  auto v0 = hand->forward(rot, vec_tensor(g.t).view({1, 3})).vertices[0];
+  EXPECT_LT((first - v0).abs().max().item<float>(), 2e-5);
 }
 
 TEST(Hold, HandOnTheLidTurnsWithTheHinge) {
-  auto g = some_grasp(1);
-  const int64_t n = 5;
-  auto R = torch::eye(3).expand({n, 3, 3}).contiguous(), t = torch::zeros({n, 3});
-  auto angle = torch::linspace(0, 1.2, n);
-  auto pose = hand_from_object(g, R, t, angle);
-  for (int64_t i = 0; i < n; ++i) {
-    auto A = hoi::objects::articulation_rotation(angle.narrow(0, i, 1))[0];  // [3,3]
-    EXPECT_LT((pose.rotation[i] - A.matmul(g.rotation)).abs().max().item<float>(), 1e-5);
-    EXPECT_LT((pose.wrist[i] - A.matmul(g.translation)).abs().max().item<float>(), 1e-5);
-    // The hinge is the z axis: the wrist keeps its height and distance from the axis.
-    EXPECT_NEAR(pose.wrist[i][2].item<float>(), g.translation[2].item<float>(), 1e-6);
+  const auto g = some_grasp();
+  const geo::Posed still{};  // the object at the identity pose
+  geo::Posed first{}, last{};
+  for (int i = 0; i < 5; ++i) {
+    const double angle = 0.3 * i;
+    const auto h = hand_world_pose(g, 1, still, angle);
+    const auto A = geo::mat_cast<double>(hoi::objects::articulation_rotation(static_cast<float>(angle)));
+    const auto R = A * g.R;
+    const auto t = A * g.t;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) EXPECT_NEAR(h.R.m[r][c], R.m[r][c], 1e-12);
+      EXPECT_NEAR(h.t[r], t[r], 1e-12);
+    }
+    // The hinge is the z axis: the wrist keeps its height and its distance from the axis.
+    EXPECT_NEAR(h.t.z, g.t.z, 1e-7);
+    EXPECT_NEAR(std::hypot(h.t.x, h.t.y), std::hypot(g.t.x, g.t.y), 1e-7);
+    if (i == 0) first = h;
+    last = h;
   }
-  EXPECT_GT((pose.wrist[n - 1] - pose.wrist[0]).norm().item<float>(), 0.05f);
-  EXPECT_THROW(part_world_pose(2, R, t, angle), hoi::Error);
-  EXPECT_THROW(hand_from_object(g, R, t, torch::zeros({n + 1})), hoi::Error);
+  EXPECT_GT(geo::norm(last.t - first.t), 0.05);
+  // At angle 0 the lid is where the bottom part is.
+  const auto o = some_object_pose(2);
+  const auto closed = hand_world_pose(g, 1, o, 0.0), bottom = hand_world_pose(g, 0, o, 0.0);
+  EXPECT_LT(geo::norm(closed.t - bottom.t), 1e-7);
+  EXPECT_LT(geo::angle_between(closed.R, bottom.R), 1e-6);
+  try {
+    part_world_pose(2, o, 0.0);
+    FAIL() << "part 2 accepted";
+  } catch (const hoi::Error& e) {
+    EXPECT_NE(std::string(e.what()).find("part must be 0 (bottom) or 1 (top), got 2"), std::string::npos) << e.what();
+  }
 }

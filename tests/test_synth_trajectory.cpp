@@ -1,9 +1,7 @@
 // Minimum-jerk timing and rigid paths of the data engine.
 #include <gtest/gtest.h>
-#include <torch/torch.h>
 
 #include "hoi/core/error.h"
-#include "hoi/geometry/rotation.h"
 #include "hoi/synth/trajectory.h"
 
 using namespace hoi::synth;
@@ -22,14 +20,15 @@ TEST(MinJerk, EndpointsMidpointAndPeakSpeed) {
 }
 
 TEST(MinJerk, ProgressIsMonotoneWithSlowEnds) {
-  auto p = min_jerk_progress(21);
-  ASSERT_EQ(p.size(0), 21);
-  EXPECT_EQ(p[0].item<double>(), 0.0);
-  EXPECT_EQ(p[20].item<double>(), 1.0);
-  auto d = p.slice(0, 1) - p.slice(0, 0, 20);  // [20]
-  EXPECT_TRUE((d >= 0).all().item<bool>());
-  EXPECT_LT(d[0].item<double>(), d[10].item<double>() / 10);  // starts ten times slower than mid-way
-  EXPECT_THROW(min_jerk_progress(1), hoi::Error);
+  double prev = 0, first_step = 0, mid_step = 0;
+  for (int i = 1; i <= 20; ++i) {
+    const double p = min_jerk(i / 20.0), d = p - prev;
+    EXPECT_GE(d, 0.0) << i;
+    if (i == 1) first_step = d;
+    if (i == 11) mid_step = d;
+    prev = p;
+  }
+  EXPECT_LT(first_step, mid_step / 10);  // starts ten times slower than mid-way
 }
 
 TEST(MinJerk, DurationsAndFrameCounts) {
@@ -42,20 +41,22 @@ TEST(MinJerk, DurationsAndFrameCounts) {
   EXPECT_THROW(frames_for(1.0, 0.0), hoi::Error);
 }
 
-TEST(RigidPath, EndsAtBothPosesAndStaysRigid) {
-  auto R0 = torch::eye(3);
-  auto R1 = hoi::geometry::axis_angle_to_matrix(torch::tensor({0.0f, 0.0f, 1.5f}));
-  auto t0 = torch::tensor({0.0f, 0.0f, 0.0f}), t1 = torch::tensor({0.3f, 0.0f, 0.2f});
-  auto path = rigid_path(R0, t0, R1, t1, min_jerk_progress(11));
-  ASSERT_EQ(path.rotations.sizes(), (std::vector<int64_t>{11, 3, 3}));
-  EXPECT_LT((path.rotations[0] - R0).abs().max().item<float>(), 1e-6);
-  EXPECT_LT((path.rotations[10] - R1).abs().max().item<float>(), 1e-5);
-  EXPECT_LT((path.positions[10] - t1).abs().max().item<float>(), 1e-6);
-  EXPECT_LT((path.positions[5] - (t0 + t1) / 2).abs().max().item<float>(), 1e-6);  // s(½) = ½
-  auto rtr = torch::matmul(path.rotations, path.rotations.transpose(1, 2));
-  EXPECT_LT((rtr - torch::eye(3)).abs().max().item<float>(), 1e-5);
-  // Half-way in progress is half the angle about z.
-  auto mid = hoi::geometry::matrix_to_axis_angle(path.rotations[5]);
-  EXPECT_NEAR(mid[2].item<float>(), 0.75f, 1e-4);
-  EXPECT_THROW(rigid_path(R0, t0, R1, t1, torch::zeros({2, 2})), hoi::Error);
+TEST(RigidBetween, EndsAtBothPosesAndStaysRigid) {
+  namespace geo = hoi::geometry;
+  const geo::Posed a{geo::Mat3d{}, {0, 0, 0}};
+  const geo::Posed b{geo::rotation_z(1.5), {0.3, 0, 0.2}};
+  const auto start = rigid_between(a, b, 0.0), end = rigid_between(a, b, 1.0), mid = rigid_between(a, b, 0.5);
+  EXPECT_LT(geo::angle_between(start.R, a.R), 1e-7);
+  EXPECT_LT(geo::angle_between(end.R, b.R), 1e-7);
+  EXPECT_LT(geo::norm(end.t - b.t), 1e-12);
+  EXPECT_LT(geo::norm(mid.t - geo::Vec3d{0.15, 0, 0.1}), 1e-12);
+  // Half-way is half the angle about z, and the rotation stays orthonormal.
+  EXPECT_NEAR(geo::angle_between(a.R, mid.R), 0.75, 1e-9);
+  EXPECT_NEAR(mid.R.m[2][2], 1.0, 1e-12);
+  const auto rtr = mid.R.transposed() * mid.R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(rtr.m[r][c], r == c ? 1.0 : 0.0, 1e-12);
+  // The shorter way round: from +170° to -170° about z passes 180°, not 0°.
+  const auto w = rigid_between({geo::rotation_z(3.0), {}}, {geo::rotation_z(-3.0), {}}, 0.5);
+  EXPECT_NEAR(geo::angle_between(w.R, geo::rotation_z(3.14159265358979323846)), 0.0, 1e-6);
 }

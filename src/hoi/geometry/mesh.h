@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 
 namespace hoi::geometry {
 

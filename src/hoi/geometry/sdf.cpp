@@ -19,16 +19,7 @@ namespace {
 
 constexpr double kFourPi = 4 * 3.14159265358979323846;
 
-struct Vec3d {
-  double x = 0, y = 0, z = 0;
-};
-Vec3d to_d(const Vec3f& v) { return {v.x, v.y, v.z}; }
-Vec3d operator-(const Vec3d& a, const Vec3d& b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-double dot(const Vec3d& a, const Vec3d& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-Vec3d cross(const Vec3d& a, const Vec3d& b) {
-  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
-}
-double norm(const Vec3d& a) { return std::sqrt(dot(a, a)); }
+Vec3d to_d(const Vec3f& v) { return vec_cast<double>(v); }
 
 // Signed solid angle of triangle (a, b, c), given relative to the viewpoint (Van Oosterom and
 // Strackee 1983); positive when the triangle is counter-clockwise seen from the viewpoint's side.

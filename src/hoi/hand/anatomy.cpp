@@ -9,7 +9,7 @@
 
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 
 namespace hoi::hand {
 namespace {

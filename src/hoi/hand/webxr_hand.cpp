@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "hoi/core/error.h"
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 #include "hoi/hand/skinning.h"
 
 namespace hoi::hand {

@@ -245,7 +245,7 @@ torch::Tensor articulation_rotation(const torch::Tensor& angle) {
   return at::stack({c, s, zero, -s, c, zero, zero, zero, one}, -1).view(shape);  // [..., 3, 3]
 }
 
-Mat3f articulation_rotation(float angle) { return geometry::rotation_about({0, 0, -1}, angle); }
+Mat3f articulation_rotation(float angle) { return geometry::rotation_about(geometry::Vec3f{0, 0, -1}, angle); }
 
 // The grids of the mesh parts, and their tensors on each device and dtype they were asked for.
 struct Object::Grids {

@@ -12,7 +12,7 @@
 
 #include "hoi/geometry/mesh.h"
 #include "hoi/geometry/sdf.h"
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 #include "hoi/objects/solid.h"
 
 namespace hoi::objects {

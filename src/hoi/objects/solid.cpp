@@ -326,7 +326,7 @@ Solid Solid::tube(const Vec3f& a, const Vec3f& b, float ra, float rb) {
   const Vec3f axis = geometry::cross(z, dir);
   const float angle = std::atan2(geometry::norm(axis), geometry::dot(z, dir));
   s.rotation = geometry::norm(axis) > 1e-7f ? geometry::rotation_about(axis, angle)
-                                             : geometry::rotation_about({1, 0, 0}, angle);
+                                             : geometry::rotation_about(geometry::Vec3f{1, 0, 0}, angle);
   s.translation = a;
   return s;
 }

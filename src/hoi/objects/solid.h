@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "hoi/geometry/mesh.h"
-#include "hoi/geometry/vec3.h"
+#include "hoi/geometry/rigid.h"
 
 namespace hoi::objects {
 

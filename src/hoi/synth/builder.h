@@ -64,7 +64,7 @@ class SequenceBuilder {
   // the script cannot be played (e.g. the object has no grasp for a hand).
   BuiltSequence build(const PlannedSequence& plan, const BuildOptions& options = {}) const;
 
-  struct Data;  // defined in builder.cpp
+  struct Data;  // defined in builder_run.h
 
  private:
   std::unique_ptr<Data> d_;

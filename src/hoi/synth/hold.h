@@ -1,36 +1,23 @@
 // Holding: a grasp written in an object part's frame, carried through the object's motion, so a
-// held object moves rigidly with the hand and a hand on a lid turns with the lid; and back, the
-// object pose that a moving hand carries.
+// held object moves rigidly with the hand and a hand on a lid turns with the lid. The sequence
+// builder poses every held hand of every frame with these.
 #pragma once
 #include <torch/types.h>
 
+#include "hoi/geometry/rigid.h"
 #include "hoi/hand/anatomy.h"
-#include "hoi/synth/grasp.h"
 
 namespace hoi::synth {
 
-struct HandWorldPose {
-  torch::Tensor rotation;  // [n, 3, 3] hand global orientation (joint 0) in the world
-  torch::Tensor wrist;     // [n, 3] HandModel translation in the world
-};
+// World pose of the part `part` (0 bottom, 1 top) of an object at pose `object` with
+// articulation `angle` (rad): the top part is turned about the hinge (the canonical z axis)
+// first. Throws hoi::Error for another part.
+geometry::Posed part_world_pose(int part, const geometry::Posed& object, double angle);
 
-struct ObjectWorldPose {
-  torch::Tensor rotation;  // [n, 3, 3]
-  torch::Tensor translation;  // [n, 3]
-};
-
-// World pose of the part `part` (0 bottom, 1 top) for object poses R [n,3,3], t [n,3] and
-// articulation angle [n]: the top part is turned about the hinge (the canonical z axis) first.
-ObjectWorldPose part_world_pose(int part, const torch::Tensor& R, const torch::Tensor& t, const torch::Tensor& angle);
-
-// The hand pose that keeps `grasp` on its part while the object moves: R_hand = R_part · R_grasp,
-// wrist = R_part · t_grasp + t.
-HandWorldPose hand_from_object(const HandGrasp& grasp, const torch::Tensor& R, const torch::Tensor& t,
-                               const torch::Tensor& angle);
-
-// The object pose a hand at `hand` carries when it holds the bottom part with `grasp` (the inverse
-// of hand_from_object for part 0). Throws hoi::Error for a grasp on the top part.
-ObjectWorldPose object_from_hand(const HandGrasp& grasp, const HandWorldPose& hand);
+// The world pose of a hand (global orientation, HandModel translation) that holds part `part`
+// with the grasp `in_part` (the hand's pose in that part's frame): R = R_part · R_grasp,
+// wrist = R_part · t_grasp + t_part.
+geometry::Posed hand_world_pose(const geometry::Posed& in_part, int part, const geometry::Posed& object, double angle);
 
 // The 16 joint rotations of a hand [n,16,3,3]: fingers from anatomical angles [n,16,3] (or [16,3]
 // for every frame), joint 0 replaced by the global orientation [n,3,3].

@@ -1,9 +1,9 @@
 // Timing of synthetic motion: the minimum-jerk profile that human reaches and transports follow
-// (hoi-facts.md), and rigid-pose paths sampled from it at the dataset's frame rate.
+// (hoi-facts.md), and the rigid pose part of the way between two poses.
 #pragma once
-#include <torch/types.h>
-
 #include <cstdint>
+
+#include "hoi/geometry/rigid.h"
 
 namespace hoi::synth {
 
@@ -19,16 +19,8 @@ int64_t frames_for(double duration_s, double fps);
 // kept within [min_s, max_s]: D = 1.875·A / v_peak.
 double duration_for(double distance_m, double peak_speed_mps, double min_s, double max_s);
 
-// n >= 2 frames of minimum-jerk progress from 0 to 1, first and last included: [n] float64.
-torch::Tensor min_jerk_progress(int64_t n);
-
-// A rigid path between two poses sampled at minimum-jerk progress: rotations by slerp, positions
-// linearly in the progress. R0/R1 [3,3], t0/t1 [3], progress [n] -> rotations [n,3,3], positions [n,3].
-struct RigidPath {
-  torch::Tensor rotations;  // [n, 3, 3]
-  torch::Tensor positions;  // [n, 3]
-};
-RigidPath rigid_path(const torch::Tensor& R0, const torch::Tensor& t0, const torch::Tensor& R1,
-                     const torch::Tensor& t1, const torch::Tensor& progress);
+// The pose a fraction s of the way from a (s = 0) to b (s = 1): the rotation by slerp, the
+// position linearly. Reaches, transports and every other rigid path of the builder.
+geometry::Posed rigid_between(const geometry::Posed& a, const geometry::Posed& b, double s);
 
 }  // namespace hoi::synth
