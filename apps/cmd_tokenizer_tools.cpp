@@ -4,11 +4,9 @@
 #include <ATen/Parallel.h>
 #include <torch/torch.h>
 
-#include <chrono>
 #include <cstdio>
 #include <iostream>
 #include <optional>
-#include <random>
 
 #include "apps/cli.h"
 #include "apps/cmd_tokenizer.h"
@@ -16,10 +14,10 @@
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/objects/library.h"
+#include "hoi/tokenizer/bench.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
 #include "hoi/tokenizer/tokenizer.h"
-#include "hoi/tokenizer/trainer.h"
 
 namespace hoi::cli {
 namespace {
@@ -172,102 +170,14 @@ int run_eval(const EvalArgs& a) {
 }
 
 struct BenchArgs {
-  std::string data, ckpt;
-  std::vector<std::string> presets{"small", "paper"};
-  int steps = 3, sequences = 64, paper_batch = 32;
+  tokenizer::TokenizerBenchOptions options;
   bool json = false;
 };
 
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
-
-int run_bench(const BenchArgs& a, const GlobalOptions& g) {
-  objects::ObjectLibrary library;
-  auto ds = data::Dataset::open(a.data, library_names());
-  auto train = tokenizer::load_split(ds, "train", library);
-  nlohmann::json out{{"data", a.data}, {"threads", at::get_num_threads()}, {"train_step", nlohmann::json::array()}};
-  for (const auto& p : a.presets) {
-    auto cfg = tokenizer::preset(p);
-    if (p == "paper") cfg.train.batch = a.paper_batch;
-    tokenizer::HoiVqVae model(cfg.model);
-    auto [mean, std] = tokenizer::feature_statistics(train, model);
-    model->set_normalization(mean, std);
-    auto all = tokenizer::object_point_table(train.objects, cfg.model.points);
-    tokenizer::LossComputer losses(cfg, train.objects);
-    AdamW adam(*model, tokenizer::kTokenizerAdamW);
-    model->train();
-    std::mt19937_64 rng(g.seed);
-    double total = 0;
-    for (int s = 0; s <= a.steps; ++s) {  // step 0 warms up
-      auto b = tokenizer::sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch);
-      auto t = std::chrono::steady_clock::now();
-      tokenizer::StepStats st;
-      auto loss = losses.compute(model, b, tokenizer::batch_points(all, b), true, st);
-      tokenizer::optimizer_step(model, adam, loss, cfg.train.clip, 1e-4, 0.0);
-      if (s > 0) total += seconds_since(t);
-    }
-    int64_t params = 0;
-    for (const auto& q : model->parameters()) params += q.numel();
-    const double per = total / a.steps;
-    out["train_step"].push_back({{"preset", p}, {"parameters", params}, {"batch", cfg.train.batch}, {"window", cfg.train.window},
-                                 {"seconds_per_step", per}, {"frames_per_s", cfg.train.batch * cfg.train.window / per}});
-    std::cerr << "tokenizer bench: " << p << " training step (batch " << cfg.train.batch << " x " << cfg.train.window
-              << " frames, " << params << " parameters): " << per << " s\n";
-  }
-  // Encode + decode throughput of a model folder (or a freshly initialised small model).
-  std::unique_ptr<tokenizer::Tokenizer> tok;
-  if (!a.ckpt.empty()) {
-    tok = std::make_unique<tokenizer::Tokenizer>(tokenizer::Tokenizer::load(a.ckpt));
-  } else {
-    auto cfg = tokenizer::preset("small");
-    tokenizer::HoiVqVae m(cfg.model);
-    auto [mean, std] = tokenizer::feature_statistics(train, m);
-    m->set_normalization(mean, std);
-    tok = std::make_unique<tokenizer::Tokenizer>(cfg, m);
-  }
-  auto infos = ds.split("test");
-  if (infos.empty()) infos = ds.split("train");
-  std::vector<data::HoiSequence> seqs;
-  for (size_t i = 0; i < infos.size() && static_cast<int>(i) < a.sequences; ++i) seqs.push_back(ds.load(infos[i].id));
-  // The network alone first (nearest codes, no refinement); then, for a folder that searches its
-  // codes or refines its decodes, with the search, and with both.
-  const int refine_steps = tok->refine_steps();
-  const auto search = tok->search();
-  tok->set_refinement(tokenizer::RefineOptions{});
-  auto nearest = search;
-  nearest.sweeps = 0;
-  tok->set_search(nearest);
-  auto time_codec = [&](const char* key, const std::string& what) {
-    tok->reconstruct(seqs.front());  // warm-up
-    int64_t frames = 0;
-    auto t = std::chrono::steady_clock::now();
-    for (const auto& s : seqs) {
-      tok->reconstruct(s);
-      frames += s.n_frames();
-    }
-    const double secs = seconds_since(t);
-    out[key] = {{"model", a.ckpt.empty() ? "small (random weights)" : a.ckpt}, {"sequences", seqs.size()}, {"frames", frames},
-                {"seconds", secs}, {"frames_per_s", frames / secs}, {"refine_steps", tok->refine_steps()},
-                {"search_sweeps", tok->search().sweeps}};
-    std::cerr << "tokenizer bench: " << what << " " << frames << " frames of " << seqs.size() << " sequences in " << secs
-              << " s = " << frames / secs << " frames/s\n";
-  };
-  time_codec("codec", "encode+decode");
-  const std::string searched = "code search (" + std::to_string(search.sweeps) + " sweep(s) of " +
-                               std::to_string(search.candidates) + ")";
-  if (search.sweeps > 0) {
-    tok->set_search(search);
-    time_codec("codec_searched", "encode with " + searched + "+decode");
-  }
-  if (refine_steps > 0) {
-    tokenizer::RefineOptions r;
-    r.steps = refine_steps;
-    tok->set_refinement(r);
-    time_codec("codec_refined", std::string("encode") + (search.sweeps > 0 ? " with " + searched : "") +
-                                    "+decode+refine (" + std::to_string(refine_steps) + " steps)");
-  }
-  std::cout << (a.json ? out.dump(2) : out.dump()) << "\n";
+int run_bench(BenchArgs a, const GlobalOptions& g) {
+  a.options.seed = g.seed;
+  const auto r = tokenizer::run_tokenizer_bench(a.options).to_json();
+  std::cout << (a.json ? r.dump(2) : r.dump()) << "\n";
   return 0;
 }
 
@@ -309,12 +219,12 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
 
   auto ba = std::make_shared<BenchArgs>();
   auto* be = tok.add_subcommand("bench", "time a training step (small, paper) and encode+decode throughput");
-  be->add_option("--data", ba->data, "dataset folder to draw windows from")->required();
-  be->add_option("--ckpt", ba->ckpt, "model folder for the codec timing (default: a random small model)");
-  be->add_option("--presets", ba->presets, "presets whose training step is timed");
-  be->add_option("--steps", ba->steps, "timed steps per preset");
-  be->add_option("--sequences", ba->sequences, "sequences encoded and decoded");
-  be->add_option("--paper-batch", ba->paper_batch, "batch of the paper-size step (the paper trains at 256 on GPUs)");
+  be->add_option("--data", ba->options.data_dir, "dataset folder to draw windows from")->required();
+  be->add_option("--ckpt", ba->options.model_dir, "model folder for the codec timing (default: a random small model)");
+  be->add_option("--presets", ba->options.presets, "presets whose training step is timed")->capture_default_str();
+  be->add_option("--steps", ba->options.steps, "timed steps per preset")->capture_default_str();
+  be->add_option("--sequences", ba->options.sequences, "sequences encoded and decoded")->capture_default_str();
+  be->add_option("--paper-batch", ba->options.paper_batch, "batch of the paper-size step (the paper trains at 256 on GPUs)")->capture_default_str();
   be->add_flag("--json", ba->json, "pretty-print the JSON");
   be->callback([ba, &g] { g.action = [ba, &g] { return run_bench(*ba, g); }; });
 }

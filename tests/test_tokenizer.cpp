@@ -869,8 +869,9 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
     auto mpjpe = [&](const torch::Tensor& ids) {
       torch::NoGradGuard ng;
       auto dec = model->denormalize(model->decode(ids.unsqueeze(0), points)).squeeze(0);
-      auto pr = pose_both_hands(hands, split_frames(dec)).keypoints;
-      auto gt = pose_both_hands(hands, split_frames(frames)).keypoints;
+      const auto pd = split_frames(dec), pt = split_frames(frames);
+      auto pr = hand::pose_both_hands(hands, pd.hand_rot, pd.hand_trans).keypoints;
+      auto gt = hand::pose_both_hands(hands, pt.hand_rot, pt.hand_trans).keypoints;
       return (pr - gt).norm(2, 2).mean().item<double>() * 1000.0;
     };
     SearchOptions o;
@@ -974,7 +975,7 @@ TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
     torch::NoGradGuard ng;
     auto dec = model->denormalize(model->decode(ids.unsqueeze(0), points)).squeeze(0);
     auto p = split_frames(dec);
-    auto v = pose_both_hands(hands, p).vertices;
+    auto v = hand::pose_both_hands(hands, p.hand_rot, p.hand_trans).vertices;
     auto d = (-box.sdf(v, p.angle, p.rot, p.trans)).clamp_min(0).view({dec.size(0), 2, -1}).sum(2);
     return d.mean().item<double>() * hands[0].vertex_area_m2 * 1e6;
   };

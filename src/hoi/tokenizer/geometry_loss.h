@@ -12,36 +12,18 @@
 
 #include <functional>
 
-#include "hoi/hand/hand_model.h"
+#include "hoi/data/frame_pose.h"
+#include "hoi/hand/hand_subset.h"
 
 namespace hoi::tokenizer {
 
-// A hand model reduced to `n` evenly strided vertices (plus its 21 keypoints), for losses.
-struct HandSubset {
-  torch::Tensor rest_vertices;  // [K, 3]
-  torch::Tensor weights;        // [K, 16]
-  torch::Tensor rest_joints;    // [16, 3]
-  torch::Tensor rest_tips;      // [5, 3]
-  torch::Tensor vertex_ids;     // [K] int64, into the full mesh
-  double vertex_area_m2 = 0;    // the rest mesh's surface area / K: the patch each vertex stands for
-};
-HandSubset make_hand_subset(const hand::HandModel& model, int n);
-
-struct HandPoints {
-  torch::Tensor vertices;   // [N, K, 3]
-  torch::Tensor keypoints;  // [N, 21, 3]
-};
-// rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
-HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
-
-// Hand and object poses of N frames [N, 208] (world units), split out of the frame layout.
-struct FramePose {
-  torch::Tensor hand_rot[2], hand_trans[2];  // [N, 16, 3, 3], [N, 3] for the left, the right hand
-  torch::Tensor angle, rot, trans;           // object articulation [N], rotation [N, 3, 3], translation [N, 3]
-};
-FramePose split_frames(const torch::Tensor& frames);
-// Both hands posed by `p`: vertices [N, 2K, 3] and keypoints [N, 42, 3], left then right.
-HandPoints pose_both_hands(const HandSubset hands[2], const FramePose& p);
+// The posed hands and frame poses the losses take (hand/hand_subset.h, data/frame_pose.h).
+using data::FramePose;
+using data::split_frames;
+using hand::HandPoints;
+using hand::HandSubset;
+using hand::make_hand_subset;
+using hand::pose_subset;
 
 // Signed distance (metres, negative inside) of points [N, M, 3] to one object pose per row.
 using SdfFn = std::function<torch::Tensor(const torch::Tensor& points)>;

@@ -4,11 +4,15 @@
 #include <cmath>
 
 #include "hoi/core/error.h"
+#include "hoi/data/frame_pose.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/objects/object.h"
 
 namespace hoi::tokenizer {
+
+using data::split_frames;
+using hand::HandSubset;
 
 namespace L = data::layout;
 
@@ -26,7 +30,7 @@ struct ObjectPose {
 // One hand's block [N, 99] posed: vertices [N, K, 3].
 torch::Tensor hand_vertices(const HandSubset& hand, const torch::Tensor& block) {
   auto rot = geometry::rot6d_to_matrix(block.narrow(1, 0, L::kHandTrans).reshape({-1, L::kJoints, 6}));
-  return pose_subset(hand, rot, block.narrow(1, L::kHandTrans, 3)).vertices;
+  return hand::pose_subset(hand, rot, block.narrow(1, L::kHandTrans, 3)).vertices;
 }
 torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p, const torch::Tensor& points) {
   return object.sdf(points, p.angle, p.rot, p.trans);

@@ -13,7 +13,7 @@
 #pragma once
 #include <torch/types.h>
 
-#include "hoi/tokenizer/geometry_loss.h"
+#include "hoi/hand/hand_subset.h"
 
 namespace hoi::objects {
 class Object;
@@ -49,7 +49,7 @@ struct RefineReport {
 // copied unchanged. `hands` are the left and the right hand models' subsets
 // (make_hand_subset(model, options.vertices)).
 torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object,
-                                 const HandSubset hands[2], const RefineOptions& options,
+                                 const hand::HandSubset hands[2], const RefineOptions& options,
                                  RefineReport* report = nullptr);
 
 }  // namespace hoi::tokenizer

@@ -3,10 +3,14 @@
 #include <torch/torch.h>
 
 #include "hoi/core/error.h"
+#include "hoi/data/frame_pose.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/objects/object.h"
 
 namespace hoi::tokenizer {
+
+using data::split_frames;
+using hand::HandSubset;
 namespace {
 
 namespace L = data::layout;
@@ -26,7 +30,7 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
                     const torch::Tensor& stride, bool with_object, bool with_volume = false, double reach = 0) {
   auto p = split_frames(frames);
   Points out;
-  auto posed = pose_both_hands(hands, p);
+  auto posed = hand::pose_both_hands(hands, p.hand_rot, p.hand_trans);
   out.keypoints = posed.keypoints;
   if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
   if (with_volume) {

@@ -8,7 +8,7 @@
 #pragma once
 #include <torch/types.h>
 
-#include "hoi/tokenizer/geometry_loss.h"
+#include "hoi/hand/hand_subset.h"
 #include "hoi/tokenizer/model.h"
 
 namespace hoi::objects {
@@ -23,7 +23,7 @@ struct SearchOptions {
   double object_weight = 1.0;  // weight of the object's surface-point error next to the hands'
   // Weight (mm per cm³) of the hands' interpenetration with the decoded object in the objective:
   // per hand-frame, the volume estimate sum over the subset's vertices of depth * the surface
-  // patch a vertex stands for (HandSubset::vertex_area_m2), averaged over the hand-frames.
+  // patch a vertex stands for (hand::HandSubset::vertex_area_m2), averaged over the hand-frames.
   // Shallow contact over a palm counts as much as a fingertip sunk deep, as in the volume the
   // evaluation voxelises. 0 leaves penetration out.
   double penetration_weight = 0.0;
@@ -43,7 +43,7 @@ struct SearchReport {
 // truth [T, 208] world frames -> token ids [T', S]. `hands` as make_hand_subset: the keypoints
 // measure the error, the vertices (when penetration_weight > 0) the interpenetration.
 torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const torch::Tensor& points,
-                           const torch::Tensor& truth, const objects::Object& object, const HandSubset hands[2],
+                           const torch::Tensor& truth, const objects::Object& object, const hand::HandSubset hands[2],
                            const SearchOptions& options, SearchReport* report = nullptr);
 
 }  // namespace hoi::tokenizer

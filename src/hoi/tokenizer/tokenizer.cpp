@@ -116,7 +116,7 @@ void Tokenizer::set_refinement(const RefineOptions& options) {
   refine_ = options;
   if (options.steps > 0)
     for (int s = 0; s < 2; ++s)
-      refine_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
+      refine_hands_[s] = hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
 }
 
 void Tokenizer::set_search(const SearchOptions& options) {
@@ -131,7 +131,7 @@ void Tokenizer::set_search(const SearchOptions& options) {
   const int64_t vertices = options.penetration_weight > 0 ? kSearchVertices : 16;
   if (options.sweeps > 0 && (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
-      search_hands_[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),
+      search_hands_[s] = hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),
                                           static_cast<int>(vertices));
 }
 

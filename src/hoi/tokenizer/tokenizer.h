@@ -68,9 +68,9 @@ class Tokenizer {
   std::shared_ptr<std::mutex> mu_ = std::make_shared<std::mutex>();
   mutable std::map<std::string, torch::Tensor> points_;
   RefineOptions refine_;
-  HandSubset refine_hands_[2];
+  hand::HandSubset refine_hands_[2];
   SearchOptions search_;
-  HandSubset search_hands_[2];
+  hand::HandSubset search_hands_[2];
 };
 
 // Frames [T, 208] padded with copies of the last frame to a multiple of `multiple`.

@@ -141,6 +141,26 @@ void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, dou
 
 // ---- losses ---------------------------------------------------------------------------------
 
+namespace {
+constexpr uint64_t kStepSalt = 17;  // train::step_seed's salt of the tokenizer's batches
+}  // namespace
+
+StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, const TokenizerConfig& cfg,
+                         const SplitData& train, const torch::Tensor& points, int64_t step) {
+  const uint64_t seed = train::step_seed(cfg.train.seed, step, kStepSalt);
+  torch::manual_seed(seed);
+  std::mt19937_64 rng(seed);
+  auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
+                            cfg.train.sampling == "frame");
+  StepResult r;
+  auto loss = losses.compute(model, batch, batch_points(points, batch), true, r.stats, geometry_scale(cfg, step));
+  check(std::isfinite(r.stats.loss), "tokenizer train: the loss became " + std::to_string(r.stats.loss) + " at step " +
+                                         std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  r.lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
+  optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay);
+  return r;
+}
+
 torch::Tensor feature_weights(const LossConfig& l) {
   auto w = torch::ones({L::kFrameDim});
   for (int off : {L::kLeft, L::kRight}) {
@@ -215,10 +235,10 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
       {
         torch::NoGradGuard ng;
         gp = split_frames(gf);
-        gh = pose_both_hands(hands_, gp);
+        gh = hand::pose_both_hands(hands_, gp.hand_rot, gp.hand_trans);
       }
       const auto& object = *objects_.at(obj_index);
-      auto ph = pose_both_hands(hands_, pp);
+      auto ph = hand::pose_both_hands(hands_, pp.hand_rot, pp.hand_trans);
       const double w = static_cast<double>(items.size()) / B;
       if (lc.keypoint > 0) kp = kp + w * keypoint_error_cm(ph.keypoints, gh.keypoints);
       if (!with_geometry) continue;
@@ -247,8 +267,6 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
 // ---- the training loop ----------------------------------------------------------------------
 
 namespace {
-
-constexpr uint64_t kStepSalt = 17;  // train::step_seed's salt of the tokenizer's batches
 
 // The training and validation splits, with the validation objects that training never saw given
 // their points and SDF too; `points` [objects, P, 3] is the point table of all of them.
@@ -447,17 +465,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   Interval interval(model);
   const int64_t last = cfg.train.steps;
   for (int64_t step = start_step; step < last; ++step) {
-    const uint64_t seed = train::step_seed(cfg.train.seed, step, kStepSalt);
-    torch::manual_seed(seed);
-    std::mt19937_64 rng(seed);
-    auto batch = sample_batch(d.train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
-                              cfg.train.sampling == "frame");
-    StepStats st;
-    auto loss = losses.compute(model, batch, batch_points(d.points, batch), true, st, geometry_scale(cfg, step));
-    check(std::isfinite(st.loss), "tokenizer train: the loss became " + std::to_string(st.loss) + " at step " +
-                                      std::to_string(step) + "; lower --lr or resume from the last checkpoint");
-    const double lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, last, cfg.train.min_lr_ratio, step);
-    optimizer_step(model, adam, loss, cfg.train.clip, lr, cfg.train.weight_decay);
+    const auto [st, lr] = training_step(model, adam, losses, cfg, d.train, d.points, step);
     interval.add(st);
     const int64_t done = step + 1;
     std::ostringstream status;

@@ -95,9 +95,20 @@ class LossComputer {
 };
 
 // Backward of `loss`, gradient-norm clip (0 = off), one AdamW step: what a training step does
-// after LossComputer::compute (training and `tokenizer bench` share it).
+// after LossComputer::compute.
 void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
                     double weight_decay);
+
+// Training step `step` of the schedule in `config`: the step's seed (train::step_seed), its batch
+// of windows from `train` with their object points (`points`: object_point_table of
+// train.objects), the losses and one AdamW step at the scheduled lr. Throws when the loss is not
+// finite. What `train_tokenizer` runs every step and `tokenizer bench` times.
+struct StepResult {
+  StepStats stats;
+  double lr = 0;
+};
+StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, const TokenizerConfig& config,
+                         const SplitData& train, const torch::Tensor& points, int64_t step);
 
 struct TrainOptions {
   std::string data_dir;

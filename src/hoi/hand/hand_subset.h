@@ -1,0 +1,30 @@
+// A hand model reduced to evenly strided vertices plus its 21 keypoints: what the tokenizer's
+// losses, its code search and its decode-time refinement pose, many frames at a time.
+#pragma once
+#include <torch/types.h>
+
+#include "hoi/hand/hand_model.h"
+
+namespace hoi::hand {
+
+struct HandSubset {
+  torch::Tensor rest_vertices;  // [K, 3]
+  torch::Tensor weights;        // [K, 16]
+  torch::Tensor rest_joints;    // [16, 3]
+  torch::Tensor rest_tips;      // [5, 3]
+  torch::Tensor vertex_ids;     // [K] int64, into the full mesh
+  double vertex_area_m2 = 0;    // the rest mesh's surface area / K: the patch each vertex stands for
+};
+// `n` vertices of `model`, evenly strided over its vertex order (all of them when n exceeds the count).
+HandSubset make_hand_subset(const HandModel& model, int n);
+
+struct HandPoints {
+  torch::Tensor vertices;   // [N, K, 3]
+  torch::Tensor keypoints;  // [N, 21, 3]
+};
+// rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
+HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
+// Both hands, left then right: vertices [N, 2K, 3] and keypoints [N, 42, 3].
+HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2], const torch::Tensor translations[2]);
+
+}  // namespace hoi::hand

@@ -1,0 +1,54 @@
+// `hoigpt tokenizer bench`: seconds per training step of tokenizer presets, and the encode +
+// decode throughput of a model folder with nearest codes, with its code search and with its
+// decode-time refinement, measured in one run.
+#pragma once
+#include <nlohmann/json_fwd.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace hoi::tokenizer {
+
+struct TokenizerBenchOptions {
+  std::string data_dir;                              // dataset: windows from its training split, sequences from its test split
+  std::string model_dir;                             // model folder for the codec timing (empty: a random small model)
+  std::vector<std::string> presets{"small", "paper"};  // presets whose training step is timed (random weights)
+  int steps = 3;                                     // timed training steps per preset (after one warm-up)
+  int sequences = 64;                                // sequences encoded and decoded
+  int paper_batch = 32;                              // batch of the paper preset's step (the paper trains at 256 on GPUs)
+  uint64_t seed = 0;                                 // the training steps' seed
+};
+
+// One preset's training step: forward, losses, backward and AdamW (trainer.h's training_step).
+struct TrainStepSpeed {
+  std::string preset;
+  int64_t parameters = 0;
+  int batch = 0, window = 0;
+  double seconds_per_step = 0, frames_per_s = 0;
+};
+
+// Encoding and decoding every sequence once with one setting.
+struct CodecSpeed {
+  std::string key;     // "codec" (nearest codes, no refinement), "codec_searched", "codec_refined"
+  std::string model;   // the folder, or "small (random weights)"
+  int64_t sequences = 0, frames = 0;
+  double seconds = 0, frames_per_s = 0;
+  int refine_steps = 0, search_sweeps = 0;
+};
+
+struct TokenizerBenchResult {
+  std::string data;
+  int threads = 0;
+  std::vector<TrainStepSpeed> train_step;
+  std::vector<CodecSpeed> codec;  // the network alone, then with the folder's search and refinement where it has them
+  // {"data", "threads", "train_step": [{"preset", "parameters", "batch", "window",
+  // "seconds_per_step", "frames_per_s"}], and one object per codec setting under its key:
+  // {"model", "sequences", "frames", "seconds", "frames_per_s", "refine_steps", "search_sweeps"}}.
+  nlohmann::json to_json() const;
+};
+
+// Runs every measurement; progress lines go to stderr.
+TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& options);
+
+}  // namespace hoi::tokenizer
