@@ -118,9 +118,11 @@ template <typename T>
 Mat3<T> rotation_about_unit(const Vec3<T>& k, ScalarOf<T> angle) {
   const T c = std::cos(angle), s = std::sin(angle), t = 1 - c;
   Mat3<T> r;
+  // clang-format off
   r.m[0][0] = c + k.x * k.x * t;       r.m[0][1] = k.x * k.y * t - k.z * s; r.m[0][2] = k.x * k.z * t + k.y * s;
   r.m[1][0] = k.y * k.x * t + k.z * s; r.m[1][1] = c + k.y * k.y * t;       r.m[1][2] = k.y * k.z * t - k.x * s;
   r.m[2][0] = k.z * k.x * t - k.y * s; r.m[2][1] = k.z * k.y * t + k.x * s; r.m[2][2] = c + k.z * k.z * t;
+  // clang-format on
   return r;
 }
 // Rotation by `angle` radians about `axis` (normalised first).
@@ -169,9 +171,11 @@ template <typename T>
 Mat3<T> matrix_from_quat(const Quat<T>& q) {
   Mat3<T> r;
   const T w = q.w, x = q.x, y = q.y, z = q.z;
+  // clang-format off
   r.m[0][0] = 1 - 2 * (y * y + z * z); r.m[0][1] = 2 * (x * y - w * z);     r.m[0][2] = 2 * (x * z + w * y);
   r.m[1][0] = 2 * (x * y + w * z);     r.m[1][1] = 1 - 2 * (x * x + z * z); r.m[1][2] = 2 * (y * z - w * x);
   r.m[2][0] = 2 * (x * z - w * y);     r.m[2][1] = 2 * (y * z + w * x);     r.m[2][2] = 1 - 2 * (x * x + y * y);
+  // clang-format on
   return r;
 }
 
