@@ -14,6 +14,7 @@
 #include "hoi/objects/library.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/outputs.h"
+#include "hoi/tasks/model_folder.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "hoi/viz/train_plots.h"

@@ -17,6 +17,7 @@
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/examples.h"
 #include "hoi/tasks/hoigpt.h"
+#include "hoi/tasks/model_folder.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "test_support.h"

@@ -14,6 +14,7 @@
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/text_tokenizer.h"
+#include "hoi/tasks/model_folder.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "hoi/viz/train_plots.h"

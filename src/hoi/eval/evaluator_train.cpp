@@ -11,6 +11,7 @@
 #include <set>
 #include <sstream>
 
+#include "hoi/core/json_file.h"
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
@@ -160,14 +161,6 @@ ValidationScores score_pairs(const torch::Tensor& text, const torch::Tensor& mot
   return s;
 }
 
-nlohmann::json read_json(const std::string& path) {
-  try {
-    return nlohmann::json::parse(hoi::read_file(path));
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(path + ": not valid JSON (" + e.what() + ")");
-  }
-}
-
 // The model, vocabulary and optimizer a run starts from: a resume's own config, vocabulary and
 // weights (only the step count may change), or fresh ones with the training split's vocabulary
 // and motion statistics.
@@ -186,7 +179,7 @@ Start start_run(train::Run& run, EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg
   if (run.resuming()) {
     const std::string cfg_path = (out / "config.json").string();
     const int steps = tcfg.steps;  // the one setting a resume may change: run on further
-    auto j = read_json(cfg_path);
+    auto j = read_json_file(cfg_path);
     check(j.contains("model") && j.contains("train"), cfg_path + ": needs 'model' and 'train' to resume");
     s.model_config = evaluator_config_from_json(j["model"], cfg_path);
     s.train_config = train_config_from_json(j["train"], cfg_path);

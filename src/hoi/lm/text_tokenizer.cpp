@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <limits>
 
+#include "hoi/core/json_file.h"
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
@@ -29,14 +30,6 @@ std::string trim(const std::string& s) {
 }
 
 std::string extra_id_token(int i) { return "<extra_id_" + std::to_string(i) + ">"; }
-
-nlohmann::json read_json(const std::string& path) {
-  try {
-    return nlohmann::json::parse(hoi::read_file(path));
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(path + ": not valid JSON (" + e.what() + "); fix or delete the file");
-  }
-}
 
 const char* type_name(SentencePieceModel::PieceType t) {
   switch (t) {
@@ -102,7 +95,7 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
 
   const auto config_path = (fs::path(dir) / "tokenizer_config.json").string();
   if (fs::exists(config_path)) {
-    auto c = read_json(config_path);
+    auto c = read_json_file(config_path);
     check(c.is_object(), config_path + ": want a JSON object {\"extra_ids\": 100, …}");
     if (c.contains("extra_ids")) {
       const auto& e = c["extra_ids"];
@@ -139,7 +132,7 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
 
   const auto added_path = (fs::path(dir) / "added_tokens.json").string();
   if (fs::exists(added_path)) {
-    auto a = read_json(added_path);
+    auto a = read_json_file(added_path);
     check(a.is_object(), added_path + ": want a JSON object {\"token\": id, …}");
     for (const auto& [token, v] : a.items()) {
       check(v.is_number_integer() && v.get<int64_t>() >= 0,

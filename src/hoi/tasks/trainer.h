@@ -52,17 +52,6 @@ struct LmTrainOptions {
   Mixture resolved_mixture() const;
 };
 
-// Creates model folder `out`: copies the tokenizer folder into out/tokenizer; the LM from `lm_start`, which is either a
-// preset name of lm::t5_preset_names() (then a SentencePiece model of `spm_vocab` pieces is trained on the training
-// captions of `train` plus the words of the templates, the HOI tokens for the corpus's code counts are added, and the
-// vocabulary is set to the tokenizer's size), or a Hugging Face T5 folder with spiece.model (e.g. Flan-T5; the HOI
-// tokens are added and the vocabulary resized as `hoigpt lm add-hoi-tokens` does), or an existing hoigpt model
-// folder (its lm/ is copied: stage 2 starting from stage 1; its templates.json is kept). Writes config.json via
-// HoiGpt::write_config. The folder is assembled beside `out` and renamed into place, so a failure leaves no half
-// folder; an existing `out` is an error.
-void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
-                          const TaskCorpus& train, int spm_vocab, uint64_t seed);
-
 struct LmTrainResult {
   int64_t steps = 0;                 // the step reached
   double last_loss = 0;              // mean training loss over the last log interval

@@ -1,0 +1,16 @@
+#include "hoi/core/json_file.h"
+
+#include "hoi/core/error.h"
+#include "hoi/core/files.h"
+
+namespace hoi {
+
+nlohmann::json read_json_file(const std::string& path) {
+  try {
+    return nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(path + ": not valid JSON (" + e.what() + "); fix or delete the file");
+  }
+}
+
+}  // namespace hoi

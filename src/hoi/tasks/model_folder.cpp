@@ -1,0 +1,164 @@
+#include "hoi/tasks/model_folder.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <system_error>
+
+#include "hoi/core/error.h"
+#include "hoi/core/files.h"
+#include "hoi/core/hoi_tokens.h"
+#include "hoi/core/json_file.h"
+#include "hoi/lm/hf_checkpoint.h"
+#include "hoi/lm/t5_config.h"
+#include "hoi/lm/text_tokenizer.h"
+#include "hoi/tasks/hoigpt.h"
+#include "hoi/tasks/templates.h"
+#include "hoi/tokenizer/tokenizer.h"
+
+namespace hoi::tasks {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+bool is_hoigpt_folder(const fs::path& dir) {
+  const auto cfg = dir / "config.json";
+  if (!fs::exists(cfg)) return false;
+  auto j = nlohmann::json::parse(hoi::read_file(cfg.string()), nullptr, false);
+  return j.is_object() && j.value("format", std::string()) == "hoigpt-model-1";
+}
+
+// `dir` relative to a model folder's config.json entry `key` (default `key` itself).
+fs::path part_of(const fs::path& folder, const nlohmann::json& config, const std::string& key) {
+  fs::path p = config.value(key, key);
+  return p.is_absolute() ? p : folder / p;
+}
+
+// The lines the SentencePiece model learns from: every training caption, and every template with
+// its placeholders blanked (their words are in every prompt).
+std::string spm_training_text(const TaskCorpus& train, const PromptTemplates& templates) {
+  std::string s;
+  for (const auto& seq : train.sequences)
+    for (const auto& c : seq.info.captions) s += c + "\n";
+  for (const auto& list : PromptTemplates::list_names())
+    for (const auto& t : templates.all(list)) {
+      std::string line;
+      bool in_slot = false;
+      for (char ch : t) {
+        if (ch == '{') in_slot = true;
+        if (!in_slot) line += ch;
+        if (ch == '}') {
+          in_slot = false;
+          line += ' ';
+        }
+      }
+      s += line + "\n";
+    }
+  return s;
+}
+
+}  // namespace
+
+void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t object_codes, const std::string& where) {
+  for (const auto& t : hoi_token_names(hand_codes, object_codes))
+    check(text.token_id(t).has_value(),
+          where + ": the text tokenizer has no '" + t + "' token, but the corpus has " + std::to_string(hand_codes) +
+              " hand and " + std::to_string(object_codes) + " object codes; start from an LM trained on a corpus of "
+              "the same tokenizer, or from a preset or a Hugging Face folder");
+}
+
+void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
+                          const TaskCorpus& train, int spm_vocab, uint64_t seed) {
+  const std::string p = "lm prepare: ";
+  check(!out.empty(), p + "give the model folder to create (--out DIR)");
+  check(!fs::exists(out), p + "'" + out + "' already exists; choose another --out, or delete it to start over");
+  check(train.size() > 0, p + "the training corpus is empty; build it from a dataset split that holds sequences");
+  check(train.hand_codes > 0 && train.object_codes > 0,
+        p + "the training corpus has no code counts (hand " + std::to_string(train.hand_codes) + ", object " +
+            std::to_string(train.object_codes) + "); rebuild it with the tokenizer");
+  const auto tok_config = tokenizer::load_config(tokenizer_dir);
+  check(fs::exists(fs::path(tokenizer_dir) / "model.safetensors"),
+        p + "tokenizer folder '" + tokenizer_dir + "' has no model.safetensors; pass a trained tokenizer folder");
+  check(tok_config.model.hand_codes == train.hand_codes && tok_config.model.object_codes == train.object_codes,
+        p + "tokenizer '" + tokenizer_dir + "' has " + std::to_string(tok_config.model.hand_codes) + " hand and " +
+            std::to_string(tok_config.model.object_codes) + " object codes, the corpus " +
+            std::to_string(train.hand_codes) + " and " + std::to_string(train.object_codes) +
+            "; pass the tokenizer the corpus was encoded with");
+
+  // Assembled beside `out`, renamed into place at the end; a failure removes the partial folder.
+  fs::path final_dir(out);
+  if (final_dir.filename().empty()) final_dir = final_dir.parent_path();
+  const fs::path dir = final_dir.string() + ".partial";
+  fs::remove_all(dir);
+  try {
+    fs::create_directories(dir / "tokenizer");
+    // The files Tokenizer::load reads; a tokenizer's own training state and logs stay behind.
+    for (const char* f : {"config.json", "model.safetensors"})
+      fs::copy_file(fs::path(tokenizer_dir) / f, dir / "tokenizer" / f);
+    const fs::path lm_dir = dir / "lm";
+    const auto hoi_tokens =
+        lm::TextTokenizer::hoi_tokens(static_cast<int>(train.hand_codes), static_cast<int>(train.object_codes));
+
+    PromptTemplates templates = PromptTemplates::builtin();
+    nlohmann::json extra{{"corpus_search_sweeps", train.search_sweeps}, {"lm_start", lm_start}, {"steps", 0}};
+    const auto presets = lm::t5_preset_names();
+    const fs::path start(lm_start);
+    if (std::find(presets.begin(), presets.end(), lm_start) != presets.end()) {
+      const auto text_path = dir / "spm_input.txt";
+      hoi::write_file_atomic(text_path.string(), spm_training_text(train, templates));
+      lm::train_sentencepiece(text_path.string(), spm_vocab, lm_dir.string(), 100, seed);
+      fs::remove(text_path);
+      auto text = lm::TextTokenizer::load(lm_dir.string());
+      text.add_tokens(hoi_tokens);
+      auto config = lm::t5_preset(lm_start);
+      config.vocab_size = text.size();
+      lm::T5Model model(config);
+      model->reset_parameters(seed);
+      // Hugging Face's N(0, 1) lm_head makes the first logits ~sqrt(D) wide (a first loss near 60
+      // for `small`); from scratch it starts at N(0, 1/D), logits of unit scale, a loss near ln V.
+      if (model->lm_head) {
+        torch::NoGradGuard no_grad;
+        model->lm_head->weight.mul_(1.0 / std::sqrt(static_cast<double>(config.d_model)));
+      }
+      lm::save_t5(*model, lm_dir.string());
+      text.save(lm_dir.string());
+    } else if (is_hoigpt_folder(start)) {
+      const auto config = read_json_file((start / "config.json").string());
+      const fs::path source_lm = part_of(start, config, "lm");
+      auto text = lm::TextTokenizer::load(source_lm.string());
+      check_hoi_tokens(text, train.hand_codes, train.object_codes, source_lm.string());
+      const auto lm_config = lm::load_t5_config(source_lm.string());
+      check(lm_config.vocab_size >= text.size(),
+            p + "'" + source_lm.string() + "' has a vocabulary of " + std::to_string(lm_config.vocab_size) +
+                " rows for a text tokenizer of " + std::to_string(text.size()) + " tokens; the folder is damaged");
+      fs::copy(source_lm, lm_dir, fs::copy_options::recursive);
+      if (fs::exists(start / "templates.json")) templates = PromptTemplates::load((start / "templates.json").string());
+      if (config.contains("stage")) extra["lm_start_stage"] = config["stage"];
+    } else if (fs::exists(start / "spiece.model")) {
+      auto text = lm::TextTokenizer::load(start.string());
+      text.add_tokens(hoi_tokens);
+      auto model = lm::load_t5(start.string());
+      // Hugging Face checkpoints keep spare rows (flan-t5: 32128 for 32100 tokens); grow only when needed.
+      if (text.size() > model->config().vocab_size) model->resize_vocab(text.size());
+      lm::save_t5(*model, lm_dir.string());
+      text.save(lm_dir.string());
+    } else {
+      std::string names;
+      for (const auto& n : presets) names += (names.empty() ? "" : ", ") + n;
+      throw Error(p + "--lm '" + lm_start + "' is neither a preset (" + names +
+                  "), a Hugging Face T5 folder with spiece.model, nor a hoigpt model folder (config.json of format "
+                  "hoigpt-model-1)");
+    }
+    HoiGpt::write_config(dir.string(), templates, extra);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+    throw;
+  }
+  fs::rename(dir, final_dir);
+}
+
+}  // namespace hoi::tasks
