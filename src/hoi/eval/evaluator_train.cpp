@@ -253,6 +253,43 @@ std::string unknown_words(const Vocabulary& vocab, const Split& val, const std::
 
 }  // namespace
 
+namespace {
+
+// One optimisation step: the step's batch of distinct sequences (seeded by train::step_seed),
+// symmetric InfoNCE, backward, clipping and AdamW at the scheduled lr. Returns the loss, the
+// batch's text-to-motion top-1 and the lr.
+struct ContrastiveStep {
+  double loss = 0, top1 = 0, lr = 0;
+};
+ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabulary& vocab, const Split& train,
+                                 const EvaluatorTrainConfig& tc, int64_t step) {
+  const uint64_t seed = train::step_seed(tc.seed, step, kStepSalt);
+  torch::manual_seed(seed);
+  std::mt19937_64 rng(seed);
+  auto pairs = draw_pairs(train, tc.batch, rng);
+  auto tb = make_text_batch(vocab, pairs.text);
+  auto mb = make_motion_batch(model, pairs.frames);
+  auto t = model->text->forward(tb.ids, tb.lengths);  // [B, D]
+  auto m = model->motion->forward(mb.x, mb.lengths);  // [B, D]
+  // Unit vectors: ||t - m||^2 = 2 - 2 t.m, so these logits are InfoNCE on negative squared
+  // Euclidean distances (up to a constant), the distance R-Precision and MM-Dist rank by.
+  auto logits = torch::matmul(t, m.t()) / tc.temperature;  // [B, B]
+  auto loss = info_nce(logits, pairs.false_negatives);
+  ContrastiveStep r;
+  r.loss = loss.item<double>();
+  check(std::isfinite(r.loss), "eval train-evaluator: the loss became " + std::to_string(r.loss) + " at step " +
+                                   std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  model->zero_grad();
+  loss.backward();
+  if (tc.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tc.clip);
+  r.lr = warmup_cosine_lr(tc.lr, tc.warmup, tc.steps, tc.min_lr_ratio, step);
+  adam.step(r.lr, tc.weight_decay);
+  r.top1 = (logits.detach().argmax(1) == torch::arange(tc.batch, torch::kLong)).to(torch::kFloat64).mean().item<double>();
+  return r;
+}
+
+}  // namespace
+
 EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg, const EvaluatorTrainOptions& opt) {
   std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
@@ -311,29 +348,9 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
   bool first_interval = true;
   auto t_last = std::chrono::steady_clock::now();
   for (int64_t step = s.step; step < tc.steps; ++step) {
-    const uint64_t seed = train::step_seed(tc.seed, step, kStepSalt);
-    torch::manual_seed(seed);
-    std::mt19937_64 rng(seed);
-    auto pairs = draw_pairs(train, tc.batch, rng);
-    auto tb = make_text_batch(s.vocab, pairs.text);
-    auto mb = make_motion_batch(model, pairs.frames);
-    auto t = model->text->forward(tb.ids, tb.lengths);     // [B, D]
-    auto m = model->motion->forward(mb.x, mb.lengths);     // [B, D]
-    // Unit vectors: ||t - m||^2 = 2 - 2 t.m, so these logits are InfoNCE on negative squared
-    // Euclidean distances (up to a constant), the distance R-Precision and MM-Dist rank by.
-    auto logits = torch::matmul(t, m.t()) / tc.temperature;  // [B, B]
-    auto loss = info_nce(logits, pairs.false_negatives);
-    const double lv = loss.item<double>();
-    check(std::isfinite(lv), "eval train-evaluator: the loss became " + std::to_string(lv) + " at step " +
-                                 std::to_string(step) + "; lower --lr or resume from the last checkpoint");
-    model->zero_grad();
-    loss.backward();
-    if (tc.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tc.clip);
-    const double lr = warmup_cosine_lr(tc.lr, tc.warmup, tc.steps, tc.min_lr_ratio, step);
-    s.adam->step(lr, tc.weight_decay);
-
+    const auto [lv, top1, lr] = contrastive_step(model, *s.adam, s.vocab, train, tc, step);
     acc_loss += lv;
-    acc_top1 += (logits.detach().argmax(1) == torch::arange(tc.batch, torch::kLong)).to(torch::kFloat64).mean().item<double>();
+    acc_top1 += top1;
     ++acc_n;
     const int64_t done = step + 1;
     std::ostringstream status;

@@ -374,6 +374,68 @@ std::string status_text(int64_t done, double loss, const KindLosses& running, co
 
 }  // namespace
 
+namespace {
+
+// One optimisation step of the schedule: the step's examples (seeded by train::step_seed), their
+// loss, backward, gradient clipping and AdamW at the scheduled lr.
+struct LmStep {
+  BatchLoss loss;
+  std::vector<ExampleKind> kinds;  // of the batch's examples, in order
+  double value = 0, lr = 0;
+  int64_t tokens = 0;
+};
+LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, const TaskCorpus& train,
+               const Mixture& mixture, const LmTrainOptions& o, int64_t step) {
+  const uint64_t seed = train::step_seed(o.seed, step, kStepSalt);
+  torch::manual_seed(seed);
+  std::mt19937_64 rng(seed);
+  const auto examples = draw_examples(maker, train, mixture, o.batch, rng);
+  std::vector<const Example*> ptrs;
+  LmStep r;
+  for (const auto& e : examples) {
+    ptrs.push_back(&e);
+    r.kinds.push_back(e.kind);
+  }
+  const auto batch = make_batch(ptrs, o.device);
+  r.loss = batch_loss(model, batch);
+  r.value = r.loss.loss.item<double>();
+  r.tokens = batch.tokens;
+  check(std::isfinite(r.value), "lm train: the loss became " + std::to_string(r.value) + " at step " +
+                                    std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  model.zero_grad();
+  r.loss.loss.backward();
+  if (o.clip > 0) torch::nn::utils::clip_grad_norm_(model.parameters(), o.clip);
+  r.lr = warmup_cosine_lr(o.lr, o.warmup, o.steps, o.min_lr_ratio, step);
+  adam.step(r.lr, o.weight_decay);
+  return r;
+}
+
+// The training losses of one log interval: the mean, per kind, and tokens per second.
+struct LogInterval {
+  KindLosses running;
+  double loss = 0, seconds = 0;
+  int64_t n = 0, tokens = 0;
+  void add(const LmStep& s, double step_seconds) {
+    running.add(s.loss, s.kinds);
+    loss += s.value;
+    tokens += s.tokens;
+    ++n;
+    seconds += step_seconds;
+  }
+  double mean_loss() const { return loss / static_cast<double>(n); }
+  double tokens_per_s() const { return static_cast<double>(tokens) / std::max(seconds, 1e-9); }
+  // The log.jsonl line of the interval ending at `step`; starts the next interval.
+  nlohmann::json close(int64_t step, double lr, const std::vector<ExampleKind>& kinds) {
+    nlohmann::json j{{"step", step}, {"lr", lr}, {"loss", mean_loss()}, {"tokens_per_s", tokens_per_s()}};
+    for (auto k : kinds)
+      if (running.has(k)) j["loss_" + kind_name(k)] = running.mean(k);
+    *this = LogInterval{};
+    return j;
+  }
+};
+
+}  // namespace
+
 LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, const TaskCorpus& val,
                        const LmTrainOptions& o, bool resume) {
   std::ostream& log = o.log ? *o.log : std::cerr;
@@ -430,50 +492,16 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   model->train();
   // Counts this run's steps (so rate and ETA are right after a resume); the status names the step.
   Progress progress("lm train", o.steps - start_step, "steps", &log);
-  KindLosses running;
-  double acc_loss = 0, acc_seconds = 0;
-  int64_t acc_n = 0, acc_tokens = 0;
+  LogInterval interval;
   for (int64_t step = start_step; step < o.steps; ++step) {
     const auto t0 = std::chrono::steady_clock::now();
-    const uint64_t seed = train::step_seed(o.seed, step, kStepSalt);
-    torch::manual_seed(seed);
-    std::mt19937_64 rng(seed);
-    const auto examples = draw_examples(*prompting.maker, train, mixture, o.batch, rng);
-    std::vector<const Example*> ptrs;
-    std::vector<ExampleKind> batch_kinds;
-    for (const auto& e : examples) {
-      ptrs.push_back(&e);
-      batch_kinds.push_back(e.kind);
-    }
-    const auto batch = make_batch(ptrs, o.device);
-    auto l = batch_loss(*model, batch);
-    const double lv = l.loss.item<double>();
-    check(std::isfinite(lv), "lm train: the loss became " + std::to_string(lv) + " at step " + std::to_string(step) +
-                                 "; lower --lr or resume from the last checkpoint");
-    model->zero_grad();
-    l.loss.backward();
-    if (o.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip);
-    const double lr = warmup_cosine_lr(o.lr, o.warmup, o.steps, o.min_lr_ratio, step);
-    adam.step(lr, o.weight_decay);
-
-    running.add(l, batch_kinds);
-    acc_loss += lv;
-    acc_tokens += batch.tokens;
-    ++acc_n;
-    acc_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const auto st = lm_step(*model, adam, *prompting.maker, train, mixture, o, step);
+    interval.add(st, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     const int64_t done = step + 1;
-    const double tokens_per_s = static_cast<double>(acc_tokens) / std::max(acc_seconds, 1e-9);
-    const auto status = status_text(done, acc_loss / static_cast<double>(acc_n), running, kinds, tokens_per_s, lr);
+    const auto status = status_text(done, interval.mean_loss(), interval.running, kinds, interval.tokens_per_s(), st.lr);
     if (train::due(done, o.log_every, o.steps)) {
-      nlohmann::json j{{"step", done}, {"lr", lr}, {"loss", acc_loss / static_cast<double>(acc_n)},
-                       {"tokens_per_s", tokens_per_s}};
-      for (auto k : kinds)
-        if (running.has(k)) j["loss_" + kind_name(k)] = running.mean(k);
-      run.add(j);
-      result.last_loss = acc_loss / static_cast<double>(acc_n);
-      running = KindLosses{};
-      acc_loss = acc_seconds = 0;
-      acc_n = acc_tokens = 0;
+      result.last_loss = interval.mean_loss();
+      run.add(interval.close(done, st.lr, kinds));
     }
     if (train::due(done, o.val_every, o.steps)) {
       auto j = validate(done);
