@@ -11,10 +11,9 @@
 #include <set>
 #include <sstream>
 
-#include "hoi/core/json_file.h"
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
-#include "hoi/core/files.h"
+#include "hoi/core/json_file.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/io/safetensors.h"
@@ -250,10 +249,6 @@ std::string unknown_words(const Vocabulary& vocab, const Split& val, const std::
       }
   return "(" + std::to_string(unknown) + " of " + std::to_string(words) + " " + val_name + " caption words unknown)";
 }
-
-}  // namespace
-
-namespace {
 
 // One optimisation step: the step's batch of distinct sequences (seeded by train::step_seed),
 // symmetric InfoNCE, backward, clipping and AdamW at the scheduled lr. Returns the loss, the

@@ -10,10 +10,10 @@
 #include <filesystem>
 #include <limits>
 
-#include "hoi/core/json_file.h"
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
+#include "hoi/core/json_file.h"
 
 namespace fs = std::filesystem;
 

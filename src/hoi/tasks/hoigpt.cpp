@@ -11,8 +11,10 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
+#include "hoi/core/json_file.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/objects/library.h"
+#include "hoi/synth/trajectory.h"
 #include "hoi/tokenizer/tokenizer.h"
 
 namespace hoi::tasks {
@@ -102,8 +104,10 @@ void StreamConstraint::apply(const std::vector<std::vector<int64_t>>& prefixes, 
 torch::Tensor cross_fade(const torch::Tensor& existing, const torch::Tensor& fresh) {
   check(existing.dim() == 2 && existing.sizes() == fresh.sizes() && existing.size(0) >= 2,
         "cross_fade: expected two [n >= 2, D] frame blocks of one shape");
-  auto tau = torch::linspace(0.0, 1.0, existing.size(0), existing.options()).unsqueeze(1);
-  auto w = tau * tau * tau * (10 + tau * (-15 + 6 * tau));
+  const int64_t n = existing.size(0);
+  auto w = torch::empty({n, 1}, torch::kFloat64);
+  for (int64_t i = 0; i < n; ++i) w.data_ptr<double>()[i] = synth::min_jerk(static_cast<double>(i) / static_cast<double>(n - 1));
+  w = w.to(existing.options());
   return existing * (1 - w) + fresh * w;
 }
 
@@ -158,7 +162,7 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
   m.lm().to(dtype);
   lm::save_t5(m.lm(), lm_dir);
   m.text().save(lm_dir);
-  auto config = nlohmann::json::parse(hoi::read_file((fs::path(src) / "config.json").string()));
+  auto config = read_json_file((fs::path(src) / "config.json").string());
   config["tokenizer"] = "tokenizer";
   config["lm"] = "lm";
   config["templates"] = "templates.json";

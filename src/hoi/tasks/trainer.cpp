@@ -7,17 +7,15 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <iostream>
 #include <memory>
 #include <optional>
 #include <sstream>
 
-#include "hoi/core/json_file.h"
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
-#include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
+#include "hoi/core/json_file.h"
 #include "hoi/core/progress.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/metrics.h"
@@ -371,10 +369,6 @@ std::string status_text(int64_t done, double loss, const KindLosses& running, co
   status << ") " << static_cast<int64_t>(tokens_per_s) << " tok/s lr " << lr;
   return status.str();
 }
-
-}  // namespace
-
-namespace {
 
 // One optimisation step of the schedule: the step's examples (seeded by train::step_seed), their
 // loss, backward, gradient clipping and AdamW at the scheduled lr.

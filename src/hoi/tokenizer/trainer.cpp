@@ -139,8 +139,6 @@ void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, dou
   adam.step(lr, weight_decay);
 }
 
-// ---- losses ---------------------------------------------------------------------------------
-
 namespace {
 constexpr uint64_t kStepSalt = 17;  // train::step_seed's salt of the tokenizer's batches
 }  // namespace
@@ -160,6 +158,8 @@ StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, con
   optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay);
   return r;
 }
+
+// ---- losses ---------------------------------------------------------------------------------
 
 torch::Tensor feature_weights(const LossConfig& l) {
   auto w = torch::ones({L::kFrameDim});
