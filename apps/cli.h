@@ -12,8 +12,8 @@ class App;
 namespace hoi::cli {
 
 struct GlobalOptions {
-  int threads = 0;              // 0: all cores
-  std::string device = "cpu";   // cpu | cuda
+  int threads = 0;             // 0: all cores
+  std::string device = "cpu";  // cpu | cuda
   uint64_t seed = 0;
   std::string assets;           // empty: default asset folder
   std::function<int()> action;  // set by the chosen sub-command

@@ -39,8 +39,9 @@ int run_validate(const ValidateArgs& a, const std::set<std::string>& known) {
     frames += s.n_frames;
   }
   if (a.json) {
-    nlohmann::json j = {{"dir", a.dir}, {"sequences", n}, {"frames", frames}, {"splits", splits},
-                        {"objects", d.stored_objects()}, {"valid", true}};
+    nlohmann::json j = {
+        {"dir", a.dir}, {"sequences", n}, {"frames", frames}, {"splits", splits}, {"objects", d.stored_objects()},
+        {"valid", true}};
     std::cout << j.dump(2) << "\n";
   } else {
     std::cout << a.dir << ": " << n << " sequences, " << frames << " frames, valid\n";
@@ -87,17 +88,25 @@ void print_motion(const std::vector<std::pair<std::string, const measure::GroupS
   row("  hand speed samples", count("hand_speed_samples"), "");
   for (const auto& r : data::motion_references()) {
     const std::string range = fixed(r.lo, 2) + "-" + fixed(r.hi, 2) + (*r.note ? std::string(" (") + r.note + ")" : "");
-    row(std::string("  ") + r.label, [&r](const nlohmann::json& j) { return fixed(j.at(r.key).get<double>(), 3); },
+    row(
+        std::string("  ") + r.label, [&r](const nlohmann::json& j) { return fixed(j.at(r.key).get<double>(), 3); },
         range);
-    if (std::string(r.key) == "articulation_range_median_rad") row("  articulated sequences", count("articulation_sequences"), "");
+    if (std::string(r.key) == "articulation_range_median_rad")
+      row("  articulated sequences", count("articulation_sequences"), "");
     if (std::string(r.key) == "object_bout_median_s") row("  object motion bouts", count("object_bouts"), "");
   }
-  row("  length p90 / max (s)", [](const nlohmann::json& j) {
-    return fixed(j.at("length_p90_s").get<double>(), 1) + "/" + fixed(j.at("length_max_s").get<double>(), 1);
-  }, "");
-  row("  share over 20 s / 30 s", [](const nlohmann::json& j) {
-    return fixed(j.at("share_over_20s").get<double>(), 2) + "/" + fixed(j.at("share_over_30s").get<double>(), 2);
-  }, "");
+  row(
+      "  length p90 / max (s)",
+      [](const nlohmann::json& j) {
+        return fixed(j.at("length_p90_s").get<double>(), 1) + "/" + fixed(j.at("length_max_s").get<double>(), 1);
+      },
+      "");
+  row(
+      "  share over 20 s / 30 s",
+      [](const nlohmann::json& j) {
+        return fixed(j.at("share_over_20s").get<double>(), 2) + "/" + fixed(j.at("share_over_30s").get<double>(), 2);
+      },
+      "");
 }
 
 void print_stats(const measure::DatasetStats& s) {
@@ -134,22 +143,23 @@ void print_stats(const measure::DatasetStats& s) {
   std::cout << "length histogram (frames)\n";
   for (int b = 0; b < measure::kLengthBins; ++b) {
     const int lo = b * measure::kLengthBinWidth;
-    const std::string name = b + 1 < measure::kLengthBins ? std::to_string(lo) + "-" + std::to_string(lo + measure::kLengthBinWidth)
-                                                       : std::to_string(lo) + "+";
+    const std::string name = b + 1 < measure::kLengthBins
+                                 ? std::to_string(lo) + "-" + std::to_string(lo + measure::kLengthBinWidth)
+                                 : std::to_string(lo) + "+";
     row("  " + name, [b](const auto& g) { return std::to_string(g.length_histogram[b]); });
   }
   std::cout << "actions (spans)\n";
   count(&measure::GroupStats::actions);
   std::cout << "objects (sequences)\n";
   count(&measure::GroupStats::objects);
-  row("captions per sequence", [](const auto& g) { return fixed(double(g.captions) / std::max<int64_t>(1, g.sequences), 2); });
+  row("captions per sequence",
+      [](const auto& g) { return fixed(double(g.captions) / std::max<int64_t>(1, g.sequences), 2); });
   row("caption vocabulary (words)", [](const auto& g) { return std::to_string(g.vocabulary); });
   row("penetration mean (mm)", [](const auto& g) { return fixed(g.penetration_mean_mm, 2); });
   row("penetration p99 (mm)", [](const auto& g) { return fixed(g.penetration_p99_mm, 2); });
   row("penetration max (mm)", [](const auto& g) { return fixed(g.penetration_max_mm, 2); });
-  row("IV hand-frames (of near)", [](const auto& g) {
-    return std::to_string(g.iv_evaluated) + "/" + std::to_string(g.iv_candidates);
-  });
+  row("IV hand-frames (of near)",
+      [](const auto& g) { return std::to_string(g.iv_evaluated) + "/" + std::to_string(g.iv_candidates); });
   row("IV mean (cm3)", [](const auto& g) { return fixed(g.iv_mean_cm3, 3); });
   row("IV max (cm3)", [](const auto& g) { return fixed(g.iv_max_cm3, 3); });
   row("contact ratio left", [](const auto& g) { return fixed(g.contact_ratio(hand::Side::kLeft), 3); });
@@ -217,10 +227,11 @@ int run_show(const ShowArgs& a) {
   if (!known) {
     const size_t n = d.sequences().size();
     std::string some;
-    for (size_t i = 0; i < std::min<size_t>(3, n); ++i) some += std::string(i ? ", '" : ": '") + d.sequences()[i].id + "'";
+    for (size_t i = 0; i < std::min<size_t>(3, n); ++i)
+      some += std::string(i ? ", '" : ": '") + d.sequences()[i].id + "'";
     throw Error("dataset '" + a.dir + "' has no sequence '" + a.id + "' (it holds " + std::to_string(n) + some +
-                (n > 3 ? ", ..." : "") +
-                "); list every id with: grep -o '\"id\": *\"[^\"]*\"' " + a.dir + "/manifest.jsonl");
+                (n > 3 ? ", ..." : "") + "); list every id with: grep -o '\"id\": *\"[^\"]*\"' " + a.dir +
+                "/manifest.jsonl");
   }
   const data::SequenceInfo& info = d.info(a.id);
   const data::HoiSequence seq = d.load(a.id);
@@ -238,8 +249,8 @@ int run_show(const ShowArgs& a) {
     opt.render.width = 260;
     opt.render.height = 240;
     render::write_png(a.png, render::render_filmstrip(meshes, a.panels, opt));
-    std::cout << "wrote " << a.png << " (" << std::min<int64_t>(a.panels, seq.n_frames()) << " of "
-              << seq.n_frames() << " frames)\n";
+    std::cout << "wrote " << a.png << " (" << std::min<int64_t>(a.panels, seq.n_frames()) << " of " << seq.n_frames()
+              << " frames)\n";
   }
   if (!a.glb.empty()) {
     render::write_glb(a.glb, meshes);
@@ -262,7 +273,8 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
     };
   });
   auto sa = std::make_shared<StatsArgs>();
-  auto* st = data->add_subcommand("stats", "counts, lengths, vocabulary, penetration, volume, contact, slip and motion");
+  auto* st =
+      data->add_subcommand("stats", "counts, lengths, vocabulary, penetration, volume, contact, slip and motion");
   st->add_option("dir", sa->dir, "dataset folder")->required();
   st->add_flag("--json", sa->json, "print every statistic as JSON");
   st->add_option("--iv-frames", sa->iv_frames, "hand-frames near the object whose interpenetration volume is sampled")
@@ -276,7 +288,9 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   show->add_option("id", sh->id, "sequence id (manifest.jsonl)")->required();
   show->add_option("--png", sh->png, "write a filmstrip picture");
   show->add_option("--glb", sh->glb, "write an animated glTF of the whole sequence");
-  show->add_option("--panels", sh->panels, "frames in the filmstrip")->capture_default_str()->check(CLI::PositiveNumber);
+  show->add_option("--panels", sh->panels, "frames in the filmstrip")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   show->callback([sh, &g] { g.action = [sh] { return run_show(*sh); }; });
   register_data_synth(*data, g);
 });

@@ -45,7 +45,8 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   const auto& v = r.validation;
   std::cout << "eval train-evaluator: " << r.steps << " steps, last loss " << r.last_loss << "; " << r.split;
   if (v.batches > 0)
-    std::cout << " R-Precision top-1 " << v.top[0] << " top-2 " << v.top[1] << " top-3 " << v.top[2] << ", MM-Dist " << v.mm_dist;
+    std::cout << " R-Precision top-1 " << v.top[0] << " top-2 " << v.top[1] << " top-3 " << v.top[2] << ", MM-Dist "
+              << v.mm_dist;
   else
     std::cout << " R-Precision not scored (fewer than 32 sequences)";
   std::cout << "; evaluator folder " << a.out << "\n";
@@ -83,7 +84,8 @@ struct ProtocolArgs {
 int report(const ProtocolArgs& a, const nlohmann::json& j, const std::string& table) {
   if (!a.markdown.empty()) {
     std::string old = std::filesystem::exists(a.markdown) ? hoi::read_file(a.markdown) : "";
-    hoi::write_file_atomic(a.markdown, old.empty() ? table : old + table.substr(table.find('\n', table.find('\n') + 1) + 1));
+    hoi::write_file_atomic(a.markdown,
+                           old.empty() ? table : old + table.substr(table.find('\n', table.find('\n') + 1) + 1));
   }
   std::cout << (a.json ? j.dump(2) + "\n" : table);
   return 0;
@@ -116,8 +118,8 @@ int run_baseline(const BaselineArgs& a, const GlobalOptions& g) {
   const auto task = tasks::task_from_name(a.task);
   if (task == tasks::Task::kPredict || task == tasks::Task::kInterpolate) {
     tasks::write_completion_baseline(ds, task, a.kind, a.out, a.split);
-    std::cout << "eval baseline: " << a.kind << " " << a.task << " for the " << a.split << " split of " << a.data << " -> "
-              << a.out << "\n";
+    std::cout << "eval baseline: " << a.kind << " " << a.task << " for the " << a.split << " split of " << a.data
+              << " -> " << a.out << "\n";
     return 0;
   }
   check(task == tasks::Task::kTextToHoi || task == tasks::Task::kHoiToText,
@@ -126,10 +128,10 @@ int run_baseline(const BaselineArgs& a, const GlobalOptions& g) {
     std::optional<eval::Evaluator> ev;
     if (a.kind == "nearest") ev.emplace(eval::Evaluator::load(a.evaluator));
     eval::write_text_baseline(ds, a.kind, a.out, a.split, g.seed, ev ? &*ev : nullptr);
-  }
-  else eval::write_motion_baseline(ds, a.kind, a.sigma, a.out, a.split, g.seed);
-  std::cout << "eval baseline: " << a.kind << (a.text ? " captions" : " motion") << " for the " << a.split << " split of "
-            << a.data << " -> " << a.out << "\n";
+  } else
+    eval::write_motion_baseline(ds, a.kind, a.sigma, a.out, a.split, g.seed);
+  std::cout << "eval baseline: " << a.kind << (a.text ? " captions" : " motion") << " for the " << a.split
+            << " split of " << a.data << " -> " << a.out << "\n";
   return 0;
 }
 
@@ -144,9 +146,9 @@ std::string completion_table(const std::string& name, const nlohmann::json& j) {
     if (!j.contains(key)) return std::string("–");
     return eval::format_interval({j[key]["mean"].get<double>(), j[key]["ci95"].get<double>(), 2}, 1);
   };
-  return "| method | ADE mm ↓ | FDE mm ↓ | object mm ↓ | object deg ↓ |\n| --- | --- | --- | --- | --- |\n| " + name + " | " +
-         cell("ade_mm") + " | " + cell("fde_mm") + " | " + cell("object_translation_mm") + " | " + cell("object_rotation_deg") +
-         " |\n";
+  return "| method | ADE mm ↓ | FDE mm ↓ | object mm ↓ | object deg ↓ |\n| --- | --- | --- | --- | --- |\n| " + name +
+         " | " + cell("ade_mm") + " | " + cell("fde_mm") + " | " + cell("object_translation_mm") + " | " +
+         cell("object_rotation_deg") + " |\n";
 }
 
 int run_complete(const CompleteArgs& a) {
@@ -166,8 +168,10 @@ void add_protocol_options(CLI::App* c, ProtocolArgs& a, const char* generated_he
   c->add_option("--generated", a.generated, generated_help)->required();
   c->add_option("--evaluator", a.evaluator, "evaluator folder")->capture_default_str();
   c->add_option("--split", a.options.split, "real split the generations answer")->capture_default_str();
-  c->add_option("--batch", a.options.batch, "R-Precision batch size (the protocol's 32; smaller only for tiny sets)")->capture_default_str();
-  c->add_option("--repeats", a.options.repeats, "repeats with seeds seed … seed+repeats-1 (mean ± 95% interval)")->capture_default_str();
+  c->add_option("--batch", a.options.batch, "R-Precision batch size (the protocol's 32; smaller only for tiny sets)")
+      ->capture_default_str();
+  c->add_option("--repeats", a.options.repeats, "repeats with seeds seed … seed+repeats-1 (mean ± 95% interval)")
+      ->capture_default_str();
   c->add_option("--name", a.name, "row name in the table")->capture_default_str();
   c->add_option("--markdown", a.markdown, "append the table row to this Markdown file");
   c->add_flag("--json", a.json, "print JSON instead of the table row");
@@ -182,7 +186,8 @@ struct GenerateArgs {
 int run_generate(GenerateArgs a, const GlobalOptions& g) {
   a.options.task = tasks::task_from_name(a.task);
   a.options.decode.seed = g.seed;
-  auto model = tasks::HoiGpt::load(a.model, g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU));
+  auto model =
+      tasks::HoiGpt::load(a.model, g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU));
   objects::ObjectLibrary lib;
   auto ds = data::Dataset::open(a.data, std::set<std::string>(lib.names().begin(), lib.names().end()));
   const auto corpus = a.corpus.empty() ? tasks::default_corpus_dir(a.data, model.tokenizer_dir()) : a.corpus;
@@ -197,19 +202,24 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   ev->require_subcommand(1);
 
   auto ta = std::make_shared<TrainArgs>();
-  auto* tr = ev->add_subcommand("train-evaluator", "train the text-HOI evaluator contrastively on a dataset's training split");
+  auto* tr =
+      ev->add_subcommand("train-evaluator", "train the text-HOI evaluator contrastively on a dataset's training split");
   tr->add_option("--data", ta->data, "dataset folder (hoigpt data synth)")->required();
-  tr->add_option("--out", ta->out, "evaluator folder to write (config.json, model.safetensors, log.jsonl, loss.png)")->required();
+  tr->add_option("--out", ta->out, "evaluator folder to write (config.json, model.safetensors, log.jsonl, loss.png)")
+      ->required();
   tr->add_option("--steps", ta->train.steps, "optimisation steps")->capture_default_str();
-  tr->add_option("--batch", ta->train.batch, "caption-motion pairs per step (in-batch negatives)")->capture_default_str();
+  tr->add_option("--batch", ta->train.batch, "caption-motion pairs per step (in-batch negatives)")
+      ->capture_default_str();
   tr->add_option("--lr", ta->train.lr, "peak learning rate (AdamW, warm-up then cosine)")->capture_default_str();
-  tr->add_option("--temperature", ta->train.temperature, "InfoNCE temperature on cosine similarity")->capture_default_str();
+  tr->add_option("--temperature", ta->train.temperature, "InfoNCE temperature on cosine similarity")
+      ->capture_default_str();
   tr->add_option("--val-every", ta->train.val_every, "validation interval in steps")->capture_default_str();
   tr->add_option("--save-every", ta->train.save_every, "checkpoint interval in steps")->capture_default_str();
   tr->add_option("--log-every", ta->train.log_every, "log interval in steps")->capture_default_str();
   tr->add_option("--workers", ta->workers, "data-loading threads (0 = all cores)")->capture_default_str();
   tr->add_option("--stop-after", ta->stop_after, "checkpoint and stop after N steps of this run (resume later)");
-  tr->add_flag("--resume", ta->resume, "continue the run in --out where its last checkpoint left it (--steps may change)");
+  tr->add_flag("--resume", ta->resume,
+               "continue the run in --out where its last checkpoint left it (--steps may change)");
   tr->callback([ta, &g] { g.action = [ta, &g] { return run_train(*ta, g); }; });
 
   auto ea = std::make_shared<EmbedArgs>();
@@ -222,38 +232,51 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   em->callback([ea, &g] { g.action = [ea] { return run_embed(*ea); }; });
 
   auto mo = std::make_shared<ProtocolArgs>();
-  auto* cm = ev->add_subcommand("motion", "generated motion against a split: FID, Diversity, R-Precision, MM-Dist, MModality, IV (Table 1)");
+  auto* cm = ev->add_subcommand(
+      "motion", "generated motion against a split: FID, Diversity, R-Precision, MM-Dist, MModality, IV (Table 1)");
   add_protocol_options(cm, *mo, "generated dataset folder (ids <test id> or <test id>__<k>)");
-  cm->add_option("--iv-sequences", mo->options.iv_sequences, "generated sequences whose interpenetration volume is measured (0 = none)")->capture_default_str();
+  cm->add_option("--iv-sequences", mo->options.iv_sequences,
+                 "generated sequences whose interpenetration volume is measured (0 = none)")
+      ->capture_default_str();
   cm->add_option("--iv-frames", mo->options.iv_frames, "frames per sequence for the volume")->capture_default_str();
   cm->callback([mo, &g] { g.action = [mo, &g] { return run_motion(*mo, g); }; });
 
   auto te = std::make_shared<ProtocolArgs>();
-  auto* ct = ev->add_subcommand("text", "generated captions against a split's motion: R-Precision top-1/2/3, MM-Dist (Table 4)");
+  auto* ct = ev->add_subcommand(
+      "text", "generated captions against a split's motion: R-Precision top-1/2/3, MM-Dist (Table 4)");
   add_protocol_options(ct, *te, "JSON lines {\"id\": TEST_ID, \"text\": CAPTION}");
   ct->callback([te, &g] { g.action = [te, &g] { return run_text(*te, g); }; });
 
   auto ge = std::make_shared<GenerateArgs>();
-  auto* cg = ev->add_subcommand("generate", "answer the whole test split with a hoigpt model, in the layout eval motion / eval text read");
+  auto* cg = ev->add_subcommand(
+      "generate", "answer the whole test split with a hoigpt model, in the layout eval motion / eval text read");
   cg->add_option("--model", ge->model, "hoigpt model folder")->capture_default_str();
   cg->add_option("--data", ge->data, "dataset folder")->required();
   cg->add_option("--task", ge->task, "t2hoi | hoi2t | predict | interpolate | handgen")->capture_default_str();
   cg->add_option("--out", ge->out, "generated folder (motion tasks) or JSON-lines file (hoi2t)")->required();
-  cg->add_option("--samples", ge->options.samples, "generations per test sequence (>= 2 for MultiModality; sampled)")->capture_default_str();
+  cg->add_option("--samples", ge->options.samples, "generations per test sequence (>= 2 for MultiModality; sampled)")
+      ->capture_default_str();
   cg->add_option("--batch", ge->options.batch, "test sequences per generation batch")->capture_default_str();
-  cg->add_option("--max-sequences", ge->options.max_sequences, "answer only the first N test sequences (0 = all)")->capture_default_str();
-  cg->add_flag("--held-out-templates", ge->options.held_out_templates, "prompts from the held-out fifth of the templates");
+  cg->add_option("--max-sequences", ge->options.max_sequences, "answer only the first N test sequences (0 = all)")
+      ->capture_default_str();
+  cg->add_flag("--held-out-templates", ge->options.held_out_templates,
+               "prompts from the held-out fifth of the templates");
   cg->add_flag("--sample", ge->options.decode.do_sample, "sample instead of greedy decoding");
   cg->add_option("--temperature", ge->options.decode.temperature, "sampling temperature")->capture_default_str();
-  cg->add_option("--top-k", ge->options.decode.top_k, "sampling: keep the k most likely tokens (0 = all)")->capture_default_str();
-  cg->add_option("--corpus", ge->corpus, "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
+  cg->add_option("--top-k", ge->options.decode.top_k, "sampling: keep the k most likely tokens (0 = all)")
+      ->capture_default_str();
+  cg->add_option("--corpus", ge->corpus,
+                 "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();
   cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
 
   auto ca = std::make_shared<CompleteArgs>();
-  auto* cc = ev->add_subcommand("complete", "completions against a split on the frames the task produced: ADE, FDE, object error (Table 2)");
+  auto* cc = ev->add_subcommand(
+      "complete", "completions against a split on the frames the task produced: ADE, FDE, object error (Table 2)");
   cc->add_option("--data", ca->data, "dataset folder with the real split")->required();
-  cc->add_option("--generated", ca->generated, "generated dataset folder (ids <test id> or <test id>__<k>, the real lengths)")->required();
+  cc->add_option("--generated", ca->generated,
+                 "generated dataset folder (ids <test id> or <test id>__<k>, the real lengths)")
+      ->required();
   cc->add_option("--task", ca->task, "predict | interpolate | handgen")->capture_default_str();
   cc->add_option("--split", ca->split, "real split the completions answer")->capture_default_str();
   cc->add_option("--name", ca->name, "row name in the table")->capture_default_str();
@@ -262,16 +285,22 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   cc->callback([ca, &g] { g.action = [ca] { return run_complete(*ca); }; });
 
   auto ba = std::make_shared<BaselineArgs>();
-  auto* cb = ev->add_subcommand("baseline", "write baseline generations: real, random, retrieval, noise (motion), real, random (--text), "
-                                            "hold, velocity (--task predict), linear (--task interpolate)");
+  auto* cb =
+      ev->add_subcommand("baseline",
+                         "write baseline generations: real, random, retrieval, noise (motion), real, random (--text), "
+                         "hold, velocity (--task predict), linear (--task interpolate)");
   cb->add_option("--data", ba->data, "dataset folder")->required();
   cb->add_option("--task", ba->task, "t2hoi | predict | interpolate")->capture_default_str();
-  cb->add_option("--kind", ba->kind, "real | random | retrieval | noise | mean; --text: real | random | nearest; hold | velocity (predict); linear (interpolate)")->capture_default_str();
+  cb->add_option("--kind", ba->kind,
+                 "real | random | retrieval | noise | mean; --text: real | random | nearest; hold | velocity "
+                 "(predict); linear (interpolate)")
+      ->capture_default_str();
   cb->add_option("--sigma", ba->sigma, "noise: standard deviations of each feature")->capture_default_str();
   cb->add_option("--split", ba->split, "split to answer")->capture_default_str();
   cb->add_option("--out", ba->out, "generated folder (motion) or JSON-lines file (--text)")->required();
   cb->add_flag("--text", ba->text, "captions instead of motion");
-  cb->add_option("--evaluator", ba->evaluator, "evaluator folder (the nearest-caption baseline)")->capture_default_str();
+  cb->add_option("--evaluator", ba->evaluator, "evaluator folder (the nearest-caption baseline)")
+      ->capture_default_str();
   cb->callback([ba, &g] { g.action = [ba, &g] { return run_baseline(*ba, g); }; });
 });
 

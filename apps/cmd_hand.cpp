@@ -1,7 +1,7 @@
 // `hoigpt hand …`: the hand model's facts (info) and pictures of named poses (show).
+#include <torch/torch.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <torch/torch.h>
 
 #include <iomanip>
 #include <iostream>
@@ -67,8 +67,8 @@ int run_info(const HandArgs& a) {
               << h["source"].get<std::string>() << ")\n"
               << "  joints " << h["joints"] << " (MANO order), keypoints " << h["keypoints"] << ", mesh "
               << h["vertices"] << " vertices / " << h["faces"] << " faces\n"
-              << std::fixed << std::setprecision(3) << "  rest extent " << h["rest_extent_m"][0].get<float>()
-              << " x " << h["rest_extent_m"][1].get<float>() << " x " << h["rest_extent_m"][2].get<float>()
+              << std::fixed << std::setprecision(3) << "  rest extent " << h["rest_extent_m"][0].get<float>() << " x "
+              << h["rest_extent_m"][1].get<float>() << " x " << h["rest_extent_m"][2].get<float>()
               << " m, wrist to middle fingertip " << h["wrist_to_middle_tip_m"].get<float>() << " m\n";
   }
   return 0;

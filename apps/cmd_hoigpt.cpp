@@ -13,8 +13,8 @@
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/tasks/hoigpt.h"
-#include "hoi/tasks/outputs.h"
 #include "hoi/tasks/model_folder.h"
+#include "hoi/tasks/outputs.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "hoi/viz/train_plots.h"
@@ -24,7 +24,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-torch::Device device_of(const GlobalOptions& g) { return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU); }
+torch::Device device_of(const GlobalOptions& g) {
+  return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
+}
 
 data::Dataset open_dataset(const std::string& dir) {
   objects::ObjectLibrary lib;
@@ -92,8 +94,8 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   }
   a.o.on_checkpoint = viz::lm_loss_plot();
   auto r = tasks::train_lm(a.out, train, val, a.o, a.resume);
-  std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss << "; model folder "
-            << a.out << "\n";
+  std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss
+            << "; model folder " << a.out << "\n";
   return 0;
 }
 
@@ -190,8 +192,8 @@ int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
   }
   tasks::write_sequences(a.out, seqs);
   tasks::write_views(views, titles, a.png, a.glb.empty() ? "" : a.glb);
-  std::cout << tasks::task_name(task) << ": " << seqs.size() << " sequence(s) of " << seq.n_frames() << " frames -> " << a.out
-            << "\n";
+  std::cout << tasks::task_name(task) << ": " << seqs.size() << " sequence(s) of " << seq.n_frames() << " frames -> "
+            << a.out << "\n";
   return 0;
 }
 
@@ -210,7 +212,8 @@ int run_export(const ExportArgs& a) {
 
 static Register reg([](CLI::App& app, GlobalOptions& g) {
   auto cor = std::make_shared<CorpusArgs>();
-  auto* cc = app.add_subcommand("corpus", "encode a dataset's splits once for the language model (both stages read it)");
+  auto* cc =
+      app.add_subcommand("corpus", "encode a dataset's splits once for the language model (both stages read it)");
   cc->add_option("--data", cor->data, "dataset folder")->required();
   cc->add_option("--tokenizer", cor->tokenizer, "HOI tokenizer folder")->required();
   cc->add_option("--out", cor->out, "corpus folder (default: DATA/lm-corpus/<tokenizer digest>)");
@@ -219,39 +222,58 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cc->callback([cor, &g] { g.action = [cor] { return run_corpus(*cor); }; });
 
   auto tr = std::make_shared<TrainArgs>();
-  auto* ct = app.add_subcommand("train", "train HOIGPT's language model: --stage pretrain (span corruption) or instruct (the five tasks)");
+  auto* ct = app.add_subcommand(
+      "train", "train HOIGPT's language model: --stage pretrain (span corruption) or instruct (the five tasks)");
   ct->add_option("--data", tr->data, "dataset folder")->required();
   ct->add_option("--tokenizer", tr->tokenizer, "HOI tokenizer folder (e.g. models/tokenizer-small)")->required();
-  ct->add_option("--out", tr->out, "model folder to write (config.json, tokenizer/, lm/, templates.json, log.jsonl, loss.png)")->required();
-  ct->add_option("--stage", tr->o.stage, "pretrain or instruct")->check(CLI::IsMember({"pretrain", "instruct"}))->capture_default_str();
+  ct->add_option("--out", tr->out,
+                 "model folder to write (config.json, tokenizer/, lm/, templates.json, log.jsonl, loss.png)")
+      ->required();
+  ct->add_option("--stage", tr->o.stage, "pretrain or instruct")
+      ->check(CLI::IsMember({"pretrain", "instruct"}))
+      ->capture_default_str();
   ct->add_option("--init", tr->init, "start from this hoigpt model folder (e.g. the pretrain stage's)");
-  ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, small, base) or a Hugging Face T5 folder")->capture_default_str();
-  ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")->capture_default_str();
-  ct->add_option("--corpus", tr->corpus, "corpus folder (default: DATA/lm-corpus/<tokenizer digest>, built when missing)");
+  ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, small, base) or a Hugging Face T5 folder")
+      ->capture_default_str();
+  ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")
+      ->capture_default_str();
+  ct->add_option("--corpus", tr->corpus,
+                 "corpus folder (default: DATA/lm-corpus/<tokenizer digest>, built when missing)");
   ct->add_option("--steps", tr->o.steps, "optimizer steps in all")->capture_default_str();
   ct->add_option("--batch", tr->o.batch, "examples per step")->capture_default_str();
   ct->add_option("--lr", tr->o.lr, "peak learning rate")->capture_default_str();
   ct->add_option("--warmup", tr->o.warmup, "warm-up steps")->capture_default_str();
   ct->add_option("--min-lr-ratio", tr->o.min_lr_ratio, "cosine floor, of --lr")->capture_default_str();
   ct->add_option("--clip", tr->o.clip, "gradient-norm clip (0 = off)")->capture_default_str();
-  ct->add_option("--weight-decay", tr->o.weight_decay, "AdamW decoupled weight decay (matrices only)")->capture_default_str();
+  ct->add_option("--weight-decay", tr->o.weight_decay, "AdamW decoupled weight decay (matrices only)")
+      ->capture_default_str();
   ct->add_option("--val-examples", tr->o.val_examples, "validation examples per task kind")->capture_default_str();
-  ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")->capture_default_str();
-  ct->add_option("--length-prob", tr->o.examples.length_prob, "share of text->HOI prompts that state the length")->capture_default_str();
-  ct->add_option("--noise-density", tr->o.examples.spans.noise_density, "span corruption: masked share of tokens")->capture_default_str();
-  ct->add_option("--mean-span", tr->o.examples.spans.mean_span, "span corruption: mean span length")->capture_default_str();
+  ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")
+      ->capture_default_str();
+  ct->add_option("--length-prob", tr->o.examples.length_prob, "share of text->HOI prompts that state the length")
+      ->capture_default_str();
+  ct->add_option("--noise-density", tr->o.examples.spans.noise_density, "span corruption: masked share of tokens")
+      ->capture_default_str();
+  ct->add_option("--mean-span", tr->o.examples.spans.mean_span, "span corruption: mean span length")
+      ->capture_default_str();
   ct->add_option("--mixture", tr->mixture, "task mixture as JSON, e.g. {\"t2hoi\": 0.5, \"hoi2t\": 0.5}");
   ct->add_option("--evaluator", tr->o.evaluator, "evaluator folder for the validation's text->HOI R-Precision");
   ct->add_option("--val-every", tr->o.val_every, "steps per validation")->capture_default_str();
   ct->add_option("--save-every", tr->o.save_every, "steps per checkpoint")->capture_default_str();
   ct->add_option("--log-every", tr->o.log_every, "steps per log line")->capture_default_str();
-  ct->add_option("--stop-after", tr->o.stop_after, "stop with a checkpoint after this many steps of this run (0 = run to the end)")->capture_default_str();
+  ct->add_option("--stop-after", tr->o.stop_after,
+                 "stop with a checkpoint after this many steps of this run (0 = run to the end)")
+      ->capture_default_str();
   ct->add_option("--workers", tr->workers, "threads for building the corpus")->capture_default_str();
   ct->add_flag("--resume", tr->resume, "continue the run in --out exactly from its last checkpoint");
-  ct->callback([tr, &g] { tr->o.seed = g.seed; g.action = [tr, &g] { return run_train(*tr, g); }; });
+  ct->callback([tr, &g] {
+    tr->o.seed = g.seed;
+    g.action = [tr, &g] { return run_train(*tr, g); };
+  });
 
   auto ex = std::make_shared<ExportArgs>();
-  auto* ce = app.add_subcommand("export", "copy a trained model folder for shipping: LM weights in bfloat16, no training state");
+  auto* ce = app.add_subcommand("export",
+                                "copy a trained model folder for shipping: LM weights in bfloat16, no training state");
   ce->add_option("--model", ex->model, "trained hoigpt model folder")->required();
   ce->add_option("--out", ex->out, "folder to write")->required();
   ce->add_option("--dtype", ex->dtype, "bfloat16 or float32")->capture_default_str();
@@ -262,7 +284,9 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("text", ge->texts, "sentence(s), each naming an object of the library")->required();
   cg->add_option("--model", ge->model, "hoigpt model folder")->capture_default_str();
   cg->add_option("--out", ge->out, "dataset folder to write")->required();
-  cg->add_option("--seconds", ge->request.seconds, "length in seconds (0 = the model decides; beyond 9.8 s by continuation)")->capture_default_str();
+  cg->add_option("--seconds", ge->request.seconds,
+                 "length in seconds (0 = the model decides; beyond 9.8 s by continuation)")
+      ->capture_default_str();
   cg->add_option("--object", ge->request.object, "object library name (default: the object the sentence names)");
   cg->add_option("--png", ge->png, "filmstrip picture of the results");
   cg->add_option("--glb", ge->glb, "animated glTF of the first result");
@@ -278,7 +302,8 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cc2->callback([ca, &g] { g.action = [ca, &g] { return run_caption(*ca, g); }; });
 
   auto co = std::make_shared<SequenceArgs>();
-  auto* cm = app.add_subcommand("complete", "prediction (--predict: the first fifth given) or in-betweening (--interpolate: 25-75% hidden)");
+  auto* cm = app.add_subcommand(
+      "complete", "prediction (--predict: the first fifth given) or in-betweening (--interpolate: 25-75% hidden)");
   cm->add_option("--model", co->model, "hoigpt model folder")->capture_default_str();
   cm->add_option("--data", co->data, "dataset folder")->required();
   cm->add_option("id", co->id, "sequence id")->required();
@@ -291,7 +316,9 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   add_decoding(cm, co->o);
   cm->callback([co, &g] {
     check(co->predict || co->interpolate, "complete: give --predict or --interpolate");
-    g.action = [co, &g] { return run_complete(*co, co->predict ? tasks::Task::kPredict : tasks::Task::kInterpolate, g); };
+    g.action = [co, &g] {
+      return run_complete(*co, co->predict ? tasks::Task::kPredict : tasks::Task::kInterpolate, g);
+    };
   });
 
   auto hg = std::make_shared<SequenceArgs>();

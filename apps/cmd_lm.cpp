@@ -1,9 +1,9 @@
 // `hoigpt lm …`: the T5 language model — init (random weights in the Hugging Face layout), forward
 // (logits of given ids), generate (text or ids in, decoding flags), bench; train-spm / tokenize /
 // detokenize come from cmd_lm_text.cpp.
+#include <torch/utils.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <torch/utils.h>
 
 #include <filesystem>
 #include <iomanip>
@@ -27,7 +27,9 @@ std::vector<int64_t> parse_ids(const std::string& text, const std::string& flag)
   return parse_numbers(text, flag, "1,2,3");
 }
 
-torch::Device device_of(const GlobalOptions& g) { return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU); }
+torch::Device device_of(const GlobalOptions& g) {
+  return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
+}
 
 torch::ScalarType dtype_of(const std::string& name) {
   if (name == "float32") return torch::kFloat;
@@ -51,7 +53,8 @@ int run_init(const InitArgs& a, const GlobalOptions& g) {
   std::optional<lm::TextTokenizer> tok;
   if (!a.tokenizer.empty()) {
     tok = load_tokenizer(a.tokenizer, a.hoi_codes);
-    check(a.vocab == 0 || a.vocab >= tok->size(), "--vocab " + std::to_string(a.vocab) + " is smaller than the tokenizer's " +
+    check(a.vocab == 0 || a.vocab >= tok->size(), "--vocab " + std::to_string(a.vocab) +
+                                                      " is smaller than the tokenizer's " +
                                                       std::to_string(tok->size()) + " tokens");
     if (a.vocab == 0) config.vocab_size = tok->size();
   } else {
@@ -63,8 +66,8 @@ int run_init(const InitArgs& a, const GlobalOptions& g) {
   if (tok) tok->save(a.out);
   int64_t params = 0;
   for (auto& p : model->parameters()) params += p.numel();
-  std::cout << "lm init: " << a.preset << " (" << params << " parameters, vocabulary " << config.vocab_size << ") -> " << a.out
-            << (tok ? " with its text tokenizer" : "") << "\n";
+  std::cout << "lm init: " << a.preset << " (" << params << " parameters, vocabulary " << config.vocab_size << ") -> "
+            << a.out << (tok ? " with its text tokenizer" : "") << "\n";
   return 0;
 }
 
@@ -107,7 +110,8 @@ int run_forward(const ForwardArgs& a, const GlobalOptions& g) {
   auto dec = parse_ids(a.decoder_ids, "--decoder-ids");
   for (auto [ids, flag] : {std::pair{&enc, "--encoder-ids"}, {&dec, "--decoder-ids"}})
     for (auto id : *ids)
-      check(id < V, std::string(flag) + ": token id " + std::to_string(id) + " is outside the vocabulary of " + std::to_string(V));
+      check(id < V, std::string(flag) + ": token id " + std::to_string(id) + " is outside the vocabulary of " +
+                        std::to_string(V));
   torch::NoGradGuard guard;
   auto opts = torch::TensorOptions().dtype(torch::kLong).device(device_of(g));
   auto e = torch::tensor(enc, torch::kLong).unsqueeze(0).to(opts.device());
@@ -125,7 +129,8 @@ int run_forward(const ForwardArgs& a, const GlobalOptions& g) {
       auto [vals, idx] = logits.topk(a.top, -1);
       for (int64_t t = 0; t < T; ++t) {
         nlohmann::json row = nlohmann::json::array();
-        for (int k = 0; k < a.top; ++k) row.push_back({{"id", idx[t][k].item<int64_t>()}, {"logit", vals[t][k].item<double>()}});
+        for (int k = 0; k < a.top; ++k)
+          row.push_back({{"id", idx[t][k].item<int64_t>()}, {"logit", vals[t][k].item<double>()}});
         j["top"].push_back(row);
       }
     }
@@ -136,7 +141,8 @@ int run_forward(const ForwardArgs& a, const GlobalOptions& g) {
   for (int64_t t = 0; t < T; ++t) {
     std::cout << "position " << t << " (input " << dec[t] << "):";
     for (int64_t k = 0; k < vals.size(1); ++k)
-      std::cout << "  " << idx[t][k].item<int64_t>() << " " << std::fixed << std::setprecision(4) << vals[t][k].item<double>();
+      std::cout << "  " << idx[t][k].item<int64_t>() << " " << std::fixed << std::setprecision(4)
+                << vals[t][k].item<double>();
     std::cout << "\n";
   }
   return 0;
@@ -160,8 +166,9 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
   if (has_tokenizer(a.model)) tok = lm::TextTokenizer::load(a.model);
   std::vector<std::vector<int64_t>> inputs;
   for (const auto& text : a.inputs) {
-    check(tok.has_value(), a.model + " has no spiece.model, so --input text cannot be tokenized; give --input-ids or add a "
-                                     "tokenizer (`hoigpt lm train-spm`, then `hoigpt lm init --tokenizer DIR`)");
+    check(tok.has_value(), a.model +
+                               " has no spiece.model, so --input text cannot be tokenized; give --input-ids or add a "
+                               "tokenizer (`hoigpt lm train-spm`, then `hoigpt lm init --tokenizer DIR`)");
     check(text.find_first_not_of(" \t\n") != std::string::npos, "--input is empty; give a prompt");
     inputs.push_back(tok->encode(text));
   }
@@ -188,11 +195,19 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
       const auto& gen = out[i][k];
       std::string text = tok ? tok->decode(gen.ids, !a.keep_special) : "";
       if (a.json) {
-        j.push_back({{"input", i}, {"rank", k}, {"ids", gen.ids}, {"text", text}, {"finished", gen.finished}, {"score", gen.score}});
+        j.push_back({{"input", i},
+                     {"rank", k},
+                     {"ids", gen.ids},
+                     {"text", text},
+                     {"finished", gen.finished},
+                     {"score", gen.score}});
       } else {
-        std::cout << (out.size() > 1 ? "[" + std::to_string(i) + "] " : "") << (out[i].size() > 1 ? "#" + std::to_string(k) + " " : "");
-        if (tok) std::cout << text;
-        else for (size_t t = 0; t < gen.ids.size(); ++t) std::cout << (t ? "," : "") << gen.ids[t];
+        std::cout << (out.size() > 1 ? "[" + std::to_string(i) + "] " : "")
+                  << (out[i].size() > 1 ? "#" + std::to_string(k) + " " : "");
+        if (tok)
+          std::cout << text;
+        else
+          for (size_t t = 0; t < gen.ids.size(); ++t) std::cout << (t ? "," : "") << gen.ids[t];
         std::cout << (gen.finished ? "" : "  [stopped at --max-new-tokens]") << "\n";
       }
     }
@@ -235,14 +250,18 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* ci = lm->add_subcommand("init", "a model with random weights, saved in the Hugging Face layout");
   ci->add_option("--preset", init->preset, "sizes")->check(CLI::IsMember(lm::t5_preset_names()))->capture_default_str();
   ci->add_option("--out", init->out, "model folder to write")->required();
-  ci->add_option("--vocab", init->vocab, "vocabulary size (0: the preset's, or the tokenizer's size)")->capture_default_str();
+  ci->add_option("--vocab", init->vocab, "vocabulary size (0: the preset's, or the tokenizer's size)")
+      ->capture_default_str();
   ci->add_option("--tokenizer", init->tokenizer, "text tokenizer folder to copy in (sets the vocabulary)");
-  ci->add_option("--hoi-codes", init->hoi_codes, "HAND,OBJECT: add the HOI tokens for these codebook sizes to the tokenizer");
-  ci->add_option("--shard-mb", init->shard_mb, "split the weights into shards of at most this many MiB (0: one file)")->capture_default_str();
+  ci->add_option("--hoi-codes", init->hoi_codes,
+                 "HAND,OBJECT: add the HOI tokens for these codebook sizes to the tokenizer");
+  ci->add_option("--shard-mb", init->shard_mb, "split the weights into shards of at most this many MiB (0: one file)")
+      ->capture_default_str();
   ci->callback([init, &g] { g.action = [init, &g] { return run_init(*init, g); }; });
 
   auto add = std::make_shared<AddTokensArgs>();
-  auto* ca = lm->add_subcommand("add-hoi-tokens", "add the HOI tokens to a model folder's tokenizer and grow its vocabulary");
+  auto* ca =
+      lm->add_subcommand("add-hoi-tokens", "add the HOI tokens to a model folder's tokenizer and grow its vocabulary");
   ca->add_option("--model", add->model, "model folder with its tokenizer (e.g. a Flan-T5 download)")->required();
   ca->add_option("--out", add->out, "model folder to write")->required();
   ca->add_option("--hoi-codes", add->hoi_codes, "HAND,OBJECT codebook sizes")->capture_default_str();
@@ -252,10 +271,12 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* cf = lm->add_subcommand("forward", "logits of every decoder position for given token ids");
   cf->add_option("--model", fw->model, "model folder")->required();
   cf->add_option("--encoder-ids", fw->encoder_ids, "encoder input ids, comma-separated")->required();
-  cf->add_option("--decoder-ids", fw->decoder_ids, "decoder input ids, comma-separated (start with 0, the start token)")->required();
+  cf->add_option("--decoder-ids", fw->decoder_ids, "decoder input ids, comma-separated (start with 0, the start token)")
+      ->required();
   cf->add_option("--dtype", fw->dtype, "float32 or bfloat16")->capture_default_str();
   cf->add_option("--top", fw->top, "top logits per position for large vocabularies")->capture_default_str();
-  cf->add_flag("--json", fw->json, "JSON: every logit for small models ({shape, logits}), else the top ones ({shape, top})");
+  cf->add_flag("--json", fw->json,
+               "JSON: every logit for small models ({shape, logits}), else the top ones ({shape, top})");
   cf->callback([fw, &g] { g.action = [fw, &g] { return run_forward(*fw, g); }; });
 
   auto gen = std::make_shared<GenerateArgs>();
@@ -274,18 +295,22 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("--length-penalty", o.length_penalty, "beam search: score / length^penalty")->capture_default_str();
   cg->add_option("--num-return-sequences", o.num_return_sequences, "outputs per input")->capture_default_str();
   cg->add_flag("--no-cache", gen->no_cache, "recompute the whole prefix every step (no KV cache)");
-  cg->add_option("--grammar", gen->grammar, "HOI grammar: auto (free when the vocabulary has HOI tokens), none, free, hoi (exactly one stream)")->capture_default_str();
+  cg->add_option("--grammar", gen->grammar,
+                 "HOI grammar: auto (free when the vocabulary has HOI tokens), none, free, hoi (exactly one stream)")
+      ->capture_default_str();
   cg->add_option("--dtype", gen->dtype, "float32 or bfloat16")->capture_default_str();
   cg->add_flag("--keep-special", gen->keep_special, "keep <extra_id_*> tokens in the decoded text");
   cg->add_flag("--json", gen->json, "JSON output (ids, text, score)");
   cg->callback([gen, &g] { g.action = [gen, &g] { return run_generate(*gen, g); }; });
 
   auto bench = std::make_shared<BenchArgs>();
-  auto* cb = lm->add_subcommand("bench", "decoder tokens/s with and without KV cache, training tokens/s and GFLOP/s, GEMM roofline");
+  auto* cb = lm->add_subcommand(
+      "bench", "decoder tokens/s with and without KV cache, training tokens/s and GFLOP/s, GEMM roofline");
   cb->add_option("--model", bench->options.model_dir, "time this folder instead of the presets");
   cb->add_option("--presets", bench->presets, "random-weight presets to time")->capture_default_str();
   cb->add_option("--batches", bench->batches, "decoding batch sizes")->capture_default_str();
-  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")->capture_default_str();
+  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")
+      ->capture_default_str();
   cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")->capture_default_str();
   cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")->capture_default_str();
   cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")->capture_default_str();

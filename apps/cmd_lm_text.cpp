@@ -108,7 +108,8 @@ int run_detokenize(const DetokenizeArgs& a) {
 
 void register_lm_text(CLI::App& lm, GlobalOptions& g) {
   auto train = std::make_shared<TrainArgs>();
-  auto* ct = lm.add_subcommand("train-spm", "train a unigram SentencePiece text vocabulary (T5's ids) on a file of lines");
+  auto* ct =
+      lm.add_subcommand("train-spm", "train a unigram SentencePiece text vocabulary (T5's ids) on a file of lines");
   ct->add_option("--input", train->input, "text file, one sentence (caption) per line")->required();
   ct->add_option("--vocab", train->vocab, "SentencePiece pieces (the extra ids come on top)")->required();
   ct->add_option("--out", train->out, "tokenizer folder to write (spiece.model + Hugging Face JSON)")->required();
@@ -118,7 +119,8 @@ void register_lm_text(CLI::App& lm, GlobalOptions& g) {
   auto tokenize = std::make_shared<TokenizeArgs>();
   auto* ck = lm.add_subcommand("tokenize", "text to token ids (and pieces) with a tokenizer or model folder");
   ck->add_option("--model", tokenize->model, "tokenizer or model folder (holding spiece.model)")->required();
-  ck->add_option("--text", tokenize->text, "text to encode; <hoi>, <hand_i>, <extra_id_i> … are single tokens")->required();
+  ck->add_option("--text", tokenize->text, "text to encode; <hoi>, <hand_i>, <extra_id_i> … are single tokens")
+      ->required();
   ck->add_option("--hoi-codes", tokenize->hoi_codes, "HAND,OBJECT: add the HOI tokens for these codebook sizes");
   ck->add_flag("--no-eos", tokenize->no_eos, "do not append </s>");
   ck->add_flag("--json", tokenize->json, "JSON output (text, ids, pieces, vocab_size)");

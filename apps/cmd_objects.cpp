@@ -40,8 +40,8 @@ int run_list(const ObjectsArgs& a) {
     articulated += o->articulated();
     std::ostringstream size;
     size << std::fixed << std::setprecision(3) << s.x << " x " << s.y << " x " << s.z;
-    std::cout << std::setw(18) << n << std::setw(13) << objects::to_string(o->category()) << std::setw(22)
-              << size.str() << o->description() << "\n";
+    std::cout << std::setw(18) << n << std::setw(13) << objects::to_string(o->category()) << std::setw(22) << size.str()
+              << o->description() << "\n";
   }
   std::cout << lib.names().size() << " objects, " << articulated << " articulated\n";
   return 0;
@@ -59,7 +59,8 @@ render::Scene object_scene(const objects::Object& o, double angle_arg) {
   auto meshes = o.posed_meshes(angle, o.rest_rotation(), {0.0f, 0.0f, o.rest_height()});
   render::Scene scene;
   for (size_t i = 0; i < meshes.size(); ++i)
-    scene.meshes.push_back({meshes[i], o.parts()[i].name == "top" ? render::colors::object_top : render::colors::object});
+    scene.meshes.push_back(
+        {meshes[i], o.parts()[i].name == "top" ? render::colors::object_top : render::colors::object});
   return scene;
 }
 

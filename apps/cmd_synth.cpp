@@ -82,7 +82,8 @@ int run_synth(SynthArgs a, int threads) {
   check(a.max_actions >= 1 && a.max_actions <= 12, "data synth: --max-actions must be 1..12");
   check(a.min_frames >= 2 && a.max_frames >= a.min_frames, "data synth: need 2 <= --min-frames <= --max-frames");
   if (fs::exists(fs::path(a.out) / "manifest.jsonl") && !a.force)
-    throw Error("data synth: '" + a.out + "' already holds a dataset; choose another --out or pass --force to overwrite");
+    throw Error("data synth: '" + a.out +
+                "' already holds a dataset; choose another --out or pass --force to overwrite");
 
   objects::ObjectLibrary lib;
   std::vector<std::string> names = split_list(a.objects);
@@ -129,7 +130,8 @@ int run_synth(SynthArgs a, int threads) {
   fs::remove_all(fs::path(a.out) / "seq");
   data::DatasetWriter writer(a.out);
   for (const auto& o : objs) {
-    writer.add_object(o->name(), {{"points", o->points()}, {"normals", o->normals()}, {"point_parts", o->point_parts()}},
+    writer.add_object(o->name(),
+                      {{"points", o->points()}, {"normals", o->normals()}, {"point_parts", o->point_parts()}},
                       {{"object", o->name()},
                        {"category", objects::to_string(o->category())},
                        {"articulation_min", std::to_string(o->articulation_range()[0])},
@@ -164,7 +166,8 @@ int run_synth(SynthArgs a, int threads) {
     synth::PlannedSequence p = plan[i];
     auto built = builders.at(p.object.name)->build(p, bopt);
     for (int attempt = 1; test_played.count(synth::combination_key(p.object, built.played)); ++attempt) {
-      check(attempt <= 100, "data synth: every script drawn for " + p.id + " plays a test combination; use fewer test sequences");
+      check(attempt <= 100,
+            "data synth: every script drawn for " + p.id + " plays a test combination; use fewer test sequences");
       synth::redraw_script(p, attempt, popt);
       built = builders.at(p.object.name)->build(p, bopt);
       if (attempt == 1) ++redrawn;
@@ -175,8 +178,8 @@ int run_synth(SynthArgs a, int threads) {
   writer.finish();
   std::cout << a.out << ": " << plan.size() << " sequences (" << a.train << " train, " << a.test << " test), "
             << frames.load() << " frames, " << objs.size() << " objects, in "
-            << Progress::format_duration(progress.elapsed_s()) << " (profile " << a.profile << "; "
-            << redrawn.load() << " training scripts redrawn to keep test combinations unseen)\n";
+            << Progress::format_duration(progress.elapsed_s()) << " (profile " << a.profile << "; " << redrawn.load()
+            << " training scripts redrawn to keep test combinations unseen)\n";
   return 0;
 }
 
@@ -188,14 +191,18 @@ void register_data_synth(CLI::App& data, GlobalOptions& g) {
   s->add_option("--out", a->out, "output dataset folder")->required();
   s->add_option("--profile", a->profile,
                 "default: 24-196-frame sequences of 1-4 actions, 5600 + 500 (the evaluation protocol); long: "
-                "1-8 actions (more often many), manipulations repeated up to 4 times, up to 800 frames (40 s), 1000 + 200, pauses 0.2-0.8 s (docs/data-engine.md)")
+                "1-8 actions (more often many), manipulations repeated up to 4 times, up to 800 frames (40 s), 1000 + "
+                "200, pauses 0.2-0.8 s (docs/data-engine.md)")
       ->capture_default_str();
   s->add_option("--train", a->train, "training sequences (default: the profile's)");
-  s->add_option("--test", a->test, "test sequences (their object+script combinations never appear in training; default: the profile's)");
-  s->add_option("--seed", a->seed, "seed: the same seed and arguments give byte-identical files")->capture_default_str();
+  s->add_option("--test", a->test,
+                "test sequences (their object+script combinations never appear in training; default: the profile's)");
+  s->add_option("--seed", a->seed, "seed: the same seed and arguments give byte-identical files")
+      ->capture_default_str();
   s->add_option("--min-frames", a->min_frames, "shortest sequence (frames at 20 fps; default: the profile's)");
-  s->add_option("--max-frames", a->max_frames,
-                "longest sequence; a longer script keeps the actions that fit, at natural speed (default: the profile's)");
+  s->add_option(
+      "--max-frames", a->max_frames,
+      "longest sequence; a longer script keeps the actions that fit, at natural speed (default: the profile's)");
   s->add_option("--max-actions", a->max_actions, "actions per sequence at most (1..12; default: the profile's)");
   s->add_option("--captions", a->captions, "paraphrases per sequence")->capture_default_str();
   s->add_option("--objects", a->objects, "comma-separated object names (default: the whole library)");

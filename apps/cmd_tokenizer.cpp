@@ -69,10 +69,13 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   auto ta = std::make_shared<TrainArgs>();
   auto* tr = tok->add_subcommand("train", "train a tokenizer on a dataset folder (checkpoints, --resume)");
   tr->add_option("--data", ta->data, "dataset folder (hoigpt data synth)")->required();
-  tr->add_option("--out", ta->out, "model folder to write (config.json, model.safetensors, log.jsonl, loss.png)")->required();
+  tr->add_option("--out", ta->out, "model folder to write (config.json, model.safetensors, log.jsonl, loss.png)")
+      ->required();
   tr->add_option("--preset", ta->preset, "sizes and schedule")->check(CLI::IsMember({"tiny", "small", "paper"}));
-  tr->add_option("--variant", ta->variant, "Table 3 variant")->check(CLI::IsMember({"decomposed", "joint", "separate"}));
-  tr->add_option("--config", ta->config, "JSON file whose keys override the preset, e.g. {\"loss\": {\"region\": 0.2}}");
+  tr->add_option("--variant", ta->variant, "Table 3 variant")
+      ->check(CLI::IsMember({"decomposed", "joint", "separate"}));
+  tr->add_option("--config", ta->config,
+                 "JSON file whose keys override the preset, e.g. {\"loss\": {\"region\": 0.2}}");
   tr->add_option("--steps", ta->steps, "optimisation steps (0 = the preset's)");
   tr->add_option("--batch", ta->batch, "windows per step (0 = the preset's)");
   tr->add_option("--lr", ta->lr, "peak learning rate (0 = the preset's)");

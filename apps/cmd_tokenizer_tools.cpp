@@ -79,7 +79,8 @@ int run_decode(const CodecArgs& a) {
 
 struct EvalArgs {
   std::string ckpt, data, split = "test", evaluator;
-  int max_sequences = 0, iv_frames = tokenizer::ReconEvalOptions{}.iv_frames, workers = 0, refine = kFolderDefault, search = kFolderDefault;
+  int max_sequences = 0, iv_frames = tokenizer::ReconEvalOptions{}.iv_frames, workers = 0, refine = kFolderDefault,
+      search = kFolderDefault;
   bool json = false;
 };
 
@@ -100,8 +101,11 @@ nlohmann::json evaluator_measures(const eval::Evaluator& ev, const std::vector<d
   }
   auto et = ev.embed_motions(truth), er = ev.embed_motions(frames);
   const int pairs = std::min<int>(300, static_cast<int>(infos.size()));
-  return {{"path", a.evaluator}, {"sequences", infos.size()}, {"fid", eval::fid(et, er)},
-          {"diversity_recon", eval::diversity(er, pairs, 0)}, {"diversity_truth", eval::diversity(et, pairs, 0)}};
+  return {{"path", a.evaluator},
+          {"sequences", infos.size()},
+          {"fid", eval::fid(et, er)},
+          {"diversity_recon", eval::diversity(er, pairs, 0)},
+          {"diversity_truth", eval::diversity(et, pairs, 0)}};
 }
 
 int run_eval(const EvalArgs& a) {
@@ -155,17 +159,20 @@ int run_eval(const EvalArgs& a) {
             << "  object rotation       " << num(j["object_rotation_deg"]) << " deg\n"
             << "  articulation          " << num(j["articulation_deg"]) << " deg\n"
             << "  penetration depth     recon " << num(j["penetration_depth_mm"]["recon"]["mean"]) << " mm (max "
-            << num(j["penetration_depth_mm"]["recon"]["max"]) << "), truth " << num(j["penetration_depth_mm"]["truth"]["mean"])
-            << " mm (max " << num(j["penetration_depth_mm"]["truth"]["max"]) << ")\n"
+            << num(j["penetration_depth_mm"]["recon"]["max"]) << "), truth "
+            << num(j["penetration_depth_mm"]["truth"]["mean"]) << " mm (max "
+            << num(j["penetration_depth_mm"]["truth"]["max"]) << ")\n"
             << "  interpenetration vol  recon " << num(j["interpenetration_cm3"]["recon"]) << " cm3, truth "
-            << num(j["interpenetration_cm3"]["truth"]) << " cm3 over " << j["interpenetration_cm3"]["frames"] << " hand-frames\n"
+            << num(j["interpenetration_cm3"]["truth"]) << " cm3 over " << j["interpenetration_cm3"]["frames"]
+            << " hand-frames\n"
             << "  contact agreement     " << num(j["contact_agreement"]) << "\n";
   if (j.contains("evaluator"))
     std::cout << "  evaluator FID         " << num(j["evaluator"]["fid"]) << ", diversity recon "
-              << num(j["evaluator"]["diversity_recon"]) << " / truth " << num(j["evaluator"]["diversity_truth"]) << "\n";
+              << num(j["evaluator"]["diversity_recon"]) << " / truth " << num(j["evaluator"]["diversity_truth"])
+              << "\n";
   for (const auto& b : j["codebooks"])
-    std::cout << "  codebook " << b["name"].get<std::string>() << ": " << b["used"] << "/" << b["codes"] << " used, perplexity "
-              << num(b["perplexity"]) << "\n";
+    std::cout << "  codebook " << b["name"].get<std::string>() << ": " << b["used"] << "/" << b["codes"]
+              << " used, perplexity " << num(b["perplexity"]) << "\n";
   return 0;
 }
 
@@ -191,7 +198,9 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   enc->add_option("--out", ea->out, "corpus folder to write (tokens.safetensors, tokens.jsonl)")->required();
   enc->add_option("--split", ea->split, "only this split (train, val, test; default all)");
   enc->add_option("--workers", ea->workers, "threads (0 = all cores)");
-  enc->add_option("--search", ea->search, "code search: N sweeps choosing each token by its decoded error (0 = nearest codes; default: the model folder's encode.search_sweeps)");
+  enc->add_option("--search", ea->search,
+                  "code search: N sweeps choosing each token by its decoded error (0 = nearest codes; default: the "
+                  "model folder's encode.search_sweeps)");
   enc->callback([ea, &g] { g.action = [ea] { return run_encode(*ea); }; });
 
   auto da = std::make_shared<CodecArgs>();
@@ -200,20 +209,28 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   dec->add_option("--tokens", da->tokens, "corpus folder (tokenizer encode)")->required();
   dec->add_option("--out", da->out, "dataset folder to write")->required();
   dec->add_option("--workers", da->workers, "threads (0 = all cores)");
-  dec->add_option("--refine", da->refine, "decode-time penetration refinement: N gradient steps (0 = off; default: the model folder's decode.refine_steps)");
+  dec->add_option("--refine", da->refine,
+                  "decode-time penetration refinement: N gradient steps (0 = off; default: the model folder's "
+                  "decode.refine_steps)");
   dec->callback([da, &g] { g.action = [da] { return run_decode(*da); }; });
 
   auto va = std::make_shared<EvalArgs>();
-  auto* ev = tok.add_subcommand("eval", "reconstruction quality on a split: MPJPE, object errors, penetration, codebooks");
+  auto* ev =
+      tok.add_subcommand("eval", "reconstruction quality on a split: MPJPE, object errors, penetration, codebooks");
   ev->add_option("--ckpt", va->ckpt, "model folder")->required();
   ev->add_option("--data", va->data, "dataset folder")->required();
   ev->add_option("--split", va->split, "split to evaluate");
   ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
-  ev->add_option("--refine", va->refine, "decode with N steps of penetration refinement (0 = off; default: the model folder's decode.refine_steps)");
-  ev->add_option("--search", va->search, "encode with N sweeps of code search (0 = nearest codes; default: the model folder's encode.search_sweeps)");
-  ev->add_option("--evaluator", va->evaluator, "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
+  ev->add_option(
+      "--refine", va->refine,
+      "decode with N steps of penetration refinement (0 = off; default: the model folder's decode.refine_steps)");
+  ev->add_option(
+      "--search", va->search,
+      "encode with N sweeps of code search (0 = nearest codes; default: the model folder's encode.search_sweeps)");
+  ev->add_option("--evaluator", va->evaluator,
+                 "text-HOI evaluator folder (e.g. models/evaluator-small): adds reconstruction FID and Diversity");
   ev->add_flag("--json", va->json, "print JSON");
   ev->callback([va, &g] { g.action = [va] { return run_eval(*va); }; });
 
@@ -224,7 +241,9 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   be->add_option("--presets", ba->options.presets, "presets whose training step is timed")->capture_default_str();
   be->add_option("--steps", ba->options.steps, "timed steps per preset")->capture_default_str();
   be->add_option("--sequences", ba->options.sequences, "sequences encoded and decoded")->capture_default_str();
-  be->add_option("--paper-batch", ba->options.paper_batch, "batch of the paper-size step (the paper trains at 256 on GPUs)")->capture_default_str();
+  be->add_option("--paper-batch", ba->options.paper_batch,
+                 "batch of the paper-size step (the paper trains at 256 on GPUs)")
+      ->capture_default_str();
   be->add_flag("--json", ba->json, "pretty-print the JSON");
   be->callback([ba, &g] { g.action = [ba, &g] { return run_bench(*ba, g); }; });
 }

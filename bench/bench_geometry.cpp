@@ -28,8 +28,7 @@ void BM_WindingNumbers(benchmark::State& state) {
   const auto mesh = bench_mesh();
   const auto pts = bench_points(static_cast<int>(state.range(0)));
   for (auto _ : state) benchmark::DoNotOptimize(hg::winding_numbers(mesh, pts));
-  state.SetItemsProcessed(state.iterations() * state.range(0) *
-                          static_cast<int64_t>(mesh.faces.size()));
+  state.SetItemsProcessed(state.iterations() * state.range(0) * static_cast<int64_t>(mesh.faces.size()));
   state.SetLabel("items = point-triangle pairs");
 }
 BENCHMARK(BM_WindingNumbers)->Arg(1024)->Unit(benchmark::kMillisecond);

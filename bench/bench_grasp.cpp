@@ -50,8 +50,7 @@ void BM_GraspLibraryBuild(benchmark::State& state) {
   opts.use_cache = false;
   std::shared_ptr<const hs::GraspLibrary> lib;
   for (auto _ : state)
-    lib = hs::GraspLibrary::build(*obj, hand(hoi::hand::Side::kLeft),
-                                  hand(hoi::hand::Side::kRight), opts);
+    lib = hs::GraspLibrary::build(*obj, hand(hoi::hand::Side::kLeft), hand(hoi::hand::Side::kRight), opts);
   report(state, *lib);
 }
 BENCHMARK(BM_GraspLibraryBuild)->DenseRange(0, 26)->Iterations(1)->Unit(benchmark::kSecond);
@@ -67,8 +66,7 @@ void BM_GraspLibraryAll(benchmark::State& state) {
   size_t grasps = 0;
   std::vector<std::shared_ptr<const hs::GraspLibrary>> libs;
   for (auto _ : state) {
-    libs = hs::GraspLibrary::get_all(all, hand(hoi::hand::Side::kLeft),
-                                     hand(hoi::hand::Side::kRight), opts);
+    libs = hs::GraspLibrary::get_all(all, hand(hoi::hand::Side::kLeft), hand(hoi::hand::Side::kRight), opts);
     for (const auto& l : libs) grasps += l->size();
   }
   state.counters["grasps"] = grasps;

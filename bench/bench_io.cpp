@@ -29,9 +29,9 @@ void BM_SequenceSaveLoad(benchmark::State& state) {
     s.push_back(3);
     return hoi::geometry::axis_angle_to_matrix(torch::randn(s) * 0.5);
   };
-  auto seq = hoi::data::HoiSequence::from_components(rot({T, 16}), torch::randn({T, 3}), rot({T, 16}),
-                                                     torch::randn({T, 3}), torch::rand({T}), rot({T}),
-                                                     torch::randn({T, 3}), "mug");
+  auto seq =
+      hoi::data::HoiSequence::from_components(rot({T, 16}), torch::randn({T, 3}), rot({T, 16}), torch::randn({T, 3}),
+                                              torch::rand({T}), rot({T}), torch::randn({T, 3}), "mug");
   std::string path = (std::filesystem::temp_directory_path() / "hoigpt_bench_seq.safetensors").string();
   for (auto _ : state) {
     hoi::data::save_sequence(path, seq, "bench");

@@ -2,8 +2,8 @@
 // minimum-jerk reach, an object that moves in two bouts, an articulation ramp, sequences of
 // known lengths; edge cases (T < 3, nothing moves, NaN) and the `data stats` integration.
 #include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <filesystem>

@@ -1,8 +1,8 @@
 // Dataset statistics on a tiny hand-made dataset: a right hand sunk 3 cm into the cube for some
 // frames and far away for others, a "held" span over far frames (slip), a wrong contact flag.
 #include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
 
 #include <filesystem>
 
@@ -40,8 +40,8 @@ HoiSequence cube_sequence(int64_t T, int64_t sunk, const std::string& object = "
   if (sunk > 0) rtrans.narrow(0, 0, sunk).copy_(wrist_with_lowest_vertex_at(0.03f).expand({sunk, 3}));
   auto ltrans = torch::ones({T, 3});
   auto ct = torch::tensor({0.f, 0.f, 0.03f}).repeat({T, 1});  // the 6 cm cube rests on z = 0
-  return HoiSequence::from_components(eye, ltrans, rrot, rtrans, torch::zeros({T}), torch::eye(3).expand({T, 3, 3}),
-                                      ct, object);
+  return HoiSequence::from_components(eye, ltrans, rrot, rtrans, torch::zeros({T}), torch::eye(3).expand({T, 3, 3}), ct,
+                                      object);
 }
 
 nlohmann::json held(int64_t start, int64_t end) {

@@ -15,9 +15,9 @@
 #include "test_support.h"
 
 using namespace hoi::eval;
+using hoi::hand::Side;
 using hoi::test_support::message_of;
 using hoi::test_support::webxr;
-using hoi::hand::Side;
 
 namespace {
 
@@ -73,8 +73,8 @@ TEST(Fid, SamplesMatchNumPy) {
   // (eigvals 2.2247, 1.2255, ~5e-16, ~2e-16: the zeros of Sa's null space, whose roots ~2e-8
   // are the tolerance).
   auto i = torch::arange(50, torch::kFloat64).unsqueeze(1), d = torch::arange(4, torch::kFloat64).unsqueeze(0);
-  auto a = torch::sin(0.7 * i + 1.3 * d) + 0.1 * d;                 // [50, 4]
-  auto b = torch::cos(0.45 * i * (d + 1)) * (1 + 0.5 * d) + 0.2;    // [50, 4]
+  auto a = torch::sin(0.7 * i + 1.3 * d) + 0.1 * d;               // [50, 4]
+  auto b = torch::cos(0.45 * i * (d + 1)) * (1 + 0.5 * d) + 0.2;  // [50, 4]
   EXPECT_NEAR(fid(a, b), 3.882037752726241, 1e-6);
 }
 
@@ -123,16 +123,16 @@ TEST(Fid, BadInputNamesTheArgument) {
   auto bad = ok.clone();
   bad[3][1] = std::numeric_limits<float>::quiet_NaN();
   EXPECT_TRUE(contains(message_of([&] { fid(ok, bad); }), "argument 'b' holds NaN or Inf"));
-  EXPECT_TRUE(contains(message_of([&] { fid(gaussian({0, 0}, {1, 2, 0, 1}), gaussian({0, 0}, {1, 0, 0, 1})); }),
+  EXPECT_TRUE(contains(message_of([&] {
+                         fid(gaussian({0, 0}, {1, 2, 0, 1}), gaussian({0, 0}, {1, 0, 0, 1}));
+                       }),
                        "not symmetric"));
   EXPECT_TRUE(contains(message_of([&] { fid(GaussianStats{}, gaussian({0}, {1})); }), "GaussianStats 'a'"));
 }
 
 // ---- Diversity and MultiModality -----------------------------------------------------------
 
-TEST(Diversity, EqualPointsGiveZero) {
-  EXPECT_EQ(diversity(torch::ones({50, 7}) * 3, 20), 0.0);
-}
+TEST(Diversity, EqualPointsGiveZero) { EXPECT_EQ(diversity(torch::ones({50, 7}) * 3, 20), 0.0); }
 
 TEST(Diversity, RegularSimplexGivesItsEdgeLength) {
   // The points 3·e_i of R^300 are all 3√2 apart. With pairs = N both index sets are permutations
@@ -159,7 +159,10 @@ TEST(Diversity, TwoClustersAverageTheirSeparation) {
 
 TEST(Diversity, BadInput) {
   EXPECT_TRUE(contains(message_of([&] { diversity(torch::randn({1, 3}), 1); }), "needs at least 2"));
-  EXPECT_TRUE(contains(message_of([&] { diversity(torch::randn({10, 3}), 300); }), "pairs = 300 must be in [1, N = 10]"));
+  EXPECT_TRUE(contains(message_of([&] {
+                         diversity(torch::randn({10, 3}), 300);
+                       }),
+                       "pairs = 300 must be in [1, N = 10]"));
   EXPECT_TRUE(contains(message_of([&] { diversity(torch::randn({10, 3, 2}), 3); }), "must be embeddings [N, D]"));
   auto inf = torch::randn({10, 3});
   inf[0][0] = std::numeric_limits<float>::infinity();
@@ -315,7 +318,8 @@ TEST(AdeFde, BadInput) {
   EXPECT_TRUE(contains(message_of([&] { ade_fde(torch::zeros({5, 21}), torch::zeros({5, 21})); }), "argument 'pred'"));
   EXPECT_TRUE(contains(message_of([&] { ade_fde(k, k, torch::ones({4}, torch::kBool)); }), "argument 'mask'"));
   EXPECT_TRUE(contains(message_of([&] { ade_fde(k, k, torch::ones({5})); }), "must be bool [T]"));
-  EXPECT_TRUE(contains(message_of([&] { ade_fde(k, k, torch::zeros({5}, torch::kBool)); }), "selects no frame of sequence 0"));
+  EXPECT_TRUE(
+      contains(message_of([&] { ade_fde(k, k, torch::zeros({5}, torch::kBool)); }), "selects no frame of sequence 0"));
   auto nan = k.clone();
   nan[2][3][1] = std::numeric_limits<float>::quiet_NaN();
   EXPECT_TRUE(contains(message_of([&] { ade_fde(nan, k); }), "argument 'pred' holds NaN"));
@@ -337,7 +341,7 @@ struct CubeScene {
   hoi::data::HoiSequence sequence(const std::vector<float>& lowest_z) const {
     const auto T = static_cast<int64_t>(lowest_z.size());
     auto v = torch::matmul(webxr(Side::kRight).template_vertices(), palm_down.t());  // [V,3], wrist at 0
-    auto lowest = v[v.select(1, 2).argmin()];                                         // [3]
+    auto lowest = v[v.select(1, 2).argmin()];                                        // [3]
     auto rrot = torch::eye(3).expand({T, 16, 3, 3}).clone();
     rrot.select(1, 0).copy_(palm_down.expand({T, 3, 3}));
     auto wrist = torch::zeros({T, 3});
@@ -391,7 +395,8 @@ TEST(Geometry, SequenceMeasuresAgreeWithTheFrameFunctions) {
   std::vector<double> frame_cm3(5, 0.0);
   for (int64_t t = 0; t < 5; ++t)
     frame_cm3[t] = (hoi::measure::interpenetration_volume(posed, left, Side::kLeft, t, *scene.cube) +
-                    hoi::measure::interpenetration_volume(posed, right, Side::kRight, t, *scene.cube)) * 1e6;
+                    hoi::measure::interpenetration_volume(posed, right, Side::kRight, t, *scene.cube)) *
+                   1e6;
   double sum = 0;
   for (double v : frame_cm3) sum += v;
   ASSERT_GT(frame_cm3[3], 0.0);
@@ -413,11 +418,14 @@ TEST(Geometry, BadInput) {
   const auto& right = webxr(Side::kRight);
   auto seq = scene.sequence({5.f});
   auto mug = hoi::objects::ObjectLibrary().get("mug");
-  EXPECT_TRUE(contains(message_of([&] { hand_object_geometry(seq, left, right, *mug); }), "of object 'cube', not 'mug'"));
-  EXPECT_TRUE(contains(message_of([&] { hand_object_geometry(seq, right, left, *scene.cube); }), "left hand model first"));
+  EXPECT_TRUE(
+      contains(message_of([&] { hand_object_geometry(seq, left, right, *mug); }), "of object 'cube', not 'mug'"));
+  EXPECT_TRUE(
+      contains(message_of([&] { hand_object_geometry(seq, right, left, *scene.cube); }), "left hand model first"));
   GeometryOptions bad;
   bad.iv_frames = -1;
-  EXPECT_TRUE(contains(message_of([&] { hand_object_geometry(seq, left, right, *scene.cube, bad); }), "iv_frames = -1"));
+  EXPECT_TRUE(
+      contains(message_of([&] { hand_object_geometry(seq, left, right, *scene.cube, bad); }), "iv_frames = -1"));
 }
 
 // ---- confidence intervals --------------------------------------------------------------------

@@ -31,11 +31,12 @@ data::HoiSequence still(int64_t T, float hx, float lid, float turn, const std::s
     return r;
   };
   auto at = [&](float x) { return torch::tensor({x, 0.0f, 0.1f}).expand({T, 3}).clone(); };
-  return data::HoiSequence::from_components(hand(turn), at(-hx), hand(0), at(hx), torch::full({T}, lid), torch::eye(3).expand({T, 3, 3}),
-                                            torch::zeros({T, 3}), object, 20.0);
+  return data::HoiSequence::from_components(hand(turn), at(-hx), hand(0), at(hx), torch::full({T}, lid),
+                                            torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), object, 20.0);
 }
 
-data::Dataset write(const fs::path& dir, const std::vector<std::tuple<std::string, std::string, data::HoiSequence>>& seqs) {
+data::Dataset write(const fs::path& dir,
+                    const std::vector<std::tuple<std::string, std::string, data::HoiSequence>>& seqs) {
   data::DatasetWriter w(dir.string());
   for (const auto& [id, caption, s] : seqs) {
     data::SequenceInfo info;
@@ -71,7 +72,9 @@ TEST(Baselines, MeanMotionAveragesTheObjectsTrainingSequencesAtTheTestLength) {
   EXPECT_NEAR(std::atan2(R[1][0].item<float>(), R[0][0].item<float>()), 0.5f, 1e-4);
   auto lonely = write(dir / "lonely", {{"train_000000", "a", still(20, 0.1f, 0.2f, 0.0f, "box")},
                                        {"test_000000", "d", still(30, 0.5f, 0.0f, 0.0f, "mug")}});
-  EXPECT_NE(message_of([&] { eval::write_motion_baseline(lonely, "mean", 0, (dir / "gen2").string()); }).find("no training sequence of 'mug'"),
+  EXPECT_NE(message_of([&] {
+              eval::write_motion_baseline(lonely, "mean", 0, (dir / "gen2").string());
+            }).find("no training sequence of 'mug'"),
             std::string::npos);
   fs::remove_all(dir);
 }
@@ -93,6 +96,7 @@ TEST(Baselines, NearestCaptionIsTheCaptionOfTheClosestTrainingMotion) {
   auto text = eval::load_generated_text(out);
   ASSERT_EQ(text.size(), 1u);
   EXPECT_EQ(text[0].text, "Both hands open the box.");  // the test motion is a copy of train_000001's
-  EXPECT_NE(message_of([&] { eval::write_text_baseline(ds, "nearest", out); }).find("needs an evaluator"), std::string::npos);
+  EXPECT_NE(message_of([&] { eval::write_text_baseline(ds, "nearest", out); }).find("needs an evaluator"),
+            std::string::npos);
   fs::remove_all(dir);
 }

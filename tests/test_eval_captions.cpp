@@ -38,7 +38,8 @@ TEST(CaptionMetrics, BleuByHand) {
 TEST(CaptionMetrics, RougeLByHand) {
   // LCS 5; precision 5/5, recall 5/6; F with beta 1.2.
   const double p = 1.0, r = 5.0 / 6, b2 = 1.44;
-  EXPECT_NEAR(rouge_l(w("the hand lifts the mug"), {w("the right hand lifts the mug")}), (1 + b2) * p * r / (r + b2 * p), 1e-12);
+  EXPECT_NEAR(rouge_l(w("the hand lifts the mug"), {w("the right hand lifts the mug")}),
+              (1 + b2) * p * r / (r + b2 * p), 1e-12);
   // Best precision and best recall over the references, each on its own.
   // vs "a b": LCS 2, P 2/3, R 1; vs "a c b x y": LCS 3, P 1, R 3/5 -> P 1, R 1.
   EXPECT_NEAR(rouge_l(w("a c b"), {w("a b"), w("a c b x y")}), 1.0, 1e-12);
@@ -65,8 +66,9 @@ TEST(CaptionMetrics, CiderByHand) {
 }
 
 TEST(CaptionMetrics, ScoresOfCaptionsAndBadInput) {
-  auto s = caption_scores({"The right hand lifts the mug.", "Both hands open the box."},
-                          {{"The right hand lifts the mug.", "The right hand picks up the mug."}, {"Both hands open the box."}});
+  auto s = caption_scores(
+      {"The right hand lifts the mug.", "Both hands open the box."},
+      {{"The right hand lifts the mug.", "The right hand picks up the mug."}, {"Both hands open the box."}});
   EXPECT_NEAR(s.bleu1, 1.0, 1e-12);
   EXPECT_NEAR(s.bleu4, 1.0, 1e-12);
   EXPECT_NEAR(s.rouge_l, 1.0, 1e-12);

@@ -51,10 +51,12 @@ data::HoiSequence class_sequence(int c, int64_t T, double phase, double amp) {
     rot[s] = torch::eye(3).expand({T, 16, 3, 3}).clone();
     trans[s] = torch::stack({torch::full({T}, s == 0 ? -0.2f : 0.2f), torch::zeros({T}), torch::full({T}, 0.1f)}, 1);
   }
-  if (move < 3) trans[side].select(1, move).add_(0.08f * w);
-  else rot[side].select(1, 0).copy_(rot_z(1.2f * w));
-  return data::HoiSequence::from_components(rot[0], trans[0], rot[1], trans[1], torch::zeros({T}), rot_z(torch::zeros({T})),
-                                            torch::zeros({T, 3}), "box", 20.0);
+  if (move < 3)
+    trans[side].select(1, move).add_(0.08f * w);
+  else
+    rot[side].select(1, 0).copy_(rot_z(1.2f * w));
+  return data::HoiSequence::from_components(rot[0], trans[0], rot[1], trans[1], torch::zeros({T}),
+                                            rot_z(torch::zeros({T})), torch::zeros({T, 3}), "box", 20.0);
 }
 
 std::vector<std::string> class_captions(int c) {
@@ -129,10 +131,12 @@ TEST(EvaluatorText, CaptionWordsSplitPunctuationAndLowerCase) {
 
 TEST(EvaluatorText, VocabularyIsSortedAndUnknownWordsAreUnk) {
   auto v = Vocabulary::from_captions({"The hand lifts the mug.", "A hand grasps it."});
-  EXPECT_EQ(v.words(), (std::vector<std::string>{"<pad>", "<unk>", ".", "a", "grasps", "hand", "it", "lifts", "mug", "the"}));
+  EXPECT_EQ(v.words(),
+            (std::vector<std::string>{"<pad>", "<unk>", ".", "a", "grasps", "hand", "it", "lifts", "mug", "the"}));
   EXPECT_EQ(v.id("zebra"), Vocabulary::kUnk);
   auto ids = v.encode("The hand juggles the teapot.");
-  EXPECT_EQ(ids, (std::vector<int64_t>{v.id("the"), v.id("hand"), Vocabulary::kUnk, v.id("the"), Vocabulary::kUnk, v.id(".")}));
+  EXPECT_EQ(ids, (std::vector<int64_t>{v.id("the"), v.id("hand"), Vocabulary::kUnk, v.id("the"), Vocabulary::kUnk,
+                                       v.id(".")}));
   EXPECT_NE(message_of([&] { v.encode("   "); }).find("has no words"), std::string::npos);
   // An unknown word reads exactly as <unk> does.
   auto ev = random_evaluator(3);
@@ -177,8 +181,10 @@ TEST(Evaluator, CorruptFoldersAreClearErrors) {
   auto dir = temp_dir("corrupt");
   const auto model = (dir / "model.safetensors").string(), cfg = (dir / "config.json").string();
   auto ev = random_evaluator(4);
-  EXPECT_NE(message_of([&] { Evaluator::load((dir / "none").string()); }).find("is not a model folder"), std::string::npos);
-  EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("needs config.json and model.safetensors"), std::string::npos);
+  EXPECT_NE(message_of([&] { Evaluator::load((dir / "none").string()); }).find("is not a model folder"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("needs config.json and model.safetensors"),
+            std::string::npos);
 
   ev.save(dir.string());
   const std::string bytes = hoi::read_file(model);
@@ -203,7 +209,8 @@ TEST(Evaluator, CorruptFoldersAreClearErrors) {
   j["model"]["text_hidden"] = 24;
   j["model"]["layers"] = 2;
   hoi::write_file_atomic(cfg, j.dump());
-  EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("unknown evaluator model key 'layers'"), std::string::npos);
+  EXPECT_NE(message_of([&] { Evaluator::load(dir.string()); }).find("unknown evaluator model key 'layers'"),
+            std::string::npos);
 
   ev.save(dir.string());
   auto file = io::load_safetensors(model);
@@ -226,7 +233,8 @@ TEST(Evaluator, BadFramesAreClearErrors) {
   auto bad = torch::zeros({10, 208});
   bad[4][7] = std::nanf("");
   EXPECT_NE(message_of([&] { ev.embed_motions({bad}); }).find("motion 0 holds NaN or Inf"), std::string::npos);
-  EXPECT_NE(message_of([&] { ev.embed_motions({torch::zeros({208})}); }).find("must be a [T, 208] tensor"), std::string::npos);
+  EXPECT_NE(message_of([&] { ev.embed_motions({torch::zeros({208})}); }).find("must be a [T, 208] tensor"),
+            std::string::npos);
 }
 
 TEST(EvaluatorTraining, ToyClassesLearnedAndResumeIsExact) {
@@ -270,7 +278,8 @@ TEST(EvaluatorTraining, ToyClassesLearnedAndResumeIsExact) {
   auto d = torch::cdist(ev.embed_texts(texts), ev.embed_motions(frames));  // [64, 64]
   auto nearest = d.argmin(1);
   int right = 0;
-  for (int64_t i = 0; i < d.size(0); ++i) right += cls[static_cast<size_t>(nearest[i].item<int64_t>())] == cls[static_cast<size_t>(i)];
+  for (int64_t i = 0; i < d.size(0); ++i)
+    right += cls[static_cast<size_t>(nearest[i].item<int64_t>())] == cls[static_cast<size_t>(i)];
   EXPECT_GT(right, 32) << "captions whose nearest motion is of their class, of 64 (chance 8)";
 
   // Twenty steps at once, or ten and ten more with --resume: the same weights.
@@ -280,18 +289,21 @@ TEST(EvaluatorTraining, ToyClassesLearnedAndResumeIsExact) {
   train_evaluator(tiny_model(), toy_training(20), a);
   b.stop_after = 10;
   train_evaluator(tiny_model(), toy_training(20), b);
-  EXPECT_NE(message_of([&] { train_evaluator(tiny_model(), toy_training(20), b); }).find("pass --resume"), std::string::npos);
+  EXPECT_NE(message_of([&] { train_evaluator(tiny_model(), toy_training(20), b); }).find("pass --resume"),
+            std::string::npos);
   b.stop_after = 0;
   b.resume = true;
   auto rb = train_evaluator(tiny_model(), toy_training(20), b);
   EXPECT_EQ(rb.steps, 20);
-  auto wa = io::load_safetensors(a.out_dir + "/model.safetensors"), wb = io::load_safetensors(b.out_dir + "/model.safetensors");
+  auto wa = io::load_safetensors(a.out_dir + "/model.safetensors"),
+       wb = io::load_safetensors(b.out_dir + "/model.safetensors");
   ASSERT_EQ(wa.tensors.size(), wb.tensors.size());
   for (const auto& [k, t] : wa.tensors) EXPECT_TRUE(torch::equal(t, wb.tensors.at(k))) << k;
 
   auto c = o;
   c.out_dir = (root / "c").string();
   c.resume = true;
-  EXPECT_NE(message_of([&] { train_evaluator(tiny_model(), toy_training(20), c); }).find("holds no train_state"), std::string::npos);
+  EXPECT_NE(message_of([&] { train_evaluator(tiny_model(), toy_training(20), c); }).find("holds no train_state"),
+            std::string::npos);
   fs::remove_all(root);
 }

@@ -11,9 +11,9 @@
 
 #include "hoi/core/error.h"
 #include "hoi/geometry/mesh.h"
+#include "hoi/geometry/rigid.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/geometry/sdf.h"
-#include "hoi/geometry/rigid.h"
 
 namespace hg = hoi::geometry;
 using torch::indexing::Ellipsis;
@@ -23,9 +23,7 @@ namespace {
 
 const auto kF64 = torch::TensorOptions().dtype(torch::kFloat64);
 
-double max_abs(const torch::Tensor& a, const torch::Tensor& b) {
-  return (a - b).abs().max().item<double>();
-}
+double max_abs(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<double>(); }
 
 // Random unit quaternions with w >= 0, [n, 4].
 torch::Tensor random_quaternions(int64_t n) {
@@ -42,8 +40,7 @@ torch::Tensor random_axis_angles(int64_t n, double max_angle) {
 }
 
 // Largest difference between autograd's gradient of sum(W * f(x)) and central finite differences.
-double gradient_error(const std::function<torch::Tensor(const torch::Tensor&)>& f,
-                      torch::Tensor x) {
+double gradient_error(const std::function<torch::Tensor(const torch::Tensor&)>& f, torch::Tensor x) {
   x = x.clone().requires_grad_(true);
   auto y = f(x);
   auto W = torch::randn(y.sizes(), kF64);
@@ -80,8 +77,7 @@ bool closed_and_consistent(const hg::TriMesh& m) {
 // Signed volume by the divergence theorem: positive for outward winding.
 double signed_volume(const hg::TriMesh& m) {
   double v = 0;
-  for (const auto& f : m.faces)
-    v += hg::dot(m.vertices[f[0]], hg::cross(m.vertices[f[1]], m.vertices[f[2]])) / 6.0;
+  for (const auto& f : m.faces) v += hg::dot(m.vertices[f[0]], hg::cross(m.vertices[f[1]], m.vertices[f[2]])) / 6.0;
   return v;
 }
 
@@ -143,7 +139,8 @@ TEST(Rigid, QuaternionsAndSlerpAgreeWithTheTensorOps) {
   const hg::Mat3d A = hg::rotation_about(hg::Vec3d{1, 2, 3}, 0.7);
   const hg::Mat3d B = hg::rotation_about(hg::Vec3d{-2, 0.5, 1}, 2.9);  // an angle past pi/2 from A
   // Matrix -> quaternion -> matrix, through each of Shepperd's branches (traces above and below 0).
-  for (const auto& R : {A, B, hg::rotation_about(hg::Vec3d{0, 1, 0}, 3.0), hg::rotation_about(hg::Vec3d{0, 0, 1}, 3.1)}) {
+  for (const auto& R :
+       {A, B, hg::rotation_about(hg::Vec3d{0, 1, 0}, 3.0), hg::rotation_about(hg::Vec3d{0, 0, 1}, 3.1)}) {
     const auto back = hg::matrix_from_quat(hg::quat_from_matrix(R));
     EXPECT_LT(max_abs(to_tensor(back), to_tensor(R)), 1e-12);
   }
@@ -181,8 +178,7 @@ TEST(Rotation, BatchedOverLeadingDimsAndFloat32) {
 TEST(Rotation, Rot6dLayoutIsFirstTwoColumnsRowByRow) {
   // Rotation about z by 90 degrees: x -> y, y -> -x.
   auto R = hg::axis_angle_to_matrix(torch::tensor({0.0, 0.0, M_PI / 2}, kF64));
-  auto expected_R =
-      torch::tensor({0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0}, kF64).view({3, 3});
+  auto expected_R = torch::tensor({0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0}, kF64).view({3, 3});
   EXPECT_LT(max_abs(R, expected_R), 1e-12);
   auto r6 = hg::matrix_to_rot6d(R);
   // (R00, R01, R10, R11, R20, R21)
@@ -190,8 +186,7 @@ TEST(Rotation, Rot6dLayoutIsFirstTwoColumnsRowByRow) {
   EXPECT_LT(max_abs(hg::rot6d_to_matrix(r6), expected_R), 1e-12);
   // A generic matrix: the layout is independent of orthogonality.
   auto M = torch::arange(9, kF64).view({3, 3});
-  EXPECT_EQ(max_abs(hg::matrix_to_rot6d(M), torch::tensor({0.0, 1.0, 3.0, 4.0, 6.0, 7.0}, kF64)),
-            0);
+  EXPECT_EQ(max_abs(hg::matrix_to_rot6d(M), torch::tensor({0.0, 1.0, 3.0, 4.0, 6.0, 7.0}, kF64)), 0);
 }
 
 TEST(Rotation, Rot6dToMatrixIsOrthonormalGramSchmidt) {
@@ -269,8 +264,7 @@ TEST(Rotation, SlerpEndpointsMidpointAndShortestArc) {
   EXPECT_LT(max_abs(hg::quaternion_slerp(q0, q1, torch::tensor(0.0, kF64)), q0), 1e-12);
   EXPECT_LT(max_abs(hg::quaternion_slerp(q0, q1, torch::tensor(1.0, kF64)), q1), 1e-12);
   auto mid = hg::quaternion_slerp(q0, q1, torch::tensor(0.5, kF64));
-  EXPECT_LT(max_abs(hg::quaternion_to_axis_angle(mid), torch::tensor({0.0, 0.0, 1.0}, kF64)),
-            1e-12);
+  EXPECT_LT(max_abs(hg::quaternion_to_axis_angle(mid), torch::tensor({0.0, 0.0, 1.0}, kF64)), 1e-12);
   // -q1 is the same rotation: slerp takes the short way and lands on the same midpoint rotation.
   auto mid_neg = hg::quaternion_slerp(q0, -q1, torch::tensor(0.5, kF64));
   EXPECT_LT(max_abs(hg::quaternion_to_matrix(mid_neg), hg::quaternion_to_matrix(mid)), 1e-12);
@@ -297,16 +291,14 @@ TEST(Rotation, TransformsInvertAndApply) {
   auto t = torch::randn({8, 3}, kF64);
   auto T = hg::make_transform(R, t);  // [8, 4, 4]
   EXPECT_EQ(T.sizes(), (std::vector<int64_t>{8, 4, 4}));
-  EXPECT_LT(
-      max_abs(torch::matmul(T, hg::invert_transform(T)), torch::eye(4, kF64).expand({8, 4, 4})),
-      1e-12);
+  EXPECT_LT(max_abs(torch::matmul(T, hg::invert_transform(T)), torch::eye(4, kF64).expand({8, 4, 4})), 1e-12);
   auto p = torch::randn({8, 5, 3}, kF64);
   auto moved = hg::transform_points(R, t, p);  // [8, 5, 3]
   auto expected = torch::matmul(R, p.transpose(1, 2)).transpose(1, 2) + t.unsqueeze(1);
   EXPECT_LT(max_abs(moved, expected), 1e-12);
   auto Ti = hg::invert_transform(T);
-  auto back = hg::transform_points(Ti.index({Ellipsis, Slice(0, 3), Slice(0, 3)}),
-                                   Ti.index({Ellipsis, Slice(0, 3), 3}), moved);
+  auto back =
+      hg::transform_points(Ti.index({Ellipsis, Slice(0, 3), Slice(0, 3)}), Ti.index({Ellipsis, Slice(0, 3), 3}), moved);
   EXPECT_LT(max_abs(back, p), 1e-12);
   // One rotation broadcast against a batch of translations.
   EXPECT_EQ(hg::make_transform(R[0], t).sizes(), (std::vector<int64_t>{8, 4, 4}));
@@ -316,8 +308,7 @@ TEST(Rotation, WrongShapesThrowHoiError) {
   EXPECT_THROW(hg::axis_angle_to_matrix(torch::zeros({4, 4})), hoi::Error);
   EXPECT_THROW(hg::rot6d_to_matrix(torch::zeros({5})), hoi::Error);
   EXPECT_THROW(hg::matrix_to_quaternion(torch::zeros({3, 4})), hoi::Error);
-  EXPECT_THROW(hg::transform_points(torch::eye(3), torch::zeros({3}), torch::zeros({3})),
-               hoi::Error);
+  EXPECT_THROW(hg::transform_points(torch::eye(3), torch::zeros({3}), torch::zeros({3})), hoi::Error);
   try {
     hg::quaternion_to_matrix(torch::zeros({2, 3}));
     FAIL();
@@ -341,8 +332,7 @@ TEST(Mesh, PrimitivesAreClosedOutwardAndHaveTheRightVolume) {
       {"sphere", hg::make_uv_sphere(0.5f, 24, 48), 4.0 / 3 * pi * 0.125, 0.02},
       {"ellipsoid", hg::make_ellipsoid({0.1f, 0.2f, 0.3f}, 24, 48), 4.0 / 3 * pi * 0.006, 0.02},
       {"cylinder", hg::make_cylinder(0.1f, 0.4f, 64), pi * 0.01 * 0.4, 0.01},
-      {"capsule", hg::make_capsule(0.1f, 0.5f, 12, 48), pi * 0.01 * 0.3 + 4.0 / 3 * pi * 1e-3,
-       0.02},
+      {"capsule", hg::make_capsule(0.1f, 0.5f, 12, 48), pi * 0.01 * 0.3 + 4.0 / 3 * pi * 1e-3, 0.02},
       {"capsule as sphere", hg::make_capsule(0.1f, 0.2f, 12, 48), 4.0 / 3 * pi * 1e-3, 0.02},
       {"torus", hg::make_torus(0.3f, 0.1f, 64, 32), 2 * pi * pi * 0.3 * 0.01, 0.02},
   };
@@ -368,9 +358,7 @@ TEST(Mesh, PrimitivesAreClosedOutwardAndHaveTheRightVolume) {
   auto cyl = hg::make_cylinder(0.1f, 0.4f, 16);
   auto normals = hg::face_normals(cyl);
   for (size_t f = 0; f < cyl.faces.size(); ++f) {
-    auto c = (cyl.vertices[cyl.faces[f][0]] + cyl.vertices[cyl.faces[f][1]] +
-              cyl.vertices[cyl.faces[f][2]]) /
-             3.f;
+    auto c = (cyl.vertices[cyl.faces[f][0]] + cyl.vertices[cyl.faces[f][1]] + cyl.vertices[cyl.faces[f][2]]) / 3.f;
     EXPECT_GT(hg::dot(c, normals[f]), 0);
   }
 }
@@ -435,8 +423,7 @@ TEST(Mesh, SurfaceSamplesLieOnTheMeshAndAreReproducible) {
     const auto& f = torus.faces[s.face[i]];
     EXPECT_LT(hg::norm(s.normals[i] - fn[s.face[i]]), 1e-6f);
     // On the sampled triangle itself.
-    hg::TriMesh tri{{torus.vertices[f[0]], torus.vertices[f[1]], torus.vertices[f[2]]},
-                    {{0, 1, 2}}};
+    hg::TriMesh tri{{torus.vertices[f[0]], torus.vertices[f[1]], torus.vertices[f[2]]}, {{0, 1, 2}}};
     EXPECT_LT(hg::unsigned_distance(tri, s.points[i]), 1e-5f);
   }
   auto again = hg::sample_surface(torus, 400, 7);
@@ -524,12 +511,9 @@ TEST(Sdf, TensorAndScalarVersionsAgreeAndAreDifferentiable) {
   std::vector<std::pair<torch::Tensor, std::function<float(const hg::Vec3f&)>>> cases = {
       {hg::sdf_box(P, size), [&](const hg::Vec3f& p) { return hg::sdf_box(p, size); }},
       {hg::sdf_sphere(P, 0.3f), [](const hg::Vec3f& p) { return hg::sdf_sphere(p, 0.3f); }},
-      {hg::sdf_cylinder(P, 0.2f, 0.5f),
-       [](const hg::Vec3f& p) { return hg::sdf_cylinder(p, 0.2f, 0.5f); }},
-      {hg::sdf_capsule(P, 0.1f, 0.6f),
-       [](const hg::Vec3f& p) { return hg::sdf_capsule(p, 0.1f, 0.6f); }},
-      {hg::sdf_torus(P, 0.3f, 0.1f),
-       [](const hg::Vec3f& p) { return hg::sdf_torus(p, 0.3f, 0.1f); }},
+      {hg::sdf_cylinder(P, 0.2f, 0.5f), [](const hg::Vec3f& p) { return hg::sdf_cylinder(p, 0.2f, 0.5f); }},
+      {hg::sdf_capsule(P, 0.1f, 0.6f), [](const hg::Vec3f& p) { return hg::sdf_capsule(p, 0.1f, 0.6f); }},
+      {hg::sdf_torus(P, 0.3f, 0.1f), [](const hg::Vec3f& p) { return hg::sdf_torus(p, 0.3f, 0.1f); }},
   };
   for (auto& [t, scalar] : cases) {
     ASSERT_EQ(t.sizes(), (std::vector<int64_t>{301}));
@@ -558,21 +542,19 @@ TEST(Sdf, AnalyticSdfsVanishOnThePrimitiveMeshes) {
          return hg::sdf_box(p, {0.2f, 0.3f, 0.5f});
        },
        1e-6f},
-      {"sphere", hg::make_uv_sphere(0.5f, 16, 32),
-       [](const hg::Vec3f& p) { return hg::sdf_sphere(p, 0.5f); }, 0.02f},
+      {"sphere", hg::make_uv_sphere(0.5f, 16, 32), [](const hg::Vec3f& p) { return hg::sdf_sphere(p, 0.5f); }, 0.02f},
       {"cylinder", hg::make_cylinder(0.1f, 0.4f, 32),
        [](const hg::Vec3f& p) { return hg::sdf_cylinder(p, 0.1f, 0.4f); }, 0.002f},
       {"capsule", hg::make_capsule(0.1f, 0.5f, 8, 32),
        [](const hg::Vec3f& p) { return hg::sdf_capsule(p, 0.1f, 0.5f); }, 0.003f},
-      {"torus", hg::make_torus(0.3f, 0.1f, 48, 24),
-       [](const hg::Vec3f& p) { return hg::sdf_torus(p, 0.3f, 0.1f); }, 0.004f},
+      {"torus", hg::make_torus(0.3f, 0.1f, 48, 24), [](const hg::Vec3f& p) { return hg::sdf_torus(p, 0.3f, 0.1f); },
+       0.004f},
   };
   for (const auto& c : cases) {
     SCOPED_TRACE(c.name);
     for (const auto& v : c.mesh.vertices) EXPECT_LT(std::fabs(c.sdf(v)), 1e-6f);
     // Samples on the faces lie on or just inside the convex-side surface.
-    for (const auto& p : hg::sample_surface(c.mesh, 200, 1).points)
-      EXPECT_LT(std::fabs(c.sdf(p)), c.tessellation);
+    for (const auto& p : hg::sample_surface(c.mesh, 200, 1).points) EXPECT_LT(std::fabs(c.sdf(p)), c.tessellation);
   }
 }
 
@@ -658,8 +640,7 @@ TEST(Sdf, GridQueryGradientsPointOutwardAndFarPointsArePositive) {
   dirs = dirs / dirs.norm(2, -1, true);
   auto radii = 0.2 + 0.6 * torch::rand({200, 1}, kF64);
   // Inside, near the surface, outside within the grid, and far outside (radius up to 4).
-  auto far = torch::cat({dirs * radii, dirs.index({Slice(0, 50)}) * 4}, 0)
-                 .view({10, 25, 3});  // [10, 25, 3]
+  auto far = torch::cat({dirs * radii, dirs.index({Slice(0, 50)}) * 4}, 0).view({10, 25, 3});  // [10, 25, 3]
   auto P = far.clone().requires_grad_(true);
   auto d = grid.query(P);  // [10, 25]
   ASSERT_EQ(d.sizes(), (std::vector<int64_t>{10, 25}));

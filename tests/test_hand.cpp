@@ -54,8 +54,7 @@ torch::Tensor reference_lbs(const torch::Tensor& R, const torch::Tensor& J, cons
   std::vector<torch::Tensor> G(kNumJoints);
   for (int j = 0; j < kNumJoints; ++j) {
     const int p = mano_parents()[static_cast<size_t>(j)];
-    G[static_cast<size_t>(j)] = p < 0 ? T(R[j], J[j])
-                                      : torch::matmul(G[static_cast<size_t>(p)], T(R[j], J[j] - J[p]));
+    G[static_cast<size_t>(j)] = p < 0 ? T(R[j], J[j]) : torch::matmul(G[static_cast<size_t>(p)], T(R[j], J[j] - J[p]));
   }
   auto vh = torch::cat({v, torch::ones({v.size(0), 1}, torch::kDouble)}, 1);  // [V, 4]
   auto out = torch::zeros({v.size(0), 4}, torch::kDouble);
@@ -116,7 +115,8 @@ TEST(WebxrHand, TemplateIsTheDisplayedMeshInTheCanonicalFrame) {
   const tinygltf::BufferView& view = g.bufferViews[static_cast<size_t>(acc.bufferView)];
   ASSERT_EQ(acc.componentType, TINYGLTF_COMPONENT_TYPE_FLOAT);
   auto raw = torch::from_blob(const_cast<unsigned char*>(g.buffers[0].data.data() + view.byteOffset + acc.byteOffset),
-                              {static_cast<int64_t>(acc.count), 3}, torch::kFloat).clone();  // [V, 3]
+                              {static_cast<int64_t>(acc.count), 3}, torch::kFloat)
+                 .clone();  // [V, 3]
   auto* m = dynamic_cast<const WebxrHandModel*>(&webxr(Side::kRight));
   ASSERT_NE(m, nullptr);
   auto R = m->canonical_from_file_rotation();
@@ -138,8 +138,8 @@ TEST(WebxrHand, CanonicalFrameMatchesManoOrientation) {
   EXPECT_LT(kp[kMiddleTip][0].item<float>(), -0.15f);  // fingers along -x
   EXPECT_LT(std::abs(kp[kMiddleMcp][1].item<float>()), 1e-6);
   EXPECT_LT(std::abs(kp[kMiddleMcp][2].item<float>()), 1e-6);
-  EXPECT_GT(kp[kThumbTip][2].item<float>(), 0.05f);     // thumb on the +z side
-  EXPECT_LT(kp[kThumbTip][1].item<float>(), -0.03f);    // and in front of the palm (-y)
+  EXPECT_GT(kp[kThumbTip][2].item<float>(), 0.05f);   // thumb on the +z side
+  EXPECT_LT(kp[kThumbTip][1].item<float>(), -0.03f);  // and in front of the palm (-y)
   EXPECT_GT(kp[kIndexMcp][2].item<float>(), kp[kPinkyMcp][2].item<float>());
   const HandModel& l = webxr(Side::kLeft);
   EXPECT_GT(l.rest_keypoints()[kMiddleTip][0].item<float>(), 0.15f);  // left fingers along +x
@@ -169,13 +169,12 @@ TEST(WebxrHand, IndexMcpBendRotatesTheFingerTowardThePalm) {
   auto kp = o.keypoints[0];
   EXPECT_LE((kp[kIndexMcp] - rest[kIndexMcp]).norm().item<float>(), 1e-6);  // pivot stays
   for (int k : {kIndexPip, kIndexDip, kIndexTip})
-    EXPECT_NEAR((kp[k] - kp[kIndexMcp]).norm().item<float>(),
-                (rest[k] - rest[kIndexMcp]).norm().item<float>(), 1e-6);
+    EXPECT_NEAR((kp[k] - kp[kIndexMcp]).norm().item<float>(), (rest[k] - rest[kIndexMcp]).norm().item<float>(), 1e-6);
   auto before = rest[kIndexPip] - rest[kIndexMcp], after = kp[kIndexPip] - kp[kIndexMcp];
   const float cos = (before * after).sum().item<float>() / (before.norm() * after.norm()).item<float>();
   EXPECT_NEAR(cos, 0.0f, 1e-5);  // the bend axis is perpendicular to the bone: exactly 90°
   EXPECT_LT(kp[kIndexTip][1].item<float>(), rest[kIndexMcp][1].item<float>() - 0.06f);  // palm side
-  EXPECT_GT(kp[kIndexTip][0].item<float>(), rest[kIndexPip][0].item<float>());  // curled back
+  EXPECT_GT(kp[kIndexTip][0].item<float>(), rest[kIndexPip][0].item<float>());          // curled back
   // Other fingers do not move.
   EXPECT_LE((kp[kMiddleTip] - rest[kMiddleTip]).norm().item<float>(), 1e-6);
   EXPECT_LE((kp[kThumbTip] - rest[kThumbTip]).norm().item<float>(), 1e-6);
@@ -202,8 +201,7 @@ TEST(WebxrHand, LeftIsTheMirrorImageOfRight) {
 
 TEST(WebxrHand, LoadingTheOtherSideIsRejected) {
   REQUIRE_WEBXR_ASSETS();
-  const std::string msg = error_of(
-      [] { WebxrHandModel::load(hoi::asset_path("hand/left.glb"), Side::kRight); });
+  const std::string msg = error_of([] { WebxrHandModel::load(hoi::asset_path("hand/left.glb"), Side::kRight); });
   EXPECT_NE(msg.find("left hand"), std::string::npos) << msg;
   EXPECT_NE(msg.find("left.glb"), std::string::npos) << msg;
   const std::string missing = error_of([] { WebxrHandModel::load("/nonexistent/hand.glb", Side::kRight); });
@@ -289,11 +287,11 @@ TEST(Anatomy, ClampEnforcesTheJointLimits) {
   EXPECT_NEAR(an.upper()[kMiddleMcp][1].item<float>(), 5 * deg, 1e-6);
 
   auto a = torch::zeros({16, 3});
-  a[kIndexMcp][2] = -0.5;        // bent backwards
-  a[kIndexPip][2] = 2.0;         // past 90°
-  a[kIndexPip][0] = 0.3;         // a hinge does not twist
-  a[kThumbCmc][1] = 0.2;         // inside the limits
-  a[kWrist][0] = 3.0;            // global orientation is free
+  a[kIndexMcp][2] = -0.5;  // bent backwards
+  a[kIndexPip][2] = 2.0;   // past 90°
+  a[kIndexPip][0] = 0.3;   // a hinge does not twist
+  a[kThumbCmc][1] = 0.2;   // inside the limits
+  a[kWrist][0] = 3.0;      // global orientation is free
   auto c = an.clamp(a);
   EXPECT_FLOAT_EQ(c[kIndexMcp][2].item<float>(), 0.f);
   EXPECT_NEAR(c[kIndexPip][2].item<float>(), 90 * deg, 1e-6);
@@ -329,8 +327,7 @@ TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
       EXPECT_LT(std::abs(kp[tip][0].item<float>()), std::abs(rest[kIndexMcp][0].item<float>())) << tip;
     }
     const auto palm = (kp[kWrist] + kp[kIndexMcp] + kp[kMiddleMcp] + kp[kRingMcp] + kp[kPinkyMcp]) / 5;
-    for (int tip : {kMiddleTip, kRingTip, kPinkyTip})
-      EXPECT_LT((kp[tip] - palm).norm().item<float>(), 0.045f) << tip;
+    for (int tip : {kMiddleTip, kRingTip, kPinkyTip}) EXPECT_LT((kp[tip] - palm).norm().item<float>(), 0.045f) << tip;
     // The thumb lies across the curled index and middle fingers, not beside them.
     EXPECT_LT((kp[kThumbTip] - (kp[kMiddlePip] + kp[kMiddleDip]) / 2).norm().item<float>(), 0.03f);
 
@@ -348,15 +345,16 @@ TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
 std::map<std::string, torch::Tensor> fake_mano_arrays() {
   torch::manual_seed(7);
   const int64_t V = 778;
-  auto skeleton = torch::tensor({{0.095f, 0.006f, 0.006f},                                    // wrist
-                                 {0.007f, 0.001f, 0.027f}, {-0.025f, 0.005f, 0.029f}, {-0.047f, 0.004f, 0.029f},
-                                 {0.001f, 0.005f, 0.003f}, {-0.030f, 0.007f, -0.003f}, {-0.053f, 0.006f, -0.007f},
-                                 {0.027f, -0.004f, -0.037f}, {0.010f, -0.003f, -0.050f}, {-0.006f, -0.004f, -0.060f},
-                                 {0.014f, 0.002f, -0.020f}, {-0.014f, 0.004f, -0.026f}, {-0.038f, 0.003f, -0.033f},
-                                 {0.072f, -0.009f, 0.032f}, {0.052f, -0.008f, 0.056f}, {0.030f, -0.014f, 0.070f},
-                                 {0.010f, -0.016f, 0.080f}, {-0.070f, 0.003f, 0.028f}, {-0.077f, 0.005f, -0.009f},
-                                 {-0.060f, 0.002f, -0.038f}, {-0.024f, -0.004f, -0.066f}});  // [21, 3] a MANO-like right hand
-  auto v = torch::randn({V, 3}) * 0.03;  // [778, 3]
+  auto skeleton =
+      torch::tensor({{0.095f, 0.006f, 0.006f},  // wrist
+                     {0.007f, 0.001f, 0.027f},   {-0.025f, 0.005f, 0.029f},  {-0.047f, 0.004f, 0.029f},
+                     {0.001f, 0.005f, 0.003f},   {-0.030f, 0.007f, -0.003f}, {-0.053f, 0.006f, -0.007f},
+                     {0.027f, -0.004f, -0.037f}, {0.010f, -0.003f, -0.050f}, {-0.006f, -0.004f, -0.060f},
+                     {0.014f, 0.002f, -0.020f},  {-0.014f, 0.004f, -0.026f}, {-0.038f, 0.003f, -0.033f},
+                     {0.072f, -0.009f, 0.032f},  {0.052f, -0.008f, 0.056f},  {0.030f, -0.014f, 0.070f},
+                     {0.010f, -0.016f, 0.080f},  {-0.070f, 0.003f, 0.028f},  {-0.077f, 0.005f, -0.009f},
+                     {-0.060f, 0.002f, -0.038f}, {-0.024f, -0.004f, -0.066f}});  // [21, 3] a MANO-like right hand
+  auto v = torch::randn({V, 3}) * 0.03;                                          // [778, 3]
   v.narrow(0, 0, 16).copy_(skeleton.narrow(0, 0, 16));
   const auto& tips = ManoHandModel::tip_vertices();
   for (int i = 0; i < kNumTips; ++i) v[tips[static_cast<size_t>(i)]].copy_(skeleton[kNumJoints + i]);
@@ -411,8 +409,7 @@ TEST(ManoHand, LoadsAndMatchesMano) {
   auto aa = torch::randn({1, 16, 3}, torch::kDouble) * 0.4;
   auto R = hoi::geometry::axis_angle_to_matrix(aa);  // [1, 16, 3, 3]
   auto betas64 = betas.to(torch::kDouble);
-  auto vs = v_template.to(torch::kDouble) +
-            torch::einsum("vck,k->vc", {arrays.at("shapedirs"), betas64[0]});
+  auto vs = v_template.to(torch::kDouble) + torch::einsum("vck,k->vc", {arrays.at("shapedirs"), betas64[0]});
   auto feature = (R[0].narrow(0, 1, 15) - torch::eye(3, torch::kDouble)).reshape({135});
   auto vp = vs + torch::einsum("vck,k->vc", {arrays.at("posedirs").to(torch::kDouble), feature});
   auto J = torch::matmul(arrays.at("J_regressor").to(torch::kDouble), vs);

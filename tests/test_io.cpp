@@ -7,15 +7,15 @@
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/core/parallel.h"
-#include "test_support.h"
 #include "hoi/io/safetensors.h"
+#include "test_support.h"
 
 namespace fs = std::filesystem;
 using hoi::io::load_safetensors;
 using hoi::io::parse_safetensors;
+using hoi::io::SafetensorsFile;
 using hoi::io::save_safetensors;
 using hoi::io::serialize_safetensors;
-using hoi::io::SafetensorsFile;
 
 using hoi::test_support::message_of;
 
@@ -104,15 +104,13 @@ TEST(Safetensors, CorruptHeadersRejected) {
   EXPECT_NE(message_of([&] { parse_safetensors(with_header(bad_size, "abcd"), "c"); }).find("8 bytes expected"),
             std::string::npos);
   std::string neg = R"({"x":{"dtype":"F32","shape":[-1],"data_offsets":[0,4]}})";
-  EXPECT_NE(message_of([&] { parse_safetensors(with_header(neg, "abcd"), "c"); }).find("negative"),
-            std::string::npos);
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(neg, "abcd"), "c"); }).find("negative"), std::string::npos);
   std::string overlap =
       R"({"x":{"dtype":"U8","shape":[4],"data_offsets":[0,4]},"y":{"dtype":"U8","shape":[4],"data_offsets":[2,6]}})";
   EXPECT_NE(message_of([&] { parse_safetensors(with_header(overlap, "abcdef"), "c"); }).find("overlap"),
             std::string::npos);
   std::string meta = R"({"__metadata__":{"a":1}})";
-  EXPECT_NE(message_of([&] { parse_safetensors(with_header(meta, ""), "c"); }).find("not a string"),
-            std::string::npos);
+  EXPECT_NE(message_of([&] { parse_safetensors(with_header(meta, ""), "c"); }).find("not a string"), std::string::npos);
 }
 
 TEST(Safetensors, MissingTensorAndMissingFileNamed) {

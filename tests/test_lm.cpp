@@ -3,10 +3,10 @@
 // errors, and a tiny model that overfits a few pairs.
 #include <gtest/gtest.h>
 
-#include <set>
-#include <nlohmann/json.hpp>
 #include <torch/optim/adamw.h>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
+#include <set>
 
 #include <filesystem>
 #include <random>
@@ -180,14 +180,14 @@ TEST(HoiGrammar, ValidatorCatchesEveryKindOfError) {
   const auto F = HoiMode::kFree, H = HoiMode::kHoiOnly;
   EXPECT_EQ(hoi_stream_error({100, 103, 104, 115, 101}, v, H, true), "");
   EXPECT_EQ(hoi_stream_error({5, 6, 100, 103, 104, 115, 105, 106, 116, 101, 7}, v, F, true), "");
-  EXPECT_NE(hoi_stream_error({100, 103, 115, 104, 101}, v, H, true), "");  // object in a hand slot
-  EXPECT_NE(hoi_stream_error({100, 103, 104, 104, 101}, v, H, true), "");  // hand in the object slot
-  EXPECT_NE(hoi_stream_error({100, 103, 104, 101}, v, H, true), "");       // partial window
-  EXPECT_NE(hoi_stream_error({100, 101}, v, H, true), "");                 // empty stream
-  EXPECT_NE(hoi_stream_error({103, 104, 115}, v, F, true), "");            // codes outside
-  EXPECT_NE(hoi_stream_error({100, 103, 104, 115}, v, H, true), "");       // not closed
-  EXPECT_EQ(hoi_stream_error({100, 103, 104, 115}, v, H, false), "");      // ... fine when cut
-  EXPECT_NE(hoi_stream_error({5, 100, 103, 104, 115, 101}, v, H, true), "");  // text in HOI-only
+  EXPECT_NE(hoi_stream_error({100, 103, 115, 104, 101}, v, H, true), "");       // object in a hand slot
+  EXPECT_NE(hoi_stream_error({100, 103, 104, 104, 101}, v, H, true), "");       // hand in the object slot
+  EXPECT_NE(hoi_stream_error({100, 103, 104, 101}, v, H, true), "");            // partial window
+  EXPECT_NE(hoi_stream_error({100, 101}, v, H, true), "");                      // empty stream
+  EXPECT_NE(hoi_stream_error({103, 104, 115}, v, F, true), "");                 // codes outside
+  EXPECT_NE(hoi_stream_error({100, 103, 104, 115}, v, H, true), "");            // not closed
+  EXPECT_EQ(hoi_stream_error({100, 103, 104, 115}, v, H, false), "");           // ... fine when cut
+  EXPECT_NE(hoi_stream_error({5, 100, 103, 104, 115, 101}, v, H, true), "");    // text in HOI-only
   EXPECT_NE(hoi_stream_error({100, 103, 104, 115, 101, 100}, v, H, true), "");  // second stream
 }
 
@@ -215,7 +215,8 @@ TEST(HoiGrammar, RandomLogitsNeverBreakTheStream) {
         prefix.push_back(pick);
       }
       EXPECT_EQ(hoi_stream_error(prefix, v, mode, finished), "") << "trial " << trial;
-      if (mode == HoiMode::kHoiOnly && max_new >= 6) EXPECT_EQ(hoi_stream_error(prefix, v, mode, true), "") << "trial " << trial;
+      if (mode == HoiMode::kHoiOnly && max_new >= 6)
+        EXPECT_EQ(hoi_stream_error(prefix, v, mode, true), "") << "trial " << trial;
     }
   }
 }
@@ -303,15 +304,32 @@ TEST(T5Checkpoint, HuggingFaceStyleFolderLoads) {
   tensors["decoder.embed_tokens.weight"] = tensors["shared.weight"];
   hoi::io::save_safetensors((dir / "model.safetensors").string(), tensors, {{"format", "pt"}});
   const auto c = m->config();
-  nlohmann::json j = {{"_name_or_path", "toy"}, {"architectures", {"T5ForConditionalGeneration"}},
-                      {"d_ff", c.d_ff}, {"d_kv", c.d_kv}, {"d_model", c.d_model}, {"decoder_start_token_id", 0},
-                      {"dense_act_fn", "gelu_new"}, {"dropout_rate", 0.1}, {"eos_token_id", 1},
-                      {"feed_forward_proj", "gated-gelu"}, {"initializer_factor", 1.0}, {"is_encoder_decoder", true},
-                      {"is_gated_act", true}, {"layer_norm_epsilon", 1e-6}, {"model_type", "t5"},
-                      {"n_positions", 512}, {"num_heads", c.num_heads}, {"num_layers", c.num_layers},
-                      {"output_past", true}, {"pad_token_id", 0}, {"relative_attention_max_distance", 128},
-                      {"relative_attention_num_buckets", 32}, {"tie_word_embeddings", false},
-                      {"torch_dtype", "float32"}, {"transformers_version", "4.27.0"}, {"use_cache", true},
+  nlohmann::json j = {{"_name_or_path", "toy"},
+                      {"architectures", {"T5ForConditionalGeneration"}},
+                      {"d_ff", c.d_ff},
+                      {"d_kv", c.d_kv},
+                      {"d_model", c.d_model},
+                      {"decoder_start_token_id", 0},
+                      {"dense_act_fn", "gelu_new"},
+                      {"dropout_rate", 0.1},
+                      {"eos_token_id", 1},
+                      {"feed_forward_proj", "gated-gelu"},
+                      {"initializer_factor", 1.0},
+                      {"is_encoder_decoder", true},
+                      {"is_gated_act", true},
+                      {"layer_norm_epsilon", 1e-6},
+                      {"model_type", "t5"},
+                      {"n_positions", 512},
+                      {"num_heads", c.num_heads},
+                      {"num_layers", c.num_layers},
+                      {"output_past", true},
+                      {"pad_token_id", 0},
+                      {"relative_attention_max_distance", 128},
+                      {"relative_attention_num_buckets", 32},
+                      {"tie_word_embeddings", false},
+                      {"torch_dtype", "float32"},
+                      {"transformers_version", "4.27.0"},
+                      {"use_cache", true},
                       {"vocab_size", c.vocab_size}};
   hoi::write_file_atomic((dir / "config.json").string(), j.dump());
   auto back = load_t5(dir.string());
@@ -404,14 +422,13 @@ TEST(T5Train, TinyModelOverfitsAFewPairs) {
   }
 }
 
-
 TEST(T5Train, TinyModelOverfitsTextPairsThroughTheTokenizer) {
   // End to end: our SentencePiece model, T5 ids plus HOI tokens, a tiny T5 trained on three
   // (instruction, answer) pairs, greedy decoding under the HOI grammar, text back out.
   auto dir = temp_dir("textpairs");
   std::string lines;
-  const char* words[] = {"pick", "up", "the", "mug", "rotate", "bottle", "open", "laptop", "describe", "motion", "hand", "left",
-                         "right", "lifts", "it", "and", "puts", "down"};
+  const char* words[] = {"pick",   "up",   "the",  "mug",   "rotate", "bottle", "open", "laptop", "describe",
+                         "motion", "hand", "left", "right", "lifts",  "it",     "and",  "puts",   "down"};
   for (int i = 0; i < 300; ++i) {
     for (int w = 0; w < 6; ++w) lines += std::string(words[(i * 7 + w * 5) % 18]) + (w < 5 ? " " : "\n");
   }

@@ -13,8 +13,8 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
-#include <sstream>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
@@ -70,8 +70,10 @@ std::vector<std::string> lines(const std::string& s) {
   std::vector<std::string> out;
   std::string line;
   for (char c : s) {
-    if (c == '\n') out.push_back(line), line.clear();
-    else line += c;
+    if (c == '\n')
+      out.push_back(line), line.clear();
+    else
+      line += c;
   }
   if (!line.empty()) out.push_back(line);
   return out;
@@ -82,14 +84,14 @@ constexpr int kVocab = 100;
 // A few hundred caption-like lines, as the data engine writes them.
 std::string captions() {
   const char* hands[] = {"The left hand", "The right hand", "Both hands", "A person", "Someone", "The other hand"};
-  const char* verbs[] = {"picks up", "puts down", "rotates", "opens", "closes",    "lifts",       "pours from", "passes",
-                         "shakes",   "inspects",  "pushes",  "grabs", "turns", "holds", "drinks from", "slides"};
-  const char* objects[] = {"mug",  "box",      "bottle",  "laptop",   "bowl",   "knife",  "phone",
-                           "cup",  "teapot",   "bunny",   "kettle",   "jar",    "scissors", "stapler",
+  const char* verbs[] = {"picks up", "puts down", "rotates", "opens", "closes", "lifts", "pours from",  "passes",
+                         "shakes",   "inspects",  "pushes",  "grabs", "turns",  "holds", "drinks from", "slides"};
+  const char* objects[] = {"mug",      "box",    "bottle",  "laptop", "bowl",   "knife",     "phone",
+                           "cup",      "teapot", "bunny",   "kettle", "jar",    "scissors",  "stapler",
                            "notebook", "camera", "glasses", "banana", "hammer", "flashlight"};
   const char* colors[] = {"red", "blue", "green", "small", "large", "wooden", "white", "black", "heavy", "empty"};
-  const char* endings[] = {"slowly",       "carefully",       "and puts it back", "then lets go",     "on the table",
-                           "quickly",      "towards the body", "above the shelf", "with a firm grip", "twice"};
+  const char* endings[] = {"slowly",  "carefully",        "and puts it back", "then lets go",     "on the table",
+                           "quickly", "towards the body", "above the shelf",  "with a firm grip", "twice"};
   std::string out;
   for (int i = 0; i < 400; ++i)
     out += std::string(hands[i % 6]) + " " + verbs[(i / 6) % 16] + " the " + colors[(i * 3 + i / 40) % 10] + " " +
@@ -253,8 +255,7 @@ TEST(LmText, SaveThenLoadEncodesIdentically) {
   t.save(dir.string());
   for (const char* f : {"spiece.model", "tokenizer_config.json", "special_tokens_map.json", "added_tokens.json"})
     EXPECT_TRUE(fs::exists(dir / f)) << f;
-  EXPECT_EQ(hoi::read_file((dir / "spiece.model").string()),
-            hoi::read_file((model_dir() / "spiece.model").string()));
+  EXPECT_EQ(hoi::read_file((dir / "spiece.model").string()), hoi::read_file((model_dir() / "spiece.model").string()));
   auto config = nlohmann::json::parse(hoi::read_file((dir / "tokenizer_config.json").string()));
   EXPECT_EQ(config["tokenizer_class"], "T5Tokenizer");
   EXPECT_EQ(config["extra_ids"], 100);
@@ -288,8 +289,11 @@ TEST(LmText, LoadsHuggingFaceT5Folders) {
                             {"2", {{"content", "<unk>"}, {"special", true}}}};
   for (int i = 0; i < 100; ++i)
     decoder[std::to_string(kVocab + 99 - i)] = {{"content", "<extra_id_" + std::to_string(i) + ">"}, {"special", true}};
-  nlohmann::json config = {{"extra_ids", 100}, {"model_max_length", 1e30}, {"tokenizer_class", "T5Tokenizer"},
-                           {"name_or_path", "google/flan-t5-base"}, {"added_tokens_decoder", decoder}};
+  nlohmann::json config = {{"extra_ids", 100},
+                           {"model_max_length", 1e30},
+                           {"tokenizer_class", "T5Tokenizer"},
+                           {"name_or_path", "google/flan-t5-base"},
+                           {"added_tokens_decoder", decoder}};
   write(dir / "tokenizer_config.json", config.dump());
   auto t = TextTokenizer::load(dir.string());
   EXPECT_EQ(t.size(), kVocab + 100);
@@ -297,8 +301,8 @@ TEST(LmText, LoadsHuggingFaceT5Folders) {
   EXPECT_EQ(t.encode(kTexts[0]), trained().encode(kTexts[0]));
 
   // Extra ids listed in added_tokens.json (as some transformers versions save them) are fine.
-  write(dir / "added_tokens.json", R"({"<extra_id_0>": )" + std::to_string(kVocab + 99) + R"(, "<hoi>": )" +
-                                       std::to_string(kVocab + 100) + "}");
+  write(dir / "added_tokens.json",
+        R"({"<extra_id_0>": )" + std::to_string(kVocab + 99) + R"(, "<hoi>": )" + std::to_string(kVocab + 100) + "}");
   EXPECT_EQ(TextTokenizer::load(dir.string()).token_id("<hoi>"), kVocab + 100);
 
   // A bare spiece.model: 100 extra ids by default.
@@ -366,11 +370,20 @@ fs::path train_model(const std::string& name, const std::string& flags) {
 // Inputs that exercise normalisation (NFKC, spaces, tabs, malformed UTF-8), unknown characters
 // and their runs.
 std::vector<std::string> tricky_lines() {
-  std::vector<std::string> v = {
-      "  leading and   inner   spaces  ", "\ttabs\tand\vvertical tabs", "Ｆｕｌｌｗｉｄｔｈ ＡＢＣ １２３",
-      "ﬁne ligatures ﬀ ﬃ", "café naïve Ångström", "snowman ☃☃ and 😀 emoji then ☃", "\xff\xfe invalid bytes \xc3",
-      "\xef\xbf\xbd replacement", "…ellipsis—dash ‘quotes’", "x", "Ⅲ ㎏ ㍱ ½", "\x01control\x02 chars",
-      "<obj> xyz marks xyzxyz", "UPPER lower MiXeD 0123456789"};
+  std::vector<std::string> v = {"  leading and   inner   spaces  ",
+                                "\ttabs\tand\vvertical tabs",
+                                "Ｆｕｌｌｗｉｄｔｈ ＡＢＣ １２３",
+                                "ﬁne ligatures ﬀ ﬃ",
+                                "café naïve Ångström",
+                                "snowman ☃☃ and 😀 emoji then ☃",
+                                "\xff\xfe invalid bytes \xc3",
+                                "\xef\xbf\xbd replacement",
+                                "…ellipsis—dash ‘quotes’",
+                                "x",
+                                "Ⅲ ㎏ ㍱ ½",
+                                "\x01control\x02 chars",
+                                "<obj> xyz marks xyzxyz",
+                                "UPPER lower MiXeD 0123456789"};
   auto c = lines(captions());
   v.insert(v.end(), c.begin(), c.begin() + 60);
   v.insert(v.end(), kTexts.begin(), kTexts.end());
@@ -385,7 +398,8 @@ void expect_matches_reference_tools(const fs::path& model) {
   std::string all;
   for (const auto& l : input) all += l + "\n";
   write(dir / "lines.txt", all);
-  auto got = lines(run("spm_encode --model=" + model.string() + " --output_format=id < " + (dir / "lines.txt").string()));
+  auto got =
+      lines(run("spm_encode --model=" + model.string() + " --output_format=id < " + (dir / "lines.txt").string()));
   ASSERT_EQ(got.size(), input.size());
   std::string id_lines;
   for (size_t i = 0; i < input.size(); ++i) {
@@ -411,7 +425,8 @@ void expect_matches_reference_tools(const fs::path& model) {
     runs_text += "\n";
   }
   write(dir / "ids.txt", runs_text);
-  auto decoded = lines(run("spm_decode --model=" + model.string() + " --input_format=id < " + (dir / "ids.txt").string()));
+  auto decoded =
+      lines(run("spm_decode --model=" + model.string() + " --input_format=id < " + (dir / "ids.txt").string()));
   ASSERT_EQ(decoded.size(), runs.size());
   for (size_t i = 0; i < runs.size(); ++i) EXPECT_EQ(m.decode(runs[i]), decoded[i]) << "ids line " << i;
 }
@@ -425,10 +440,12 @@ TEST(SentencePiece, MatchesSpmEncodeAndDecode) {
 TEST(SentencePiece, MatchesSpmWithByteFallbackUserSymbolsAndIdentityRules) {
   REQUIRE_SPM_TRAIN();
   if (!have_program("spm_encode") || !have_program("spm_decode")) GTEST_SKIP() << "spm_encode/spm_decode missing";
-  expect_matches_reference_tools(train_model("bytes", "--vocab_size=350 --byte_fallback=true --character_coverage=0.98"));
+  expect_matches_reference_tools(
+      train_model("bytes", "--vocab_size=350 --byte_fallback=true --character_coverage=0.98"));
   expect_matches_reference_tools(train_model("user", "--vocab_size=110 --user_defined_symbols='<obj>,xyz'"));
   expect_matches_reference_tools(train_model(
-      "identity", "--vocab_size=110 --normalization_rule_name=identity --remove_extra_whitespaces=false --add_dummy_prefix=false"));
+      "identity",
+      "--vocab_size=110 --normalization_rule_name=identity --remove_extra_whitespaces=false --add_dummy_prefix=false"));
   expect_matches_reference_tools(train_model("spaces", "--vocab_size=110 --remove_extra_whitespaces=false"));
 }
 
@@ -457,7 +474,8 @@ TEST(LmText, ModelsWithOtherIdsAreRefused) {
   // spm_train's defaults (unk 0, bos 1, eos 2) are not T5's.
   const auto path = train_model("default_ids", "--vocab_size=60");
   auto msg = message_of([&] { TextTokenizer::from_serialized(hoi::read_file(path.string()), 100, "default.model"); });
-  EXPECT_TRUE(contains(msg, "default.model starts with pieces 0 '<unk>' (unknown), 1 '<s>' (control), 2 '</s>' (control)"))
+  EXPECT_TRUE(
+      contains(msg, "default.model starts with pieces 0 '<unk>' (unknown), 1 '<s>' (control), 2 '</s>' (control)"))
       << msg;
 }
 

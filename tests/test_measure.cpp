@@ -46,7 +46,7 @@ struct CubeScene {
   // The wrist position that puts the palm-down hand's lowest vertex at (0, 0, z).
   torch::Tensor wrist_with_lowest_vertex_at(float z) const {
     auto v = torch::matmul(right->template_vertices(), palm_down.t());  // [V,3], wrist at the origin
-    auto lowest = v[v.select(1, 2).argmin()];                             // [3]
+    auto lowest = v[v.select(1, 2).argmin()];                           // [3]
     return torch::tensor({0.f, 0.f, z}) - lowest;
   }
 };
@@ -86,8 +86,8 @@ TEST(SequenceGeometry, HandSunkIntoTheCubePenetratesWithVolume) {
   EXPECT_NEAR(m.penetration_m[1][0].item<float>(), 0.02f, 2e-3f);
   EXPECT_TRUE(m.contact[1][0].item<bool>());
   double v = interpenetration_volume(posed, *scene.right, Side::kRight, 0, *scene.cube);
-  EXPECT_GT(v, 5e-7);   // more than 0.5 cm^3 of the hand is inside the cube
-  EXPECT_LT(v, 7.2e-5); // and less than the 6 x 6 x 2 cm slab it sank into
+  EXPECT_GT(v, 5e-7);    // more than 0.5 cm^3 of the hand is inside the cube
+  EXPECT_LT(v, 7.2e-5);  // and less than the 6 x 6 x 2 cm slab it sank into
   EXPECT_THROW(interpenetration_volume(posed, *scene.right, Side::kRight, 3, *scene.cube), hoi::Error);
 }
 

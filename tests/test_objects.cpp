@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <unistd.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -15,7 +16,6 @@
 #include <map>
 #include <random>
 #include <set>
-#include <unistd.h>
 
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"
@@ -35,8 +35,7 @@ const ho::ObjectLibrary& library() {
 }
 
 torch::Tensor to_tensor(const std::vector<hg::Vec3f>& v) {  // [N,3]
-  return torch::from_blob(const_cast<hg::Vec3f*>(v.data()), {static_cast<int64_t>(v.size()), 3},
-                          torch::kFloat32)
+  return torch::from_blob(const_cast<hg::Vec3f*>(v.data()), {static_cast<int64_t>(v.size()), 3}, torch::kFloat32)
       .clone();
 }
 
@@ -78,7 +77,8 @@ float triangle_distance(const hg::Vec3f& p, const hg::Vec3f& a, const hg::Vec3f&
   const float vb = d5 * d2 - d1 * d6;
   if (vb <= 0 && d2 >= 0 && d6 <= 0) return hg::norm(p - (a + ac * (d2 / (d2 - d6))));
   const float va = d3 * d6 - d5 * d4;
-  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return hg::norm(p - (b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))));
+  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0)
+    return hg::norm(p - (b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))));
   const float denom = va + vb + vc;
   if (denom <= 0) return std::min({hg::norm(ap), hg::norm(bp), hg::norm(cp)});  // degenerate sliver
   return hg::norm(p - (a + ab * (vb / denom) + ac * (vc / denom)));
@@ -151,22 +151,22 @@ TEST(ObjectLibrary, UnknownNameListsTheKnownOnes) {
 TEST(ObjectLibrary, SizesArePlausible) {
   // name -> {height range at rest (world z), longest rest extent range}, metres.
   const std::map<std::string, std::array<float, 4>> rigid = {
-      {"mug", {0.08f, 0.13f, 0.09f, 0.13f}},        {"cup", {0.07f, 0.13f, 0.07f, 0.13f}},
-      {"bowl", {0.04f, 0.10f, 0.12f, 0.20f}},       {"wineglass", {0.15f, 0.25f, 0.15f, 0.25f}},
+      {"mug", {0.08f, 0.13f, 0.09f, 0.13f}},         {"cup", {0.07f, 0.13f, 0.07f, 0.13f}},
+      {"bowl", {0.04f, 0.10f, 0.12f, 0.20f}},        {"wineglass", {0.15f, 0.25f, 0.15f, 0.25f}},
       {"waterbottle", {0.18f, 0.30f, 0.18f, 0.30f}}, {"apple", {0.06f, 0.10f, 0.06f, 0.10f}},
-      {"banana", {0.02f, 0.05f, 0.14f, 0.25f}},     {"cube", {0.04f, 0.08f, 0.04f, 0.08f}},
-      {"sphere", {0.05f, 0.09f, 0.05f, 0.09f}},     {"cylinder", {0.08f, 0.15f, 0.08f, 0.15f}},
-      {"torus", {0.02f, 0.05f, 0.08f, 0.16f}},      {"hammer", {0.02f, 0.05f, 0.25f, 0.40f}},
-      {"knife", {0.01f, 0.03f, 0.18f, 0.35f}},      {"flashlight", {0.12f, 0.30f, 0.12f, 0.30f}},
-      {"toothbrush", {0.01f, 0.03f, 0.15f, 0.22f}}, {"fryingpan", {0.03f, 0.08f, 0.25f, 0.45f}},
-      {"lightbulb", {0.08f, 0.14f, 0.08f, 0.14f}},  {"stanfordbunny", {0.10f, 0.20f, 0.10f, 0.20f}},
+      {"banana", {0.02f, 0.05f, 0.14f, 0.25f}},      {"cube", {0.04f, 0.08f, 0.04f, 0.08f}},
+      {"sphere", {0.05f, 0.09f, 0.05f, 0.09f}},      {"cylinder", {0.08f, 0.15f, 0.08f, 0.15f}},
+      {"torus", {0.02f, 0.05f, 0.08f, 0.16f}},       {"hammer", {0.02f, 0.05f, 0.25f, 0.40f}},
+      {"knife", {0.01f, 0.03f, 0.18f, 0.35f}},       {"flashlight", {0.12f, 0.30f, 0.12f, 0.30f}},
+      {"toothbrush", {0.01f, 0.03f, 0.15f, 0.22f}},  {"fryingpan", {0.03f, 0.08f, 0.25f, 0.45f}},
+      {"lightbulb", {0.08f, 0.14f, 0.08f, 0.14f}},   {"stanfordbunny", {0.10f, 0.20f, 0.10f, 0.20f}},
       {"teapot", {0.07f, 0.15f, 0.15f, 0.25f}}};
   // ARCTIC's canonical extents (x, y, z) from hoi-facts.md; x and z within 20 %, y (the
   // thickness of flat objects) within the range given.
   const std::map<std::string, std::array<float, 4>> arctic = {
-      {"box", {0.26f, 0.20f, 0.30f, 0.34f}},      {"laptop", {0.20f, 0.015f, 0.07f, 0.33f}},
-      {"notebook", {0.16f, 0.02f, 0.06f, 0.24f}}, {"phone", {0.11f, 0.015f, 0.04f, 0.06f}},
-      {"microwave", {0.24f, 0.24f, 0.32f, 0.14f}}, {"ketchup", {0.21f, 0.06f, 0.10f, 0.08f}},
+      {"box", {0.26f, 0.20f, 0.30f, 0.34f}},        {"laptop", {0.20f, 0.015f, 0.07f, 0.33f}},
+      {"notebook", {0.16f, 0.02f, 0.06f, 0.24f}},   {"phone", {0.11f, 0.015f, 0.04f, 0.06f}},
+      {"microwave", {0.24f, 0.24f, 0.32f, 0.14f}},  {"ketchup", {0.21f, 0.06f, 0.10f, 0.08f}},
       {"waffleiron", {0.20f, 0.04f, 0.08f, 0.17f}}, {"scissors", {0.17f, 0.05f, 0.09f, 0.014f}}};
   for (const auto& name : library().names()) {
     SCOPED_TRACE(name);
@@ -322,8 +322,8 @@ TEST(ObjectLibrary, ArticulationTurnsTheTopAboutMinusZ) {
     auto p = o->points();
     auto top = o->point_parts().eq(1);
     // Rotation about (0, 0, -1) by theta: x' = c x + s y, y' = -s x + c y, z' = z.
-    auto expected = torch::stack({c * p.select(1, 0) + s * p.select(1, 1), -s * p.select(1, 0) + c * p.select(1, 1),
-                                  p.select(1, 2)}, 1);
+    auto expected = torch::stack(
+        {c * p.select(1, 0) + s * p.select(1, 1), -s * p.select(1, 0) + c * p.select(1, 1), p.select(1, 2)}, 1);
     expected = torch::where(top.unsqueeze(1), expected, p);
     EXPECT_LT((posed - expected).abs().max().item<float>(), 1e-5f);
     if (o->articulated()) {
@@ -341,7 +341,8 @@ TEST(ObjectLibrary, ArticulationTurnsTheTopAboutMinusZ) {
     const int64_t B = 3;
     auto R = hg::axis_angle_to_matrix(torch::randn({B, 3}));  // [B,3,3]
     auto t = torch::randn({B, 3}) * 0.3;
-    auto angle = torch::rand({B}) * (o->articulation_range()[1] - o->articulation_range()[0]) + o->articulation_range()[0];
+    auto angle =
+        torch::rand({B}) * (o->articulation_range()[1] - o->articulation_range()[0]) + o->articulation_range()[0];
     auto pp = o->posed_points(angle, R, t);
     auto d = o->sdf(pp.points, angle, R, t);  // [B,P]
     EXPECT_LT(d.abs().max().item<float>(), surface_tolerance(*o) + 2e-4f);
@@ -363,8 +364,10 @@ TEST(ObjectLibrary, SignedDistanceIsDifferentiable) {
     auto angle = torch::full({B}, o->articulated() ? 0.4 : 0.0, torch::kFloat64);
     auto pp = o->posed_points(angle, R, t.detach());
     // Query 5 mm outside the surface, where the distance is smooth and its gradient the normal.
-    auto q = (pp.points + pp.normals * 0.005).index({torch::indexing::Slice(), torch::indexing::Slice(0, 256)})
-                 .detach().requires_grad_(true);  // [B,256,3]
+    auto q = (pp.points + pp.normals * 0.005)
+                 .index({torch::indexing::Slice(), torch::indexing::Slice(0, 256)})
+                 .detach()
+                 .requires_grad_(true);  // [B,256,3]
     auto d = o->sdf(q, angle, R, t);
     EXPECT_LT((d - 0.005).abs().median().item<double>(), 1e-3);
     d.sum().backward();
@@ -383,7 +386,8 @@ TEST(ObjectLibrary, SignedDistanceIsDifferentiable) {
       auto qp = q.detach().clone(), qm = q.detach().clone();
       qp[0][7][axis] += h;
       qm[0][7][axis] -= h;
-      const double fd = (o->sdf(qp, angle, R, t)[0][7].item<double>() - o->sdf(qm, angle, R, t)[0][7].item<double>()) / (2 * h);
+      const double fd =
+          (o->sdf(qp, angle, R, t)[0][7].item<double>() - o->sdf(qm, angle, R, t)[0][7].item<double>()) / (2 * h);
       EXPECT_NEAR(fd, g[0][7][axis].item<double>(), 1e-4) << "axis " << axis;
     }
   }
@@ -404,7 +408,8 @@ TEST(ObjectLibrary, PlainLoopDistancesMatchTheTensorOnes) {
     auto pp = o->posed_points(angle, R, t);
     auto pick = torch::randint(pp.points.size(1), {N}, torch::kLong);
     auto q = pp.points.index_select(1, pick) +
-             pp.normals.index_select(1, pick) * (torch::rand({B, N, 1}) * 0.06 - 0.02) + torch::randn({B, N, 3}) * 0.003;
+             pp.normals.index_select(1, pick) * (torch::rand({B, N, 1}) * 0.06 - 0.02) +
+             torch::randn({B, N, 3}) * 0.003;
     auto want = o->sdf(q, angle, R, t);
     auto got = o->sdf_values(q, angle, R, t);
     ASSERT_EQ(got.sizes(), want.sizes());
@@ -478,8 +483,8 @@ TEST(ObjectLibrary, BuildsEverythingFromScratchQuickly) {
   const ho::ObjectLibrary lib(opts);
   lib.prepare_all();
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::cout << "[ timing ] " << lib.names().size() << " objects and their grids from scratch: " << seconds
-            << " s on " << at::get_num_threads() << " thread(s)\n";
+  std::cout << "[ timing ] " << lib.names().size() << " objects and their grids from scratch: " << seconds << " s on "
+            << at::get_num_threads() << " thread(s)\n";
   EXPECT_LT(seconds, 60.0);
   for (const auto& name : lib.names())  // only the scanned meshes need a grid file
     EXPECT_EQ(std::filesystem::exists(lib.cache_path(name)), !lib.get(name)->analytic()) << name;
@@ -504,6 +509,6 @@ TEST(Solids, RejectBadShapes) {
   EXPECT_THROW(ho::Solid::box({0.1f, -1, 0.1f}), hoi::Error);
   EXPECT_THROW(ho::Solid::lathe({{0.01f, 0}, {0.02f, 0.01f}, {0, 0.02f}}), hoi::Error);  // starts off the axis
   EXPECT_THROW(ho::Solid::slab({{0, 0}, {0, 1}, {1, 0}}, 0.01f), hoi::Error);            // clockwise
-  EXPECT_THROW(ho::Solid::round_cone(0.05f, 0.01f, 0.02f), hoi::Error);                 // one sphere swallows
+  EXPECT_THROW(ho::Solid::round_cone(0.05f, 0.01f, 0.02f), hoi::Error);                  // one sphere swallows
   EXPECT_THROW(ho::union_sdf({}, torch::zeros({1, 3})), hoi::Error);
 }

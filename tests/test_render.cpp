@@ -34,9 +34,8 @@ namespace {
 class RenderTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("hoigpt_test_render_" + std::to_string(::getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() / ("hoigpt_test_render_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::create_directories(dir_);
   }
   void TearDown() override { fs::remove_all(dir_); }
@@ -139,7 +138,8 @@ MeshSequence three_frame_sequence() {
     p.name = k == 0 ? "bottom" : "top";
     p.color = k == 0 ? colors::object : colors::object_top;
     p.mesh = box_mesh({-0.05f, -0.03f, 0.0f}, {0.05f, 0.03f, 0.02f + 0.01f * k});
-    for (int t = 0; t < 3; ++t) p.poses.push_back({rotation_about(Vec3f{0, 0, 1}, 0.4f * t + k), {0.01f * t, 0.0f, 0.02f * k}});
+    for (int t = 0; t < 3; ++t)
+      p.poses.push_back({rotation_about(Vec3f{0, 0, 1}, 0.4f * t + k), {0.01f * t, 0.0f, 0.02f * k}});
     seq.parts.push_back(p);
   }
   return seq;
@@ -209,8 +209,8 @@ TEST_F(RenderTest, NearerQuadOccludesFartherOneInEitherDrawOrder) {
   Camera cam;
   cam.eye = {0, -1, 0};
   cam.target = {0, 0, 0};
-  const SceneMesh near_quad{quad_mesh(-0.2f, 0.1f), red};   // small, in front
-  const SceneMesh far_quad{quad_mesh(0.2f, 0.3f), blue};    // large, behind
+  const SceneMesh near_quad{quad_mesh(-0.2f, 0.1f), red};  // small, in front
+  const SceneMesh far_quad{quad_mesh(0.2f, 0.3f), blue};   // large, behind
   for (const Scene& scene : {Scene{{near_quad, far_quad}}, Scene{{far_quad, near_quad}}}) {
     const Image im = render(scene, cam, plain_options(64, 64, background));
     const Rgb centre = im.at(32, 32), side = im.at(32 + 18, 32);

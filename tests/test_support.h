@@ -3,6 +3,7 @@
 #pragma once
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
@@ -12,7 +13,6 @@
 #include <string>
 #include <system_error>
 #include <vector>
-#include <unistd.h>
 
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
@@ -72,6 +72,5 @@ inline std::filesystem::path scratch_dir(const std::string& tag, const std::stri
 
 }  // namespace hoi::test_support
 
-#define REQUIRE_WEBXR_ASSETS()                \
-  if (!hoi::test_support::have_webxr_assets()) \
-  GTEST_SKIP() << "WebXR hand assets missing: run `make setup`"
+#define REQUIRE_WEBXR_ASSETS() \
+  if (!hoi::test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`"

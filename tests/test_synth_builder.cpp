@@ -65,10 +65,8 @@ hs::PlannedSequence planned(const std::string& object, const std::string& script
 // A spread of scripts: every kind of action and hand change for the mug.
 const std::vector<std::string>& mug_scripts() {
   static const std::vector<std::string> s = {
-      "lift:R,tilt:R,pass:RL,put_down:L",
-      "approach:R,grasp:R,rotate:R,release:R",
-      "lift:L,shake:L,turn_over:L,put_down:L",
-      "lift:R,use:R,inspect:R,move:R",
+      "lift:R,tilt:R,pass:RL,put_down:L",      "approach:R,grasp:R,rotate:R,release:R",
+      "lift:L,shake:L,turn_over:L,put_down:L", "lift:R,use:R,inspect:R,move:R",
       "grasp:R,release:R,retreat:R,lift:L",
   };
   return s;
@@ -96,15 +94,16 @@ TEST(SequenceBuilder, HeldObjectKeepsItsPoseInTheHand) {
   for (const auto& key : mug_scripts()) {
     auto b = builder("mug").build(planned("mug", key, 3));
     ASSERT_FALSE(b.held.empty()) << key;
-    auto R_o = b.sequence.object_rotation();                         // [T,3,3]
-    auto t_o = b.sequence.object_translation();                      // [T,3]
+    auto R_o = b.sequence.object_rotation();     // [T,3,3]
+    auto t_o = b.sequence.object_translation();  // [T,3]
     for (const auto& span : b.held) {
       for (Side s : span.hands) {
-        auto R_h = b.sequence.hand_rotations(s).select(1, 0);        // [T,3,3] global
-        auto t_h = b.sequence.hand_translation(s);                   // [T,3]
+        auto R_h = b.sequence.hand_rotations(s).select(1, 0);  // [T,3,3] global
+        auto t_h = b.sequence.hand_translation(s);             // [T,3]
         // Object pose in the hand frame: R_h^T R_o, R_h^T (t_o - t_h).
         auto rel_R = torch::matmul(R_h.transpose(1, 2), R_o).slice(0, span.start, span.end);
-        auto rel_t = torch::matmul(R_h.transpose(1, 2), (t_o - t_h).unsqueeze(-1)).squeeze(-1).slice(0, span.start, span.end);
+        auto rel_t =
+            torch::matmul(R_h.transpose(1, 2), (t_o - t_h).unsqueeze(-1)).squeeze(-1).slice(0, span.start, span.end);
         EXPECT_LT((rel_R - rel_R[0]).abs().max().item<float>(), 1e-4f) << key << " held span from " << span.start;
         EXPECT_LT((rel_t - rel_t[0]).abs().max().item<float>(), 1e-4f) << key << " held span from " << span.start;
       }
@@ -266,7 +265,8 @@ TEST(SequenceBuilder, ReachesPeakAtCapturedSpeeds) {
     EXPECT_LT(peak, 2.2) << seed;
     const auto o = b.sequence.object_translation().to(torch::kFloat64);
     double object_peak = 0;
-    for (int64_t t = 1; t + 1 < o.size(0); ++t) object_peak = std::max(object_peak, (o[t + 1] - o[t - 1]).norm().item<double>() * 10.0);
+    for (int64_t t = 1; t + 1 < o.size(0); ++t)
+      object_peak = std::max(object_peak, (o[t + 1] - o[t - 1]).norm().item<double>() * 10.0);
     EXPECT_GT(object_peak, 0.4) << seed;
     EXPECT_LT(object_peak, 1.6) << seed;
   }
@@ -359,7 +359,10 @@ TEST(SequenceBuilder, AnOpenLaptopIsTypedOn) {
     auto touching = m.contact[s].narrow(0, typing.start, n).to(torch::kFloat32).mean().item<float>();
     EXPECT_GT(touching, 0.4f) << "side " << s;
     // The fingers strike keys: the finger angles change from frame to frame while typing.
-    auto pose = built.sequence.hand_rot6d(s == 0 ? Side::kLeft : Side::kRight).narrow(0, typing.start, n).narrow(1, 1, 15).reshape({n, -1});
+    auto pose = built.sequence.hand_rot6d(s == 0 ? Side::kLeft : Side::kRight)
+                    .narrow(0, typing.start, n)
+                    .narrow(1, 1, 15)
+                    .reshape({n, -1});
     EXPECT_GT((pose.slice(0, 1) - pose.slice(0, 0, -1)).abs().amax(1).gt(1e-3).sum().item<int64_t>(), n / 4);
   }
   for (const auto& c : built.info.captions) EXPECT_NE(c.find("types"), std::string::npos) << c;
@@ -395,7 +398,8 @@ TEST(SequenceBuilder, LongScriptsPlayWholeWithCaptionsOfMeasuredHands) {
   for (const auto& c : b.info.captions) {
     EXPECT_EQ(hs::hands_named(c), touched) << c;
     EXPECT_TRUE(c.find("finally") != std::string::npos || c.find("Finally") != std::string::npos ||
-                c.find("at the end") != std::string::npos) << c;
+                c.find("at the end") != std::string::npos)
+        << c;
   }
 }
 

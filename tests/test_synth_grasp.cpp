@@ -11,11 +11,11 @@
 #include "hoi/core/files.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/safetensors.h"
-#include "test_support.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/panel_grid.h"
 #include "hoi/render/png.h"
 #include "hoi/synth/grasp.h"
+#include "test_support.h"
 
 namespace {
 
@@ -48,9 +48,7 @@ hs::GraspOptions test_options() {
 std::shared_ptr<const hs::GraspLibrary> library(const std::string& name) {
   static std::map<std::string, std::shared_ptr<const hs::GraspLibrary>> libs;
   auto& l = libs[name];
-  if (!l)
-    l = hs::GraspLibrary::build(*objects().get(name), webxr(Side::kLeft), webxr(Side::kRight),
-                                test_options());
+  if (!l) l = hs::GraspLibrary::build(*objects().get(name), webxr(Side::kLeft), webxr(Side::kRight), test_options());
   return l;
 }
 
@@ -165,8 +163,8 @@ TEST(GraspLibrary, TwoHandGraspsHaveOpposingPalms) {
     EXPECT_GE((palm(g.hands[0]) - palm(g.hands[1])).norm().item<float>(), 0.08f);
     for (const auto& h : g.hands) {
       auto v = hand_vertices(h);
-      auto z = v.select(1, 0) * R.m[2][0] + v.select(1, 1) * R.m[2][1] +
-               v.select(1, 2) * R.m[2][2] + laptop->rest_height();
+      auto z =
+          v.select(1, 0) * R.m[2][0] + v.select(1, 1) * R.m[2][1] + v.select(1, 2) * R.m[2][2] + laptop->rest_height();
       EXPECT_GE(z.min().item<float>(), -0.001f);
     }
   }
@@ -181,8 +179,7 @@ TEST(GraspLibrary, MugPowerGraspsWrap) {
   ASSERT_FALSE(grasps.empty());
   auto d = object_sdf(*mug, hand_vertices(grasps[0]->hands[0])).abs();  // [V]
   int fingers = 0;
-  for (int distal : hoi::hand::tip_parents())
-    fingers += (d.masked_select(owner == distal) < 0.005f).any().item<bool>();
+  for (int distal : hoi::hand::tip_parents()) fingers += (d.masked_select(owner == distal) < 0.005f).any().item<bool>();
   EXPECT_GE(fingers, 3);
 }
 
@@ -212,8 +209,7 @@ TEST(GraspLibrary, SameSeedSameGrasps) {
     }
   opts.seed = 1;
   auto c = hs::GraspLibrary::build(*cube, l, r, opts);
-  EXPECT_NE(hs::GraspLibrary::digest(*cube, l, r, opts),
-            hs::GraspLibrary::digest(*cube, l, r, test_options()));
+  EXPECT_NE(hs::GraspLibrary::digest(*cube, l, r, opts), hs::GraspLibrary::digest(*cube, l, r, test_options()));
   bool differs = c->size() != a->size();
   for (size_t i = 0; !differs && i < a->grasps(hs::GraspKind::power).size(); ++i)
     differs = !torch::equal(a->grasps(hs::GraspKind::power)[i].hands[0].translation,
@@ -281,20 +277,19 @@ TEST(GraspLibrary, RendersGrasps) {
   for (const auto& name : kObjects) {
     auto obj = objects().get(name);
     auto R = obj->rest_rotation();
-    auto rest = torch::tensor({R.m[0][0], R.m[0][1], R.m[0][2], R.m[1][0], R.m[1][1], R.m[1][2],
-                               R.m[2][0], R.m[2][1], R.m[2][2]}).view({3, 3});
+    auto rest = torch::tensor(
+                    {R.m[0][0], R.m[0][1], R.m[0][2], R.m[1][0], R.m[1][1], R.m[1][2], R.m[2][0], R.m[2][1], R.m[2][2]})
+                    .view({3, 3});
     auto lift = torch::tensor({0.f, 0.f, obj->rest_height()});
     for (auto kind : hs::grasp_kinds())
       for (size_t i = 0; i < std::min<size_t>(2, library(name)->grasps(kind).size()); ++i) {
         const auto& g = library(name)->grasps(kind)[i];
         hoi::render::Panel p;
-        for (const auto& m : obj->rest_meshes(0))
-          p.scene.meshes.push_back({m, hoi::render::colors::object});
+        for (const auto& m : obj->rest_meshes(0)) p.scene.meshes.push_back({m, hoi::render::colors::object});
         for (const auto& h : g.hands) {
           auto v = hand_vertices(h).matmul(rest.t()) + lift;
-          p.scene.meshes.push_back({webxr(h.side).mesh(v), h.side == Side::kLeft
-                                                              ? hoi::render::colors::left_hand
-                                                              : hoi::render::colors::right_hand});
+          p.scene.meshes.push_back({webxr(h.side).mesh(v), h.side == Side::kLeft ? hoi::render::colors::left_hand
+                                                                                 : hoi::render::colors::right_hand});
         }
         p.label = name + " " + hs::to_string(kind);
         panels.push_back(std::move(p));

@@ -13,9 +13,7 @@ namespace geo = hoi::geometry;
 
 namespace {
 
-geo::Posed some_grasp() {
-  return {geo::rotation_about(geo::Vec3d{0.3, -1.1, 0.4}, 1.2), {0.05, -0.08, 0.02}};
-}
+geo::Posed some_grasp() { return {geo::rotation_about(geo::Vec3d{0.3, -1.1, 0.4}, 1.2), {0.05, -0.08, 0.02}}; }
 
 geo::Posed some_object_pose(int k) {
   return {geo::rotation_about(geo::Vec3d{1.0 + k, -0.5, 0.7 * k}, 0.4 + 0.3 * k), {0.1 * k, -0.2 + 0.05 * k, 0.3}};
@@ -26,7 +24,9 @@ torch::Tensor mat_tensor(const geo::Mat3d& m) {
   for (int i = 0; i < 9; ++i) t.data_ptr<double>()[i] = m.m[i / 3][i % 3];
   return t.to(torch::kFloat32);
 }
-torch::Tensor vec_tensor(const geo::Vec3d& v) { return torch::tensor({v.x, v.y, v.z}, torch::kFloat64).to(torch::kFloat32); }
+torch::Tensor vec_tensor(const geo::Vec3d& v) {
+  return torch::tensor({v.x, v.y, v.z}, torch::kFloat64).to(torch::kFloat32);
+}
 
 }  // namespace
 

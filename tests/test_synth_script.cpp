@@ -16,14 +16,15 @@ using hoi::hand::Side;
 namespace {
 
 std::vector<ObjectTraits> sample_objects() {
-  return {object_traits("mug", false, 0.118f), object_traits("box", true, 0.34f),
-          object_traits("laptop", true, 0.33f), object_traits("hammer", false, 0.31f),
+  return {object_traits("mug", false, 0.118f),   object_traits("box", true, 0.34f),
+          object_traits("laptop", true, 0.33f),  object_traits("hammer", false, 0.31f),
           object_traits("ketchup", true, 0.21f), object_traits("stanfordbunny", false, 0.15f)};
 }
 
 std::vector<CaptionStep> contact_steps(const Script& s) {
   std::vector<CaptionStep> out;
-  for (const auto& st : s.steps) out.push_back({st.action, st.action == Action::approach ? std::vector<Side>{} : st.hands});
+  for (const auto& st : s.steps)
+    out.push_back({st.action, st.action == Action::approach ? std::vector<Side>{} : st.hands});
   return out;
 }
 
@@ -71,7 +72,8 @@ TEST(Script, SampledScriptsAreValidVariedAndDeterministic) {
   EXPECT_GE(seen.size(), 15u);
   EXPECT_GE(long_scripts, total / 4);
   std::mt19937_64 a(42), b(42);
-  for (int i = 0; i < 50; ++i) EXPECT_EQ(sample_script(sample_objects()[0], a).key(), sample_script(sample_objects()[0], b).key());
+  for (int i = 0; i < 50; ++i)
+    EXPECT_EQ(sample_script(sample_objects()[0], a).key(), sample_script(sample_objects()[0], b).key());
 }
 
 TEST(Script, InvalidScriptsRejectedWithTheStep) {
@@ -87,7 +89,8 @@ TEST(Script, InvalidScriptsRejectedWithTheStep) {
   EXPECT_THROW(check_script(mug, wrong_hand), hoi::Error);
   Script open_mug{{{Action::open, {Side::kLeft, Side::kRight}}}};
   EXPECT_THROW(check_script(mug, open_mug), hoi::Error);
-  Script ok{{{Action::lift, {Side::kRight}}, {Action::pass, {Side::kRight, Side::kLeft}}, {Action::put_down, {Side::kLeft}}}};
+  Script ok{
+      {{Action::lift, {Side::kRight}}, {Action::pass, {Side::kRight, Side::kLeft}}, {Action::put_down, {Side::kLeft}}}};
   EXPECT_NO_THROW(check_script(mug, ok));
   EXPECT_EQ(ok.key(), "lift:R,pass:RL,put_down:L");
 }
@@ -95,8 +98,9 @@ TEST(Script, InvalidScriptsRejectedWithTheStep) {
 TEST(Caption, ExampleReadsAsExpected) {
   auto mug = object_traits("mug", false, 0.118f);
   std::mt19937_64 rng(1);
-  auto caps = make_captions(mug, {{Action::lift, {Side::kRight}}, {Action::tilt, {Side::kRight}},
-                                  {Action::put_down, {Side::kRight}}}, rng, 3);
+  auto caps = make_captions(
+      mug, {{Action::lift, {Side::kRight}}, {Action::tilt, {Side::kRight}}, {Action::put_down, {Side::kRight}}}, rng,
+      3);
   ASSERT_EQ(caps.size(), 3u);
   for (const auto& c : caps) {
     EXPECT_EQ(c.rfind("The right hand ", 0), 0u) << c;
@@ -136,7 +140,8 @@ TEST(Caption, LongScriptsNameEveryActionInOrder) {
       for (const auto& c : make_captions(obj, steps, rng, 3)) {
         EXPECT_EQ(hands_named(c), touched) << s.key() << ": " << c;
         EXPECT_TRUE(c.find("finally") != std::string::npos || c.find("Finally") != std::string::npos ||
-                    c.find("at the end") != std::string::npos) << c;
+                    c.find("at the end") != std::string::npos)
+            << c;
         size_t at = 0;
         for (const auto& st : steps) {
           size_t found = std::string::npos;
@@ -216,7 +221,8 @@ TEST(Script, LargeLiddedObjectsAreClosedBeforeBothHandsTakeThem) {
   ASSERT_TRUE(box.two_handed && box.articulated);
   Script open_lift{{{Action::open, {Side::kLeft, Side::kRight}}, {Action::lift, {Side::kLeft, Side::kRight}}}};
   EXPECT_THROW(check_script(box, open_lift), hoi::Error);
-  Script closed_first{{{Action::open, {Side::kLeft, Side::kRight}}, {Action::close, {Side::kLeft, Side::kRight}},
+  Script closed_first{{{Action::open, {Side::kLeft, Side::kRight}},
+                       {Action::close, {Side::kLeft, Side::kRight}},
                        {Action::lift, {Side::kLeft, Side::kRight}}}};
   EXPECT_NO_THROW(check_script(box, closed_first));
   std::mt19937_64 rng(2);

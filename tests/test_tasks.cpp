@@ -109,7 +109,8 @@ TaskSequence task_sequence(const tokenizer::Tokenizer& tok, int64_t T, double ph
 
 TEST(HoiTokens, StreamAndCodesRoundTripAndMasks) {
   HoiVocab v;
-  v.open = 10, v.close = 11, v.mask = 12, v.hand_first = 20, v.hand_count = 8, v.object_first = 40, v.object_count = 4, v.eos = 1;
+  v.open = 10, v.close = 11, v.mask = 12, v.hand_first = 20, v.hand_count = 8, v.object_first = 40, v.object_count = 4,
+  v.eos = 1;
   auto codes = torch::tensor({{1, 7, 3}, {0, 2, 0}}, torch::kLong);
   auto ids = v.stream(codes);
   EXPECT_EQ(ids, (std::vector<int64_t>{10, 21, 27, 43, 20, 22, 40, 11}));
@@ -120,8 +121,12 @@ TEST(HoiTokens, StreamAndCodesRoundTripAndMasks) {
   EXPECT_EQ(hoi_text(masked), "<hoi> <hoi_mask> <hoi_mask> <obj_3> <hoi_mask> <hoi_mask> <hoi_mask> </hoi>");
   EXPECT_NE(message_of([&] { v.codes({10, 43, 21, 22, 11}); }).find("not a hand code"), std::string::npos);
   EXPECT_NE(message_of([&] { v.codes({10, 21, 22, 11}); }).find("whole windows"), std::string::npos);
-  EXPECT_NE(message_of([&] { v.stream(torch::tensor({{8, 0, 0}}, torch::kLong)); }).find("outside the codebook"), std::string::npos);
-  EXPECT_EQ(hoi_token_names(2, 1), (std::vector<std::string>{"<hoi>", "</hoi>", "<hoi_mask>", "<hand_0>", "<hand_1>", "<obj_0>"}));
+  EXPECT_NE(message_of([&] {
+              v.stream(torch::tensor({{8, 0, 0}}, torch::kLong));
+            }).find("outside the codebook"),
+            std::string::npos);
+  EXPECT_EQ(hoi_token_names(2, 1),
+            (std::vector<std::string>{"<hoi>", "</hoi>", "<hoi_mask>", "<hand_0>", "<hand_1>", "<obj_0>"}));
 }
 
 // ---- the corpus -----------------------------------------------------------------------------
@@ -240,7 +245,10 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
   const auto [first, second] = interpolation_windows(W);
   std::mt19937_64 rng(1);
   auto count = [](const std::vector<int64_t>& ids, int64_t id) { return std::count(ids.begin(), ids.end(), id); };
-  auto with_eos = [&](std::vector<int64_t> ids) { ids.push_back(v.eos); return ids; };
+  auto with_eos = [&](std::vector<int64_t> ids) {
+    ids.push_back(v.eos);
+    return ids;
+  };
   for (int rep = 0; rep < 5; ++rep) {
     auto e = ex.make(ExampleKind::kTextToHoi, s, rng);
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
@@ -250,13 +258,15 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
     EXPECT_EQ(count(e.input, v.open), 1);
     e = ex.make(ExampleKind::kPredict, s, rng);
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes.narrow(0, P, W - P))));
-    EXPECT_EQ(hoi_stream_error(std::vector<int64_t>(e.target.begin(), e.target.end() - 1), v, HoiMode::kHoiOnly, true), "");
+    EXPECT_EQ(hoi_stream_error(std::vector<int64_t>(e.target.begin(), e.target.end() - 1), v, HoiMode::kHoiOnly, true),
+              "");
     e = ex.make(ExampleKind::kInterpolate, s, rng);
     EXPECT_EQ(count(e.input, v.mask), 3 * (second - first));
     auto target = v.codes(std::vector<int64_t>(e.target.begin(), e.target.end() - 1));
     EXPECT_TRUE(torch::equal(target.narrow(0, 0, first), s.head.to(torch::kLong)));
     EXPECT_TRUE(torch::equal(target.narrow(0, second, W - second), s.tail.to(torch::kLong)));
-    EXPECT_TRUE(torch::equal(target.narrow(0, first, second - first), s.codes.narrow(0, first, second - first).to(torch::kLong)));
+    EXPECT_TRUE(torch::equal(target.narrow(0, first, second - first),
+                             s.codes.narrow(0, first, second - first).to(torch::kLong)));
     e = ex.make(ExampleKind::kHandGen, s, rng);
     EXPECT_EQ(count(e.input, v.mask), 2 * W);
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
@@ -277,8 +287,9 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
   for (const auto& u : unseen) EXPECT_EQ(std::count(seen.begin(), seen.end(), u), 0);
   EXPECT_EQ(unseen.size() * 5, PromptTemplates::builtin().all("hoi2t").size() / 5 * 5);
   // A text tokenizer of other code counts is refused.
-  EXPECT_NE(message_of([&] { ExampleMaker(*t.text, PromptTemplates::builtin(), {}, mc.hand_codes + 1, mc.object_codes); })
-                .find("pair the LM with the tokenizer"),
+  EXPECT_NE(message_of([&] {
+              ExampleMaker(*t.text, PromptTemplates::builtin(), {}, mc.hand_codes + 1, mc.object_codes);
+            }).find("pair the LM with the tokenizer"),
             std::string::npos);
 }
 
@@ -322,7 +333,8 @@ TEST(HoiGptTasks, ConstraintsHoldOnARandomModel) {
   // Object-conditioned hands carry exactly the given object tokens.
   auto hands = model.complete_codes(Task::kHandGen, {&a, &b}, o);
   for (int i = 0; i < 2; ++i)
-    for (const auto& c : hands[i]) EXPECT_TRUE(torch::equal(c.select(1, 2), (i ? b : a).codes.select(1, 2).to(torch::kLong)));
+    for (const auto& c : hands[i])
+      EXPECT_TRUE(torch::equal(c.select(1, 2), (i ? b : a).codes.select(1, 2).to(torch::kLong)));
   // Prediction: the given windows, then the rest up to the sequence's length.
   auto pred = model.complete_codes(Task::kPredict, {&a}, o);
   for (const auto& c : pred[0]) {
@@ -456,7 +468,8 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   // An LM whose text tokenizer holds other code counts than the tokenizer.
   auto other = tiny_text(dir / "other", t.tok->config().model.hand_codes / 2, t.tok->config().model.object_codes);
   other->save((model_dir / "lm").string());
-  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("pair the LM with the tokenizer"), std::string::npos);
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("pair the LM with the tokenizer"),
+            std::string::npos);
 }
 
 // ---- a tiny model learns text <-> HOI pairs --------------------------------------------------

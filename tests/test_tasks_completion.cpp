@@ -35,8 +35,9 @@ data::HoiSequence steady_sequence(int64_t T) {
   auto line = [&](float x, float vx, float vy) {
     return torch::stack({x + vx * t, vy * t, torch::full({T}, 0.1f)}, 1);
   };
-  return data::HoiSequence::from_components(hand_rot(0.4f), line(-0.2f, 0.05f, 0.02f), hand_rot(-0.3f), line(0.2f, -0.04f, 0.01f),
-                                            0.3f * t, rot_z(0.6f * t), line(0.0f, 0.03f, -0.02f), "box", 20.0);
+  return data::HoiSequence::from_components(hand_rot(0.4f), line(-0.2f, 0.05f, 0.02f), hand_rot(-0.3f),
+                                            line(0.2f, -0.04f, 0.01f), 0.3f * t, rot_z(0.6f * t),
+                                            line(0.0f, 0.03f, -0.02f), "box", 20.0);
 }
 
 double max_error(const data::HoiSequence& a, const data::HoiSequence& b, int64_t begin, int64_t end) {
@@ -76,8 +77,10 @@ TEST(Completion, BaselinesKeepTheGivenFramesAndModelWhatTheyClaim) {
   EXPECT_LT(max_error(linear, truth, 0, 80), 2e-4);
   EXPECT_EQ(linear.object, "box");
   EXPECT_GT(i.end - i.begin, 0);
-  EXPECT_NE(message_of([&] { complete_baseline(truth, Task::kInterpolate, "hold"); }).find("'hold'"), std::string::npos);
-  EXPECT_NE(message_of([&] { complete_baseline(truth, Task::kPredict, "mean"); }).find("hold or velocity"), std::string::npos);
+  EXPECT_NE(message_of([&] { complete_baseline(truth, Task::kInterpolate, "hold"); }).find("'hold'"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { complete_baseline(truth, Task::kPredict, "mean"); }).find("hold or velocity"),
+            std::string::npos);
 }
 
 TEST(Completion, AdeFdeOnTheProducedFramesAndBadGenerations) {
@@ -116,8 +119,9 @@ TEST(Completion, AdeFdeOnTheProducedFramesAndBadGenerations) {
   EXPECT_NEAR(j["object_translation_mm"]["mean"].get<double>(), 5.0, 0.05);
   EXPECT_FALSE(evaluate_completion(real, gen, Task::kHandGen, L, R).contains("object_translation_mm"));
   auto stray = write("stray", {{"test_000007", truth}});
-  EXPECT_NE(message_of([&] { evaluate_completion(real, stray, Task::kPredict, L, R); }).find("'test_000007' answers no"),
-            std::string::npos);
+  EXPECT_NE(
+      message_of([&] { evaluate_completion(real, stray, Task::kPredict, L, R); }).find("'test_000007' answers no"),
+      std::string::npos);
   auto short_one = write("short", {{"test_000000", steady_sequence(60)}});
   EXPECT_NE(message_of([&] { evaluate_completion(real, short_one, Task::kPredict, L, R); }).find("has 60 frames"),
             std::string::npos);

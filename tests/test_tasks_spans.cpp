@@ -71,7 +71,7 @@ TEST(SpanMask, NoiseCountIsTheRoundedDensityClamped) {
     int64_t length;
     double density;
     int64_t noise;
-  } cases[] = {{2, 0.15, 1},  {3, 0.15, 1},  {5, 0.15, 1},   {10, 0.15, 2},  {20, 0.15, 3}, {30, 0.15, 4},
+  } cases[] = {{2, 0.15, 1},    {3, 0.15, 1},    {5, 0.15, 1},    {10, 0.15, 2}, {20, 0.15, 3}, {30, 0.15, 4},
                {100, 0.15, 15}, {101, 0.15, 15}, {512, 0.15, 77}, {10, 0.99, 9}, {4, 0.01, 1},  {2, 0.9, 1}};
   for (const auto& c : cases) {
     std::mt19937_64 rng(7);
@@ -87,8 +87,14 @@ TEST(SpanMask, SpanCountIsTheRoundedNoiseOverMeanSpan) {
     int64_t length;
     double density, mean;
     size_t spans;
-  } cases[] = {{100, 0.15, 3.0, 5}, {512, 0.15, 3.0, 26}, {10, 0.15, 3.0, 1}, {20, 0.15, 3.0, 1},
-               {50, 0.15, 3.0, 3},  {2, 0.15, 3.0, 1},    {100, 0.3, 1.0, 30}, {100, 0.15, 10.0, 2},
+  } cases[] = {{100, 0.15, 3.0, 5},
+               {512, 0.15, 3.0, 26},
+               {10, 0.15, 3.0, 1},
+               {20, 0.15, 3.0, 1},
+               {50, 0.15, 3.0, 3},
+               {2, 0.15, 3.0, 1},
+               {100, 0.3, 1.0, 30},
+               {100, 0.15, 10.0, 2},
                // as many spans as kept positions at most: 9 noise, 1 kept -> one span
                {10, 0.9, 1.0, 1}};
   for (const auto& c : cases) {
@@ -169,7 +175,8 @@ TEST(SpanMask, SpanLengthsAreUniformCompositions) {
 TEST(SpanMask, SameSeedSameMaskOtherSeedsOtherMasks) {
   const SpanCorruptionOptions o;
   std::mt19937_64 a(5), b(5);
-  for (int draw = 0; draw < 20; ++draw) ASSERT_EQ(random_spans_noise_mask(200, o, a), random_spans_noise_mask(200, o, b));
+  for (int draw = 0; draw < 20; ++draw)
+    ASSERT_EQ(random_spans_noise_mask(200, o, a), random_spans_noise_mask(200, o, b));
 
   std::set<std::vector<bool>> masks;
   for (uint64_t seed = 0; seed < 50; ++seed) {
@@ -295,7 +302,9 @@ TEST(SpanCorrupt, OptionsAreValidated) {
     EXPECT_TRUE(contains(m, "mean_span")) << "mean_span " << mean << ": " << m;
   }
   std::mt19937_64 rng(0);
-  EXPECT_TRUE(contains(message_of([&] { span_corrupt({5, 6, 7}, options(0, 3), rng, sentinel, kSentinels, kEos); }),
+  EXPECT_TRUE(contains(message_of([&] {
+                         span_corrupt({5, 6, 7}, options(0, 3), rng, sentinel, kSentinels, kEos);
+                       }),
                        "noise_density"));
 }
 
@@ -313,7 +322,8 @@ TEST(SpanUncorrupt, ErrorsWhenInputAndTargetDoNotFit) {
   EXPECT_TRUE(fails({{5, kEos, s0, kEos}, {s0, 6, kEos}}, "input holds eos before its end"));
   EXPECT_TRUE(fails({{5, s0, kEos}, {6, s0, 7, kEos}}, "not a sentinel"));
   EXPECT_TRUE(fails({{5, s0, s1, kEos}, {s0, 6, kEos}}, "sentinel " + std::to_string(s1) + " of the input is missing"));
-  EXPECT_TRUE(fails({{5, s0, kEos}, {s0, 6, s1, 7, kEos}}, "sentinel " + std::to_string(s1) + " of the target is missing"));
+  EXPECT_TRUE(
+      fails({{5, s0, kEos}, {s0, 6, s1, 7, kEos}}, "sentinel " + std::to_string(s1) + " of the target is missing"));
   EXPECT_TRUE(fails({{5, s0, 6, s0, kEos}, {s0, 7, kEos}}, "appears twice in the input"));
   EXPECT_TRUE(fails({{5, s0, kEos}, {s0, 6, s0, 7, kEos}}, "appears twice in the target"));
   EXPECT_TRUE(fails({{5, s0, s1, kEos}, {s0, s1, 7, kEos}}, "has no tokens after it"));

@@ -29,9 +29,12 @@ std::string small_file(size_t n, const std::function<void(const std::string&, st
     std::vector<std::string> t;
     for (size_t i = 0; i < n; ++i) {
       const std::string k = std::to_string(i);
-      if (list == "t2hoi") t.push_back("Do " + k + ": {caption}");
-      else if (list == "t2hoi_length") t.push_back("Do " + k + " in " + (i % 2 ? "{frames} frames" : "{seconds} s") + ": {caption}");
-      else t.push_back("Task " + k + " on {motion}" + (i % 2 ? " with the {object}" : ""));
+      if (list == "t2hoi")
+        t.push_back("Do " + k + ": {caption}");
+      else if (list == "t2hoi_length")
+        t.push_back("Do " + k + " in " + (i % 2 ? "{frames} frames" : "{seconds} s") + ": {caption}");
+      else
+        t.push_back("Task " + k + " on {motion}" + (i % 2 ? " with the {object}" : ""));
     }
     if (edit) edit(list, t);
     j[list] = t;
@@ -201,9 +204,10 @@ TEST(Validation, ASmallValidFileParses) {
 
 TEST(Validation, AnUnknownPlaceholderNamesTheSourceListIndexAndFix) {
   const auto msg = message_of([] {
-    PromptTemplates::parse(small_file(6, [](const std::string& l, auto& t) {
-                             if (l == "predict") t[3] = "Continue {motion} for {foo}";
-                           }),
+    PromptTemplates::parse(small_file(6,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "predict") t[3] = "Continue {motion} for {foo}";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "my.json") && contains(msg, "\"predict\"[3]") && contains(msg, "{foo}") &&
@@ -213,23 +217,26 @@ TEST(Validation, AnUnknownPlaceholderNamesTheSourceListIndexAndFix) {
 
 TEST(Validation, AMissingRequiredPlaceholderIsAnError) {
   auto msg = message_of([] {
-    PromptTemplates::parse(small_file(5, [](const std::string& l, auto& t) {
-                             if (l == "hoi2t") t[2] = "Describe the {object}.";
-                           }),
+    PromptTemplates::parse(small_file(5,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "hoi2t") t[2] = "Describe the {object}.";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "my.json") && contains(msg, "\"hoi2t\"[2]") && contains(msg, "lacks {motion}")) << msg;
   msg = message_of([] {
-    PromptTemplates::parse(small_file(5, [](const std::string& l, auto& t) {
-                             if (l == "t2hoi_length") t[1] = "Make it: {caption}";
-                           }),
+    PromptTemplates::parse(small_file(5,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "t2hoi_length") t[1] = "Make it: {caption}";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "\"t2hoi_length\"[1]") && contains(msg, "neither")) << msg;
   msg = message_of([] {
-    PromptTemplates::parse(small_file(5, [](const std::string& l, auto& t) {
-                             if (l == "t2hoi_length") t[0] = "{seconds} s, {frames} frames: {caption}";
-                           }),
+    PromptTemplates::parse(small_file(5,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "t2hoi_length") t[0] = "{seconds} s, {frames} frames: {caption}";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "\"t2hoi_length\"[0]") && contains(msg, "exactly one")) << msg;
@@ -237,9 +244,10 @@ TEST(Validation, AMissingRequiredPlaceholderIsAnError) {
 
 TEST(Validation, APlaceholderTheListMayNotUseIsAnError) {
   const auto msg = message_of([] {
-    PromptTemplates::parse(small_file(5, [](const std::string& l, auto& t) {
-                             if (l == "hoi2t") t[0] = "{motion} is {caption}";
-                           }),
+    PromptTemplates::parse(small_file(5,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "hoi2t") t[0] = "{motion} is {caption}";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "\"hoi2t\"[0]") && contains(msg, "{caption}") && contains(msg, "may not use")) << msg;
@@ -260,17 +268,19 @@ TEST(Validation, UnknownKeyMissingListTooFewAndDuplicatesAreErrors) {
   EXPECT_TRUE(contains(msg, "has 4 templates") && contains(msg, "at least 5")) << msg;
 
   msg = message_of([] {
-    PromptTemplates::parse(small_file(6, [](const std::string& l, auto& t) {
-                             if (l == "interpolate") t[5] = t[1];
-                           }),
+    PromptTemplates::parse(small_file(6,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "interpolate") t[5] = t[1];
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "\"interpolate\"[5] repeats [1]")) << msg;
 
   msg = message_of([] {
-    PromptTemplates::parse(small_file(5, [](const std::string& l, auto& t) {
-                             if (l == "t2hoi") t[4] = "  ";
-                           }),
+    PromptTemplates::parse(small_file(5,
+                                      [](const std::string& l, auto& t) {
+                                        if (l == "t2hoi") t[4] = "  ";
+                                      }),
                            "my.json");
   });
   EXPECT_TRUE(contains(msg, "\"t2hoi\"[4] is empty")) << msg;

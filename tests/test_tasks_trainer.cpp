@@ -126,7 +126,9 @@ std::vector<nlohmann::json> log_lines(const fs::path& dir) {
   return lines;
 }
 
-nlohmann::json read_config(const fs::path& dir) { return nlohmann::json::parse(hoi::read_file((dir / "config.json").string())); }
+nlohmann::json read_config(const fs::path& dir) {
+  return nlohmann::json::parse(hoi::read_file((dir / "config.json").string()));
+}
 
 }  // namespace
 
@@ -147,9 +149,8 @@ TEST(PrepareModelFolder, FromPresetTrainsTheTextTokenizerAndAddsTheHoiTokens) {
   // The templates' words were learned too: their letters ('G', '-') are not unknown.
   for (auto id : text.encode("Generate a hand-object interaction", false)) EXPECT_NE(id, text.unk_id());
 
-  auto msg = message_of([&] {
-    prepare_model_folder(dir.string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5);
-  });
+  auto msg = message_of(
+      [&] { prepare_model_folder(dir.string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5); });
   EXPECT_NE(msg.find("already exists"), std::string::npos) << msg;
 }
 
@@ -176,7 +177,8 @@ TEST(PrepareModelFolder, FromHuggingFaceFolderAndFromStageOneFolder) {
   auto lm = lm::load_t5((root / "from_hf" / "lm").string());
   EXPECT_EQ(lm->config().vocab_size, text.size());
   // The pretrained rows are kept.
-  EXPECT_TRUE(torch::equal(lm->shared->weight.narrow(0, 0, hf_text.size()), hf->shared->weight.narrow(0, 0, hf_text.size())));
+  EXPECT_TRUE(
+      torch::equal(lm->shared->weight.narrow(0, 0, hf_text.size()), hf->shared->weight.narrow(0, 0, hf_text.size())));
 
   // Stage 2 from a stage-1 folder: its lm/ is copied unchanged.
   prepare_model_folder((root / "stage2").string(), tokenizer_folder().string(), (root / "from_hf").string(),
@@ -189,7 +191,8 @@ TEST(PrepareModelFolder, FromHuggingFaceFolderAndFromStageOneFolder) {
   auto other = train_corpus();
   other.hand_codes = 32;
   auto msg = message_of([&] {
-    prepare_model_folder((root / "bad").string(), tokenizer_folder().string(), (root / "from_hf").string(), other, 0, 0);
+    prepare_model_folder((root / "bad").string(), tokenizer_folder().string(), (root / "from_hf").string(), other, 0,
+                         0);
   });
   EXPECT_NE(msg.find("the corpus 32 and 8"), std::string::npos) << msg;
   EXPECT_FALSE(fs::exists(root / "bad"));
@@ -313,7 +316,8 @@ TEST(TrainLm, RPrecisionThroughTheEvaluator) {
     EXPECT_GE(v, 0.0);
     EXPECT_LE(v, 1.0);
   }
-  EXPECT_LE(r.last_validation["val_rprecision_top1"].get<double>(), r.last_validation["val_rprecision_top3"].get<double>());
+  EXPECT_LE(r.last_validation["val_rprecision_top1"].get<double>(),
+            r.last_validation["val_rprecision_top3"].get<double>());
 }
 
 // ---- options and errors ---------------------------------------------------------------------
@@ -336,7 +340,9 @@ TEST(LmTrainOptions, ValidationNamesTheFlag) {
   EXPECT_NE(bad([](LmTrainOptions& o) { o.save_every = 0; }).find("--save-every"), std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.val_examples = -1; }).find("--val-examples"), std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.length_prob = 2; }).find("--length-prob"), std::string::npos);
-  EXPECT_NE(bad([](LmTrainOptions& o) { o.mixture.weights = {{ExampleKind::kTextToHoi, 0}}; }).find("--mixture"),
+  EXPECT_NE(bad([](LmTrainOptions& o) {
+              o.mixture.weights = {{ExampleKind::kTextToHoi, 0}};
+            }).find("--mixture"),
             std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.spans.noise_density = 1.5; }), "");
 }
@@ -374,7 +380,8 @@ TEST(TrainLm, EmptyCorpusOrUnpreparedFolderIsAnError) {
   msg = message_of([&] { train_lm(dir.string(), train_corpus(), empty, o, false); });
   EXPECT_NE(msg.find("validation corpus is empty"), std::string::npos) << msg;
   msg = message_of([&] {
-    prepare_model_folder((temp_dir("empty_prepare") / "m").string(), tokenizer_folder().string(), "tiny", empty, 150, 0);
+    prepare_model_folder((temp_dir("empty_prepare") / "m").string(), tokenizer_folder().string(), "tiny", empty, 150,
+                         0);
   });
   EXPECT_NE(msg.find("training corpus is empty"), std::string::npos) << msg;
   msg = message_of([&] { train_lm(temp_dir("unprepared").string(), train_corpus(), val_corpus(), o, false); });

@@ -227,8 +227,8 @@ TEST(Refine, PushesAPenetratingHandOutAndLeavesAClearOneAlone) {
   auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
   auto far_left = torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone();
   auto seq_with = [&](const torch::Tensor& right) {
-    return data::HoiSequence::from_components(eye, far_left, eye, right, torch::zeros({T}), torch::eye(3).expand({T, 3, 3}),
-                                              torch::zeros({T, 3}), "sphere", 20.0)
+    return data::HoiSequence::from_components(eye, far_left, eye, right, torch::zeros({T}),
+                                              torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), "sphere", 20.0)
         .frames;
   };
   RefineOptions o;
@@ -337,7 +337,7 @@ TEST(Tokenizer, ObjectFrameHandsGateBetweenWorldAndObjectFrame) {
   auto compose = [&](double gate_logit) {
     auto e = extra(gate_logit);
     auto hands = torch::cat({world, e[0], e[1]}, 1).t().unsqueeze(0);  // [1, 218, T]
-    return model->compose_hands(hands, obj).squeeze(0).t();           // [T, 198]
+    return model->compose_hands(hands, obj).squeeze(0).t();            // [T, 198]
   };
   // Gate open: the wrists follow the object and land on the truth; the fingers come from the world part.
   EXPECT_TRUE(torch::allclose(compose(30.0), x.narrow(1, 0, 198), 1e-4, 1e-4));
@@ -372,7 +372,8 @@ TEST(Tokenizer, CodePhasesConditionEncoderAndDecoder) {
   EXPECT_TRUE(torch::allclose(model->forward(x, pts, 0.0, p2).recon, model->decode(c2, pts, p2), 1e-5, 1e-6));
   EXPECT_GT((model->decode(codes, pts, p2) - model->decode(codes, pts)).abs().max().item<double>(), 1e-4);
   // ... and phases count modulo code_phases.
-  EXPECT_TRUE(torch::equal(model->decode(codes, pts, torch::full({1}, 6, torch::kLong)), model->decode(codes, pts, p2)));
+  EXPECT_TRUE(
+      torch::equal(model->decode(codes, pts, torch::full({1}, 6, torch::kLong)), model->decode(codes, pts, p2)));
   // A still input, 40 windows long: two windows in the middle, out of reach of the ends, differ
   // only by phase, so they are reconstructed differently; without phases, identically.
   auto still = x.narrow(1, 0, 1).expand({1, 160, 208}).contiguous();
@@ -385,14 +386,19 @@ TEST(Tokenizer, CodePhasesConditionEncoderAndDecoder) {
   plain->eval();
   EXPECT_LT(middle_gap(plain), 1e-5);
   // One phase per row; the variants without an object branch have none.
-  EXPECT_NE(message_of([&] { model->encode(x, pts, torch::zeros({2}, torch::kLong)); }).find("phase"), std::string::npos);
+  EXPECT_NE(message_of([&] { model->encode(x, pts, torch::zeros({2}, torch::kLong)); }).find("phase"),
+            std::string::npos);
   auto bad = tiny_config(Variant::joint);
   bad.model.code_phases = 4;
   EXPECT_THROW(HoiVqVae{bad.model}, hoi::Error);
-  EXPECT_NE(message_of([&] { config_from_json({{"format", "hoigpt-tokenizer-1"}, {"variant", "joint"}, {"model", {{"code_phases", 4}}}}, "cfg.json"); })
-                .find("code_phases"),
+  EXPECT_NE(message_of([&] {
+              config_from_json(
+                  {{"format", "hoigpt-tokenizer-1"}, {"variant", "joint"}, {"model", {{"code_phases", 4}}}},
+                  "cfg.json");
+            }).find("code_phases"),
             std::string::npos);
-  EXPECT_THROW(config_from_json({{"format", "hoigpt-tokenizer-1"}, {"model", {{"code_phases", -1}}}}, "cfg.json"), hoi::Error);
+  EXPECT_THROW(config_from_json({{"format", "hoigpt-tokenizer-1"}, {"model", {{"code_phases", -1}}}}, "cfg.json"),
+               hoi::Error);
 }
 
 TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
@@ -419,7 +425,8 @@ TEST(Tokenizer, SaveLoadGivesIdenticalOutputs) {
 
 TEST(Tokenizer, LoadErrorsNameTheProblem) {
   auto dir = temp_dir("loaderr");
-  EXPECT_NE(message_of([&] { Tokenizer::load((dir / "nope").string()); }).find("not a model folder"), std::string::npos);
+  EXPECT_NE(message_of([&] { Tokenizer::load((dir / "nope").string()); }).find("not a model folder"),
+            std::string::npos);
   auto cfg = tiny_config();
   HoiVqVae model(cfg.model);
   save_model_folder(dir.string(), cfg, model);
@@ -468,12 +475,22 @@ TEST(Tokenizer, RejectsBadInput) {
   auto seq = toy_sequence(20, 0, "box");
   seq.frames[3][5] = std::nan("");
   EXPECT_NE(message_of([&] { tok.encode(seq); }).find("NaN"), std::string::npos);
-  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({4, 2}, torch::kLong), "box"); }).find("[windows, 3]"), std::string::npos);
-  EXPECT_NE(message_of([&] { tok.decode(torch::full({2, 3}, 999, torch::kLong), "box"); }).find("outside the codebook"),
+  EXPECT_NE(message_of([&] {
+              tok.decode(torch::zeros({4, 2}, torch::kLong), "box");
+            }).find("[windows, 3]"),
             std::string::npos);
-  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({2, 3}, torch::kLong), "box", 9); }).find("more than the 8 frames"),
+  EXPECT_NE(message_of([&] {
+              tok.decode(torch::full({2, 3}, 999, torch::kLong), "box");
+            }).find("outside the codebook"),
             std::string::npos);
-  EXPECT_NE(message_of([&] { tok.decode(torch::zeros({2, 3}, torch::kLong), "spaceship"); }).find("spaceship"), std::string::npos);
+  EXPECT_NE(message_of([&] {
+              tok.decode(torch::zeros({2, 3}, torch::kLong), "box", 9);
+            }).find("more than the 8 frames"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] {
+              tok.decode(torch::zeros({2, 3}, torch::kLong), "spaceship");
+            }).find("spaceship"),
+            std::string::npos);
 }
 
 // ---- training ------------------------------------------------------------------------------------
@@ -527,7 +544,8 @@ TEST(TokenizerTraining, ResumeContinuesExactly) {
   o.out_dir = (root / "five").string();
   train_tokenizer(cfg, o);
   auto five = io::load_safetensors((root / "five" / "model.safetensors").string());
-  for (const auto& [name, t] : five.tensors) EXPECT_TRUE(torch::equal(t, mid.tensors.at(name))) << "at step 5: " << name;
+  for (const auto& [name, t] : five.tensors)
+    EXPECT_TRUE(torch::equal(t, mid.tensors.at(name))) << "at step 5: " << name;
   auto a = io::load_safetensors((root / "straight" / "model.safetensors").string());
   auto b = io::load_safetensors((root / "interrupted" / "model.safetensors").string());
   ASSERT_EQ(a.tensors.size(), b.tensors.size());
@@ -682,10 +700,10 @@ TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
   LossConfig l;
   auto w = feature_weights(l);
   EXPECT_NEAR(w.mean().item<float>(), 1.0f, 1e-5);
-  EXPECT_NEAR((w[96] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // left translation
+  EXPECT_NEAR((w[96] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);   // left translation
   EXPECT_NEAR((w[205] / w[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);  // object translation
-  EXPECT_NEAR((w[99] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);  // right wrist rotation
-  EXPECT_NEAR((w[199] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);  // object rotation
+  EXPECT_NEAR((w[99] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);          // right wrist rotation
+  EXPECT_NEAR((w[199] / w[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);         // object rotation
   // A wrist weight of its own moves the wrists only.
   l.wrist_weight = 25;
   auto ww = feature_weights(l);
@@ -721,7 +739,8 @@ TEST(TokenizerTraining, FrameSamplingDrawsSequencesByLength) {
       for (int w = 0; w < batch; ++w) {
         const int s = static_cast<int>(b.frames[w][0][0].item<float>());
         EXPECT_EQ(b.object_index[static_cast<size_t>(w)], s % 2);
-        EXPECT_EQ(b.object_index[static_cast<size_t>(w)], b.object_index[static_cast<size_t>(w / 4 * 4)]);  // blocks share an object
+        EXPECT_EQ(b.object_index[static_cast<size_t>(w)],
+                  b.object_index[static_cast<size_t>(w / 4 * 4)]);  // blocks share an object
         n[static_cast<size_t>(s)] += 1.0 / (batches * batch);
       }
     }
@@ -792,7 +811,8 @@ TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {
   for (size_t i = 0; i < infos.size(); ++i)
     EXPECT_TRUE(torch::allclose(recon[i].frames, tok.reconstruct(ds.load(infos[i].id)).frames)) << infos[i].id;
   EXPECT_EQ(j["frames"].get<double>(), 36 + 39 + 42);
-  for (const char* k : {"hand_mpjpe_mm", "hand_mpjpe_root_relative_mm", "hand_translation_mm", "object_translation_mm", "object_rotation_deg", "contact_agreement"}) {
+  for (const char* k : {"hand_mpjpe_mm", "hand_mpjpe_root_relative_mm", "hand_translation_mm", "object_translation_mm",
+                        "object_rotation_deg", "contact_agreement"}) {
     ASSERT_TRUE(j[k].is_number()) << k;
     EXPECT_TRUE(std::isfinite(j[k].get<double>())) << k;
     EXPECT_GE(j[k].get<double>(), 0) << k;
@@ -848,7 +868,9 @@ struct SearchToy {
   data::HoiSequence seq;
   torch::Tensor frames, x, points;
   explicit SearchToy(Variant v, int64_t frames_long = 30)
-      : cfg(tiny_config(v)), model(live_model(cfg, 11)), tok(cfg, model),  // Tokenizer sets eval mode
+      : cfg(tiny_config(v)),
+        model(live_model(cfg, 11)),
+        tok(cfg, model),  // Tokenizer sets eval mode
         seq(toy_sequence(frames_long, 0.4, "box")) {
     frames = pad_frames(seq.frames, 4);
     x = model->normalize(frames).unsqueeze(0);
@@ -863,7 +885,8 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
     auto& [cfg, model, tok, seq, frames, x, points] = toy;
     objects::ObjectLibrary lib;
     HandSubset hands[2];
-    for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
+    for (int s = 0; s < 2; ++s)
+      hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), 16);
     // The objective with object_weight 0 is the mean keypoint error of both hands (mm): measured
     // here independently of the search.
     auto mpjpe = [&](const torch::Tensor& ids) {
@@ -965,7 +988,8 @@ TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
   const auto& box = *lib.get("box");
   HandSubset hands[2];
   const int V = Tokenizer::kSearchVertices;
-  for (int s = 0; s < 2; ++s) hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), V);
+  for (int s = 0; s < 2; ++s)
+    hands[s] = make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), V);
   // The penetration part, measured independently over every hand-frame: the mean of the summed
   // depth of the V vertices inside the decoded object times the patch each stands for (cm³).
   const double hand_area_cm2 = hands[0].vertex_area_m2 * V * 1e4;

@@ -26,7 +26,7 @@ namespace {
 data::HoiSequence box_sequence(int64_t T) {
   auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
   auto s = torch::linspace(0, 1, T);                                                     // [T]
-  auto turn = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.8f * s}, 1);       // [T,3] axis-angle
+  auto turn = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.8f * s}, 1);         // [T,3] axis-angle
   auto obj_t = torch::stack({0.2f * s, torch::zeros({T}), torch::full({T}, 0.05f)}, 1);  // [T,3]
   auto lt = torch::tensor({-0.2f, 0.0f, 0.1f}).repeat({T, 1});
   auto rt = torch::tensor({0.3f, 0.0f, 0.1f}).repeat({T, 1});
@@ -151,7 +151,8 @@ TEST(TrainPlots, ACurveWithoutPointsIsLeftOutAndUnwritableFilesAreErrors) {
   viz::write_log_plot((dir / "a.png").string(), lines, {{"loss", "train"}, {"val_loss", "val"}}, o);
   EXPECT_TRUE(std::filesystem::exists(dir / "a.png"));
   std::filesystem::create_directories(dir / "taken.png");  // a folder where the file should go
-  EXPECT_NE(message_of([&] { viz::write_log_plot((dir / "taken.png").string(), lines, {{"loss", "train"}}, o); })
-                .find("taken.png"),
+  EXPECT_NE(message_of([&] {
+              viz::write_log_plot((dir / "taken.png").string(), lines, {{"loss", "train"}}, o);
+            }).find("taken.png"),
             std::string::npos);
 }

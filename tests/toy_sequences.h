@@ -29,8 +29,8 @@ inline data::HoiSequence toy_sequence(int64_t T, double phase, const std::string
   auto lt = torch::stack({-0.15f + 0.03f * w.sin(), 0.02f * w.cos(), torch::full({T}, 0.1f)}, 1);
   auto rt = torch::stack({0.15f + 0.03f * w.cos(), 0.02f * w.sin(), torch::full({T}, 0.1f)}, 1);
   auto ot = torch::stack({torch::zeros({T}), torch::zeros({T}), 0.05f + 0.02f * w.sin()}, 1);
-  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, torch::zeros({T}), rot_z(0.5f * w.sin()), ot,
-                                            object, 20.0);
+  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, torch::zeros({T}), rot_z(0.5f * w.sin()),
+                                            ot, object, 20.0);
 }
 
 }  // namespace hoi::test_support

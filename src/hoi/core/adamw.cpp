@@ -20,7 +20,8 @@ AdamW::AdamW(const torch::nn::Module& model, AdamWOptions options) : o_(options)
 void AdamW::step(double lr, double weight_decay) {
   torch::NoGradGuard ng;
   ++t_;
-  const double c1 = 1 - std::pow(o_.beta1, static_cast<double>(t_)), c2 = 1 - std::pow(o_.beta2, static_cast<double>(t_));
+  const double c1 = 1 - std::pow(o_.beta1, static_cast<double>(t_)),
+               c2 = 1 - std::pow(o_.beta2, static_cast<double>(t_));
   for (size_t i = 0; i < params_.size(); ++i) {
     auto& p = params_[i];
     if (!p.grad().defined()) continue;

@@ -24,7 +24,8 @@ void set_assets_dir(const std::string& dir) { override_dir() = dir; }
 std::string asset_path(const std::string& relative) {
   std::filesystem::path p = std::filesystem::path(assets_dir()) / relative;
   if (!std::filesystem::exists(p)) {
-    throw Error("asset '" + p.string() + "' not found: run `make setup` (or point HOIGPT_ASSETS / "
+    throw Error("asset '" + p.string() +
+                "' not found: run `make setup` (or point HOIGPT_ASSETS / "
                 "--assets at a folder that has it)");
   }
   return p.string();

@@ -1,11 +1,11 @@
 #include "hoi/core/files.h"
 
+#include <unistd.h>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <sstream>
-#include <unistd.h>
 
 #include "hoi/core/error.h"
 

@@ -38,9 +38,12 @@ torch::Tensor parse_hoi_text(const std::string& text, int64_t hand_codes, int64_
   std::istringstream in(text);
   std::vector<std::string> toks;
   for (std::string t; in >> t;) toks.push_back(t);
-  auto where = [&](size_t i) { return "HOI token " + std::to_string(i) + " ('" + (i < toks.size() ? toks[i] : "") + "')"; };
+  auto where = [&](size_t i) {
+    return "HOI token " + std::to_string(i) + " ('" + (i < toks.size() ? toks[i] : "") + "')";
+  };
   if (toks.empty() || toks.front() != "<hoi>")
-    throw Error("HOI token stream must start with <hoi>" + (toks.empty() ? std::string(" (it is empty)") : ", not '" + toks.front() + "'"));
+    throw Error("HOI token stream must start with <hoi>" +
+                (toks.empty() ? std::string(" (it is empty)") : ", not '" + toks.front() + "'"));
   std::vector<int64_t> ids;
   size_t i = 1;
   for (; i < toks.size() && toks[i] != "</hoi>"; ++i) {
@@ -71,7 +74,8 @@ HoiVocab HoiVocab::lookup(const std::function<std::optional<int64_t>(const std::
   v.eos = eos;
   auto need = [&](const std::string& t) {
     auto id = id_of(t);
-    check(id.has_value(), "the text tokenizer has no '" + t + "' token; add the HOI tokens (TextTokenizer::hoi_tokens) first");
+    check(id.has_value(),
+          "the text tokenizer has no '" + t + "' token; add the HOI tokens (TextTokenizer::hoi_tokens) first");
     return *id;
   };
   v.open = need("<hoi>");
@@ -81,8 +85,9 @@ HoiVocab HoiVocab::lookup(const std::function<std::optional<int64_t>(const std::
     first = need("<" + stem + "_0>");
     count = 0;
     while (auto id = id_of("<" + stem + "_" + std::to_string(count) + ">")) {
-      check(*id == first + count, "HOI token <" + stem + "_" + std::to_string(count) + "> has id " + std::to_string(*id) +
-                                      ", expected " + std::to_string(first + count) + ": the code tokens must be consecutive");
+      check(*id == first + count, "HOI token <" + stem + "_" + std::to_string(count) + "> has id " +
+                                      std::to_string(*id) + ", expected " + std::to_string(first + count) +
+                                      ": the code tokens must be consecutive");
       ++count;
     }
   };
@@ -92,7 +97,8 @@ HoiVocab HoiVocab::lookup(const std::function<std::optional<int64_t>(const std::
 }
 
 std::vector<int64_t> HoiVocab::stream(const torch::Tensor& codes) const {
-  check(codes.dim() == 2 && codes.size(1) == kWindowStreams, "HOI stream: expects codes [windows, 3] (left, right, object)");
+  check(codes.dim() == 2 && codes.size(1) == kWindowStreams,
+        "HOI stream: expects codes [windows, 3] (left, right, object)");
   auto c = codes.to(torch::kLong).contiguous();
   auto a = c.accessor<int64_t, 2>();
   std::vector<int64_t> ids{open};
@@ -134,7 +140,8 @@ std::string hoi_stream_error(const std::vector<int64_t>& ids, const HoiVocab& v,
     const int64_t id = ids[i];
     const std::string at = " at position " + std::to_string(i);
     if (mode == HoiMode::kHoiOnly && i == 0 && id != v.open) return "the output must start with <hoi>";
-    if (mode == HoiMode::kHoiOnly && streams == 1 && !inside) return "token " + std::to_string(id) + " after </hoi>" + at;
+    if (mode == HoiMode::kHoiOnly && streams == 1 && !inside)
+      return "token " + std::to_string(id) + " after </hoi>" + at;
     if (id == v.open) {
       if (inside) return "nested <hoi>" + at;
       inside = true;

@@ -36,12 +36,12 @@ torch::Tensor parse_hoi_text(const std::string& text, int64_t hand_codes, int64_
 
 // Ids of the HOI tokens in an LM vocabulary.
 struct HoiVocab {
-  int64_t open = -1;         // <hoi>
-  int64_t close = -1;        // </hoi>
-  int64_t mask = -1;         // <hoi_mask> (an input-side token, never generated inside a stream)
-  int64_t hand_first = -1;   // <hand_0>
+  int64_t open = -1;        // <hoi>
+  int64_t close = -1;       // </hoi>
+  int64_t mask = -1;        // <hoi_mask> (an input-side token, never generated inside a stream)
+  int64_t hand_first = -1;  // <hand_0>
   int64_t hand_count = 0;
-  int64_t object_first = -1; // <obj_0>
+  int64_t object_first = -1;  // <obj_0>
   int64_t object_count = 0;
   int64_t eos = 1;
   bool is_hand(int64_t id) const { return id >= hand_first && id < hand_first + hand_count; }

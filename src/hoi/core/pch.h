@@ -2,12 +2,12 @@
 // on small machines, so they are parsed once. Only stable third-party headers belong here.
 #pragma once
 #include <torch/torch.h>
-#include <nlohmann/json.hpp>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>

@@ -31,9 +31,13 @@ std::string Progress::format_duration(double s) {
   if (!(s >= 0)) return "?";
   const auto t = static_cast<int64_t>(s + 0.5);
   char buf[32];
-  if (t < 60) std::snprintf(buf, sizeof buf, "%llds", static_cast<long long>(t));
-  else if (t < 3600) std::snprintf(buf, sizeof buf, "%lldm%02llds", static_cast<long long>(t / 60), static_cast<long long>(t % 60));
-  else std::snprintf(buf, sizeof buf, "%lldh%02lldm", static_cast<long long>(t / 3600), static_cast<long long>((t / 60) % 60));
+  if (t < 60)
+    std::snprintf(buf, sizeof buf, "%llds", static_cast<long long>(t));
+  else if (t < 3600)
+    std::snprintf(buf, sizeof buf, "%lldm%02llds", static_cast<long long>(t / 60), static_cast<long long>(t % 60));
+  else
+    std::snprintf(buf, sizeof buf, "%lldh%02lldm", static_cast<long long>(t / 3600),
+                  static_cast<long long>((t / 60) % 60));
   return buf;
 }
 
@@ -64,11 +68,15 @@ void Progress::print_locked(bool final) {
   if (total_ > 0) line << "/" << total_ << " (" << (100 * done_ / total_) << "%)";
   if (!unit_.empty()) line << " " << unit_;
   line << std::fixed << std::setprecision(rate < 10 ? 2 : 1) << ", " << rate << "/s";
-  if (final) line << ", " << format_duration(t);
-  else if (total_ > 0 && rate > 0) line << ", ETA " << format_duration((total_ - done_) / rate);
+  if (final)
+    line << ", " << format_duration(t);
+  else if (total_ > 0 && rate > 0)
+    line << ", ETA " << format_duration((total_ - done_) / rate);
   if (!status_.empty()) line << ", " << status_;
-  if (tty_) *out_ << "\r\033[K" << line.str() << (final ? "\n" : "") << std::flush;
-  else *out_ << line.str() << "\n" << std::flush;
+  if (tty_)
+    *out_ << "\r\033[K" << line.str() << (final ? "\n" : "") << std::flush;
+  else
+    *out_ << line.str() << "\n" << std::flush;
 }
 
 }  // namespace hoi

@@ -7,8 +7,8 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
-#include "hoi/io/safetensors.h"
 #include "hoi/data/json_lines.h"
+#include "hoi/io/safetensors.h"
 
 namespace hoi::data {
 namespace fs = std::filesystem;
@@ -16,8 +16,8 @@ namespace fs = std::filesystem;
 namespace {
 
 const std::set<std::string> kSplits = {"train", "val", "test"};
-const std::set<std::string> kKnownFields = {"id", "split", "object", "n_frames", "fps",
-                                            "captions", "actions", "contact"};
+const std::set<std::string> kKnownFields = {"id",  "split",    "object",  "n_frames",
+                                            "fps", "captions", "actions", "contact"};
 
 bool valid_id(const std::string& id) {
   if (id.empty() || id.size() > 200) return false;
@@ -137,7 +137,8 @@ Dataset Dataset::open(const std::string& dir, const std::set<std::string>& known
   const std::string manifest = (fs::path(dir) / "manifest.jsonl").string();
   if (!fs::is_directory(dir)) throw Error("dataset folder '" + dir + "' does not exist");
   if (!fs::exists(manifest))
-    throw Error("'" + manifest + "' not found: a dataset folder needs manifest.jsonl (make one with `hoigpt data synth`)");
+    throw Error("'" + manifest +
+                "' not found: a dataset folder needs manifest.jsonl (make one with `hoigpt data synth`)");
   std::set<std::string> objects = known_objects;
   for (const auto& o : d.stored_objects()) objects.insert(o);
   for (auto& [where, info] : read_info_lines(manifest)) {

@@ -15,21 +15,21 @@
 namespace hoi::data {
 
 struct ActionSpan {
-  std::string name;                 // e.g. "grasp", "lift", "open"
-  std::vector<std::string> hands;   // subset of {"left", "right"}
-  int64_t start = 0;                // first frame (inclusive)
-  int64_t end = 0;                  // last frame (exclusive)
+  std::string name;                // e.g. "grasp", "lift", "open"
+  std::vector<std::string> hands;  // subset of {"left", "right"}
+  int64_t start = 0;               // first frame (inclusive)
+  int64_t end = 0;                 // last frame (exclusive)
 };
 
 struct SequenceInfo {
   std::string id;
-  std::string split;                // "train" | "val" | "test"
+  std::string split;  // "train" | "val" | "test"
   std::string object;
   int64_t n_frames = 0;
   double fps = 20.0;
   std::vector<std::string> captions;
   std::vector<ActionSpan> actions;
-  bool contact_left = false;        // measured hand-object contact anywhere in the clip
+  bool contact_left = false;  // measured hand-object contact anywhere in the clip
   bool contact_right = false;
   nlohmann::json extra = nlohmann::json::object();  // any further fields, kept on rewrite
 };

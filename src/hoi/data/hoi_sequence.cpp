@@ -15,9 +15,7 @@ using namespace layout;
 namespace geo = hoi::geometry;
 
 torch::Tensor HoiSequence::hand(Side s) const { return frames.narrow(1, hand_offset(s), kHandDim); }
-torch::Tensor HoiSequence::hand_rot6d(Side s) const {
-  return hand(s).narrow(1, 0, kJoints * 6).view({-1, kJoints, 6});
-}
+torch::Tensor HoiSequence::hand_rot6d(Side s) const { return hand(s).narrow(1, 0, kJoints * 6).view({-1, kJoints, 6}); }
 torch::Tensor HoiSequence::hand_translation(Side s) const { return hand(s).narrow(1, kHandTrans, 3); }
 torch::Tensor HoiSequence::object_block() const { return frames.narrow(1, kObject, kObjectDim); }
 torch::Tensor HoiSequence::object_articulation() const { return frames.select(1, kObject); }
@@ -77,8 +75,8 @@ void HoiSequence::validate(const std::string& source) const {
   auto fail = [&](const std::string& what) { throw Error("'" + source + "': " + what); };
   if (!frames.defined() || frames.dim() != 2) fail("frames must be a 2-D tensor [T, 208]");
   if (frames.size(1) != kFrameDim)
-    fail("frames have " + std::to_string(frames.size(1)) + " values per frame, expected " +
-         std::to_string(kFrameDim) + " ([left 99 | right 99 | object 10])");
+    fail("frames have " + std::to_string(frames.size(1)) + " values per frame, expected " + std::to_string(kFrameDim) +
+         " ([left 99 | right 99 | object 10])");
   if (frames.size(0) < 1) fail("the sequence has no frames");
   if (frames.scalar_type() != torch::kFloat32) fail("frames must be float32");
   if (object.empty()) fail("no object name");
@@ -115,8 +113,8 @@ HoiSequence HoiSequence::resampled(double target_fps) const {
   auto i0 = src_t.floor().clamp(0, T - 1).to(torch::kInt64);
   auto i1 = (i0 + 1).clamp_max(T - 1);
   auto w = (src_t - i0.to(torch::kFloat64)).clamp(0, 1).to(torch::kFloat32);  // [T2]
-  auto f0 = frames.index_select(0, i0), f1 = frames.index_select(0, i1);  // [T2,208]
-  auto out = f0 + (f1 - f0) * w.unsqueeze(1);  // linear for translations and articulation
+  auto f0 = frames.index_select(0, i0), f1 = frames.index_select(0, i1);      // [T2,208]
+  auto out = f0 + (f1 - f0) * w.unsqueeze(1);          // linear for translations and articulation
   auto slerp6d = [&](int64_t offset, int64_t count) {  // count rotations of 6 floats at offset
     auto r0 = geo::rot6d_to_matrix(f0.narrow(1, offset, count * 6).reshape({T2, count, 6}));
     auto r1 = geo::rot6d_to_matrix(f1.narrow(1, offset, count * 6).reshape({T2, count, 6}));
@@ -135,9 +133,9 @@ HoiSequence HoiSequence::resampled(double target_fps) const {
 void save_sequence(const std::string& path, const HoiSequence& seq, const std::string& id) {
   seq.validate(path);
   torch::Tensor origin = seq.origin.defined() ? seq.origin : torch::zeros({3});
-  io::save_safetensors(path, {{"frames", seq.frames}, {"origin", origin.to(torch::kFloat32)}},
-                       {{"id", id}, {"object", seq.object}, {"fps", std::to_string(seq.fps)},
-                        {"layout", "hoigpt-frame-208"}});
+  io::save_safetensors(
+      path, {{"frames", seq.frames}, {"origin", origin.to(torch::kFloat32)}},
+      {{"id", id}, {"object", seq.object}, {"fps", std::to_string(seq.fps)}, {"layout", "hoigpt-frame-208"}});
 }
 
 HoiSequence load_sequence(const std::string& path) {

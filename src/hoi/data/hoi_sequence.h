@@ -15,21 +15,21 @@ using hoi::Side;  // kLeft, kRight (hoi/core/side.h, shared with the hand model)
 
 namespace layout {
 constexpr int kJoints = 16;
-constexpr int kHandDim = kJoints * 6 + 3;          // 99
-constexpr int kObjectDim = 10;                     // angle, 6D, translation
+constexpr int kHandDim = kJoints * 6 + 3;             // 99
+constexpr int kObjectDim = 10;                        // angle, 6D, translation
 constexpr int kFrameDim = 2 * kHandDim + kObjectDim;  // 208
 constexpr int kLeft = 0;
-constexpr int kRight = kHandDim;                   // 99
-constexpr int kObject = 2 * kHandDim;              // 198
-constexpr int kHandTrans = kJoints * 6;            // 96, offset inside a hand block
+constexpr int kRight = kHandDim;         // 99
+constexpr int kObject = 2 * kHandDim;    // 198
+constexpr int kHandTrans = kJoints * 6;  // 96, offset inside a hand block
 constexpr int hand_offset(Side s) { return s == Side::kLeft ? kLeft : kRight; }
 }  // namespace layout
 
 struct HoiSequence {
-  torch::Tensor frames;        // [T, 208] float32, CPU
-  std::string object;          // object library name
+  torch::Tensor frames;  // [T, 208] float32, CPU
+  std::string object;    // object library name
   double fps = 20.0;
-  torch::Tensor origin;        // [3] world position subtracted from translations (first-frame object)
+  torch::Tensor origin;  // [3] world position subtracted from translations (first-frame object)
 
   int64_t n_frames() const { return frames.defined() ? frames.size(0) : 0; }
 
@@ -43,8 +43,8 @@ struct HoiSequence {
   torch::Tensor object_translation() const;      // [T, 3]
 
   // Rotation matrices (Gram-Schmidt from 6D).
-  torch::Tensor hand_rotations(Side s) const;    // [T, 16, 3, 3]
-  torch::Tensor object_rotation() const;         // [T, 3, 3]
+  torch::Tensor hand_rotations(Side s) const;  // [T, 16, 3, 3]
+  torch::Tensor object_rotation() const;       // [T, 3, 3]
 
   // Builds a sequence from world-frame components; translations are made relative to the
   // object's first-frame position, which is kept in `origin`.

@@ -9,7 +9,7 @@
 namespace hoi::data {
 
 struct JsonLine {
-  std::string where;     // "PATH:LINE"
+  std::string where;  // "PATH:LINE"
   nlohmann::json value;
 };
 

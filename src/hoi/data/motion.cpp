@@ -1,8 +1,8 @@
 // Motion statistics: per-sequence samples from the raw frames, order statistics per group.
 #include "hoi/data/motion.h"
 
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -172,7 +172,8 @@ nlohmann::json to_json(const MotionStats& m) {
 
 nlohmann::json motion_reference_json() {
   nlohmann::json j = nlohmann::json::object();
-  for (const auto& r : motion_references()) j[r.key] = {{"label", r.label}, {"lo", r.lo}, {"hi", r.hi}, {"note", r.note}};
+  for (const auto& r : motion_references())
+    j[r.key] = {{"label", r.label}, {"lo", r.lo}, {"hi", r.hi}, {"note", r.note}};
   return j;
 }
 

@@ -36,16 +36,16 @@ constexpr double kArticulationMinRad = 1e-3;  // a sequence articulates when its
 
 // One sequence's motion samples.
 struct MotionSamples {
-  std::string id;                           // sequence id (errors name it)
-  double fps = 20.0;                        // frames per second
-  int64_t n_frames = 0;                     // T
-  std::vector<double> hand_speeds_mps;      // both wrists at t = 1, 3, 5, ... <= T-2 (left ones, then right)
-  std::array<double, 2> hand_peak_mps{};    // max wrist speed over every interior frame, per side
-  double object_peak_mps = 0;               // max object speed over every interior frame
-  double articulation_range_rad = 0;        // max - min of column 198 over all frames
-  std::vector<int64_t> object_bouts;        // lengths (frames) of maximal runs with object speed > kObjectMovingMps
-  int64_t object_first_moving = -1;         // first frame with object speed > kObjectMovingMps; -1 when none
-  int64_t object_last_moving = -1;          // ... last such frame
+  std::string id;                         // sequence id (errors name it)
+  double fps = 20.0;                      // frames per second
+  int64_t n_frames = 0;                   // T
+  std::vector<double> hand_speeds_mps;    // both wrists at t = 1, 3, 5, ... <= T-2 (left ones, then right)
+  std::array<double, 2> hand_peak_mps{};  // max wrist speed over every interior frame, per side
+  double object_peak_mps = 0;             // max object speed over every interior frame
+  double articulation_range_rad = 0;      // max - min of column 198 over all frames
+  std::vector<int64_t> object_bouts;      // lengths (frames) of maximal runs with object speed > kObjectMovingMps
+  int64_t object_first_moving = -1;       // first frame with object speed > kObjectMovingMps; -1 when none
+  int64_t object_last_moving = -1;        // ... last such frame
   bool has_speeds() const { return n_frames >= 3; }  // interior frames exist
   double seconds() const { return n_frames / fps; }
 };
@@ -58,25 +58,25 @@ MotionSamples motion_samples(const std::string& id, const HoiSequence& seq);
 
 // The motion statistics of a group of sequences; 0 where a statistic has no samples (see the counts).
 struct MotionStats {
-  int64_t sequences = 0;                    // sequences in the group
-  int64_t speed_sequences = 0;              // ... with T >= 3 (speeds defined)
-  int64_t hand_speed_samples = 0;           // pooled wrist speeds (every other interior frame, both hands)
-  double hand_speed_median_mps = 0;         // their median
-  double hand_speed_p90_mps = 0;            // ... and 90th percentile
-  int64_t hand_peak_pairs = 0;              // (sequence, hand) pairs with speeds
-  double hand_peak_speed_median_mps = 0;    // median over the pairs of the peak wrist speed
-  double object_peak_speed_median_mps = 0;  // median over sequences of the peak object speed
-  int64_t articulation_sequences = 0;       // sequences whose angle range > kArticulationMinRad
-  double articulation_range_median_rad = 0; // median range over those
-  int64_t object_bouts = 0;                 // object motion bouts, all sequences
-  double object_bout_median_s = 0;          // median bout duration (run length / fps)
-  int64_t object_active_sequences = 0;      // sequences in which the object moves
-  double object_active_span_median_s = 0;   // median of (last - first moving frame + 1) / fps over those
-  double length_median_s = 0;               // sequence length T / fps: median
-  double length_p90_s = 0;                  // ... 90th percentile
-  double length_max_s = 0;                  // ... max
-  double share_over_20s = 0;                // fraction of sequences longer than 20 s
-  double share_over_30s = 0;                // ... longer than 30 s
+  int64_t sequences = 0;                     // sequences in the group
+  int64_t speed_sequences = 0;               // ... with T >= 3 (speeds defined)
+  int64_t hand_speed_samples = 0;            // pooled wrist speeds (every other interior frame, both hands)
+  double hand_speed_median_mps = 0;          // their median
+  double hand_speed_p90_mps = 0;             // ... and 90th percentile
+  int64_t hand_peak_pairs = 0;               // (sequence, hand) pairs with speeds
+  double hand_peak_speed_median_mps = 0;     // median over the pairs of the peak wrist speed
+  double object_peak_speed_median_mps = 0;   // median over sequences of the peak object speed
+  int64_t articulation_sequences = 0;        // sequences whose angle range > kArticulationMinRad
+  double articulation_range_median_rad = 0;  // median range over those
+  int64_t object_bouts = 0;                  // object motion bouts, all sequences
+  double object_bout_median_s = 0;           // median bout duration (run length / fps)
+  int64_t object_active_sequences = 0;       // sequences in which the object moves
+  double object_active_span_median_s = 0;    // median of (last - first moving frame + 1) / fps over those
+  double length_median_s = 0;                // sequence length T / fps: median
+  double length_p90_s = 0;                   // ... 90th percentile
+  double length_max_s = 0;                   // ... max
+  double share_over_20s = 0;                 // fraction of sequences longer than 20 s
+  double share_over_30s = 0;                 // ... longer than 30 s
 };
 
 MotionStats motion_stats(const std::vector<const MotionSamples*>& sequences);

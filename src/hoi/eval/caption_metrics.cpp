@@ -71,7 +71,8 @@ TfIdf tf_idf(const Words& w, const std::map<NGram, int>& df, double log_docs, in
 std::vector<std::string> metric_words(const std::string& caption) {
   std::vector<std::string> out;
   for (auto& w : caption_words(caption))
-    if (std::isalnum(static_cast<unsigned char>(w[0])) || static_cast<unsigned char>(w[0]) >= 0x80) out.push_back(std::move(w));
+    if (std::isalnum(static_cast<unsigned char>(w[0])) || static_cast<unsigned char>(w[0]) >= 0x80)
+      out.push_back(std::move(w));
   return out;
 }
 

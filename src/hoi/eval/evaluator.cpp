@@ -113,14 +113,21 @@ EvaluatorConfig evaluator_config_from_json(const nlohmann::json& j, const std::s
   };
   for (auto it = j.begin(); it != j.end(); ++it) {
     const auto& k = it.key();
-    if (k == "vocab") positive(k, c.vocab);
-    else if (k == "word_dim") positive(k, c.word_dim);
-    else if (k == "text_hidden") positive(k, c.text_hidden);
-    else if (k == "motion_channels") positive(k, c.motion_channels);
-    else if (k == "motion_hidden") positive(k, c.motion_hidden);
-    else if (k == "embed_dim") positive(k, c.embed_dim);
+    if (k == "vocab")
+      positive(k, c.vocab);
+    else if (k == "word_dim")
+      positive(k, c.word_dim);
+    else if (k == "text_hidden")
+      positive(k, c.text_hidden);
+    else if (k == "motion_channels")
+      positive(k, c.motion_channels);
+    else if (k == "motion_hidden")
+      positive(k, c.motion_hidden);
+    else if (k == "embed_dim")
+      positive(k, c.embed_dim);
     else if (k == "dropout") {
-      check(it->is_number() && it->get<double>() >= 0 && it->get<double>() < 1, source + ": 'dropout' must be in [0, 1)");
+      check(it->is_number() && it->get<double>() >= 0 && it->get<double>() < 1,
+            source + ": 'dropout' must be in [0, 1)");
       c.dropout = it->get<double>();
     } else {
       throw Error(source + ": unknown evaluator model key '" + k +
@@ -140,9 +147,11 @@ torch::Tensor unit(const torch::Tensor& x) { return F::normalize(x, F::Normalize
 }  // namespace
 
 TextEncoderImpl::TextEncoderImpl(const EvaluatorConfig& c) {
-  words = register_module("words", torch::nn::Embedding(torch::nn::EmbeddingOptions(c.vocab, c.word_dim).padding_idx(0)));
+  words =
+      register_module("words", torch::nn::Embedding(torch::nn::EmbeddingOptions(c.vocab, c.word_dim).padding_idx(0)));
   drop = register_module("drop", torch::nn::Dropout(c.dropout));
-  gru = register_module("gru", torch::nn::GRU(torch::nn::GRUOptions(c.word_dim, c.text_hidden).batch_first(true).bidirectional(true)));
+  gru = register_module(
+      "gru", torch::nn::GRU(torch::nn::GRUOptions(c.word_dim, c.text_hidden).batch_first(true).bidirectional(true)));
   out = register_module("out", torch::nn::Linear(2 * c.text_hidden, c.embed_dim));
 }
 
@@ -154,10 +163,15 @@ torch::Tensor TextEncoderImpl::forward(const torch::Tensor& ids, const torch::Te
 }
 
 MotionEncoderImpl::MotionEncoderImpl(const EvaluatorConfig& c) {
-  conv1 = register_module("conv1", torch::nn::Conv1d(torch::nn::Conv1dOptions(kFrameDim, c.motion_channels, 4).stride(2).padding(1)));
-  conv2 = register_module("conv2", torch::nn::Conv1d(torch::nn::Conv1dOptions(c.motion_channels, c.motion_channels, 4).stride(2).padding(1)));
+  conv1 = register_module(
+      "conv1", torch::nn::Conv1d(torch::nn::Conv1dOptions(kFrameDim, c.motion_channels, 4).stride(2).padding(1)));
+  conv2 = register_module(
+      "conv2",
+      torch::nn::Conv1d(torch::nn::Conv1dOptions(c.motion_channels, c.motion_channels, 4).stride(2).padding(1)));
   drop = register_module("drop", torch::nn::Dropout(c.dropout));
-  gru = register_module("gru", torch::nn::GRU(torch::nn::GRUOptions(c.motion_channels, c.motion_hidden).batch_first(true).bidirectional(true)));
+  gru = register_module(
+      "gru",
+      torch::nn::GRU(torch::nn::GRUOptions(c.motion_channels, c.motion_hidden).batch_first(true).bidirectional(true)));
   out = register_module("out", torch::nn::Linear(2 * c.motion_hidden, c.embed_dim));
 }
 
@@ -165,7 +179,7 @@ torch::Tensor MotionEncoderImpl::forward(const torch::Tensor& x, const torch::Te
   auto act = [](const torch::Tensor& t) { return F::leaky_relu(t, F::LeakyReLUFuncOptions().negative_slope(0.2)); };
   // kernel 4, stride 2, padding 1: T -> floor(T / 2) outputs, the last one reading one pad frame.
   const auto len1 = torch::div(lengths, 2, "floor"), len2 = torch::div(len1, 2, "floor");
-  auto h = act(conv1(x.transpose(1, 2)));  // [B, C, T/2]
+  auto h = act(conv1(x.transpose(1, 2)));                                               // [B, C, T/2]
   auto keep = torch::arange(h.size(2), torch::kLong).unsqueeze(0) < len1.unsqueeze(1);  // [B, T/2]
   h = h * keep.unsqueeze(1).to(h.scalar_type());
   h = drop(act(conv2(h))).transpose(1, 2);  // [B, T/4, C]
@@ -202,8 +216,9 @@ TextBatch make_text_batch(const Vocabulary& vocab, const std::vector<std::string
 void check_motion(const torch::Tensor& f, size_t index) {
   const std::string what = "evaluator: motion " + std::to_string(index);
   check(f.defined() && f.dim() == 2, what + " must be a [T, 208] tensor of HOI frames");
-  check(f.size(1) == kFrameDim, what + " has " + std::to_string(f.size(1)) +
-                                    " values per frame, expected 208 ([left hand 99 | right hand 99 | object 10], docs/formats.md)");
+  check(f.size(1) == kFrameDim,
+        what + " has " + std::to_string(f.size(1)) +
+            " values per frame, expected 208 ([left hand 99 | right hand 99 | object 10], docs/formats.md)");
   check(f.size(0) >= 1, what + " has no frames");
   check(torch::isfinite(f).all().item<bool>(), what + " holds NaN or Inf values");
 }
@@ -222,7 +237,8 @@ MotionBatch make_motion_batch(const EvaluatorNet& net, const std::vector<torch::
   const auto mean = net->motion_mean.detach().cpu(), std = net->motion_std.detach().cpu();
   for (int64_t i = 0; i < n; ++i) {
     auto f = frames[static_cast<size_t>(i)].detach().to(torch::kCPU, torch::kFloat32);
-    if (f.size(0) < kMinFrames) f = torch::cat({f, f.narrow(0, f.size(0) - 1, 1).expand({kMinFrames - f.size(0), kFrameDim})}, 0);
+    if (f.size(0) < kMinFrames)
+      f = torch::cat({f, f.narrow(0, f.size(0) - 1, 1).expand({kMinFrames - f.size(0), kFrameDim})}, 0);
     b.x[i].narrow(0, 0, f.size(0)).copy_((f - mean) / std);
     b.lengths[i] = f.size(0);
   }
@@ -240,7 +256,8 @@ Evaluator::Evaluator(EvaluatorConfig config, Vocabulary vocab, EvaluatorNet net)
 
 std::map<std::string, torch::Tensor> net_tensors(const EvaluatorNet& net) { return io::module_tensors(*net); }
 
-void load_net_tensors(EvaluatorNet& net, const std::map<std::string, torch::Tensor>& tensors, const std::string& source) {
+void load_net_tensors(EvaluatorNet& net, const std::map<std::string, torch::Tensor>& tensors,
+                      const std::string& source) {
   io::load_module_tensors(*net, tensors, source, "written by another model size? retrain or use its config.json");
   check((net->motion_std > 0).all().item<bool>(), source + ": 'motion_std' must be positive");
 }
@@ -265,8 +282,10 @@ Vocabulary vocabulary_from_metadata(const std::map<std::string, std::string>& me
 Evaluator Evaluator::load(const std::string& dir) {
   const auto cfg_path = (fs::path(dir) / "config.json").string();
   const auto model_path = (fs::path(dir) / "model.safetensors").string();
-  check(fs::is_directory(dir), "evaluator: '" + dir + "' is not a model folder (train one with `hoigpt eval train-evaluator`)");
-  check(fs::exists(cfg_path) && fs::exists(model_path), "evaluator: '" + dir + "' needs config.json and model.safetensors");
+  check(fs::is_directory(dir),
+        "evaluator: '" + dir + "' is not a model folder (train one with `hoigpt eval train-evaluator`)");
+  check(fs::exists(cfg_path) && fs::exists(model_path),
+        "evaluator: '" + dir + "' needs config.json and model.safetensors");
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(hoi::read_file(cfg_path));
@@ -306,8 +325,9 @@ torch::Tensor Evaluator::embed_texts(const std::vector<std::string>& captions) c
   if (captions.empty()) return torch::zeros({0, config_.embed_dim});
   std::vector<torch::Tensor> parts;
   for (size_t i = 0; i < captions.size(); i += kEmbedBatch) {
-    std::vector<std::string> chunk(captions.begin() + static_cast<std::ptrdiff_t>(i),
-                                   captions.begin() + static_cast<std::ptrdiff_t>(std::min(captions.size(), i + kEmbedBatch)));
+    std::vector<std::string> chunk(
+        captions.begin() + static_cast<std::ptrdiff_t>(i),
+        captions.begin() + static_cast<std::ptrdiff_t>(std::min(captions.size(), i + kEmbedBatch)));
     auto b = make_text_batch(vocab_, chunk);
     parts.push_back(EvaluatorNet(net_)->text->forward(b.ids, b.lengths));  // a holder copy: forward is non-const
   }
@@ -341,9 +361,11 @@ torch::Tensor Evaluator::embed_motions(const std::vector<torch::Tensor>& frames)
 
 SplitEmbeddings embed_split(const Evaluator& ev, const data::Dataset& dataset, const std::string& split, int workers) {
   auto infos = dataset.split(split);
-  check(!infos.empty(), "eval embed: dataset '" + dataset.dir() + "' has no '" + split + "' sequences (choose --split)");
+  check(!infos.empty(),
+        "eval embed: dataset '" + dataset.dir() + "' has no '" + split + "' sequences (choose --split)");
   std::vector<torch::Tensor> frames(infos.size());
-  parallel_for_each(infos.size(), default_workers(workers), [&](size_t i) { frames[i] = dataset.load(infos[i].id).frames; });
+  parallel_for_each(infos.size(), default_workers(workers),
+                    [&](size_t i) { frames[i] = dataset.load(infos[i].id).frames; });
   SplitEmbeddings e;
   std::vector<std::string> captions;
   std::vector<int64_t> offsets{0};
@@ -359,7 +381,8 @@ SplitEmbeddings embed_split(const Evaluator& ev, const data::Dataset& dataset, c
   return e;
 }
 
-void save_split_embeddings(const std::string& path, const SplitEmbeddings& e, const std::map<std::string, std::string>& metadata) {
+void save_split_embeddings(const std::string& path, const SplitEmbeddings& e,
+                           const std::map<std::string, std::string>& metadata) {
   auto meta = metadata;
   meta["format"] = "hoigpt-embeddings-1";
   meta["ids"] = nlohmann::json(e.ids).dump();

@@ -148,7 +148,8 @@ class Evaluator {
 
 // The tensors of a model folder's model.safetensors, and loading them back with checks.
 std::map<std::string, torch::Tensor> net_tensors(const EvaluatorNet& net);
-void load_net_tensors(EvaluatorNet& net, const std::map<std::string, torch::Tensor>& tensors, const std::string& source);
+void load_net_tensors(EvaluatorNet& net, const std::map<std::string, torch::Tensor>& tensors,
+                      const std::string& source);
 // The vocabulary stored in model.safetensors metadata "vocab".
 Vocabulary vocabulary_from_metadata(const std::map<std::string, std::string>& metadata, const std::string& source);
 

@@ -25,10 +25,18 @@ namespace hoi::eval {
 namespace fs = std::filesystem;
 
 nlohmann::json to_json(const EvaluatorTrainConfig& c) {
-  return {{"steps", c.steps},         {"batch", c.batch},       {"lr", c.lr},
-          {"min_lr_ratio", c.min_lr_ratio}, {"warmup", c.warmup}, {"weight_decay", c.weight_decay},
-          {"temperature", c.temperature}, {"clip", c.clip},     {"log_every", c.log_every},
-          {"val_every", c.val_every}, {"save_every", c.save_every}, {"seed", c.seed}};
+  return {{"steps", c.steps},
+          {"batch", c.batch},
+          {"lr", c.lr},
+          {"min_lr_ratio", c.min_lr_ratio},
+          {"warmup", c.warmup},
+          {"weight_decay", c.weight_decay},
+          {"temperature", c.temperature},
+          {"clip", c.clip},
+          {"log_every", c.log_every},
+          {"val_every", c.val_every},
+          {"save_every", c.save_every},
+          {"seed", c.seed}};
 }
 
 EvaluatorTrainConfig train_config_from_json(const nlohmann::json& j, const std::string& source) {
@@ -45,17 +53,28 @@ EvaluatorTrainConfig train_config_from_json(const nlohmann::json& j, const std::
   for (auto it = j.begin(); it != j.end(); ++it) {
     const auto& k = it.key();
     const auto& v = *it;
-    if (k == "steps") integer(v, k, c.steps);
-    else if (k == "batch") integer(v, k, c.batch);
-    else if (k == "warmup") integer(v, k, c.warmup);
-    else if (k == "log_every") integer(v, k, c.log_every);
-    else if (k == "val_every") integer(v, k, c.val_every);
-    else if (k == "save_every") integer(v, k, c.save_every);
-    else if (k == "lr") number(v, k, c.lr);
-    else if (k == "min_lr_ratio") number(v, k, c.min_lr_ratio);
-    else if (k == "weight_decay") number(v, k, c.weight_decay);
-    else if (k == "temperature") number(v, k, c.temperature);
-    else if (k == "clip") number(v, k, c.clip);
+    if (k == "steps")
+      integer(v, k, c.steps);
+    else if (k == "batch")
+      integer(v, k, c.batch);
+    else if (k == "warmup")
+      integer(v, k, c.warmup);
+    else if (k == "log_every")
+      integer(v, k, c.log_every);
+    else if (k == "val_every")
+      integer(v, k, c.val_every);
+    else if (k == "save_every")
+      integer(v, k, c.save_every);
+    else if (k == "lr")
+      number(v, k, c.lr);
+    else if (k == "min_lr_ratio")
+      number(v, k, c.min_lr_ratio);
+    else if (k == "weight_decay")
+      number(v, k, c.weight_decay);
+    else if (k == "temperature")
+      number(v, k, c.temperature);
+    else if (k == "clip")
+      number(v, k, c.clip);
     else if (k == "seed") {
       check(v.is_number_unsigned(), source + ": train 'seed' must be a non-negative integer");
       c.seed = v.get<uint64_t>();
@@ -68,8 +87,8 @@ EvaluatorTrainConfig train_config_from_json(const nlohmann::json& j, const std::
 }
 
 nlohmann::json ValidationScores::to_json(int64_t step) const {
-  return {{"step", step}, {"val_top1", top[0]}, {"val_top2", top[1]}, {"val_top3", top[2]},
-          {"val_mm_dist", mm_dist}, {"val_batches", batches}};
+  return {{"step", step},       {"val_top1", top[0]},     {"val_top2", top[1]},
+          {"val_top3", top[2]}, {"val_mm_dist", mm_dist}, {"val_batches", batches}};
 }
 
 namespace {
@@ -80,8 +99,8 @@ const AdamWOptions kEvaluatorAdamW{0.9, 0.999, 1e-8, true};
 constexpr uint64_t kStepSalt = 29;  // train::step_seed's salt of the evaluator's batches
 
 struct Split {
-  std::vector<torch::Tensor> frames;                // [T_i, 208]
-  std::vector<std::vector<std::string>> captions;   // paraphrases per sequence
+  std::vector<torch::Tensor> frames;               // [T_i, 208]
+  std::vector<std::vector<std::string>> captions;  // paraphrases per sequence
   size_t size() const { return frames.size(); }
 };
 
@@ -96,7 +115,8 @@ Split load_split(const data::Dataset& dataset, const std::string& split, int wor
                                       "' has no captions; every sequence needs at least one");
     s.captions.push_back(info.captions);
   }
-  parallel_for_each(infos.size(), default_workers(workers), [&](size_t i) { s.frames[i] = dataset.load(infos[i].id).frames.contiguous(); });
+  parallel_for_each(infos.size(), default_workers(workers),
+                    [&](size_t i) { s.frames[i] = dataset.load(infos[i].id).frames.contiguous(); });
   return s;
 }
 
@@ -233,7 +253,8 @@ PairBatch draw_pairs(const Split& train, int B, std::mt19937_64& rng) {
   for (int i = 0; i < B; ++i)
     for (int k = 0; k < B; ++k) {
       const auto& cs = train.captions[pick[static_cast<size_t>(k)]];
-      if (i != k && std::find(cs.begin(), cs.end(), p.text[static_cast<size_t>(i)]) != cs.end()) p.false_negatives[i][k] = true;
+      if (i != k && std::find(cs.begin(), cs.end(), p.text[static_cast<size_t>(i)]) != cs.end())
+        p.false_negatives[i][k] = true;
     }
   return p;
 }
@@ -279,19 +300,22 @@ ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabul
   if (tc.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tc.clip);
   r.lr = warmup_cosine_lr(tc.lr, tc.warmup, tc.steps, tc.min_lr_ratio, step);
   adam.step(r.lr, tc.weight_decay);
-  r.top1 = (logits.detach().argmax(1) == torch::arange(tc.batch, torch::kLong)).to(torch::kFloat64).mean().item<double>();
+  r.top1 =
+      (logits.detach().argmax(1) == torch::arange(tc.batch, torch::kLong)).to(torch::kFloat64).mean().item<double>();
   return r;
 }
 
 }  // namespace
 
-EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg, const EvaluatorTrainOptions& opt) {
+EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg,
+                                     const EvaluatorTrainOptions& opt) {
   std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
   train::Run run("eval train-evaluator", opt.out_dir, opt.resume);
   run.hook = opt.on_checkpoint;
   objects::ObjectLibrary library;
-  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
+  auto dataset =
+      data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
   log << "eval train-evaluator: loading '" << opt.data_dir << "'\n";
   auto train = load_split(dataset, "train", opt.workers);
   const std::string val_name = dataset.split("val").empty() ? "test" : "val";
@@ -355,7 +379,10 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
       const auto now = std::chrono::steady_clock::now();
       const double rate = acc_n / std::max(std::chrono::duration<double>(now - t_last).count(), 1e-9);
       t_last = now;
-      run.add({{"step", done}, {"lr", lr}, {"loss", acc_loss / acc_n}, {"batch_top1", acc_top1 / acc_n},
+      run.add({{"step", done},
+               {"lr", lr},
+               {"loss", acc_loss / acc_n},
+               {"batch_top1", acc_top1 / acc_n},
                {"steps_per_s", rate}});
       if (first_interval) result.first_loss = acc_loss / acc_n;
       first_interval = false;
@@ -370,14 +397,15 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
     if (train::due(done, tc.val_every, tc.steps)) result.validation = validate(done);
     const bool stopping = opt.stop_after > 0 && done - s.step >= opt.stop_after;
     if (train::due(done, tc.save_every, tc.steps) || stopping) {
-      Evaluator(s.model_config, s.vocab, model).save(opt.out_dir, {{"step", std::to_string(done)}, {"data", opt.data_dir}},
-                                                     to_json(tc));
+      Evaluator(s.model_config, s.vocab, model)
+          .save(opt.out_dir, {{"step", std::to_string(done)}, {"data", opt.data_dir}}, to_json(tc));
       model->train();
       run.checkpoint(done, *s.adam, net_tensors(model), {}, log);
     }
     result.steps = done;
     if (stopping) {
-      log << "\neval train-evaluator: stopped after " << opt.stop_after << " steps at step " << done << " (continue with --resume)\n";
+      log << "\neval train-evaluator: stopped after " << opt.stop_after << " steps at step " << done
+          << " (continue with --resume)\n";
       return result;
     }
   }

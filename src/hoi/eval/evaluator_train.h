@@ -64,6 +64,7 @@ struct EvaluatorTrainResult {
 // save_every steps and at the end, then options.on_checkpoint. `model.vocab` is set from the
 // training captions.
 // A resumed run that is already at `train.steps` only validates.
-EvaluatorTrainResult train_evaluator(EvaluatorConfig model, EvaluatorTrainConfig train, const EvaluatorTrainOptions& options);
+EvaluatorTrainResult train_evaluator(EvaluatorConfig model, EvaluatorTrainConfig train,
+                                     const EvaluatorTrainOptions& options);
 
 }  // namespace hoi::eval

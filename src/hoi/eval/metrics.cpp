@@ -36,7 +36,8 @@ void check_finite(const torch::Tensor& x, const std::string& fn, const std::stri
 torch::Tensor embeddings(const torch::Tensor& x, const std::string& fn, const std::string& arg, int64_t min_rows) {
   if (!x.defined()) throw Error(fn + ": argument '" + arg + "' is an undefined tensor: pass embeddings [N, D]");
   if (x.dim() != 2 || x.size(1) < 1)
-    throw Error(fn + ": argument '" + arg + "' is " + shape_of(x) + " but must be embeddings [N, D]: one row per sample");
+    throw Error(fn + ": argument '" + arg + "' is " + shape_of(x) +
+                " but must be embeddings [N, D]: one row per sample");
   if (!x.is_floating_point())
     throw Error(fn + ": argument '" + arg + "' has an integer dtype: pass floating-point embeddings");
   if (x.size(0) < min_rows)
@@ -104,8 +105,8 @@ GaussianStats gaussian_fit(const torch::Tensor& x) {
   auto e = embeddings(x, "gaussian_fit", "x", 2);  // [N, D]
   GaussianStats s;
   s.n = e.size(0);
-  s.mean = e.mean(0);                                                 // [D]
-  auto centred = e - s.mean;                                          // [N, D]
+  s.mean = e.mean(0);                                                          // [D]
+  auto centred = e - s.mean;                                                   // [N, D]
   s.cov = torch::matmul(centred.t(), centred) / static_cast<double>(s.n - 1);  // [D, D]
   return s;
 }
@@ -189,7 +190,7 @@ RPrecision r_precision(const torch::Tensor& text, const torch::Tensor& motion, i
   for (int64_t b = 0; b < r.batches; ++b) {
     auto tb = t.narrow(0, b * batch, batch), mb = m.narrow(0, b * batch, batch);  // [B, D]
     // Distances by differences, not cdist's |a|² + |b|² − 2ab, so that ties stay exact.
-    auto d = (mb.unsqueeze(1) - tb.unsqueeze(0)).norm(2, -1).contiguous();         // [B motions, B texts]
+    auto d = (mb.unsqueeze(1) - tb.unsqueeze(0)).norm(2, -1).contiguous();  // [B motions, B texts]
     auto a = d.accessor<double, 2>();
     for (int64_t i = 0; i < batch; ++i) {
       int64_t rank = 0;
@@ -223,7 +224,7 @@ AdeFde ade_fde(const torch::Tensor& pred, const torch::Tensor& truth, const torc
                 " but must match 'pred' " + shape_of(pred) + ": compare the same frames and joints");
   if (!pred.is_floating_point() || !truth.is_floating_point())
     throw Error("ade_fde: 'pred' and 'truth' must be floating-point keypoints in metres");
-  auto p = f64(pred.dim() == 3 ? pred.unsqueeze(0) : pred);   // [B, T, J, 3]
+  auto p = f64(pred.dim() == 3 ? pred.unsqueeze(0) : pred);  // [B, T, J, 3]
   auto g = f64(truth.dim() == 3 ? truth.unsqueeze(0) : truth);
   const int64_t B = p.size(0), T = p.size(1), J = p.size(2);
   if (B < 1 || T < 1 || J < 1)
@@ -234,9 +235,10 @@ AdeFde ade_fde(const torch::Tensor& pred, const torch::Tensor& truth, const torc
   } else {
     const auto want = pred.dim() == 3 ? std::vector<int64_t>{T} : std::vector<int64_t>{B, T};
     if (mask.scalar_type() != torch::kBool || mask.sizes() != c10::IntArrayRef(want))
-      throw Error("ade_fde: argument 'mask' is " + shape_of(mask) + " of " + std::string(c10::toString(mask.scalar_type())) +
-                  " but must be bool " + (pred.dim() == 3 ? "[T]" : "[B, T]") +
-                  " matching 'pred' " + shape_of(pred) + ": true on the frames to evaluate");
+      throw Error("ade_fde: argument 'mask' is " + shape_of(mask) + " of " +
+                  std::string(c10::toString(mask.scalar_type())) + " but must be bool " +
+                  (pred.dim() == 3 ? "[T]" : "[B, T]") + " matching 'pred' " + shape_of(pred) +
+                  ": true on the frames to evaluate");
     valid = mask.to(torch::kCPU).reshape({B, T});
   }
   auto counts = valid.sum(1);  // [B]
@@ -295,7 +297,7 @@ GeometryMeasures hand_object_geometry(const measure::PosedSequence& posed, const
     for (int s = 0; s < 2; ++s)
       if (fm.distance_m[s][t].item<float>() < options.near_m)
         volume_m3 += measure::interpenetration_volume(posed, *models[s], static_cast<hand::Side>(s), t, object,
-                                                   options.iv_pitch_m);
+                                                      options.iv_pitch_m);
   }
   g.iv_sampled = k;
   g.iv_cm3 = volume_m3 * 1e6 / static_cast<double>(k);
@@ -317,7 +319,8 @@ GeometryMeasures hand_object_geometry(const data::HoiSequence& seq, const hand::
 Interval mean_ci95(const std::vector<double>& repeats) {
   const auto n = static_cast<int64_t>(repeats.size());
   if (n < 2)
-    throw Error("mean_ci95: " + std::to_string(n) + " repeats give no confidence interval: run at least 2 (the "
+    throw Error("mean_ci95: " + std::to_string(n) +
+                " repeats give no confidence interval: run at least 2 (the "
                 "protocol runs 20)");
   double sum = 0;
   for (size_t i = 0; i < repeats.size(); ++i) {

@@ -65,9 +65,9 @@ RPrecision r_precision(const torch::Tensor& text, const torch::Tensor& motion, i
 // ---- prediction and interpolation: ADE / FDE ------------------------------------------------
 
 struct AdeFde {
-  double ade = 0;         // metres: mean Euclidean error over evaluated frames and joints
-  double fde = 0;         // metres: mean over sequences of the error at the last evaluated frame
-  int64_t frames = 0;     // evaluated frames, all sequences together
+  double ade = 0;      // metres: mean Euclidean error over evaluated frames and joints
+  double fde = 0;      // metres: mean over sequences of the error at the last evaluated frame
+  int64_t frames = 0;  // evaluated frames, all sequences together
   int64_t sequences = 0;
 };
 
@@ -81,17 +81,17 @@ AdeFde ade_fde(const torch::Tensor& pred, const torch::Tensor& truth, const torc
 
 struct GeometryOptions {
   measure::ContactOptions contact;  // what counts as touching (5 mm, 8 vertices)
-  int iv_frames = 32;            // frames spread evenly over the sequence whose volume is measured; 0 = all
-  float near_m = 0.005f;         // a hand farther than this from the object has no volume (measure::StatsOptions)
-  float iv_pitch_m = 0.005f;     // voxel pitch of the interpenetration volume
+  int iv_frames = 32;               // frames spread evenly over the sequence whose volume is measured; 0 = all
+  float near_m = 0.005f;            // a hand farther than this from the object has no volume (measure::StatsOptions)
+  float iv_pitch_m = 0.005f;        // voxel pitch of the interpenetration volume
 };
 
 struct GeometryMeasures {
-  double iv_cm3 = 0;          // mean over the sampled frames of both hands' interpenetration volume
-  double max_depth_mm = 0;    // deepest hand vertex inside the object, over all frames and both hands
-  double contact_ratio = 0;   // fraction of frames where either hand touches the object
-  int64_t frames = 0;         // frames of the sequence
-  int64_t iv_sampled = 0;     // frames whose volume was sampled
+  double iv_cm3 = 0;         // mean over the sampled frames of both hands' interpenetration volume
+  double max_depth_mm = 0;   // deepest hand vertex inside the object, over all frames and both hands
+  double contact_ratio = 0;  // fraction of frames where either hand touches the object
+  int64_t frames = 0;        // frames of the sequence
+  int64_t iv_sampled = 0;    // frames whose volume was sampled
 };
 
 // Measures a sequence posed with measure::pose_sequence: depth and contact from measure::measure_frames

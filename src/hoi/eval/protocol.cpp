@@ -34,7 +34,7 @@ Estimate estimate(const std::vector<double>& values) {
 
 // Real sequences of the split that have at least one generation, with their generations.
 struct Matched {
-  std::vector<data::SequenceInfo> real;            // in split order
+  std::vector<data::SequenceInfo> real;             // in split order
   std::vector<std::vector<std::string>> generated;  // generated ids per real sequence, sorted
 };
 
@@ -106,7 +106,7 @@ MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, con
     first_ids.push_back(m.generated[i].front());
     per_text = std::min(per_text, m.generated[i].size());
   }
-  auto real_emb = embed_frames(ev, real, real_ids);    // [N, D]
+  auto real_emb = embed_frames(ev, real, real_ids);       // [N, D]
   auto gen_emb = embed_frames(ev, generated, first_ids);  // [N, D]
   auto caps = embed_captions(ev, m.real);
   torch::Tensor multi;  // [N, R, D] when every text has R >= 2 generations
@@ -138,7 +138,8 @@ MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, con
     mmd.push_back(rp.mm_dist);
     div.push_back(diversity(gen_emb, pairs, o.seed + r));
     if (multi.defined())
-      mmod.push_back(multimodality(multi, std::min<int>(o.multimodality_pairs, static_cast<int>(per_text)), o.seed + r));
+      mmod.push_back(
+          multimodality(multi, std::min<int>(o.multimodality_pairs, static_cast<int>(per_text)), o.seed + r));
   }
   MotionScores out;
   out.sequences = N;
@@ -217,7 +218,8 @@ TextScores evaluate_text(const Evaluator& ev, const data::Dataset& real, const s
   check(by_id.empty(), "generated caption for '" + (by_id.empty() ? std::string() : by_id.begin()->first) +
                            "', which is not a " + o.split + " sequence of " + real.dir());
   const int64_t N = static_cast<int64_t>(ids.size());
-  check(N >= o.batch, "the protocol needs at least " + std::to_string(o.batch) + " generated captions; got " + std::to_string(N));
+  check(N >= o.batch,
+        "the protocol needs at least " + std::to_string(o.batch) + " generated captions; got " + std::to_string(N));
   auto motion = embed_frames(ev, real, ids);
   auto text = ev.embed_texts(captions);
   std::vector<double> top1, top2, top3, mmd;
@@ -254,8 +256,10 @@ nlohmann::json TextScores::to_json() const {
                    {"r_precision_top3", r_precision[2].to_json()},
                    {"mm_dist", mm_dist.to_json()}};
   if (overlap)
-    for (const auto& [key, v] : {std::pair<const char*, double>{"bleu1", overlap->bleu1}, {"bleu4", overlap->bleu4},
-                                 {"rouge_l", overlap->rouge_l}, {"cider", overlap->cider}})
+    for (const auto& [key, v] : {std::pair<const char*, double>{"bleu1", overlap->bleu1},
+                                 {"bleu4", overlap->bleu4},
+                                 {"rouge_l", overlap->rouge_l},
+                                 {"cider", overlap->cider}})
       j[key] = Estimate{v, 0.0}.to_json();
   return j;
 }
@@ -289,7 +293,9 @@ data::HoiSequence mean_motion(const std::vector<data::HoiSequence>& seqs, int64_
     auto f = s.frames.t().unsqueeze(0);  // [1, 208, T]
     if (s.n_frames() == 1) f = f.expand({1, f.size(1), 2});
     namespace F = torch::nn::functional;
-    sum += F::interpolate(f, F::InterpolateFuncOptions().size(std::vector<int64_t>{n}).mode(torch::kLinear).align_corners(true))[0].t();
+    sum += F::interpolate(
+               f, F::InterpolateFuncOptions().size(std::vector<int64_t>{n}).mode(torch::kLinear).align_corners(true))[0]
+               .t();
   }
   data::HoiSequence m;
   m.frames = sum / static_cast<double>(seqs.size());
@@ -298,8 +304,8 @@ data::HoiSequence mean_motion(const std::vector<data::HoiSequence>& seqs, int64_
   using hand::Side;
   auto out = data::HoiSequence::from_components(m.hand_rotations(Side::kLeft), m.hand_translation(Side::kLeft),
                                                 m.hand_rotations(Side::kRight), m.hand_translation(Side::kRight),
-                                                m.object_articulation(), m.object_rotation(), m.object_translation(), m.object,
-                                                m.fps);
+                                                m.object_articulation(), m.object_rotation(), m.object_translation(),
+                                                m.object, m.fps);
   return out;
 }
 
@@ -314,7 +320,8 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
   const auto test = ds.split(split);
   const auto train = ds.split("train");
   check(!test.empty(), ds.dir() + " has no " + split + " sequences");
-  check(kind == "real" || kind == "noise" || !train.empty(), ds.dir() + " has no training sequences for the " + kind + " baseline");
+  check(kind == "real" || kind == "noise" || !train.empty(),
+        ds.dir() + " has no training sequences for the " + kind + " baseline");
   std::vector<std::set<std::string>> train_words;
   if (kind == "retrieval")
     for (const auto& t : train) {
@@ -337,7 +344,8 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
     for (const auto& [object, tests] : test_of) {
       std::vector<data::HoiSequence> pool;
       const auto it = train_of.find(object);
-      check(it != train_of.end(), ds.dir() + " has no training sequence of '" + object + "' for the mean-motion baseline");
+      check(it != train_of.end(),
+            ds.dir() + " has no training sequence of '" + object + "' for the mean-motion baseline");
       for (size_t k : it->second) pool.push_back(ds.load(train[k].id));
       for (size_t i : tests) {
         data::SequenceInfo gen = test[i];
@@ -357,8 +365,9 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
       seq = ds.load(info.id);
       if (kind == "noise") seq.frames = seq.frames + sigma * std_f * torch::randn_like(seq.frames);
     } else {
-      const size_t k = kind == "random" ? rng() % train.size()
-                                        : nearest_by_caption(train_words, info.captions.empty() ? "" : info.captions.front());
+      const size_t k = kind == "random"
+                           ? rng() % train.size()
+                           : nearest_by_caption(train_words, info.captions.empty() ? "" : info.captions.front());
       seq = ds.load(train[k].id);
       gen.actions.clear();
       gen.extra = nlohmann::json::object();
@@ -369,9 +378,10 @@ void write_motion_baseline(const data::Dataset& ds, const std::string& kind, dou
   w.finish();
 }
 
-void write_text_baseline(const data::Dataset& ds, const std::string& kind, const std::string& out, const std::string& split,
-                         uint64_t seed, const Evaluator* evaluator) {
-  check(kind == "real" || kind == "random" || kind == "nearest", "--kind '" + kind + "' for captions: use real, random or nearest");
+void write_text_baseline(const data::Dataset& ds, const std::string& kind, const std::string& out,
+                         const std::string& split, uint64_t seed, const Evaluator* evaluator) {
+  check(kind == "real" || kind == "random" || kind == "nearest",
+        "--kind '" + kind + "' for captions: use real, random or nearest");
   check(kind != "nearest" || evaluator != nullptr, "the nearest-caption baseline needs an evaluator (--evaluator)");
   const auto test = ds.split(split);
   const auto train = ds.split("train");
@@ -422,21 +432,25 @@ std::string cell(const nlohmann::json& j, const char* key, double scale = 1.0, i
 }  // namespace
 
 std::string motion_table(const std::vector<std::pair<std::string, nlohmann::json>>& rows) {
-  std::string t = "| method | FID ↓ | Diversity → | R-Precision top-3 ↑ | MM-Dist ↓ | MModality ↑ | IV (cm³) ↓ |\n"
-                  "| --- | --- | --- | --- | --- | --- | --- |\n";
+  std::string t =
+      "| method | FID ↓ | Diversity → | R-Precision top-3 ↑ | MM-Dist ↓ | MModality ↑ | IV (cm³) ↓ |\n"
+      "| --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& [name, j] : rows)
-    t += "| " + name + " | " + cell(j, "fid") + " | " + cell(j, "diversity") + " | " + cell(j, "r_precision_top3", 100.0, 2) +
-         "% | " + cell(j, "mm_dist") + " | " + cell(j, "multimodality") + " | " + cell(j, "iv_cm3", 1.0, 2) + " |\n";
+    t += "| " + name + " | " + cell(j, "fid") + " | " + cell(j, "diversity") + " | " +
+         cell(j, "r_precision_top3", 100.0, 2) + "% | " + cell(j, "mm_dist") + " | " + cell(j, "multimodality") +
+         " | " + cell(j, "iv_cm3", 1.0, 2) + " |\n";
   return t;
 }
 
 std::string text_table(const std::vector<std::pair<std::string, nlohmann::json>>& rows) {
-  std::string t = "| method | R-Precision top-1 ↑ | top-2 ↑ | top-3 ↑ | MM-Dist ↓ | BLEU-1 ↑ | BLEU-4 ↑ | ROUGE-L ↑ | CIDEr ↑ |\n"
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  std::string t =
+      "| method | R-Precision top-1 ↑ | top-2 ↑ | top-3 ↑ | MM-Dist ↓ | BLEU-1 ↑ | BLEU-4 ↑ | ROUGE-L ↑ | CIDEr ↑ |\n"
+      "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& [name, j] : rows)
-    t += "| " + name + " | " + cell(j, "r_precision_top1", 100.0, 2) + "% | " + cell(j, "r_precision_top2", 100.0, 2) + "% | " +
-         cell(j, "r_precision_top3", 100.0, 2) + "% | " + cell(j, "mm_dist") + " | " + cell(j, "bleu1", 100.0) + " | " +
-         cell(j, "bleu4", 100.0) + " | " + cell(j, "rouge_l", 100.0) + " | " + cell(j, "cider") + " |\n";
+    t += "| " + name + " | " + cell(j, "r_precision_top1", 100.0, 2) + "% | " + cell(j, "r_precision_top2", 100.0, 2) +
+         "% | " + cell(j, "r_precision_top3", 100.0, 2) + "% | " + cell(j, "mm_dist") + " | " +
+         cell(j, "bleu1", 100.0) + " | " + cell(j, "bleu4", 100.0) + " | " + cell(j, "rouge_l", 100.0) + " | " +
+         cell(j, "cider") + " |\n";
   return t;
 }
 

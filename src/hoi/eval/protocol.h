@@ -21,13 +21,13 @@ namespace hoi::eval {
 std::string generated_source_id(const std::string& generated_id);
 
 struct MotionProtocolOptions {
-  std::string split = "test";   // the real sequences the generations answer
-  int repeats = 20;             // seeds 0 … repeats-1: caption choice, batch order, diversity pairs
-  int batch = 32;               // R-Precision batch size
-  int diversity_pairs = 300;    // capped at the number of generations
-  int multimodality_pairs = 10; // capped at the generations per text; needs >= 2 per text
-  int iv_sequences = 32;        // generated sequences whose interpenetration volume is measured (0 = none)
-  int iv_frames = 8;            // frames per sequence for the volume
+  std::string split = "test";    // the real sequences the generations answer
+  int repeats = 20;              // seeds 0 … repeats-1: caption choice, batch order, diversity pairs
+  int batch = 32;                // R-Precision batch size
+  int diversity_pairs = 300;     // capped at the number of generations
+  int multimodality_pairs = 10;  // capped at the generations per text; needs >= 2 per text
+  int iv_sequences = 32;         // generated sequences whose interpenetration volume is measured (0 = none)
+  int iv_frames = 8;             // frames per sequence for the volume
   uint64_t seed = 0;
 };
 
@@ -41,16 +41,16 @@ struct Estimate {
 
 // Table 1's measures of generated motion.
 struct MotionScores {
-  int64_t sequences = 0;                   // matched test sequences
+  int64_t sequences = 0;  // matched test sequences
   int repeats = 0;
-  Estimate fid;                            // generations against the real split (fixed: ci95 0)
-  Estimate diversity;                      // of the generations
-  double diversity_real = 0;               // of the real split, the value Diversity should approach
-  Estimate r_precision[3];                 // top-1/2/3, captions against generations, batches of `batch`
-  Estimate mm_dist;                        // mean distance of matched caption and generation
-  std::optional<Estimate> multimodality;   // only with several generations per text
-  std::optional<Estimate> iv_cm3;          // interpenetration volume, when measured
-  int64_t iv_sequences = 0;                // the generations iv_cm3 was measured on
+  Estimate fid;                           // generations against the real split (fixed: ci95 0)
+  Estimate diversity;                     // of the generations
+  double diversity_real = 0;              // of the real split, the value Diversity should approach
+  Estimate r_precision[3];                // top-1/2/3, captions against generations, batches of `batch`
+  Estimate mm_dist;                       // mean distance of matched caption and generation
+  std::optional<Estimate> multimodality;  // only with several generations per text
+  std::optional<Estimate> iv_cm3;         // interpenetration volume, when measured
+  int64_t iv_sequences = 0;               // the generations iv_cm3 was measured on
   // {"sequences", "repeats", "fid", "diversity", "diversity_real", "r_precision_top1/2/3",
   // "mm_dist", "multimodality" (null when absent), "iv_cm3" (null, or with "sequences")}.
   nlohmann::json to_json() const;
@@ -66,11 +66,11 @@ struct GeneratedText {
 std::vector<GeneratedText> load_generated_text(const std::string& path);
 // Table 4's measures of generated captions.
 struct TextScores {
-  int64_t sequences = 0;                   // test sequences with a generated caption
+  int64_t sequences = 0;  // test sequences with a generated caption
   int repeats = 0;
-  Estimate r_precision[3];                 // top-1/2/3, captions against the real motions
+  Estimate r_precision[3];  // top-1/2/3, captions against the real motions
   Estimate mm_dist;
-  std::optional<CaptionScores> overlap;    // against the reference captions, when every sequence has some
+  std::optional<CaptionScores> overlap;  // against the reference captions, when every sequence has some
   // {"sequences", "repeats", "r_precision_top1/2/3", "mm_dist"} and, with overlap, "bleu1",
   // "bleu4", "rouge_l", "cider" as {"mean", "ci95": 0}.
   nlohmann::json to_json() const;

@@ -3,9 +3,9 @@
 #include "hoi/geometry/mesh.h"
 
 #include <algorithm>
-#include <map>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <random>
 #include <string>
 #include <utility>
@@ -33,8 +33,7 @@ void add_quad(TriMesh& m, int32_t a, int32_t b, int32_t c, int32_t d) {
 
 float det(const Mat3f& R) {
   const auto& m = R.m;
-  return m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) -
-         m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
+  return m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) +
          m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
 }
 
@@ -44,8 +43,8 @@ void flip_faces(TriMesh& m) {
 }
 
 void check_positive(float v, const char* fn, const char* arg) {
-  check(std::isfinite(v) && v > 0, std::string("hoi::geometry::") + fn + ": " + arg + " = " +
-                                       std::to_string(v) + " must be a positive finite length");
+  check(std::isfinite(v) && v > 0, std::string("hoi::geometry::") + fn + ": " + arg + " = " + std::to_string(v) +
+                                       " must be a positive finite length");
 }
 
 void check_count(int v, int min, const char* fn, const char* arg) {
@@ -56,16 +55,14 @@ void check_count(int v, int min, const char* fn, const char* arg) {
 // Closed surface of revolution about z from a profile of (radius, z) rings between two poles:
 // the poles are single vertices and each ring's seam vertex is shared, so the mesh is watertight.
 // `rx`, `ry` scale the unit circle of each ring (ellipses for the ellipsoid).
-TriMesh revolve_between_poles(float z_north, float z_south,
-                              const std::vector<std::pair<float, float>>& rings, float rx, float ry,
-                              int segments) {
+TriMesh revolve_between_poles(float z_north, float z_south, const std::vector<std::pair<float, float>>& rings, float rx,
+                              float ry, int segments) {
   TriMesh m;
   m.vertices.push_back({0, 0, z_north});
   for (const auto& [r, z] : rings)
     for (int j = 0; j < segments; ++j) {
       double phi = 2 * kPi * j / segments;
-      m.vertices.push_back({static_cast<float>(rx * r * std::cos(phi)),
-                            static_cast<float>(ry * r * std::sin(phi)), z});
+      m.vertices.push_back({static_cast<float>(rx * r * std::cos(phi)), static_cast<float>(ry * r * std::sin(phi)), z});
     }
   const auto south = static_cast<int32_t>(m.vertices.size());
   m.vertices.push_back({0, 0, z_south});
@@ -74,8 +71,7 @@ TriMesh revolve_between_poles(float z_north, float z_south,
   };
   for (int j = 0; j < segments; ++j) m.faces.push_back({0, ring(0, j), ring(0, j + 1)});
   for (size_t i = 0; i + 1 < rings.size(); ++i)
-    for (int j = 0; j < segments; ++j)
-      add_quad(m, ring(i, j), ring(i + 1, j), ring(i + 1, j + 1), ring(i, j + 1));
+    for (int j = 0; j < segments; ++j) add_quad(m, ring(i, j), ring(i + 1, j), ring(i + 1, j + 1), ring(i, j + 1));
   const size_t last = rings.size() - 1;
   for (int j = 0; j < segments; ++j) m.faces.push_back({ring(last, j), south, ring(last, j + 1)});
   return m;
@@ -149,8 +145,7 @@ TriMesh merged(const std::vector<TriMesh>& meshes) {
   for (const auto& m : meshes) {
     const auto offset = static_cast<int32_t>(out.vertices.size());
     out.vertices.insert(out.vertices.end(), m.vertices.begin(), m.vertices.end());
-    for (const auto& f : m.faces)
-      out.faces.push_back({f[0] + offset, f[1] + offset, f[2] + offset});
+    for (const auto& f : m.faces) out.faces.push_back({f[0] + offset, f[1] + offset, f[2] + offset});
   }
   return out;
 }
@@ -163,8 +158,8 @@ SurfaceSamples sample_surface(const TriMesh& mesh, int n, uint64_t seed) {
     total += 0.5 * norm(face_cross(mesh, mesh.faces[f]));
     cumulative[f] = total;
   }
-  check(total > 0, "hoi::geometry::sample_surface: the mesh has no area (" +
-                       std::to_string(mesh.faces.size()) + " faces); pass a mesh with triangles");
+  check(total > 0, "hoi::geometry::sample_surface: the mesh has no area (" + std::to_string(mesh.faces.size()) +
+                       " faces); pass a mesh with triangles");
   const std::vector<Vec3f> normals = face_normals(mesh);
   std::mt19937_64 rng(seed);
   SurfaceSamples s;
@@ -173,8 +168,7 @@ SurfaceSamples sample_surface(const TriMesh& mesh, int n, uint64_t seed) {
   s.face.reserve(n);
   for (int i = 0; i < n; ++i) {
     const double u = uniform01(rng) * total;
-    auto f = static_cast<size_t>(std::upper_bound(cumulative.begin(), cumulative.end(), u) -
-                                 cumulative.begin());
+    auto f = static_cast<size_t>(std::upper_bound(cumulative.begin(), cumulative.end(), u) - cumulative.begin());
     f = std::min(f, cumulative.size() - 1);
     // sqrt(r1) makes the barycentric coordinates uniform over the triangle.
     const double s1 = std::sqrt(uniform01(rng)), r2 = uniform01(rng);
@@ -192,12 +186,11 @@ SurfaceSamples sample_surface(const TriMesh& mesh, int n, uint64_t seed) {
 
 std::vector<int32_t> farthest_point_sampling(const std::vector<Vec3f>& points, int k, int start) {
   const auto n = static_cast<int>(points.size());
-  check(k >= 0 && k <= n, "hoi::geometry::farthest_point_sampling: k = " + std::to_string(k) +
-                              " but there are " + std::to_string(n) + " points; pass 0 <= k <= n");
+  check(k >= 0 && k <= n, "hoi::geometry::farthest_point_sampling: k = " + std::to_string(k) + " but there are " +
+                              std::to_string(n) + " points; pass 0 <= k <= n");
   if (k == 0) return {};
-  check(start >= 0 && start < n,
-        "hoi::geometry::farthest_point_sampling: start = " + std::to_string(start) +
-            " is outside the " + std::to_string(n) + " points");
+  check(start >= 0 && start < n, "hoi::geometry::farthest_point_sampling: start = " + std::to_string(start) +
+                                     " is outside the " + std::to_string(n) + " points");
   std::vector<int32_t> picked{start};
   picked.reserve(k);
   std::vector<float> nearest(points.size(), std::numeric_limits<float>::infinity());
@@ -250,8 +243,7 @@ TriMesh make_ellipsoid(const Vec3f& radii, int rings, int segments) {
   std::vector<std::pair<float, float>> profile;  // (unit ring radius, z), north to south
   for (int i = 1; i < rings; ++i) {
     double theta = kPi * i / rings;
-    profile.emplace_back(static_cast<float>(std::sin(theta)),
-                         static_cast<float>(radii.z * std::cos(theta)));
+    profile.emplace_back(static_cast<float>(std::sin(theta)), static_cast<float>(radii.z * std::cos(theta)));
   }
   return revolve_between_poles(radii.z, -radii.z, profile, radii.x, radii.y, segments);
 }
@@ -269,8 +261,7 @@ TriMesh make_capsule(float radius, float length, int rings, int segments) {
   check_positive(radius, "make_capsule", "radius");
   check(std::isfinite(length) && length >= 2 * radius,
         "hoi::geometry::make_capsule: length = " + std::to_string(length) +
-            " is the total length including both caps, so it must be >= 2 * radius = " +
-            std::to_string(2 * radius));
+            " is the total length including both caps, so it must be >= 2 * radius = " + std::to_string(2 * radius));
   check_count(rings, 1, "make_capsule", "rings (latitude bands per cap)");
   check_count(segments, 3, "make_capsule", "segments");
   // `rings` latitude bands per hemispherical cap; the equator rings bound the cylindrical part
@@ -293,9 +284,9 @@ TriMesh make_capsule(float radius, float length, int rings, int segments) {
 TriMesh make_torus(float major_radius, float minor_radius, int major_segments, int minor_segments) {
   check_positive(major_radius, "make_torus", "major_radius");
   check_positive(minor_radius, "make_torus", "minor_radius");
-  check(minor_radius < major_radius,
-        "hoi::geometry::make_torus: minor_radius = " + std::to_string(minor_radius) +
-            " must be below major_radius = " + std::to_string(major_radius) + " (a ring torus)");
+  check(minor_radius < major_radius, "hoi::geometry::make_torus: minor_radius = " + std::to_string(minor_radius) +
+                                         " must be below major_radius = " + std::to_string(major_radius) +
+                                         " (a ring torus)");
   check_count(major_segments, 3, "make_torus", "major_segments");
   check_count(minor_segments, 3, "make_torus", "minor_segments");
   TriMesh m;
@@ -304,8 +295,7 @@ TriMesh make_torus(float major_radius, float minor_radius, int major_segments, i
     for (int j = 0; j < minor_segments; ++j) {
       double v = 2 * kPi * j / minor_segments;
       double r = major_radius + minor_radius * std::cos(v);
-      m.vertices.push_back({static_cast<float>(r * std::cos(u)),
-                            static_cast<float>(r * std::sin(u)),
+      m.vertices.push_back({static_cast<float>(r * std::cos(u)), static_cast<float>(r * std::sin(u)),
                             static_cast<float>(minor_radius * std::sin(v))});
     }
   }
@@ -313,8 +303,7 @@ TriMesh make_torus(float major_radius, float minor_radius, int major_segments, i
     return static_cast<int32_t>((i % major_segments) * minor_segments + (j % minor_segments));
   };
   for (int i = 0; i < major_segments; ++i)
-    for (int j = 0; j < minor_segments; ++j)
-      add_quad(m, id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+    for (int j = 0; j < minor_segments; ++j) add_quad(m, id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
   return m;
 }
 

@@ -11,7 +11,7 @@
 namespace hoi::geometry {
 
 struct TriMesh {
-  std::vector<Vec3f> vertices;              // metres
+  std::vector<Vec3f> vertices;                // metres
   std::vector<std::array<int32_t, 3>> faces;  // counter-clockwise seen from outside
 };
 
@@ -29,7 +29,7 @@ double surface_area(const TriMesh& mesh);
 void validate(const TriMesh& mesh, const std::string& what);
 
 TriMesh transformed(const TriMesh& mesh, const Mat3f& R, const Vec3f& t);  // x' = R x + t
-TriMesh scaled(const TriMesh& mesh, const Vec3f& s);                         // per-axis scale
+TriMesh scaled(const TriMesh& mesh, const Vec3f& s);                       // per-axis scale
 TriMesh merged(const std::vector<TriMesh>& meshes);
 // Edges used by exactly one face, as (a, b) in that face's winding order, after welding vertices
 // at the same position (texture seams are not holes); indices are the first vertex at a position.
@@ -48,10 +48,10 @@ std::vector<int32_t> farthest_point_sampling(const std::vector<Vec3f>& points, i
 // Procedural primitives, centred at the origin, closed and outward-oriented.
 // `rings`: latitude bands from pole to pole for the sphere and ellipsoid, per hemispherical cap
 // for the capsule (whose cylindrical part adds one band).
-TriMesh make_box(const Vec3f& size);                                 // full extents
+TriMesh make_box(const Vec3f& size);  // full extents
 TriMesh make_uv_sphere(float radius, int rings, int segments);
 TriMesh make_ellipsoid(const Vec3f& radii, int rings, int segments);
-TriMesh make_cylinder(float radius, float height, int segments);     // axis z, capped
+TriMesh make_cylinder(float radius, float height, int segments);            // axis z, capped
 TriMesh make_capsule(float radius, float length, int rings, int segments);  // axis z, total length
 TriMesh make_torus(float major_radius, float minor_radius, int major_segments, int minor_segments);  // in xy
 

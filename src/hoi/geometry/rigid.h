@@ -31,21 +31,42 @@ struct Vec3 {
   Vec3 operator-() const { return {-x, -y, -z}; }
   Vec3 operator*(T s) const { return {x * s, y * s, z * s}; }
   Vec3 operator/(T s) const { return {x / s, y / s, z / s}; }
-  Vec3& operator+=(const Vec3& o) { x += o.x; y += o.y; z += o.z; return *this; }
-  Vec3& operator-=(const Vec3& o) { x -= o.x; y -= o.y; z -= o.z; return *this; }
-  Vec3& operator*=(T s) { x *= s; y *= s; z *= s; return *this; }
+  Vec3& operator+=(const Vec3& o) {
+    x += o.x;
+    y += o.y;
+    z += o.z;
+    return *this;
+  }
+  Vec3& operator-=(const Vec3& o) {
+    x -= o.x;
+    y -= o.y;
+    z -= o.z;
+    return *this;
+  }
+  Vec3& operator*=(T s) {
+    x *= s;
+    y *= s;
+    z *= s;
+    return *this;
+  }
 };
 
 template <typename T>
-Vec3<T> operator*(ScalarOf<T> s, const Vec3<T>& v) { return v * s; }
+Vec3<T> operator*(ScalarOf<T> s, const Vec3<T>& v) {
+  return v * s;
+}
 template <typename T>
-T dot(const Vec3<T>& a, const Vec3<T>& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+T dot(const Vec3<T>& a, const Vec3<T>& b) {
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
 template <typename T>
 Vec3<T> cross(const Vec3<T>& a, const Vec3<T>& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
 template <typename T>
-T norm(const Vec3<T>& a) { return std::sqrt(dot(a, a)); }
+T norm(const Vec3<T>& a) {
+  return std::sqrt(dot(a, a));
+}
 // a / |a|; the zero vector stays zero.
 template <typename T>
 Vec3<T> normalized(const Vec3<T>& a) {
@@ -67,22 +88,22 @@ Vec3<T> vmax(const Vec3<T>& a, const Vec3<T>& b) {
   return {std::fmax(a.x, b.x), std::fmax(a.y, b.y), std::fmax(a.z, b.z)};
 }
 template <typename U, typename T>
-Vec3<U> vec_cast(const Vec3<T>& v) { return {static_cast<U>(v.x), static_cast<U>(v.y), static_cast<U>(v.z)}; }
+Vec3<U> vec_cast(const Vec3<T>& v) {
+  return {static_cast<U>(v.x), static_cast<U>(v.y), static_cast<U>(v.z)};
+}
 
 // Row-major 3x3 rotation (or any linear map) acting on Vec3.
 template <typename T>
 struct Mat3 {
   T m[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
   Vec3<T> operator*(const Vec3<T>& v) const {
-    return {m[0][0] * v.x + m[0][1] * v.y + m[0][2] * v.z,
-            m[1][0] * v.x + m[1][1] * v.y + m[1][2] * v.z,
+    return {m[0][0] * v.x + m[0][1] * v.y + m[0][2] * v.z, m[1][0] * v.x + m[1][1] * v.y + m[1][2] * v.z,
             m[2][0] * v.x + m[2][1] * v.y + m[2][2] * v.z};
   }
   Mat3 operator*(const Mat3& o) const {
     Mat3 r;
     for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j)
-        r.m[i][j] = m[i][0] * o.m[0][j] + m[i][1] * o.m[1][j] + m[i][2] * o.m[2][j];
+      for (int j = 0; j < 3; ++j) r.m[i][j] = m[i][0] * o.m[0][j] + m[i][1] * o.m[1][j] + m[i][2] * o.m[2][j];
     return r;
   }
   Mat3 transposed() const {
@@ -127,9 +148,13 @@ Mat3<T> rotation_about_unit(const Vec3<T>& k, ScalarOf<T> angle) {
 }
 // Rotation by `angle` radians about `axis` (normalised first).
 template <typename T>
-Mat3<T> rotation_about(const Vec3<T>& axis, ScalarOf<T> angle) { return rotation_about_unit(normalized(axis), angle); }
+Mat3<T> rotation_about(const Vec3<T>& axis, ScalarOf<T> angle) {
+  return rotation_about_unit(normalized(axis), angle);
+}
 template <typename T>
-Mat3<T> rotation_z(T angle) { return rotation_about_unit(Vec3<T>{0, 0, 1}, angle); }
+Mat3<T> rotation_z(T angle) {
+  return rotation_about_unit(Vec3<T>{0, 0, 1}, angle);
+}
 
 // Rotation angle between two rotations (radians).
 template <typename T>

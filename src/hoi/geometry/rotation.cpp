@@ -29,8 +29,7 @@ void check_tail(const torch::Tensor& x, std::vector<int64_t> tail, const char* f
                 const char* expected) {
   bool ok = x.defined() && x.dim() >= static_cast<int64_t>(tail.size());
   for (size_t i = 0; ok && i < tail.size(); ++i)
-    ok = tail[i] < 0 ||
-         x.size(x.dim() - static_cast<int64_t>(tail.size()) + static_cast<int64_t>(i)) == tail[i];
+    ok = tail[i] < 0 || x.size(x.dim() - static_cast<int64_t>(tail.size()) + static_cast<int64_t>(i)) == tail[i];
   check(ok, std::string("hoi::geometry::") + fn + ": " + arg + " has shape " +
                 (x.defined() ? shape_of(x) : "undefined") + ", expected " + expected +
                 "; reshape it so the last dimensions match");
@@ -43,8 +42,7 @@ std::vector<int64_t> leading(const torch::Tensor& x, int64_t tail) {
 }
 
 // The leading dimensions of x (all but the last `tail`) followed by `add`.
-std::vector<int64_t> leading_with(const torch::Tensor& x, int64_t tail,
-                                  std::initializer_list<int64_t> add) {
+std::vector<int64_t> leading_with(const torch::Tensor& x, int64_t tail, std::initializer_list<int64_t> add) {
   auto s = leading(x, tail);
   s.insert(s.end(), add);
   return s;
@@ -52,9 +50,8 @@ std::vector<int64_t> leading_with(const torch::Tensor& x, int64_t tail,
 
 torch::Tensor cross3(const torch::Tensor& a, const torch::Tensor& b) {
   auto ac = a.unbind(-1), bc = b.unbind(-1);
-  return torch::stack(
-      {ac[1] * bc[2] - ac[2] * bc[1], ac[2] * bc[0] - ac[0] * bc[2], ac[0] * bc[1] - ac[1] * bc[0]},
-      -1);
+  return torch::stack({ac[1] * bc[2] - ac[2] * bc[1], ac[2] * bc[0] - ac[0] * bc[2], ac[0] * bc[1] - ac[1] * bc[0]},
+                      -1);
 }
 
 torch::Tensor normalize_last(const torch::Tensor& v, double eps = 1e-12) {
@@ -64,8 +61,7 @@ torch::Tensor normalize_last(const torch::Tensor& v, double eps = 1e-12) {
 // sqrt(max(x, 0)) whose gradient is 0 (not inf/NaN) where x <= 0.
 torch::Tensor sqrt_positive_part(const torch::Tensor& x) {
   auto pos = x > 0;
-  return torch::where(pos, torch::sqrt(torch::where(pos, x, torch::ones_like(x))),
-                      torch::zeros_like(x));
+  return torch::where(pos, torch::sqrt(torch::where(pos, x, torch::ones_like(x))), torch::zeros_like(x));
 }
 
 }  // namespace
@@ -97,24 +93,23 @@ torch::Tensor quaternion_to_matrix(const torch::Tensor& q) {
   auto c = q.unbind(-1);
   const auto &r = c[0], &i = c[1], &j = c[2], &k = c[3];
   auto two_s = 2.0 / (q * q).sum(-1);  // [...], tolerates non-unit input
-  auto m =
-      torch::stack({1 - two_s * (j * j + k * k), two_s * (i * j - k * r), two_s * (i * k + j * r),
-                    two_s * (i * j + k * r), 1 - two_s * (i * i + k * k), two_s * (j * k - i * r),
-                    two_s * (i * k - j * r), two_s * (j * k + i * r), 1 - two_s * (i * i + j * j)},
-                   -1);                          // [...,9]
+  auto m = torch::stack({1 - two_s * (j * j + k * k), two_s * (i * j - k * r), two_s * (i * k + j * r),
+                         two_s * (i * j + k * r), 1 - two_s * (i * i + k * k), two_s * (j * k - i * r),
+                         two_s * (i * k - j * r), two_s * (j * k + i * r), 1 - two_s * (i * i + j * j)},
+                        -1);                     // [...,9]
   return m.reshape(leading_with(q, 1, {3, 3}));  // [...,3,3]
 }
 
 torch::Tensor matrix_to_quaternion(const torch::Tensor& R) {
   check_tail(R, {3, 3}, "matrix_to_quaternion", "R", "[...,3,3]");
   auto m = R.flatten(-2).unbind(-1);
-  const auto &m00 = m[0], &m01 = m[1], &m02 = m[2], &m10 = m[3], &m11 = m[4], &m12 = m[5],
-             &m20 = m[6], &m21 = m[7], &m22 = m[8];
+  const auto &m00 = m[0], &m01 = m[1], &m02 = m[2], &m10 = m[3], &m11 = m[4], &m12 = m[5], &m20 = m[6], &m21 = m[7],
+             &m22 = m[8];
   // |w|,|x|,|y|,|z| times 2 from the diagonal; each row of `cand` is the quaternion computed from
   // one of them, and the largest (best-conditioned) one is chosen (as pytorch3d / Shepperd).
-  auto q_abs = sqrt_positive_part(torch::stack(
-      {1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22},
-      -1));  // [...,4]
+  auto q_abs = sqrt_positive_part(
+      torch::stack({1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22},
+                   -1));  // [...,4]
   auto qa = q_abs.unbind(-1);
   auto cand = torch::stack({torch::stack({qa[0] * qa[0], m21 - m12, m02 - m20, m10 - m01}, -1),
                             torch::stack({m21 - m12, qa[1] * qa[1], m10 + m01, m02 + m20}, -1),
@@ -167,11 +162,10 @@ torch::Tensor quaternion_multiply(const torch::Tensor& a, const torch::Tensor& b
   check_tail(a, {4}, "quaternion_multiply", "a", "[...,4] as (w,x,y,z)");
   check_tail(b, {4}, "quaternion_multiply", "b", "[...,4] as (w,x,y,z)");
   auto p = a.unbind(-1), q = b.unbind(-1);
-  return torch::stack({p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3],
-                       p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2],
-                       p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1],
-                       p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]},
-                      -1);  // [...,4]
+  return torch::stack(
+      {p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3], p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2],
+       p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1], p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]},
+      -1);  // [...,4]
 }
 
 torch::Tensor matrix_to_rot6d(const torch::Tensor& R) {
@@ -191,8 +185,7 @@ torch::Tensor rot6d_to_matrix(const torch::Tensor& r6) {
   return torch::stack({b1, b2, b3}, -1);  // [...,3,3], columns b1 b2 b3
 }
 
-torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1,
-                               const torch::Tensor& t) {
+torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1, const torch::Tensor& t) {
   check_tail(q0, {4}, "quaternion_slerp", "q0", "[...,4] as (w,x,y,z)");
   check_tail(q1, {4}, "quaternion_slerp", "q1", "[...,4] as (w,x,y,z)");
   auto d = (q0 * q1).sum(-1, true);  // [...,1]
@@ -210,12 +203,10 @@ torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1,
   return torch::where(near, normalize_last(q), q);
 }
 
-torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1,
-                           const torch::Tensor& t) {
+torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1, const torch::Tensor& t) {
   check_tail(R0, {3, 3}, "matrix_slerp", "R0", "[...,3,3]");
   check_tail(R1, {3, 3}, "matrix_slerp", "R1", "[...,3,3]");
-  return quaternion_to_matrix(
-      quaternion_slerp(matrix_to_quaternion(R0), matrix_to_quaternion(R1), t));
+  return quaternion_to_matrix(quaternion_slerp(matrix_to_quaternion(R0), matrix_to_quaternion(R1), t));
 }
 
 torch::Tensor make_transform(const torch::Tensor& R, const torch::Tensor& t) {
@@ -239,8 +230,7 @@ torch::Tensor invert_transform(const torch::Tensor& T) {
   return make_transform(Rt, -torch::matmul(Rt, t.unsqueeze(-1)).squeeze(-1));
 }
 
-torch::Tensor transform_points(const torch::Tensor& R, const torch::Tensor& t,
-                               const torch::Tensor& points) {
+torch::Tensor transform_points(const torch::Tensor& R, const torch::Tensor& t, const torch::Tensor& points) {
   check_tail(R, {3, 3}, "transform_points", "R", "[...,3,3]");
   check_tail(t, {3}, "transform_points", "t", "[...,3]");
   check_tail(points, {-1, 3}, "transform_points", "points", "[...,N,3]");

@@ -10,20 +10,19 @@
 
 namespace hoi::geometry {
 
-torch::Tensor axis_angle_to_matrix(const torch::Tensor& aa);      // [...,3] -> [...,3,3]
-torch::Tensor matrix_to_axis_angle(const torch::Tensor& R);       // [...,3,3] -> [...,3]
-torch::Tensor quaternion_to_matrix(const torch::Tensor& q);       // [...,4] -> [...,3,3]
-torch::Tensor matrix_to_quaternion(const torch::Tensor& R);       // [...,3,3] -> [...,4]
-torch::Tensor axis_angle_to_quaternion(const torch::Tensor& aa);  // [...,3] -> [...,4]
-torch::Tensor quaternion_to_axis_angle(const torch::Tensor& q);   // [...,4] -> [...,3]
+torch::Tensor axis_angle_to_matrix(const torch::Tensor& aa);                        // [...,3] -> [...,3,3]
+torch::Tensor matrix_to_axis_angle(const torch::Tensor& R);                         // [...,3,3] -> [...,3]
+torch::Tensor quaternion_to_matrix(const torch::Tensor& q);                         // [...,4] -> [...,3,3]
+torch::Tensor matrix_to_quaternion(const torch::Tensor& R);                         // [...,3,3] -> [...,4]
+torch::Tensor axis_angle_to_quaternion(const torch::Tensor& aa);                    // [...,3] -> [...,4]
+torch::Tensor quaternion_to_axis_angle(const torch::Tensor& q);                     // [...,4] -> [...,3]
 torch::Tensor quaternion_multiply(const torch::Tensor& a, const torch::Tensor& b);  // Hamilton
-torch::Tensor matrix_to_rot6d(const torch::Tensor& R);            // [...,3,3] -> [...,6]
+torch::Tensor matrix_to_rot6d(const torch::Tensor& R);                              // [...,3,3] -> [...,6]
 // Gram-Schmidt: the nearest rotation whose first column is along the first 6D column.
-torch::Tensor rot6d_to_matrix(const torch::Tensor& r6);           // [...,6] -> [...,3,3]
+torch::Tensor rot6d_to_matrix(const torch::Tensor& r6);  // [...,6] -> [...,3,3]
 
 // Spherical interpolation between unit quaternions (shortest arc); t broadcasts ([...] or scalar).
-torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1,
-                               const torch::Tensor& t);
+torch::Tensor quaternion_slerp(const torch::Tensor& q0, const torch::Tensor& q1, const torch::Tensor& t);
 // Spherical interpolation between rotation matrices, via quaternions.
 torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1, const torch::Tensor& t);
 
@@ -31,7 +30,6 @@ torch::Tensor matrix_slerp(const torch::Tensor& R0, const torch::Tensor& R1, con
 torch::Tensor make_transform(const torch::Tensor& R, const torch::Tensor& t);  // [...,3,3],[...,3]
 torch::Tensor invert_transform(const torch::Tensor& T);                        // rigid inverse
 // Applies R, t to points: x' = R x + t. R [...,3,3], t [...,3], points [...,N,3] -> [...,N,3].
-torch::Tensor transform_points(const torch::Tensor& R, const torch::Tensor& t,
-                               const torch::Tensor& points);
+torch::Tensor transform_points(const torch::Tensor& R, const torch::Tensor& t, const torch::Tensor& points);
 
 }  // namespace hoi::geometry

@@ -34,8 +34,7 @@ double solid_angle(const Vec3d& a, const Vec3d& b, const Vec3d& c) {
 }
 
 double triangle_winding(const TriMesh& m, const std::array<int32_t, 3>& f, const Vec3d& p) {
-  return solid_angle(to_d(m.vertices[f[0]]) - p, to_d(m.vertices[f[1]]) - p,
-                     to_d(m.vertices[f[2]]) - p);
+  return solid_angle(to_d(m.vertices[f[0]]) - p, to_d(m.vertices[f[1]]) - p, to_d(m.vertices[f[2]]) - p);
 }
 
 // Squared distance from p to triangle (a, b, c): Ericson, Real-Time Collision Detection, 5.1.5.
@@ -55,8 +54,7 @@ float point_triangle_dist2(const Vec3f& p, const Vec3f& a, const Vec3f& b, const
   const float vb = d5 * d2 - d1 * d6;
   if (vb <= 0 && d2 >= 0 && d6 <= 0) return dist2(a + ac * (d2 / (d2 - d6)));
   const float va = d3 * d6 - d5 * d4;
-  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0)
-    return dist2(b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return dist2(b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
   const float denom = 1 / (va + vb + vc);
   if (!std::isfinite(denom)) {  // degenerate (zero-area) triangle: nearest of its edges
     auto seg = [&](const Vec3f& s0, const Vec3f& s1) {
@@ -77,13 +75,12 @@ float box_dist2(const Vec3f& p, const Vec3f& lo, const Vec3f& hi) {
 
 void check_mesh(const TriMesh& mesh, const std::string& fn) {
   validate(mesh, "hoi::geometry::" + fn + ": mesh");
-  check(!mesh.faces.empty(),
-        "hoi::geometry::" + fn + ": the mesh has no faces; pass a triangle mesh");
+  check(!mesh.faces.empty(), "hoi::geometry::" + fn + ": the mesh has no faces; pass a triangle mesh");
 }
 
 void check_positive(float v, const char* fn, const char* arg) {
-  check(std::isfinite(v) && v > 0, std::string("hoi::geometry::") + fn + ": " + arg + " = " +
-                                       std::to_string(v) + " must be a positive finite length");
+  check(std::isfinite(v) && v > 0, std::string("hoi::geometry::") + fn + ": " + arg + " = " + std::to_string(v) +
+                                       " must be a positive finite length");
 }
 
 void check_capsule(float radius, float length, const char* fn) {
@@ -102,13 +99,10 @@ void check_points(const torch::Tensor& p, const char* fn) {
 torch::Tensor safe_norm(const torch::Tensor& v) {
   auto n2 = (v * v).sum(-1);
   auto pos = n2 > 0;
-  return torch::where(pos, torch::sqrt(torch::where(pos, n2, torch::ones_like(n2))),
-                      torch::zeros_like(n2));
+  return torch::where(pos, torch::sqrt(torch::where(pos, n2, torch::ones_like(n2))), torch::zeros_like(n2));
 }
 
-torch::Tensor xy(const torch::Tensor& p) {
-  return p.index({torch::indexing::Ellipsis, torch::indexing::Slice(0, 2)});
-}
+torch::Tensor xy(const torch::Tensor& p) { return p.index({torch::indexing::Ellipsis, torch::indexing::Slice(0, 2)}); }
 
 // Bounding-volume hierarchy over the triangles, for nearest-triangle queries and Barill et al.'s
 // (2018) fast winding numbers: a node far from the query point (distance > kBeta * radius)
@@ -141,8 +135,8 @@ class TriangleBvh {
       if (node.left < 0) {
         for (int32_t i = node.begin; i < node.end; ++i) {
           const auto& t = mesh_.faces[order_[i]];
-          best = std::min(best, point_triangle_dist2(p, mesh_.vertices[t[0]], mesh_.vertices[t[1]],
-                                                     mesh_.vertices[t[2]]));
+          best =
+              std::min(best, point_triangle_dist2(p, mesh_.vertices[t[0]], mesh_.vertices[t[1]], mesh_.vertices[t[2]]));
         }
         continue;
       }
@@ -173,8 +167,7 @@ class TriangleBvh {
       if (d > kBeta * node.radius) {
         omega += dot(r, node.area_normal) / (d * d * d);
       } else if (node.left < 0) {
-        for (int32_t i = node.begin; i < node.end; ++i)
-          omega += triangle_winding(mesh_, mesh_.faces[order_[i]], p);
+        for (int32_t i = node.begin; i < node.end; ++i) omega += triangle_winding(mesh_, mesh_.faces[order_[i]], p);
       } else {
         stack[top++] = node.left;
         stack[top++] = node.right;
@@ -223,8 +216,8 @@ class TriangleBvh {
       weighted = {weighted.x + w * c.x, weighted.y + w * c.y, weighted.z + w * c.z};
       area += w;
     }
-    node.centre = area > 0 ? Vec3d{weighted.x / area, weighted.y / area, weighted.z / area}
-                           : to_d((node.lo + node.hi) * 0.5f);
+    node.centre =
+        area > 0 ? Vec3d{weighted.x / area, weighted.y / area, weighted.z / area} : to_d((node.lo + node.hi) * 0.5f);
     for (int corner = 0; corner < 8; ++corner) {
       const Vec3f q{(corner & 1) ? node.hi.x : node.lo.x, (corner & 2) ? node.hi.y : node.lo.y,
                     (corner & 4) ? node.hi.z : node.lo.z};
@@ -234,9 +227,8 @@ class TriangleBvh {
       const Vec3f ext = chi - clo;
       const int axis = ext.x >= ext.y && ext.x >= ext.z ? 0 : (ext.y >= ext.z ? 1 : 2);
       const int32_t mid = begin + (end - begin) / 2;
-      std::nth_element(
-          order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
-          [&](int32_t a, int32_t b) { return centroid_[a][axis] < centroid_[b][axis]; });
+      std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
+                       [&](int32_t a, int32_t b) { return centroid_[a][axis] < centroid_[b][axis]; });
       node.left = build(begin, mid);
       node.right = build(mid, end);
     }
@@ -297,8 +289,7 @@ torch::Tensor sdf_torus(const torch::Tensor& p, float major_radius, float minor_
 }
 
 float sdf_box(const Vec3f& p, const Vec3f& size) {
-  const Vec3f q{std::fabs(p.x) - size.x * 0.5f, std::fabs(p.y) - size.y * 0.5f,
-                std::fabs(p.z) - size.z * 0.5f};
+  const Vec3f q{std::fabs(p.x) - size.x * 0.5f, std::fabs(p.y) - size.y * 0.5f, std::fabs(p.z) - size.z * 0.5f};
   return norm(vmax(q, Vec3f{0, 0, 0})) + std::min(std::max({q.x, q.y, q.z}), 0.f);
 }
 
@@ -347,8 +338,7 @@ float unsigned_distance(const TriMesh& mesh, const Vec3f& p) {
   check_mesh(mesh, "unsigned_distance");
   float best = std::numeric_limits<float>::infinity();
   for (const auto& f : mesh.faces)
-    best = std::min(best, point_triangle_dist2(p, mesh.vertices[f[0]], mesh.vertices[f[1]],
-                                               mesh.vertices[f[2]]));
+    best = std::min(best, point_triangle_dist2(p, mesh.vertices[f[0]], mesh.vertices[f[1]], mesh.vertices[f[2]]));
   return std::sqrt(best);
 }
 
@@ -356,11 +346,10 @@ float unsigned_distance(const TriMesh& mesh, const Vec3f& p) {
 
 SdfGrid SdfGrid::from_mesh(const TriMesh& mesh, int resolution, float padding) {
   check_mesh(mesh, "SdfGrid::from_mesh");
-  check(resolution >= 2, "hoi::geometry::SdfGrid::from_mesh: resolution = " +
-                             std::to_string(resolution) + "; pass at least 2 samples per side");
+  check(resolution >= 2, "hoi::geometry::SdfGrid::from_mesh: resolution = " + std::to_string(resolution) +
+                             "; pass at least 2 samples per side");
   check(std::isfinite(padding) && padding >= 0,
-        "hoi::geometry::SdfGrid::from_mesh: padding = " + std::to_string(padding) +
-            " must be a finite length >= 0");
+        "hoi::geometry::SdfGrid::from_mesh: padding = " + std::to_string(padding) + " must be a finite length >= 0");
   const Aabb box = bounds(mesh.vertices);
   const Vec3f ext = box.size() + Vec3f{2 * padding, 2 * padding, 2 * padding};
   const float longest = std::max({ext.x, ext.y, ext.z});
@@ -387,11 +376,9 @@ SdfGrid SdfGrid::from_mesh(const TriMesh& mesh, int resolution, float padding) {
       float prev = -1;
       for (int i = 0; i < g.nx; ++i) {
         const Vec3f p =
-            g.origin +
-            Vec3f{static_cast<float>(i), static_cast<float>(j), static_cast<float>(k)} * g.spacing;
+            g.origin + Vec3f{static_cast<float>(i), static_cast<float>(j), static_cast<float>(k)} * g.spacing;
         // Distance is 1-Lipschitz: the previous sample's distance + spacing bounds this one.
-        const float bound =
-            prev < 0 ? inf : (prev + g.spacing) * (prev + g.spacing) * 1.0001f + 1e-12f;
+        const float bound = prev < 0 ? inf : (prev + g.spacing) * (prev + g.spacing) * 1.0001f + 1e-12f;
         float d2 = bvh.nearest_dist2(p, bound);
         if (!std::isfinite(d2)) d2 = bvh.nearest_dist2(p, inf);
         const float d = std::sqrt(d2);
@@ -431,8 +418,8 @@ torch::Tensor SdfGrid::query(const torch::Tensor& points) const { return query(p
 
 torch::Tensor SdfGrid::query(const torch::Tensor& points, const torch::Tensor& grid) const {
   check_points(points, "SdfGrid::query");
-  check(grid.dim() == 3 && grid.size(0) == nz && grid.size(1) == ny && grid.size(2) == nx &&
-            nx >= 2 && ny >= 2 && nz >= 2,
+  check(grid.dim() == 3 && grid.size(0) == nz && grid.size(1) == ny && grid.size(2) == nx && nx >= 2 && ny >= 2 &&
+            nz >= 2,
         "hoi::geometry::SdfGrid::query: the grid tensor must be this grid's tensor() [nz, ny, nx] "
         "with at least 2 samples per side");
   auto out_shape = points.sizes().vec();
@@ -440,9 +427,8 @@ torch::Tensor SdfGrid::query(const torch::Tensor& points, const torch::Tensor& g
   auto flat = points.reshape({-1, 3});  // [M,3]
   const auto m = flat.size(0);
   if (m == 0) return torch::zeros(out_shape, points.options());
-  auto lo = torch::tensor({origin.x, origin.y, origin.z}).to(points.options());  // [3]
-  auto span = torch::tensor({spacing * (nx - 1), spacing * (ny - 1), spacing * (nz - 1)})
-                  .to(points.options());                       // [3]
+  auto lo = torch::tensor({origin.x, origin.y, origin.z}).to(points.options());                                  // [3]
+  auto span = torch::tensor({spacing * (nx - 1), spacing * (ny - 1), spacing * (nz - 1)}).to(points.options());  // [3]
   auto clamped = torch::max(torch::min(flat, lo + span), lo);  // [M,3]
   auto outside = safe_norm(flat - clamped);                    // [M]
   // align_corners=true maps -1 and +1 to the first and last sample centres; the (x, y, z)
@@ -462,8 +448,7 @@ torch::Tensor SdfGrid::tensor() const {
   check(values.size() == static_cast<size_t>(nx) * ny * nz,
         "hoi::geometry::SdfGrid::tensor: values has " + std::to_string(values.size()) +
             " entries but nx*ny*nz = " + std::to_string(static_cast<size_t>(nx) * ny * nz));
-  return torch::from_blob(const_cast<float*>(values.data()), {nz, ny, nx}, torch::kFloat32)
-      .clone();  // [nz, ny, nx]
+  return torch::from_blob(const_cast<float*>(values.data()), {nz, ny, nx}, torch::kFloat32).clone();  // [nz, ny, nx]
 }
 
 }  // namespace hoi::geometry

@@ -35,8 +35,8 @@ float unsigned_distance(const TriMesh& mesh, const Vec3f& p);
 // A signed distance sampled on a regular grid; outside the grid the distance grows with the
 // distance to the grid box, so queries far away are positive and point back towards the object.
 struct SdfGrid {
-  Vec3f origin;      // position of voxel (0,0,0)'s centre
-  float spacing = 0; // metres between samples
+  Vec3f origin;       // position of voxel (0,0,0)'s centre
+  float spacing = 0;  // metres between samples
   int nx = 0, ny = 0, nz = 0;
   std::vector<float> values;  // [nz][ny][nx], x fastest
 

@@ -8,8 +8,8 @@
 #include <vector>
 
 #include "hoi/core/error.h"
-#include "hoi/geometry/rotation.h"
 #include "hoi/geometry/rigid.h"
+#include "hoi/geometry/rotation.h"
 
 namespace hoi::hand {
 namespace {
@@ -20,15 +20,25 @@ constexpr float kDegree = static_cast<float>(3.14159265358979323846 / 180.0);
 
 // Degrees, per joint: twist lo/hi, spread lo/hi, bend lo/hi. Hinges (PIP, DIP, thumb IP) only
 // bend; index and pinky MCPs get ±10° of spread where middle and ring get ±5°.
-struct Limit { float twist_lo, twist_hi, spread_lo, spread_hi, bend_lo, bend_hi; };
+struct Limit {
+  float twist_lo, twist_hi, spread_lo, spread_hi, bend_lo, bend_hi;
+};
 constexpr Limit kMcpWide{0, 0, -10, 10, 0, 90};
 constexpr Limit kMcpNarrow{0, 0, -5, 5, 0, 90};
 constexpr Limit kHinge{0, 0, 0, 0, 0, 90};
 constexpr std::array<Limit, kNumJoints - 1> kLimits = {
-    kMcpWide,   kHinge, kHinge,    // index
-    kMcpNarrow, kHinge, kHinge,    // middle
-    kMcpWide,   kHinge, kHinge,    // pinky
-    kMcpNarrow, kHinge, kHinge,    // ring
+    kMcpWide,
+    kHinge,
+    kHinge,  // index
+    kMcpNarrow,
+    kHinge,
+    kHinge,  // middle
+    kMcpWide,
+    kHinge,
+    kHinge,  // pinky
+    kMcpNarrow,
+    kHinge,
+    kHinge,                          // ring
     Limit{-45, 45, -15, 45, 0, 45},  // thumb CMC
     Limit{0, 0, -10, 10, 0, 90},     // thumb MCP
     kHinge,                          // thumb IP
@@ -57,8 +67,7 @@ Vec3f palm_normal(Side side, const torch::Tensor& kp) {
   return normalized(side == Side::kRight ? n : -n);
 }
 
-void check_shape(const torch::Tensor& t, std::vector<int64_t> shape, const std::string& fn,
-                 const std::string& arg) {
+void check_shape(const torch::Tensor& t, std::vector<int64_t> shape, const std::string& fn, const std::string& arg) {
   bool ok = t.defined() && t.sizes().vec() == shape;
   std::string want = "[";
   for (size_t i = 0; i < shape.size(); ++i) want += (i ? ", " : "") + std::to_string(shape[i]);
@@ -68,8 +77,10 @@ void check_shape(const torch::Tensor& t, std::vector<int64_t> shape, const std::
 
 void check_angles(const torch::Tensor& a, const char* fn) {
   check(a.defined() && a.dim() >= 2 && a.size(-2) == kNumJoints && a.size(-1) == 3,
-        std::string("HandAnatomy::") + fn + ": angles must have shape [..., 16, 3] (twist, spread, "
-        "bend per joint), got " + (a.defined() ? std::string(c10::str(a.sizes())) : "none"));
+        std::string("HandAnatomy::") + fn +
+            ": angles must have shape [..., 16, 3] (twist, spread, "
+            "bend per joint), got " +
+            (a.defined() ? std::string(c10::str(a.sizes())) : "none"));
 }
 
 }  // namespace
@@ -87,8 +98,7 @@ torch::Tensor HandAnatomy::skeleton_pad_directions(Side side, const torch::Tenso
   return pads;
 }
 
-HandAnatomy HandAnatomy::build(Side side, const torch::Tensor& rest_keypoints,
-                               const torch::Tensor& pad_directions) {
+HandAnatomy HandAnatomy::build(Side side, const torch::Tensor& rest_keypoints, const torch::Tensor& pad_directions) {
   check_shape(rest_keypoints, {kNumKeypoints, 3}, "build", "rest_keypoints");
   check_shape(pad_directions, {kNumJoints, 3}, "build", "pad_directions");
   auto kp = rest_keypoints.detach().to(torch::kCPU, torch::kFloat).contiguous();
@@ -133,8 +143,8 @@ torch::Tensor HandAnatomy::to_rotations(const torch::Tensor& angles) const {
 }
 
 torch::Tensor HandAnatomy::from_rotations(const torch::Tensor& rotations) const {
-  check(rotations.defined() && rotations.dim() >= 3 && rotations.size(-3) == kNumJoints &&
-            rotations.size(-2) == 3 && rotations.size(-1) == 3,
+  check(rotations.defined() && rotations.dim() >= 3 && rotations.size(-3) == kNumJoints && rotations.size(-2) == 3 &&
+            rotations.size(-1) == 3,
         "HandAnatomy::from_rotations: rotations must have shape [..., 16, 3, 3], got " +
             (rotations.defined() ? std::string(c10::str(rotations.sizes())) : "none"));
   auto aa = geometry::matrix_to_axis_angle(rotations);  // [..., 16, 3]

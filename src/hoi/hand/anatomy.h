@@ -24,8 +24,7 @@ class HandAnatomy {
   // rest_keypoints [21, 3] in the canonical frame; pad_directions [16, 3]: the palmar direction
   // at each joint (where its bend curls toward; row 0 unused). Degenerate rows fall back to the
   // palm normal.
-  static HandAnatomy build(Side side, const torch::Tensor& rest_keypoints,
-                           const torch::Tensor& pad_directions);
+  static HandAnatomy build(Side side, const torch::Tensor& rest_keypoints, const torch::Tensor& pad_directions);
   // Pads from the skeleton alone, for models without joint frames: the palm normal for the
   // fingers, the direction to the pinky MCP for the thumb. -> [16, 3]
   static torch::Tensor skeleton_pad_directions(Side side, const torch::Tensor& rest_keypoints);
@@ -34,10 +33,10 @@ class HandAnatomy {
   const torch::Tensor& lower() const { return lower_; }  // [16, 3] radians (-inf for the wrist)
   const torch::Tensor& upper() const { return upper_; }  // [16, 3] radians (+inf for the wrist)
 
-  torch::Tensor to_axis_angle(const torch::Tensor& angles) const;     // [..., 16, 3] -> [..., 16, 3]
-  torch::Tensor to_rotations(const torch::Tensor& angles) const;      // [..., 16, 3] -> [..., 16, 3, 3]
-  torch::Tensor from_rotations(const torch::Tensor& rotations) const; // [..., 16, 3, 3] -> [..., 16, 3]
-  torch::Tensor clamp(const torch::Tensor& angles) const;             // into [lower, upper]
+  torch::Tensor to_axis_angle(const torch::Tensor& angles) const;      // [..., 16, 3] -> [..., 16, 3]
+  torch::Tensor to_rotations(const torch::Tensor& angles) const;       // [..., 16, 3] -> [..., 16, 3, 3]
+  torch::Tensor from_rotations(const torch::Tensor& rotations) const;  // [..., 16, 3, 3] -> [..., 16, 3]
+  torch::Tensor clamp(const torch::Tensor& angles) const;              // into [lower, upper]
   // Sum over joints and axes of how far the angles lie outside the limits, in radians: a hinge
   // energy that is 0 inside the limits. [..., 16, 3] -> [...]
   torch::Tensor limit_violation(const torch::Tensor& angles) const;

@@ -17,42 +17,35 @@ std::string shape_of(const torch::Tensor& t) {
 
 }  // namespace
 
-int64_t HandModel::check_forward_inputs(const torch::Tensor& rotations,
-                                        const torch::Tensor& translation,
+int64_t HandModel::check_forward_inputs(const torch::Tensor& rotations, const torch::Tensor& translation,
                                         const torch::Tensor& betas) const {
   const std::string who = "HandModel(" + kind_ + ", " + side_name(side_) + ")::forward: ";
-  check(rotations.defined() && rotations.dim() == 4 && rotations.size(1) == kNumJoints &&
-            rotations.size(2) == 3 && rotations.size(3) == 3,
+  check(rotations.defined() && rotations.dim() == 4 && rotations.size(1) == kNumJoints && rotations.size(2) == 3 &&
+            rotations.size(3) == 3,
         who + "rotations must have shape [B, 16, 3, 3], got " + shape_of(rotations));
   check(rotations.is_floating_point(), who + "rotations must be float32 or float64");
   const int64_t B = rotations.size(0);
-  check(!translation.defined() ||
-            (translation.dim() == 2 && translation.size(0) == B && translation.size(1) == 3),
-        who + "translation must have shape [" + std::to_string(B) + ", 3], got " +
-            shape_of(translation));
+  check(!translation.defined() || (translation.dim() == 2 && translation.size(0) == B && translation.size(1) == 3),
+        who + "translation must have shape [" + std::to_string(B) + ", 3], got " + shape_of(translation));
   if (betas.defined() && betas.numel() > 0) {
     check(num_betas() > 0, who + "this model has no shape space; pass no betas");
     check(betas.dim() == 2 && betas.size(0) == B && betas.size(1) <= num_betas(),
-          who + "betas must have shape [" + std::to_string(B) + ", <=" +
-              std::to_string(num_betas()) + "], got " + shape_of(betas));
+          who + "betas must have shape [" + std::to_string(B) + ", <=" + std::to_string(num_betas()) + "], got " +
+              shape_of(betas));
   }
   return B;
 }
 
-HandOutput HandModel::forward_axis_angle(const torch::Tensor& axis_angle,
-                                         const torch::Tensor& translation,
+HandOutput HandModel::forward_axis_angle(const torch::Tensor& axis_angle, const torch::Tensor& translation,
                                          const torch::Tensor& betas) const {
-  check(axis_angle.defined() && axis_angle.dim() == 3 && axis_angle.size(1) == kNumJoints &&
-            axis_angle.size(2) == 3,
-        "HandModel::forward_axis_angle: axis_angle must have shape [B, 16, 3], got " +
-            shape_of(axis_angle));
+  check(axis_angle.defined() && axis_angle.dim() == 3 && axis_angle.size(1) == kNumJoints && axis_angle.size(2) == 3,
+        "HandModel::forward_axis_angle: axis_angle must have shape [B, 16, 3], got " + shape_of(axis_angle));
   return forward(geometry::axis_angle_to_matrix(axis_angle), translation, betas);
 }
 
 HandOutput HandModel::forward_angles(const torch::Tensor& angles, const torch::Tensor& translation,
                                      const torch::Tensor& betas) const {
-  check(angles.defined() && angles.dim() == 3 && angles.size(1) == kNumJoints &&
-            angles.size(2) == 3,
+  check(angles.defined() && angles.dim() == 3 && angles.size(1) == kNumJoints && angles.size(2) == 3,
         "HandModel::forward_angles: angles must have shape [B, 16, 3], got " + shape_of(angles));
   return forward(anatomy_.to_rotations(angles), translation, betas);
 }
@@ -67,10 +60,9 @@ void HandModel::to(torch::Device device) {
 }
 
 geometry::TriMesh HandModel::mesh(const torch::Tensor& vertices) const {
-  check(vertices.defined() && vertices.dim() == 2 && vertices.size(0) == num_vertices() &&
-            vertices.size(1) == 3,
-        "HandModel::mesh: vertices must have shape [" + std::to_string(num_vertices()) +
-            ", 3] (one frame), got " + shape_of(vertices));
+  check(vertices.defined() && vertices.dim() == 2 && vertices.size(0) == num_vertices() && vertices.size(1) == 3,
+        "HandModel::mesh: vertices must have shape [" + std::to_string(num_vertices()) + ", 3] (one frame), got " +
+            shape_of(vertices));
   auto v = vertices.detach().to(torch::kCPU, torch::kFloat).contiguous();
   auto f = faces_.to(torch::kCPU).contiguous();
   auto va = v.accessor<float, 2>();
@@ -80,29 +72,25 @@ geometry::TriMesh HandModel::mesh(const torch::Tensor& vertices) const {
   for (int64_t i = 0; i < v.size(0); ++i) m.vertices.emplace_back(va[i][0], va[i][1], va[i][2]);
   m.faces.reserve(static_cast<size_t>(f.size(0)));
   for (int64_t i = 0; i < f.size(0); ++i)
-    m.faces.push_back({static_cast<int32_t>(fa[i][0]), static_cast<int32_t>(fa[i][1]),
-                       static_cast<int32_t>(fa[i][2])});
+    m.faces.push_back({static_cast<int32_t>(fa[i][0]), static_cast<int32_t>(fa[i][1]), static_cast<int32_t>(fa[i][2])});
   return m;
 }
 
-std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side,
-                                           const std::string& path) {
+std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side, const std::string& path) {
   if (kind == "webxr") {
-    const std::string file =
-        path.empty() ? asset_path("hand/" + side_name(side) + ".glb") : path;
+    const std::string file = path.empty() ? asset_path("hand/" + side_name(side) + ".glb") : path;
     return WebxrHandModel::load(file, side);
   }
   if (kind == "mano") {
-    check(!path.empty(),
-          "hand model 'mano' needs the path of MANO_" + std::string(side == Side::kLeft ? "LEFT" : "RIGHT") +
-              " converted to .safetensors (MANO is not redistributed; see docs/hand-model.md)");
+    check(!path.empty(), "hand model 'mano' needs the path of MANO_" +
+                             std::string(side == Side::kLeft ? "LEFT" : "RIGHT") +
+                             " converted to .safetensors (MANO is not redistributed; see docs/hand-model.md)");
     return ManoHandModel::load(path, side);
   }
   throw Error("unknown hand model '" + kind + "': use 'webxr' (default) or 'mano'");
 }
 
-std::unique_ptr<HandModel> load_hand_model(const std::string& kind, const std::string& side,
-                                           const std::string& path) {
+std::unique_ptr<HandModel> load_hand_model(const std::string& kind, const std::string& side, const std::string& path) {
   return load_hand_model(kind, parse_side(side), path);
 }
 

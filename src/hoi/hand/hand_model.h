@@ -14,10 +14,10 @@
 namespace hoi::hand {
 
 struct HandOutput {
-  torch::Tensor vertices;          // [B, V, 3] skinned mesh, world frame
-  torch::Tensor joints;            // [B, 16, 3] posed joints, MANO order
-  torch::Tensor keypoints;         // [B, 21, 3] the 16 joints, then tips thumb, index, middle, ring, pinky
-  torch::Tensor joint_rotations;   // [B, 16, 3, 3] global (world) rotation of each joint's frame
+  torch::Tensor vertices;         // [B, V, 3] skinned mesh, world frame
+  torch::Tensor joints;           // [B, 16, 3] posed joints, MANO order
+  torch::Tensor keypoints;        // [B, 21, 3] the 16 joints, then tips thumb, index, middle, ring, pinky
+  torch::Tensor joint_rotations;  // [B, 16, 3, 3] global (world) rotation of each joint's frame
 };
 
 // A skinned hand in its canonical frame (see docs/hand-model.md), driven with MANO's semantics:
@@ -34,7 +34,7 @@ class HandModel {
   const std::string& source() const { return source_; }  // the file it was loaded from
   int64_t num_vertices() const { return template_vertices_.size(0); }
   int64_t num_faces() const { return faces_.size(0); }
-  virtual int64_t num_betas() const { return 0; }        // shape coefficients forward() accepts
+  virtual int64_t num_betas() const { return 0; }  // shape coefficients forward() accepts
 
   const torch::Tensor& faces() const { return faces_; }                          // [F, 3] int64
   const torch::Tensor& template_vertices() const { return template_vertices_; }  // [V, 3] rest mesh
@@ -49,8 +49,7 @@ class HandModel {
   virtual HandOutput forward(const torch::Tensor& rotations, const torch::Tensor& translation = {},
                              const torch::Tensor& betas = {}) const = 0;
   // axis_angle [B, 16, 3] (MANO's pose vector, global orientation first).
-  HandOutput forward_axis_angle(const torch::Tensor& axis_angle,
-                                const torch::Tensor& translation = {},
+  HandOutput forward_axis_angle(const torch::Tensor& axis_angle, const torch::Tensor& translation = {},
                                 const torch::Tensor& betas = {}) const;
   // angles [B, 16, 3] anatomical (twist, spread, bend) per joint, see HandAnatomy.
   HandOutput forward_angles(const torch::Tensor& angles, const torch::Tensor& translation = {},
@@ -81,8 +80,7 @@ class HandModel {
 
 // The hand models hoigpt knows: "webxr" (default; `path` empty = the asset from `make setup`) and
 // "mano" (`path` = MANO arrays converted to .safetensors, see docs/hand-model.md).
-std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side,
-                                           const std::string& path = "");
+std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side, const std::string& path = "");
 std::unique_ptr<HandModel> load_hand_model(const std::string& kind, const std::string& side,
                                            const std::string& path = "");
 

@@ -20,7 +20,8 @@ HandSubset make_hand_subset(const HandModel& model, int n) {
   s.rest_tips = model.rest_keypoints().narrow(0, 16, 5).to(torch::kFloat32);
   const auto v = model.template_vertices().to(torch::kFloat64);
   const auto f = model.faces();
-  auto a = v.index_select(0, f.select(1, 0)), b = v.index_select(0, f.select(1, 1)), c = v.index_select(0, f.select(1, 2));
+  auto a = v.index_select(0, f.select(1, 0)), b = v.index_select(0, f.select(1, 1)),
+       c = v.index_select(0, f.select(1, 2));
   const double area = 0.5 * torch::cross(b - a, c - a, 1).norm(2, 1).sum().item<double>();
   s.vertex_area_m2 = area / static_cast<double>(s.vertex_ids.size(0));
   return s;
@@ -35,7 +36,8 @@ HandPoints pose_subset(const HandSubset& h, const torch::Tensor& rotations, cons
   return p;
 }
 
-HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2], const torch::Tensor translations[2]) {
+HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2],
+                           const torch::Tensor translations[2]) {
   auto l = pose_subset(hands[0], rotations[0], translations[0]);
   auto r = pose_subset(hands[1], rotations[1], translations[1]);
   return {torch::cat({l.vertices, r.vertices}, 1), torch::cat({l.keypoints, r.keypoints}, 1)};

@@ -25,6 +25,7 @@ struct HandPoints {
 // rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
 HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
 // Both hands, left then right: vertices [N, 2K, 3] and keypoints [N, 42, 3].
-HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2], const torch::Tensor translations[2]);
+HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2],
+                           const torch::Tensor translations[2]);
 
 }  // namespace hoi::hand

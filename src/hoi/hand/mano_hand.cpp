@@ -20,19 +20,18 @@ torch::Tensor array(const io::SafetensorsFile& file, const std::string& path, co
   check(file.has(name), path + ": no array '" + name + "' (expected shape " + shape_string(shape) +
                             "); convert every array of MANO's .pkl, see docs/hand-model.md");
   const torch::Tensor& t = file.tensors.at(name);
-  check(t.sizes().vec() == shape, path + ": array '" + name + "' has shape " +
-                                      shape_string(t.sizes()) + ", expected " + shape_string(shape));
+  check(t.sizes().vec() == shape,
+        path + ": array '" + name + "' has shape " + shape_string(t.sizes()) + ", expected " + shape_string(shape));
   if (integral) {
-    check(!t.is_floating_point() && t.scalar_type() != torch::kBool,
-          path + ": array '" + name + "' must hold integers (I64/I32), got " +
-              std::string(c10::toString(t.scalar_type())));
+    check(!t.is_floating_point() && t.scalar_type() != torch::kBool, path + ": array '" + name +
+                                                                         "' must hold integers (I64/I32), got " +
+                                                                         std::string(c10::toString(t.scalar_type())));
     return t.to(torch::kLong).contiguous();
   }
-  check(t.is_floating_point(), path + ": array '" + name + "' must hold floats (F32/F64), got " +
-                                   std::string(c10::toString(t.scalar_type())));
+  check(t.is_floating_point(),
+        path + ": array '" + name + "' must hold floats (F32/F64), got " + std::string(c10::toString(t.scalar_type())));
   auto f = t.to(torch::kFloat).contiguous();
-  check(torch::isfinite(f).all().item<bool>(),
-        path + ": array '" + name + "' has NaN or infinite values");
+  check(torch::isfinite(f).all().item<bool>(), path + ": array '" + name + "' has NaN or infinite values");
   return f;
 }
 
@@ -51,12 +50,14 @@ std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side
   m->kind_ = "mano";
   m->source_ = path;
   m->template_vertices_ = array(file, path, "v_template", {V, 3});  // [778, 3]
-  m->shapedirs_ = array(file, path, "shapedirs", {V, 3, kBetas}).reshape({V * 3, kBetas}).t().contiguous();  // [10, V*3]
-  m->posedirs_ = array(file, path, "posedirs", {V, 3, kPoseBasis}).reshape({V * 3, kPoseBasis}).t().contiguous();  // [135, V*3]
-  m->j_regressor_ = array(file, path, "J_regressor", {kNumJoints, V});  // [16, 778]
-  auto weights = array(file, path, "weights", {V, kNumJoints});          // [778, 16]
-  auto kintree = array(file, path, "kintree_table", {2, kNumJoints}, true);  // [2, 16]
-  m->faces_ = array(file, path, "f", {kFaces, 3}, true);                 // [1538, 3]
+  m->shapedirs_ =
+      array(file, path, "shapedirs", {V, 3, kBetas}).reshape({V * 3, kBetas}).t().contiguous();  // [10, V*3]
+  m->posedirs_ =
+      array(file, path, "posedirs", {V, 3, kPoseBasis}).reshape({V * 3, kPoseBasis}).t().contiguous();  // [135, V*3]
+  m->j_regressor_ = array(file, path, "J_regressor", {kNumJoints, V});                                  // [16, 778]
+  auto weights = array(file, path, "weights", {V, kNumJoints});                                         // [778, 16]
+  auto kintree = array(file, path, "kintree_table", {2, kNumJoints}, true);                             // [2, 16]
+  m->faces_ = array(file, path, "f", {kFaces, 3}, true);                                                // [1538, 3]
   m->hands_components_ = array(file, path, "hands_components", {kPcaComponents, kPcaComponents});
   m->hands_mean_ = array(file, path, "hands_mean", {kPcaComponents});
 
@@ -64,20 +65,18 @@ std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side
   for (int j = 0; j < kNumJoints; ++j) {
     check(kt[1][j] == j, path + ": kintree_table row 1 must list the joints 0..15 in order");
     check(j == 0 || kt[0][j] == mano_parents()[static_cast<size_t>(j)],
-          path + ": kintree_table gives joint " + std::to_string(j) + " the parent " +
-              std::to_string(kt[0][j]) + ", MANO's tree has " +
-              std::to_string(mano_parents()[static_cast<size_t>(j)]));
+          path + ": kintree_table gives joint " + std::to_string(j) + " the parent " + std::to_string(kt[0][j]) +
+              ", MANO's tree has " + std::to_string(mano_parents()[static_cast<size_t>(j)]));
   }
   check(m->faces_.min().item<int64_t>() >= 0 && m->faces_.max().item<int64_t>() < V,
         path + ": array 'f' indexes vertices outside 0.." + std::to_string(V - 1));
   check(weights.min().item<float>() >= 0, path + ": array 'weights' has negative weights");
   auto sums = weights.sum(1);  // [778]
-  check(((sums - 1).abs() < 1e-3).all().item<bool>(),
-        path + ": array 'weights' has rows that do not sum to 1");
+  check(((sums - 1).abs() < 1e-3).all().item<bool>(), path + ": array 'weights' has rows that do not sum to 1");
   m->skinning_weights_ = weights / sums.unsqueeze(1);
 
   m->tip_index_ = torch::tensor(std::vector<int64_t>(tip_vertices().begin(), tip_vertices().end()));
-  m->rest_joints_ = torch::matmul(m->j_regressor_, m->template_vertices_);  // [16, 3]
+  m->rest_joints_ = torch::matmul(m->j_regressor_, m->template_vertices_);                                   // [16, 3]
   m->rest_keypoints_ = torch::cat({m->rest_joints_, m->template_vertices_.index_select(0, m->tip_index_)});  // [21, 3]
 
   // MANO's right hand points its fingers along -x, the left along +x.
@@ -85,8 +84,8 @@ std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side
   check(side == Side::kRight ? forward < 0 : forward > 0,
         path + ": this looks like MANO's " + side_name(side == Side::kRight ? Side::kLeft : Side::kRight) +
             " hand, but it was loaded as the " + side_name(side) + " one; pass the matching side or file");
-  m->anatomy_ = HandAnatomy::build(side, m->rest_keypoints_,
-                                   HandAnatomy::skeleton_pad_directions(side, m->rest_keypoints_));
+  m->anatomy_ =
+      HandAnatomy::build(side, m->rest_keypoints_, HandAnatomy::skeleton_pad_directions(side, m->rest_keypoints_));
   return m;
 }
 
@@ -105,14 +104,14 @@ HandOutput ManoHandModel::forward(const torch::Tensor& rotations, const torch::T
   }
   auto eye = torch::eye(3, opt);
   auto pose_feature = (rotations.narrow(1, 1, kNumJoints - 1) - eye).reshape({B, kPoseBasis});  // [B, 135]
-  auto posed = shaped + torch::matmul(pose_feature, posedirs_.to(opt)).reshape({B, V, 3});    // [B, V, 3]
+  auto posed = shaped + torch::matmul(pose_feature, posedirs_.to(opt)).reshape({B, V, 3});      // [B, V, 3]
 
   Kinematics fk = forward_kinematics(rotations, J);
   HandOutput out;
   out.vertices = skin_vertices(fk, J, posed, skinning_weights_.to(opt));  // [B, V, 3]
   out.joints = fk.positions;                                              // [B, 16, 3]
   out.keypoints = torch::cat({fk.positions, out.vertices.index_select(1, tip_index_.to(opt.device()))},
-                             1);  // [B, 21, 3]
+                             1);       // [B, 21, 3]
   out.joint_rotations = fk.rotations;  // [B, 16, 3, 3]
   add_translation(out, translation);
   return out;

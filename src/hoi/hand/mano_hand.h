@@ -16,8 +16,7 @@ namespace hoi::hand {
 // added to every output point. Tips are the vertices tip_vertices().
 class ManoHandModel : public HandModel {
  public:
-  static constexpr int64_t kVertices = 778, kFaces = 1538, kBetas = 10, kPoseBasis = 135,
-                           kPcaComponents = 45;
+  static constexpr int64_t kVertices = 778, kFaces = 1538, kBetas = 10, kPoseBasis = 135, kPcaComponents = 45;
 
   // Reads the arrays v_template [778,3], shapedirs [778,3,10], posedirs [778,3,135],
   // J_regressor [16,778], weights [778,16], kintree_table [2,16], f [1538,3],

@@ -14,6 +14,7 @@ namespace {
 using Degrees = std::array<std::array<float, 3>, kNumJoints>;
 
 // Rows in MANO order: wrist; index, middle, pinky, ring (MCP, PIP, DIP); thumb (CMC, MCP, IP).
+// clang-format off
 const std::map<std::string, Degrees>& table() {
   static const std::map<std::string, Degrees> poses = {
       {"rest", Degrees{}},
@@ -55,12 +56,12 @@ const std::map<std::string, Degrees>& table() {
   };
   return poses;
 }
+// clang-format on
 
 }  // namespace
 
 const std::vector<std::string>& pose_names() {
-  static const std::vector<std::string> names = {"rest", "fist", "pinch", "power", "precision",
-                                                 "lateral"};
+  static const std::vector<std::string> names = {"rest", "fist", "pinch", "power", "precision", "lateral"};
   return names;
 }
 

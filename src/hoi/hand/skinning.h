@@ -17,13 +17,12 @@ struct Kinematics {
 Kinematics forward_kinematics(const torch::Tensor& rotations, const torch::Tensor& rest_joints);
 
 // v' = sum_j w_j G_j T(-J_j) v. rest_vertices [V, 3] or [B, V, 3]; weights [V, 16] -> [B, V, 3].
-torch::Tensor skin_vertices(const Kinematics& fk, const torch::Tensor& rest_joints,
-                            const torch::Tensor& rest_vertices, const torch::Tensor& weights);
+torch::Tensor skin_vertices(const Kinematics& fk, const torch::Tensor& rest_joints, const torch::Tensor& rest_vertices,
+                            const torch::Tensor& weights);
 
 // The five tips as points rigidly attached to their distal joints (tip_parents()):
 // rest_tips [5, 3] or [B, 5, 3] -> [B, 5, 3].
-torch::Tensor attach_tips(const Kinematics& fk, const torch::Tensor& rest_joints,
-                          const torch::Tensor& rest_tips);
+torch::Tensor attach_tips(const Kinematics& fk, const torch::Tensor& rest_joints, const torch::Tensor& rest_tips);
 
 // Adds translation [B, 3] (nothing when undefined) to the output's vertices, joints and keypoints.
 void add_translation(HandOutput& out, const torch::Tensor& translation);

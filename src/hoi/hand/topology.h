@@ -8,9 +8,9 @@
 
 namespace hoi::hand {
 
+using hoi::parse_side;
 using hoi::Side;  // core/side.h, with side_name and parse_side
 using hoi::side_name;
-using hoi::parse_side;
 
 constexpr int kNumJoints = 16;
 constexpr int kNumTips = 5;
@@ -21,12 +21,26 @@ constexpr int kNumKeypoints = kNumJoints + kNumTips;
 // chain c, k = 0 the MCP/CMC), then the fingertips. Indices below 16 are also joint indices.
 enum Keypoint : int {
   kWrist = 0,
-  kIndexMcp, kIndexPip, kIndexDip,
-  kMiddleMcp, kMiddlePip, kMiddleDip,
-  kPinkyMcp, kPinkyPip, kPinkyDip,
-  kRingMcp, kRingPip, kRingDip,
-  kThumbCmc, kThumbMcp, kThumbIp,
-  kThumbTip, kIndexTip, kMiddleTip, kRingTip, kPinkyTip,
+  kIndexMcp,
+  kIndexPip,
+  kIndexDip,
+  kMiddleMcp,
+  kMiddlePip,
+  kMiddleDip,
+  kPinkyMcp,
+  kPinkyPip,
+  kPinkyDip,
+  kRingMcp,
+  kRingPip,
+  kRingDip,
+  kThumbCmc,
+  kThumbMcp,
+  kThumbIp,
+  kThumbTip,
+  kIndexTip,
+  kMiddleTip,
+  kRingTip,
+  kPinkyTip,
 };
 
 const std::array<int, kNumJoints>& mano_parents();  // -1 for the wrist

@@ -71,8 +71,8 @@ std::vector<Affine> world_transforms(const tinygltf::Model& g, const std::string
   for (size_t i = 0; i < n; ++i)
     for (int c : g.nodes[i].children) {
       check(c >= 0 && static_cast<size_t>(c) < n && parent[static_cast<size_t>(c)] < 0,
-            path + ": node '" + g.nodes[i].name + "' lists a bad or shared child " +
-                std::to_string(c) + "; the file is not a valid glTF tree");
+            path + ": node '" + g.nodes[i].name + "' lists a bad or shared child " + std::to_string(c) +
+                "; the file is not a valid glTF tree");
       parent[static_cast<size_t>(c)] = static_cast<int>(i);
     }
   std::vector<Affine> world(n);
@@ -95,11 +95,10 @@ std::vector<Affine> world_transforms(const tinygltf::Model& g, const std::string
 }
 
 // Accessor `index` as count x `components` doubles; normalised integers scaled as glTF defines.
-std::vector<double> read_accessor(const tinygltf::Model& g, int index, int components,
-                                  const std::string& what, const std::string& path) {
+std::vector<double> read_accessor(const tinygltf::Model& g, int index, int components, const std::string& what,
+                                  const std::string& path) {
   const std::string where = path + ": " + what;
-  check(index >= 0 && static_cast<size_t>(index) < g.accessors.size(),
-        where + " has no valid accessor");
+  check(index >= 0 && static_cast<size_t>(index) < g.accessors.size(), where + " has no valid accessor");
   const tinygltf::Accessor& acc = g.accessors[static_cast<size_t>(index)];
   check(!acc.sparse.isSparse, where + " uses a sparse accessor, which hoigpt does not read");
   check(tinygltf::GetNumComponentsInType(static_cast<uint32_t>(acc.type)) == components,
@@ -108,8 +107,7 @@ std::vector<double> read_accessor(const tinygltf::Model& g, int index, int compo
   check(acc.bufferView >= 0 && static_cast<size_t>(acc.bufferView) < g.bufferViews.size(),
         where + " has no buffer view");
   const tinygltf::BufferView& view = g.bufferViews[static_cast<size_t>(acc.bufferView)];
-  check(view.buffer >= 0 && static_cast<size_t>(view.buffer) < g.buffers.size(),
-        where + " points at a missing buffer");
+  check(view.buffer >= 0 && static_cast<size_t>(view.buffer) < g.buffers.size(), where + " points at a missing buffer");
   const std::vector<unsigned char>& data = g.buffers[static_cast<size_t>(view.buffer)].data;
   const int csize = tinygltf::GetComponentSizeInBytes(static_cast<uint32_t>(acc.componentType));
   check(csize > 0, where + " has an unknown component type " + std::to_string(acc.componentType));
@@ -127,17 +125,49 @@ std::vector<double> read_accessor(const tinygltf::Model& g, int index, int compo
       const unsigned char* q = p + c * csize;
       double v = 0;
       switch (acc.componentType) {
-        case TINYGLTF_COMPONENT_TYPE_FLOAT: { float f; std::memcpy(&f, q, 4); v = f; break; }
-        case TINYGLTF_COMPONENT_TYPE_DOUBLE: { double d; std::memcpy(&d, q, 8); v = d; break; }
+        case TINYGLTF_COMPONENT_TYPE_FLOAT: {
+          float f;
+          std::memcpy(&f, q, 4);
+          v = f;
+          break;
+        }
+        case TINYGLTF_COMPONENT_TYPE_DOUBLE: {
+          double d;
+          std::memcpy(&d, q, 8);
+          v = d;
+          break;
+        }
         case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: v = *q / (acc.normalized ? 255.0 : 1.0); break;
         case TINYGLTF_COMPONENT_TYPE_BYTE: {
-          int8_t b; std::memcpy(&b, q, 1); v = acc.normalized ? std::fmax(b / 127.0, -1.0) : b; break; }
+          int8_t b;
+          std::memcpy(&b, q, 1);
+          v = acc.normalized ? std::fmax(b / 127.0, -1.0) : b;
+          break;
+        }
         case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
-          uint16_t s; std::memcpy(&s, q, 2); v = s / (acc.normalized ? 65535.0 : 1.0); break; }
+          uint16_t s;
+          std::memcpy(&s, q, 2);
+          v = s / (acc.normalized ? 65535.0 : 1.0);
+          break;
+        }
         case TINYGLTF_COMPONENT_TYPE_SHORT: {
-          int16_t s; std::memcpy(&s, q, 2); v = acc.normalized ? std::fmax(s / 32767.0, -1.0) : s; break; }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: { uint32_t u; std::memcpy(&u, q, 4); v = u; break; }
-        case TINYGLTF_COMPONENT_TYPE_INT: { int32_t s; std::memcpy(&s, q, 4); v = s; break; }
+          int16_t s;
+          std::memcpy(&s, q, 2);
+          v = acc.normalized ? std::fmax(s / 32767.0, -1.0) : s;
+          break;
+        }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
+          uint32_t u;
+          std::memcpy(&u, q, 4);
+          v = u;
+          break;
+        }
+        case TINYGLTF_COMPONENT_TYPE_INT: {
+          int32_t s;
+          std::memcpy(&s, q, 4);
+          v = s;
+          break;
+        }
         default: throw Error(where + " has an unsupported component type");
       }
       out[i * static_cast<size_t>(components) + static_cast<size_t>(c)] = v;
@@ -149,7 +179,11 @@ std::vector<double> read_accessor(const tinygltf::Model& g, int index, int compo
 // The WebXR hand joints and where each goes in MANO's skeleton: `joint` receives the node's skin
 // weights; `keypoint` (or -1) is the MANO keypoint at the node's origin. The four non-thumb
 // metacarpals stay rigid with the wrist; each *-tip node's weights fold into its distal joint.
-struct JointMap { const char* name; int joint; int keypoint; };
+struct JointMap {
+  const char* name;
+  int joint;
+  int keypoint;
+};
 constexpr std::array<JointMap, 25> kWebxrJoints = {{
     {"wrist", kWrist, kWrist},
     {"thumb-metacarpal", kThumbCmc, kThumbCmc},
@@ -189,8 +223,7 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   tinygltf::TinyGLTF loader;
   std::string err, warn;
   check(loader.LoadBinaryFromFile(&g, &err, &warn, path),
-        path + ": not a readable glTF binary (.glb): " + err +
-            " (run `make setup` to fetch the WebXR hand again)");
+        path + ": not a readable glTF binary (.glb): " + err + " (run `make setup` to fetch the WebXR hand again)");
   check(g.skins.size() == 1, path + ": expected one skin, found " + std::to_string(g.skins.size()));
   const tinygltf::Skin& skin = g.skins[0];
   int mesh_node = -1;
@@ -198,7 +231,8 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
     if (g.nodes[i].mesh >= 0 && g.nodes[i].skin == 0) mesh_node = static_cast<int>(i);
   check(mesh_node >= 0, path + ": no node carries the skinned mesh");
   const int mesh_index = g.nodes[static_cast<size_t>(mesh_node)].mesh;
-  check(static_cast<size_t>(mesh_index) < g.meshes.size() && g.meshes[static_cast<size_t>(mesh_index)].primitives.size() == 1,
+  check(static_cast<size_t>(mesh_index) < g.meshes.size() &&
+            g.meshes[static_cast<size_t>(mesh_index)].primitives.size() == 1,
         path + ": the skinned mesh must have exactly one primitive");
   const tinygltf::Primitive& prim = g.meshes[static_cast<size_t>(mesh_index)].primitives[0];
   check(prim.mode == -1 || prim.mode == TINYGLTF_MODE_TRIANGLES,
@@ -231,18 +265,16 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
     }
   }
   for (size_t k = 0; k < num_skin; ++k)
-    check(mano_joint_of[k] >= 0, path + ": skin joint '" +
-                                     g.nodes[static_cast<size_t>(skin.joints[k])].name +
-                                     "' is not a WebXR hand joint");
+    check(mano_joint_of[k] >= 0,
+          path + ": skin joint '" + g.nodes[static_cast<size_t>(skin.joints[k])].name + "' is not a WebXR hand joint");
 
   // Bind pose: the mesh as displayed is sum_k w_k World_k IBM_k v (glTF ignores the mesh node's
   // own transform for skinned meshes).
   std::vector<Affine> bind(num_skin);
   if (skin.inverseBindMatrices >= 0) {
     auto ibm = read_accessor(g, skin.inverseBindMatrices, 16, "inverseBindMatrices", path);
-    check(ibm.size() == 16 * num_skin, path + ": inverseBindMatrices has " +
-                                           std::to_string(ibm.size() / 16) + " matrices for " +
-                                           std::to_string(num_skin) + " joints");
+    check(ibm.size() == 16 * num_skin, path + ": inverseBindMatrices has " + std::to_string(ibm.size() / 16) +
+                                           " matrices for " + std::to_string(num_skin) + " joints");
     for (size_t k = 0; k < num_skin; ++k)
       bind[k] = world[static_cast<size_t>(skin.joints[k])] * from_column_major(&ibm[16 * k]);
   } else {
@@ -310,8 +342,8 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   m->side_ = side;
   m->kind_ = "webxr";
   m->source_ = path;
-  m->template_vertices_ = torch::empty({V, 3});                 // [V, 3]
-  m->skinning_weights_ = torch::empty({V, kNumJoints});         // [V, 16]
+  m->template_vertices_ = torch::empty({V, 3});          // [V, 3]
+  m->skinning_weights_ = torch::empty({V, kNumJoints});  // [V, 16]
   auto tv = m->template_vertices_.accessor<float, 2>();
   auto sw = m->skinning_weights_.accessor<float, 2>();
   for (int64_t v = 0; v < V; ++v) {
@@ -331,14 +363,13 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
     Vec3f p = canonical(keypoint_file[static_cast<size_t>(i)]);
     kp[i][0] = p.x, kp[i][1] = p.y, kp[i][2] = p.z;
   }
-  m->rest_joints_ = m->rest_keypoints_.narrow(0, 0, kNumJoints).clone();  // [16, 3]
+  m->rest_joints_ = m->rest_keypoints_.narrow(0, 0, kNumJoints).clone();       // [16, 3]
   m->rest_tips_ = m->rest_keypoints_.narrow(0, kNumJoints, kNumTips).clone();  // [5, 3]
 
   // The thumb lies on the palm side (-y); the mirror hand would put it at +y.
   const double thumb_y = (kp[kThumbMcp][1] + kp[kThumbIp][1] + kp[kThumbTip][1]) / 3.0;
   check(thumb_y < 0, path + ": this looks like a " + side_name(side == Side::kLeft ? Side::kRight : Side::kLeft) +
-                         " hand, but it was loaded as the " + side_name(side) +
-                         " one; pass the matching side or file");
+                         " hand, but it was loaded as the " + side_name(side) + " one; pass the matching side or file");
 
   auto pads = torch::empty({kNumJoints, 3});  // [16, 3]
   auto pa = pads.accessor<float, 2>();
@@ -357,14 +388,14 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   for (int64_t f = 0; f < F; ++f)
     for (int c = 0; c < 3; ++c) {
       const double i = indices[static_cast<size_t>(3 * f + c)];
-      check(i >= 0 && i < static_cast<double>(V),
-            path + ": face " + std::to_string(f) + " indexes vertex " +
-                std::to_string(static_cast<int64_t>(i)) + " of " + std::to_string(V));
+      check(i >= 0 && i < static_cast<double>(V), path + ": face " + std::to_string(f) + " indexes vertex " +
+                                                      std::to_string(static_cast<int64_t>(i)) + " of " +
+                                                      std::to_string(V));
       fa[f][c] = static_cast<int64_t>(i);
     }
 
   m->canonical_from_file_ = torch::tensor({ex.x, ex.y, ex.z, ey.x, ey.y, ey.z, ez.x, ez.y, ez.z})
-                                .reshape({3, 3});  // [3, 3], rows = canonical axes in file space
+                                .reshape({3, 3});               // [3, 3], rows = canonical axes in file space
   m->file_wrist_ = torch::tensor({wrist.x, wrist.y, wrist.z});  // [3]
   return m;
 }
@@ -377,9 +408,9 @@ HandOutput WebxrHandModel::forward(const torch::Tensor& rotations, const torch::
   Kinematics fk = forward_kinematics(rotations, J);
   HandOutput out;
   out.vertices = skin_vertices(fk, J, template_vertices_.to(opt), skinning_weights_.to(opt));  // [B, V, 3]
-  out.joints = fk.positions;                                                                  // [B, 16, 3]
-  out.keypoints = torch::cat({fk.positions, attach_tips(fk, J, rest_tips_.to(opt))}, 1);     // [B, 21, 3]
-  out.joint_rotations = fk.rotations;                                                         // [B, 16, 3, 3]
+  out.joints = fk.positions;                                                                   // [B, 16, 3]
+  out.keypoints = torch::cat({fk.positions, attach_tips(fk, J, rest_tips_.to(opt))}, 1);       // [B, 21, 3]
+  out.joint_rotations = fk.rotations;                                                          // [B, 16, 3, 3]
   add_translation(out, translation);
   return out;
 }

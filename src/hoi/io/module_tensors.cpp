@@ -30,7 +30,8 @@ void load_module_tensors(torch::nn::Module& module, const std::map<std::string, 
       throw Error(source + ": tensor '" + name + "' has shape " + c10::str(it->second.sizes()) + ", the config needs " +
                   c10::str(dst.sizes()));
     if (!torch::isfinite(it->second.to(torch::kFloat64)).all().item<bool>())
-      throw Error(source + ": tensor '" + name + "' holds NaN or Inf values (a diverged run? retrain with a lower --lr)");
+      throw Error(source + ": tensor '" + name +
+                  "' holds NaN or Inf values (a diverged run? retrain with a lower --lr)");
     dst.copy_(it->second.to(dst.scalar_type()));
     used.insert(name);
   };

@@ -5,13 +5,13 @@
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
 
+#include <unistd.h>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <sstream>
-#include <unistd.h>
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
@@ -67,7 +67,8 @@ void append_u64_le(std::string& out, uint64_t v) {
 
 }  // namespace
 
-const std::string& SafetensorsFile::meta(const std::string& key, const std::string& source, const std::string& fix) const {
+const std::string& SafetensorsFile::meta(const std::string& key, const std::string& source,
+                                         const std::string& fix) const {
   auto it = metadata.find(key);
   if (it == metadata.end()) throw Error(where(source) + ": metadata '" + key + "' is missing" + fix);
   return it->second;
@@ -92,17 +93,19 @@ const torch::Tensor& SafetensorsFile::at(const std::string& name, const std::str
   if (it == tensors.end()) {
     std::string names;
     for (const auto& kv : tensors) names += (names.empty() ? "" : ", ") + kv.first;
-    throw Error(where(source) + ": has no tensor '" + name + "' (it has: " +
-                (names.empty() ? std::string("none") : names) + ")");
+    throw Error(where(source) + ": has no tensor '" + name +
+                "' (it has: " + (names.empty() ? std::string("none") : names) + ")");
   }
   return it->second;
 }
 
 SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& source) {
-  if (bytes.size() < 8) fail(source, "shorter than the 8-byte header length (" + std::to_string(bytes.size()) + " bytes)");
+  if (bytes.size() < 8)
+    fail(source, "shorter than the 8-byte header length (" + std::to_string(bytes.size()) + " bytes)");
   const auto* raw = reinterpret_cast<const unsigned char*>(bytes.data());
   uint64_t header_len = read_u64_le(raw);
-  if (header_len > kMaxHeaderBytes) fail(source, "header length " + std::to_string(header_len) + " exceeds the 100 MB limit");
+  if (header_len > kMaxHeaderBytes)
+    fail(source, "header length " + std::to_string(header_len) + " exceeds the 100 MB limit");
   if (header_len > bytes.size() - 8)
     fail(source, "header length " + std::to_string(header_len) + " runs past the end of the file (" +
                      std::to_string(bytes.size()) + " bytes): truncated?");
@@ -157,9 +160,8 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& s
       fail(source, ctx + ": data ends at byte " + std::to_string(end) + " but the data section has only " +
                        std::to_string(data_size) + " bytes: truncated?");
     if (end - begin != numel * dt->bytes)
-      fail(source, ctx + ": " + std::to_string(end - begin) + " bytes of data for shape with " +
-                       std::to_string(numel) + " " + dt->name + " elements (" + std::to_string(numel * dt->bytes) +
-                       " bytes expected)");
+      fail(source, ctx + ": " + std::to_string(end - begin) + " bytes of data for shape with " + std::to_string(numel) +
+                       " " + dt->name + " elements (" + std::to_string(numel * dt->bytes) + " bytes expected)");
     spans.emplace_back(begin, end);
     auto t = torch::empty(shape, torch::TensorOptions().dtype(dt->type));
     if (numel > 0) std::memcpy(t.data_ptr(), bytes.data() + data_begin + begin, end - begin);
@@ -171,9 +173,7 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& s
   return out;
 }
 
-SafetensorsFile load_safetensors(const std::string& path) {
-  return parse_safetensors(read_file(path), path);
-}
+SafetensorsFile load_safetensors(const std::string& path) { return parse_safetensors(read_file(path), path); }
 
 std::string serialize_safetensors(const std::map<std::string, torch::Tensor>& tensors,
                                   const std::map<std::string, std::string>& metadata) {
@@ -185,8 +185,9 @@ std::string serialize_safetensors(const std::map<std::string, torch::Tensor>& te
     if (name == "__metadata__") throw Error("a tensor may not be named '__metadata__'");
     if (!tensor.defined()) throw Error("tensor '" + name + "' is undefined and cannot be saved");
     const DtypeInfo* dt = dtype_by_type(tensor.scalar_type());
-    if (!dt) throw Error("tensor '" + name + "' has dtype " + std::string(c10::toString(tensor.scalar_type())) +
-                         ", which safetensors in hoigpt does not store; convert it (e.g. to float32)");
+    if (!dt)
+      throw Error("tensor '" + name + "' has dtype " + std::string(c10::toString(tensor.scalar_type())) +
+                  ", which safetensors in hoigpt does not store; convert it (e.g. to float32)");
     auto cpu = tensor.detach().to(torch::kCPU).contiguous();
     uint64_t n = static_cast<uint64_t>(cpu.numel()) * dt->bytes;
     header[name] = {{"dtype", dt->name}, {"shape", cpu.sizes().vec()}, {"data_offsets", {offset, offset + n}}};

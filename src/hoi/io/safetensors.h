@@ -14,8 +14,8 @@
 namespace hoi::io {
 
 struct SafetensorsFile {
-  std::map<std::string, torch::Tensor> tensors;    // CPU, contiguous
-  std::map<std::string, std::string> metadata;     // the "__metadata__" object
+  std::map<std::string, torch::Tensor> tensors;  // CPU, contiguous
+  std::map<std::string, std::string> metadata;   // the "__metadata__" object
 
   bool has(const std::string& name) const { return tensors.count(name) > 0; }
   // The tensor `name`; throws hoi::Error naming `source` and the missing tensor.
@@ -34,6 +34,5 @@ void save_safetensors(const std::string& path, const std::map<std::string, torch
                       const std::map<std::string, std::string>& metadata = {});
 std::string serialize_safetensors(const std::map<std::string, torch::Tensor>& tensors,
                                   const std::map<std::string, std::string>& metadata = {});
-
 
 }  // namespace hoi::io

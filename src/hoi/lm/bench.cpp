@@ -1,8 +1,8 @@
 #include "hoi/lm/bench.h"
 
-#include <nlohmann/json.hpp>
 #include <torch/optim/adamw.h>
 #include <torch/utils.h>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <iostream>
@@ -55,8 +55,9 @@ double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_
   const double S = static_cast<double>(source), T = static_cast<double>(target);
   // 2 FLOPs per multiply-add; attention scores and weighted sums are 2 * q * k * inner each.
   double enc = c.num_layers * (S * (attn_proj + ff) + 2 * S * S * inner);
-  double dec = c.num_decoder_layers * (T * (attn_proj + ff) + 2 * T * T * inner +  // self-attention
-                                       T * 2 * d * inner + S * 2 * d * inner + 2 * T * S * inner);  // cross (q, o; k, v of the memory)
+  double dec = c.num_decoder_layers *
+               (T * (attn_proj + ff) + 2 * T * T * inner +                   // self-attention
+                T * 2 * d * inner + S * 2 * d * inner + 2 * T * S * inner);  // cross (q, o; k, v of the memory)
   double head = T * d * static_cast<double>(c.vocab_size);
   return 2.0 * static_cast<double>(batch) * (enc + dec + head);
 }
@@ -85,7 +86,8 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
     for (auto& p : model->parameters()) entry.parameters += p.numel();
     const int tokens = name == "base" ? o.base_tokens : o.small_tokens;
     for (int b : o.batches) {
-      std::cerr << "lm bench: " << name << " decode batch " << b << ", " << tokens << " tokens: cached ..." << std::flush;
+      std::cerr << "lm bench: " << name << " decode batch " << b << ", " << tokens << " tokens: cached ..."
+                << std::flush;
       const double cached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, true);
       std::cerr << " " << cached << " tok/s, uncached ..." << std::flush;
       const double uncached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, false);
@@ -96,9 +98,11 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
     model->train();
     torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(1e-4));
     const int64_t V = model->config().vocab_size;
-    auto ids = torch::randint(3, V, {o.train_batch, o.train_source}, torch::TensorOptions().dtype(torch::kLong).device(o.device));
+    auto ids = torch::randint(3, V, {o.train_batch, o.train_source},
+                              torch::TensorOptions().dtype(torch::kLong).device(o.device));
     auto mask = torch::ones_like(ids);
-    auto labels = torch::randint(3, V, {o.train_batch, o.train_target}, torch::TensorOptions().dtype(torch::kLong).device(o.device));
+    auto labels = torch::randint(3, V, {o.train_batch, o.train_target},
+                                 torch::TensorOptions().dtype(torch::kLong).device(o.device));
     auto one_step = [&] {
       opt.zero_grad();
       auto loss = model->loss(ids, mask, labels);
@@ -115,8 +119,8 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
     const double flops = 3.0 * t5_forward_flops(model->config(), o.train_batch, o.train_source, o.train_target);
     const double tps = static_cast<double>(o.train_batch) * (o.train_source + o.train_target) / per_step;
     std::cerr << " " << per_step << " s/step, " << tps << " tok/s, " << flops / per_step / 1e9 << " GFLOP/s\n";
-    entry.train = {per_step, tps, flops / per_step / 1e9, flops / per_step / 1e9 / roof, o.train_batch, o.train_source,
-                   o.train_target};
+    entry.train = {per_step,       tps,           flops / per_step / 1e9, flops / per_step / 1e9 / roof, o.train_batch,
+                   o.train_source, o.train_target};
     model->eval();
     out.models.push_back(entry);
   }
@@ -130,12 +134,19 @@ nlohmann::json LmBenchResult::to_json() const {
     nlohmann::json e{{"name", m.name}, {"parameters", m.parameters}};
     e["decode"] = nlohmann::json::array();
     for (const auto& d : m.decode)
-      e["decode"].push_back({{"batch", d.batch}, {"tokens", d.tokens}, {"cached_tokens_per_s", d.cached_tokens_per_s},
+      e["decode"].push_back({{"batch", d.batch},
+                             {"tokens", d.tokens},
+                             {"cached_tokens_per_s", d.cached_tokens_per_s},
                              {"uncached_tokens_per_s", d.uncached_tokens_per_s},
                              {"speedup", d.cached_tokens_per_s / d.uncached_tokens_per_s}});
     const auto& t = m.train;
-    e["train"] = {{"seconds_per_step", t.seconds_per_step}, {"tokens_per_s", t.tokens_per_s}, {"gflops", t.gflops},
-                  {"roofline_fraction", t.roofline_fraction}, {"batch", t.batch}, {"source", t.source}, {"target", t.target}};
+    e["train"] = {{"seconds_per_step", t.seconds_per_step},
+                  {"tokens_per_s", t.tokens_per_s},
+                  {"gflops", t.gflops},
+                  {"roofline_fraction", t.roofline_fraction},
+                  {"batch", t.batch},
+                  {"source", t.source},
+                  {"target", t.target}};
     j["models"].push_back(e);
   }
   return j;

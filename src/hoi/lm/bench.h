@@ -1,8 +1,8 @@
 // `hoigpt lm bench`: decoder tokens/s with and without the KV cache, training tokens/s and
 // achieved GFLOP/s, and the same machine's GEMM GFLOP/s as the roofline, measured in one run.
 #pragma once
-#include <nlohmann/json_fwd.hpp>
 #include <torch/types.h>
+#include <nlohmann/json_fwd.hpp>
 
 #include <string>
 #include <vector>
@@ -12,16 +12,16 @@
 namespace hoi::lm {
 
 struct LmBenchOptions {
-  std::string model_dir;                         // non-empty: time this folder instead of the presets
+  std::string model_dir;                                 // non-empty: time this folder instead of the presets
   std::vector<std::string> presets = {"small", "base"};  // random-weight models built in memory
-  std::vector<int> batches = {1, 8};             // decoding batch sizes
-  int small_tokens = 200;                        // tokens decoded per run for every preset but base
-  int base_tokens = 32;                          // for base (uncached decoding is quadratic; 200 takes minutes on 2 cores)
-  int input_tokens = 32;                         // encoder input length
-  int train_batch = 8;                           // training step: sequences
-  int train_source = 64, train_target = 64;      // training step: encoder / decoder lengths
-  int train_steps = 3;                           // timed steps (after one warm-up)
-  int gemm_size = 1024;                          // roofline GEMM size (n x n x n)
+  std::vector<int> batches = {1, 8};                     // decoding batch sizes
+  int small_tokens = 200;                                // tokens decoded per run for every preset but base
+  int base_tokens = 32;                      // for base (uncached decoding is quadratic; 200 takes minutes on 2 cores)
+  int input_tokens = 32;                     // encoder input length
+  int train_batch = 8;                       // training step: sequences
+  int train_source = 64, train_target = 64;  // training step: encoder / decoder lengths
+  int train_steps = 3;                       // timed steps (after one warm-up)
+  int gemm_size = 1024;                      // roofline GEMM size (n x n x n)
   torch::Device device = torch::kCPU;
 };
 

@@ -26,7 +26,8 @@ void GenerationOptions::validate() const {
   check(num_beams >= 1, "--num-beams must be at least 1");
   check(num_return_sequences >= 1, "--num-return-sequences must be at least 1");
   check(std::isfinite(length_penalty), "--length-penalty must be finite");
-  check(!(do_sample && num_beams > 1), "--sample with --num-beams > 1 is not supported: sample with one beam, or search without --sample");
+  check(!(do_sample && num_beams > 1),
+        "--sample with --num-beams > 1 is not supported: sample with one beam, or search without --sample");
   if (num_beams > 1)
     check(num_return_sequences <= num_beams, "--num-return-sequences (" + std::to_string(num_return_sequences) +
                                                  ") cannot exceed --num-beams (" + std::to_string(num_beams) + ")");
@@ -39,14 +40,24 @@ void GenerationOptions::validate() const {
 
 HoiGrammar::HoiGrammar(HoiVocab vocab, int64_t vocab_size, HoiMode mode, int max_new_tokens)
     : v_(vocab), mode_(mode), max_new_(max_new_tokens) {
-  for (int64_t id : {v_.open, v_.close, v_.mask, v_.eos, v_.hand_first + v_.hand_count - 1,
-                     v_.object_first + v_.object_count - 1})
-    check(id >= 0 && id < vocab_size, "HOI grammar: token id " + std::to_string(id) + " is outside the model's vocabulary of " +
-                                          std::to_string(vocab_size) + "; resize the model after adding the HOI tokens");
+  for (int64_t id :
+       {v_.open, v_.close, v_.mask, v_.eos, v_.hand_first + v_.hand_count - 1, v_.object_first + v_.object_count - 1})
+    check(id >= 0 && id < vocab_size, "HOI grammar: token id " + std::to_string(id) +
+                                          " is outside the model's vocabulary of " + std::to_string(vocab_size) +
+                                          "; resize the model after adding the HOI tokens");
   auto none = [&] { return torch::zeros({vocab_size}, torch::kBool); };
-  auto hands = [&](torch::Tensor m) { m.narrow(0, v_.hand_first, v_.hand_count).fill_(true); return m; };
-  auto objects = [&](torch::Tensor m) { m.narrow(0, v_.object_first, v_.object_count).fill_(true); return m; };
-  auto with = [&](torch::Tensor m, int64_t id, bool on) { m[id] = on; return m; };
+  auto hands = [&](torch::Tensor m) {
+    m.narrow(0, v_.hand_first, v_.hand_count).fill_(true);
+    return m;
+  };
+  auto objects = [&](torch::Tensor m) {
+    m.narrow(0, v_.object_first, v_.object_count).fill_(true);
+    return m;
+  };
+  auto with = [&](torch::Tensor m, int64_t id, bool on) {
+    m[id] = on;
+    return m;
+  };
   masks_.resize(kStates);
   auto outside = torch::ones({vocab_size}, torch::kBool);
   outside.narrow(0, v_.hand_first, v_.hand_count).fill_(false);
@@ -216,8 +227,10 @@ struct Stepper {
     return model.decode(seq, memory, memory_mask).select(1, -1);
   }
   void keep_rows(const torch::Tensor& rows) {
-    if (use_cache) cache.select_rows(rows);
-    else seq = seq.index_select(0, rows.to(seq.device()));
+    if (use_cache)
+      cache.select_rows(rows);
+    else
+      seq = seq.index_select(0, rows.to(seq.device()));
   }
 };
 
@@ -240,7 +253,9 @@ std::vector<std::vector<Generation>> search(T5ModelImpl& model, const torch::Ten
     std::sort(h.begin(), h.end(), [](const Generation& x, const Generation& y) { return x.score > y.score; });
     if (static_cast<int64_t>(h.size()) > nb) h.pop_back();
   };
-  auto penalised = [&](double s, size_t len) { return s / std::pow(static_cast<double>(std::max<size_t>(len, 1)), o.length_penalty); };
+  auto penalised = [&](double s, size_t len) {
+    return s / std::pow(static_cast<double>(std::max<size_t>(len, 1)), o.length_penalty);
+  };
 
   auto last = torch::full({R, 1}, c.decoder_start_token_id, torch::TensorOptions().dtype(torch::kLong).device(device));
   for (int t = 0; t < o.max_new_tokens; ++t) {
@@ -344,7 +359,8 @@ std::vector<std::vector<Generation>> beam_search(T5ModelImpl& model, const std::
   EvalMode eval(model);
   auto p = prepare(model, inputs);
   const int64_t nb = options.num_beams;
-  return search(model, p.memory.repeat_interleave(nb, 0), p.mask.repeat_interleave(nb, 0), p.batch, options, processors);
+  return search(model, p.memory.repeat_interleave(nb, 0), p.mask.repeat_interleave(nb, 0), p.batch, options,
+                processors);
 }
 
 std::vector<std::vector<Generation>> generate(T5ModelImpl& model, const std::vector<std::vector<int64_t>>& inputs,

@@ -16,17 +16,17 @@
 namespace hoi::lm {
 
 struct GenerationOptions {
-  int max_new_tokens = 64;        // tokens generated after the start token, eos included
-  int min_new_tokens = 0;         // eos is forbidden before this many tokens
-  bool do_sample = false;         // sample instead of taking the most likely token
-  double temperature = 1.0;       // sampling: logits are divided by it
-  int top_k = 0;                  // sampling: keep the k most likely tokens (0 = all)
-  double top_p = 1.0;             // sampling: keep the smallest set with this much probability (1 = all)
-  int num_beams = 1;              // > 1: beam search
-  double length_penalty = 1.0;    // beam search: a hypothesis scores sum(log p) / length^length_penalty
-  int num_return_sequences = 1;   // outputs per input (<= num_beams for beam search)
-  bool use_cache = true;          // decoder KV cache (false recomputes the whole prefix every step)
-  uint64_t seed = 0;              // sampling
+  int max_new_tokens = 64;       // tokens generated after the start token, eos included
+  int min_new_tokens = 0;        // eos is forbidden before this many tokens
+  bool do_sample = false;        // sample instead of taking the most likely token
+  double temperature = 1.0;      // sampling: logits are divided by it
+  int top_k = 0;                 // sampling: keep the k most likely tokens (0 = all)
+  double top_p = 1.0;            // sampling: keep the smallest set with this much probability (1 = all)
+  int num_beams = 1;             // > 1: beam search
+  double length_penalty = 1.0;   // beam search: a hypothesis scores sum(log p) / length^length_penalty
+  int num_return_sequences = 1;  // outputs per input (<= num_beams for beam search)
+  bool use_cache = true;         // decoder KV cache (false recomputes the whole prefix every step)
+  uint64_t seed = 0;             // sampling
   // Throws hoi::Error naming the option when a value is out of range.
   void validate() const;
 };
@@ -40,9 +40,9 @@ class LogitsProcessor {
 };
 
 // The HOI token contract (vocabulary, modes, validator) lives in hoi/core/hoi_tokens.h.
+using hoi::hoi_stream_error;
 using hoi::HoiMode;
 using hoi::HoiVocab;
-using hoi::hoi_stream_error;
 
 // The grammar as a logits processor: every token that would break hoi_stream_error gets -inf.
 // With max_new_tokens it also closes a stream early enough that </hoi> (and eos in kHoiOnly) fit.

@@ -1,7 +1,7 @@
 #include "hoi/lm/hf_checkpoint.h"
 
-#include <nlohmann/json.hpp>
 #include <torch/utils.h>
+#include <nlohmann/json.hpp>
 
 #include <cstdio>
 #include <filesystem>
@@ -19,7 +19,8 @@ namespace fs = std::filesystem;
 
 T5Config load_t5_config(const std::string& dir) {
   const auto path = (fs::path(dir) / "config.json").string();
-  check(fs::exists(path), "'" + dir + "' is not a T5 model folder: config.json is missing (create one with `hoigpt lm init`)");
+  check(fs::exists(path),
+        "'" + dir + "' is not a T5 model folder: config.json is missing (create one with `hoigpt lm init`)");
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(hoi::read_file(path));
@@ -27,8 +28,8 @@ T5Config load_t5_config(const std::string& dir) {
     throw Error(path + ": not valid JSON (" + e.what() + ")");
   }
   if (j.contains("model_type") && j["model_type"].is_string())
-    check(j["model_type"] == "t5", path + ": model_type '" + j["model_type"].get<std::string>() +
-                                       "' is not t5; only T5 / Flan-T5 folders load");
+    check(j["model_type"] == "t5",
+          path + ": model_type '" + j["model_type"].get<std::string>() + "' is not t5; only T5 / Flan-T5 folders load");
   return t5_config_from_hf_json(j, path);
 }
 
@@ -65,10 +66,12 @@ std::map<std::string, std::pair<torch::Tensor, std::string>> read_weights(const 
       take(p.string());
     }
     for (auto& [name, file] : j["weight_map"].items())
-      check(out.count(name) > 0, index.string() + ": tensor '" + name + "' is not in its shard " + file.get<std::string>());
+      check(out.count(name) > 0,
+            index.string() + ": tensor '" + name + "' is not in its shard " + file.get<std::string>());
   } else if (fs::exists(fs::path(dir) / "pytorch_model.bin")) {
-    throw Error(dir + " holds pytorch_model.bin but no model.safetensors; convert it to safetensors first "
-                      "(e.g. save_pretrained(..., safe_serialization=True) in transformers)");
+    throw Error(dir +
+                " holds pytorch_model.bin but no model.safetensors; convert it to safetensors first "
+                "(e.g. save_pretrained(..., safe_serialization=True) in transformers)");
   } else {
     throw Error(dir + ": model.safetensors (or model.safetensors.index.json) is missing");
   }
@@ -90,7 +93,8 @@ T5Model load_t5(const std::string& dir, torch::Device device, torch::ScalarType 
       it = weights.find("encoder.embed_tokens.weight");
       if (it == weights.end()) it = weights.find("decoder.embed_tokens.weight");
     }
-    check(it != weights.end(), dir + ": tensor '" + name + "' is missing from the weights; the folder does not match its config.json");
+    check(it != weights.end(),
+          dir + ": tensor '" + name + "' is missing from the weights; the folder does not match its config.json");
     const auto& [t, file] = it->second;
     check(t.sizes() == p.value().sizes(), file + ": tensor '" + it->first + "' has shape " + c10::str(t.sizes()) +
                                               " but config.json implies " + c10::str(p.value().sizes()));
@@ -102,7 +106,8 @@ T5Model load_t5(const std::string& dir, torch::Device device, torch::ScalarType 
     if (used.count(name)) continue;
     const bool tied_copy = name == "encoder.embed_tokens.weight" || name == "decoder.embed_tokens.weight" ||
                            (name == "lm_head.weight" && config.tie_word_embeddings);
-    check(tied_copy, entry.second + ": unexpected tensor '" + name + "' (not a parameter of the T5 config.json describes)");
+    check(tied_copy,
+          entry.second + ": unexpected tensor '" + name + "' (not a parameter of the T5 config.json describes)");
   }
   model->to(device, dtype);
   model->eval();

@@ -27,7 +27,7 @@ extern char** environ;
 namespace hoi::lm {
 namespace {
 
-const char kSpaceSymbol[] = "\xe2\x96\x81";  // "▁", U+2581
+const char kSpaceSymbol[] = "\xe2\x96\x81";      // "▁", U+2581
 const char kReplacementChar[] = "\xef\xbf\xbd";  // U+FFFD
 
 // ---- UTF-8, as SentencePiece's util.h judges it ---------------------------------------------
@@ -104,8 +104,10 @@ class WireReader {
     return f;
   }
   void skip(int wire) {
-    if (wire == 0) varint();
-    else if (wire == 2) bytes();
+    if (wire == 0)
+      varint();
+    else if (wire == 2)
+      bytes();
     else {
       const size_t n = wire == 1 ? 8 : 4;
       if (data_.size() - pos_ < n) fail("a truncated field");
@@ -173,14 +175,18 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
       Piece p;
       while (!r.done()) {
         auto [f, w] = r.tag();
-        if (f == 1) r.expect(w, 2, f, "a piece's text"), p.text = std::string(r.bytes());
-        else if (f == 2) r.expect(w, 5, f, "a piece's score"), p.score = r.fixed32_float();
+        if (f == 1)
+          r.expect(w, 2, f, "a piece's text"), p.text = std::string(r.bytes());
+        else if (f == 2)
+          r.expect(w, 5, f, "a piece's score"), p.score = r.fixed32_float();
         else if (f == 3) {
           r.expect(w, 0, f, "a piece's type");
           const auto t = r.varint();
-          if (t < 1 || t > 6) r.fail("piece " + std::to_string(m.pieces_.size()) + " of unknown type " + std::to_string(t));
+          if (t < 1 || t > 6)
+            r.fail("piece " + std::to_string(m.pieces_.size()) + " of unknown type " + std::to_string(t));
           p.type = static_cast<PieceType>(t);
-        } else r.skip(w);
+        } else
+          r.skip(w);
       }
       m.pieces_.push_back(std::move(p));
     } else if (field == 2) {  // TrainerSpec
@@ -189,11 +195,16 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
       WireReader r(body, model.offset_of(body), source);
       while (!r.done()) {
         auto [f, w] = r.tag();
-        if (f == 3) r.expect(w, 0, f, "model_type"), model_type = static_cast<int>(r.varint());
-        else if (f == 24) r.expect(w, 0, f, "treat_whitespace_as_suffix"), whitespace_as_suffix = r.varint() != 0;
-        else if (f == 35) r.expect(w, 0, f, "byte_fallback"), m.byte_fallback_ = r.varint() != 0;
-        else if (f == 44) r.expect(w, 2, f, "unk_surface"), m.unk_surface_ = std::string(r.bytes());
-        else r.skip(w);
+        if (f == 3)
+          r.expect(w, 0, f, "model_type"), model_type = static_cast<int>(r.varint());
+        else if (f == 24)
+          r.expect(w, 0, f, "treat_whitespace_as_suffix"), whitespace_as_suffix = r.varint() != 0;
+        else if (f == 35)
+          r.expect(w, 0, f, "byte_fallback"), m.byte_fallback_ = r.varint() != 0;
+        else if (f == 44)
+          r.expect(w, 2, f, "unk_surface"), m.unk_surface_ = std::string(r.bytes());
+        else
+          r.skip(w);
       }
     } else if (field == 3 || field == 5) {  // NormalizerSpec, denormalizer NormalizerSpec
       model.expect(wire, 2, field, "a normalizer spec");
@@ -203,11 +214,16 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
       bool prefix = true, extra = true, escape = true;
       while (!r.done()) {
         auto [f, w] = r.tag();
-        if (f == 2) r.expect(w, 2, f, "precompiled_charsmap"), map = r.bytes();
-        else if (f == 3) r.expect(w, 0, f, "add_dummy_prefix"), prefix = r.varint() != 0;
-        else if (f == 4) r.expect(w, 0, f, "remove_extra_whitespaces"), extra = r.varint() != 0;
-        else if (f == 5) r.expect(w, 0, f, "escape_whitespaces"), escape = r.varint() != 0;
-        else r.skip(w);
+        if (f == 2)
+          r.expect(w, 2, f, "precompiled_charsmap"), map = r.bytes();
+        else if (f == 3)
+          r.expect(w, 0, f, "add_dummy_prefix"), prefix = r.varint() != 0;
+        else if (f == 4)
+          r.expect(w, 0, f, "remove_extra_whitespaces"), extra = r.varint() != 0;
+        else if (f == 5)
+          r.expect(w, 0, f, "escape_whitespaces"), escape = r.varint() != 0;
+        else
+          r.skip(w);
       }
       if (field == 3) {
         charsmap = map;
@@ -215,8 +231,9 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
         m.remove_extra_whitespaces_ = extra;
         m.escape_whitespaces_ = escape;
       } else if (!map.empty()) {
-        throw Error(source + " has a denormalization rule, which hoigpt does not apply; use a model without one (T5's "
-                             "spiece.model or `hoigpt lm train-spm`)");
+        throw Error(source +
+                    " has a denormalization rule, which hoigpt does not apply; use a model without one (T5's "
+                    "spiece.model or `hoigpt lm train-spm`)");
       }
     } else {
       model.skip(wire);
@@ -251,9 +268,7 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
         check(m.unk_id_ < 0, where + " is a second unknown piece" + fix);
         m.unk_id_ = i;
         break;
-      case PieceType::user_defined:
-        m.user_defined_.push_back(p.text);
-        break;
+      case PieceType::user_defined: m.user_defined_.push_back(p.text); break;
       case PieceType::byte: {
         unsigned byte = 0;
         char tail = 0;
@@ -263,8 +278,7 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
         m.byte_ids_[byte] = i;
         break;
       }
-      default:
-        break;
+      default: break;
     }
   }
   check(m.unk_id_ >= 0, source + " is not a valid SentencePiece model: it has no unknown piece" + fix);
@@ -294,12 +308,14 @@ SentencePieceModel SentencePieceModel::from_bytes(const std::string& bytes, cons
     uint32_t trie_size = 0;
     for (int i = 0; i < 4 && i < static_cast<int>(charsmap.size()); ++i)
       trie_size |= static_cast<uint32_t>(static_cast<unsigned char>(charsmap[i])) << (8 * i);
-    check(charsmap.size() > 4 && trie_size < charsmap.size() - 4 && trie_size % 4 == 0,
-          source + " is not a valid SentencePiece model: its normalization rule (precompiled_charsmap) is broken" + fix);
+    check(
+        charsmap.size() > 4 && trie_size < charsmap.size() - 4 && trie_size % 4 == 0,
+        source + " is not a valid SentencePiece model: its normalization rule (precompiled_charsmap) is broken" + fix);
     m.charsmap_units_.resize(trie_size / 4);
     for (size_t u = 0; u < m.charsmap_units_.size(); ++u) {
       uint32_t v = 0;
-      for (int i = 0; i < 4; ++i) v |= static_cast<uint32_t>(static_cast<unsigned char>(charsmap[4 + 4 * u + i])) << (8 * i);
+      for (int i = 0; i < 4; ++i)
+        v |= static_cast<uint32_t>(static_cast<unsigned char>(charsmap[4 + 4 * u + i])) << (8 * i);
       m.charsmap_units_[u] = v;
     }
     m.charsmap_normalized_ = std::string(charsmap.substr(4 + trie_size));
@@ -361,8 +377,10 @@ std::string SentencePieceModel::normalize(std::string_view input) const {
     while (prev_space && !sp.empty() && sp.front() == ' ') sp.remove_prefix(1);
     if (!sp.empty()) {
       for (char c : sp) {
-        if (c == ' ' && escape_whitespaces_) out += kSpaceSymbol;
-        else out += c;
+        if (c == ' ' && escape_whitespaces_)
+          out += kSpaceSymbol;
+        else
+          out += c;
       }
       prev_space = sp.back() == ' ';
     }
@@ -396,7 +414,8 @@ std::vector<int64_t> SentencePieceModel::encode(std::string_view text) const {
     if (b.starts_at == -1 || score > b.score) b = {id, score, start};
   };
   for (int start = 0; start < n;) {
-    const int mblen = std::min<int>(static_cast<int>(one_char_len(static_cast<unsigned char>(normalized[start]))), n - start);
+    const int mblen =
+        std::min<int>(static_cast<int>(one_char_len(static_cast<unsigned char>(normalized[start]))), n - start);
     const float here = best[start].score;
     bool has_single = false;
     int node = 0;
@@ -407,7 +426,7 @@ std::vector<int64_t> SentencePieceModel::encode(std::string_view text) const {
       if (id < 0 || pieces_[id].type == PieceType::unused) continue;
       const int length = k + 1 - start;
       const float s = pieces_[id].type == PieceType::user_defined ? static_cast<float>(length * max_score_ - 0.1)
-                                                                   : pieces_[id].score;
+                                                                  : pieces_[id].score;
       offer(k + 1, start, id, s + here);
       if (length == mblen) has_single = true;
     }
@@ -440,8 +459,10 @@ std::string SentencePieceModel::decode(const std::vector<int64_t>& ids) const {
   auto flush_bytes = [&] {
     for (size_t at = 0; at < bytes.size();) {
       size_t len = 1;
-      if (valid_utf8_prefix(std::string_view(bytes).substr(at), &len)) text.append(bytes, at, len);
-      else text += kReplacementChar;
+      if (valid_utf8_prefix(std::string_view(bytes).substr(at), &len))
+        text.append(bytes, at, len);
+      else
+        text += kReplacementChar;
       at += len;
     }
     bytes.clear();
@@ -450,7 +471,8 @@ std::string SentencePieceModel::decode(const std::vector<int64_t>& ids) const {
   // the first one only, or every one before the first character when extra whitespace is removed.
   bool at_start = true, prefix_dropped = false;
   for (int64_t id : ids) {
-    check(id >= 0 && id < size(), "SentencePiece id " + std::to_string(id) + " is outside [0, " + std::to_string(size()) + ")");
+    check(id >= 0 && id < size(),
+          "SentencePiece id " + std::to_string(id) + " is outside [0, " + std::to_string(size()) + ")");
     const auto& p = pieces_[id];
     if (p.type == PieceType::byte) {
       unsigned byte = 0;
@@ -472,14 +494,15 @@ std::string SentencePieceModel::decode(const std::vector<int64_t>& ids) const {
       prefix_dropped = !remove_extra_whitespaces_;
     }
     for (size_t at = 0; at < piece.size();) {
-      if (piece.substr(at, 3) == kSpaceSymbol) text += ' ', at += 3;
-      else text += piece[at++];
+      if (piece.substr(at, 3) == kSpaceSymbol)
+        text += ' ', at += 3;
+      else
+        text += piece[at++];
     }
   }
   flush_bytes();
   return text;
 }
-
 
 std::vector<std::string> SentencePieceModel::encode_pieces(std::string_view text) const {
   std::vector<std::string> out;
@@ -525,17 +548,17 @@ void train_unigram(const std::string& input_file, int vocab_size, const std::str
       any = line.find_first_not_of(" \t\r\f\v") != std::string::npos;
     check(any, "SentencePiece training input " + input_file + " has no text; give a file with one sentence per line");
   }
-  check(input_file.find(',') == std::string::npos,
-        "SentencePiece training input " + input_file + " has a comma in its path, which spm_train reads as a list of "
-                                                        "files; move or rename the file");
+  check(input_file.find(',') == std::string::npos, "SentencePiece training input " + input_file +
+                                                       " has a comma in its path, which spm_train reads as a list of "
+                                                       "files; move or rename the file");
   check(vocab_size > 3, "--vocab " + std::to_string(vocab_size) +
                             " is too small: the vocabulary needs <pad>, </s>, <unk> and at least one piece");
   check(model_path.size() > 6 && model_path.compare(model_path.size() - 6, 6, ".model") == 0,
         "train_unigram: the output must end in .model, got " + model_path);
 
   std::string dir = (fs::temp_directory_path() / "hoigpt-spm-XXXXXX").string();
-  check(::mkdtemp(dir.data()) != nullptr, "cannot create a temporary folder in " + fs::temp_directory_path().string() +
-                                              ": " + std::strerror(errno));
+  check(::mkdtemp(dir.data()) != nullptr,
+        "cannot create a temporary folder in " + fs::temp_directory_path().string() + ": " + std::strerror(errno));
   TempDir cleanup{dir};
   // spm_train records its --input and --model_prefix in the model, so it runs inside the
   // temporary folder with a fixed prefix: the same input file gives byte-identical models.
@@ -574,8 +597,7 @@ void train_unigram(const std::string& input_file, int vocab_size, const std::str
   check(rc != ENOENT, "spm_train (Debian package `sentencepiece`) is not installed; run `make setup`");
   check(rc == 0, std::string("cannot run spm_train: ") + std::strerror(rc));
   int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     const auto msg = spm_train_message(fs::exists(log) ? hoi::read_file(log) : "");
     const bool vocab = msg.find("ocabulary size") != std::string::npos;

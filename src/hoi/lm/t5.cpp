@@ -14,8 +14,8 @@ namespace hoi::lm {
 
 namespace F = torch::nn::functional;
 
-torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, bool bidirectional,
-                                       int64_t num_buckets, int64_t max_distance) {
+torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, bool bidirectional, int64_t num_buckets,
+                                       int64_t max_distance) {
   auto rel = relative_position.to(torch::kLong);
   auto buckets = torch::zeros_like(rel);
   if (bidirectional) {
@@ -88,10 +88,10 @@ T5AttentionImpl::T5AttentionImpl(const T5Config& c, bool has_relative_bias, bool
 torch::Tensor T5AttentionImpl::compute_bias(int64_t q_len, int64_t k_len, int64_t offset) const {
   auto opts = torch::TensorOptions().dtype(torch::kLong).device(relative_attention_bias->weight.device());
   auto query = torch::arange(offset, offset + q_len, opts).unsqueeze(1);  // [q, 1]
-  auto key = torch::arange(k_len, opts).unsqueeze(0);                      // [1, k]
+  auto key = torch::arange(k_len, opts).unsqueeze(0);                     // [1, k]
   auto buckets = relative_position_bucket(key - query, bidirectional_, num_buckets_, max_distance_);
   auto values = torch::embedding(relative_attention_bias->weight, buckets);  // [q, k, H]
-  return values.permute({2, 0, 1}).unsqueeze(0);           // [1, H, q, k]
+  return values.permute({2, 0, 1}).unsqueeze(0);                             // [1, H, q, k]
 }
 
 torch::Tensor T5AttentionImpl::heads(const torch::Tensor& x) const {
@@ -291,7 +291,8 @@ T5ModelImpl::T5ModelImpl(const T5Config& c) : config_(c) {
   encoder = register_module("encoder", T5Stack(c, false));
   decoder = register_module("decoder", T5Stack(c, true));
   if (!c.tie_word_embeddings)
-    lm_head = register_module("lm_head", torch::nn::Linear(torch::nn::LinearOptions(c.d_model, c.vocab_size).bias(false)));
+    lm_head =
+        register_module("lm_head", torch::nn::Linear(torch::nn::LinearOptions(c.d_model, c.vocab_size).bias(false)));
   reset_parameters(0);
 }
 
@@ -313,7 +314,8 @@ torch::Tensor T5ModelImpl::decode(const torch::Tensor& decoder_ids, const torch:
   return head(h).to(torch::kFloat);
 }
 
-torch::Tensor T5ModelImpl::forward(const torch::Tensor& ids, const torch::Tensor& mask, const torch::Tensor& decoder_ids) {
+torch::Tensor T5ModelImpl::forward(const torch::Tensor& ids, const torch::Tensor& mask,
+                                   const torch::Tensor& decoder_ids) {
   return decode(decoder_ids, encode(ids, mask), mask);
 }
 
@@ -348,8 +350,8 @@ void T5ModelImpl::reset_parameters(uint64_t seed) {
       w.fill_(f);
     } else if (name == "shared.weight" || name == "lm_head.weight") {
       normal(w, f * 1.0);
-    } else if (ends("relative_attention_bias.weight") || ends(".k.weight") || ends(".v.weight") ||
-               ends("wi.weight") || ends("wi_0.weight") || ends("wi_1.weight")) {
+    } else if (ends("relative_attention_bias.weight") || ends(".k.weight") || ends(".v.weight") || ends("wi.weight") ||
+               ends("wi_0.weight") || ends("wi_1.weight")) {
       normal(w, f * std::pow(d, -0.5));
     } else if (ends(".q.weight")) {
       normal(w, f * std::pow(d * static_cast<double>(config_.d_kv), -0.5));

@@ -16,8 +16,8 @@ namespace hoi::lm {
 // T5's bucket of each key-minus-query offset: exact for small offsets, log-spaced up to
 // max_distance, saturating beyond. Bidirectional (encoder) spends half the buckets on positive
 // offsets; causal (decoder) buckets only the past. Long tensor of the same shape.
-torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, bool bidirectional,
-                                       int64_t num_buckets, int64_t max_distance);
+torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, bool bidirectional, int64_t num_buckets,
+                                       int64_t max_distance);
 
 // RMS norm without mean subtraction or bias, computed in fp32 (T5LayerNorm).
 class T5LayerNormImpl : public torch::nn::Module {
@@ -159,8 +159,8 @@ class T5ModelImpl : public torch::nn::Module {
   torch::Tensor encode(const torch::Tensor& ids, const torch::Tensor& mask);
   // Decoder ids [B, Td] -> logits [B, Td, V] (fp32). With `cache`, ids are the positions after
   // cache->length and the cache is extended.
-  torch::Tensor decode(const torch::Tensor& decoder_ids, const torch::Tensor& memory,
-                       const torch::Tensor& memory_mask, DecoderCache* cache = nullptr);
+  torch::Tensor decode(const torch::Tensor& decoder_ids, const torch::Tensor& memory, const torch::Tensor& memory_mask,
+                       DecoderCache* cache = nullptr);
   torch::Tensor forward(const torch::Tensor& ids, const torch::Tensor& mask, const torch::Tensor& decoder_ids);
   // Mean cross-entropy of `labels` [B, Td] (-100 = ignored) under teacher forcing; the decoder input
   // is the labels shifted right behind decoder_start_token_id.

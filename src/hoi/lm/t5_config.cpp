@@ -25,9 +25,8 @@ void T5Config::validate(const std::string& source) const {
   positive(num_layers, "num_layers");
   positive(num_decoder_layers, "num_decoder_layers");
   positive(num_heads, "num_heads");
-  check(relative_attention_num_buckets >= 4,
-        source + ": 'relative_attention_num_buckets' must be at least 4, got " +
-            std::to_string(relative_attention_num_buckets));
+  check(relative_attention_num_buckets >= 4, source + ": 'relative_attention_num_buckets' must be at least 4, got " +
+                                                 std::to_string(relative_attention_num_buckets));
   check(relative_attention_max_distance > relative_attention_num_buckets / 2,
         source + ": 'relative_attention_max_distance' must exceed half the bucket count");
   check(dropout_rate >= 0 && dropout_rate < 1, source + ": 'dropout_rate' must be in [0, 1)");
@@ -36,7 +35,8 @@ void T5Config::validate(const std::string& source) const {
   check(act == "gelu_new" || act == "gelu" || act == "relu" || act == "silu",
         source + ": 'feed_forward_proj' \"" + feed_forward_proj +
             "\" is not supported; use gated-gelu, relu, gelu, gated-relu or gated-silu");
-  for (auto [v, name] : {std::pair{pad_token_id, "pad_token_id"}, {eos_token_id, "eos_token_id"},
+  for (auto [v, name] : {std::pair{pad_token_id, "pad_token_id"},
+                         {eos_token_id, "eos_token_id"},
                          {decoder_start_token_id, "decoder_start_token_id"}})
     check(v >= 0 && v < vocab_size, source + ": '" + name + "' " + std::to_string(v) + " is outside the vocabulary");
 }

@@ -10,23 +10,24 @@
 namespace hoi::lm {
 
 struct T5Config {
-  int64_t vocab_size = 32128;             // rows of the shared embedding and of lm_head
-  int64_t d_model = 768;                  // hidden width
-  int64_t d_kv = 64;                      // width of one attention head
-  int64_t d_ff = 2048;                    // feed-forward width
-  int64_t num_layers = 12;                // encoder blocks
-  int64_t num_decoder_layers = 12;        // decoder blocks
-  int64_t num_heads = 12;                 // attention heads
-  int64_t relative_attention_num_buckets = 32;   // position buckets (half per direction in the encoder)
-  int64_t relative_attention_max_distance = 128; // distance beyond which buckets saturate
-  double dropout_rate = 0.1;              // dropout on every residual branch, in training only
-  double layer_norm_epsilon = 1e-6;       // RMS norm epsilon
-  std::string feed_forward_proj = "gated-gelu";  // "gated-gelu" (v1.1, Flan) | "relu" (original T5) | "gated-relu" | "gated-silu"
-  bool tie_word_embeddings = false;       // true: lm_head is the shared embedding and outputs are scaled by d_model^-0.5
+  int64_t vocab_size = 32128;                     // rows of the shared embedding and of lm_head
+  int64_t d_model = 768;                          // hidden width
+  int64_t d_kv = 64;                              // width of one attention head
+  int64_t d_ff = 2048;                            // feed-forward width
+  int64_t num_layers = 12;                        // encoder blocks
+  int64_t num_decoder_layers = 12;                // decoder blocks
+  int64_t num_heads = 12;                         // attention heads
+  int64_t relative_attention_num_buckets = 32;    // position buckets (half per direction in the encoder)
+  int64_t relative_attention_max_distance = 128;  // distance beyond which buckets saturate
+  double dropout_rate = 0.1;                      // dropout on every residual branch, in training only
+  double layer_norm_epsilon = 1e-6;               // RMS norm epsilon
+  std::string feed_forward_proj =
+      "gated-gelu";                  // "gated-gelu" (v1.1, Flan) | "relu" (original T5) | "gated-relu" | "gated-silu"
+  bool tie_word_embeddings = false;  // true: lm_head is the shared embedding and outputs are scaled by d_model^-0.5
   int64_t pad_token_id = 0;
   int64_t eos_token_id = 1;
-  int64_t decoder_start_token_id = 0;     // T5 starts decoding from pad
-  double initializer_factor = 1.0;        // scale of the random initialisation (HF's `initializer_factor`)
+  int64_t decoder_start_token_id = 0;  // T5 starts decoding from pad
+  double initializer_factor = 1.0;     // scale of the random initialisation (HF's `initializer_factor`)
 
   bool gated() const { return feed_forward_proj.rfind("gated-", 0) == 0; }
   // "gelu_new" (tanh approximation), "relu" or "silu": the activation of the feed-forward.

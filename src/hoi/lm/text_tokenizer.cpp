@@ -2,8 +2,8 @@
 // SentencePiece model (sentencepiece_model.h), and the Hugging Face T5Tokenizer folder format.
 #include "hoi/lm/text_tokenizer.h"
 
-#include <nlohmann/json.hpp>
 #include <unistd.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <atomic>
@@ -57,8 +57,8 @@ TextTokenizer TextTokenizer::from_serialized(const std::string& spiece_model_byt
   const auto& sp = *t.sp_;
   // The LM and its data (padding masks, the end of a target, T5 checkpoints) assume T5's ids.
   using Type = SentencePieceModel::PieceType;
-  const bool t5_ids = sp.size() > 3 && sp.type(0) == Type::control && sp.type(1) == Type::control &&
-                      sp.type(2) == Type::unknown;
+  const bool t5_ids =
+      sp.size() > 3 && sp.type(0) == Type::control && sp.type(1) == Type::control && sp.type(2) == Type::unknown;
   if (!t5_ids) {
     std::string have;
     for (int id = 0; id < 3 && id < sp.size(); ++id)
@@ -77,11 +77,13 @@ TextTokenizer TextTokenizer::from_serialized(const std::string& spiece_model_byt
 }
 
 TextTokenizer TextTokenizer::load(const std::string& dir) {
-  check(fs::is_directory(dir), "text tokenizer folder " + dir +
-                                   " does not exist; train one with `hoigpt lm train-spm` or download a T5 tokenizer folder");
+  check(fs::is_directory(dir),
+        "text tokenizer folder " + dir +
+            " does not exist; train one with `hoigpt lm train-spm` or download a T5 tokenizer folder");
   const auto model_path = (fs::path(dir) / "spiece.model").string();
-  check(fs::exists(model_path), dir + " has no spiece.model, so it is not a text tokenizer folder; train one with "
-                                      "`hoigpt lm train-spm` or download a T5 tokenizer folder");
+  check(fs::exists(model_path), dir +
+                                    " has no spiece.model, so it is not a text tokenizer folder; train one with "
+                                    "`hoigpt lm train-spm` or download a T5 tokenizer folder");
   int extra_ids = 100;
   int64_t max_length = 512;
   // Every (token, id) the folder lists, by id: those beyond the base vocabulary become added
@@ -90,7 +92,8 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
   auto list = [&](const std::string& token, int64_t id, const std::string& where) {
     auto [it, fresh] = listed.emplace(id, std::make_pair(token, where));
     check(fresh || it->second.first == token, where + ": tokens '" + it->second.first + "' and '" + token +
-                                                  "' both have id " + std::to_string(id) + "; give each token its own id");
+                                                  "' both have id " + std::to_string(id) +
+                                                  "; give each token its own id");
   };
 
   const auto config_path = (fs::path(dir) / "tokenizer_config.json").string();
@@ -120,8 +123,7 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
           size_t used = 0;
           id = std::stoll(key, &used);
           if (used != key.size()) id = -1;
-        } catch (const std::exception&) {
-        }
+        } catch (const std::exception&) {}
         check(id >= 0, where + ": the key is not a token id; want {\"32100\": {\"content\": \"<hoi>\"}}");
         check(v.is_object() && v.contains("content") && v["content"].is_string(),
               where + ": want an object with a string \"content\"");
@@ -149,10 +151,10 @@ TextTokenizer TextTokenizer::load(const std::string& dir) {
     auto have = t.token_id(token);
     if (id < base) {
       // Hugging Face also lists the specials and extra ids; they must be where T5 puts them.
-      check(have && *have == id, where + ": token '" + token + "' has id " + std::to_string(id) + ", which collides with '" +
-                                     t.id_to_token(id) + "' of the base vocabulary (" + std::to_string(t.sp_size()) +
-                                     " pieces + " + std::to_string(extra_ids) + " extra ids); added tokens start at " +
-                                     std::to_string(base));
+      check(have && *have == id, where + ": token '" + token + "' has id " + std::to_string(id) +
+                                     ", which collides with '" + t.id_to_token(id) + "' of the base vocabulary (" +
+                                     std::to_string(t.sp_size()) + " pieces + " + std::to_string(extra_ids) +
+                                     " extra ids); added tokens start at " + std::to_string(base));
       continue;
     }
     check(!have, where + ": token '" + token + "' has id " + std::to_string(id) + " but is already id " +
@@ -199,9 +201,9 @@ std::optional<int64_t> TextTokenizer::token_id(const std::string& token) const {
 
 std::string TextTokenizer::id_to_token(int64_t id) const {
   check(id >= 0 && id < size(),
-        "token id " + std::to_string(id) + " is outside this tokenizer's vocabulary [0, " + std::to_string(size()) + ") (" +
-            std::to_string(sp_size()) + " SentencePiece pieces + " + std::to_string(extra_ids_) + " extra ids + " +
-            std::to_string(added_.size()) +
+        "token id " + std::to_string(id) + " is outside this tokenizer's vocabulary [0, " + std::to_string(size()) +
+            ") (" + std::to_string(sp_size()) + " SentencePiece pieces + " + std::to_string(extra_ids_) +
+            " extra ids + " + std::to_string(added_.size()) +
             " added tokens); decode with the tokenizer (and HOI tokens) the ids were made with");
   if (id < sp_size()) return sp_->piece(id);
   if (id < sp_size() + extra_ids_) return extra_id_token(static_cast<int>(sp_size() + extra_ids_ - 1 - id));
@@ -316,10 +318,14 @@ void TextTokenizer::save(const std::string& dir) const {
   for (int i = 0; i < extra_ids_; ++i) extras.push_back(extra_id_token(i));
   const auto pad = sp_->piece(0), eos = sp_->piece(1), unk = sp_->piece(2);
   // Hugging Face's T5Tokenizer keys, so transformers' AutoTokenizer reads the folder too.
-  nlohmann::ordered_json config = {{"tokenizer_class", "T5Tokenizer"}, {"model_max_length", model_max_length_},
-                                   {"extra_ids", extra_ids_},          {"eos_token", eos},
-                                   {"pad_token", pad},                 {"unk_token", unk},
-                                   {"additional_special_tokens", extras}, {"sp_model_kwargs", nlohmann::json::object()}};
+  nlohmann::ordered_json config = {{"tokenizer_class", "T5Tokenizer"},
+                                   {"model_max_length", model_max_length_},
+                                   {"extra_ids", extra_ids_},
+                                   {"eos_token", eos},
+                                   {"pad_token", pad},
+                                   {"unk_token", unk},
+                                   {"additional_special_tokens", extras},
+                                   {"sp_model_kwargs", nlohmann::json::object()}};
   nlohmann::ordered_json special = {
       {"eos_token", eos}, {"pad_token", pad}, {"unk_token", unk}, {"additional_special_tokens", extras}};
   nlohmann::ordered_json added = nlohmann::ordered_json::object();

@@ -43,7 +43,7 @@ class TextTokenizer {
   // shows as " ⁇ "). Throws hoi::Error for an id out of range.
   std::string decode(const std::vector<int64_t>& ids, bool skip_special = true) const;
 
-  int64_t size() const;  // SentencePiece pieces + extra ids + added tokens
+  int64_t size() const;     // SentencePiece pieces + extra ids + added tokens
   int64_t sp_size() const;  // SentencePiece pieces alone
   int extra_ids() const { return extra_ids_; }
   int64_t model_max_length() const { return model_max_length_; }
@@ -92,7 +92,7 @@ class TextTokenizer {
 // T5's ids (pad 0, eos 1, unk 2, no bos; train_unigram) and writes `out_dir` as
 // TextTokenizer::save does. The same input and seed give the same model. Errors name the input
 // file or the --vocab flag.
-void train_sentencepiece(const std::string& input_file, int vocab_size, const std::string& out_dir,
-                         int extra_ids = 100, uint64_t seed = 0);
+void train_sentencepiece(const std::string& input_file, int vocab_size, const std::string& out_dir, int extra_ids = 100,
+                         uint64_t seed = 0);
 
 }  // namespace hoi::lm

@@ -20,8 +20,8 @@ PosedSequence pose_sequence(const data::HoiSequence& seq, const hand::HandModel&
   const hand::HandModel* models[2] = {&left, &right};
   for (int s = 0; s < 2; ++s) {
     const Side side = static_cast<Side>(s);
-    auto rot = seq.hand_rotations(side);                      // [T,16,3,3]
-    auto trans = seq.hand_translation(side) + origin;         // [T,3]
+    auto rot = seq.hand_rotations(side);               // [T,16,3,3]
+    auto trans = seq.hand_translation(side) + origin;  // [T,3]
     std::vector<torch::Tensor> verts, kps;
     constexpr int64_t kChunk = 256;
     for (int64_t a = 0; a < T; a += kChunk) {
@@ -30,12 +30,12 @@ PosedSequence pose_sequence(const data::HoiSequence& seq, const hand::HandModel&
       verts.push_back(out.vertices);
       kps.push_back(out.keypoints);
     }
-    p.vertices[s] = torch::cat(verts, 0);   // [T,V,3]
-    p.keypoints[s] = torch::cat(kps, 0);    // [T,21,3]
+    p.vertices[s] = torch::cat(verts, 0);  // [T,V,3]
+    p.keypoints[s] = torch::cat(kps, 0);   // [T,21,3]
   }
-  p.angle = seq.object_articulation().clone();             // [T]
-  p.rotation = seq.object_rotation();                      // [T,3,3]
-  p.translation = seq.object_translation() + origin;       // [T,3]
+  p.angle = seq.object_articulation().clone();        // [T]
+  p.rotation = seq.object_rotation();                 // [T,3,3]
+  p.translation = seq.object_translation() + origin;  // [T,3]
   return p;
 }
 
@@ -50,22 +50,22 @@ SideMeasures measure_vertices(const torch::Tensor& vertices, const torch::Tensor
   // Only vertices near the object's bounding sphere need its signed distance: for the others
   // |v - c| - r is a lower bound of it larger than every threshold here (see contact.h).
   constexpr float kExactWithin = 0.02f;
-  auto pts = object.posed_points(angle, rotation, translation).points;    // [T,P,3]
-  auto centre = pts.mean(1, /*keepdim=*/true);                             // [T,1,3]
-  auto radius = (pts - centre).norm(2, -1).amax(1, /*keepdim=*/true);      // [T,1]
-  auto sdf = (vertices - centre).norm(2, -1) - radius;                     // [T,V] lower bound
-  auto near = (sdf < kExactWithin).nonzero();                              // [M,2]
+  auto pts = object.posed_points(angle, rotation, translation).points;  // [T,P,3]
+  auto centre = pts.mean(1, /*keepdim=*/true);                          // [T,1,3]
+  auto radius = (pts - centre).norm(2, -1).amax(1, /*keepdim=*/true);   // [T,1]
+  auto sdf = (vertices - centre).norm(2, -1) - radius;                  // [T,V] lower bound
+  auto near = (sdf < kExactWithin).nonzero();                           // [M,2]
   if (near.size(0) > 0) {
     auto f = near.select(1, 0), v = near.select(1, 1);
-    auto p = vertices.index({f, v}).unsqueeze(1);                          // [M,1,3]
+    auto p = vertices.index({f, v}).unsqueeze(1);  // [M,1,3]
     auto exact = object.sdf(p, angle.index({f}), rotation.index({f}), translation.index({f}));
     sdf.index_put_({f, v}, exact.squeeze(1));
   }
   SideMeasures m;
-  m.distance_m = std::get<0>(sdf.min(1));                                               // [T]
-  m.penetration_m = (-m.distance_m).clamp_min(0);                                       // [T]
-  auto close = (sdf.abs() < options.contact_threshold_m) | (sdf < 0);                   // [T,V]
-  m.contact = close.sum(1) >= options.min_contact_vertices;                             // [T]
+  m.distance_m = std::get<0>(sdf.min(1));                              // [T]
+  m.penetration_m = (-m.distance_m).clamp_min(0);                      // [T]
+  auto close = (sdf.abs() < options.contact_threshold_m) | (sdf < 0);  // [T,V]
+  m.contact = close.sum(1) >= options.min_contact_vertices;            // [T]
   return m;
 }
 

@@ -4,8 +4,8 @@
 #include "hoi/measure/stats.h"
 
 #include <ATen/Parallel.h>
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <atomic>
@@ -185,9 +185,9 @@ std::vector<std::string> caption_words(const std::vector<std::string>& captions)
   return {words.begin(), words.end()};
 }
 
-SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq, const hand::HandModel& left,
-                                  const hand::HandModel& right, const objects::Object& object,
-                                  const StatsOptions& options) {
+SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq,
+                                  const hand::HandModel& left, const hand::HandModel& right,
+                                  const objects::Object& object, const StatsOptions& options) {
   if (seq.object != object.name())
     throw Error("measure_sequence: sequence '" + info.id + "' is of object '" + seq.object + "', not '" +
                 object.name() + "'");
@@ -285,9 +285,8 @@ DatasetStats dataset_stats(const data::Dataset& dataset, const hand::HandModel& 
     const hand::HandModel* models[2] = {&left, &right};
     for (size_t p = 0; p < picks.size(); ++p) {
       Sample& s = samples[picks[p]];
-      s.volume_m3 = interpenetration_volume(posed, *models[s.side], static_cast<Side>(s.side),
-                                            static_cast<int64_t>(p), *objects.at(infos[i].object),
-                                            options.iv_pitch_m);
+      s.volume_m3 = interpenetration_volume(posed, *models[s.side], static_cast<Side>(s.side), static_cast<int64_t>(p),
+                                            *objects.at(infos[i].object), options.iv_pitch_m);
     }
     report("volume", ++done, sampled.size());
   });
@@ -337,8 +336,11 @@ nlohmann::json to_json(const GroupStats& g) {
         {"max", g.iv_max_cm3},
         {"max_at", ref_json(g.iv_max_at)}}},
       {"contact_ratio", {{"left", g.contact_ratio(Side::kLeft)}, {"right", g.contact_ratio(Side::kRight)}}},
-      {"held", {{"frames", g.held_frames}, {"slip_frames", g.slip_frames}, {"slip_sequences", g.slip_sequences},
-                {"slip_examples", g.slip_examples}}},
+      {"held",
+       {{"frames", g.held_frames},
+        {"slip_frames", g.slip_frames},
+        {"slip_sequences", g.slip_sequences},
+        {"slip_examples", g.slip_examples}}},
       {"contact_flags",
        {{"disagree_left", g.contact_flag_disagreements[0]},
         {"disagree_right", g.contact_flag_disagreements[1]},

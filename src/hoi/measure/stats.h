@@ -36,12 +36,12 @@ std::vector<HeldSpan> held_spans(const data::SequenceInfo& info);
 std::vector<std::string> caption_words(const std::vector<std::string>& captions);
 
 struct StatsOptions {
-  int iv_frames = 200;          // hand-frames whose interpenetration volume is evaluated, in all
-  float near_m = 0.005f;        // ... chosen among those whose hand is this close to the object
-  float slip_m = 0.005f;        // a held frame slips when the object is farther than this from both hands
-  float iv_pitch_m = 0.005f;    // voxel pitch of the interpenetration volume
-  ContactOptions contact;       // what counts as contact
-  int workers = 0;              // sequences measured at once, one thread each; 0 = every core
+  int iv_frames = 200;        // hand-frames whose interpenetration volume is evaluated, in all
+  float near_m = 0.005f;      // ... chosen among those whose hand is this close to the object
+  float slip_m = 0.005f;      // a held frame slips when the object is farther than this from both hands
+  float iv_pitch_m = 0.005f;  // voxel pitch of the interpenetration volume
+  ContactOptions contact;     // what counts as contact
+  int workers = 0;            // sequences measured at once, one thread each; 0 = every core
   // Called after each sequence (pass 1, "measure") and each volume-sampled sequence (pass 2,
   // "volume"), one call at a time, from any worker thread.
   std::function<void(const std::string& pass, size_t done, size_t total)> progress;
@@ -56,15 +56,15 @@ struct SequenceMeasures {
   int64_t slip_frames = 0;                          // ... where both hands are farther than slip_m
 };
 
-SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq, const hand::HandModel& left,
-                                  const hand::HandModel& right, const objects::Object& object,
-                                  const StatsOptions& options = {});
+SequenceMeasures measure_sequence(const data::SequenceInfo& info, const data::HoiSequence& seq,
+                                  const hand::HandModel& left, const hand::HandModel& right,
+                                  const objects::Object& object, const StatsOptions& options = {});
 
 // Where an extreme value was seen.
 struct FrameRef {
-  std::string id;       // sequence id; empty when nothing was seen
+  std::string id;  // sequence id; empty when nothing was seen
   int64_t frame = -1;
-  std::string hand;     // "left" | "right"
+  std::string hand;  // "left" | "right"
 };
 
 // Length histogram bins: [0, 24), [24, 48), ..., [168, 192), [192, inf) frames.
@@ -76,9 +76,9 @@ struct GroupStats {
   int64_t frames = 0;
   int64_t min_frames = 0, max_frames = 0;
   std::array<int64_t, kLengthBins> length_histogram{};
-  std::map<std::string, int64_t> actions;   // action spans per name
-  std::map<std::string, int64_t> objects;   // sequences per object
-  int64_t vocabulary = 0;                   // distinct lower-cased caption words
+  std::map<std::string, int64_t> actions;  // action spans per name
+  std::map<std::string, int64_t> objects;  // sequences per object
+  int64_t vocabulary = 0;                  // distinct lower-cased caption words
   int64_t captions = 0;
   int64_t min_captions = 0, max_captions = 0;
 
@@ -87,7 +87,7 @@ struct GroupStats {
   FrameRef penetration_max_at;
 
   // Interpenetration volume on the sampled hand-frames, cm³.
-  int64_t iv_candidates = 0;                // hand-frames with the hand within near_m
+  int64_t iv_candidates = 0;  // hand-frames with the hand within near_m
   int64_t iv_evaluated = 0;
   double iv_mean_cm3 = 0, iv_max_cm3 = 0;
   FrameRef iv_max_at;
@@ -118,9 +118,9 @@ struct DatasetStats {
 };
 
 // Measures every sequence of `dataset` (in parallel over sequences, `options.workers` threads,
-// LibTorch single-threaded inside each) and takes its motion samples, samples the interpenetration volume on `options.iv_frames` hand-frames
-// spread evenly over the candidates in manifest order, and aggregates. Objects come from
-// `library`; a sequence of an object the library lacks throws hoi::Error naming it.
+// LibTorch single-threaded inside each) and takes its motion samples, samples the interpenetration volume on
+// `options.iv_frames` hand-frames spread evenly over the candidates in manifest order, and aggregates. Objects come
+// from `library`; a sequence of an object the library lacks throws hoi::Error naming it.
 DatasetStats dataset_stats(const data::Dataset& dataset, const hand::HandModel& left, const hand::HandModel& right,
                            const objects::ObjectLibrary& library, const StatsOptions& options = {});
 

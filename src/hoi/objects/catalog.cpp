@@ -89,6 +89,9 @@ Solids append(Solids a, const Solids& b) {
 // A box given by its min and max corners.
 Solid box_between(const Vec3f& lo, const Vec3f& hi) { return Solid::box(hi - lo).moved((lo + hi) * 0.5f); }
 
+// The shapes below are point tables, laid out by hand.
+// clang-format off
+
 // ---- rigid objects (GRAB-like), z up ---------------------------------------------------------
 
 ObjectDefinition mug() {
@@ -384,6 +387,7 @@ const std::vector<Entry>& entries() {
   };
   return e;
 }
+// clang-format on
 
 }  // namespace
 

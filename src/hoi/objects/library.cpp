@@ -99,16 +99,15 @@ void save_cached(const std::string& path, const ObjectDefinition& d, const std::
   for (const auto& p : d.parts) {
     if (!p.solids.empty()) continue;
     const auto& g = grids[next++];
-    tensors[p.name + ".values"] = g.tensor();                                    // [nz, ny, nx]
+    tensors[p.name + ".values"] = g.tensor();                                        // [nz, ny, nx]
     tensors[p.name + ".origin"] = at::tensor({g.origin.x, g.origin.y, g.origin.z});  // [3]
-    tensors[p.name + ".spacing"] = at::tensor({g.spacing});                         // [1]
+    tensors[p.name + ".spacing"] = at::tensor({g.spacing});                          // [1]
   }
   try {
     std::filesystem::create_directories(std::filesystem::path(path).parent_path());
     io::save_safetensors(path, tensors, {{"format", kFormat}, {"object", d.name}, {"digest", digest}});
   } catch (const Error&) {
-  } catch (const std::filesystem::filesystem_error&) {
-  }
+  } catch (const std::filesystem::filesystem_error&) {}
 }
 
 GridSource cached_grids(const LibraryOptions& options, const std::string& path) {

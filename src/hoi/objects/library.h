@@ -14,10 +14,10 @@
 namespace hoi::objects {
 
 struct LibraryOptions {
-  std::string cache_dir;       // grid cache folder; "" = <assets_dir()>/cache
-  int grid_resolution = 64;    // grid samples along a scanned part's longest side
-  float grid_padding = 0.015f; // metres of grid beyond a scanned part's bounds
-  bool use_cache = true;       // false: build grids in memory, never read or write files
+  std::string cache_dir;        // grid cache folder; "" = <assets_dir()>/cache
+  int grid_resolution = 64;     // grid samples along a scanned part's longest side
+  float grid_padding = 0.015f;  // metres of grid beyond a scanned part's bounds
+  bool use_cache = true;        // false: build grids in memory, never read or write files
 };
 
 class ObjectLibrary {

@@ -19,7 +19,8 @@ geometry::TriMesh load_json_mesh(const std::string& path) {
     throw Error("mesh '" + path + "' is not valid JSON (" + e.what() + "); run `make setup` again");
   }
   const auto fail = [&](const std::string& what) {
-    throw Error("mesh '" + path + "': " + what + "; expected {\"positions\": [[x,y,z],...], "
+    throw Error("mesh '" + path + "': " + what +
+                "; expected {\"positions\": [[x,y,z],...], "
                 "\"cells\": [[i,j,k],...]} (re-run `make setup`)");
   };
   if (!j.is_object() || !j.contains("positions") || !j.contains("cells")) fail("missing positions or cells");

@@ -46,23 +46,23 @@ void check_definition(const ObjectDefinition& d) {
   check(!d.name.empty(), "hoi::objects::Object: the definition has no name; give every object one");
   const std::string w = where(d);
   const bool art = d.category == Category::articulated;
-  const std::vector<std::string> expected = art ? std::vector<std::string>{"bottom", "top"}
-                                                : std::vector<std::string>{"bottom"};
-  check(d.parts.size() == expected.size(),
-        w + ": has " + std::to_string(d.parts.size()) + " parts; a " + to_string(d.category) +
-            " object has " + (art ? "two, \"bottom\" and \"top\"" : "one, \"bottom\""));
+  const std::vector<std::string> expected =
+      art ? std::vector<std::string>{"bottom", "top"} : std::vector<std::string>{"bottom"};
+  check(d.parts.size() == expected.size(), w + ": has " + std::to_string(d.parts.size()) + " parts; a " +
+                                               to_string(d.category) + " object has " +
+                                               (art ? "two, \"bottom\" and \"top\"" : "one, \"bottom\""));
   for (size_t i = 0; i < d.parts.size(); ++i) {
     const Part& p = d.parts[i];
-    check(p.name == expected[i], w + ": part " + std::to_string(i) + " is called '" + p.name +
-                                     "'; it must be '" + expected[i] + "'");
+    check(p.name == expected[i],
+          w + ": part " + std::to_string(i) + " is called '" + p.name + "'; it must be '" + expected[i] + "'");
     geometry::validate(p.mesh, w + " part '" + p.name + "' mesh");
     check(!p.mesh.faces.empty(), w + ": part '" + p.name + "' has an empty mesh; give it triangles");
   }
   const auto [lo, hi] = d.articulation_range;
   if (art)
-    check(std::isfinite(lo) && std::isfinite(hi) && lo < hi,
-          w + ": articulation range [" + std::to_string(lo) + ", " + std::to_string(hi) +
-              "] must be finite with min < max (radians)");
+    check(std::isfinite(lo) && std::isfinite(hi) && lo < hi, w + ": articulation range [" + std::to_string(lo) + ", " +
+                                                                 std::to_string(hi) +
+                                                                 "] must be finite with min < max (radians)");
   else
     check(lo == 0 && hi == 0, w + ": a rigid object's articulation range must be [0, 0]");
   check_rotation(d.rest_rotation, w);
@@ -89,21 +89,21 @@ DenseSample dense_sample(const ObjectDefinition& d) {
   s.part.resize(n);
   s.solid.assign(n, 0);
   for (size_t i = 0; i < n; ++i)
-    s.part[i] = std::upper_bound(face_end.begin(), face_end.end(), static_cast<size_t>(s.surface.face[i])) -
-                face_end.begin();
+    s.part[i] =
+        std::upper_bound(face_end.begin(), face_end.end(), static_cast<size_t>(s.surface.face[i])) - face_end.begin();
   for (size_t k = 0; k < d.parts.size(); ++k) {
     std::vector<size_t> solid_end;
     for (const auto& solid : d.parts[k].solids)
       solid_end.push_back((solid_end.empty() ? 0 : solid_end.back()) + solid_mesh(solid).faces.size());
     if (solid_end.empty()) continue;
-    check(solid_end.back() == d.parts[k].mesh.faces.size(),
-          where(d) + ": part '" + d.parts[k].name + "' has a mesh that is not its merged solid meshes; "
-          "build the part with make_part()");
+    check(solid_end.back() == d.parts[k].mesh.faces.size(), where(d) + ": part '" + d.parts[k].name +
+                                                                "' has a mesh that is not its merged solid meshes; "
+                                                                "build the part with make_part()");
     const size_t begin = k ? face_end[k - 1] : 0;
     for (size_t i = 0; i < n; ++i)
       if (s.part[i] == static_cast<int64_t>(k))
-        s.solid[i] = std::upper_bound(solid_end.begin(), solid_end.end(), s.surface.face[i] - begin) -
-                     solid_end.begin();
+        s.solid[i] =
+            std::upper_bound(solid_end.begin(), solid_end.end(), s.surface.face[i] - begin) - solid_end.begin();
   }
   return s;
 }
@@ -116,7 +116,7 @@ at::Tensor outer_surface(const ObjectDefinition& d, const DenseSample& s) {
   const auto n = static_cast<int64_t>(s.part.size());
   const auto xyz = at::from_blob(const_cast<Vec3f*>(s.surface.points.data()), {n, 3}, at::kFloat);  // [n,3]
   const auto out = xyz + at::from_blob(const_cast<Vec3f*>(s.surface.normals.data()), {n, 3}, at::kFloat) * kOnSurface;
-  const auto own = at::from_blob(const_cast<int64_t*>(s.part.data()), {n}, at::kLong);          // [n]
+  const auto own = at::from_blob(const_cast<int64_t*>(s.part.data()), {n}, at::kLong);            // [n]
   const auto own_solid = at::from_blob(const_cast<int64_t*>(s.solid.data()), {1, n}, at::kLong);  // [1,n]
   const auto on_top = own.eq(1).unsqueeze(1);                                                     // [n,1]
   auto keep = at::ones({n}, at::kBool);
@@ -126,17 +126,17 @@ at::Tensor outer_surface(const ObjectDefinition& d, const DenseSample& s) {
     const auto mine = own.eq(static_cast<int64_t>(k));
     std::vector<at::Tensor> each;
     for (const auto& solid : solids) each.push_back(solid_sdf(solid, xyz));
-    const auto D = at::stack(each);                                                            // [S,n]
-    const auto idx = at::where(mine.unsqueeze(0), own_solid, at::zeros_like(own_solid));       // [1,n]
-    const auto self = D.gather(0, idx).squeeze(0);                                             // [n]
-    const auto others = D.scatter(0, idx, std::numeric_limits<float>::infinity()).amin(0);      // [n]
+    const auto D = at::stack(each);                                                         // [S,n]
+    const auto idx = at::where(mine.unsqueeze(0), own_solid, at::zeros_like(own_solid));    // [1,n]
+    const auto self = D.gather(0, idx).squeeze(0);                                          // [n]
+    const auto others = D.scatter(0, idx, std::numeric_limits<float>::infinity()).amin(0);  // [n]
     keep &= ~mine | ((self.abs() < kOnSurface) & (others > -kTouching) & (union_sdf(solids, out) > 0));
     if (d.parts.size() == 1) continue;
     const auto [lo, hi] = d.articulation_range;
     for (int a = 0; a < kCheckedAngles; ++a) {
       const auto A = articulation_rotation(at::full({1}, lo + (hi - lo) * a / (kCheckedAngles - 1)))[0];  // [3,3]
       const auto posed = at::where(on_top, at::matmul(xyz, A.t()), xyz);  // canonical at this angle
-      const auto in_part = k == 1 ? at::matmul(posed, A) : posed;          // part k's own frame
+      const auto in_part = k == 1 ? at::matmul(posed, A) : posed;         // part k's own frame
       keep &= mine | (union_sdf(solids, in_part) > -kOnSurface);
     }
   }
@@ -153,7 +153,8 @@ void project_onto_solids(const ObjectDefinition& d, const std::vector<int64_t>& 
     const auto& solids = d.parts[k].solids;
     const auto rows = at::nonzero(labels.eq(static_cast<int64_t>(k))).squeeze(1);  // [m]
     if (solids.empty() || rows.numel() == 0) continue;
-    const auto idx = at::from_blob(const_cast<int64_t*>(solid.data()), {labels.size(0)}, at::kLong).index_select(0, rows);
+    const auto idx =
+        at::from_blob(const_cast<int64_t*>(solid.data()), {labels.size(0)}, at::kLong).index_select(0, rows);
     const auto p = points.index_select(0, rows).requires_grad_(true);  // [m,3]
     std::vector<at::Tensor> each;
     for (const auto& s : solids) each.push_back(solid_sdf(s, p));
@@ -203,8 +204,7 @@ void sample_points(const ObjectDefinition& d, at::Tensor& points, at::Tensor& no
   project_onto_solids(d, solid, points, normals, labels);
 }
 
-void check_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t,
-                const std::string& fn) {
+void check_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t, const std::string& fn) {
   check(R.defined() && R.dim() == 3 && R.size(1) == 3 && R.size(2) == 3,
         "hoi::objects::Object::" + fn + ": R must be [B, 3, 3]");
   const int64_t B = R.size(0);
@@ -223,9 +223,7 @@ Part make_part(std::string name, std::vector<Solid> solids) {
   return {std::move(name), geometry::merged(meshes), std::move(solids)};
 }
 
-const char* to_string(Category category) {
-  return category == Category::articulated ? "articulated" : "rigid";
-}
+const char* to_string(Category category) { return category == Category::articulated ? "articulated" : "rigid"; }
 
 GridSource build_grids(int resolution, float padding) {
   return [resolution, padding](const ObjectDefinition& d) {
@@ -309,8 +307,7 @@ std::vector<TriMesh> Object::rest_meshes(float angle) const {
   return posed_meshes(angle, def_.rest_rotation, {0, 0, rest_height_});
 }
 
-PosedPoints Object::posed_points(const torch::Tensor& angle, const torch::Tensor& R,
-                                 const torch::Tensor& t) const {
+PosedPoints Object::posed_points(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t) const {
   check_pose(angle, R, t, "posed_points");
   const auto opts = R.options();
   const int64_t B = R.size(0);
@@ -326,12 +323,11 @@ PosedPoints Object::posed_points(const torch::Tensor& angle, const torch::Tensor
   return {at::matmul(p, Rt) + t.unsqueeze(1), at::matmul(n, Rt)};
 }
 
-torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angle,
-                          const torch::Tensor& R, const torch::Tensor& t) const {
+torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
+                          const torch::Tensor& t) const {
   check_pose(angle, R, t, "sdf");
   check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
-        "hoi::objects::Object::sdf: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) +
-            " as R");
+        "hoi::objects::Object::sdf: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) + " as R");
   const auto local = at::matmul(points - t.unsqueeze(1), R);  // [B,N,3]: R^T (p - t) as rows
   return sdf_canonical(local, angle);
 }
@@ -376,20 +372,20 @@ torch::Tensor Object::sdf_canonical(const torch::Tensor& points, const torch::Te
   check(points.defined() && points.dim() == 3 && points.size(2) == 3,
         "hoi::objects::Object::sdf_canonical: points must be [B, N, 3]");
   check(angle.defined() && angle.dim() == 1 && angle.size(0) == points.size(0),
-        "hoi::objects::Object::sdf_canonical: angle must be [B] with B = " +
-            std::to_string(points.size(0)) + " as the points");
+        "hoi::objects::Object::sdf_canonical: angle must be [B] with B = " + std::to_string(points.size(0)) +
+            " as the points");
   auto d = part_sdf(0, points);  // [B,N]
   if (articulated()) {
     const auto A = articulation_rotation(angle.to(points.options()));  // [B,3,3]
-    d = at::minimum(d, part_sdf(1, at::matmul(points, A)));           // A^T p as rows
+    d = at::minimum(d, part_sdf(1, at::matmul(points, A)));            // A^T p as rows
   }
   return d;
 }
 
 torch::Tensor Object::part_sdf(int part, const torch::Tensor& points) const {
-  check(part >= 0 && part < static_cast<int>(def_.parts.size()),
-        where(def_) + ": part index " + std::to_string(part) + " is out of range (it has " +
-            std::to_string(def_.parts.size()) + " parts)");
+  check(part >= 0 && part < static_cast<int>(def_.parts.size()), where(def_) + ": part index " + std::to_string(part) +
+                                                                     " is out of range (it has " +
+                                                                     std::to_string(def_.parts.size()) + " parts)");
   const Part& p = def_.parts[part];
   if (!p.solids.empty()) return union_sdf(p.solids, points);
   Grids& g = grids();
@@ -409,8 +405,8 @@ Object::Grids& Object::grids() const {
       size_t next = 0;
       for (size_t k = 0; k < def_.parts.size(); ++k) {
         if (!def_.parts[k].solids.empty()) continue;
-        check(next < built.size(), where(def_) + ": the grid source returned " +
-                                       std::to_string(built.size()) + " grids, fewer than its mesh parts");
+        check(next < built.size(), where(def_) + ": the grid source returned " + std::to_string(built.size()) +
+                                       " grids, fewer than its mesh parts");
         g->part[k] = std::move(built[next++]);
       }
     }

@@ -11,8 +11,8 @@
 #include <vector>
 
 #include "hoi/geometry/mesh.h"
-#include "hoi/geometry/sdf.h"
 #include "hoi/geometry/rigid.h"
+#include "hoi/geometry/sdf.h"
 #include "hoi/objects/solid.h"
 
 namespace hoi::objects {
@@ -23,9 +23,9 @@ const char* to_string(Category category);  // "rigid" | "articulated"
 // One rigid part in the object's canonical frame (metres). Its signed distance is the union of
 // `solids` when there are any (exact), else a grid sampled from `mesh` (winding-number sign).
 struct Part {
-  std::string name;            // "bottom", or "top" for the moving part of an articulated object
-  geometry::TriMesh mesh;      // outward-wound; for solids, the merged solid meshes (make_part)
-  std::vector<Solid> solids;   // empty for scanned meshes (bunny, teapot)
+  std::string name;           // "bottom", or "top" for the moving part of an articulated object
+  geometry::TriMesh mesh;     // outward-wound; for solids, the merged solid meshes (make_part)
+  std::vector<Solid> solids;  // empty for scanned meshes (bunny, teapot)
 };
 
 // A part made of solids, its mesh the merged solid meshes (in order).
@@ -35,10 +35,10 @@ Part make_part(std::string name, std::vector<Solid> solids);
 struct ObjectDefinition {
   std::string name;
   Category category = Category::rigid;
-  std::string description;                       // one line a person would say
-  std::vector<Part> parts;                       // "bottom", then "top" when articulated
+  std::string description;                        // one line a person would say
+  std::vector<Part> parts;                        // "bottom", then "top" when articulated
   std::array<float, 2> articulation_range{0, 0};  // radians, [min, max]; {0, 0} when rigid
-  geometry::Mat3f rest_rotation;                 // canonical -> world (z up) standing on a table
+  geometry::Mat3f rest_rotation;                  // canonical -> world (z up) standing on a table
 };
 
 // Builds the grid of every part without solids, in part order (one entry per such part). The
@@ -93,14 +93,12 @@ class Object {
   const torch::Tensor& point_parts() const { return point_parts_; }  // [P] int64 part index
 
   // Part meshes for one pose: the top turned by `angle`, then x_world = R x + t.
-  std::vector<geometry::TriMesh> posed_meshes(float angle, const geometry::Mat3f& R,
-                                              const geometry::Vec3f& t) const;
+  std::vector<geometry::TriMesh> posed_meshes(float angle, const geometry::Mat3f& R, const geometry::Vec3f& t) const;
   std::vector<geometry::TriMesh> rest_meshes(float angle = 0) const;
 
   // Surface samples for a batch of poses: angle [B], R [B, 3, 3], t [B, 3] -> [B, P, 3] each,
   // on the pose tensors' device and in their dtype, differentiable in the pose.
-  PosedPoints posed_points(const torch::Tensor& angle, const torch::Tensor& R,
-                           const torch::Tensor& t) const;
+  PosedPoints posed_points(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t) const;
   // Signed distance (metres, negative inside) of world points [B, N, 3] to the object posed by
   // angle [B], R [B, 3, 3], t [B, 3] -> [B, N]: the minimum over the parts, the top queried after
   // undoing the articulation. Differentiable in the points and the pose.

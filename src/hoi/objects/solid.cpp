@@ -35,8 +35,8 @@ int segments_for(double radius) {
 }
 
 void check_positive(float v, const std::string& what) {
-  check(std::isfinite(v) && v > 0, "hoi::objects::Solid: " + what + " = " + std::to_string(v) +
-                                       " must be a positive finite length in metres");
+  check(std::isfinite(v) && v > 0,
+        "hoi::objects::Solid: " + what + " = " + std::to_string(v) + " must be a positive finite length in metres");
 }
 
 // sqrt that stays finite (zero gradient) at 0, e.g. on a lathe's axis.
@@ -125,11 +125,11 @@ at::Tensor polygon_sdf(const at::Tensor& q, const at::Tensor& a, const at::Tenso
   at::Tensor nearest, inside;                                  // [M]
   {
     at::NoGradGuard no_grad;
-    const auto qt = q.detach().t().contiguous();                            // [2,M]
-    const auto qx = qt.slice(0, 0, 1), qy = qt.slice(0, 1, 2);               // [1,M]
+    const auto qt = q.detach().t().contiguous();                                                            // [2,M]
+    const auto qx = qt.slice(0, 0, 1), qy = qt.slice(0, 1, 2);                                              // [1,M]
     const auto ax = a.slice(1, 0, 1), ay = a.slice(1, 1, 2), ex = e.slice(1, 0, 1), ey = e.slice(1, 1, 2);  // [E,1]
     // Few, reused [E,M] buffers: each new one costs a pass over fresh memory.
-    auto px = qx - ax, py = qy - ay;                                         // [E,M]
+    auto px = qx - ax, py = qy - ay;                                                // [E,M]
     auto cross = (py * (ex / at::where(ey == 0, at::ones_like(ey), ey))).add_(ax);  // x where the edge meets y = qy
     auto crossings = (ay <= qy).ne_(ay + ey <= qy).logical_and_(qx < cross);        // [E,M]
     inside = crossings.sum(0).remainder(2).eq(1);
@@ -137,18 +137,18 @@ at::Tensor polygon_sdf(const at::Tensor& q, const at::Tensor& a, const at::Tenso
     at::mul_out(t, px, ex).addcmul_(py, ey).mul_(inv_len2.unsqueeze(1)).clamp_(0, 1);
     px.addcmul_(t, ex, -1).square_();
     py.addcmul_(t, ey, -1).square_();
-    nearest = px.add_(py).argmin(0);                                          // nearest edge, [M]
+    nearest = px.add_(py).argmin(0);  // nearest edge, [M]
   }
   const auto an = a.index_select(0, nearest), en = e.index_select(0, nearest);  // [M,2]
   const auto pa = q - an;
   const auto t = ((pa * en).sum(-1) * inv_len2.index_select(0, nearest)).clamp(0, 1);  // [M]
-  const auto dist = safe_sqrt((pa - t.unsqueeze(1) * en).square().sum(-1));              // [M]
+  const auto dist = safe_sqrt((pa - t.unsqueeze(1) * en).square().sum(-1));            // [M]
   return at::where(inside, -dist, dist);
 }
 
 // Consecutive outline points as edges, [E,2] each, optionally closing the loop.
-std::pair<at::Tensor, at::Tensor> outline_edges(const std::vector<std::array<float, 2>>& outline,
-                                                bool closed, const at::TensorOptions& opts) {
+std::pair<at::Tensor, at::Tensor> outline_edges(const std::vector<std::array<float, 2>>& outline, bool closed,
+                                                const at::TensorOptions& opts) {
   const auto n = static_cast<int64_t>(outline.size());
   const auto pts = at::from_blob(const_cast<float*>(outline[0].data()), {n, 2}, at::kFloat).to(opts, false, true);
   if (!closed) return {pts.slice(0, 0, n - 1), pts.slice(0, 1, n)};
@@ -194,8 +194,8 @@ bool is_identity(const Mat3f& R) {
 at::Tensor to_solid_frame(const Solid& s, const at::Tensor& p) {
   const auto t = at::tensor({s.translation.x, s.translation.y, s.translation.z}).to(p.options());
   if (is_identity(s.rotation)) return p - t;
-  const auto R = at::from_blob(const_cast<float*>(&s.rotation.m[0][0]), {3, 3}, at::kFloat)
-                     .to(p.options(), false, true);
+  const auto R =
+      at::from_blob(const_cast<float*>(&s.rotation.m[0][0]), {3, 3}, at::kFloat).to(p.options(), false, true);
   return at::matmul(p - t, R);
 }
 
@@ -297,9 +297,9 @@ Solid Solid::cylinder(float radius, float height) {
 
 Solid Solid::torus(float major_radius, float minor_radius) {
   check_positive(minor_radius, "torus minor radius");
-  check(major_radius > minor_radius, "hoi::objects::Solid: torus major radius " +
-                                         std::to_string(major_radius) + " must exceed the minor radius " +
-                                         std::to_string(minor_radius) + " (a ring torus)");
+  check(major_radius > minor_radius, "hoi::objects::Solid: torus major radius " + std::to_string(major_radius) +
+                                         " must exceed the minor radius " + std::to_string(minor_radius) +
+                                         " (a ring torus)");
   Solid s;
   s.kind = Kind::torus;
   s.size = {major_radius, minor_radius, 0};
@@ -326,7 +326,7 @@ Solid Solid::tube(const Vec3f& a, const Vec3f& b, float ra, float rb) {
   const Vec3f axis = geometry::cross(z, dir);
   const float angle = std::atan2(geometry::norm(axis), geometry::dot(z, dir));
   s.rotation = geometry::norm(axis) > 1e-7f ? geometry::rotation_about(axis, angle)
-                                             : geometry::rotation_about(geometry::Vec3f{1, 0, 0}, angle);
+                                            : geometry::rotation_about(geometry::Vec3f{1, 0, 0}, angle);
   s.translation = a;
   return s;
 }
@@ -392,7 +392,6 @@ TriMesh solid_mesh(const Solid& s) {
   }
   return geometry::transformed(m, s.rotation, s.translation);
 }
-
 
 float solid_sdf(const Solid& s, const Vec3f& point) {
   return sdf_in_own_frame(s, s.rotation.transposed() * (point - s.translation));

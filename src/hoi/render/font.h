@@ -11,7 +11,7 @@
 namespace hoi::render {
 
 constexpr int kGlyphWidth = 5;
-constexpr int kGlyphHeight = 8;  // 7 rows above the baseline + 1 descender row
+constexpr int kGlyphHeight = 8;   // 7 rows above the baseline + 1 descender row
 constexpr int kGlyphAdvance = 6;  // glyph width + one column of spacing
 
 // Rows of the glyph for `c`, top first; bit 4 is the leftmost column. Characters outside

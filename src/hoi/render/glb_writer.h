@@ -10,8 +10,8 @@
 namespace hoi::render {
 
 struct GlbOptions {
-  bool y_up = true;            // root node turns the z-up world to glTF's y-up convention
-  float crease_angle_deg = 40; // object parts: edges sharper than this get split normals
+  bool y_up = true;             // root node turns the z-up world to glTF's y-up convention
+  float crease_angle_deg = 40;  // object parts: edges sharper than this get split normals
 };
 
 // The file holds one scene, whose root node (rotated -90 deg about x when y_up) has one child

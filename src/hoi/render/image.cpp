@@ -10,9 +10,8 @@
 namespace hoi::render {
 
 Rgb series_color(int i) {
-  static const Rgb palette[10] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44},  {214, 39, 40},
-                                  {148, 103, 189}, {140, 86, 75},  {227, 119, 194}, {127, 127, 127},
-                                  {188, 189, 34},  {23, 190, 207}};
+  static const Rgb palette[10] = {{31, 119, 180}, {255, 127, 14},  {44, 160, 44},   {214, 39, 40},  {148, 103, 189},
+                                  {140, 86, 75},  {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
   return palette[((i % 10) + 10) % 10];
 }
 
@@ -28,9 +27,8 @@ uint8_t linear_to_srgb(float c) {
 }
 
 Image::Image(int w, int h, Rgb fill_color) : width(w), height(h) {
-  check(w > 0 && h > 0 && w <= 32768 && h <= 32768,
-        "Image: size " + std::to_string(w) + "x" + std::to_string(h) +
-            " is invalid; width and height must be in [1, 32768]");
+  check(w > 0 && h > 0 && w <= 32768 && h <= 32768, "Image: size " + std::to_string(w) + "x" + std::to_string(h) +
+                                                        " is invalid; width and height must be in [1, 32768]");
   pixels.resize(size_t(w) * size_t(h) * 3);
   fill(fill_color);
 }
@@ -102,9 +100,9 @@ void Image::blit(const Image& src, int x, int y) {
 
 Image Image::crop(int x, int y, int w, int h) const {
   check(w > 0 && h > 0 && x >= 0 && y >= 0 && x + w <= width && y + h <= height,
-        "Image::crop: rectangle (" + std::to_string(x) + ", " + std::to_string(y) + ", " + std::to_string(w) +
-            ", " + std::to_string(h) + ") is not inside the " + std::to_string(width) + "x" +
-            std::to_string(height) + " image");
+        "Image::crop: rectangle (" + std::to_string(x) + ", " + std::to_string(y) + ", " + std::to_string(w) + ", " +
+            std::to_string(h) + ") is not inside the " + std::to_string(width) + "x" + std::to_string(height) +
+            " image");
   Image out(w, h);
   for (int r = 0; r < h; ++r)
     std::copy_n(&pixels[(size_t(y + r) * width + x) * 3], size_t(w) * 3, &out.pixels[size_t(r) * w * 3]);

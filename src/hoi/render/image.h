@@ -17,10 +17,10 @@ namespace colors {
 constexpr Rgb white{255, 255, 255};
 constexpr Rgb black{0, 0, 0};
 constexpr Rgb text{34, 38, 46};
-constexpr Rgb left_hand{86, 140, 214};    // blue
-constexpr Rgb right_hand{236, 138, 92};   // orange
-constexpr Rgb object{132, 182, 110};      // green: the object, or its bottom part
-constexpr Rgb object_top{196, 170, 92};   // ochre: an articulated object's top part
+constexpr Rgb left_hand{86, 140, 214};   // blue
+constexpr Rgb right_hand{236, 138, 92};  // orange
+constexpr Rgb object{132, 182, 110};     // green: the object, or its bottom part
+constexpr Rgb object_top{196, 170, 92};  // ochre: an articulated object's top part
 }  // namespace colors
 
 // The i-th colour of a 10-colour qualitative palette (matplotlib's tab10), for plot series.
@@ -38,8 +38,8 @@ struct Image {
   Image(int width, int height, Rgb fill = colors::white);
 
   bool contains(int x, int y) const { return x >= 0 && y >= 0 && x < width && y < height; }
-  Rgb at(int x, int y) const;               // throws hoi::Error outside the image
-  void set(int x, int y, Rgb c);            // ignores pixels outside the image
+  Rgb at(int x, int y) const;                    // throws hoi::Error outside the image
+  void set(int x, int y, Rgb c);                 // ignores pixels outside the image
   void blend(int x, int y, Rgb c, float alpha);  // alpha in [0, 1]; ignores pixels outside
   void fill(Rgb c);
   void fill_rect(int x, int y, int w, int h, Rgb c);  // clipped to the image

@@ -18,8 +18,8 @@ using geometry::Mat3f;
 // One hand: a fixed topology whose vertices move every frame (skinned output).
 struct HandTrack {
   std::string name = "right_hand";
-  std::vector<std::array<int32_t, 3>> faces;   // shared by all frames
-  std::vector<std::vector<Vec3f>> frames;      // [T][V] world vertices, z up, metres
+  std::vector<std::array<int32_t, 3>> faces;  // shared by all frames
+  std::vector<std::vector<Vec3f>> frames;     // [T][V] world vertices, z up, metres
   Rgb color = colors::right_hand;
 };
 
@@ -32,14 +32,14 @@ struct RigidPose {
 // One rigid part of the object (the whole object, or an articulated object's bottom or top).
 struct PartTrack {
   std::string name = "object";
-  TriMesh mesh;                    // canonical frame
-  std::vector<RigidPose> poses;    // [T]
+  TriMesh mesh;                  // canonical frame
+  std::vector<RigidPose> poses;  // [T]
   Rgb color = colors::object;
 };
 
 struct MeshSequence {
-  std::vector<HandTrack> hands;    // usually left and right
-  std::vector<PartTrack> parts;    // one or two object parts
+  std::vector<HandTrack> hands;  // usually left and right
+  std::vector<PartTrack> parts;  // one or two object parts
   float fps = 20.0f;
 };
 

@@ -18,8 +18,7 @@ using geometry::Vec3f;
 std::vector<Vec3f> corner_normals(const TriMesh& mesh, float crease_deg);
 
 // Area-weighted unit vertex normals of `vertices` under `faces`; (0, 0, 1) where undefined.
-std::vector<Vec3f> smooth_normals(const std::vector<Vec3f>& vertices,
-                                  const std::vector<std::array<int32_t, 3>>& faces);
+std::vector<Vec3f> smooth_normals(const std::vector<Vec3f>& vertices, const std::vector<std::array<int32_t, 3>>& faces);
 
 // The mesh with a vertex for each distinct (position, corner normal) pair, ready for a vertex
 // buffer: a box gets 24 vertices, a sphere keeps its own.

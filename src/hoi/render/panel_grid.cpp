@@ -12,19 +12,16 @@
 namespace hoi::render {
 namespace {
 
-constexpr int kPad = 6;                 // pixels around label and title text
+constexpr int kPad = 6;                   // pixels around label and title text
 constexpr Rgb kSeparator{214, 218, 226};  // lines between cells
 
 }  // namespace
 
-int title_band_height(const TileOptions& o) {
-  return o.title.empty() ? 0 : text_height(o.title_scale) + 2 * kPad + 4;
-}
+int title_band_height(const TileOptions& o) { return o.title.empty() ? 0 : text_height(o.title_scale) + 2 * kPad + 4; }
 
 int label_band_height(const TileOptions& o) { return text_height(o.label_scale) + 2 * kPad; }
 
-Image tile_images(const std::vector<Image>& images, const std::vector<std::string>& labels,
-                  const TileOptions& o) {
+Image tile_images(const std::vector<Image>& images, const std::vector<std::string>& labels, const TileOptions& o) {
   check(!images.empty(), "tile_images: no images to tile; pass at least one");
   check(o.columns >= 0 && o.label_scale >= 1 && o.title_scale >= 1,
         "tile_images: columns must be >= 0 and the font scales >= 1");
@@ -51,8 +48,8 @@ Image tile_images(const std::vector<Image>& images, const std::vector<std::strin
     out.blit(images[i], x0 + (cw - images[i].width) / 2, y0 + (ih - images[i].height) / 2);
     if (i < int(labels.size()) && !labels[i].empty()) {
       std::string label = fit_text(labels[i], cw - 2 * kPad, o.label_scale);
-      draw_text(out, x0 + (cw - text_width(label, o.label_scale)) / 2, y0 + ih + kPad, label,
-                colors::text, o.label_scale);
+      draw_text(out, x0 + (cw - text_width(label, o.label_scale)) / 2, y0 + ih + kPad, label, colors::text,
+                o.label_scale);
     }
     if (i % cols != cols - 1) out.fill_rect(x0 + cw - 1, y0, 1, ch, kSeparator);
     if (i / cols != rows - 1) out.fill_rect(x0, y0 + ch - 1, cw, 1, kSeparator);

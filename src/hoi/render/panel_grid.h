@@ -10,10 +10,10 @@
 namespace hoi::render {
 
 struct TileOptions {
-  int columns = 0;          // cells per row; 0 = all in one row
-  std::string title;        // drawn in a band above the cells; empty = no band
-  int label_scale = 2;      // font pixel size of the cell labels
-  int title_scale = 3;      // font pixel size of the title
+  int columns = 0;      // cells per row; 0 = all in one row
+  std::string title;    // drawn in a band above the cells; empty = no band
+  int label_scale = 2;  // font pixel size of the cell labels
+  int title_scale = 3;  // font pixel size of the title
   Rgb background = colors::white;
 };
 
@@ -37,10 +37,10 @@ struct Panel {
 };
 
 struct PanelGridOptions {
-  TileOptions tile;                   // layout, title, labels
+  TileOptions tile;  // layout, title, labels
   Framing framing = Framing::shared;
-  RenderOptions render;               // render.width x render.height = one panel, label included
-  ViewOptions view;                   // direction of the automatically framed camera(s)
+  RenderOptions render;  // render.width x render.height = one panel, label included
+  ViewOptions view;      // direction of the automatically framed camera(s)
 };
 
 // Renders every panel and tiles them: the picture is columns x render.width by

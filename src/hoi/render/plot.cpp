@@ -61,9 +61,7 @@ std::string format_number(double v) {
   return buf;
 }
 
-bool plottable(double x, double y, bool log_y) {
-  return std::isfinite(x) && std::isfinite(y) && (!log_y || y > 0);
-}
+bool plottable(double x, double y, bool log_y) { return std::isfinite(x) && std::isfinite(y) && (!log_y || y > 0); }
 
 }  // namespace
 
@@ -83,8 +81,8 @@ Image plot(const std::vector<Series>& series, const PlotOptions& o) {
       y_hi = std::max(y_hi, y);
     }
   }
-  check(x_lo <= x_hi, std::string("plot: no series has a finite point") +
-                          (o.log_y ? " with y > 0 (the y axis is logarithmic)" : ""));
+  check(x_lo <= x_hi,
+        std::string("plot: no series has a finite point") + (o.log_y ? " with y > 0 (the y axis is logarithmic)" : ""));
   if (x_hi - x_lo < 1e-12) {
     x_lo -= 0.5;
     x_hi += 0.5;

@@ -10,20 +10,20 @@
 namespace hoi::render {
 
 struct Series {
-  std::string name;           // legend entry; empty = not in the legend
-  std::vector<double> xs;     // same length as ys
+  std::string name;        // legend entry; empty = not in the legend
+  std::vector<double> xs;  // same length as ys
   std::vector<double> ys;
-  std::optional<Rgb> color;   // unset: series_color(index of the series)
+  std::optional<Rgb> color;  // unset: series_color(index of the series)
 };
 
 struct PlotOptions {
-  int width = 640;            // pixels
+  int width = 640;  // pixels
   int height = 400;
   std::string title;
-  std::string x_label;        // under the x axis
-  std::string y_label;        // above the y axis
-  bool log_y = false;         // logarithmic y axis; points with y <= 0 are left out
-  float line_width = 2.0f;    // pixels
+  std::string x_label;      // under the x axis
+  std::string y_label;      // above the y axis
+  bool log_y = false;       // logarithmic y axis; points with y <= 0 are left out
+  float line_width = 2.0f;  // pixels
 };
 
 // Draws the series on shared axes with ticks, grid, and a legend. Non-finite points (and

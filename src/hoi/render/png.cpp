@@ -52,10 +52,9 @@ void put_chunk(std::vector<uint8_t>& out, const char type[4], const std::vector<
 }
 
 void check_image(const Image& image, const std::string& what) {
-  check(image.width > 0 && image.height > 0 &&
-            image.pixels.size() == size_t(image.width) * size_t(image.height) * 3,
-        what + ": the image is empty or its pixel buffer does not match " +
-            std::to_string(image.width) + "x" + std::to_string(image.height) + "x3");
+  check(image.width > 0 && image.height > 0 && image.pixels.size() == size_t(image.width) * size_t(image.height) * 3,
+        what + ": the image is empty or its pixel buffer does not match " + std::to_string(image.width) + "x" +
+            std::to_string(image.height) + "x3");
 }
 
 }  // namespace
@@ -134,8 +133,8 @@ Image decode_png(const std::vector<uint8_t>& bytes, const std::string& what) {
   info.format = PNG_FORMAT_RGB;
   if (info.width > 32768 || info.height > 32768) {
     png_image_free(&info);
-    throw Error("read_png: '" + what + "' is " + std::to_string(info.width) + "x" +
-                std::to_string(info.height) + ", larger than the 32768x32768 this reader takes");
+    throw Error("read_png: '" + what + "' is " + std::to_string(info.width) + "x" + std::to_string(info.height) +
+                ", larger than the 32768x32768 this reader takes");
   }
   Image image(int(info.width), int(info.height));
   png_color white{255, 255, 255};
@@ -154,8 +153,7 @@ bool have_libpng() { return false; }
 std::vector<uint8_t> encode_png(const Image& image) { return encode_png_stored(image); }
 
 Image decode_png(const std::vector<uint8_t>&, const std::string& what) {
-  throw Error("read_png: cannot read '" + what +
-              "': this build has no libpng; install libpng-dev and re-run cmake");
+  throw Error("read_png: cannot read '" + what + "': this build has no libpng; install libpng-dev and re-run cmake");
 }
 
 #endif

@@ -53,9 +53,7 @@ struct View {
   Vec3f dir_to_view(const Vec3f& d) const { return {dot(d, r), dot(d, u), dot(d, f)}; }
   float sx(const Vec3f& v) const { return cx + v.x / v.z * focal; }
   float sy(const Vec3f& v) const { return cy - v.y / v.z * focal; }
-  Vec3f ray(float px, float py) const {
-    return normalized(f + r * ((px - cx) / focal) - u * ((py - cy) / focal));
-  }
+  Vec3f ray(float px, float py) const { return normalized(f + r * ((px - cx) / focal) - u * ((py - cy) / focal)); }
 };
 
 View make_view(const Camera& cam, int w, int h) {
@@ -137,8 +135,8 @@ int clip_near(const Vert in[3], Vert out[4]) {
   return n;
 }
 
-void raster_triangle(Frame& fr, const View& view, const Vert& v0, const Vert& v1, const Vert& v2,
-                     int id, const Vec3f& albedo, const Lighting& light) {
+void raster_triangle(Frame& fr, const View& view, const Vert& v0, const Vert& v1, const Vert& v2, int id,
+                     const Vec3f& albedo, const Lighting& light) {
   const float iz[3] = {1 / v0.p.z, 1 / v1.p.z, 1 / v2.p.z};
   const float x[3] = {view.sx(v0.p), view.sx(v1.p), view.sx(v2.p)};
   const float y[3] = {view.sy(v0.p), view.sy(v1.p), view.sy(v2.p)};
@@ -169,8 +167,8 @@ void raster_triangle(Frame& fr, const View& view, const Vert& v0, const Vert& v1
   }
 }
 
-void draw_mesh(Frame& fr, const View& view, const TriMesh& m, int id, const Vec3f& albedo,
-               const Lighting& light, float crease_deg) {
+void draw_mesh(Frame& fr, const View& view, const TriMesh& m, int id, const Vec3f& albedo, const Lighting& light,
+               float crease_deg) {
   std::vector<Vec3f> normals = corner_normals(m, crease_deg);
   std::vector<Vec3f> pv(m.vertices.size());
   for (size_t i = 0; i < pv.size(); ++i) pv[i] = view.to_view(m.vertices[i]);
@@ -223,8 +221,7 @@ void box_blur(std::vector<float>& v, int n, int radius) {
   }
 }
 
-ShadowMap build_shadow(const Scene& scene, float ground_z, const Vec3f& centre, float half,
-                       float falloff, float blur) {
+ShadowMap build_shadow(const Scene& scene, float ground_z, const Vec3f& centre, float half, float falloff, float blur) {
   ShadowMap sm;
   sm.n = 192;
   sm.cell = 2 * half / sm.n;
@@ -275,8 +272,8 @@ float grid_coverage(float x, float spacing, float hw, float fp) {
   return hi > lo ? (hi - lo) / fp : 0.0f;
 }
 
-void draw_background_and_ground(Frame& fr, const View& view, const Camera& cam,
-                                const RenderOptions& o, float ground_z, const ShadowMap* shadow) {
+void draw_background_and_ground(Frame& fr, const View& view, const Camera& cam, const RenderOptions& o, float ground_z,
+                                const ShadowMap* shadow) {
   const Vec3f top = linear(o.background_top), bottom = linear(o.background_bottom);
   const Vec3f ground = linear(o.ground_color);
   const float dist = norm(cam.target - cam.eye);
@@ -397,8 +394,7 @@ Camera frame_camera(const Aabb& box, float aspect, const ViewOptions& view) {
 }
 
 Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
-  check(o.width > 0 && o.height > 0 && o.width <= 8192 && o.height <= 8192 && o.supersample >= 1 &&
-            o.supersample <= 8,
+  check(o.width > 0 && o.height > 0 && o.width <= 8192 && o.height <= 8192 && o.supersample >= 1 && o.supersample <= 8,
         "render: options need width and height in [1, 8192] and supersample in [1, 8]");
   for (size_t i = 0; i < scene.meshes.size(); ++i) check_mesh(scene.meshes[i].mesh, i);
   const int ss = o.supersample;
@@ -447,8 +443,7 @@ Image render(const Scene& scene, const Camera& camera, const RenderOptions& o) {
 
 Image render(const Scene& scene, const RenderOptions& options, const ViewOptions& view) {
   const float aspect = float(options.width) / float(std::max(1, options.height));
-  Camera cam = has_vertices(scene) ? frame_camera(scene_bounds(scene), aspect, view)
-                                   : default_camera(aspect, view);
+  Camera cam = has_vertices(scene) ? frame_camera(scene_bounds(scene), aspect, view) : default_camera(aspect, view);
   return render(scene, cam, options);
 }
 

@@ -14,8 +14,8 @@ using geometry::TriMesh;
 using geometry::Vec3f;
 
 struct SceneMesh {
-  TriMesh mesh;                 // world coordinates, z up, metres
-  Rgb color = colors::object;   // sRGB albedo
+  TriMesh mesh;                // world coordinates, z up, metres
+  Rgb color = colors::object;  // sRGB albedo
 };
 
 struct Scene {
@@ -38,19 +38,19 @@ struct ViewOptions {
 };
 
 struct RenderOptions {
-  int width = 320;                            // output pixels
+  int width = 320;  // output pixels
   int height = 320;
-  int supersample = 2;                        // render at N x N samples per pixel (anti-aliasing)
-  Rgb background_top{236, 239, 244};          // vertical background gradient
+  int supersample = 2;                // render at N x N samples per pixel (anti-aliasing)
+  Rgb background_top{236, 239, 244};  // vertical background gradient
   Rgb background_bottom{206, 212, 222};
-  bool ground = true;                         // draw the ground plane z = ground_z
-  std::optional<float> ground_z;              // unset: the lowest vertex of the scene
+  bool ground = true;             // draw the ground plane z = ground_z
+  std::optional<float> ground_z;  // unset: the lowest vertex of the scene
   Rgb ground_color{226, 224, 218};
-  float grid_spacing = 0.0f;                  // metres between grid lines; 0: from the view size
-  bool shadow = true;                         // soft contact shadow of the meshes on the ground
-  float ambient = 0.4f;                       // light reaching faces turned away from the lamps
-  float crease_angle_deg = 40.0f;             // sharper edges stay hard; 0 = flat, 180 = smooth
-  bool outline = true;                        // darken silhouettes and depth jumps
+  float grid_spacing = 0.0f;       // metres between grid lines; 0: from the view size
+  bool shadow = true;              // soft contact shadow of the meshes on the ground
+  float ambient = 0.4f;            // light reaching faces turned away from the lamps
+  float crease_angle_deg = 40.0f;  // sharper edges stay hard; 0 = flat, 180 = smooth
+  bool outline = true;             // darken silhouettes and depth jumps
 };
 
 // Axis-aligned box around every vertex of the scenes; throws hoi::Error when they hold none.

@@ -81,7 +81,8 @@ data::HoiSequence to_sequence(const std::vector<Frame>& frames, const Data& d, d
   c.angle = angle.to(torch::kFloat32);
   c.R = R.to(torch::kFloat32);
   c.t = t3.to(torch::kFloat32);
-  return data::HoiSequence::from_components(rot[0], trans[0], rot[1], trans[1], c.angle, c.R, c.t, d.object->name(), fps);
+  return data::HoiSequence::from_components(rot[0], trans[0], rot[1], trans[1], c.angle, c.R, c.t, d.object->name(),
+                                            fps);
 }
 
 // Penetration, distance and contact of both hands in every frame. A hand holding the object keeps
@@ -89,7 +90,7 @@ data::HoiSequence to_sequence(const std::vector<Frame>& frames, const Data& d, d
 // articulation: they are measured once per (grasp, angle) there, and every free frame is skinned
 // and measured in the world.
 measure::FrameMeasures measure(const std::vector<Frame>& frames, const Components& c, const Data& d,
-                            const measure::ContactOptions& options) {
+                               const measure::ContactOptions& options) {
   torch::NoGradGuard no_grad;
   const int64_t T = static_cast<int64_t>(frames.size());
   measure::FrameMeasures m;
@@ -100,8 +101,10 @@ measure::FrameMeasures measure(const std::vector<Frame>& frames, const Component
     std::map<std::tuple<int, int, float>, std::vector<int64_t>> held;
     for (int64_t t = 0; t < T; ++t) {
       const Frame& f = frames[t];
-      if (f.held[s]) held[{f.grasp[s][0], f.grasp[s][1], static_cast<float>(f.obj.angle)}].push_back(t);
-      else free_frames.push_back(t);
+      if (f.held[s])
+        held[{f.grasp[s][0], f.grasp[s][1], static_cast<float>(f.obj.angle)}].push_back(t);
+      else
+        free_frames.push_back(t);
     }
     if (!free_frames.empty()) {
       auto idx = torch::tensor(free_frames, torch::kInt64);
@@ -113,7 +116,7 @@ measure::FrameMeasures measure(const std::vector<Frame>& frames, const Component
         verts.push_back(d.models[s]->forward(rot.narrow(0, a, n), trans.narrow(0, a, n)).vertices);
       }
       auto r = measure::measure_vertices(torch::cat(verts, 0), c.angle.index_select(0, idx), c.R.index_select(0, idx),
-                                      c.t.index_select(0, idx), *d.object, options);
+                                         c.t.index_select(0, idx), *d.object, options);
       pen.index_copy_(0, idx, r.penetration_m);
       dist.index_copy_(0, idx, r.distance_m);
       contact.index_copy_(0, idx, r.contact);
@@ -124,7 +127,7 @@ measure::FrameMeasures measure(const std::vector<Frame>& frames, const Component
       auto v = g.vertices;  // part frame = canonical for the bottom part
       if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, angle))[0].t());
       auto r = measure::measure_vertices(v.unsqueeze(0), torch::full({1}, angle), torch::eye(3).unsqueeze(0),
-                                      torch::zeros({1, 3}), *d.object, options);
+                                         torch::zeros({1, 3}), *d.object, options);
       auto idx = torch::tensor(ts, torch::kInt64);
       pen.index_fill_(0, idx, r.penetration_m.item<float>());
       dist.index_fill_(0, idx, r.distance_m.item<float>());
@@ -151,13 +154,15 @@ std::vector<Vec3d> hand_frame_samples(const hand::HandModel& model, const torch:
 
 }  // namespace
 
-SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, std::shared_ptr<const GraspLibrary> grasps,
-                                 const hand::HandModel& left, const hand::HandModel& right)
+SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object,
+                                 std::shared_ptr<const GraspLibrary> grasps, const hand::HandModel& left,
+                                 const hand::HandModel& right)
     : d_(std::make_unique<Data>()) {
   check(object != nullptr && grasps != nullptr, "SequenceBuilder: needs an object and its grasp library");
   check(grasps->object_name() == object->name(),
         "SequenceBuilder: grasps of '" + grasps->object_name() + "' given for object '" + object->name() + "'");
-  check(left.side() == Side::kLeft && right.side() == Side::kRight, "SequenceBuilder: pass the left hand model, then the right");
+  check(left.side() == Side::kLeft && right.side() == Side::kRight,
+        "SequenceBuilder: pass the left hand model, then the right");
   torch::NoGradGuard no_grad;
   Data& d = *d_;
   d.object = object;
@@ -207,8 +212,9 @@ SequenceBuilder::SequenceBuilder(std::shared_ptr<const objects::Object> object, 
     }
   }
   check(!d.entries_of(GraspKind::power, 0).empty() && !d.entries_of(GraspKind::power, 1).empty(),
-        "SequenceBuilder: the grasp library of '" + object->name() + "' has no power grasp for one of the hands; "
-        "rebuild it (delete its cache file) or use other grasp options");
+        "SequenceBuilder: the grasp library of '" + object->name() +
+            "' has no power grasp for one of the hands; "
+            "rebuild it (delete its cache file) or use other grasp options");
 
   d.traits = object_traits(object->name(), object->articulated(), std::max({size.x, size.y, size.z}));
   if (d.entries_of(GraspKind::two_hand).empty()) d.traits.two_handed = false;
@@ -334,7 +340,8 @@ BuiltSequence SequenceBuilder::build(const PlannedSequence& plan, const BuildOpt
   const auto& frames = run->frames();
   for (int s = 0; s < 2; ++s) {
     out.idle[s].resize(static_cast<size_t>(T));
-    for (int64_t t = 0; t < T; ++t) out.idle[s][static_cast<size_t>(t)] = frames[static_cast<size_t>(t)].idle[s] ? 1 : 0;
+    for (int64_t t = 0; t < T; ++t)
+      out.idle[s][static_cast<size_t>(t)] = frames[static_cast<size_t>(t)].idle[s] ? 1 : 0;
   }
   for (int64_t t = 0; t < T;) {
     if (!frames[t].held[0] && !frames[t].held[1]) {

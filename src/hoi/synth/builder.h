@@ -20,12 +20,12 @@ namespace hoi::synth {
 
 struct BuildOptions {
   double fps = 20.0;
-  int min_frames = 24;    // shorter scripts end with the last pose (and idle hands moving) until then
-  int max_frames = 196;   // longer ones keep the actions that fit, at natural speed (the HOIGPT limits)
-  int n_captions = 3;     // paraphrases per sequence
+  int min_frames = 24;       // shorter scripts end with the last pose (and idle hands moving) until then
+  int max_frames = 196;      // longer ones keep the actions that fit, at natural speed (the HOIGPT limits)
+  int n_captions = 3;        // paraphrases per sequence
   double pause_min_s = 0.1;  // pause between two actions: the held object hovers, idle hands rest
   double pause_max_s = 0.5;
-  int max_repeats = 1;       // a manipulation (move, rotate, shake, tilt, use) is played 1..this many times
+  int max_repeats = 1;  // a manipulation (move, rotate, shake, tilt, use) is played 1..this many times
   measure::ContactOptions contact;
 };
 
@@ -37,12 +37,12 @@ struct HeldSpan {
 };
 
 struct BuiltSequence {
-  Script played;                 // the script as played: the plan's, or its longest prefix that fits
+  Script played;  // the script as played: the plan's, or its longest prefix that fits
   data::HoiSequence sequence;
-  data::SequenceInfo info;       // captions, actions (hands measured), contact flags, extra.held
+  data::SequenceInfo info;  // captions, actions (hands measured), contact flags, extra.held
   std::vector<HeldSpan> held;
   measure::FrameMeasures measures;  // per-frame penetration, distance and contact of both hands
-  std::vector<uint8_t> idle[2];  // [T] per side: 1 where the hand rests (no action, not holding, not waiting)
+  std::vector<uint8_t> idle[2];     // [T] per side: 1 where the hand rests (no action, not holding, not waiting)
 };
 
 // Everything about one object that every sequence of it shares: its grasps in plain numbers, the

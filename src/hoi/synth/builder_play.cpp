@@ -23,8 +23,9 @@ void Run::manipulate(const ScriptStep& step) {
     case Action::move: {
       const Vec3d c = object_center();
       const double dir = uniform(0, 2 * kPi), dist = uniform(0.2, 0.4);
-      Vec3d target{std::clamp(c.x + dist * std::cos(dir), -0.3, 0.3), std::clamp(c.y + dist * std::sin(dir), -0.15, 0.25),
-                std::max(min_center_height(), c.z + uniform(-0.05, 0.08))};
+      Vec3d target{std::clamp(c.x + dist * std::cos(dir), -0.3, 0.3),
+                   std::clamp(c.y + dist * std::sin(dir), -0.15, 0.25),
+                   std::max(min_center_height(), c.z + uniform(-0.05, 0.08))};
       ObjState b = moved(a, rot_z(uniform(-0.4, 0.4)), target - c);
       carry(duration_for(norm(target - c), uniform(0.7, 1.3), 0.7, 1.5), rigid(a, b));
       break;
@@ -56,10 +57,10 @@ void Run::manipulate(const ScriptStep& step) {
       ObjState b = moved(a, rot_axis(horizontal, uniform(0.9, 1.6)), {0, 0, 0});
       const double out = 0.4, hold = 0.2;  // of the phase: tilt, hold, back
       carry(uniform(1.8, 2.6), rigid(a, b, [out, hold](double u) {
-        if (u < out) return min_jerk(u / out);
-        if (u < out + hold) return 1.0;
-        return 1.0 - min_jerk((u - out - hold) / (1 - out - hold));
-      }));
+              if (u < out) return min_jerk(u / out);
+              if (u < out + hold) return 1.0;
+              return 1.0 - min_jerk((u - out - hold) / (1 - out - hold));
+            }));
       break;
     }
     case Action::inspect: {
@@ -80,10 +81,10 @@ void Run::manipulate(const ScriptStep& step) {
         ObjState b = moved(a, rot_axis(side_axis, -tip), mouth - c);
         const double go = 0.4, stay = 0.25;
         carry(uniform(2.2, 3.0), rigid(a, b, [go, stay](double u) {
-          if (u < go) return min_jerk(u / go);
-          if (u < go + stay) return 1.0;
-          return 1.0 - min_jerk((u - go - stay) / (1 - go - stay));
-        }));
+                if (u < go) return min_jerk(u / go);
+                if (u < go + stay) return 1.0;
+                return 1.0 - min_jerk((u - go - stay) / (1 - go - stay));
+              }));
       } else if (use == "hammers with it" || use == "screws it in" || use == "shines it around" ||
                  use == "squeezes it" || use == "flips food in it") {
         // Repeated turns: strokes about a horizontal axis (hammer, flip) or the vertical one.
@@ -106,8 +107,7 @@ void Run::manipulate(const ScriptStep& step) {
       }
       break;
     }
-    default:
-      throw Error("manipulate: not a manipulation: " + std::string(action_name(step.action)));
+    default: throw Error("manipulate: not a manipulation: " + std::string(action_name(step.action)));
   }
 }
 
@@ -130,7 +130,8 @@ void Run::pass(Side giver, Side taker) {
       if (gap > best) best = gap, e = c2;
     }
   }
-  check(e >= 0, "sequence " + plan_.id + ": no " + side_str(taker) + "-hand grasp of '" + d_.object->name() + "' to pass to");
+  check(e >= 0,
+        "sequence " + plan_.id + ": no " + side_str(taker) + "-hand grasp of '" + d_.object->name() + "' to pass to");
   std::array<Hold, 2> holds{};
   holds[idx(taker)] = {e, 0};
   reach_and_close(holds);
@@ -158,8 +159,10 @@ Run::LidChoice Run::choose_lid(double from, double target) const {
       if (depth > 0.002) break;
       worst = std::max(worst, depth);
       lid_reach = static_cast<double>(k) / kLidChecks;
-      if (base_clear && hand_fit(base, angle).depth <= 0.002) base_reach = lid_reach;
-      else base_clear = false;
+      if (base_clear && hand_fit(base, angle).depth <= 0.002)
+        base_reach = lid_reach;
+      else
+        base_clear = false;
     }
     const double cost = 10.0 * (1.0 - lid_reach) + 0.5 * (1.0 - base_reach) + worst - 1e-3 * entry_score(e, o);
     if (cost < best_cost) best_cost = cost, best = {e, lid_reach, base_reach};
@@ -258,7 +261,7 @@ void Run::type_on(const ScriptStep& step) {
     const double wander = uniform(0.005, 0.02), wander_hz = uniform(0.2, 0.5), phase0 = uniform(0, 2 * kPi);
     const HandState rest = key[s];
     const Vec3d across = frames_.back().obj.pose.R * Vec3d{0, 0, 1};  // along the rows
-    const double strike_u = 0.2 / duration;                       // one strike lasts 0.2 s
+    const double strike_u = 0.2 / duration;                           // one strike lasts 0.2 s
     typing[s] = [rest, strikes, across, wander, wander_hz, phase0, duration, strike_u](double u) {
       HandState h = rest;
       const double t = u * duration;
@@ -269,7 +272,7 @@ void Run::type_on(const ScriptStep& step) {
         if (v <= 0 || v >= 1) continue;
         const double bump = 0.5 * (1 - std::cos(2 * kPi * v));  // up and down again
         const int mcp = 1 + 3 * k.chain;
-        h.angles[3 * mcp + 2] -= k.lift * bump;            // the finger lifts at its knuckle
+        h.angles[3 * mcp + 2] -= k.lift * bump;              // the finger lifts at its knuckle
         h.angles[3 * (mcp + 1) + 2] -= 0.5 * k.lift * bump;  // and straightens a little
       }
       return h;
@@ -327,12 +330,16 @@ void Run::choose_start_pose(const ScriptStep& first) {
     const double sign = s == idx(Side::kRight) ? 1 : -1;
     const double yaw = sign * uniform(0.1, 0.35);  // wrists turned a little toward the middle
     home_[s].R = rot_z(yaw) * d_.home_rotation[s];
-    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.1, 0.2)), c.y - d_.radius_xy - uniform(0.2, 0.3), d_.home_height[s]};
+    home_[s].t = {c.x + sign * (d_.radius_xy + uniform(0.1, 0.2)), c.y - d_.radius_xy - uniform(0.2, 0.3),
+                  d_.home_height[s]};
   }
   std::vector<int> cands;
-  if (first.action == Action::open || first.action == Action::close) cands = d_.entries_of(GraspKind::lid);
-  else if (first.hands.size() == 2) cands = d_.entries_of(GraspKind::two_hand);
-  else cands = one_hand_entries(first.hands[0]);
+  if (first.action == Action::open || first.action == Action::close)
+    cands = d_.entries_of(GraspKind::lid);
+  else if (first.hands.size() == 2)
+    cands = d_.entries_of(GraspKind::two_hand);
+  else
+    cands = one_hand_entries(first.hands[0]);
   double best_yaw = uniform(0, 2 * kPi);
   if (!cands.empty()) {
     const int e = cands[pick(static_cast<int>(cands.size()))];
@@ -390,9 +397,7 @@ void Run::play() {
         phase(travel_time(tr, a, b, 1.1, 1.7), nullptr, go);
         break;
       }
-      case Action::grasp:
-        reach_and_close(plan_grasp(step, o));
-        break;
+      case Action::grasp: reach_and_close(plan_grasp(step, o)); break;
       case Action::lift: {
         bool holding = true;
         for (Side s : step.hands) holding = holding && hold_[idx(s)].entry >= 0;
@@ -410,7 +415,8 @@ void Run::play() {
       case Action::rotate:
         if (frames_.back().obj.pose.t.z <= d_.rest_height + 1e-6) {  // on the table: turn it in place
           const ObjState a = frames_.back().obj;
-          carry(uniform(1.0, 1.6), rigid(a, moved(a, rot_z((uniform(0, 1) < 0.5 ? -1 : 1) * uniform(0.8, 1.8)), {0, 0, 0})));
+          carry(uniform(1.0, 1.6),
+                rigid(a, moved(a, rot_z((uniform(0, 1) < 0.5 ? -1 : 1) * uniform(0.8, 1.8)), {0, 0, 0})));
         } else {
           manipulate_repeatedly(step);
         }

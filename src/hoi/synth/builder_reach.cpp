@@ -155,7 +155,8 @@ Run::HandPath Run::closing(int s, const HandState& a, const HandState& b, const 
   auto R = torch::empty({3, 3}, torch::kFloat32), t = torch::empty({3}, torch::kFloat32);
   for (int q = 0; q < 9; ++q) R.data_ptr<float>()[q] = static_cast<float>(o.pose.R.m[q / 3][q % 3]);
   t[0] = o.pose.t.x, t[1] = o.pose.t.y, t[2] = o.pose.t.z;
-  auto sdf = d_.object->sdf(verts, torch::full({n}, static_cast<float>(o.angle)), R.expand({n, 3, 3}), t.expand({n, 3}));
+  auto sdf =
+      d_.object->sdf(verts, torch::full({n}, static_cast<float>(o.angle)), R.expand({n, 3, 3}), t.expand({n, 3}));
   auto depth = (-sdf.amin(1)).clamp_min(0).view({nt, nu}).amax(1);  // [nt]
   const int best = static_cast<int>(depth.argmin().item<int64_t>());
   const Timing k = kTimings[best];
@@ -165,9 +166,10 @@ Run::HandPath Run::closing(int s, const HandState& a, const HandState& b, const 
 Run::Fit Run::hand_fit(const Data::GraspHand& g, double angle) const {
   torch::NoGradGuard no_grad;
   auto v = g.vertices;  // part frame = canonical for the bottom part
-  if (g.part == 1) v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
-  auto m = measure::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)), torch::eye(3).unsqueeze(0),
-                                  torch::zeros({1, 3}), *d_.object);
+  if (g.part == 1)
+    v = torch::matmul(v, objects::articulation_rotation(torch::full({1}, static_cast<float>(angle)))[0].t());
+  auto m = measure::measure_vertices(v.unsqueeze(0), torch::full({1}, static_cast<float>(angle)),
+                                     torch::eye(3).unsqueeze(0), torch::zeros({1, 3}), *d_.object);
   return {m.penetration_m.item<double>(), m.contact.item<bool>()};
 }
 
@@ -239,7 +241,9 @@ void Run::pause(double duration_s) {
   if (in_air) {
     const Vec3d dir = unit({uniform(-1, 1), uniform(-1, 1), uniform(-0.5, 0.5)});
     const double amp = std::min(uniform(0.002, 0.006), 0.004 * duration_s);  // under 0.02 m/s: no motion bout
-    hover = [this, a, dir, amp](double u) { return moved(a, Mat3d{}, dir * (amp * 0.5 * (1 - std::cos(2 * kPi * u)))); };
+    hover = [this, a, dir, amp](double u) {
+      return moved(a, Mat3d{}, dir * (amp * 0.5 * (1 - std::cos(2 * kPi * u))));
+    };
   }
   phase(duration_s, hover, {});
 }
@@ -362,7 +366,8 @@ void Run::put_down() {
   double best_clear = -1e9;
   for (int k = 0; k < 8 && best_clear < 0.03; ++k) {
     const double spread = 1.0 + 0.5 * k;
-    Vec3d xy{std::clamp(c.x + spread * uniform(-0.08, 0.08), -0.3, 0.3), std::clamp(c.y + spread * uniform(-0.06, 0.06), -0.1, 0.25), 0};
+    Vec3d xy{std::clamp(c.x + spread * uniform(-0.08, 0.08), -0.3, 0.3),
+             std::clamp(c.y + spread * uniform(-0.06, 0.06), -0.1, 0.25), 0};
     b.pose.t = {xy.x - c_rest.x, xy.y - c_rest.y, d_.rest_height};  // the centre's horizontal position at xy
     double clear = 1e9;
     for (int s = 0; s < 2; ++s)

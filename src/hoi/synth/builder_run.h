@@ -23,9 +23,9 @@
 namespace hoi::synth {
 namespace build {
 
-using hand::Side;
 using geometry::Mat3d;
 using geometry::Vec3d;
+using hand::Side;
 using Pose = geometry::Posed;
 constexpr double kPi = 3.14159265358979323846;
 constexpr int kNumAngles = 48;  // 16 joints x (twist, spread, bend)
@@ -46,7 +46,7 @@ inline Angles lerp(const Angles& a, const Angles& b, double s) {
 // Poses of one frame.
 
 struct HandState {
-  Pose pose;     // global orientation, wrist (HandModel translation)
+  Pose pose;  // global orientation, wrist (HandModel translation)
   Angles angles{};
 };
 struct ObjState {
@@ -56,8 +56,8 @@ struct ObjState {
 struct Frame {
   ObjState obj;
   HandState hand[2];
-  bool held[2] = {false, false};  // attached to the object this frame
-  bool idle[2] = {false, false};  // resting: no action, not holding, not waiting at a pre-grasp pose
+  bool held[2] = {false, false};         // attached to the object this frame
+  bool idle[2] = {false, false};         // resting: no action, not holding, not waiting at a pre-grasp pose
   int grasp[2][2] = {{-1, 0}, {-1, 0}};  // the entry and hand of the grasp holding, when held
 };
 
@@ -80,12 +80,12 @@ struct SequenceBuilder::Data {
   struct GraspHand {
     Side side = Side::kRight;
     int part = 0;
-    Pose pose;           // in the part frame
-    Vec3d approach;         // part frame, unit
+    Pose pose;       // in the part frame
+    Vec3d approach;  // part frame, unit
     double clearance = 0;
     Angles angles{}, open{};
-    std::vector<Vec3d> samples;  // every 8th hand vertex at the grasp, part frame (collision tests)
-    torch::Tensor vertices;   // [V, 3] float32, every hand vertex at the grasp, part frame
+    std::vector<Vec3d> samples;       // every 8th hand vertex at the grasp, part frame (collision tests)
+    torch::Tensor vertices;           // [V, 3] float32, every hand vertex at the grasp, part frame
     std::vector<Vec3d> open_samples;  // every 8th vertex of the open pre-grasp hand, hand frame
   };
   struct Entry {
@@ -99,13 +99,13 @@ struct SequenceBuilder::Data {
   std::vector<Entry> entries;
   Mat3d rest_rotation;
   double rest_height = 0;
-  Vec3d center;            // canonical bounding-box centre
-  double radius = 0;    // of the canonical points about `center`
-  double radius_xy = 0; // horizontal half-extent at rest
+  Vec3d center;          // canonical bounding-box centre
+  double radius = 0;     // of the canonical points about `center`
+  double radius_xy = 0;  // horizontal half-extent at rest
   std::array<float, 2> range{0, 0};
   Mat3d home_rotation[2];
   double home_height[2] = {0, 0};
-  Angles relaxed{};     // fingers of a hand at rest on the table
+  Angles relaxed{};  // fingers of a hand at rest on the table
   // The base's top face where typing hands go (keyboard objects): canonical x from the front
   // edge to the hinge, the face's height y, and its z extent (left to right as the typist sees it).
   double keys_x[2] = {0, 0}, keys_y = 0, keys_z[2] = {0, 0};
@@ -114,7 +114,8 @@ struct SequenceBuilder::Data {
   std::vector<int> entries_of(GraspKind kind, int side = -1) const {
     std::vector<int> out;
     for (size_t i = 0; i < entries.size(); ++i)
-      if (entries[i].kind == kind && (side < 0 || build::idx(entries[i].hands[0].side) == side)) out.push_back(static_cast<int>(i));
+      if (entries[i].kind == kind && (side < 0 || build::idx(entries[i].hands[0].side) == side))
+        out.push_back(static_cast<int>(i));
     return out;
   }
 };
@@ -143,8 +144,13 @@ inline double naturalness(Side side, const Pose& hand) {
 class Run {
  public:
   Run(const Data& d, const PlannedSequence& plan, const BuildOptions& options, double time_scale)
-      : d_(d), plan_(plan), rng_(plan.seed), fps_(options.fps), scale_(time_scale),
-        pause_{options.pause_min_s, options.pause_max_s}, repeats_(options.max_repeats) {}
+      : d_(d),
+        plan_(plan),
+        rng_(plan.seed),
+        fps_(options.fps),
+        scale_(time_scale),
+        pause_{options.pause_min_s, options.pause_max_s},
+        repeats_(options.max_repeats) {}
 
   void play();
   const std::vector<Frame>& frames() const { return frames_; }
@@ -271,8 +277,8 @@ class Run {
   // How far (m) the rigid hand sample comes closer than kPathClearance to the object, or below the
   // table, along a path (0 or less: clear).
   static constexpr double kPathClearance = 0.006;
-  double path_depth(const HandState& a, const HandState& b, const Vec3d& c1, const Vec3d& c2, const std::vector<Vec3d>& samples,
-                    const ObjState& o) const;
+  double path_depth(const HandState& a, const HandState& b, const Vec3d& c1, const Vec3d& c2,
+                    const std::vector<Vec3d>& samples, const ObjState& o) const;
   // Duration of a reach or withdrawal along `t`: minimum-jerk with a peak wrist speed of
   // v_lo..v_hi m/s (captured reaches peak at 1-1.7 m/s, hoi-facts.md).
   double travel_time(const Travel& t, const HandState& a, const HandState& b, double v_lo, double v_hi) {
@@ -375,8 +381,8 @@ class Run {
   double fps_, scale_;
   std::vector<Frame> frames_;
   std::vector<std::pair<int64_t, int64_t>> spans_;
-  Hold hold_[2];     // what each hand holds (entry -1: nothing)
-  Hold near_[2];     // the grasp a hand waits at the pre-grasp pose of (after approach/release)
+  Hold hold_[2];  // what each hand holds (entry -1: nothing)
+  Hold near_[2];  // the grasp a hand waits at the pre-grasp pose of (after approach/release)
   Pose home_[2];
   HandState anchor_[2];
   int64_t anchor_frame_[2] = {0, 0};

@@ -57,7 +57,8 @@ struct Subject {
 
 Subject subject_of(const CaptionStep& s, std::mt19937_64& rng) {
   if (s.hands.empty()) return {"a hand", "", "none"};
-  if (s.action == Action::pass || s.hands.size() == 1) return {"the " + side_word(s.hands[0]), "", side_word(s.hands[0])};
+  if (s.action == Action::pass || s.hands.size() == 1)
+    return {"the " + side_word(s.hands[0]), "", side_word(s.hands[0])};
   static const char* people[] = {"the person", "someone", "the person"};
   static const char* withs[] = {" with both hands", " using both hands", " with both hands"};
   return {people[rng() % 3], withs[rng() % 3], "both"};
@@ -80,7 +81,8 @@ std::string one_caption(const ObjectTraits& obj, const std::vector<CaptionStep>&
     const std::string it = plural ? "them" : "it";
     vp = replace_all(vp, "{o}", mentioned ? it : "the " + obj.display);
     if (vp.find(" it") != std::string::npos && !mentioned) vp = replace_all(vp, " it", " the " + obj.display);
-    if (st.action == Action::pass) vp = replace_all(vp, "{t}", st.hands.size() > 1 ? side_word(st.hands[1]) : "other hand");
+    if (st.action == Action::pass)
+      vp = replace_all(vp, "{t}", st.hands.size() > 1 ? side_word(st.hands[1]) : "other hand");
     if (st.action != Action::retreat) mentioned = true;
     Subject subj = subject_of(st, rng);
     std::string clause;

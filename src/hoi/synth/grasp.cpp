@@ -29,7 +29,8 @@ constexpr float kPi = 3.14159265358979f;
 constexpr float kDistinctTranslation = 0.02f;  // metres between kept grasps' wrists, or
 constexpr float kDistinctRotation = 0.5f;      // radians between their orientations
 constexpr float kWrapClosure = 0.6f;
-constexpr float kTwoHandLift = 0.4f;           // two_hand palms start facing ~22 deg downward           // a wrapping grasp's closure residual at most
+constexpr float kTwoHandLift =
+    0.4f;  // two_hand palms start facing ~22 deg downward           // a wrapping grasp's closure residual at most
 constexpr int kScalars = 6;  // clearance, penetration, contact fraction, vertices, regions, closure
 
 struct Fnv {
@@ -39,7 +40,10 @@ struct Fnv {
     for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
   }
   void str(const std::string& s) { bytes(s.data(), s.size() + 1); }
-  template <class T> void value(T v) { bytes(&v, sizeof v); }
+  template <class T>
+  void value(T v) {
+    bytes(&v, sizeof v);
+  }
   void tensor(const torch::Tensor& t) {
     auto c = t.to(torch::kFloat32).cpu().contiguous();
     bytes(c.data_ptr(), c.numel() * sizeof(float));
@@ -66,21 +70,18 @@ std::vector<int64_t> start_points(const objects::Object& object, int part) {
     float up = R.m[2][0] * np[i][0] + R.m[2][1] * np[i][1] + R.m[2][2] * np[i][2];
     if (up <= -0.3f || (part >= 0 && pp[i] != part)) continue;
     loose.push_back(i);
-    float z = R.m[2][0] * oa[i][0] + R.m[2][1] * oa[i][1] + R.m[2][2] * oa[i][2] +
-              object.rest_height();
+    float z = R.m[2][0] * oa[i][0] + R.m[2][1] * oa[i][1] + R.m[2][2] * oa[i][2] + object.rest_height();
     if (fp[i] >= 0.025f && z > 0.02f) out.push_back(i);
   }
-  check(!loose.empty(), "grasps of '" + object.name() + "': no surface point of part " +
-                            std::to_string(part) + " faces away from the table");
+  check(!loose.empty(), "grasps of '" + object.name() + "': no surface point of part " + std::to_string(part) +
+                            " faces away from the table");
   return out.size() >= 16 ? out : loose;
 }
 
 struct Sampler {
   std::mt19937_64 rng;
   float uniform() { return std::uniform_real_distribution<float>(0.f, 1.f)(rng); }
-  int64_t pick(const std::vector<int64_t>& v) {
-    return v[std::uniform_int_distribution<size_t>(0, v.size() - 1)(rng)];
-  }
+  int64_t pick(const std::vector<int64_t>& v) { return v[std::uniform_int_distribution<size_t>(0, v.size() - 1)(rng)]; }
 };
 
 const torch::Tensor& region_mask(GraspKind style) {  // [6]: thumb..pinky, palm
@@ -92,8 +93,8 @@ const torch::Tensor& region_mask(GraspKind style) {  // [6]: thumb..pinky, palm
 // Fills candidate b of `h`: palm facing surface point `index`, fingers from the style's preset.
 // `lift` > 0 tilts the palm's facing direction toward the table's up direction (two_hand: the
 // hands come in slightly from above, which keeps them off the table beside thin objects).
-void start_candidate(detail::HandProblem& h, int64_t b, const objects::Object& object,
-                     int64_t index, GraspKind style, Sampler& s, float lift = 0) {
+void start_candidate(detail::HandProblem& h, int64_t b, const objects::Object& object, int64_t index, GraspKind style,
+                     Sampler& s, float lift = 0) {
   bool precision = style == GraspKind::precision;
   float distance = (precision ? 0.04f : 0.03f) + 0.01f * s.uniform();
   auto normal = object.normals()[index];
@@ -103,8 +104,7 @@ void start_candidate(detail::HandProblem& h, int64_t b, const objects::Object& o
     normal = normal + lift * up;
     normal = normal / normal.norm();
   }
-  auto place = detail::place_palm(*h.model, object.points()[index], normal, distance,
-                                  2 * kPi * s.uniform());
+  auto place = detail::place_palm(*h.model, object.points()[index], normal, distance, 2 * kPi * s.uniform());
   h.rotation[b] = place.rotation;
   h.translation[b] = place.translation;
   h.fingers[b] = hand::pose_angles(precision ? "precision" : "power") * (precision ? 0.6 : 0.3);
@@ -206,8 +206,7 @@ std::array<float, 3> to_world(const geometry::Mat3f& R, const float* v) {
 // Start pairs for two_hand: the right hand on a side facing the person's right (+x at rest, the
 // person standing at -y), the left hand on one whose normal opposes it; any opposing pair when
 // the object has no such sides.
-std::pair<int64_t, int64_t> opposing_pair(const objects::Object& object,
-                                          const std::vector<int64_t>& any, Sampler& s) {
+std::pair<int64_t, int64_t> opposing_pair(const objects::Object& object, const std::vector<int64_t>& any, Sampler& s) {
   auto n = object.normals().contiguous();
   auto np = n.accessor<float, 2>();
   const auto& R = object.rest_rotation();
@@ -246,8 +245,7 @@ std::vector<int64_t> lid_points(const objects::Object& object) {
   return out.empty() ? top : out;
 }
 
-void append_valid(Pool& to, std::vector<std::optional<Grasp>>& from, int64_t begin, int64_t end,
-                  GraspKind kind) {
+void append_valid(Pool& to, std::vector<std::optional<Grasp>>& from, int64_t begin, int64_t end, GraspKind kind) {
   for (int64_t b = begin; b < end; ++b)
     if (from[b]) {
       from[b]->kind = kind;
@@ -268,13 +266,12 @@ const char* to_string(GraspKind kind) {
 }
 
 const std::vector<GraspKind>& grasp_kinds() {
-  static const std::vector<GraspKind> kinds = {GraspKind::power, GraspKind::precision,
-                                               GraspKind::two_hand, GraspKind::lid};
+  static const std::vector<GraspKind> kinds = {GraspKind::power, GraspKind::precision, GraspKind::two_hand,
+                                               GraspKind::lid};
   return kinds;
 }
 
-bool grasp_kind_applies(const objects::Object& object, GraspKind kind,
-                        const GraspOptions& options) {
+bool grasp_kind_applies(const objects::Object& object, GraspKind kind, const GraspOptions& options) {
   switch (kind) {
     case GraspKind::power:
     case GraspKind::precision: return true;
@@ -282,22 +279,19 @@ bool grasp_kind_applies(const objects::Object& object, GraspKind kind,
       auto s = object.rest_size();
       std::array<float, 3> e = {s.x, s.y, s.z};
       std::sort(e.begin(), e.end());
-      return e[1] >= options.two_hand_min_size_m ||
-             (object.articulated() && e[2] > options.two_hand_min_length_m);
+      return e[1] >= options.two_hand_min_size_m || (object.articulated() && e[2] > options.two_hand_min_length_m);
     }
     case GraspKind::lid: return object.articulated();
   }
   return false;
 }
 
-std::shared_ptr<const GraspLibrary> GraspLibrary::build(const objects::Object& object,
-                                                        const hand::HandModel& left,
-                                                        const hand::HandModel& right,
-                                                        const GraspOptions& options) {
+std::shared_ptr<const GraspLibrary> GraspLibrary::build(const objects::Object& object, const hand::HandModel& left,
+                                                        const hand::HandModel& right, const GraspOptions& options) {
   check(left.side() == hand::Side::kLeft && right.side() == hand::Side::kRight,
         "GraspLibrary::build: pass the left hand model first, then the right one");
-  check(options.candidates > 0 && options.steps >= 0 && options.grasps_per_kind > 0 &&
-            options.max_batches > 0 && options.min_grasps_per_kind >= 0,
+  check(options.candidates > 0 && options.steps >= 0 && options.grasps_per_kind > 0 && options.max_batches > 0 &&
+            options.min_grasps_per_kind >= 0,
         "GraspOptions: candidates, grasps_per_kind and max_batches must be positive, steps and "
         "min_grasps_per_kind non-negative");
   auto lib = std::make_shared<GraspLibrary>();
@@ -319,8 +313,7 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::build(const objects::Object& o
     Pool power, precision;
     for (int batch = 0; batch < options.max_batches; ++batch) {
       std::vector<GraspKind> styles;
-      if (batch == 0 || static_cast<int>(power.count_wrapping(fill_one)) < fill_one)
-        styles.push_back(GraspKind::power);
+      if (batch == 0 || static_cast<int>(power.count_wrapping(fill_one)) < fill_one) styles.push_back(GraspKind::power);
       if (batch == 0 || static_cast<int>(precision.count_wrapping(fill_one)) < fill_one)
         styles.push_back(GraspKind::precision);
       if (styles.empty()) break;
@@ -329,13 +322,10 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::build(const objects::Object& o
       for (int64_t b = 0; b < n; ++b) start_candidate(h, b, object, s.pick(any), styles[b / C], s);
       auto found = detail::optimize_grasps(object, GraspKind::power, {h}, options);
       for (size_t k = 0; k < styles.size(); ++k)
-        append_valid(styles[k] == GraspKind::power ? power : precision, found, k * C, (k + 1) * C,
-                     styles[k]);
+        append_valid(styles[k] == GraspKind::power ? power : precision, found, k * C, (k + 1) * C, styles[k]);
     }
-    for (auto& g : power.keep(keep, fill_one))
-      lib->grasps_[int(GraspKind::power)].push_back(std::move(g));
-    for (auto& g : precision.keep(keep, fill_one))
-      lib->grasps_[int(GraspKind::precision)].push_back(std::move(g));
+    for (auto& g : power.keep(keep, fill_one)) lib->grasps_[int(GraspKind::power)].push_back(std::move(g));
+    for (auto& g : precision.keep(keep, fill_one)) lib->grasps_[int(GraspKind::precision)].push_back(std::move(g));
   }
 
   if (grasp_kind_applies(object, GraspKind::two_hand, options)) {
@@ -373,9 +363,7 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::build(const objects::Object& o
   return lib;
 }
 
-const std::vector<Grasp>& GraspLibrary::grasps(GraspKind kind) const {
-  return grasps_[static_cast<int>(kind)];
-}
+const std::vector<Grasp>& GraspLibrary::grasps(GraspKind kind) const { return grasps_[static_cast<int>(kind)]; }
 
 std::vector<const Grasp*> GraspLibrary::grasps(GraspKind kind, hand::Side side) const {
   std::vector<const Grasp*> out;
@@ -424,8 +412,7 @@ std::string GraspLibrary::cache_path(const std::string& object, const GraspOptio
 
 void GraspLibrary::save(const std::string& path) const {
   std::map<std::string, torch::Tensor> t;
-  std::map<std::string, std::string> meta = {{"format", kFormat}, {"object", object_},
-                                             {"digest", digest_}};
+  std::map<std::string, std::string> meta = {{"format", kFormat}, {"object", object_}, {"digest", digest_}};
   for (GraspKind kind : grasp_kinds()) {
     const auto& list = grasps(kind);
     std::string k = to_string(kind);
@@ -440,8 +427,7 @@ void GraspLibrary::save(const std::string& path) const {
         open.push_back(h.open_angles);
         approach.push_back(h.approach);
         scalars.push_back(torch::tensor({h.clearance_m, h.max_penetration_m, h.contact_fraction,
-                                         float(h.contact_vertices), float(h.contact_regions),
-                                         g.closure}));
+                                         float(h.contact_vertices), float(h.contact_regions), g.closure}));
         ints.push_back(torch::tensor({int64_t(h.side == hand::Side::kRight), int64_t(h.part)}));
       }
       energy.push_back(torch::tensor(g.energy));
@@ -465,23 +451,18 @@ void GraspLibrary::save(const std::string& path) const {
   io::save_safetensors(path, t, meta);
 }
 
-std::shared_ptr<const GraspLibrary> GraspLibrary::load(const std::string& path,
-                                                       const objects::Object& object,
-                                                       const hand::HandModel& left,
-                                                       const hand::HandModel& right,
+std::shared_ptr<const GraspLibrary> GraspLibrary::load(const std::string& path, const objects::Object& object,
+                                                       const hand::HandModel& left, const hand::HandModel& right,
                                                        const GraspOptions& options) {
   auto file = io::load_safetensors(path);
   auto meta = [&](const std::string& key) {
     auto it = file.metadata.find(key);
-    check(it != file.metadata.end(), path + ": metadata '" + key +
-                                         "' is missing; delete the file to rebuild it");
+    check(it != file.metadata.end(), path + ": metadata '" + key + "' is missing; delete the file to rebuild it");
     return it->second;
   };
-  check(meta("format") == kFormat, path + ": format '" + meta("format") + "', expected '" +
-                                       kFormat + "'; delete the file to rebuild it");
-  if (meta("object") != object.name() ||
-      meta("digest") != digest(object, left, right, options))
-    return nullptr;
+  check(meta("format") == kFormat,
+        path + ": format '" + meta("format") + "', expected '" + kFormat + "'; delete the file to rebuild it");
+  if (meta("object") != object.name() || meta("digest") != digest(object, left, right, options)) return nullptr;
   auto lib = std::make_shared<GraspLibrary>();
   lib->object_ = object.name();
   lib->digest_ = meta("digest");
@@ -495,9 +476,8 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::load(const std::string& path,
       std::vector<int64_t> shape = {G, H};
       shape.insert(shape.end(), tail.begin(), tail.end());
       check(x.sizes().vec() == shape && x.scalar_type() == type,
-            path + ": tensor '" + k + "." + name + "' has shape " + std::to_string(x.dim()) +
-                "-d " + std::string(c10::toString(x.scalar_type())) +
-                ", not the expected one; delete the file to rebuild it");
+            path + ": tensor '" + k + "." + name + "' has shape " + std::to_string(x.dim()) + "-d " +
+                std::string(c10::toString(x.scalar_type())) + ", not the expected one; delete the file to rebuild it");
       if (x.is_floating_point())
         check(torch::isfinite(x).all().item<bool>(),
               path + ": tensor '" + k + "." + name + "' is not finite; delete the file");
@@ -512,8 +492,7 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::load(const std::string& path,
     auto ints = get("side_part", {2}, torch::kInt64);
     const auto& energy = file.at(k + ".energy", path);
     check(energy.sizes().vec() == std::vector<int64_t>{G} && energy.scalar_type() == torch::kFloat32,
-          path + ": tensor '" + k + ".energy' must be F32 [" + std::to_string(G) +
-              "]; delete the file to rebuild it");
+          path + ": tensor '" + k + ".energy' must be F32 [" + std::to_string(G) + "]; delete the file to rebuild it");
     for (int64_t g = 0; g < G; ++g) {
       Grasp grasp{kind, {}, energy[g].item<float>()};
       for (int64_t h = 0; h < H; ++h) {
@@ -539,10 +518,8 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::load(const std::string& path,
   return lib;
 }
 
-std::shared_ptr<const GraspLibrary> GraspLibrary::get(const objects::Object& object,
-                                                      const hand::HandModel& left,
-                                                      const hand::HandModel& right,
-                                                      const GraspOptions& options) {
+std::shared_ptr<const GraspLibrary> GraspLibrary::get(const objects::Object& object, const hand::HandModel& left,
+                                                      const hand::HandModel& right, const GraspOptions& options) {
   static std::mutex mutex;
   static std::map<std::string, std::shared_ptr<const GraspLibrary>> memo;
   std::string path = cache_path(object.name(), options);
@@ -576,8 +553,8 @@ std::shared_ptr<const GraspLibrary> GraspLibrary::get(const objects::Object& obj
 }
 
 std::vector<std::shared_ptr<const GraspLibrary>> GraspLibrary::get_all(
-    const std::vector<std::shared_ptr<const objects::Object>>& objects,
-    const hand::HandModel& left, const hand::HandModel& right, const GraspOptions& options) {
+    const std::vector<std::shared_ptr<const objects::Object>>& objects, const hand::HandModel& left,
+    const hand::HandModel& right, const GraspOptions& options) {
   std::vector<std::shared_ptr<const GraspLibrary>> out(objects.size());
   // One object per worker at a time, the last (articulated, largest) first so the costly ones do
   // not finish alone; each worker runs LibTorch single-threaded.

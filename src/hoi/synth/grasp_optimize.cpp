@@ -27,10 +27,9 @@ constexpr int kRegionVertices = 6;  // vertices per contact region
 constexpr int kPalm = 5;            // region index of the palm
 
 // Energy weights (metres and radians in, DexGraspNet's proportions; see docs/grasps.md).
-constexpr double kWContact = 300, kWPenetration = 1000, kWTable = 1000, kWClosure = 2,
-                 kWJoints = 10, kWSelf = 100, kWWrist = 100, kWCoupling = 1, kWHands = 100,
-                 kWAlign = 1, kWOppose = 4;
-constexpr double kPenetrationMargin = 0.0015; // sampled vertices are pushed this far out
+constexpr double kWContact = 300, kWPenetration = 1000, kWTable = 1000, kWClosure = 2, kWJoints = 10, kWSelf = 100,
+                 kWWrist = 100, kWCoupling = 1, kWHands = 100, kWAlign = 1, kWOppose = 4;
+constexpr double kPenetrationMargin = 0.0015;  // sampled vertices are pushed this far out
 constexpr double kTableMargin = 0.003;         // and this far above the support plane
 constexpr double kSelfDistance = 0.015;        // fingertips / distal joints of two fingers
 constexpr double kWristDistance = 0.01;        // wrist and palm centre stay this far outside
@@ -64,16 +63,16 @@ struct VertexSet {
 };
 
 struct HandRig {
-  torch::Tensor sample;       // [Ns] int64: every 3rd vertex and the regions (penetration)
-  torch::Tensor regions;      // [6, K] int64 pad vertices of thumb..pinky, then the palm
-  VertexSet coarse;           // `sample`: the optimisation
+  torch::Tensor sample;         // [Ns] int64: every 3rd vertex and the regions (penetration)
+  torch::Tensor regions;        // [6, K] int64 pad vertices of thumb..pinky, then the palm
+  VertexSet coarse;             // `sample`: the optimisation
   torch::Tensor coarse_finger;  // [Ns] int64: finger (0 thumb .. 4 pinky) owning the vertex, -1 palm
-  VertexSet fine;             // every vertex: the polish phase
-  torch::Tensor rest_joints;  // [16, 3]
-  torch::Tensor rest_tips;    // [5, 3]
-  torch::Tensor palm_centre;  // [3] canonical, mean of the wrist and the four MCPs
-  torch::Tensor palm_normal;  // [3] unit, out of the palm (where the fingers curl to)
-  torch::Tensor finger_dir;   // [3] unit, wrist -> middle MCP
+  VertexSet fine;               // every vertex: the polish phase
+  torch::Tensor rest_joints;    // [16, 3]
+  torch::Tensor rest_tips;      // [5, 3]
+  torch::Tensor palm_centre;    // [3] canonical, mean of the wrist and the four MCPs
+  torch::Tensor palm_normal;    // [3] unit, out of the palm (where the fingers curl to)
+  torch::Tensor finger_dir;     // [3] unit, wrist -> middle MCP
 };
 
 torch::Tensor unit(const torch::Tensor& v) { return v / v.norm(2, -1, true).clamp_min(1e-9); }
@@ -81,7 +80,7 @@ torch::Tensor unit(const torch::Tensor& v) { return v / v.norm(2, -1, true).clam
 HandRig make_rig_uncached(const hand::HandModel& model) {
   torch::NoGradGuard no_grad;
   HandRig rig;
-  auto kp = model.rest_keypoints().to(torch::kFloat32).cpu();  // [21, 3]
+  auto kp = model.rest_keypoints().to(torch::kFloat32).cpu();        // [21, 3]
   auto verts = model.template_vertices().to(torch::kFloat32).cpu();  // [V, 3]
   auto weights = model.skinning_weights().to(torch::kFloat32).cpu();
   auto owner = weights.argmax(1);  // [V]
@@ -175,14 +174,12 @@ struct SampledHand {
   torch::Tensor keypoints;  // [B, 21, 3]
 };
 SampledHand pose_sample(const hand::HandModel& model, const HandRig& rig, const VertexSet& set,
-                        const torch::Tensor& rotation, const torch::Tensor& translation,
-                        const torch::Tensor& angles) {
+                        const torch::Tensor& rotation, const torch::Tensor& translation, const torch::Tensor& angles) {
   auto fk = hand::forward_kinematics(joint_rotations(model, rotation, angles), rig.rest_joints);
   auto t = translation.unsqueeze(1);
   SampledHand out;
   out.vertices = hand::skin_vertices(fk, rig.rest_joints, set.rest, set.weights) + t;
-  out.keypoints =
-      torch::cat({fk.positions, hand::attach_tips(fk, rig.rest_joints, rig.rest_tips)}, 1) + t;
+  out.keypoints = torch::cat({fk.positions, hand::attach_tips(fk, rig.rest_joints, rig.rest_tips)}, 1) + t;
   return out;
 }
 
@@ -194,9 +191,7 @@ struct ObjectField {
   torch::Tensor full(const torch::Tensor& p) const {  // [B, N, 3] -> [B, N]
     return object->sdf_canonical(p, torch::zeros({p.size(0)}, p.options()));
   }
-  torch::Tensor contact(const torch::Tensor& p) const {
-    return whole ? full(p) : object->part_sdf(part, p);
-  }
+  torch::Tensor contact(const torch::Tensor& p) const { return whole ? full(p) : object->part_sdf(part, p); }
   // Outward unit normals of the contact target by central differences: [B, R, 3] -> [B, R, 3].
   torch::Tensor normals(const torch::Tensor& p) const {
     const double h = 0.002;
@@ -216,7 +211,7 @@ struct HandTerms {
 
 // The regions pulled to the surface while the palm settles: the palm for power-like masks, the
 // fingers other than the thumb for precision-like ones (no palm).
-torch::Tensor settle_mask(const torch::Tensor& mask) {  // [B, 6]
+torch::Tensor settle_mask(const torch::Tensor& mask) {               // [B, 6]
   auto palm = mask.index({F::Slice(), F::Slice(kPalm, kPalm + 1)});  // [B, 1]
   auto only_palm = torch::zeros_like(mask);
   only_palm.index_put_({F::Slice(), kPalm}, 1.0);
@@ -228,9 +223,8 @@ torch::Tensor settle_mask(const torch::Tensor& mask) {  // [B, 6]
 // The contact schedule: settle the palm (fingers held), close the fingers, polish on every vertex.
 enum class Phase { settle, close, polish };
 
-HandTerms hand_energy(const hand::HandModel& model, const HandRig& rig, const ObjectField& field,
-                      const HandParams& p, const torch::Tensor& mask, const float table_row[4],
-                      bool own_closure, Phase phase) {
+HandTerms hand_energy(const hand::HandModel& model, const HandRig& rig, const ObjectField& field, const HandParams& p,
+                      const torch::Tensor& mask, const float table_row[4], bool own_closure, Phase phase) {
   const int64_t B = p.trans.size(0);
   const bool settling = phase == Phase::settle;
   const VertexSet& set = phase == Phase::polish ? rig.fine : rig.coarse;
@@ -239,14 +233,14 @@ HandTerms hand_energy(const hand::HandModel& model, const HandRig& rig, const Ob
   auto R = geometry::rot6d_to_matrix(p.rot6d);
   auto out = pose_sample(model, rig, set, R, p.trans, angles);
   const auto& vs = out.vertices;  // [B, Ns, 3]
-  auto e_pen = torch::relu(kPenetrationMargin - field.full(vs)).sum(1) *
-               (phase == Phase::polish ? kPolishPenetration : 1.0);
+  auto e_pen =
+      torch::relu(kPenetrationMargin - field.full(vs)).sum(1) * (phase == Phase::polish ? kPolishPenetration : 1.0);
   auto zrow = torch::tensor({table_row[0], table_row[1], table_row[2]}).view({3, 1});
   auto z = vs.matmul(zrow).squeeze(-1) + table_row[3];  // [B, Ns] height above the table
   auto e_table = torch::relu(kTableMargin - z).sum(1);
 
   auto active = settling ? settle_mask(mask) : mask;
-  auto vr = vs.index_select(1, set.region_pos);  // [B, 6K, 3]
+  auto vr = vs.index_select(1, set.region_pos);                                         // [B, 6K, 3]
   auto dist = field.contact(vr).view({B, kNumRegions, kRegionVertices}).abs().amin(2);  // [B, 6]
   auto e_dis = (dist * active).sum(1);
   auto centres = vr.view({B, kNumRegions, kRegionVertices, 3}).mean(2);  // [B, 6, 3]
@@ -277,9 +271,8 @@ HandTerms hand_energy(const hand::HandModel& model, const HandRig& rig, const Ob
   auto anchors = torch::cat({out.keypoints.index({F::Slice(), F::Slice(0, 1)}), palm}, 1);
   auto e_wrist = torch::relu(kWristDistance - field.full(anchors)).sum(1);
 
-  auto energy = kWContact * e_dis + kWPenetration * e_pen + kWTable * e_table + kWClosure * e_fc +
-                kWJoints * e_joint + kWSelf * e_self + kWWrist * e_wrist + kWCoupling * e_couple +
-                kWAlign * e_align;
+  auto energy = kWContact * e_dis + kWPenetration * e_pen + kWTable * e_table + kWClosure * e_fc + kWJoints * e_joint +
+                kWSelf * e_self + kWWrist * e_wrist + kWCoupling * e_couple + kWAlign * e_align;
   return {energy, normals, out.keypoints, -palm_normal};
 }
 
@@ -294,8 +287,8 @@ bool debug() {
 // `mask` curls from the given angles toward `close` and stops at the first level at which it
 // touches (before it would penetrate), or at the last level when it touches nothing.
 void settle_and_close(const hand::HandModel& model, const HandRig& rig, const ObjectField& field,
-                      const float table_row[4], const torch::Tensor& mask, const torch::Tensor& R,
-                      torch::Tensor& trans, torch::Tensor& angles, const torch::Tensor& close) {
+                      const float table_row[4], const torch::Tensor& mask, const torch::Tensor& R, torch::Tensor& trans,
+                      torch::Tensor& angles, const torch::Tensor& close) {
   torch::NoGradGuard no_grad;
   const int64_t B = trans.size(0);
   auto zrow = torch::tensor({table_row[0], table_row[1], table_row[2]}).view({3, 1});
@@ -304,14 +297,12 @@ void settle_and_close(const hand::HandModel& model, const HandRig& rig, const Ob
   const int L = 37;
   auto offs = torch::linspace(0.03, -0.06, L);  // along the approach
   auto t_all = (trans.unsqueeze(1) + offs.view({1, L, 1}) * approach.unsqueeze(1)).reshape({B * L, 3});
-  auto out = pose_sample(model, rig, rig.coarse, R.repeat_interleave(L, 0), t_all,
-                         angles.repeat_interleave(L, 0));
+  auto out = pose_sample(model, rig, rig.coarse, R.repeat_interleave(L, 0), t_all, angles.repeat_interleave(L, 0));
   auto sd = field.full(out.vertices).view({B, L, -1});
   auto z = (out.vertices.matmul(zrow).squeeze(-1) + table_row[3]).view({B, L, -1});
   auto bad = ((sd < -kSettleDepth) | (z < 0)).any(2);  // [B, L]
   // The first bad level stops the slide; the level before it is kept (0 when the first is bad).
-  auto first_bad = torch::where(bad.any(1), bad.to(torch::kInt64).argmax(1),
-                                torch::full({B}, L, torch::kInt64));
+  auto first_bad = torch::where(bad.any(1), bad.to(torch::kInt64).argmax(1), torch::full({B}, L, torch::kInt64));
   auto level = (first_bad - 1).clamp_min(0);
   trans = trans + offs.index_select(0, level).unsqueeze(1) * approach;
 
@@ -320,46 +311,43 @@ void settle_and_close(const hand::HandModel& model, const HandRig& rig, const Ob
   auto ts = torch::linspace(1.0 / K, 1.0, K);  // [K]
   auto a_all = (angles.unsqueeze(1) + ts.view({1, K, 1, 1}) * (close - angles).unsqueeze(1))
                    .reshape({B * K, hand::kNumJoints, 3});
-  out = pose_sample(model, rig, rig.coarse, R.repeat_interleave(K, 0),
-                    trans.repeat_interleave(K, 0), a_all);
-  sd = field.full(out.vertices).view({B, K, -1});                 // [B, K, Ns]
+  out = pose_sample(model, rig, rig.coarse, R.repeat_interleave(K, 0), trans.repeat_interleave(K, 0), a_all);
+  sd = field.full(out.vertices).view({B, K, -1});  // [B, K, Ns]
   auto zc = (out.vertices.matmul(zrow).squeeze(-1) + table_row[3]).view({B, K, -1});
   auto result = angles.clone();
   for (int c = 0; c < hand::kNumTips; ++c) {
     auto mine = (rig.coarse_finger == c).nonzero().flatten();
-    auto d = sd.index_select(2, mine);                              // [B, K, n]
+    auto d = sd.index_select(2, mine);                                            // [B, K, n]
     auto pen = (d < -kCloseDepth) | (zc.index_select(2, mine) < 0).any(2, true);  // table too
-    auto penetrates = pen.any(2);                                   // [B, K]
-    auto touches = (d.amin(2) < kCloseContact);                     // [B, K]
+    auto penetrates = pen.any(2);                                                 // [B, K]
+    auto touches = (d.amin(2) < kCloseContact);                                   // [B, K]
     // Stop at the first touching level unless it penetrates (then the level before), and
     // before the first penetrating level in any case.
-    auto first_pen = torch::where(penetrates.any(1), penetrates.to(torch::kInt64).argmax(1),
-                                  torch::full({B}, K, torch::kInt64));
-    auto first_touch = torch::where(touches.any(1), touches.to(torch::kInt64).argmax(1),
-                                    torch::full({B}, K - 1, torch::kInt64));
-    auto stop = torch::minimum(first_touch, first_pen - 1);         // -1: do not move
+    auto first_pen =
+        torch::where(penetrates.any(1), penetrates.to(torch::kInt64).argmax(1), torch::full({B}, K, torch::kInt64));
+    auto first_touch =
+        torch::where(touches.any(1), touches.to(torch::kInt64).argmax(1), torch::full({B}, K - 1, torch::kInt64));
+    auto stop = torch::minimum(first_touch, first_pen - 1);  // -1: do not move
     auto t = torch::where(stop >= 0, ts.index_select(0, stop.clamp_min(0)), torch::zeros({B}));
     t = t * (mask.index({F::Slice(), c}) > 0).to(torch::kFloat32);
     int distal = hand::tip_parents()[c];
     auto js = torch::arange(distal - 2, distal + 1);
     auto a0 = angles.index_select(1, js), a1 = close.index_select(1, js);
-    result.index_put_({F::Slice(), F::Slice(distal - 2, distal + 1)},
-                      a0 + t.view({B, 1, 1}) * (a1 - a0));
+    result.index_put_({F::Slice(), F::Slice(distal - 2, distal + 1)}, a0 + t.view({B, 1, 1}) * (a1 - a0));
   }
   angles = result;
 }
 
 }  // namespace
 
-Placement place_palm(const hand::HandModel& model, const torch::Tensor& point,
-                     const torch::Tensor& normal, float distance, float roll) {
+Placement place_palm(const hand::HandModel& model, const torch::Tensor& point, const torch::Tensor& normal,
+                     float distance, float roll) {
   const auto& rig = make_rig(model);
   auto n = unit(normal.to(torch::kFloat32));
   auto a1 = rig.palm_normal;
   auto a2 = unit(rig.finger_dir - (rig.finger_dir * a1).sum() * a1);
   auto A = torch::stack({a1, a2, torch::cross(a1, a2, -1)}, 1);  // [3, 3] columns
-  auto ref = std::abs(n[2].item<float>()) < 0.9f ? torch::tensor({0.f, 0.f, 1.f})
-                                                 : torch::tensor({1.f, 0.f, 0.f});
+  auto ref = std::abs(n[2].item<float>()) < 0.9f ? torch::tensor({0.f, 0.f, 1.f}) : torch::tensor({1.f, 0.f, 0.f});
   auto e1 = unit(torch::cross(n, ref, -1));
   auto e2 = torch::cross(n, e1, -1);
   auto u = std::cos(roll) * e1 + std::sin(roll) * e2;
@@ -371,8 +359,7 @@ Placement place_palm(const hand::HandModel& model, const torch::Tensor& point,
 }
 
 std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object, GraspKind kind,
-                                                  std::vector<HandProblem> hands,
-                                                  const GraspOptions& options) {
+                                                  std::vector<HandProblem> hands, const GraspOptions& options) {
   check(hands.size() == 1 || hands.size() == 2,
         "optimize_grasps: " + std::to_string(hands.size()) + " hands given; pass 1 or 2");
   const int64_t B = hands[0].translation.size(0);
@@ -396,19 +383,16 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
       const bool power_like = (h.region_mask.index({F::Slice(), kPalm}) > 0).all().item<bool>();
       auto preset = hand::pose_angles(power_like ? "power" : "precision").to(torch::kFloat32);
       auto close = h.model->anatomy().clamp((preset * kCloseGain).unsqueeze(0)).expand_as(angles0);
-      settle_and_close(*h.model, *rigs.back(), fields.back(), table_row, h.region_mask, h.rotation,
-                       trans0, angles0, close.contiguous());
+      settle_and_close(*h.model, *rigs.back(), fields.back(), table_row, h.region_mask, h.rotation, trans0, angles0,
+                       close.contiguous());
     }
     HandParams p;
     p.rot6d = geometry::matrix_to_rot6d(h.rotation).detach().clone().requires_grad_(true);
     p.trans = trans0.detach().clone().requires_grad_(true);
     p.fingers = angles0.index({F::Slice(), F::Slice(1)}).detach().clone().requires_grad_(true);
-    groups.emplace_back(std::vector<torch::Tensor>{p.rot6d},
-                        std::make_unique<torch::optim::AdamOptions>(0.01));
-    groups.emplace_back(std::vector<torch::Tensor>{p.trans},
-                        std::make_unique<torch::optim::AdamOptions>(0.002));
-    groups.emplace_back(std::vector<torch::Tensor>{p.fingers},
-                        std::make_unique<torch::optim::AdamOptions>(0.02));
+    groups.emplace_back(std::vector<torch::Tensor>{p.rot6d}, std::make_unique<torch::optim::AdamOptions>(0.01));
+    groups.emplace_back(std::vector<torch::Tensor>{p.trans}, std::make_unique<torch::optim::AdamOptions>(0.002));
+    groups.emplace_back(std::vector<torch::Tensor>{p.fingers}, std::make_unique<torch::optim::AdamOptions>(0.02));
     params.push_back(p);
   }
   torch::optim::Adam adam(groups, torch::optim::AdamOptions(0.01));
@@ -423,8 +407,8 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
     torch::Tensor normals;
     std::vector<torch::Tensor> keypoints, approach;
     for (size_t i = 0; i < hands.size(); ++i) {
-      auto t = hand_energy(*hands[i].model, *rigs[i], fields[i], params[i], hands[i].region_mask,
-                           table_row, !joint_closure, phase);
+      auto t = hand_energy(*hands[i].model, *rigs[i], fields[i], params[i], hands[i].region_mask, table_row,
+                           !joint_closure, phase);
       energy = energy + t.energy;
       normals = normals.defined() ? torch::cat({normals, t.normals}, 1) : t.normals;
       keypoints.push_back(t.keypoints);
@@ -447,17 +431,14 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
   const int polish_steps = static_cast<int>(std::lround(kPolishFraction * options.steps));
   const int close_end = options.steps - polish_steps;
   for (int step = 0; step < options.steps; ++step) {
-    const Phase phase = step < settle_steps ? Phase::settle
-                        : step < close_end  ? Phase::close
-                                            : Phase::polish;
+    const Phase phase = step < settle_steps ? Phase::settle : step < close_end ? Phase::close : Phase::polish;
     // The settle phase decays its learning rates linearly to 20 %, and so do close + polish.
     int begin = phase == Phase::settle ? 0 : settle_steps;
     int len = phase == Phase::settle ? settle_steps : options.steps - settle_steps;
     double scale = 1.0 - 0.8 * (step - begin) / std::max(1, len - 1);
     for (size_t g = 0; g < base_lr.size(); ++g) {
       // Settling moves the hand faster with the fingers held; closing moves the fingers.
-      double factor = (g % 3 == 2) ? (phase == Phase::settle ? 0.0 : 1.0)
-                                   : (phase == Phase::settle ? 1.5 : 0.6);
+      double factor = (g % 3 == 2) ? (phase == Phase::settle ? 0.0 : 1.0) : (phase == Phase::settle ? 1.5 : 0.6);
       adam.param_groups()[g].options().set_lr(base_lr[g] * scale * factor);
     }
     adam.zero_grad();
@@ -497,8 +478,8 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
       auto trans = params[i].trans + back * approach;
       auto angles = base_angles * open_scale;
       auto out = pose_hand(model, R, trans, angles);
-      auto sd = fields[i].full(out.vertices);                             // [B, V]
-      auto pen = torch::relu(-sd).amax(1);                                // [B]
+      auto sd = fields[i].full(out.vertices);                                        // [B, V]
+      auto pen = torch::relu(-sd).amax(1);                                           // [B]
       auto dc = fields[i].whole ? sd.abs() : fields[i].contact(out.vertices).abs();  // [B, V]
       auto touching = (dc < thr).sum(1);
       auto rv = out.vertices.index_select(1, rig.regions.flatten());
@@ -513,10 +494,9 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
       // back-off from which every larger one (up to 14 cm) stays out of the object.
       auto open = angles * kOpenFraction;
       auto offs = torch::tensor(std::vector<float>(kBackOff.begin(), kBackOff.end()));
-      auto t_back = (trans.unsqueeze(1) + offs.view({1, D, 1}) * approach.unsqueeze(1))
-                        .reshape({B * D, 3});
-      auto back_out = pose_sample(model, rig, rig.coarse, R.repeat_interleave(D, 0), t_back,
-                                  open.repeat_interleave(D, 0));
+      auto t_back = (trans.unsqueeze(1) + offs.view({1, D, 1}) * approach.unsqueeze(1)).reshape({B * D, 3});
+      auto back_out =
+          pose_sample(model, rig, rig.coarse, R.repeat_interleave(D, 0), t_back, open.repeat_interleave(D, 0));
       auto back_pen = torch::relu(-fields[i].full(back_out.vertices)).amax(1).view({B, D});
       auto clear = (back_pen <= options.max_penetration_m).flip(1).cumprod(1).flip(1);  // [B, D]
 
@@ -524,7 +504,10 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
         if (done[b]) continue;
         int first_clear = -1;
         for (int64_t d = 0; d < D; ++d)
-          if (clear[b][d].item<int64_t>()) { first_clear = static_cast<int>(d); break; }
+          if (clear[b][d].item<int64_t>()) {
+            first_clear = static_cast<int>(d);
+            break;
+          }
         int reason = pen[b].item<float>() > options.max_penetration_m ? 1
                      : hit[b].item<float>() < need                    ? 2
                      : wrist[b].item<float>() <= 0                    ? 3
@@ -572,8 +555,7 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
       if (!ok[b]) continue;
       bool bad = gap[b].item<float>() < 0.5 * kHandsDistance;
       if (kind == GraspKind::two_hand)
-        bad = bad || (result[b][0].approach * result[b][1].approach).sum().item<float>() >
-                         kOpposeMax ||
+        bad = bad || (result[b][0].approach * result[b][1].approach).sum().item<float>() > kOpposeMax ||
               palm_gap[b].item<float>() < kPalmGapMin;
       if (bad) {
         ok[b] = false;
@@ -587,8 +569,8 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
     std::fprintf(stderr,
                  "[grasp] %s %s: %d/%lld ok; rejected pen %d contacts %d wrist %d clearance %d "
                  "table %d pair %d\n",
-                 object.name().c_str(), to_string(kind), n, static_cast<long long>(B),
-                 reasons[1], reasons[2], reasons[3], reasons[4], reasons[5], reasons[6]);
+                 object.name().c_str(), to_string(kind), n, static_cast<long long>(B), reasons[1], reasons[2],
+                 reasons[3], reasons[4], reasons[5], reasons[6]);
   }
   std::vector<std::optional<Grasp>> grasps(B);
   for (int64_t b = 0; b < B; ++b) {
@@ -596,8 +578,7 @@ std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object,
     Grasp g{kind, std::move(result[b]), energy[b].item<float>()};
     float closure = 1;
     if (!hit_normals[b].empty())
-      closure = torch::stack(hit_normals[b]).sum(0).norm().item<float>() /
-                static_cast<float>(hit_normals[b].size());
+      closure = torch::stack(hit_normals[b]).sum(0).norm().item<float>() / static_cast<float>(hit_normals[b].size());
     g.closure = closure;
     grasps[b] = std::move(g);
   }

@@ -19,8 +19,8 @@ constexpr int kNumRegions = 6;
 // One hand of a batch of candidates.
 struct HandProblem {
   const hand::HandModel* model = nullptr;
-  int part = 0;            // frame and contact target: 0 bottom, 1 top
-  bool whole_object = true;  // contacts against every part (one-hand grasps) or only `part`
+  int part = 0;               // frame and contact target: 0 bottom, 1 top
+  bool whole_object = true;   // contacts against every part (one-hand grasps) or only `part`
   torch::Tensor rotation;     // [B, 3, 3] initial global orientation
   torch::Tensor translation;  // [B, 3] initial translation
   torch::Tensor fingers;      // [B, 16, 3] initial anatomical angles (joint 0 zero)
@@ -33,13 +33,12 @@ struct Placement {
   torch::Tensor rotation;     // [3, 3]
   torch::Tensor translation;  // [3]
 };
-Placement place_palm(const hand::HandModel& model, const torch::Tensor& point,
-                     const torch::Tensor& normal, float distance, float roll);
+Placement place_palm(const hand::HandModel& model, const torch::Tensor& point, const torch::Tensor& normal,
+                     float distance, float roll);
 
 // Optimises the candidates of one or two hands together (two: index-aligned pairs that must not
 // collide) and returns, per candidate, the grasp or nothing when it fails the checks.
 std::vector<std::optional<Grasp>> optimize_grasps(const objects::Object& object, GraspKind kind,
-                                                  std::vector<HandProblem> hands,
-                                                  const GraspOptions& options);
+                                                  std::vector<HandProblem> hands, const GraspOptions& options);
 
 }  // namespace hoi::synth::detail

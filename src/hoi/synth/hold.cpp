@@ -9,7 +9,8 @@
 namespace hoi::synth {
 
 geometry::Posed part_world_pose(int part, const geometry::Posed& object, double angle) {
-  if (part != 0 && part != 1) throw Error("part_world_pose: part must be 0 (bottom) or 1 (top), got " + std::to_string(part));
+  if (part != 0 && part != 1)
+    throw Error("part_world_pose: part must be 0 (bottom) or 1 (top), got " + std::to_string(part));
   if (part == 0) return object;
   const auto A = geometry::mat_cast<double>(objects::articulation_rotation(static_cast<float>(angle)));
   return {object.R * A, object.t};

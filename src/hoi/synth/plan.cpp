@@ -31,7 +31,9 @@ uint64_t sequence_seed(uint64_t seed, const std::string& split, int64_t index) {
   return splitmix64(h ^ static_cast<uint64_t>(index));
 }
 
-std::string combination_key(const ObjectTraits& object, const Script& script) { return object.name + "|" + script.key(); }
+std::string combination_key(const ObjectTraits& object, const Script& script) {
+  return object.name + "|" + script.key();
+}
 
 void redraw_script(PlannedSequence& p, int attempt, const PlanOptions& options) {
   check(attempt >= 1, "redraw_script: attempts count from 1");

@@ -11,18 +11,18 @@
 namespace hoi::synth {
 
 struct PlannedSequence {
-  std::string id;      // "train_000042", "test_000007"
-  std::string split;   // "train" | "test"
+  std::string id;     // "train_000042", "test_000007"
+  std::string split;  // "train" | "test"
   ObjectTraits object;
   Script script;
-  uint64_t seed = 0;   // the sequence's own generator seed (motion, grasp choice, captions)
+  uint64_t seed = 0;  // the sequence's own generator seed (motion, grasp choice, captions)
 };
 
 struct PlanOptions {
-  int n_train = 5600;     // the paper's split sizes
+  int n_train = 5600;  // the paper's split sizes
   int n_test = 500;
   uint64_t seed = 0;
-  int min_steps = 1;      // actions per sequence
+  int min_steps = 1;  // actions per sequence
   int max_steps = 4;
   bool favour_long = false;  // more actions drawn more often (sample_script)
 };

@@ -13,13 +13,12 @@ using hand::Side;
 
 const std::vector<std::pair<Action, const char*>>& action_table() {
   static const std::vector<std::pair<Action, const char*>> t = {
-      {Action::approach, "approach"}, {Action::grasp, "grasp"},       {Action::lift, "lift"},
-      {Action::put_down, "put_down"}, {Action::move, "move"},         {Action::rotate, "rotate"},
-      {Action::turn_over, "turn_over"}, {Action::shake, "shake"},     {Action::tilt, "tilt"},
-      {Action::inspect, "inspect"},   {Action::pass, "pass"},         {Action::open, "open"},
-      {Action::close, "close"},       {Action::use, "use"},           {Action::release, "release"},
-      {Action::retreat, "retreat"},   {Action::work_lid, "work_lid"},
-      {Action::type_on, "type"},
+      {Action::approach, "approach"},   {Action::grasp, "grasp"},       {Action::lift, "lift"},
+      {Action::put_down, "put_down"},   {Action::move, "move"},         {Action::rotate, "rotate"},
+      {Action::turn_over, "turn_over"}, {Action::shake, "shake"},       {Action::tilt, "tilt"},
+      {Action::inspect, "inspect"},     {Action::pass, "pass"},         {Action::open, "open"},
+      {Action::close, "close"},         {Action::use, "use"},           {Action::release, "release"},
+      {Action::retreat, "retreat"},     {Action::work_lid, "work_lid"}, {Action::type_on, "type"},
   };
   return t;
 }
@@ -36,7 +35,9 @@ Side other(Side s) { return s == Side::kLeft ? Side::kRight : Side::kLeft; }
 
 // A large articulated object (box, laptop, notebook) is closed before both hands take it: its
 // two-hand grasps hold the closed shape.
-bool closed_to_carry(const ObjectTraits& obj, const State& st) { return obj.two_handed && obj.articulated && st.lid_open; }
+bool closed_to_carry(const ObjectTraits& obj, const State& st) {
+  return obj.two_handed && obj.articulated && st.lid_open;
+}
 
 // The lid actions possible with both hands free: open or close, and working an open lid.
 void add_lid_steps(const ObjectTraits& obj, const State& st, std::vector<ScriptStep>& out) {
@@ -79,7 +80,8 @@ std::vector<ScriptStep> options(const ObjectTraits& obj, const State& st, std::m
       for (Action a : {Action::move, Action::rotate, Action::turn_over, Action::shake, Action::tilt, Action::inspect})
         out.push_back({a, st.holders});
       if (!obj.use.empty()) out.push_back({Action::use, st.holders});
-      if (st.holders.size() == 1 && !obj.two_handed) out.push_back({Action::pass, {st.holders[0], other(st.holders[0])}});
+      if (st.holders.size() == 1 && !obj.two_handed)
+        out.push_back({Action::pass, {st.holders[0], other(st.holders[0])}});
       out.push_back({Action::put_down, st.holders});
       break;
   }
@@ -130,10 +132,8 @@ bool apply(const ObjectTraits& obj, State& st, const ScriptStep& step) {
     case Action::turn_over:
     case Action::shake:
     case Action::tilt:
-    case Action::inspect:
-      return st.hold == State::in_air && same(step.hands, st.holders);
-    case Action::use:
-      return st.hold == State::in_air && !obj.use.empty() && same(step.hands, st.holders);
+    case Action::inspect: return st.hold == State::in_air && same(step.hands, st.holders);
+    case Action::use: return st.hold == State::in_air && !obj.use.empty() && same(step.hands, st.holders);
     case Action::pass:
       if (st.hold != State::in_air || st.holders.size() != 1 || obj.two_handed || step.hands.size() != 2 ||
           step.hands[0] != st.holders[0] || step.hands[1] != other(step.hands[0]))
@@ -148,7 +148,8 @@ bool apply(const ObjectTraits& obj, State& st, const ScriptStep& step) {
       st.hold = State::far;  // both hands let go of base and lid when done
       return true;
     case Action::work_lid:
-      if (!obj.articulated || !st.lid_open || (st.hold != State::far && st.hold != State::near) || step.hands.size() != 2)
+      if (!obj.articulated || !st.lid_open || (st.hold != State::far && st.hold != State::near) ||
+          step.hands.size() != 2)
         return false;
       st.hold = State::far;
       return true;
@@ -193,17 +194,24 @@ ObjectTraits object_traits(const std::string& name, bool articulated, float max_
       {"lightbulb", "light bulb"},     {"stanfordbunny", "bunny"},  {"waffleiron", "waffle iron"},
   };
   static const std::map<std::string, std::string> uses = {
-      {"mug", "drinks from it"},           {"cup", "drinks from it"},
-      {"wineglass", "drinks from it"},     {"waterbottle", "drinks from it"},
-      {"hammer", "hammers with it"},       {"knife", "cuts with it"},
-      {"toothbrush", "brushes with it"},   {"flashlight", "shines it around"},
-      {"fryingpan", "flips food in it"},   {"apple", "takes a bite of it"},
-      {"banana", "peels it"},              {"ketchup", "squeezes it"},
-      {"scissors", "cuts with them"},      {"phone", "holds it to the ear"},
+      {"mug", "drinks from it"},
+      {"cup", "drinks from it"},
+      {"wineglass", "drinks from it"},
+      {"waterbottle", "drinks from it"},
+      {"hammer", "hammers with it"},
+      {"knife", "cuts with it"},
+      {"toothbrush", "brushes with it"},
+      {"flashlight", "shines it around"},
+      {"fryingpan", "flips food in it"},
+      {"apple", "takes a bite of it"},
+      {"banana", "peels it"},
+      {"ketchup", "squeezes it"},
+      {"scissors", "cuts with them"},
+      {"phone", "holds it to the ear"},
       {"lightbulb", "screws it in"},
   };
   static const std::map<std::string, std::string> pours = {
-      {"mug", "pours from it"},       {"cup", "pours from it"},   {"waterbottle", "pours from it"},
+      {"mug", "pours from it"},       {"cup", "pours from it"},    {"waterbottle", "pours from it"},
       {"wineglass", "pours from it"}, {"teapot", "pours from it"}, {"bowl", "pours from it"},
       {"ketchup", "pours from it"},
   };
@@ -218,9 +226,12 @@ ObjectTraits object_traits(const std::string& name, bool articulated, float max_
   auto p = pours.find(name);
   if (p != pours.end()) t.pour = p->second;
   static const std::map<std::string, std::string> lid_uses = {
-      {"laptop", "tilts the screen back and forth"}, {"box", "opens and closes the lid a few times"},
-      {"notebook", "flips the cover back and forth"}, {"microwave", "swings the door back and forth"},
-      {"scissors", "snips with them"},               {"phone", "flips it open and shut a few times"},
+      {"laptop", "tilts the screen back and forth"},
+      {"box", "opens and closes the lid a few times"},
+      {"notebook", "flips the cover back and forth"},
+      {"microwave", "swings the door back and forth"},
+      {"scissors", "snips with them"},
+      {"phone", "flips it open and shut a few times"},
   };
   if (articulated) {
     auto l = lid_uses.find(name);
@@ -263,7 +274,8 @@ Script sample_script(const ObjectTraits& object, std::mt19937_64& rng, int min_s
       if (i == 0 || o.action != last) fresh.push_back(o);
     const auto& pool = fresh.empty() ? opts : fresh;
     ScriptStep step = pool[rng() % pool.size()];
-    if (!apply(object, st, step)) throw Error("sample_script: internal state machine error at " + std::string(action_name(step.action)));
+    if (!apply(object, st, step))
+      throw Error("sample_script: internal state machine error at " + std::string(action_name(step.action)));
     last = step.action;
     script.steps.push_back(step);
   }

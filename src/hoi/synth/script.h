@@ -11,13 +11,29 @@
 namespace hoi::synth {
 
 enum class Action {
-  approach, grasp, lift, put_down, move, rotate, turn_over, shake, tilt, inspect, pass, open, close,
-  use, release, retreat, work_lid, type_on,
+  approach,
+  grasp,
+  lift,
+  put_down,
+  move,
+  rotate,
+  turn_over,
+  shake,
+  tilt,
+  inspect,
+  pass,
+  open,
+  close,
+  use,
+  release,
+  retreat,
+  work_lid,
+  type_on,
 };
 constexpr int kNumActions = 18;
 const std::vector<Action>& all_actions();
-const char* action_name(Action a);               // "put_down", …
-Action parse_action(const std::string& name);    // throws hoi::Error listing the names
+const char* action_name(Action a);             // "put_down", …
+Action parse_action(const std::string& name);  // throws hoi::Error listing the names
 
 // What the script sampler needs to know of an object.
 struct ObjectTraits {
@@ -27,8 +43,8 @@ struct ObjectTraits {
   bool two_handed = false;   // large: lifted and moved with both hands
   std::string use;           // object-specific use clause ("drinks from it"), "" when none
   std::string pour;          // what tilting does ("pours from it"), "" when tilting is just tilting
-  std::string lid_use;       // working the open lid back and forth ("tilts the screen back and forth"); articulated only
-  bool keyboard = false;     // has keys on its base to type on while the lid is open (laptop)
+  std::string lid_use;    // working the open lid back and forth ("tilts the screen back and forth"); articulated only
+  bool keyboard = false;  // has keys on its base to type on while the lid is open (laptop)
 };
 // Traits of a library object from its name and size (metres, extents at rest).
 ObjectTraits object_traits(const std::string& name, bool articulated, float max_extent_m);

@@ -42,8 +42,8 @@ Parts parts_of(const data::HoiSequence& s) {
 }
 
 data::HoiSequence sequence_of(const Parts& p, const data::HoiSequence& like) {
-  auto s = data::HoiSequence::from_components(p.rot[0], p.trans[0], p.rot[1], p.trans[1], p.angle, p.R, p.t, like.object,
-                                              like.fps);
+  auto s = data::HoiSequence::from_components(p.rot[0], p.trans[0], p.rot[1], p.trans[1], p.angle, p.R, p.t,
+                                              like.object, like.fps);
   // The stored translations are already relative to the first-frame object (0 there), so
   // from_components subtracts nothing; the origin is the truth's.
   s.origin = like.origin.defined() ? like.origin.clone() : s.origin;
@@ -122,7 +122,8 @@ data::HoiSequence complete_baseline(const data::HoiSequence& truth, Task task, c
         auto a9 = a.reshape({1, n_rot, 3, 3}).expand({len, n_rot, 3, 3});
         auto b9 = b.reshape({1, n_rot, 3, 3}).expand({len, n_rot, 3, 3});
         auto t = s.view({len, 1}).expand({len, n_rot});
-        x.narrow(0, span.begin, len).copy_(geometry::matrix_slerp(a9, b9, t).reshape(x.narrow(0, span.begin, len).sizes()));
+        x.narrow(0, span.begin, len)
+            .copy_(geometry::matrix_slerp(a9, b9, t).reshape(x.narrow(0, span.begin, len).sizes()));
       } else {
         x.narrow(0, span.begin, len).copy_(a.unsqueeze(0) + (b - a).unsqueeze(0) * s.view(shape));
       }
@@ -179,8 +180,14 @@ nlohmann::json evaluate_completion(const data::Dataset& real, const data::Datase
     ade.push_back(r.ade * 1000.0);
     fde.push_back(r.fde * 1000.0);
     if (task != Task::kHandGen) {
-      obj_t.push_back((gen.object_translation() - truth.object_translation()).narrow(0, span.begin, len).norm(2, -1).mean().item<double>() * 1000.0);
-      const auto d = torch::matmul(gen.object_rotation().transpose(-1, -2), truth.object_rotation()).narrow(0, span.begin, len);
+      obj_t.push_back((gen.object_translation() - truth.object_translation())
+                          .narrow(0, span.begin, len)
+                          .norm(2, -1)
+                          .mean()
+                          .item<double>() *
+                      1000.0);
+      const auto d =
+          torch::matmul(gen.object_rotation().transpose(-1, -2), truth.object_rotation()).narrow(0, span.begin, len);
       const auto cosine = ((d.diagonal(0, -2, -1).sum(-1) - 1) / 2).clamp(-1, 1);
       obj_r.push_back(torch::acos(cosine).mean().item<double>() * 180.0 / kPi);
     }
@@ -193,8 +200,8 @@ nlohmann::json evaluate_completion(const data::Dataset& real, const data::Datase
     const auto ci = eval::mean_ci95(v);
     return {{"mean", ci.mean}, {"ci95", ci.half_width}};
   };
-  nlohmann::json j{{"task", task_name(task)},   {"sequences", answered.size()}, {"generations", ade.size()},
-                   {"frames", frames},          {"ade_mm", interval(ade)},      {"fde_mm", interval(fde)}};
+  nlohmann::json j{{"task", task_name(task)}, {"sequences", answered.size()}, {"generations", ade.size()},
+                   {"frames", frames},        {"ade_mm", interval(ade)},      {"fde_mm", interval(fde)}};
   if (task != Task::kHandGen) {
     j["object_translation_mm"] = interval(obj_t);
     j["object_rotation_deg"] = interval(obj_r);

@@ -5,8 +5,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -28,7 +28,9 @@ constexpr const char* kFormat = "hoigpt-task-corpus-1";
 const char* const kPieces[] = {"codes", "prefix", "head", "tail"};
 
 torch::Tensor& piece(TaskSequence& s, int k) { return k == 0 ? s.codes : k == 1 ? s.prefix : k == 2 ? s.head : s.tail; }
-const torch::Tensor& piece(const TaskSequence& s, int k) { return k == 0 ? s.codes : k == 1 ? s.prefix : k == 2 ? s.head : s.tail; }
+const torch::Tensor& piece(const TaskSequence& s, int k) {
+  return k == 0 ? s.codes : k == 1 ? s.prefix : k == 2 ? s.head : s.tail;
+}
 }  // namespace
 
 int64_t prediction_windows(int64_t windows) {
@@ -66,7 +68,8 @@ TaskSequence encode_task_sequence(const tokenizer::Tokenizer& tok, const data::S
   s.head = tok.encode(slice_frames(seq, 0, first * fpc));
   s.tail = tok.encode(slice_frames(seq, second * fpc, seq.n_frames()));
   check(s.tail.size(0) == W - second, "sequence '" + info.id + "': its end encoded alone gave " +
-                                          std::to_string(s.tail.size(0)) + " windows, expected " + std::to_string(W - second));
+                                          std::to_string(s.tail.size(0)) + " windows, expected " +
+                                          std::to_string(W - second));
   return s;
 }
 
@@ -83,9 +86,10 @@ std::string tokenizer_digest(const std::string& tokenizer_dir) {
 
 TaskCorpus build_task_corpus(const tokenizer::Tokenizer& tok, const data::Dataset& dataset, const std::string& split,
                              const std::string& tokenizer_dir, int workers) {
-  check(tok.num_streams() == kWindowStreams, "the LM corpus needs a tokenizer with hand and object streams (the "
-                                             "decomposed or separate variant); " + tokenizer_dir + " has " +
-                                                 std::to_string(tok.num_streams()) + " stream(s)");
+  check(tok.num_streams() == kWindowStreams,
+        "the LM corpus needs a tokenizer with hand and object streams (the "
+        "decomposed or separate variant); " +
+            tokenizer_dir + " has " + std::to_string(tok.num_streams()) + " stream(s)");
   auto infos = dataset.split(split);
   check(!infos.empty(), "dataset '" + dataset.dir() + "' has no sequences in split '" + split + "'");
   TaskCorpus c;
@@ -136,7 +140,8 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
   const auto tpath = (fs::path(dir) / (split + ".safetensors")).string();
   const auto jpath = (fs::path(dir) / (split + ".jsonl")).string();
   check(fs::exists(tpath) && fs::exists(jpath), "LM corpus '" + dir + "' has no split '" + split + "' (" + split +
-                                                    ".safetensors and " + split + ".jsonl); build it with `hoigpt corpus`");
+                                                    ".safetensors and " + split +
+                                                    ".jsonl); build it with `hoigpt corpus`");
   auto f = io::load_safetensors(tpath);
   const std::string fix = "; rebuild the corpus";
   check(f.meta("format", tpath, fix) == kFormat,
@@ -160,16 +165,16 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
     const auto& ids = f.at(name, tpath);
     auto off = f.at(name + "_offsets", tpath).to(torch::kLong).contiguous();
     check(ids.dim() == 2 && ids.size(1) == kWindowStreams, tpath + ": '" + name + "' must be [windows, 3]");
-    check(off.dim() == 1 && off.numel() == n + 1, tpath + ": '" + name + "_offsets' must hold " + std::to_string(n + 1) +
-                                                      " entries (one more than the lines of " + jpath + ")");
+    check(off.dim() == 1 && off.numel() == n + 1, tpath + ": '" + name + "_offsets' must hold " +
+                                                      std::to_string(n + 1) + " entries (one more than the lines of " +
+                                                      jpath + ")");
     auto oa = off.accessor<int64_t, 1>();
     check(oa[0] == 0 && oa[n] == ids.size(0), tpath + ": '" + name + "_offsets' do not cover '" + name + "'");
     auto ids64 = ids.to(torch::kLong);
     for (int64_t i = 0; i < n; ++i) {
       check(oa[i + 1] > oa[i], tpath + ": sequence '" + c.sequences[i].info.id + "' has no '" + name + "' windows");
       auto s = ids64.narrow(0, oa[i], oa[i + 1] - oa[i]).clone();
-      const bool in_range = s.min().item<int64_t>() >= 0 &&
-                            s.narrow(1, 0, 2).max().item<int64_t>() < c.hand_codes &&
+      const bool in_range = s.min().item<int64_t>() >= 0 && s.narrow(1, 0, 2).max().item<int64_t>() < c.hand_codes &&
                             s.select(1, kObjectStream).max().item<int64_t>() < c.object_codes;
       check(in_range, tpath + ": sequence '" + c.sequences[i].info.id + "' holds a code outside the codebooks (" +
                           std::to_string(c.hand_codes) + " hand, " + std::to_string(c.object_codes) + " object)");
@@ -178,11 +183,12 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
   }
   for (const auto& s : c.sequences) {
     const int64_t W = s.windows();
-    const bool ok = W >= 3 && s.info.n_frames <= W * c.frames_per_code && s.info.n_frames > (W - 1) * c.frames_per_code &&
-                    s.prefix.size(0) == prediction_windows(W) && s.head.size(0) == interpolation_windows(W).first &&
+    const bool ok = W >= 3 && s.info.n_frames <= W * c.frames_per_code &&
+                    s.info.n_frames > (W - 1) * c.frames_per_code && s.prefix.size(0) == prediction_windows(W) &&
+                    s.head.size(0) == interpolation_windows(W).first &&
                     s.tail.size(0) == W - interpolation_windows(W).second;
-    check(ok, tpath + ": sequence '" + s.info.id + "': its windows disagree with its " + std::to_string(s.info.n_frames) +
-                  " frames; rebuild the corpus");
+    check(ok, tpath + ": sequence '" + s.info.id + "': its windows disagree with its " +
+                  std::to_string(s.info.n_frames) + " frames; rebuild the corpus");
   }
   return c;
 }
@@ -208,7 +214,8 @@ TaskCorpus cached_task_corpus(const std::string& dir, const std::string& split, 
     const bool same_tokenizer = c.tokenizer_digest == digest && c.search_sweeps == tok.search().sweeps;
     if (same_tokenizer && same_data) return c;
     std::cerr << "corpus " << dir << "/" << split << " was made "
-              << (same_tokenizer ? "from other sequences than " + dataset.dir() + "'s" : std::string("by other tokenizer weights"))
+              << (same_tokenizer ? "from other sequences than " + dataset.dir() + "'s"
+                                 : std::string("by other tokenizer weights"))
               << "; rebuilding it\n";
   }
   auto c = build_task_corpus(tok, dataset, split, tokenizer_dir, workers);

@@ -39,10 +39,10 @@ struct TaskSequence {
 
 struct TaskCorpus {
   std::vector<TaskSequence> sequences;
-  std::string tokenizer;       // the tokenizer folder that encoded it
+  std::string tokenizer;         // the tokenizer folder that encoded it
   std::string tokenizer_digest;  // tokenizer_digest() of that folder when it did
   int64_t hand_codes = 0, object_codes = 0, frames_per_code = 4;
-  int search_sweeps = 0;       // the encoder's code search (0: nearest codes)
+  int search_sweeps = 0;  // the encoder's code search (0: nearest codes)
   size_t size() const { return sequences.size(); }
 };
 

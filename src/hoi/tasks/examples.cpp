@@ -11,8 +11,8 @@ namespace hoi::tasks {
 
 namespace {
 
-const char* const kKindNames[kExampleKinds] = {"span_text", "span_hoi", "span_pair", "t2hoi",
-                                                "hoi2t",     "predict",  "interpolate", "handgen"};
+const char* const kKindNames[kExampleKinds] = {"span_text", "span_hoi", "span_pair",   "t2hoi",
+                                               "hoi2t",     "predict",  "interpolate", "handgen"};
 
 // Uniform in [0, 1) and in [0, n) from the generator's raw output, identical on every standard library.
 double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
@@ -82,7 +82,8 @@ ExampleKind Mixture::draw(std::mt19937_64& rng) const {
 
 Mixture Mixture::from_json_text(const std::string& json_text, const std::string& source) {
   auto j = nlohmann::json::parse(json_text, nullptr, false);
-  check(!j.is_discarded() && j.is_object(), source + ": the mixture must be a JSON object like {\"t2hoi\": 0.35, \"hoi2t\": 0.2}");
+  check(!j.is_discarded() && j.is_object(),
+        source + ": the mixture must be a JSON object like {\"t2hoi\": 0.35, \"hoi2t\": 0.2}");
   Mixture m;
   double total = 0;
   for (const auto& [name, w] : j.items()) {
@@ -132,9 +133,9 @@ torch::Tensor target_codes(Task task, const TaskSequence& s) {
     }
     case Task::kInterpolate: {
       const auto [first, second] = interpolation_windows(W);
-      return torch::cat({s.head.to(torch::kLong), s.codes.to(torch::kLong).narrow(0, first, second - first),
-                         s.tail.to(torch::kLong)},
-                        0);
+      return torch::cat(
+          {s.head.to(torch::kLong), s.codes.to(torch::kLong).narrow(0, first, second - first), s.tail.to(torch::kLong)},
+          0);
     }
     default: return s.codes;
   }
@@ -148,8 +149,9 @@ ExampleMaker::ExampleMaker(const lm::TextTokenizer& text, PromptTemplates templa
   o_.spans.validate();
   check(o_.length_prob >= 0 && o_.length_prob <= 1, "length_prob must lie in [0, 1]");
   auto v = text_.hoi_vocab();
-  check(v.has_value(), "the LM's text tokenizer has no HOI tokens (<hoi> …); make the model folder with `hoigpt train`, "
-                       "or add them with `hoigpt lm add-hoi-tokens`");
+  check(v.has_value(),
+        "the LM's text tokenizer has no HOI tokens (<hoi> …); make the model folder with `hoigpt train`, "
+        "or add them with `hoigpt lm add-hoi-tokens`");
   vocab_ = *v;
   check(vocab_.hand_count == hand_codes && vocab_.object_count == object_codes,
         "the LM's text tokenizer holds " + std::to_string(vocab_.hand_count) + " hand and " +
@@ -190,7 +192,8 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
     return t[pick(t.size(), rng)];
   };
   auto span = [&](const std::vector<int64_t>& tokens) {
-    auto c = span_corrupt(tokens, o_.spans, rng, [&](int k) { return text_.extra_id(k); }, text_.extra_ids(), eos);
+    auto c = span_corrupt(
+        tokens, o_.spans, rng, [&](int k) { return text_.extra_id(k); }, text_.extra_ids(), eos);
     return Example{std::move(c.input), std::move(c.target), kind};
   };
   PromptFields f = fields_of(s.info);
@@ -214,7 +217,7 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
     case ExampleKind::kPredict:
     case ExampleKind::kInterpolate:
     case ExampleKind::kHandGen: {
-      const Task task = kind == ExampleKind::kPredict ? Task::kPredict
+      const Task task = kind == ExampleKind::kPredict       ? Task::kPredict
                         : kind == ExampleKind::kInterpolate ? Task::kInterpolate
                                                             : Task::kHandGen;
       f.motion = hoi_text(given_codes(task, s));

@@ -25,7 +25,7 @@ namespace hoi::tasks {
 
 enum class ExampleKind { kSpanText, kSpanHoi, kSpanPair, kTextToHoi, kHoiToText, kPredict, kInterpolate, kHandGen };
 inline constexpr int kExampleKinds = 8;
-std::string kind_name(ExampleKind k);            // span_text, span_hoi, span_pair, t2hoi, hoi2t, predict, interpolate, handgen
+std::string kind_name(ExampleKind k);  // span_text, span_hoi, span_pair, t2hoi, hoi2t, predict, interpolate, handgen
 ExampleKind kind_from_name(const std::string& name);  // unknown: hoi::Error listing the names
 ExampleKind kind_of(Task t);
 

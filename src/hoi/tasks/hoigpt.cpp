@@ -81,9 +81,9 @@ void StreamConstraint::apply(const std::vector<std::vector<int64_t>>& prefixes, 
   for (size_t r = 0; r < prefixes.size(); ++r) {
     const auto& row = rows_.at(r / static_cast<size_t>(per_));
     const auto& p = prefixes[r];
-    if (p.empty() || p.front() != v_.open) continue;  // <hoi> comes first (the grammar's job)
+    if (p.empty() || p.front() != v_.open) continue;                       // <hoi> comes first (the grammar's job)
     if (std::find(p.begin() + 1, p.end(), v_.close) != p.end()) continue;  // stream closed: eos next
-    const int64_t q = static_cast<int64_t>(p.size()) - 1;  // stream position of the next token
+    const int64_t q = static_cast<int64_t>(p.size()) - 1;                  // stream position of the next token
     auto s = scores[static_cast<int64_t>(r)];
     auto force = [&](int64_t id) {
       s.fill_(kNegInf);
@@ -106,7 +106,8 @@ torch::Tensor cross_fade(const torch::Tensor& existing, const torch::Tensor& fre
         "cross_fade: expected two [n >= 2, D] frame blocks of one shape");
   const int64_t n = existing.size(0);
   auto w = torch::empty({n, 1}, torch::kFloat64);
-  for (int64_t i = 0; i < n; ++i) w.data_ptr<double>()[i] = synth::min_jerk(static_cast<double>(i) / static_cast<double>(n - 1));
+  for (int64_t i = 0; i < n; ++i)
+    w.data_ptr<double>()[i] = synth::min_jerk(static_cast<double>(i) / static_cast<double>(n - 1));
   w = w.to(existing.options());
   return existing * (1 - w) + fresh * w;
 }
@@ -119,7 +120,8 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
   // Points: both wrists and the object, [T, 3, 3]; acc[t] is centred on frame t + 1.
   auto p = torch::stack({seq.hand_translation(data::Side::kLeft), seq.hand_translation(data::Side::kRight),
                          seq.object_translation()},
-                        1).to(torch::kDouble);
+                        1)
+               .to(torch::kDouble);
   auto acc = (p.narrow(0, 2, T - 2) - 2 * p.narrow(0, 1, T - 2) + p.narrow(0, 0, T - 2)).norm(2, -1).amax(-1) * seq.fps;
   auto a = acc.contiguous();
   const double* d = a.data_ptr<double>();
@@ -137,8 +139,10 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
   std::vector<double> inside, fade;
   for (int64_t t = 0; t < T - 2; ++t) {
     const auto k = kind[static_cast<size_t>(t)];
-    if (k == kSeam) r.max_jump = std::max(r.max_jump, d[t]);
-    else (k == kFade ? fade : inside).push_back(d[t]);
+    if (k == kSeam)
+      r.max_jump = std::max(r.max_jump, d[t]);
+    else
+      (k == kFade ? fade : inside).push_back(d[t]);
   }
   auto p99 = [](std::vector<double>& v) {
     if (v.empty()) return 0.0;
@@ -175,7 +179,10 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
 // ---- the model folder -----------------------------------------------------------------------
 
 void HoiGpt::write_config(const std::string& dir, const PromptTemplates& templates, const nlohmann::json& extra) {
-  nlohmann::json j = {{"format", kModelFormat}, {"tokenizer", "tokenizer"}, {"lm", "lm"}, {"templates", "templates.json"},
+  nlohmann::json j = {{"format", kModelFormat},
+                      {"tokenizer", "tokenizer"},
+                      {"lm", "lm"},
+                      {"templates", "templates.json"},
                       {"corpus_search_sweeps", 0}};
   for (const auto& [k, v] : extra.items()) j[k] = v;
   fs::create_directories(dir);
@@ -191,10 +198,12 @@ HoiGpt HoiGpt::from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer>
   m.lm_ = std::move(lm);
   m.text_ = std::move(text);
   check(m.lm_->config().vocab_size >= m.text_->size(),
-        m.dir_ + ": the LM has " + std::to_string(m.lm_->config().vocab_size) + " vocabulary rows but its text tokenizer " +
-            std::to_string(m.text_->size()) + " tokens; the lm folder is inconsistent");
+        m.dir_ + ": the LM has " + std::to_string(m.lm_->config().vocab_size) +
+            " vocabulary rows but its text tokenizer " + std::to_string(m.text_->size()) +
+            " tokens; the lm folder is inconsistent");
   const auto& mc = m.tokenizer_->config().model;
-  m.examples_ = std::make_shared<ExampleMaker>(*m.text_, std::move(templates), ExampleOptions{}, mc.hand_codes, mc.object_codes);
+  m.examples_ =
+      std::make_shared<ExampleMaker>(*m.text_, std::move(templates), ExampleOptions{}, mc.hand_codes, mc.object_codes);
   objects::ObjectLibrary library;
   m.objects_ = object_names(library);
   std::map<std::string, std::string> display;
@@ -205,8 +214,10 @@ HoiGpt HoiGpt::from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer>
 
 HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   const auto cpath = (fs::path(dir) / "config.json").string();
-  check(fs::is_directory(dir), "model folder '" + dir + "' does not exist; train one with `hoigpt train` or use models/hoigpt-small");
-  check(fs::exists(cpath), "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
+  check(fs::is_directory(dir),
+        "model folder '" + dir + "' does not exist; train one with `hoigpt train` or use models/hoigpt-small");
+  check(fs::exists(cpath),
+        "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(hoi::read_file(cpath));
@@ -262,7 +273,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
       check(err.empty(), "the model generated an invalid HOI stream (" + err + ")");
       auto c = v.codes(gen.ids);
       check(rows[i].windows == 0 || c.size(0) == rows[i].windows, "the model generated " + std::to_string(c.size(0)) +
-                                                                      " windows, not the " + std::to_string(rows[i].windows) + " asked for");
+                                                                      " windows, not the " +
+                                                                      std::to_string(rows[i].windows) + " asked for");
       codes[i].push_back(c);
     }
   }
@@ -286,15 +298,18 @@ std::vector<int64_t> HoiGpt::text_prompt(const std::string& text, const std::str
 
 std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, const TaskOptions& options,
                                                 std::vector<std::vector<int64_t>>* joins) const {
-  check(request.text.find_first_not_of(" \t\n\r") != std::string::npos, "the prompt is empty; give a sentence such as "
-                                                                          "\"The right hand picks up the mug.\"");
+  check(request.text.find_first_not_of(" \t\n\r") != std::string::npos,
+        "the prompt is empty; give a sentence such as "
+        "\"The right hand picks up the mug.\"");
   check(std::isfinite(request.seconds) && request.seconds >= 0 && request.seconds <= kMaxSeconds,
-        "--seconds must lie in (0, " + std::to_string(static_cast<int>(kMaxSeconds)) + "] (0 or absent: the model decides)");
+        "--seconds must lie in (0, " + std::to_string(static_cast<int>(kMaxSeconds)) +
+            "] (0 or absent: the model decides)");
   std::string object = request.object;
   if (object.empty()) {
     object = require_object(request.text, objects_);
   } else {
-    const bool known = std::any_of(objects_.begin(), objects_.end(), [&](const ObjectName& o) { return o.name == object; });
+    const bool known =
+        std::any_of(objects_.begin(), objects_.end(), [&](const ObjectName& o) { return o.name == object; });
     if (!known) {
       std::string names;
       for (const auto& o : objects_) names += (names.empty() ? "" : ", ") + o.name;
@@ -344,7 +359,8 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     f.object = examples_->display_name(seq.object);
     f.frames = (given_windows + windows) * fpc;
     f.seconds = f.frames / 20.0;
-    auto gen = generate_codes(examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f), windows, options);
+    auto gen =
+        generate_codes(examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f), windows, options);
     auto chunk = tokenizer_->decode(torch::cat({given, gen.front()}, 0), seq.object, (given_windows + windows) * fpc,
                                     seq.origin, seq.fps);
     // Fade the overlap from what exists to the chunk's own reconstruction of it.
@@ -401,8 +417,9 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
   std::vector<StreamRequest> requests;
   for (const TaskSequence* s : seqs) {
     const int64_t W = s->windows();
-    check(W <= kMaxWindows, "sequence '" + s->info.id + "' has " + std::to_string(W) + " windows; a completion handles at most " +
-                                std::to_string(kMaxWindows) + " (" + std::to_string(kMaxWindows * 4 / 20.0) + " s)");
+    check(W <= kMaxWindows, "sequence '" + s->info.id + "' has " + std::to_string(W) +
+                                " windows; a completion handles at most " + std::to_string(kMaxWindows) + " (" +
+                                std::to_string(kMaxWindows * 4 / 20.0) + " s)");
     auto given = given_codes(task, *s).to(torch::kLong).contiguous();
     PromptFields f = examples_->fields_of(s->info);
     f.motion = hoi_text(given);
@@ -416,7 +433,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
       r.constraint.fixed.assign(static_cast<size_t>(3 * W), -1);
       for (int64_t t = 0; t < W; ++t)
         for (int k = 0; k < kWindowStreams; ++k)
-          if (ga[t][k] >= 0) r.constraint.fixed[3 * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + ga[t][k];
+          if (ga[t][k] >= 0)
+            r.constraint.fixed[3 * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + ga[t][k];
     }
     requests.push_back(std::move(r));
   }
@@ -427,7 +445,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
   return out;
 }
 
-std::vector<data::HoiSequence> HoiGpt::complete(Task task, const data::HoiSequence& seq, const TaskOptions& options) const {
+std::vector<data::HoiSequence> HoiGpt::complete(Task task, const data::HoiSequence& seq,
+                                                const TaskOptions& options) const {
   data::SequenceInfo info;
   info.id = "input";
   info.object = seq.object;

@@ -31,23 +31,23 @@ class Tokenizer;
 namespace hoi::tasks {
 
 struct TaskOptions {
-  int samples = 1;               // outputs per input (> 1 samples; 1 with do_sample off is greedy)
-  bool do_sample = false;        // sample instead of the most likely token
-  double temperature = 1.0;      // sampling temperature
-  int top_k = 0;                 // sampling: keep the k most likely tokens (0 = all)
-  double top_p = 1.0;            // sampling: nucleus mass (1 = all)
-  int num_beams = 1;             // beam search width (greedy decoding when 1 and not sampling)
-  uint64_t seed = 0;             // sampling seed
-  std::string templ;             // the prompt template ("" = the first seen template of the task)
-  int max_caption_tokens = 64;   // hoi2t: tokens generated at most
-  int no_repeat_ngram = 3;       // hoi2t: a caption never repeats a run of this many tokens (0 = off)
+  int samples = 1;              // outputs per input (> 1 samples; 1 with do_sample off is greedy)
+  bool do_sample = false;       // sample instead of the most likely token
+  double temperature = 1.0;     // sampling temperature
+  int top_k = 0;                // sampling: keep the k most likely tokens (0 = all)
+  double top_p = 1.0;           // sampling: nucleus mass (1 = all)
+  int num_beams = 1;            // beam search width (greedy decoding when 1 and not sampling)
+  uint64_t seed = 0;            // sampling seed
+  std::string templ;            // the prompt template ("" = the first seen template of the task)
+  int max_caption_tokens = 64;  // hoi2t: tokens generated at most
+  int no_repeat_ngram = 3;      // hoi2t: a caption never repeats a run of this many tokens (0 = off)
 };
 
 struct T2HoiRequest {
-  std::string text;              // the sentence
-  std::string object;            // library name; "" = matched in the text
-  double seconds = 0;            // requested length (0 = the model decides); beyond the training
-                                 // length the sequence is continued chunk by chunk
+  std::string text;    // the sentence
+  std::string object;  // library name; "" = matched in the text
+  double seconds = 0;  // requested length (0 = the model decides); beyond the training
+                       // length the sequence is continued chunk by chunk
 };
 
 // One chunk limit: the longest stream the model generates in one go (the data engine's 196-frame
@@ -74,11 +74,12 @@ torch::Tensor cross_fade(const torch::Tensor& existing, const torch::Tensor& fre
 // interior, a blend of two motions, is reported on its own.
 struct JoinReport {
   int64_t joins = 0;
-  double max_jump = 0;      // largest velocity change at a seam
-  double p99_inside = 0;    // 99th percentile inside the chunks
-  double p99_fade = 0;      // 99th percentile inside the cross-fades
+  double max_jump = 0;    // largest velocity change at a seam
+  double p99_inside = 0;  // 99th percentile inside the chunks
+  double p99_fade = 0;    // 99th percentile inside the cross-fades
 };
-JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins, int64_t overlap = kJoinFrames);
+JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t>& joins,
+                         int64_t overlap = kJoinFrames);
 
 // Copies model folder `src` to `dst` for shipping: the LM's weights in `dtype` (bfloat16 halves
 // them), the tokenizer's config and weights, the templates and config; no training state.
@@ -89,8 +90,8 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
 class StreamConstraint : public lm::LogitsProcessor {
  public:
   struct Row {
-    int64_t windows = 0;               // exact window count (0 = any, up to the generation limit)
-    std::vector<int64_t> fixed;        // per stream position (0 = first token after <hoi>) the forced id, or -1
+    int64_t windows = 0;         // exact window count (0 = any, up to the generation limit)
+    std::vector<int64_t> fixed;  // per stream position (0 = first token after <hoi>) the forced id, or -1
   };
   StreamConstraint(HoiVocab vocab, std::vector<Row> rows, int64_t rows_per_input);
   void apply(const std::vector<std::vector<int64_t>>& prefixes, torch::Tensor& scores) const override;
@@ -128,8 +129,8 @@ class HoiGpt {
                                           std::vector<std::vector<int64_t>>* joins = nullptr) const;
   // One stream to generate: a prompt and what the task fixes of the output.
   struct StreamRequest {
-    std::vector<int64_t> prompt;          // input ids (eos-terminated)
-    StreamConstraint::Row constraint;     // window count and forced tokens
+    std::vector<int64_t> prompt;       // input ids (eos-terminated)
+    StreamConstraint::Row constraint;  // window count and forced tokens
   };
   // Batched, under the grammar and each request's constraint: codes [W, 3] per request and sample.
   std::vector<std::vector<torch::Tensor>> generate_streams(const std::vector<StreamRequest>& requests,
@@ -147,7 +148,8 @@ class HoiGpt {
                                                       const TaskOptions& options) const;
   // Prediction (the first fifth given, the rest generated), interpolation (frames 25–75% hidden)
   // and object-conditioned hands; each returns whole sequences of the input's length.
-  std::vector<data::HoiSequence> complete(Task task, const data::HoiSequence& seq, const TaskOptions& options = {}) const;
+  std::vector<data::HoiSequence> complete(Task task, const data::HoiSequence& seq,
+                                          const TaskOptions& options = {}) const;
 
   // The same tasks on corpus entries (already encoded), batched: codes [W, 3] per input and sample.
   std::vector<std::vector<torch::Tensor>> complete_codes(Task task, const std::vector<const TaskSequence*>& seqs,

@@ -62,12 +62,13 @@ std::string spm_training_text(const TaskCorpus& train, const PromptTemplates& te
 
 }  // namespace
 
-void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t object_codes, const std::string& where) {
+void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t object_codes,
+                      const std::string& where) {
   for (const auto& t : hoi_token_names(hand_codes, object_codes))
-    check(text.token_id(t).has_value(),
-          where + ": the text tokenizer has no '" + t + "' token, but the corpus has " + std::to_string(hand_codes) +
-              " hand and " + std::to_string(object_codes) + " object codes; start from an LM trained on a corpus of "
-              "the same tokenizer, or from a preset or a Hugging Face folder");
+    check(text.token_id(t).has_value(), where + ": the text tokenizer has no '" + t + "' token, but the corpus has " +
+                                            std::to_string(hand_codes) + " hand and " + std::to_string(object_codes) +
+                                            " object codes; start from an LM trained on a corpus of "
+                                            "the same tokenizer, or from a preset or a Hugging Face folder");
 }
 
 void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,

@@ -24,6 +24,7 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
                           const TaskCorpus& train, int spm_vocab, uint64_t seed);
 
 // Every HOI token for the code counts is in `text`, or an error naming `where` and the fix.
-void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t object_codes, const std::string& where);
+void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t object_codes,
+                      const std::string& where);
 
 }  // namespace hoi::tasks

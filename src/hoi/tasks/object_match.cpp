@@ -111,8 +111,8 @@ std::optional<std::string> match_object(const std::string& text, const std::vect
 
 std::string require_object(const std::string& text, const std::vector<ObjectName>& names) {
   auto found = match_object(text, names);
-  check(found.has_value(), "\"" + text + "\" names no known object; name one of: " + sorted_names(names) +
-                               ", or pass --object NAME");
+  check(found.has_value(),
+        "\"" + text + "\" names no known object; name one of: " + sorted_names(names) + ", or pass --object NAME");
   return *found;
 }
 

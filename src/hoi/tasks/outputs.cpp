@@ -24,7 +24,8 @@ namespace hoi::tasks {
 
 namespace fs = std::filesystem;
 
-void write_sequences(const std::string& dir, const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs) {
+void write_sequences(const std::string& dir,
+                     const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs) {
   check(!seqs.empty(), "write_sequences: nothing to write to " + dir);
   check(!fs::exists(fs::path(dir) / "manifest.jsonl"),
         dir + " already holds a dataset (manifest.jsonl); give a new --out folder or delete it");
@@ -33,8 +34,8 @@ void write_sequences(const std::string& dir, const std::vector<std::pair<data::S
   w.finish();
 }
 
-void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles, const std::string& png,
-                 const std::string& glb, int panels) {
+void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles,
+                 const std::string& png, const std::string& glb, int panels) {
   if (png.empty() && glb.empty()) return;
   check(!seqs.empty(), "write_views: no sequences");
   objects::ObjectLibrary lib;
@@ -78,8 +79,9 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
   int64_t length_ok = 0, generated = 0;
   Progress progress("eval generate " + task_name(o.task), static_cast<int64_t>(todo.size()), "sequences");
   for (size_t b0 = 0; b0 < todo.size(); b0 += static_cast<size_t>(o.batch)) {
-    std::vector<const TaskSequence*> batch(todo.begin() + static_cast<std::ptrdiff_t>(b0),
-                                           todo.begin() + static_cast<std::ptrdiff_t>(std::min(todo.size(), b0 + o.batch)));
+    std::vector<const TaskSequence*> batch(
+        todo.begin() + static_cast<std::ptrdiff_t>(b0),
+        todo.begin() + static_cast<std::ptrdiff_t>(std::min(todo.size(), b0 + o.batch)));
     TaskOptions d = o.decode;
     d.samples = o.samples;
     d.seed = o.decode.seed + b0;
@@ -124,9 +126,13 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
     write_sequences(out, motions);
   }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  nlohmann::json j{{"task", task_name(o.task)}, {"sequences", todo.size()}, {"samples", o.samples},
-                   {"invalid_streams", 0},      {"seconds", seconds}};
-  if (o.task != Task::kHoiToText) j["length_within_one_window"] = generated ? static_cast<double>(length_ok) / generated : 0.0;
+  nlohmann::json j{{"task", task_name(o.task)},
+                   {"sequences", todo.size()},
+                   {"samples", o.samples},
+                   {"invalid_streams", 0},
+                   {"seconds", seconds}};
+  if (o.task != Task::kHoiToText)
+    j["length_within_one_window"] = generated ? static_cast<double>(length_ok) / generated : 0.0;
   return j;
 }
 

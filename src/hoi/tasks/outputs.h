@@ -16,16 +16,16 @@ void write_sequences(const std::string& dir, const std::vector<std::pair<data::S
 
 // A filmstrip picture (`png`, skipped when "") and an animated glTF (`glb`, skipped when "") of
 // several sequences: one strip row per sequence.
-void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles, const std::string& png,
-                 const std::string& glb, int panels = 6);
+void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles,
+                 const std::string& png, const std::string& glb, int panels = 6);
 
 struct EvalGenerateOptions {
-  Task task = Task::kTextToHoi;  // which task answers each test sequence
-  int samples = 1;               // generations per test sequence (>= 2 for MultiModality; sampled)
-  int batch = 16;                // test sequences per generation batch
-  int64_t max_sequences = 0;     // answer only the first N (0 = all)
+  Task task = Task::kTextToHoi;     // which task answers each test sequence
+  int samples = 1;                  // generations per test sequence (>= 2 for MultiModality; sampled)
+  int batch = 16;                   // test sequences per generation batch
+  int64_t max_sequences = 0;        // answer only the first N (0 = all)
   bool held_out_templates = false;  // prompts from the held-out fifth of the templates
-  TaskOptions decode;            // decoding (sampling, beams, seed)
+  TaskOptions decode;               // decoding (sampling, beams, seed)
 };
 
 // Answers every test sequence of `test`: motion tasks write a generated dataset folder `out`

@@ -70,7 +70,8 @@ std::vector<bool> random_spans_noise_mask(int64_t length, const SpanCorruptionOp
   o.validate();
   check(length >= 2, "random_spans_noise_mask: length " + std::to_string(length) +
                          " is below 2; a mask needs at least one noise and one kept position");
-  const int64_t noise = std::clamp<int64_t>(round_half_even(static_cast<double>(length) * o.noise_density), 1, length - 1);
+  const int64_t noise =
+      std::clamp<int64_t>(round_half_even(static_cast<double>(length) * o.noise_density), 1, length - 1);
   const int64_t kept = length - noise;
   // Every span follows its own non-empty gap, so there are at most `kept` spans.
   const int64_t spans = std::min(std::max<int64_t>(1, round_half_even(static_cast<double>(noise) / o.mean_span)), kept);
@@ -92,7 +93,8 @@ CorruptedExample span_corrupt(const std::vector<int64_t>& tokens, const SpanCorr
   check(n >= 2, "span_corrupt: " + std::to_string(n) +
                     " token(s) leave nothing to corrupt; span corruption needs at least 2, skip shorter inputs");
   check(std::find(tokens.begin(), tokens.end(), eos) == tokens.end(),
-        "span_corrupt: the tokens hold eos (" + std::to_string(eos) + "); pass the real tokens only, eos is appended here");
+        "span_corrupt: the tokens hold eos (" + std::to_string(eos) +
+            "); pass the real tokens only, eos is appended here");
   const std::vector<bool> mask = random_spans_noise_mask(n, o, rng);
 
   int spans = 0;
@@ -159,7 +161,8 @@ std::vector<int64_t> span_uncorrupt(const CorruptedExample& e, const std::functi
       continue;
     }
     const auto it = spans.find(t);
-    check(it != spans.end(), "span_uncorrupt: sentinel " + std::to_string(t) + " of the input is missing from the target");
+    check(it != spans.end(),
+          "span_uncorrupt: sentinel " + std::to_string(t) + " of the input is missing from the target");
     check(!it->second.used, "span_uncorrupt: sentinel " + std::to_string(t) + " appears twice in the input");
     it->second.used = true;
     tokens.insert(tokens.end(), e.target.begin() + it->second.begin, e.target.begin() + it->second.end);

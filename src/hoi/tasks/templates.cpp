@@ -83,8 +83,8 @@ std::vector<Slot> slots_of(const std::string& templ, const std::string& where) {
     check(close != std::string::npos,
           where + " has a '{' without a closing '}'; placeholders are " + braced_list(placeholder_names()));
     Slot s{templ.substr(i + 1, close - i - 1), i, close + 1};
-    check(known_placeholder(s.name), where + " has unknown placeholder {" + s.name + "}; use only " +
-                                         braced_list(placeholder_names()));
+    check(known_placeholder(s.name),
+          where + " has unknown placeholder {" + s.name + "}; use only " + braced_list(placeholder_names()));
     out.push_back(std::move(s));
     i = close + 1;
   }
@@ -104,13 +104,13 @@ void validate_template(const std::string& templ, const ListRule& rule, const std
   int lengths = 0;
   for (const auto& s : slots_of(templ, where)) {
     check(std::find(rule.allowed.begin(), rule.allowed.end(), s.name) != rule.allowed.end(),
-          where + " uses {" + s.name + "}, which " + rule.name + " templates may not use (allowed: " +
-              braced_list(rule.allowed) + "); remove it");
+          where + " uses {" + s.name + "}, which " + rule.name +
+              " templates may not use (allowed: " + braced_list(rule.allowed) + "); remove it");
     has_required |= s.name == rule.required;
     lengths += s.name == "seconds" || s.name == "frames";
   }
-  check(has_required, where + " lacks {" + rule.required + "}; every " + rule.name +
-                          " template must place it where the data goes");
+  check(has_required,
+        where + " lacks {" + rule.required + "}; every " + rule.name + " template must place it where the data goes");
   if (rule.one_length)
     check(lengths == 1, where + " uses " + (lengths == 0 ? "neither" : "more than one") +
                             " of {seconds} and {frames}; a " + rule.name + " template uses exactly one");
@@ -171,8 +171,8 @@ PromptTemplates PromptTemplates::parse(const std::string& json_text, const std::
                                      std::to_string(kMinTemplates) + " templates");
     const auto& arr = j.at(rule.name);
     check(arr.is_array(), list + " must be an array of template strings");
-    check(arr.size() >= kMinTemplates, list + " has " + std::to_string(arr.size()) +
-                                           " templates; give at least " + std::to_string(kMinTemplates));
+    check(arr.size() >= kMinTemplates,
+          list + " has " + std::to_string(arr.size()) + " templates; give at least " + std::to_string(kMinTemplates));
     auto& templates = out.lists_[rule.name];
     for (size_t i = 0; i < arr.size(); ++i) {
       const std::string where = list + "[" + std::to_string(i) + "]";
@@ -182,8 +182,8 @@ PromptTemplates PromptTemplates::parse(const std::string& json_text, const std::
             where + " is empty; write a template or remove the entry");
       validate_template(templ, rule, where + " \"" + templ + "\"");
       const auto dup = std::find(templates.begin(), templates.end(), templ);
-      check(dup == templates.end(), where + " repeats [" + std::to_string(dup - templates.begin()) + "] \"" +
-                                        templ + "\"; remove one of them");
+      check(dup == templates.end(),
+            where + " repeats [" + std::to_string(dup - templates.begin()) + "] \"" + templ + "\"; remove one of them");
       templates.push_back(templ);
     }
   }
@@ -245,12 +245,12 @@ std::string PromptTemplates::fill(const std::string& templ, const PromptFields& 
     } else if (s.name == "seconds") {
       std::ostringstream given;
       given << fields.seconds;
-      check(fields.seconds >= 0.05, where + " uses {seconds} but PromptFields.seconds is " + given.str() +
-                                        "; set a length of at least 0.1");
+      check(fields.seconds >= 0.05,
+            where + " uses {seconds} but PromptFields.seconds is " + given.str() + "; set a length of at least 0.1");
       out += format_seconds(fields.seconds);
     } else {
-      check(fields.frames > 0, where + " uses {frames} but PromptFields.frames is " +
-                                   std::to_string(fields.frames) + "; set a positive frame count");
+      check(fields.frames > 0, where + " uses {frames} but PromptFields.frames is " + std::to_string(fields.frames) +
+                                   "; set a positive frame count");
       out += std::to_string(fields.frames);
     }
     at = s.end;

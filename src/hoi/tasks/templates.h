@@ -12,8 +12,8 @@ namespace hoi::tasks {
 
 enum class Task { kTextToHoi, kHoiToText, kPredict, kInterpolate, kHandGen };
 const std::vector<Task>& all_tasks();
-std::string task_name(Task t);                  // "t2hoi", "hoi2t", "predict", "interpolate", "handgen"
-Task task_from_name(const std::string& name);   // throws hoi::Error listing the five names
+std::string task_name(Task t);                 // "t2hoi", "hoi2t", "predict", "interpolate", "handgen"
+Task task_from_name(const std::string& name);  // throws hoi::Error listing the five names
 
 // What a template's placeholders are filled with.
 struct PromptFields {

@@ -39,7 +39,8 @@ void LmTrainOptions::validate() const {
   check(std::isfinite(lr) && lr > 0, p + "--lr must be a positive learning rate (got " + number_text(lr) + ")");
   check(min_lr_ratio >= 0 && min_lr_ratio <= 1,
         p + "--min-lr-ratio must be between 0 and 1, a share of --lr (got " + number_text(min_lr_ratio) + ")");
-  check(std::isfinite(clip) && clip >= 0, p + "--clip must be 0 (off) or a positive gradient norm (got " + number_text(clip) + ")");
+  check(std::isfinite(clip) && clip >= 0,
+        p + "--clip must be 0 (off) or a positive gradient norm (got " + number_text(clip) + ")");
   check(std::isfinite(weight_decay) && weight_decay >= 0,
         p + "--weight-decay must be 0 (off) or positive (got " + number_text(weight_decay) + ")");
   check(examples.length_prob >= 0 && examples.length_prob <= 1,
@@ -47,8 +48,8 @@ void LmTrainOptions::validate() const {
   examples.spans.validate();
   double total = 0;
   for (const auto& [kind, w] : mixture.weights) {
-    check(std::isfinite(w) && w >= 0, p + "--mixture weight of " + kind_name(kind) + " must be 0 or positive (got " +
-                                          number_text(w) + ")");
+    check(std::isfinite(w) && w >= 0,
+          p + "--mixture weight of " + kind_name(kind) + " must be 0 or positive (got " + number_text(w) + ")");
     total += w;
   }
   check(mixture.weights.empty() || total > 0, p + "--mixture gives every kind weight 0; give one a positive weight");
@@ -100,23 +101,36 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
     if (k == "stage" || k == "evaluator") {
       check(v.is_string(), source + ": '" + k + "' must be a string");
       (k == "stage" ? o.stage : o.evaluator) = v.get<std::string>();
-    } else if (k == "steps") integer(v, k, o.steps);
-    else if (k == "batch") integer(v, k, o.batch);
-    else if (k == "warmup") integer(v, k, o.warmup);
-    else if (k == "log_every") integer(v, k, o.log_every);
-    else if (k == "val_every") integer(v, k, o.val_every);
-    else if (k == "save_every") integer(v, k, o.save_every);
-    else if (k == "val_examples") integer(v, k, o.val_examples);
-    else if (k == "val_rprecision") integer(v, k, o.val_rprecision);
-    else if (k == "lr") number(v, k, o.lr);
-    else if (k == "min_lr_ratio") number(v, k, o.min_lr_ratio);
-    else if (k == "clip") number(v, k, o.clip);
-    else if (k == "weight_decay") number(v, k, o.weight_decay);
+    } else if (k == "steps")
+      integer(v, k, o.steps);
+    else if (k == "batch")
+      integer(v, k, o.batch);
+    else if (k == "warmup")
+      integer(v, k, o.warmup);
+    else if (k == "log_every")
+      integer(v, k, o.log_every);
+    else if (k == "val_every")
+      integer(v, k, o.val_every);
+    else if (k == "save_every")
+      integer(v, k, o.save_every);
+    else if (k == "val_examples")
+      integer(v, k, o.val_examples);
+    else if (k == "val_rprecision")
+      integer(v, k, o.val_rprecision);
+    else if (k == "lr")
+      number(v, k, o.lr);
+    else if (k == "min_lr_ratio")
+      number(v, k, o.min_lr_ratio);
+    else if (k == "clip")
+      number(v, k, o.clip);
+    else if (k == "weight_decay")
+      number(v, k, o.weight_decay);
     else if (k == "seed") {
       check(v.is_number_unsigned(), source + ": 'seed' must be a non-negative integer");
       o.seed = v.get<uint64_t>();
     } else if (k == "mixture") {
-      check(v.is_object(), source + ": 'mixture' must be an object of kind weights, e.g. {\"t2hoi\": 0.5, \"hoi2t\": 0.5}");
+      check(v.is_object(),
+            source + ": 'mixture' must be an object of kind weights, e.g. {\"t2hoi\": 0.5, \"hoi2t\": 0.5}");
       o.mixture = Mixture::from_json_text(v.dump(), source + ": 'mixture'");
     } else if (k == "examples") {
       check(v.is_object(), source + ": 'examples' must be an object");
@@ -125,10 +139,15 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
         if (e.key() == "held_out_templates") {
           check(e->is_boolean(), source + ": '" + ek + "' must be true or false");
           o.examples.held_out_templates = e->get<bool>();
-        } else if (e.key() == "length_prob") number(*e, ek, o.examples.length_prob);
-        else if (e.key() == "noise_density") number(*e, ek, o.examples.spans.noise_density);
-        else if (e.key() == "mean_span") number(*e, ek, o.examples.spans.mean_span);
-        else throw Error(source + ": unknown key '" + ek + "' (held_out_templates, length_prob, noise_density, mean_span)");
+        } else if (e.key() == "length_prob")
+          number(*e, ek, o.examples.length_prob);
+        else if (e.key() == "noise_density")
+          number(*e, ek, o.examples.spans.noise_density);
+        else if (e.key() == "mean_span")
+          number(*e, ek, o.examples.spans.mean_span);
+        else
+          throw Error(source + ": unknown key '" + ek +
+                      "' (held_out_templates, length_prob, noise_density, mean_span)");
       }
     } else {
       throw Error(source + ": unknown LM training key '" + k + "'");

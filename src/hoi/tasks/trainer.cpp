@@ -92,7 +92,8 @@ struct BatchLoss {
 
 BatchLoss batch_loss(lm::T5ModelImpl& model, const Batch& b) {
   const auto& c = model.config();
-  auto logits = model.forward(b.ids, b.mask, lm::shift_right(b.labels, c.decoder_start_token_id, c.pad_token_id));  // [B, Td, V]
+  auto logits =
+      model.forward(b.ids, b.mask, lm::shift_right(b.labels, c.decoder_start_token_id, c.pad_token_id));  // [B, Td, V]
   namespace F = torch::nn::functional;
   auto per_token = F::cross_entropy(logits.reshape({-1, logits.size(-1)}), b.labels.reshape({-1}),
                                     F::CrossEntropyFuncOptions().ignore_index(-100).reduction(torch::kNone))
@@ -134,16 +135,18 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
     check(saved.contains(key), source + ": metadata 'options' lacks '" + key + "'; the run cannot be resumed exactly");
     const auto was = saved[key].is_string() ? saved[key].get<std::string>() : saved[key].dump();
     const auto is = now[key].is_string() ? now[key].get<std::string>() : now[key].dump();
-    check(was == is, "lm train --resume: the run was started with " + flag_of(key) + " " + was + ", not " + is + "; pass " +
-                         flag_of(key) + " " + was + " to continue it, or start a new run in another folder");
+    check(was == is, "lm train --resume: the run was started with " + flag_of(key) + " " + was + ", not " + is +
+                         "; pass " + flag_of(key) + " " + was +
+                         " to continue it, or start a new run in another folder");
   }
   // What a resume is expected to change: how far the run goes, how often it logs, saves and validates.
-  static const std::vector<std::string> expected = {"steps", "log_every", "val_every", "save_every",
+  static const std::vector<std::string> expected = {"steps",        "log_every",      "val_every", "save_every",
                                                     "val_examples", "val_rprecision", "evaluator"};
   auto report = [&](const std::string& key, const nlohmann::json& was, const nlohmann::json& is) {
     if (was == is) return;
-    log << "lm train --resume: " << flag_of(key) << " changed from " << (was.is_null() ? std::string("(unset)") : was.dump())
-        << " to " << is.dump() << "; the run goes on with the new value and no longer matches an uninterrupted one\n";
+    log << "lm train --resume: " << flag_of(key) << " changed from "
+        << (was.is_null() ? std::string("(unset)") : was.dump()) << " to " << is.dump()
+        << "; the run goes on with the new value and no longer matches an uninterrupted one\n";
   };
   for (auto it = now.begin(); it != now.end(); ++it) {
     if (std::find(expected.begin(), expected.end(), it.key()) != expected.end()) continue;
@@ -180,27 +183,32 @@ namespace {
 // tokenizer's weights encoded, empty corpora, and corpora of different code counts.
 void check_inputs(const fs::path& out, const TaskCorpus& train, const TaskCorpus& val, const LmTrainOptions& o) {
   const fs::path lm_dir = out / "lm";
-  check(fs::exists(lm_dir / "config.json") && fs::exists(lm_dir / "spiece.model"),
-        "lm train: '" + out.string() + "' is not a prepared model folder (no lm/config.json and lm/spiece.model); "
-        "prepare it from a tokenizer and an LM start (a preset, a Hugging Face T5 folder or a stage-1 model folder) "
-        "first");
+  check(
+      fs::exists(lm_dir / "config.json") && fs::exists(lm_dir / "spiece.model"),
+      "lm train: '" + out.string() +
+          "' is not a prepared model folder (no lm/config.json and lm/spiece.model); "
+          "prepare it from a tokenizer and an LM start (a preset, a Hugging Face T5 folder or a stage-1 model folder) "
+          "first");
   // The corpus must come from the tokenizer the model folder holds (a later fine-tune of the
   // tokenizer folder given on the command line changes every code).
   if (!train.tokenizer_digest.empty() && fs::exists(out / "tokenizer" / "model.safetensors"))
     check(train.tokenizer_digest == tokenizer_digest((out / "tokenizer").string()),
           "lm train: the corpus was encoded by other tokenizer weights than " + (out / "tokenizer").string() +
               " (the model's own copy); pass --tokenizer " + (out / "tokenizer").string());
-  check(train.size() > 0, "lm train: the training corpus is empty (0 sequences); build it from a dataset split that "
-                          "holds sequences");
+  check(train.size() > 0,
+        "lm train: the training corpus is empty (0 sequences); build it from a dataset split that "
+        "holds sequences");
   check(train.hand_codes > 0 && train.object_codes > 0,
         "lm train: the training corpus has no code counts; rebuild it with the tokenizer");
   const bool need_val = o.val_examples > 0 || (!o.evaluator.empty() && o.val_rprecision > 0);
-  check(!need_val || val.size() > 0, "lm train: the validation corpus is empty (0 sequences); build it from a split "
-                                     "that holds sequences, or pass --val-examples 0 and --val-rprecision 0");
+  check(!need_val || val.size() > 0,
+        "lm train: the validation corpus is empty (0 sequences); build it from a split "
+        "that holds sequences, or pass --val-examples 0 and --val-rprecision 0");
   check(val.size() == 0 || (val.hand_codes == train.hand_codes && val.object_codes == train.object_codes),
         "lm train: the validation corpus has " + std::to_string(val.hand_codes) + " hand and " +
-            std::to_string(val.object_codes) + " object codes, the training corpus " + std::to_string(train.hand_codes) +
-            " and " + std::to_string(train.object_codes) + "; encode both with the same tokenizer");
+            std::to_string(val.object_codes) + " object codes, the training corpus " +
+            std::to_string(train.hand_codes) + " and " + std::to_string(train.object_codes) +
+            "; encode both with the same tokenizer");
 }
 
 // The text tokenizer, templates and example maker of a prepared folder; {object} is filled as
@@ -242,9 +250,9 @@ int64_t resume_state(train::Run& run, lm::T5ModelImpl& model, AdamW& adam, const
     auto w = saved.weights.find(p.key());
     check(w != saved.weights.end(),
           state_path + ": weight copy 'model." + p.key() + "' is missing; the run cannot be resumed exactly");
-    check(w->second.sizes() == p.value().sizes(),
-          state_path + ": weight copy 'model." + p.key() + "' has the wrong shape for '" + lm_dir +
-              "'; the folder and its train state do not belong together");
+    check(w->second.sizes() == p.value().sizes(), state_path + ": weight copy 'model." + p.key() +
+                                                      "' has the wrong shape for '" + lm_dir +
+                                                      "'; the folder and its train state do not belong together");
     p.value().copy_(w->second);
   }
   return saved.step;
@@ -279,17 +287,20 @@ class RPrecisionCheck {
     std::vector<std::string> captions;
     std::vector<HoiGpt::StreamRequest> requests;
     for (const auto* s : seqs) {
-      check(!s->info.captions.empty(), "lm train: validation sequence '" + s->info.id + "' has no caption; every "
-                                       "sequence needs one for R-Precision");
+      check(!s->info.captions.empty(), "lm train: validation sequence '" + s->info.id +
+                                           "' has no caption; every "
+                                           "sequence needs one for R-Precision");
       captions.push_back(s->info.captions.front());
       // What `hoigpt generate` asks with the caption and the true length, held to the true window count.
       const double seconds = static_cast<double>(s->info.n_frames) / s->info.fps;
-      requests.push_back({gpt.text_prompt(captions.back(), s->info.object, seconds, TaskOptions{}), {s->windows(), {}}});
+      requests.push_back(
+          {gpt.text_prompt(captions.back(), s->info.object, seconds, TaskOptions{}), {s->windows(), {}}});
     }
     const auto streams = gpt.generate_streams(requests, TaskOptions{});
     std::vector<torch::Tensor> frames;
     for (size_t i = 0; i < seqs.size(); ++i)
-      frames.push_back(tokenizer_->decode(streams[i].front().cpu(), seqs[i]->info.object, seqs[i]->info.n_frames).frames);
+      frames.push_back(
+          tokenizer_->decode(streams[i].front().cpu(), seqs[i]->info.object, seqs[i]->info.n_frames).frames);
     auto r = eval::r_precision(evaluator_.embed_texts(captions), evaluator_.embed_motions(frames),
                                static_cast<int>(std::min<size_t>(32, seqs.size())), 3);
     j["val_rprecision_top1"] = r.top1;
@@ -444,7 +455,8 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   lm::T5Model model = lm::load_t5(lm_dir.string(), o.device);
   check(model->config().vocab_size >= prompting.text->size(),
         "lm train: '" + lm_dir.string() + "' has a vocabulary of " + std::to_string(model->config().vocab_size) +
-            " rows for a text tokenizer of " + std::to_string(prompting.text->size()) + " tokens; prepare the folder again");
+            " rows for a text tokenizer of " + std::to_string(prompting.text->size()) +
+            " tokens; prepare the folder again");
   AdamW adam(*model, kLmAdamW);
   const nlohmann::json options_json = o.to_json();
   const int64_t start_step = resume ? resume_state(run, *model, adam, options_json, lm_dir.string(), log) : 0;
@@ -460,8 +472,8 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   int64_t params = 0;
   for (const auto& p : model->parameters()) params += p.numel();
   log << "lm train: stage " << o.stage << ", " << train.size() << " training and " << val.size()
-      << " validation sequences, " << params << " parameters, vocabulary " << model->config().vocab_size
-      << ", mixture " << mixture.to_json_text() << "\n";
+      << " validation sequences, " << params << " parameters, vocabulary " << model->config().vocab_size << ", mixture "
+      << mixture.to_json_text() << "\n";
 
   auto validate = [&](int64_t step) {
     nlohmann::json j{{"step", step}};
@@ -492,7 +504,8 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
     const auto st = lm_step(*model, adam, *prompting.maker, train, mixture, o, step);
     interval.add(st, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     const int64_t done = step + 1;
-    const auto status = status_text(done, interval.mean_loss(), interval.running, kinds, interval.tokens_per_s(), st.lr);
+    const auto status =
+        status_text(done, interval.mean_loss(), interval.running, kinds, interval.tokens_per_s(), st.lr);
     if (train::due(done, o.log_every, o.steps)) {
       result.last_loss = interval.mean_loss();
       run.add(interval.close(done, st.lr, kinds));

@@ -19,27 +19,28 @@
 namespace hoi::tasks {
 
 struct LmTrainOptions {
-  std::string stage = "instruct";   // "pretrain" (span corruption + supervised pairs) or "instruct" (the five tasks)
-  int64_t steps = 2000;             // optimizer steps (the total; --resume continues to it)
-  int64_t batch = 16;               // examples per step
-  double lr = 5e-4;                 // peak learning rate
-  int64_t warmup = 100;             // linear warm-up steps
-  double min_lr_ratio = 0.1;        // cosine floor, of lr
-  double clip = 1.0;                // global gradient-norm clip (0 = off)
-  double weight_decay = 0.01;       // AdamW decoupled decay (matrices only)
-  uint64_t seed = 0;                // example draws, dropout
-  Mixture mixture;                  // empty = Mixture::pretrain() / instruct() for the stage
-  ExampleOptions examples;          // template split, length prompts, span noise
-  int64_t log_every = 20;           // steps per log.jsonl line (and per running-loss reset)
-  int64_t val_every = 250;          // steps per validation
-  int64_t save_every = 250;         // steps per checkpoint
-  int64_t val_examples = 32;        // fixed validation examples per kind of the mixture (loss per task)
-  int64_t val_rprecision = 32;      // test sequences for text→HOI R-Precision through the evaluator at each validation (0 = off)
-  std::string evaluator;            // evaluator folder for that R-Precision ("" = off)
+  std::string stage = "instruct";  // "pretrain" (span corruption + supervised pairs) or "instruct" (the five tasks)
+  int64_t steps = 2000;            // optimizer steps (the total; --resume continues to it)
+  int64_t batch = 16;              // examples per step
+  double lr = 5e-4;                // peak learning rate
+  int64_t warmup = 100;            // linear warm-up steps
+  double min_lr_ratio = 0.1;       // cosine floor, of lr
+  double clip = 1.0;               // global gradient-norm clip (0 = off)
+  double weight_decay = 0.01;      // AdamW decoupled decay (matrices only)
+  uint64_t seed = 0;               // example draws, dropout
+  Mixture mixture;                 // empty = Mixture::pretrain() / instruct() for the stage
+  ExampleOptions examples;         // template split, length prompts, span noise
+  int64_t log_every = 20;          // steps per log.jsonl line (and per running-loss reset)
+  int64_t val_every = 250;         // steps per validation
+  int64_t save_every = 250;        // steps per checkpoint
+  int64_t val_examples = 32;       // fixed validation examples per kind of the mixture (loss per task)
+  int64_t val_rprecision =
+      32;  // test sequences for text→HOI R-Precision through the evaluator at each validation (0 = off)
+  std::string evaluator;  // evaluator folder for that R-Precision ("" = off)
   // Not part of the run's record (to_json leaves them out):
-  int64_t stop_after = 0;           // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
-  torch::Device device = torch::kCPU;  // where the LM trains
-  std::ostream* log = nullptr;      // progress and summaries (nullptr = std::cerr)
+  int64_t stop_after = 0;  // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
+  torch::Device device = torch::kCPU;   // where the LM trains
+  std::ostream* log = nullptr;          // progress and summaries (nullptr = std::cerr)
   train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::lm_loss_plot()
 
   // Throws hoi::Error naming the field (as its --flag) and the range it must be in.
@@ -53,9 +54,9 @@ struct LmTrainOptions {
 };
 
 struct LmTrainResult {
-  int64_t steps = 0;                 // the step reached
-  double last_loss = 0;              // mean training loss over the last log interval
-  nlohmann::json last_validation;    // the last validation line of log.jsonl (null when none ran)
+  int64_t steps = 0;               // the step reached
+  double last_loss = 0;            // mean training loss over the last log interval
+  nlohmann::json last_validation;  // the last validation line of log.jsonl (null when none ran)
 };
 
 // Trains out/lm in place. Each step draws `batch` examples: kind from the mixture, a random training sequence, then
@@ -66,13 +67,13 @@ struct LmTrainResult {
 // Progress line: step, rate, ETA, loss, tokens/s and the running loss per kind. log.jsonl lines {step, lr, loss,
 // loss_<kind>…, tokens_per_s} and validation lines {step, val_loss, val_loss_<kind>…, val_rprecision_top1/2/3};
 // options.on_checkpoint may plot them (viz::lm_loss_plot). Checkpoints every save_every steps, at a stop and at
-// the end: out/lm (save_t5 + the text tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors (AdamW moments, step, a copy of the
-// weights, the options JSON in metadata "options"), each atomic. `resume` continues from train_state exactly; a
-// different stage / batch / seed is an error naming the flag, other changed settings are reported and used.
-// Validation (eval mode): val_examples fixed examples per kind of the mixture, drawn once from `val` with a fixed
-// seed, loss per kind; with an evaluator and val_rprecision > 0, the first val_rprecision sequences of `val` are
-// generated greedily from the first seen t2hoi_length template (caption and true length, the true window count),
-// decoded by out/tokenizer and ranked by eval::r_precision in batches of min(32, N).
+// the end: out/lm (save_t5 + the text tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors
+// (AdamW moments, step, a copy of the weights, the options JSON in metadata "options"), each atomic. `resume` continues
+// from train_state exactly; a different stage / batch / seed is an error naming the flag, other changed settings are
+// reported and used. Validation (eval mode): val_examples fixed examples per kind of the mixture, drawn once from `val`
+// with a fixed seed, loss per kind; with an evaluator and val_rprecision > 0, the first val_rprecision sequences of
+// `val` are generated greedily from the first seen t2hoi_length template (caption and true length, the true window
+// count), decoded by out/tokenizer and ranked by eval::r_precision in batches of min(32, N).
 LmTrainResult train_lm(const std::string& out, const TaskCorpus& train, const TaskCorpus& val, const LmTrainOptions& o,
                        bool resume);
 

@@ -1,8 +1,8 @@
 #include "hoi/tokenizer/bench.h"
 
 #include <ATen/Parallel.h>
-#include <nlohmann/json.hpp>
 #include <torch/torch.h>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <iostream>
@@ -23,7 +23,8 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
 
-TrainStepSpeed time_training_step(const std::string& preset_name, const TokenizerBenchOptions& o, const SplitData& train) {
+TrainStepSpeed time_training_step(const std::string& preset_name, const TokenizerBenchOptions& o,
+                                  const SplitData& train) {
   auto cfg = preset(preset_name);
   if (preset_name == "paper") cfg.train.batch = o.paper_batch;
   cfg.train.seed = o.seed;
@@ -58,12 +59,20 @@ TrainStepSpeed time_training_step(const std::string& preset_name, const Tokenize
 nlohmann::json TokenizerBenchResult::to_json() const {
   nlohmann::json j{{"data", data}, {"threads", threads}, {"train_step", nlohmann::json::array()}};
   for (const auto& t : train_step)
-    j["train_step"].push_back({{"preset", t.preset}, {"parameters", t.parameters}, {"batch", t.batch},
-                               {"window", t.window}, {"seconds_per_step", t.seconds_per_step},
+    j["train_step"].push_back({{"preset", t.preset},
+                               {"parameters", t.parameters},
+                               {"batch", t.batch},
+                               {"window", t.window},
+                               {"seconds_per_step", t.seconds_per_step},
                                {"frames_per_s", t.frames_per_s}});
   for (const auto& c : codec)
-    j[c.key] = {{"model", c.model}, {"sequences", c.sequences}, {"frames", c.frames}, {"seconds", c.seconds},
-                {"frames_per_s", c.frames_per_s}, {"refine_steps", c.refine_steps}, {"search_sweeps", c.search_sweeps}};
+    j[c.key] = {{"model", c.model},
+                {"sequences", c.sequences},
+                {"frames", c.frames},
+                {"seconds", c.seconds},
+                {"frames_per_s", c.frames_per_s},
+                {"refine_steps", c.refine_steps},
+                {"search_sweeps", c.search_sweeps}};
   return j;
 }
 
@@ -122,8 +131,8 @@ TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
     out.codec.push_back(c);
   };
   time_codec("codec", "encode+decode");
-  const std::string searched = "code search (" + std::to_string(search.sweeps) + " sweep(s) of " +
-                               std::to_string(search.candidates) + ")";
+  const std::string searched =
+      "code search (" + std::to_string(search.sweeps) + " sweep(s) of " + std::to_string(search.candidates) + ")";
   if (search.sweeps > 0) {
     tok->set_search(search);
     time_codec("codec_searched", "encode with " + searched + "+decode");

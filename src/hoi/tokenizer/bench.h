@@ -11,13 +11,13 @@
 namespace hoi::tokenizer {
 
 struct TokenizerBenchOptions {
-  std::string data_dir;                              // dataset: windows from its training split, sequences from its test split
-  std::string model_dir;                             // model folder for the codec timing (empty: a random small model)
+  std::string data_dir;   // dataset: windows from its training split, sequences from its test split
+  std::string model_dir;  // model folder for the codec timing (empty: a random small model)
   std::vector<std::string> presets{"small", "paper"};  // presets whose training step is timed (random weights)
-  int steps = 3;                                     // timed training steps per preset (after one warm-up)
-  int sequences = 64;                                // sequences encoded and decoded
-  int paper_batch = 32;                              // batch of the paper preset's step (the paper trains at 256 on GPUs)
-  uint64_t seed = 0;                                 // the training steps' seed
+  int steps = 3;                                       // timed training steps per preset (after one warm-up)
+  int sequences = 64;                                  // sequences encoded and decoded
+  int paper_batch = 32;  // batch of the paper preset's step (the paper trains at 256 on GPUs)
+  uint64_t seed = 0;     // the training steps' seed
 };
 
 // One preset's training step: forward, losses, backward and AdamW (trainer.h's training_step).
@@ -30,8 +30,8 @@ struct TrainStepSpeed {
 
 // Encoding and decoding every sequence once with one setting.
 struct CodecSpeed {
-  std::string key;     // "codec" (nearest codes, no refinement), "codec_searched", "codec_refined"
-  std::string model;   // the folder, or "small (random weights)"
+  std::string key;    // "codec" (nearest codes, no refinement), "codec_searched", "codec_refined"
+  std::string model;  // the folder, or "small (random weights)"
   int64_t sequences = 0, frames = 0;
   double seconds = 0, frames_per_s = 0;
   int refine_steps = 0, search_sweeps = 0;

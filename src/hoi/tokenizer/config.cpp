@@ -72,33 +72,65 @@ namespace {
 // One table of (key, member) pairs per struct drives both directions.
 template <class S, class F>
 void each_model(S& m, F&& f) {
-  f("width", m.width); f("depth", m.depth); f("dilation_growth", m.dilation_growth);
-  f("down_t", m.down_t); f("code_dim", m.code_dim); f("hand_codes", m.hand_codes);
-  f("object_codes", m.object_codes); f("pointnet_width", m.pointnet_width); f("points", m.points);
-  f("ema_decay", m.ema_decay); f("dead_ratio", m.dead_ratio); f("quantize", m.quantize);
-  f("relative_hands", m.relative_hands); f("object_frame_hands", m.object_frame_hands);
+  f("width", m.width);
+  f("depth", m.depth);
+  f("dilation_growth", m.dilation_growth);
+  f("down_t", m.down_t);
+  f("code_dim", m.code_dim);
+  f("hand_codes", m.hand_codes);
+  f("object_codes", m.object_codes);
+  f("pointnet_width", m.pointnet_width);
+  f("points", m.points);
+  f("ema_decay", m.ema_decay);
+  f("dead_ratio", m.dead_ratio);
+  f("quantize", m.quantize);
+  f("relative_hands", m.relative_hands);
+  f("object_frame_hands", m.object_frame_hands);
   f("code_phases", m.code_phases);
 }
 template <class S, class F>
 void each_loss(S& l, F&& f) {
-  f("translation_weight", l.translation_weight); f("root_weight", l.root_weight); f("wrist_weight", l.wrist_weight);
-  f("recon_velocity", l.recon_velocity); f("commit", l.commit); f("penetration", l.penetration);
-  f("contact", l.contact); f("region", l.region); f("keypoint", l.keypoint); f("phi_m", l.phi_m); f("tau_m", l.tau_m);
-  f("geo_vertices", l.geo_vertices); f("geo_frame_stride", l.geo_frame_stride); f("mask_prob", l.mask_prob);
-  f("geo_start", l.geo_start); f("geo_ramp", l.geo_ramp); f("recon", l.recon);
+  f("translation_weight", l.translation_weight);
+  f("root_weight", l.root_weight);
+  f("wrist_weight", l.wrist_weight);
+  f("recon_velocity", l.recon_velocity);
+  f("commit", l.commit);
+  f("penetration", l.penetration);
+  f("contact", l.contact);
+  f("region", l.region);
+  f("keypoint", l.keypoint);
+  f("phi_m", l.phi_m);
+  f("tau_m", l.tau_m);
+  f("geo_vertices", l.geo_vertices);
+  f("geo_frame_stride", l.geo_frame_stride);
+  f("mask_prob", l.mask_prob);
+  f("geo_start", l.geo_start);
+  f("geo_ramp", l.geo_ramp);
+  f("recon", l.recon);
 }
 template <class S, class F>
 void each_train(S& t, F&& f) {
-  f("steps", t.steps); f("batch", t.batch); f("window", t.window); f("objects_per_batch", t.objects_per_batch); f("lr", t.lr);
+  f("steps", t.steps);
+  f("batch", t.batch);
+  f("window", t.window);
+  f("objects_per_batch", t.objects_per_batch);
+  f("lr", t.lr);
   f("sampling", t.sampling);
-  f("weight_decay", t.weight_decay); f("warmup", t.warmup); f("min_lr_ratio", t.min_lr_ratio);
-  f("clip", t.clip); f("val_every", t.val_every); f("save_every", t.save_every);
-  f("log_every", t.log_every); f("val_windows", t.val_windows); f("seed", t.seed);
+  f("weight_decay", t.weight_decay);
+  f("warmup", t.warmup);
+  f("min_lr_ratio", t.min_lr_ratio);
+  f("clip", t.clip);
+  f("val_every", t.val_every);
+  f("save_every", t.save_every);
+  f("log_every", t.log_every);
+  f("val_windows", t.val_windows);
+  f("seed", t.seed);
 }
 
 template <class S, class F>
 void each_encode(S& e, F&& f) {
-  f("search_sweeps", e.search_sweeps); f("search_candidates", e.search_candidates);
+  f("search_sweeps", e.search_sweeps);
+  f("search_candidates", e.search_candidates);
   f("search_penetration", e.search_penetration);
 }
 
@@ -152,16 +184,25 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
     throw Error(source + ": not a hoigpt tokenizer config (format must be \"hoigpt-tokenizer-1\")");
   TokenizerConfig c = preset(j.value("preset", std::string("small")));
   if (j.contains("variant")) c.model.variant = variant_from_string(j.at("variant").get<std::string>());
-  if (j.contains("model")) read_section(j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");
-  if (j.contains("loss")) read_section(j.at("loss"), c.loss, [](auto& s, auto&& f) { each_loss(s, f); }, source + ": loss");
-  if (j.contains("train")) read_section(j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
+  if (j.contains("model"))
+    read_section(
+        j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");
+  if (j.contains("loss"))
+    read_section(
+        j.at("loss"), c.loss, [](auto& s, auto&& f) { each_loss(s, f); }, source + ": loss");
+  if (j.contains("train"))
+    read_section(
+        j.at("train"), c.train, [](auto& s, auto&& f) { each_train(s, f); }, source + ": train");
   if (j.contains("encode"))
-    read_section(j.at("encode"), c.encode, [](auto& s, auto&& f) { each_encode(s, f); }, source + ": encode");
+    read_section(
+        j.at("encode"), c.encode, [](auto& s, auto&& f) { each_encode(s, f); }, source + ": encode");
   check(c.encode.search_sweeps >= 0 && c.encode.search_candidates > 0 && c.encode.search_penetration >= 0,
-        source + ": encode.search_sweeps must be 0 (nearest codes) or more, encode.search_candidates positive and "
-                 "encode.search_penetration 0 (off) or more");
+        source +
+            ": encode.search_sweeps must be 0 (nearest codes) or more, encode.search_candidates positive and "
+            "encode.search_penetration 0 (off) or more");
   if (j.contains("decode"))
-    read_section(j.at("decode"), c.decode, [](auto& s, auto&& f) { each_decode(s, f); }, source + ": decode");
+    read_section(
+        j.at("decode"), c.decode, [](auto& s, auto&& f) { each_decode(s, f); }, source + ": decode");
   check(c.decode.refine_steps >= 0, source + ": decode.refine_steps must be 0 (off) or a positive number of steps");
   const auto& m = c.model;
   check(m.width > 0 && m.depth > 0 && m.code_dim > 0 && m.down_t >= 0 && m.down_t <= 4 && m.hand_codes > 1 &&

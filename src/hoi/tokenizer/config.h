@@ -18,16 +18,16 @@ Variant variant_from_string(const std::string& s);  // throws hoi::Error listing
 
 struct ModelConfig {
   Variant variant = Variant::decomposed;
-  int width = 128;          // channels of the conv stacks
-  int depth = 2;            // dilated residual blocks per resolution
-  int dilation_growth = 3;  // dilation of block i is growth^(depth-1-i)
-  int down_t = 2;           // stride-2 stages: frames per code = 2^down_t (4)
-  int code_dim = 128;       // latent and code width
-  int hand_codes = 512;     // hand codebook size (shared by both hands)
-  int object_codes = 512;   // object codebook size (joint: the one codebook)
-  int pointnet_width = 128; // hidden width of the PointNet shape encoder
-  int points = 256;         // canonical object points fed to PointNet
-  double ema_decay = 0.99;  // codebook EMA
+  int width = 128;           // channels of the conv stacks
+  int depth = 2;             // dilated residual blocks per resolution
+  int dilation_growth = 3;   // dilation of block i is growth^(depth-1-i)
+  int down_t = 2;            // stride-2 stages: frames per code = 2^down_t (4)
+  int code_dim = 128;        // latent and code width
+  int hand_codes = 512;      // hand codebook size (shared by both hands)
+  int object_codes = 512;    // object codebook size (joint: the one codebook)
+  int pointnet_width = 128;  // hidden width of the PointNet shape encoder
+  int points = 256;          // canonical object points fed to PointNet
+  double ema_decay = 0.99;   // codebook EMA
   // Hands' translations relative to the object's current position (world axes) in the model's
   // feature space; decoding adds the decoded object translation back (see docs/tokenizer.md).
   bool relative_hands = false;
@@ -51,30 +51,30 @@ struct LossConfig {
   // ... of the wrist rotations alone when positive (0: root_weight's): the wrist's rotation moves
   // the keypoints through the hand's lever, the object's does not move them at all.
   double wrist_weight = 0;
-  double recon_velocity = 0.5;   // weight of the velocity (frame-difference) reconstruction term
-  double commit = 0.02;          // alpha, eq. 3
-  double penetration = 0.1;      // lambda, eq. 4 (on squared depth in cm^2)
-  double contact = 0.02;         // beta, eq. 5 (Huber of the distance error, cm, of keypoints within phi)
-  double region = 0.02;          // gamma, eq. 6 (cm)
+  double recon_velocity = 0.5;  // weight of the velocity (frame-difference) reconstruction term
+  double commit = 0.02;         // alpha, eq. 3
+  double penetration = 0.1;     // lambda, eq. 4 (on squared depth in cm^2)
+  double contact = 0.02;        // beta, eq. 5 (Huber of the distance error, cm, of keypoints within phi)
+  double region = 0.02;         // gamma, eq. 6 (cm)
   // Weight of the hand keypoint error (mean distance in cm of both hands' 21 keypoints, world
   // frame, on the geometric frames; geometry_loss.h keypoint_error_cm). It weighs each hand
   // feature by what it moves the keypoints, as MPJPE does; 0 = off. Not scaled by geo_start/ramp.
   double keypoint = 0;
-  double phi_m = 0.02;           // contact-approach threshold
-  double tau_m = 0.005;          // contact-region threshold
-  int geo_vertices = 192;        // hand vertices (evenly strided) used by the geometric losses
-  int geo_frame_stride = 4;      // every n-th frame of a window enters the geometric losses
-  double mask_prob = 0.1;        // MAE-style zeroing of each latent (per window and entity)
-  double geo_start = 0.3;        // share of the steps before the geometric losses start ...
-  double geo_ramp = 0.2;         // ... and over which their weights ramp up to full
-  std::string recon = "l1";      // reconstruction loss: "l1" (eq. 3) or "smooth_l1"
+  double phi_m = 0.02;       // contact-approach threshold
+  double tau_m = 0.005;      // contact-region threshold
+  int geo_vertices = 192;    // hand vertices (evenly strided) used by the geometric losses
+  int geo_frame_stride = 4;  // every n-th frame of a window enters the geometric losses
+  double mask_prob = 0.1;    // MAE-style zeroing of each latent (per window and entity)
+  double geo_start = 0.3;    // share of the steps before the geometric losses start ...
+  double geo_ramp = 0.2;     // ... and over which their weights ramp up to full
+  std::string recon = "l1";  // reconstruction loss: "l1" (eq. 3) or "smooth_l1"
 };
 
 struct TrainConfig {
   int steps = 8000;
   int batch = 32;
-  int window = 64;               // frames per training window
-  int objects_per_batch = 4;     // windows come in this many same-object blocks (0 = independent)
+  int window = 64;            // frames per training window
+  int objects_per_batch = 4;  // windows come in this many same-object blocks (0 = independent)
   // Which sequence a training window comes from: "sequence" (each sequence equally likely) or
   // "frame" (each sequence with probability proportional to its length, so every frame is about
   // equally likely to be trained on, as the evaluation weighs frames). Validation windows always
@@ -83,8 +83,8 @@ struct TrainConfig {
   double lr = 1e-3;
   double weight_decay = 0.0;
   int warmup = 300;
-  double min_lr_ratio = 0.1;     // cosine decay to lr * min_lr_ratio
-  double clip = 1.0;             // gradient-norm clip (0 = off)
+  double min_lr_ratio = 0.1;  // cosine decay to lr * min_lr_ratio
+  double clip = 1.0;          // gradient-norm clip (0 = off)
   int val_every = 500;
   int save_every = 500;
   int log_every = 50;

@@ -21,7 +21,8 @@ TokenCorpus encode_dataset(const Tokenizer& tok, const data::Dataset& dataset, c
                            const std::string& tokenizer_dir, int workers) {
   TokenCorpus c;
   c.infos = split.empty() ? dataset.sequences() : dataset.split(split);
-  if (c.infos.empty()) throw Error("tokenizer encode: '" + dataset.dir() + "' has no sequences in split '" + split + "'");
+  if (c.infos.empty())
+    throw Error("tokenizer encode: '" + dataset.dir() + "' has no sequences in split '" + split + "'");
   c.variant = to_string(tok.config().model.variant);
   c.tokenizer = tokenizer_dir;
   c.streams = tok.num_streams();
@@ -74,7 +75,8 @@ TokenCorpus load_corpus(const std::string& dir) {
   const auto tpath = (fs::path(dir) / "tokens.safetensors").string();
   const auto jpath = (fs::path(dir) / "tokens.jsonl").string();
   if (!fs::exists(tpath) || !fs::exists(jpath))
-    throw Error("token corpus '" + dir + "' needs tokens.safetensors and tokens.jsonl (write one with `hoigpt tokenizer encode`)");
+    throw Error("token corpus '" + dir +
+                "' needs tokens.safetensors and tokens.jsonl (write one with `hoigpt tokenizer encode`)");
   auto f = io::load_safetensors(tpath);
   if (f.meta("format", tpath) != "hoigpt-tokens-1")
     throw Error(tpath + ": not a hoigpt token corpus (format " + f.meta("format", tpath) + ")");
@@ -90,7 +92,8 @@ TokenCorpus load_corpus(const std::string& dir) {
   const auto& frames = f.at("n_frames", tpath);
   const auto& origin = f.at("origin", tpath);
   const int64_t n = frames.numel();
-  if (ids.dim() != 2 || ids.size(1) != c.streams || offsets.numel() != n + 1 || origin.sizes() != c10::IntArrayRef{n, 3})
+  if (ids.dim() != 2 || ids.size(1) != c.streams || offsets.numel() != n + 1 ||
+      origin.sizes() != c10::IntArrayRef{n, 3})
     throw Error(tpath + ": tensor shapes disagree (ids [windows, streams], offsets [n+1], n_frames [n], origin [n,3])");
   auto off = offsets.to(torch::kLong);
   auto oa = off.accessor<int64_t, 1>();
@@ -99,17 +102,20 @@ TokenCorpus load_corpus(const std::string& dir) {
   if (ids64.numel() > 0 && ids64.min().item<int64_t>() < 0) throw Error(tpath + ": negative code id");
   for (auto& line : data::read_info_lines(jpath, {"tokens", "windows"})) c.infos.push_back(std::move(line.info));
   if (static_cast<int64_t>(c.infos.size()) != n)
-    throw Error(jpath + ": " + std::to_string(c.infos.size()) + " lines, but tokens.safetensors holds " + std::to_string(n) + " sequences");
+    throw Error(jpath + ": " + std::to_string(c.infos.size()) + " lines, but tokens.safetensors holds " +
+                std::to_string(n) + " sequences");
   auto fa = frames.to(torch::kLong);
   for (int64_t i = 0; i < n; ++i) {
     if (oa[i + 1] <= oa[i]) throw Error(tpath + ": sequence " + std::to_string(i) + " has no windows");
     if (fa[i].item<int64_t>() > (oa[i + 1] - oa[i]) * c.frames_per_code || fa[i].item<int64_t>() != c.infos[i].n_frames)
-      throw Error(tpath + ": sequence '" + c.infos[i].id + "' has a frame count that its windows or its line disagree with");
+      throw Error(tpath + ": sequence '" + c.infos[i].id +
+                  "' has a frame count that its windows or its line disagree with");
     auto s = ids64.narrow(0, oa[i], oa[i + 1] - oa[i]).clone();
     for (int64_t k = 0; k < c.streams; ++k) {
       const int64_t limit = (c.streams == 3 && k == 2) ? c.object_codes : c.hand_codes;
       if (s.select(1, k).max().item<int64_t>() >= limit)
-        throw Error(tpath + ": sequence '" + c.infos[i].id + "' holds a code id beyond its codebook of " + std::to_string(limit));
+        throw Error(tpath + ": sequence '" + c.infos[i].id + "' holds a code id beyond its codebook of " +
+                    std::to_string(limit));
     }
     c.ids.push_back(s);
     c.origins.push_back(origin[i].clone());

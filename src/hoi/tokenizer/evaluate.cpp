@@ -113,11 +113,14 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
       const auto side = static_cast<hand::Side>(s);
       r.kp_err += (pr.keypoints[s] - pg.keypoints[s]).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
       auto rel = [](const torch::Tensor& k) { return k - k.narrow(1, 0, 1); };  // keypoint 0 is the wrist
-      r.kp_rel_err += (rel(pr.keypoints[s]) - rel(pg.keypoints[s])).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
-      auto err = (r.recon.hand_translation(side) - gt.hand_translation(side)).norm(2, 1).to(torch::kFloat32).contiguous();
+      r.kp_rel_err +=
+          (rel(pr.keypoints[s]) - rel(pg.keypoints[s])).norm(2, 2).mean(1).sum().item<double>() * 1000.0 / 2.0;
+      auto err =
+          (r.recon.hand_translation(side) - gt.hand_translation(side)).norm(2, 1).to(torch::kFloat32).contiguous();
       r.trans_err += err.sum().item<double>() * 1000.0 / 2.0;
       auto speed = torch::zeros({r.frames});
-      if (r.frames > 1) speed.narrow(0, 1, r.frames - 1).copy_(gt.hand_translation(side).diff(1, 0).norm(2, 1).to(torch::kFloat32));
+      if (r.frames > 1)
+        speed.narrow(0, 1, r.frames - 1).copy_(gt.hand_translation(side).diff(1, 0).norm(2, 1).to(torch::kFloat32));
       const auto held = held_frames(infos[i], hand::side_name(side), r.frames);
       const auto action = action_frames(infos[i], hand::side_name(side), r.frames);
       auto e = err.accessor<float, 1>();
@@ -183,23 +186,32 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
     for (size_t j : by_seq[i]) {
       const auto& s = samples[j];
       const hand::HandModel& m = s.side == 0 ? *left : *right;
-      iv_r[j] = measure::interpenetration_volume(pr, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
-      iv_g[j] = measure::interpenetration_volume(pg, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      iv_r[j] =
+          measure::interpenetration_volume(pr, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
+      iv_g[j] =
+          measure::interpenetration_volume(pg, m, static_cast<hand::Side>(s.side), s.frame, *obj, o.iv_pitch_m) * 1e6;
       ivp.advance(1);
     }
   });
   ivp.finish();
 
-  double F = 0, kp = 0, kp_rel = 0, tr = 0, ot = 0, orr = 0, art = 0, art_f = 0, pen_r = 0, pen_g = 0, max_r = 0, max_g = 0, agree = 0;
+  double F = 0, kp = 0, kp_rel = 0, tr = 0, ot = 0, orr = 0, art = 0, art_f = 0, pen_r = 0, pen_g = 0, max_r = 0,
+         max_g = 0, agree = 0;
   for (const auto& r : res) {
     F += static_cast<double>(r.frames);
-    kp += r.kp_err; kp_rel += r.kp_rel_err; tr += r.trans_err; ot += r.obj_t; orr += r.obj_r;
+    kp += r.kp_err;
+    kp_rel += r.kp_rel_err;
+    tr += r.trans_err;
+    ot += r.obj_t;
+    orr += r.obj_r;
     if (r.articulated) {
       art += r.art;
       art_f += static_cast<double>(r.frames);
     }
-    pen_r += r.pen_sum[0]; pen_g += r.pen_sum[1];
-    max_r = std::max(max_r, r.pen_max[0]); max_g = std::max(max_g, r.pen_max[1]);
+    pen_r += r.pen_sum[0];
+    pen_g += r.pen_sum[1];
+    max_r = std::max(max_r, r.pen_max[0]);
+    max_g = std::max(max_g, r.pen_max[1]);
     agree += static_cast<double>(r.contact_agree);
   }
   double ivr = 0, ivg = 0;
@@ -227,7 +239,8 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
   out.iv_cm3[1] = ivg / ns;
   if (ivg > 0) out.iv_ratio = ivr / ivg;
   out.contact_agreement = agree / (2 * F);
-  out.translation_by_state = error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
+  out.translation_by_state =
+      error_split(res, &SeqResult::by_state, 2 * F, {kStateNames[0], kStateNames[1], kStateNames[2]});
   out.translation_by_action = error_split(res, &SeqResult::by_action, 2 * F, {});
   if (reconstructions) {
     reconstructions->clear();
@@ -240,7 +253,8 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
     auto hist = torch::zeros({K}, torch::kFloat64);
     for (const auto& r : res)
       for (int s = 0; s < model->num_streams(); ++s)
-        if (model->stream_codebook(s) == b) hist += torch::bincount(r.codes.select(1, s).contiguous(), {}, K).to(torch::kFloat64);
+        if (model->stream_codebook(s) == b)
+          hist += torch::bincount(r.codes.select(1, s).contiguous(), {}, K).to(torch::kFloat64);
     auto p = hist / hist.sum().clamp_min(1);
     CodebookUse use;
     use.name = model->num_codebooks() == 1 ? "joint" : (b == 0 ? "hand" : "object");
@@ -273,13 +287,15 @@ nlohmann::json ReconScores::to_json() const {
   j["articulation_deg"] = optional(articulation_deg);
   j["penetration_depth_mm"] = {{"recon", {{"mean", depth_mean_mm[0]}, {"max", depth_max_mm[0]}}},
                                {"truth", {{"mean", depth_mean_mm[1]}, {"max", depth_max_mm[1]}}}};
-  j["interpenetration_cm3"] = {{"frames", iv_frames}, {"recon", iv_cm3[0]}, {"truth", iv_cm3[1]}, {"ratio", optional(iv_ratio)}};
+  j["interpenetration_cm3"] = {
+      {"frames", iv_frames}, {"recon", iv_cm3[0]}, {"truth", iv_cm3[1]}, {"ratio", optional(iv_ratio)}};
   j["contact_agreement"] = contact_agreement;
   j["hand_translation_by_state"] = shares(translation_by_state);
   j["hand_translation_by_action"] = shares(translation_by_action);
   nlohmann::json books = nlohmann::json::array();
   for (const auto& b : codebooks)
-    books.push_back({{"name", b.name}, {"codes", b.codes}, {"used", b.used}, {"usage", b.usage}, {"perplexity", b.perplexity}});
+    books.push_back(
+        {{"name", b.name}, {"codes", b.codes}, {"used", b.used}, {"usage", b.usage}, {"perplexity", b.perplexity}});
   j["codebooks"] = books;
   j["seconds"] = seconds;
   return j;

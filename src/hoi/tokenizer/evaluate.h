@@ -18,10 +18,10 @@ class Tokenizer;
 
 struct ReconEvalOptions {
   std::string split = "test";
-  int max_sequences = 0;   // 0 = the whole split
-  int iv_frames = 2000;    // hand-frames whose interpenetration volume is measured (both recon and truth);
-                           // 300 left the ratio to chance (docs/benchmarks.md, "The volume ratio on
-                           // 2000 hand-frames")
+  int max_sequences = 0;  // 0 = the whole split
+  int iv_frames = 2000;   // hand-frames whose interpenetration volume is measured (both recon and truth);
+                          // 300 left the ratio to chance (docs/benchmarks.md, "The volume ratio on
+                          // 2000 hand-frames")
   float iv_pitch_m = 0.005f;
   int workers = 0;
 };
@@ -35,10 +35,10 @@ struct ErrorShare {
 
 // Use of one codebook over the split's tokens.
 struct CodebookUse {
-  std::string name;        // "hand", "object" or "joint"
+  std::string name;  // "hand", "object" or "joint"
   int64_t codes = 0, used = 0;
-  double usage = 0;        // used / codes
-  double perplexity = 0;   // exp of the entropy of the code histogram
+  double usage = 0;       // used / codes
+  double perplexity = 0;  // exp of the entropy of the code histogram
 };
 
 // What a tokenizer's reconstruction of a split measures (the tokenizer table of the docs).

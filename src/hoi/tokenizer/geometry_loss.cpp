@@ -24,8 +24,8 @@ torch::Tensor keypoint_error_cm(const torch::Tensor& pred, const torch::Tensor& 
   return ((pred - gt).square().sum(2) + 1e-12).sqrt().mean() * kCm;
 }
 
-GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf,
-                              const SdfFn& gt_sdf, double phi_m, double tau_m) {
+GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf, const SdfFn& gt_sdf,
+                              double phi_m, double tau_m) {
   check(pred.vertices.sizes() == gt.vertices.sizes() && pred.keypoints.sizes() == gt.keypoints.sizes(),
         "geometry_losses: decoded and ground-truth hand points differ in shape");
   GeometryTerms g;

@@ -39,7 +39,7 @@ torch::Tensor keypoint_error_cm(const torch::Tensor& pred, const torch::Tensor& 
 // Decoded (pred_*) and ground-truth (gt_*) hand points for N hand-frames; `pred_sdf` measures
 // against the decoded object pose, `gt_sdf` against the true one. Terms with no qualifying point
 // are zero (and keep the graph).
-GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf,
-                              const SdfFn& gt_sdf, double phi_m, double tau_m);
+GeometryTerms geometry_losses(const HandPoints& pred, const HandPoints& gt, const SdfFn& pred_sdf, const SdfFn& gt_sdf,
+                              double phi_m, double tau_m);
 
 }  // namespace hoi::tokenizer

@@ -20,7 +20,7 @@ constexpr double kPointScale = 10.0;            // metres -> decimetres for Poin
 // rotation) as extra encoder inputs; the decoder adds a gate logit to those.
 constexpr int kObjectFrameDim = 9;
 constexpr int kHandExtra = kObjectFrameDim + 1;
-constexpr double kRelScale = 10.0;              // metres -> decimetres for object-frame translations
+constexpr double kRelScale = 10.0;  // metres -> decimetres for object-frame translations
 
 // Each wrist's pose in the object's frame, [..., 2, 9]: (R_o^T (t_h - t_o) in decimetres,
 // 6D of R_o^T R_h) for the left and the right hand.
@@ -116,7 +116,8 @@ EmaQuantizer& HoiVqVaeImpl::codebook(int i) {
 }
 
 void HoiVqVaeImpl::set_normalization(const torch::Tensor& mean, const torch::Tensor& std) {
-  check(mean.numel() == L::kFrameDim && std.numel() == L::kFrameDim, "HoiVqVae: normalisation needs 208 means and stds");
+  check(mean.numel() == L::kFrameDim && std.numel() == L::kFrameDim,
+        "HoiVqVae: normalisation needs 208 means and stds");
   check(torch::isfinite(mean).all().item<bool>() && (std > 0).all().item<bool>(),
         "HoiVqVae: normalisation statistics must be finite with positive std");
   torch::NoGradGuard ng;
@@ -131,7 +132,8 @@ torch::Tensor shift_hands(const torch::Tensor& f, double sign) {
   auto left = f.narrow(-1, L::kLeft + L::kHandTrans, 3) + sign * obj;
   auto right = f.narrow(-1, L::kRight + L::kHandTrans, 3) + sign * obj;
   return torch::cat({f.narrow(-1, 0, L::kHandTrans), left, f.narrow(-1, L::kRight, L::kHandTrans), right,
-                     f.narrow(-1, L::kObject, L::kObjectDim)}, -1);
+                     f.narrow(-1, L::kObject, L::kObjectDim)},
+                    -1);
 }
 }  // namespace
 
@@ -196,7 +198,8 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
     auto cond_o = cond_object_->forward(c);
     if (phase.defined()) {
       const int64_t windows = x.size(1) / config_.frames_per_code();
-      cond = cond.unsqueeze(2) + phase_condition(phase_hand_enc_, phase.repeat({2}), windows, config_.frames_per_code());
+      cond =
+          cond.unsqueeze(2) + phase_condition(phase_hand_enc_, phase.repeat({2}), windows, config_.frames_per_code());
       cond_o = cond_o.unsqueeze(2) + phase_condition(phase_object_enc_, phase, windows, config_.frames_per_code());
     }
     zh = hand_enc_->forward(hands, cond);
@@ -209,7 +212,7 @@ std::vector<torch::Tensor> HoiVqVaeImpl::latents(const torch::Tensor& x, const t
 }
 
 torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const torch::Tensor& c,
-                                          const torch::Tensor& phase, const torch::Tensor& object_motion) {
+                                           const torch::Tensor& phase, const torch::Tensor& object_motion) {
   if (config_.variant == Variant::joint) return hand_dec_->forward(z[0] + c.unsqueeze(2)).transpose(1, 2);
   if (config_.variant == Variant::separate) {
     const int64_t B = z[0].size(0);
@@ -237,7 +240,8 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
 
 torch::Tensor HoiVqVaeImpl::compose_hands(const torch::Tensor& hands, const torch::Tensor& obj) const {
   auto ht = hands.transpose(1, 2);  // [B, T, 218]
-  auto om = obj.transpose(1, 2) * std_.narrow(0, L::kObject, kObjectFeatures) + mean_.narrow(0, L::kObject, kObjectFeatures);
+  auto om =
+      obj.transpose(1, 2) * std_.narrow(0, L::kObject, kObjectFeatures) + mean_.narrow(0, L::kObject, kObjectFeatures);
   auto Ro = geo::rot6d_to_matrix(om.narrow(-1, 1, 6));
   auto to = om.narrow(-1, 7, 3);
   // The object-frame rotation is predicted as an offset from the identity, so a fresh decoder
@@ -305,7 +309,7 @@ VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& poin
 }
 
 std::vector<torch::Tensor> HoiVqVaeImpl::encoder_latents(const torch::Tensor& x, const torch::Tensor& points,
-                                                          const torch::Tensor& phase) {
+                                                         const torch::Tensor& phase) {
   check_input(x, points, "encode");
   torch::NoGradGuard ng;
   torch::Tensor ph;
@@ -322,7 +326,7 @@ torch::Tensor HoiVqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& 
 }
 
 torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase,
-                                  const torch::Tensor& object_motion) {
+                                   const torch::Tensor& object_motion) {
   check(codes.dim() == 3 && codes.size(2) == num_streams() && codes.size(1) > 0,
         "HoiVqVae::decode: expects token ids [B, T', " + std::to_string(num_streams()) + "], got " +
             c10::str(codes.sizes()));

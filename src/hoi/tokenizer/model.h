@@ -18,9 +18,9 @@
 namespace hoi::tokenizer {
 
 struct VqOutput {
-  torch::Tensor recon;       // [B, T, 208] normalised features
-  torch::Tensor codes;       // [B, T / frames_per_code, S] int64, S = num_streams()
-  torch::Tensor commit;      // scalar, summed over the quantised latents
+  torch::Tensor recon;          // [B, T, 208] normalised features
+  torch::Tensor codes;          // [B, T / frames_per_code, S] int64, S = num_streams()
+  torch::Tensor commit;         // scalar, summed over the quantised latents
   torch::Tensor perplexity[2];  // hand (or joint) codebook, object codebook (undefined for joint)
 };
 
@@ -49,7 +49,7 @@ class HoiVqVaeImpl : public torch::nn::Module {
   // Normalisation statistics (per-feature mean and std of the training frames in feature space).
   void set_normalization(const torch::Tensor& mean, const torch::Tensor& std);
   // frames -> normalised features, and back to frames.
-  torch::Tensor normalize(const torch::Tensor& frames) const;    // [..., 208]
+  torch::Tensor normalize(const torch::Tensor& frames) const;  // [..., 208]
   torch::Tensor denormalize(const torch::Tensor& features) const;
 
   // x [B, T, 208] normalised, T a multiple of frames_per_code; points [B, P, 3] canonical object

@@ -34,7 +34,8 @@ ResStackImpl::ResStackImpl(int width, int depth, int growth) {
 }
 
 torch::Tensor ResStackImpl::forward(torch::Tensor x) {
-  for (size_t i = 0; i < dilated_.size(); ++i) x = x + pointwise_[i]->forward(torch::relu(dilated_[i]->forward(torch::relu(x))));
+  for (size_t i = 0; i < dilated_.size(); ++i)
+    x = x + pointwise_[i]->forward(torch::relu(dilated_[i]->forward(torch::relu(x))));
   return x;
 }
 

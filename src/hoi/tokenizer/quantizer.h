@@ -8,10 +8,10 @@
 namespace hoi::tokenizer {
 
 struct QuantizerOutput {
-  torch::Tensor quantized;  // [N, D] straight-through: z + sg[q - z]
-  torch::Tensor codes;      // [N] int64
-  torch::Tensor commit;     // scalar mean ||z - sg[q]||^2
-  torch::Tensor perplexity; // scalar exp(entropy) of the batch's code histogram
+  torch::Tensor quantized;   // [N, D] straight-through: z + sg[q - z]
+  torch::Tensor codes;       // [N] int64
+  torch::Tensor commit;      // scalar mean ||z - sg[q]||^2
+  torch::Tensor perplexity;  // scalar exp(entropy) of the batch's code histogram
 };
 
 class EmaQuantizerImpl : public torch::nn::Module {

@@ -37,8 +37,8 @@ torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p
 }
 }  // namespace
 
-torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object,
-                                 const HandSubset hands[2], const RefineOptions& o, RefineReport* report) {
+torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
+                                 const RefineOptions& o, RefineReport* report) {
   check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
         "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
   check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
@@ -60,7 +60,7 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
   RefineReport rep;
   double after_mm[2] = {0, 0};
   for (int s = 0; s < 2; ++s) {
-    auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);  // a view: written in place below
+    auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);   // a view: written in place below
     auto d0 = signed_distance(object, pose, hand_vertices(hands[s], block));  // [T, K]
     const double before = (-d0).clamp_min(0).max().item<double>();
     rep.depth_before_mm = std::max(rep.depth_before_mm, before * 1000.0);
@@ -87,20 +87,25 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
       opt.zero_grad();
       auto d = signed_distance(object, sp, hand_vertices(hands[s], sel + offset * scale)) * kCm;  // [N, K] cm
       auto depth = (-d).clamp_min(0);
-      auto energy = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1).mean() +
+      auto energy = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2))
+                        .sum(1)
+                        .mean() +
                     o.stay * (offset * phys).pow(2).sum(1).mean();
       if (consecutive.defined())
-        energy = energy + o.smooth * (consecutive * ((offset.narrow(0, 1, N - 1) - offset.narrow(0, 0, N - 1)) * phys).pow(2))
-                                         .sum(1).mean();
+        energy =
+            energy +
+            o.smooth *
+                (consecutive * ((offset.narrow(0, 1, N - 1) - offset.narrow(0, 0, N - 1)) * phys).pow(2)).sum(1).mean();
       energy.backward();
       opt.step();
     }
     torch::NoGradGuard ng;
     block.index_copy_(0, idx, sel + offset * scale);
     rep.steps = o.steps;
-    after_mm[s] = (-signed_distance(object, pose, hand_vertices(hands[s], block))).clamp_min(0).max().item<double>() * 1000.0;
-    rep.max_shift_mm = std::max(rep.max_shift_mm,
-                                offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() * o.translation_scale * 10.0);
+    after_mm[s] =
+        (-signed_distance(object, pose, hand_vertices(hands[s], block))).clamp_min(0).max().item<double>() * 1000.0;
+    rep.max_shift_mm = std::max(rep.max_shift_mm, offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() *
+                                                      o.translation_scale * 10.0);
   }
   rep.depth_after_mm = std::max(after_mm[0], after_mm[1]);
   if (report) *report = rep;

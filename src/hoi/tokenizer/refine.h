@@ -22,27 +22,27 @@ class Object;
 namespace hoi::tokenizer {
 
 struct RefineOptions {
-  int steps = 0;             // Adam steps; 0 leaves the frames as decoded
-  double lr = 0.05;          // Adam step size of every variable (decayed to a tenth over the steps)
-  double rotation_scale = 0.2;  // a rotation offset is rotation_scale * its variable
+  int steps = 0;                   // Adam steps; 0 leaves the frames as decoded
+  double lr = 0.05;                // Adam step size of every variable (decayed to a tenth over the steps)
+  double rotation_scale = 0.2;     // a rotation offset is rotation_scale * its variable
   double translation_scale = 4.0;  // a wrist offset is translation_scale cm * its variable
   // Weight of the depth itself next to its square: the square's pull fades as a vertex nears the
   // surface, where the stay term would hold it a millimetre or two inside.
   double linear = 6.0;
   double stay = 0.05;
   double smooth = 1.0;
-  double keep = 0.03;        // weight holding decoded contact vertices (within tau_m) on the surface
+  double keep = 0.03;  // weight holding decoded contact vertices (within tau_m) on the surface
   double tau_m = 0.005;
-  double near_m = 0.01;      // only hand-frames with a vertex this close to the object are moved,
-  int pad = 2;               //   and `pad` frames either side of them
-  int vertices = 778;        // hand vertices queried, evenly strided over the mesh (WebXR: 1360)
+  double near_m = 0.01;  // only hand-frames with a vertex this close to the object are moved,
+  int pad = 2;           //   and `pad` frames either side of them
+  int vertices = 778;    // hand vertices queried, evenly strided over the mesh (WebXR: 1360)
 };
 
 struct RefineReport {
-  int steps = 0;                  // steps run (0 when nothing penetrated)
-  double depth_before_mm = 0;     // deepest decoded vertex inside the object, before and after
+  int steps = 0;               // steps run (0 when nothing penetrated)
+  double depth_before_mm = 0;  // deepest decoded vertex inside the object, before and after
   double depth_after_mm = 0;
-  double max_shift_mm = 0;        // largest wrist translation change
+  double max_shift_mm = 0;  // largest wrist translation change
 };
 
 // frames [T, 208] (world units, as decoded) -> refined frames [T, 208]; the object block is

@@ -44,8 +44,8 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
     out.volume = torch::zeros({N * 2}, frames.options());
     if (rows.numel() > 0) {
       auto f = rows.div(2, "floor");
-      auto depth = (-object.sdf_values(verts.index_select(0, rows), p.angle.index_select(0, f), p.rot.index_select(0, f),
-                                p.trans.index_select(0, f)))
+      auto depth = (-object.sdf_values(verts.index_select(0, rows), p.angle.index_select(0, f),
+                                       p.rot.index_select(0, f), p.trans.index_select(0, f)))
                        .clamp_min(0);
       out.volume.index_copy_(0, rows, depth.sum(1) * (hands[0].vertex_area_m2 * 1e6));  // m * m² -> cm³
     }
@@ -79,7 +79,8 @@ Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, 
                const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
                bool with_volume, double reach) {
   const int64_t B = out.size(0), T = out.size(1);
-  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume, reach);
+  auto pr =
+      frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume, reach);
   Errors e;
   e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.narrow(0, f0, T).unsqueeze(0)).norm(2, 3).mean(2) * 1000.0;
   if (with_object)
@@ -124,7 +125,8 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   auto objective = [&](const torch::Tensor& dec, Errors* parts) {
     auto e = measure(model, dec, gt, 0, stride, object, hands, true, o.object_weight, with_volume, reach);
     if (parts) *parts = e;
-    return e.hand.mean().item<double>() + e.obj.mean().item<double>() + (with_volume ? pw * e.volume.mean().item<double>() : 0.0);
+    return e.hand.mean().item<double>() + e.obj.mean().item<double>() +
+           (with_volume ? pw * e.volume.mean().item<double>() : 0.0);
   };
   auto out = model.decode(codes.unsqueeze(0), points);
   // The current decode's per-frame parts [T]; a swap is judged on the frames it can change.
@@ -141,7 +143,8 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   int swaps = 0;
   // The object stream first: the hand decoder reads the decoded object motion.
   std::vector<int> order;
-  if (S == 3) order = {2, 0, 1};
+  if (S == 3)
+    order = {2, 0, 1};
   else
     for (int s = 0; s < S; ++s) order.push_back(s);
   for (int sweep = 0; sweep < o.sweeps; ++sweep) {

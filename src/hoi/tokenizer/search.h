@@ -18,8 +18,8 @@ class Object;
 namespace hoi::tokenizer {
 
 struct SearchOptions {
-  int sweeps = 0;        // passes over all tokens; 0 = nearest codes only
-  int candidates = 16;   // codes considered per token (nearest to the encoder's latent)
+  int sweeps = 0;              // passes over all tokens; 0 = nearest codes only
+  int candidates = 16;         // codes considered per token (nearest to the encoder's latent)
   double object_weight = 1.0;  // weight of the object's surface-point error next to the hands'
   // Weight (mm per cm³) of the hands' interpenetration with the decoded object in the objective:
   // per hand-frame, the volume estimate sum over the subset's vertices of depth * the surface
@@ -34,7 +34,7 @@ struct SearchOptions {
 };
 
 struct SearchReport {
-  double error_before_mm = 0, error_after_mm = 0;  // the objective at the nearest codes and at the end
+  double error_before_mm = 0, error_after_mm = 0;      // the objective at the nearest codes and at the end
   double volume_before_cm3 = 0, volume_after_cm3 = 0;  // its penetration part (unweighted), before and after
   int swaps = 0;
 };

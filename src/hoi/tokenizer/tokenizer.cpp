@@ -87,7 +87,8 @@ torch::Tensor Tokenizer::encode(const data::HoiSequence& seq) const {
   auto frames = pad_frames(seq.frames, frames_per_code());
   auto x = model_->normalize(frames).unsqueeze(0);
   auto points = object_points(seq.object).unsqueeze(0);
-  if (search_.sweeps > 0) return search_codes(*model_, x, points, frames, *library_->get(seq.object), search_hands_, search_);
+  if (search_.sweeps > 0)
+    return search_codes(*model_, x, points, frames, *library_->get(seq.object), search_hands_, search_);
   return model_->encode(x, points).squeeze(0);
 }
 
@@ -110,13 +111,14 @@ data::HoiSequence Tokenizer::decode(const torch::Tensor& codes, const std::strin
 }
 
 void Tokenizer::set_refinement(const RefineOptions& options) {
-  check(options.steps >= 0 && options.vertices > 0,
-        "tokenizer: refinement steps must be >= 0 and vertices > 0 (got " + std::to_string(options.steps) + ", " +
-            std::to_string(options.vertices) + ")");
+  check(options.steps >= 0 && options.vertices > 0, "tokenizer: refinement steps must be >= 0 and vertices > 0 (got " +
+                                                        std::to_string(options.steps) + ", " +
+                                                        std::to_string(options.vertices) + ")");
   refine_ = options;
   if (options.steps > 0)
     for (int s = 0; s < 2; ++s)
-      refine_hands_[s] = hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
+      refine_hands_[s] =
+          hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
 }
 
 void Tokenizer::set_search(const SearchOptions& options) {
@@ -129,10 +131,11 @@ void Tokenizer::set_search(const SearchOptions& options) {
   // WebXR hand's 1360, evenly strided (the refinement uses 778, but the search poses K decodes
   // of the whole sequence for every token it tries).
   const int64_t vertices = options.penetration_weight > 0 ? kSearchVertices : 16;
-  if (options.sweeps > 0 && (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
+  if (options.sweeps > 0 &&
+      (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
       search_hands_[s] = hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),
-                                          static_cast<int>(vertices));
+                                                static_cast<int>(vertices));
 }
 
 data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {

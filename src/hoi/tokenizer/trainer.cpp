@@ -87,8 +87,7 @@ size_t draw_sequence(const SplitData& data, const std::vector<size_t>& candidate
 }
 }  // namespace
 
-Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups,
-                   bool by_length) {
+Batch sample_batch(const SplitData& data, int batch, int window, std::mt19937_64& rng, int groups, bool by_length) {
   std::vector<torch::Tensor> windows;
   Batch b;
   const int per_group = groups > 0 ? (batch + groups - 1) / groups : 1;
@@ -218,7 +217,8 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
     auto pred = model->denormalize(out.recon).index_select(1, idx);
     auto gt = batch.frames.index_select(1, idx);
     std::map<int, std::vector<int64_t>> groups;
-    for (size_t i = 0; i < batch.object_index.size(); ++i) groups[batch.object_index[i]].push_back(static_cast<int64_t>(i));
+    for (size_t i = 0; i < batch.object_index.size(); ++i)
+      groups[batch.object_index[i]].push_back(static_cast<int64_t>(i));
     torch::Tensor pen = torch::zeros({}), con = torch::zeros({}), reg = torch::zeros({}), kp = torch::zeros({});
     const double B = static_cast<double>(batch.object_index.size());
     for (const auto& [obj_index, items] : groups) {
@@ -347,7 +347,9 @@ nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batche
     }
   }
   const double n = static_cast<double>(batches.size());
-  nlohmann::json j{{"step", step}, {"val_recon", rec / n}, {"val_hand_translation_mm", hand_mm / n},
+  nlohmann::json j{{"step", step},
+                   {"val_recon", rec / n},
+                   {"val_hand_translation_mm", hand_mm / n},
                    {"val_object_translation_mm", obj_mm / n}};
   for (int i = 0; i < model->num_codebooks(); ++i)
     j[i == 0 ? "val_hand_codes_used" : "val_object_codes_used"] = used[i].size();
@@ -359,13 +361,20 @@ nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batche
 class Interval {
  public:
   explicit Interval(HoiVqVae model) : model_(std::move(model)) {
-    for (int i = 0; i < model_->num_codebooks(); ++i) hits_[i].assign(static_cast<size_t>(model_->codebook(i)->num_codes()), 0);
+    for (int i = 0; i < model_->num_codebooks(); ++i)
+      hits_[i].assign(static_cast<size_t>(model_->codebook(i)->num_codes()), 0);
   }
   void add(const StepStats& st) {
-    sum_.loss += st.loss; sum_.recon += st.recon; sum_.velocity += st.velocity; sum_.commit += st.commit;
-    sum_.penetration += st.penetration; sum_.contact += st.contact; sum_.region += st.region;
+    sum_.loss += st.loss;
+    sum_.recon += st.recon;
+    sum_.velocity += st.velocity;
+    sum_.commit += st.commit;
+    sum_.penetration += st.penetration;
+    sum_.contact += st.contact;
+    sum_.region += st.region;
     sum_.keypoint += st.keypoint;
-    sum_.perplexity[0] += st.perplexity[0]; sum_.perplexity[1] += st.perplexity[1];
+    sum_.perplexity[0] += st.perplexity[0];
+    sum_.perplexity[1] += st.perplexity[1];
     ++n_;
     for (int s = 0; s < model_->num_streams(); ++s) {
       auto c = st.codes.select(2, s).flatten().contiguous();
@@ -381,10 +390,18 @@ class Interval {
     const double rate = n_ / std::max(std::chrono::duration<double>(now - since_).count(), 1e-9);
     since_ = now;
     const double n = n_;
-    nlohmann::json j{{"step", step}, {"lr", lr}, {"loss", sum_.loss / n}, {"recon", sum_.recon / n},
-                     {"velocity", sum_.velocity / n}, {"commit", sum_.commit / n}, {"penetration", sum_.penetration / n},
-                     {"contact", sum_.contact / n}, {"region", sum_.region / n}, {"steps_per_s", rate},
-                     {"usage_hand", usage(0)}, {"perplexity_hand", sum_.perplexity[0] / n}};
+    nlohmann::json j{{"step", step},
+                     {"lr", lr},
+                     {"loss", sum_.loss / n},
+                     {"recon", sum_.recon / n},
+                     {"velocity", sum_.velocity / n},
+                     {"commit", sum_.commit / n},
+                     {"penetration", sum_.penetration / n},
+                     {"contact", sum_.contact / n},
+                     {"region", sum_.region / n},
+                     {"steps_per_s", rate},
+                     {"usage_hand", usage(0)},
+                     {"perplexity_hand", sum_.perplexity[0] / n}};
     if (keypoint) j["keypoint_cm"] = sum_.keypoint / n;
     const bool objects = model_->num_codebooks() > 1;
     if (objects) {
@@ -426,11 +443,13 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "tokenizer train: give --data DIR and --out DIR");
   check(!(opt.resume && !opt.init_dir.empty()),
-        "tokenizer train: --resume continues the run in --out, --init starts a new one from a model folder; pass one of them");
+        "tokenizer train: --resume continues the run in --out, --init starts a new one from a model folder; pass one "
+        "of them");
   train::Run run("tokenizer train", opt.out_dir, opt.resume);
   run.hook = opt.on_checkpoint;
   objects::ObjectLibrary library;
-  auto dataset = data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
+  auto dataset =
+      data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
   // A fine-tune keeps the sizes of the model it starts from; losses and schedule are this run's.
   // A resume takes the run's own config; only the step count may change.
   if (!opt.init_dir.empty()) cfg.model = load_config(opt.init_dir).model;
@@ -450,13 +469,16 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   AdamW adam(*model, kTokenizerAdamW);
   int64_t start_step = 0;
   start_weights(model, run, adam, opt, d.train, start_step);
-  if (run.resuming()) log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
-  else if (!opt.init_dir.empty()) log << "tokenizer train: starting from the weights of '" << opt.init_dir << "'\n";
+  if (run.resuming())
+    log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
+  else if (!opt.init_dir.empty())
+    log << "tokenizer train: starting from the weights of '" << opt.init_dir << "'\n";
   LossComputer losses(cfg, d.objects);
   std::mt19937_64 vrng(cfg.train.seed + 424242);  // fixed validation windows
   std::vector<Batch> val_batches;
   for (int n = 0; n < cfg.train.val_windows; n += cfg.train.batch)
-    val_batches.push_back(sample_batch(d.val, std::min(cfg.train.batch, cfg.train.val_windows - n), cfg.train.window, vrng));
+    val_batches.push_back(
+        sample_batch(d.val, std::min(cfg.train.batch, cfg.train.val_windows - n), cfg.train.window, vrng));
 
   model->train();
   TrainResult result;
@@ -470,7 +492,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     const int64_t done = step + 1;
     std::ostringstream status;
     status.precision(4);
-    status << "step " << done << " loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr " << lr;
+    status << "step " << done << " loss " << st.loss << " recon " << st.recon << " pen " << st.penetration << " lr "
+           << lr;
     std::string text = status.str();
     if (train::due(done, cfg.train.log_every, last)) {
       result.last_loss = interval.mean_loss();
@@ -490,7 +513,8 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     }
     if (stopping) {
       result.steps = done;
-      log << "\ntokenizer train: stopped after " << opt.stop_after << " steps at step " << done << " (continue with --resume)\n";
+      log << "\ntokenizer train: stopped after " << opt.stop_after << " steps at step " << done
+          << " (continue with --resume)\n";
       return result;
     }
   }

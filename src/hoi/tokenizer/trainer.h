@@ -20,14 +20,14 @@
 namespace hoi::objects {
 class Object;
 class ObjectLibrary;
-}
+}  // namespace hoi::objects
 
 namespace hoi::tokenizer {
 
 // Sequences of one split held in memory, with their objects.
 struct SplitData {
-  std::vector<torch::Tensor> frames;            // [T_i, 208] each
-  std::vector<int> object_index;                // into `objects`
+  std::vector<torch::Tensor> frames;  // [T_i, 208] each
+  std::vector<int> object_index;      // into `objects`
   std::vector<std::string> object_names;
   std::vector<std::shared_ptr<const objects::Object>> objects;
   std::vector<std::vector<size_t>> by_object;  // sequence indices per object
@@ -84,8 +84,8 @@ class LossComputer {
   // Forward and losses for a batch; `train` selects training mode (codebook updates, masking).
   // The geometric weights are multiplied by `geo_scale` (0 skips them). Returns the total loss
   // (with graph when train) and fills `stats`.
-  torch::Tensor compute(HoiVqVae& model, const Batch& batch, const torch::Tensor& points, bool train,
-                        StepStats& stats, double geo_scale = 1.0);
+  torch::Tensor compute(HoiVqVae& model, const Batch& batch, const torch::Tensor& points, bool train, StepStats& stats,
+                        double geo_scale = 1.0);
 
  private:
   TokenizerConfig config_;
@@ -123,8 +123,8 @@ struct TrainOptions {
 
 struct TrainResult {
   int64_t steps = 0;
-  double last_loss = 0;       // mean training loss over the last log interval
-  double val_recon = 0;       // last validation reconstruction loss
+  double last_loss = 0;  // mean training loss over the last log interval
+  double val_recon = 0;  // last validation reconstruction loss
 };
 
 // Trains (or resumes) into options.out_dir: model.safetensors + config.json (a model folder),

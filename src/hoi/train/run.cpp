@@ -34,7 +34,8 @@ Run::Run(std::string name, std::string out_dir, bool resume, std::string another
   check(!out_dir_.empty(), name_ + ": give the run folder (--out DIR)");
   const bool has_state = fs::exists(state_path());
   if (!resume_ && has_state)
-    throw Error(name_ + ": '" + out_dir_ + "' already holds a training run; pass --resume to continue it or " + another);
+    throw Error(name_ + ": '" + out_dir_ + "' already holds a training run; pass --resume to continue it or " +
+                another);
   if (resume_ && !has_state)
     throw Error(name_ + " --resume: '" + out_dir_ + "' holds no train_state.safetensors to resume from");
 }

@@ -3,8 +3,8 @@
 // state with a copy of the weights and the step; the step seeds; and a hook through which the
 // caller (the CLI) draws pictures after each checkpoint, so no trainer depends on `render`.
 #pragma once
-#include <nlohmann/json.hpp>
 #include <torch/types.h>
+#include <nlohmann/json.hpp>
 
 #include <cstdint>
 #include <functional>
@@ -50,8 +50,8 @@ class Run {
   // What a checkpoint holds besides the optimizer's moments.
   struct Saved {
     int64_t step = 0;
-    std::map<std::string, torch::Tensor> weights;      // the weight copy, "model." removed
-    std::map<std::string, std::string> metadata;       // the checkpoint's metadata ("step", …)
+    std::map<std::string, torch::Tensor> weights;  // the weight copy, "model." removed
+    std::map<std::string, std::string> metadata;   // the checkpoint's metadata ("step", …)
   };
   // Loads train_state.safetensors: the moments and step into `adam`, the log lines up to that
   // step into lines(); returns the weight copy and the metadata. Throws hoi::Error naming the file.

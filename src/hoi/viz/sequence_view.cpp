@@ -69,8 +69,8 @@ render::MeshSequence sequence_meshes(const measure::PosedSequence& posed, const 
 render::MeshSequence sequence_meshes(const data::HoiSequence& seq, const hand::HandModel& left,
                                      const hand::HandModel& right, const objects::Object& object) {
   if (seq.object != object.name())
-    throw Error("viz::sequence_meshes: the sequence is of object '" + seq.object + "' but object '" +
-                object.name() + "' was given");
+    throw Error("viz::sequence_meshes: the sequence is of object '" + seq.object + "' but object '" + object.name() +
+                "' was given");
   return sequence_meshes(measure::pose_sequence(seq, left, right), left, right, object, static_cast<float>(seq.fps));
 }
 

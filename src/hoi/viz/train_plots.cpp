@@ -37,8 +37,8 @@ train::CheckpointHook tokenizer_loss_plot() {
     o.x_label = "step";
     o.y_label = "loss";
     o.log_y = true;
-    write_log_plot(loss_png(out_dir), lines, {{"loss", "train loss"}, {"recon", "train recon"}, {"val_recon", "val recon"}},
-                   o);
+    write_log_plot(loss_png(out_dir), lines,
+                   {{"loss", "train loss"}, {"recon", "train recon"}, {"val_recon", "val recon"}}, o);
   };
 }
 
