@@ -11,6 +11,7 @@
 
 #include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
+#include "hoi/core/json_file.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/text_tokenizer.h"
@@ -470,6 +471,38 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   other->save((model_dir / "lm").string());
   EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("pair the LM with the tokenizer"),
             std::string::npos);
+}
+
+TEST(HoiGptFolder, ExportWritesABfloat16FolderThatLoadsBack) {
+  const auto dir = temp_dir("export");
+  auto t = tiny_parts(dir);
+  const auto model_dir = dir / "run";
+  tokenizer::save_model_folder((model_dir / "tokenizer").string(), t.tok->config(), t.tok->model());
+  lm::save_t5(*t.lm, (model_dir / "lm").string());
+  t.text->save((model_dir / "lm").string());
+  HoiGpt::write_config(model_dir.string(), PromptTemplates::builtin(),
+                       {{"lm_start", (dir / "somewhere" / "start").string()}, {"stage", "instruct"}, {"steps", 7}});
+  hoi::write_file_atomic((model_dir / "log.jsonl").string(), "{\"step\": 7}\n");
+
+  const auto out = dir / "shipped";
+  export_model(model_dir.string(), out.string(), torch::kBFloat16);
+  auto weights = io::load_safetensors((out / "lm" / "model.safetensors").string());
+  ASSERT_FALSE(weights.tensors.empty());
+  for (const auto& [name, w] : weights.tensors) EXPECT_EQ(w.scalar_type(), torch::kBFloat16) << name;
+  // The start is named by its folder, the run's keys and log kept, the tokenizer copied as is.
+  auto config = hoi::read_json_file((out / "config.json").string());
+  EXPECT_EQ(config["lm_start"], "start");
+  EXPECT_EQ(config["steps"], 7);
+  EXPECT_EQ(hoi::read_file((out / "log.jsonl").string()), hoi::read_file((model_dir / "log.jsonl").string()));
+  EXPECT_EQ(hoi::read_file((out / "tokenizer" / "model.safetensors").string()),
+            hoi::read_file((model_dir / "tokenizer" / "model.safetensors").string()));
+  auto m = HoiGpt::load(out.string());
+  EXPECT_EQ(m.examples().vocab().hand_count, t.tok->config().model.hand_codes);
+  EXPECT_FALSE(fs::exists(dir / "shipped.partial"));
+  // Never over an existing folder.
+  EXPECT_NE(
+      message_of([&] { export_model(model_dir.string(), out.string(), torch::kBFloat16); }).find("already exists"),
+      std::string::npos);
 }
 
 // ---- a tiny model learns text <-> HOI pairs --------------------------------------------------

@@ -5,11 +5,11 @@
 
 namespace hoi {
 
-nlohmann::json read_json_file(const std::string& path) {
+nlohmann::json read_json_file(const std::string& path, const std::string& fix) {
   try {
     return nlohmann::json::parse(read_file(path));
   } catch (const nlohmann::json::exception& e) {
-    throw Error(path + ": not valid JSON (" + e.what() + "); fix or delete the file");
+    throw Error(path + ": not valid JSON (" + e.what() + "); " + fix);
   }
 }
 

@@ -216,6 +216,138 @@ Vec3f to_vec(const std::array<double, 3>& p) {
   return {static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2])};
 }
 
+// Where the skin's joints go: per skin joint its MANO joint, and the MANO keypoints and pad
+// directions read from the joint nodes, in file coordinates.
+struct SkinJoints {
+  std::vector<int> mano_joint_of;
+  std::array<std::array<double, 3>, kNumKeypoints> keypoints{};
+  std::array<std::array<double, 3>, kNumJoints> pads{};
+};
+
+SkinJoints map_skin_joints(const tinygltf::Model& g, const tinygltf::Skin& skin, const std::vector<Affine>& world,
+                           const std::string& path) {
+  const size_t num_skin = skin.joints.size();
+  std::map<std::string, size_t> skin_index;
+  for (size_t k = 0; k < num_skin; ++k) {
+    const int node = skin.joints[k];
+    check(node >= 0 && static_cast<size_t>(node) < g.nodes.size(),
+          path + ": skin joint " + std::to_string(k) + " points at a missing node");
+    skin_index[g.nodes[static_cast<size_t>(node)].name] = k;
+  }
+  SkinJoints out;
+  out.mano_joint_of.assign(num_skin, -1);
+  for (const JointMap& jm : kWebxrJoints) {
+    auto it = skin_index.find(jm.name);
+    check(it != skin_index.end(), path + ": the skin has no joint named '" + jm.name +
+                                      "'; this is not the WebXR generic hand (re-run `make setup`)");
+    out.mano_joint_of[it->second] = jm.joint;
+    const Affine& w = world[static_cast<size_t>(skin.joints[it->second])];
+    if (jm.keypoint >= 0) out.keypoints[static_cast<size_t>(jm.keypoint)] = w.column(3);
+    // WebXR joint frames: -Z along the bone, +Y out of the back of the hand, so -Y is the pad.
+    if (jm.keypoint >= 0 && jm.keypoint < kNumJoints) {
+      auto y = w.column(1);
+      out.pads[static_cast<size_t>(jm.keypoint)] = {-y[0], -y[1], -y[2]};
+    }
+  }
+  for (size_t k = 0; k < num_skin; ++k)
+    check(out.mano_joint_of[k] >= 0,
+          path + ": skin joint '" + g.nodes[static_cast<size_t>(skin.joints[k])].name + "' is not a WebXR hand joint");
+  return out;
+}
+
+// Bind pose: the mesh as displayed is sum_k w_k World_k IBM_k v (glTF ignores the mesh node's
+// own transform for skinned meshes). One map per skin joint.
+std::vector<Affine> bind_transforms(const tinygltf::Model& g, const tinygltf::Skin& skin,
+                                    const std::vector<Affine>& world, const std::string& path) {
+  const size_t num_skin = skin.joints.size();
+  std::vector<Affine> bind(num_skin);
+  if (skin.inverseBindMatrices >= 0) {
+    auto ibm = read_accessor(g, skin.inverseBindMatrices, 16, "inverseBindMatrices", path);
+    check(ibm.size() == 16 * num_skin, path + ": inverseBindMatrices has " + std::to_string(ibm.size() / 16) +
+                                           " matrices for " + std::to_string(num_skin) + " joints");
+    for (size_t k = 0; k < num_skin; ++k)
+      bind[k] = world[static_cast<size_t>(skin.joints[k])] * from_column_major(&ibm[16 * k]);
+  } else {
+    for (size_t k = 0; k < num_skin; ++k) bind[k] = world[static_cast<size_t>(skin.joints[k])];
+  }
+  return bind;
+}
+
+// The skinned mesh's vertices with their weights folded onto MANO's 16 joints: per vertex the
+// weighted bind map (not yet divided by the weight sum) and the weight sum.
+struct Skinning {
+  std::vector<double> positions;  // V x 3, file coordinates
+  std::vector<double> weights16;  // V x 16
+  std::vector<Affine> vertex_bind;
+  std::vector<double> weight_sum;
+  int64_t num_vertices() const { return static_cast<int64_t>(positions.size() / 3); }
+};
+
+Skinning read_skinning(const tinygltf::Model& g, const tinygltf::Primitive& prim, const std::vector<Affine>& bind,
+                       const std::vector<int>& mano_joint_of, const std::string& path) {
+  const size_t num_skin = bind.size();
+  auto attr = [&](const std::string& name) {
+    auto it = prim.attributes.find(name);
+    return it == prim.attributes.end() ? -1 : it->second;
+  };
+  Skinning sk;
+  sk.positions = read_accessor(g, attr("POSITION"), 3, "POSITION", path);
+  const int64_t V = sk.num_vertices();
+  check(V > 0, path + ": the skinned mesh has no vertices");
+  sk.weights16.assign(static_cast<size_t>(V) * kNumJoints, 0.0);
+  sk.vertex_bind.resize(static_cast<size_t>(V));
+  for (auto& a : sk.vertex_bind)
+    for (auto& r : a.m)
+      for (double& x : r) x = 0;
+  sk.weight_sum.assign(static_cast<size_t>(V), 0.0);
+  for (int set = 0; attr("JOINTS_" + std::to_string(set)) >= 0; ++set) {
+    const std::string js = "JOINTS_" + std::to_string(set), ws = "WEIGHTS_" + std::to_string(set);
+    const auto joints = read_accessor(g, attr(js), 4, js, path);
+    const auto weights = read_accessor(g, attr(ws), 4, ws, path);
+    check(joints.size() == sk.positions.size() / 3 * 4 && weights.size() == joints.size(),
+          path + ": " + js + "/" + ws + " do not have one entry per vertex");
+    for (int64_t v = 0; v < V; ++v)
+      for (int c = 0; c < 4; ++c) {
+        const size_t i = static_cast<size_t>(v) * 4 + static_cast<size_t>(c);
+        const double w = weights[i];
+        if (w == 0) continue;
+        check(joints[i] >= 0 && joints[i] < static_cast<double>(num_skin),
+              path + ": vertex " + std::to_string(v) + " is weighted to joint " +
+                  std::to_string(static_cast<int64_t>(joints[i])) + ", outside the skin");
+        const size_t k = static_cast<size_t>(joints[i]);
+        sk.weights16[static_cast<size_t>(v) * kNumJoints + static_cast<size_t>(mano_joint_of[k])] += w;
+        sk.weight_sum[static_cast<size_t>(v)] += w;
+        for (int r = 0; r < 3; ++r)
+          for (int q = 0; q < 4; ++q) sk.vertex_bind[static_cast<size_t>(v)].m[r][q] += w * bind[k].m[r][q];
+      }
+  }
+  for (int64_t v = 0; v < V; ++v)
+    check(sk.weight_sum[static_cast<size_t>(v)] > 0.5,
+          path + ": vertex " + std::to_string(v) + " has skin weights summing to " +
+              std::to_string(sk.weight_sum[static_cast<size_t>(v)]) + "; expected 1");
+  return sk;
+}
+
+// The triangle list [F, 3] of the primitive, every index checked against the V vertices.
+torch::Tensor read_faces(const tinygltf::Model& g, const tinygltf::Primitive& prim, int64_t V,
+                         const std::string& path) {
+  const auto indices = read_accessor(g, prim.indices, 1, "indices", path);
+  check(!indices.empty() && indices.size() % 3 == 0,
+        path + ": the index count " + std::to_string(indices.size()) + " is not a multiple of 3");
+  const int64_t F = static_cast<int64_t>(indices.size() / 3);
+  auto faces = torch::empty({F, 3}, torch::kLong);  // [F, 3]
+  auto fa = faces.accessor<int64_t, 2>();
+  for (int64_t f = 0; f < F; ++f)
+    for (int c = 0; c < 3; ++c) {
+      const double i = indices[static_cast<size_t>(3 * f + c)];
+      check(i >= 0 && i < static_cast<double>(V), path + ": face " + std::to_string(f) + " indexes vertex " +
+                                                      std::to_string(static_cast<int64_t>(i)) + " of " +
+                                                      std::to_string(V));
+      fa[f][c] = static_cast<int64_t>(i);
+    }
+  return faces;
+}
+
 }  // namespace
 
 std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Side side) {
@@ -238,87 +370,13 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   check(prim.mode == -1 || prim.mode == TINYGLTF_MODE_TRIANGLES,
         path + ": the skinned mesh is not a triangle list (mode " + std::to_string(prim.mode) + ")");
 
-  // Skin joints by name.
+  // Skin joints by name, the bind pose and the skinning weights.
   const std::vector<Affine> world = world_transforms(g, path);
-  const size_t num_skin = skin.joints.size();
-  std::map<std::string, size_t> skin_index;
-  for (size_t k = 0; k < num_skin; ++k) {
-    const int node = skin.joints[k];
-    check(node >= 0 && static_cast<size_t>(node) < g.nodes.size(),
-          path + ": skin joint " + std::to_string(k) + " points at a missing node");
-    skin_index[g.nodes[static_cast<size_t>(node)].name] = k;
-  }
-  std::vector<int> mano_joint_of(num_skin, -1);
-  std::array<std::array<double, 3>, kNumKeypoints> keypoint_file{};
-  std::array<std::array<double, 3>, kNumJoints> pad_file{};
-  for (const JointMap& jm : kWebxrJoints) {
-    auto it = skin_index.find(jm.name);
-    check(it != skin_index.end(), path + ": the skin has no joint named '" + jm.name +
-                                      "'; this is not the WebXR generic hand (re-run `make setup`)");
-    mano_joint_of[it->second] = jm.joint;
-    const Affine& w = world[static_cast<size_t>(skin.joints[it->second])];
-    if (jm.keypoint >= 0) keypoint_file[static_cast<size_t>(jm.keypoint)] = w.column(3);
-    // WebXR joint frames: -Z along the bone, +Y out of the back of the hand, so -Y is the pad.
-    if (jm.keypoint >= 0 && jm.keypoint < kNumJoints) {
-      auto y = w.column(1);
-      pad_file[static_cast<size_t>(jm.keypoint)] = {-y[0], -y[1], -y[2]};
-    }
-  }
-  for (size_t k = 0; k < num_skin; ++k)
-    check(mano_joint_of[k] >= 0,
-          path + ": skin joint '" + g.nodes[static_cast<size_t>(skin.joints[k])].name + "' is not a WebXR hand joint");
-
-  // Bind pose: the mesh as displayed is sum_k w_k World_k IBM_k v (glTF ignores the mesh node's
-  // own transform for skinned meshes).
-  std::vector<Affine> bind(num_skin);
-  if (skin.inverseBindMatrices >= 0) {
-    auto ibm = read_accessor(g, skin.inverseBindMatrices, 16, "inverseBindMatrices", path);
-    check(ibm.size() == 16 * num_skin, path + ": inverseBindMatrices has " + std::to_string(ibm.size() / 16) +
-                                           " matrices for " + std::to_string(num_skin) + " joints");
-    for (size_t k = 0; k < num_skin; ++k)
-      bind[k] = world[static_cast<size_t>(skin.joints[k])] * from_column_major(&ibm[16 * k]);
-  } else {
-    for (size_t k = 0; k < num_skin; ++k) bind[k] = world[static_cast<size_t>(skin.joints[k])];
-  }
-
-  auto attr = [&](const std::string& name) {
-    auto it = prim.attributes.find(name);
-    return it == prim.attributes.end() ? -1 : it->second;
-  };
-  const auto positions = read_accessor(g, attr("POSITION"), 3, "POSITION", path);
-  const int64_t V = static_cast<int64_t>(positions.size() / 3);
-  check(V > 0, path + ": the skinned mesh has no vertices");
-  std::vector<double> weights16(static_cast<size_t>(V) * kNumJoints, 0.0);
-  std::vector<Affine> vertex_bind(static_cast<size_t>(V));
-  for (auto& a : vertex_bind)
-    for (auto& r : a.m)
-      for (double& x : r) x = 0;
-  std::vector<double> weight_sum(static_cast<size_t>(V), 0.0);
-  for (int set = 0; attr("JOINTS_" + std::to_string(set)) >= 0; ++set) {
-    const std::string js = "JOINTS_" + std::to_string(set), ws = "WEIGHTS_" + std::to_string(set);
-    const auto joints = read_accessor(g, attr(js), 4, js, path);
-    const auto weights = read_accessor(g, attr(ws), 4, ws, path);
-    check(joints.size() == positions.size() / 3 * 4 && weights.size() == joints.size(),
-          path + ": " + js + "/" + ws + " do not have one entry per vertex");
-    for (int64_t v = 0; v < V; ++v)
-      for (int c = 0; c < 4; ++c) {
-        const size_t i = static_cast<size_t>(v) * 4 + static_cast<size_t>(c);
-        const double w = weights[i];
-        if (w == 0) continue;
-        check(joints[i] >= 0 && joints[i] < static_cast<double>(num_skin),
-              path + ": vertex " + std::to_string(v) + " is weighted to joint " +
-                  std::to_string(static_cast<int64_t>(joints[i])) + ", outside the skin");
-        const size_t k = static_cast<size_t>(joints[i]);
-        weights16[static_cast<size_t>(v) * kNumJoints + static_cast<size_t>(mano_joint_of[k])] += w;
-        weight_sum[static_cast<size_t>(v)] += w;
-        for (int r = 0; r < 3; ++r)
-          for (int q = 0; q < 4; ++q) vertex_bind[static_cast<size_t>(v)].m[r][q] += w * bind[k].m[r][q];
-      }
-  }
-  for (int64_t v = 0; v < V; ++v)
-    check(weight_sum[static_cast<size_t>(v)] > 0.5,
-          path + ": vertex " + std::to_string(v) + " has skin weights summing to " +
-              std::to_string(weight_sum[static_cast<size_t>(v)]) + "; expected 1");
+  const SkinJoints joints = map_skin_joints(g, skin, world, path);
+  const auto& keypoint_file = joints.keypoints;
+  const auto& pad_file = joints.pads;
+  const Skinning sk = read_skinning(g, prim, bind_transforms(g, skin, world, path), joints.mano_joint_of, path);
+  const int64_t V = sk.num_vertices();
 
   // Canonical frame: wrist at the origin; x along the fingers (-middle direction for the right
   // hand), z toward the thumb side, y = z x x (palm facing -y on both hands).
@@ -348,14 +406,14 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   auto sw = m->skinning_weights_.accessor<float, 2>();
   for (int64_t v = 0; v < V; ++v) {
     const size_t vi = static_cast<size_t>(v);
-    const double s = weight_sum[vi];
-    Affine b = vertex_bind[vi];
+    const double s = sk.weight_sum[vi];
+    Affine b = sk.vertex_bind[vi];
     for (auto& r : b.m)
       for (double& x : r) x /= s;
-    Vec3f p = canonical(b.apply({positions[3 * vi], positions[3 * vi + 1], positions[3 * vi + 2]}));
+    Vec3f p = canonical(b.apply({sk.positions[3 * vi], sk.positions[3 * vi + 1], sk.positions[3 * vi + 2]}));
     tv[v][0] = p.x, tv[v][1] = p.y, tv[v][2] = p.z;
     for (int j = 0; j < kNumJoints; ++j)
-      sw[v][j] = static_cast<float>(weights16[vi * kNumJoints + static_cast<size_t>(j)] / s);
+      sw[v][j] = static_cast<float>(sk.weights16[vi * kNumJoints + static_cast<size_t>(j)] / s);
   }
   m->rest_keypoints_ = torch::empty({kNumKeypoints, 3});  // [21, 3]
   auto kp = m->rest_keypoints_.accessor<float, 2>();
@@ -379,20 +437,7 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   }
   m->anatomy_ = HandAnatomy::build(side, m->rest_keypoints_, pads);
 
-  const auto indices = read_accessor(g, prim.indices, 1, "indices", path);
-  check(!indices.empty() && indices.size() % 3 == 0,
-        path + ": the index count " + std::to_string(indices.size()) + " is not a multiple of 3");
-  const int64_t F = static_cast<int64_t>(indices.size() / 3);
-  m->faces_ = torch::empty({F, 3}, torch::kLong);  // [F, 3]
-  auto fa = m->faces_.accessor<int64_t, 2>();
-  for (int64_t f = 0; f < F; ++f)
-    for (int c = 0; c < 3; ++c) {
-      const double i = indices[static_cast<size_t>(3 * f + c)];
-      check(i >= 0 && i < static_cast<double>(V), path + ": face " + std::to_string(f) + " indexes vertex " +
-                                                      std::to_string(static_cast<int64_t>(i)) + " of " +
-                                                      std::to_string(V));
-      fa[f][c] = static_cast<int64_t>(i);
-    }
+  m->faces_ = read_faces(g, prim, V, path);
 
   m->canonical_from_file_ = torch::tensor({ex.x, ex.y, ex.z, ey.x, ey.y, ey.z, ez.x, ez.y, ez.z})
                                 .reshape({3, 3});               // [3, 3], rows = canonical axes in file space

@@ -12,6 +12,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/core/json_file.h"
+#include "hoi/data/motion.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/objects/library.h"
 #include "hoi/synth/trajectory.h"
@@ -144,13 +145,9 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
     else
       (k == kFade ? fade : inside).push_back(d[t]);
   }
-  auto p99 = [](std::vector<double>& v) {
-    if (v.empty()) return 0.0;
-    std::sort(v.begin(), v.end());
-    return v[std::min(v.size() - 1, static_cast<size_t>(0.99 * static_cast<double>(v.size())))];
-  };
-  r.p99_inside = p99(inside);
-  r.p99_fade = p99(fade);
+  // numpy's default percentile, as the data statistics use
+  r.p99_inside = data::quantile(std::move(inside), 0.99);
+  r.p99_fade = data::quantile(std::move(fade), 0.99);
   return r;
 }
 
@@ -170,6 +167,10 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
   config["tokenizer"] = "tokenizer";
   config["lm"] = "lm";
   config["templates"] = "templates.json";
+  // An exported folder names its start by folder name, never by a path of the training machine.
+  if (config.contains("lm_start") && config["lm_start"].is_string() &&
+      fs::path(config["lm_start"].get<std::string>()).is_absolute())
+    config["lm_start"] = fs::path(config["lm_start"].get<std::string>()).filename().string();
   HoiGpt::write_config(tmp, m.examples().templates(), config);
   for (const char* f : {"log.jsonl", "loss.png"})
     if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
@@ -218,12 +219,7 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
         "model folder '" + dir + "' does not exist; train one with `hoigpt train` or use models/hoigpt-small");
   check(fs::exists(cpath),
         "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(hoi::read_file(cpath));
-  } catch (const nlohmann::json::exception& e) {
-    throw Error(cpath + ": not valid JSON (" + e.what() + "); restore the folder or train it again");
-  }
+  const nlohmann::json j = read_json_file(cpath, "restore the folder or train it again");
   check(j.is_object() && j.value("format", "") == kModelFormat,
         cpath + ": not a hoigpt model config (want \"format\": \"" + kModelFormat + "\")");
   for (const char* key : {"tokenizer", "lm"})
