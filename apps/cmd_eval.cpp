@@ -181,11 +181,15 @@ struct GenerateArgs {
   std::string model = "models/hoigpt-small", data, out, task = "t2hoi", corpus;
   tasks::EvalGenerateOptions options;
   int workers = 0;
+  bool sample = false, greedy = false;  // neither: motion tasks sample, captions are greedy
+  GenerateArgs() { options.decode.top_k = 50; }
 };
 
 int run_generate(GenerateArgs a, const GlobalOptions& g) {
   a.options.task = tasks::task_from_name(a.task);
   a.options.decode.seed = g.seed;
+  // Motion is sampled and captions are greedy unless told otherwise (docs/hoigpt.md, Decoding).
+  a.options.decode.do_sample = !a.greedy && (a.sample || a.options.task != tasks::Task::kHoiToText);
   auto model =
       tasks::HoiGpt::load(a.model, g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU));
   objects::ObjectLibrary lib;
@@ -261,7 +265,8 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   cg->add_flag("--held-out-templates", ge->options.held_out_templates,
                "prompts from the held-out fifth of the templates");
-  cg->add_flag("--sample", ge->options.decode.do_sample, "sample instead of greedy decoding");
+  auto* sample_flag = cg->add_flag("--sample", ge->sample, "sample (the default for the motion tasks)");
+  cg->add_flag("--greedy", ge->greedy, "take the most likely token (the default for hoi2t)")->excludes(sample_flag);
   cg->add_option("--temperature", ge->options.decode.temperature, "sampling temperature")->capture_default_str();
   cg->add_option("--top-k", ge->options.decode.top_k, "sampling: keep the k most likely tokens (0 = all)")
       ->capture_default_str();

@@ -33,10 +33,16 @@ data::Dataset open_dataset(const std::string& dir) {
   return data::Dataset::open(dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
 }
 
-// Decoding flags every task command shares.
-void add_decoding(CLI::App* c, tasks::TaskOptions& o) {
+// Decoding flags every task command shares. Motion is sampled by default (temperature 1, the 50
+// most likely tokens: what MotionGPT and Hugging Face's generate do for motion), captions take the
+// most likely token (docs/hoigpt.md, Decoding).
+void add_decoding(CLI::App* c, tasks::TaskOptions& o, bool motion) {
+  o.do_sample = motion;
+  o.top_k = 50;
   c->add_option("--samples", o.samples, "outputs per input (more than one are sampled)")->capture_default_str();
-  c->add_flag("--sample", o.do_sample, "sample instead of taking the most likely token");
+  c->add_flag("--sample,!--greedy", o.do_sample,
+              motion ? "sample (the default; --greedy takes the most likely token)"
+                     : "sample instead of taking the most likely token (--greedy, the default)");
   c->add_option("--temperature", o.temperature, "sampling temperature")->capture_default_str();
   c->add_option("--top-k", o.top_k, "sampling: keep the k most likely tokens (0 = all)")->capture_default_str();
   c->add_option("--top-p", o.top_p, "sampling: nucleus probability mass (1 = all)")->capture_default_str();
@@ -233,7 +239,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
       ->check(CLI::IsMember({"pretrain", "instruct"}))
       ->capture_default_str();
   ct->add_option("--init", tr->init, "start from this hoigpt model folder (e.g. the pretrain stage's)");
-  ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, small, base) or a Hugging Face T5 folder")
+  ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, mini, small, base) or a Hugging Face T5 folder")
       ->capture_default_str();
   ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")
       ->capture_default_str();
@@ -290,7 +296,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("--object", ge->request.object, "object library name (default: the object the sentence names)");
   cg->add_option("--png", ge->png, "filmstrip picture of the results");
   cg->add_option("--glb", ge->glb, "animated glTF of the first result");
-  add_decoding(cg, ge->o);
+  add_decoding(cg, ge->o, true);
   cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
 
   auto ca = std::make_shared<SequenceArgs>();
@@ -298,7 +304,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cc2->add_option("--model", ca->model, "hoigpt model folder")->capture_default_str();
   cc2->add_option("--data", ca->data, "dataset folder")->required();
   cc2->add_option("id", ca->id, "sequence id")->required();
-  add_decoding(cc2, ca->o);
+  add_decoding(cc2, ca->o, false);
   cc2->callback([ca, &g] { g.action = [ca, &g] { return run_caption(*ca, g); }; });
 
   auto co = std::make_shared<SequenceArgs>();
@@ -313,7 +319,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* fp = cm->add_flag("--predict", co->predict, "generate the rest from the first fifth");
   auto* fi = cm->add_flag("--interpolate", co->interpolate, "fill in frames 25%-75%");
   fp->excludes(fi);
-  add_decoding(cm, co->o);
+  add_decoding(cm, co->o, true);
   cm->callback([co, &g] {
     check(co->predict || co->interpolate, "complete: give --predict or --interpolate");
     g.action = [co, &g] {
@@ -329,7 +335,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ch->add_option("--out", hg->out, "dataset folder to write")->required();
   ch->add_option("--png", hg->png, "filmstrip: the given sequence, then the generated hands");
   ch->add_option("--glb", hg->glb, "animated glTF of the given sequence");
-  add_decoding(ch, hg->o);
+  add_decoding(ch, hg->o, true);
   ch->callback([hg, &g] { g.action = [hg, &g] { return run_complete(*hg, tasks::Task::kHandGen, g); }; });
 });
 

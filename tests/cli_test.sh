@@ -278,6 +278,12 @@ grep -q '"object":"mug"' "$OUT/gen1/manifest.jsonl" && grep -q '"n_frames":40' "
 [ "$(head -c 4 "$OUT/gen1.glb")" = "glTF" ] && [ -s "$OUT/gen1.png" ] || fail "generate: no picture or glb"
 "$BIN" generate --model "$OUT/hg" "Grab it with your left hand." --object box --samples 2 --out "$OUT/gen2" >/dev/null 2>&1 || fail "generate --object --samples 2"
 [ "$(wc -l <"$OUT/gen2/manifest.jsonl")" = 2 ] || fail "generate --samples 2: want 2 sequences"
+# Motion is sampled by default, seeded: the same seed gives the same sequence; --greedy is deterministic too
+for k in a b; do "$BIN" --seed 5 generate --model "$OUT/hg" "Lift the box." --seconds 1 --out "$OUT/seed_$k" >/dev/null 2>&1 || fail "generate (seed 5) exited non-zero"; done
+cmp -s "$OUT/seed_a/seq/$(ls "$OUT/seed_a/seq" | head -1)" "$OUT/seed_b/seq/$(ls "$OUT/seed_b/seq" | head -1)" || fail "generate: the same seed gave different sequences"
+"$BIN" generate --model "$OUT/hg" "Lift the box." --seconds 1 --greedy --out "$OUT/greedy" >/dev/null 2>&1 || fail "generate --greedy exited non-zero"
+err="$("$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task t2hoi --sample --greedy --out "$OUT/x7" 2>&1 >/dev/null)" && fail "eval generate --sample --greedy: want an error"
+grep -q "excludes" <<<"$err" || fail "eval generate --sample --greedy said '$err', want 'excludes'"
 test_id="$(grep -o '"id":"test_[^"]*"' "$OUT/synA/manifest.jsonl" | head -1 | cut -d'"' -f4)"
 "$BIN" caption --model "$OUT/hg" --data "$OUT/synA" "$test_id" >/dev/null 2>&1 || fail "caption exited non-zero"
 "$BIN" complete --model "$OUT/hg" --data "$OUT/synA" "$test_id" --predict --out "$OUT/pred" >/dev/null 2>&1 || fail "complete --predict exited non-zero"
