@@ -148,6 +148,8 @@ TEST(PrepareModelFolder, FromPresetTrainsTheTextTokenizerAndAddsTheHoiTokens) {
   for (const auto& t : hoi_token_names(kHandCodes, kObjectCodes)) EXPECT_TRUE(text.token_id(t).has_value()) << t;
   // The templates' words were learned too: their letters ('G', '-') are not unknown.
   for (auto id : text.encode("Generate a hand-object interaction", false)) EXPECT_NE(id, text.unk_id());
+  // So were the lengths the length templates fill in: every digit is a piece.
+  for (auto id : text.encode("in 0.1 2.3 4.5 6.7 8.9 seconds, 1234567890 frames", false)) EXPECT_NE(id, text.unk_id());
 
   auto msg = message_of(
       [&] { prepare_model_folder(dir.string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5); });

@@ -41,8 +41,16 @@ fs::path part_of(const fs::path& folder, const nlohmann::json& config, const std
 // its placeholders blanked (their words are in every prompt).
 std::string spm_training_text(const TaskCorpus& train, const PromptTemplates& templates) {
   std::string s;
-  for (const auto& seq : train.sequences)
+  for (const auto& seq : train.sequences) {
     for (const auto& c : seq.info.captions) s += c + "\n";
+    // The lengths the length templates fill in, written as they are filled, so that their digits
+    // are pieces of the vocabulary rather than unknown.
+    PromptFields f;
+    f.frames = seq.info.n_frames;
+    f.seconds = static_cast<double>(seq.info.n_frames) / seq.info.fps;
+    s += PromptTemplates::fill("{seconds} seconds, {frames} frames", f) + "\n";
+  }
+  s += "0 1 2 3 4 5 6 7 8 9 0.5\n";  // a requested length may use any digit
   for (const auto& list : PromptTemplates::list_names())
     for (const auto& t : templates.all(list)) {
       std::string line;
