@@ -89,6 +89,14 @@ Tiny tiny_parts(const fs::path& dir) {
   return t;
 }
 
+// The tiny parts written as a model folder at `dir` (tokenizer/, lm/, config.json with `extra`).
+void write_model_folder(Tiny& t, const fs::path& dir, const nlohmann::json& extra = nlohmann::json::object()) {
+  tokenizer::save_model_folder((dir / "tokenizer").string(), t.tok->config(), t.tok->model());
+  lm::save_t5(*t.lm, (dir / "lm").string());
+  t.text->save((dir / "lm").string());
+  HoiGpt::write_config(dir.string(), PromptTemplates::builtin(), extra);
+}
+
 HoiGpt tiny_model(const fs::path& dir) {
   auto t = tiny_parts(dir);
   return HoiGpt::from_parts(dir.string(), t.tok, t.lm, t.text, PromptTemplates::builtin());
@@ -450,10 +458,7 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   const auto dir = temp_dir("folder");
   auto t = tiny_parts(dir);
   const auto model_dir = dir / "model";
-  tokenizer::save_model_folder((model_dir / "tokenizer").string(), t.tok->config(), t.tok->model());
-  lm::save_t5(*t.lm, (model_dir / "lm").string());
-  t.text->save((model_dir / "lm").string());
-  HoiGpt::write_config(model_dir.string(), PromptTemplates::builtin());
+  write_model_folder(t, model_dir);
   auto m = HoiGpt::load(model_dir.string());
   EXPECT_EQ(m.examples().vocab().hand_count, t.tok->config().model.hand_codes);
   EXPECT_EQ(fs::path(m.tokenizer_dir()), model_dir / "tokenizer");
@@ -477,11 +482,8 @@ TEST(HoiGptFolder, ExportWritesABfloat16FolderThatLoadsBack) {
   const auto dir = temp_dir("export");
   auto t = tiny_parts(dir);
   const auto model_dir = dir / "run";
-  tokenizer::save_model_folder((model_dir / "tokenizer").string(), t.tok->config(), t.tok->model());
-  lm::save_t5(*t.lm, (model_dir / "lm").string());
-  t.text->save((model_dir / "lm").string());
-  HoiGpt::write_config(model_dir.string(), PromptTemplates::builtin(),
-                       {{"lm_start", (dir / "somewhere" / "start").string()}, {"stage", "instruct"}, {"steps", 7}});
+  write_model_folder(t, model_dir,
+                     {{"lm_start", (dir / "somewhere" / "start").string()}, {"stage", "instruct"}, {"steps", 7}});
   hoi::write_file_atomic((model_dir / "log.jsonl").string(), "{\"step\": 7}\n");
 
   const auto out = dir / "shipped";

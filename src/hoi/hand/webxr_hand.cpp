@@ -94,6 +94,14 @@ std::vector<Affine> world_transforms(const tinygltf::Model& g, const std::string
   return world;
 }
 
+// One value of type T at `q` (glTF buffers are little-endian and unaligned), as a double.
+template <typename T>
+double load_as(const unsigned char* q) {
+  T x;
+  std::memcpy(&x, q, sizeof(T));
+  return static_cast<double>(x);
+}
+
 // Accessor `index` as count x `components` doubles; normalised integers scaled as glTF defines.
 std::vector<double> read_accessor(const tinygltf::Model& g, int index, int components, const std::string& what,
                                   const std::string& path) {
@@ -125,49 +133,22 @@ std::vector<double> read_accessor(const tinygltf::Model& g, int index, int compo
       const unsigned char* q = p + c * csize;
       double v = 0;
       switch (acc.componentType) {
-        case TINYGLTF_COMPONENT_TYPE_FLOAT: {
-          float f;
-          std::memcpy(&f, q, 4);
-          v = f;
-          break;
-        }
-        case TINYGLTF_COMPONENT_TYPE_DOUBLE: {
-          double d;
-          std::memcpy(&d, q, 8);
-          v = d;
-          break;
-        }
+        case TINYGLTF_COMPONENT_TYPE_FLOAT: v = load_as<float>(q); break;
+        case TINYGLTF_COMPONENT_TYPE_DOUBLE: v = load_as<double>(q); break;
         case TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE: v = *q / (acc.normalized ? 255.0 : 1.0); break;
         case TINYGLTF_COMPONENT_TYPE_BYTE: {
-          int8_t b;
-          std::memcpy(&b, q, 1);
+          const double b = load_as<int8_t>(q);
           v = acc.normalized ? std::fmax(b / 127.0, -1.0) : b;
           break;
         }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: {
-          uint16_t s;
-          std::memcpy(&s, q, 2);
-          v = s / (acc.normalized ? 65535.0 : 1.0);
-          break;
-        }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT: v = load_as<uint16_t>(q) / (acc.normalized ? 65535.0 : 1.0); break;
         case TINYGLTF_COMPONENT_TYPE_SHORT: {
-          int16_t s;
-          std::memcpy(&s, q, 2);
-          v = acc.normalized ? std::fmax(s / 32767.0, -1.0) : s;
+          const double h = load_as<int16_t>(q);
+          v = acc.normalized ? std::fmax(h / 32767.0, -1.0) : h;
           break;
         }
-        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: {
-          uint32_t u;
-          std::memcpy(&u, q, 4);
-          v = u;
-          break;
-        }
-        case TINYGLTF_COMPONENT_TYPE_INT: {
-          int32_t s;
-          std::memcpy(&s, q, 4);
-          v = s;
-          break;
-        }
+        case TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT: v = load_as<uint32_t>(q); break;
+        case TINYGLTF_COMPONENT_TYPE_INT: v = load_as<int32_t>(q); break;
         default: throw Error(where + " has an unsupported component type");
       }
       out[i * static_cast<size_t>(components) + static_cast<size_t>(c)] = v;
