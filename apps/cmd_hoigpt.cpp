@@ -253,6 +253,11 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ct->add_option("--clip", tr->o.clip, "gradient-norm clip (0 = off)")->capture_default_str();
   ct->add_option("--weight-decay", tr->o.weight_decay, "AdamW decoupled weight decay (matrices only)")
       ->capture_default_str();
+  ct->add_option("--loss-per", tr->o.loss_per, "token: one token mean over the batch; example: every example weighs the same")
+      ->capture_default_str();
+  ct->add_option("--decoder-noise", tr->o.decoder_noise,
+                 "share of teacher-forced HOI code inputs replaced by random codes (T2M-GPT's corruption)")
+      ->capture_default_str();
   ct->add_option("--val-examples", tr->o.val_examples, "validation examples per task kind")->capture_default_str();
   ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")
       ->capture_default_str();

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -225,6 +226,9 @@ TEST(TrainLm, LossFallsInBothStages) {
     for (const auto& [kind, w] : o.resolved_mixture().weights) {
       EXPECT_TRUE(lines.front().contains("loss_" + kind_name(kind))) << kind_name(kind);
       EXPECT_TRUE(r.last_validation.contains("val_loss_" + kind_name(kind))) << kind_name(kind);
+      // The input gap: the loss with another example's input, less the true loss.
+      ASSERT_TRUE(r.last_validation.contains("val_gap_" + kind_name(kind))) << kind_name(kind);
+      EXPECT_TRUE(std::isfinite(r.last_validation["val_gap_" + kind_name(kind)].get<double>()));
     }
     EXPECT_TRUE(r.last_validation.contains("val_loss"));
     EXPECT_TRUE(fs::exists(dir / "loss.png"));
@@ -261,6 +265,51 @@ TEST(TrainLm, ResumeContinuesExactly) {
   for (const auto& l : log_lines(straight)) steps_a.push_back(l["step"].get<int64_t>());
   for (const auto& l : log_lines(stopped)) steps_b.push_back(l["step"].get<int64_t>());
   EXPECT_EQ(steps_a, steps_b);
+}
+
+TEST(TrainLm, TheInputGapRisesWhenTheModelReadsItsInput) {
+  // Captioning the training sequences themselves: each sequence's codes pick its captions, so a
+  // model that has learned them loses more with another sequence's motion than with its own.
+  auto dir = prepared_copy("gap");
+  std::ostringstream log;
+  auto o = short_options("instruct", 200, log);
+  o.mixture.weights = {{ExampleKind::kHoiToText, 1.0}};
+  o.val_examples = 8;
+  o.val_every = 10;
+  train_lm(dir.string(), train_corpus(), train_corpus(), o, false);
+  std::vector<double> gaps;
+  for (const auto& l : log_lines(dir))
+    if (l.contains("val_gap_hoi2t")) gaps.push_back(l["val_gap_hoi2t"].get<double>());
+  ASSERT_EQ(gaps.size(), 20u);
+  EXPECT_GT(gaps.back(), 0.08);
+  EXPECT_GT(gaps.back(), 2 * gaps.front()) << gaps.front() << " -> " << gaps.back();
+}
+
+TEST(TrainLm, ExampleMeanLossAndDecoderNoiseResumeExactly) {
+  // Both draw from the step's seed (the noise from torch's generator), so a resumed run repeats
+  // the uninterrupted one bit for bit; and they change what is learned.
+  auto straight = prepared_copy("noise_straight"), stopped = prepared_copy("noise_stopped"),
+       plain = prepared_copy("noise_plain");
+  std::ostringstream log;
+  auto o = short_options("instruct", 8, log);
+  o.save_every = 4;
+  o.loss_per = "example";
+  o.decoder_noise = 0.5;
+  train_lm(straight.string(), train_corpus(), val_corpus(), o, false);
+  auto first = o;
+  first.stop_after = 3;
+  train_lm(stopped.string(), train_corpus(), val_corpus(), first, false);
+  train_lm(stopped.string(), train_corpus(), val_corpus(), o, true);
+  train_lm(plain.string(), train_corpus(), val_corpus(), short_options("instruct", 8, log), false);
+  auto a = io::load_safetensors((straight / "lm" / "model.safetensors").string());
+  auto b = io::load_safetensors((stopped / "lm" / "model.safetensors").string());
+  auto c = io::load_safetensors((plain / "lm" / "model.safetensors").string());
+  bool differs = false;
+  for (const auto& [name, t] : a.tensors) {
+    EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
+    differs = differs || !torch::equal(t, c.at(name));
+  }
+  EXPECT_TRUE(differs) << "--loss-per example and --decoder-noise changed nothing";
 }
 
 TEST(TrainLm, ResumeRefusesAChangedBatchStageOrSeed) {
@@ -347,6 +396,9 @@ TEST(LmTrainOptions, ValidationNamesTheFlag) {
             }).find("--mixture"),
             std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.spans.noise_density = 1.5; }), "");
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.loss_per = "sequence"; }).find("--loss-per"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.decoder_noise = 1; }).find("--decoder-noise"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.decoder_noise = -0.1; }).find("--decoder-noise"), std::string::npos);
 }
 
 TEST(LmTrainOptions, JsonRoundTrip) {
@@ -358,6 +410,8 @@ TEST(LmTrainOptions, JsonRoundTrip) {
   o.examples.held_out_templates = true;
   o.examples.spans.mean_span = 2.5;
   o.evaluator = "evaluator";
+  o.loss_per = "example";
+  o.decoder_noise = 0.25;
   auto back = LmTrainOptions::from_json(o.to_json(), "options.json");
   EXPECT_EQ(back.to_json(), o.to_json());
   EXPECT_EQ(back.mixture.to_json_text(), Mixture::pretrain().to_json_text());

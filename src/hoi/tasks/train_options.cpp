@@ -45,6 +45,10 @@ void LmTrainOptions::validate() const {
         p + "--weight-decay must be 0 (off) or positive (got " + number_text(weight_decay) + ")");
   check(examples.length_prob >= 0 && examples.length_prob <= 1,
         p + "--length-prob must be between 0 and 1 (got " + number_text(examples.length_prob) + ")");
+  check(loss_per == "token" || loss_per == "example",
+        p + "--loss-per must be token or example (got '" + loss_per + "')");
+  check(decoder_noise >= 0 && decoder_noise < 1,
+        p + "--decoder-noise must be in [0, 1), a share of the HOI code inputs (got " + number_text(decoder_noise) + ")");
   examples.spans.validate();
   double total = 0;
   for (const auto& [kind, w] : mixture.weights) {
@@ -70,6 +74,8 @@ nlohmann::json LmTrainOptions::to_json() const {
           {"clip", clip},
           {"weight_decay", weight_decay},
           {"seed", seed},
+          {"loss_per", loss_per},
+          {"decoder_noise", decoder_noise},
           {"mixture", nlohmann::json::parse(resolved_mixture().to_json_text())},
           {"examples",
            {{"held_out_templates", examples.held_out_templates},
@@ -98,9 +104,9 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
   for (auto it = j.begin(); it != j.end(); ++it) {
     const auto& k = it.key();
     const auto& v = *it;
-    if (k == "stage" || k == "evaluator") {
+    if (k == "stage" || k == "evaluator" || k == "loss_per") {
       check(v.is_string(), source + ": '" + k + "' must be a string");
-      (k == "stage" ? o.stage : o.evaluator) = v.get<std::string>();
+      (k == "stage" ? o.stage : k == "evaluator" ? o.evaluator : o.loss_per) = v.get<std::string>();
     } else if (k == "steps")
       integer(v, k, o.steps);
     else if (k == "batch")
@@ -125,6 +131,8 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
       number(v, k, o.clip);
     else if (k == "weight_decay")
       number(v, k, o.weight_decay);
+    else if (k == "decoder_noise")
+      number(v, k, o.decoder_noise);
     else if (k == "seed") {
       check(v.is_number_unsigned(), source + ": 'seed' must be a non-negative integer");
       o.seed = v.get<uint64_t>();

@@ -90,17 +90,39 @@ struct BatchLoss {
   torch::Tensor sums, counts;
 };
 
-BatchLoss batch_loss(lm::T5ModelImpl& model, const Batch& b) {
+// How a training step's loss is formed and its decoder inputs are fed (validation uses neither).
+struct LossForm {
+  bool per_example = false;  // each example's token mean, averaged over the batch (else one token mean)
+  double decoder_noise = 0;  // share of teacher-forced HOI code inputs replaced by a random code of the stream
+  HoiVocab vocab;            // the code token ranges, for decoder_noise
+};
+
+// The teacher-forced decoder inputs with a `noise` share of the hand and object code tokens
+// replaced by uniformly drawn codes of the same stream (T2M-GPT's corrupted inputs, which keep the
+// decoder from leaning on its own history alone). Draws from torch's generator.
+torch::Tensor corrupt_codes(const torch::Tensor& ids, double noise, const HoiVocab& v) {
+  if (noise <= 0) return ids;
+  auto hit = torch::rand(ids.sizes(), torch::TensorOptions().device(ids.device())) < noise;
+  auto hand = (ids >= v.hand_first) & (ids < v.hand_first + v.hand_count);
+  auto object = (ids >= v.object_first) & (ids < v.object_first + v.object_count);
+  auto random_hand = torch::randint(v.hand_first, v.hand_first + v.hand_count, ids.sizes(), ids.options());
+  auto random_object = torch::randint(v.object_first, v.object_first + v.object_count, ids.sizes(), ids.options());
+  auto out = torch::where(hit & hand, random_hand, ids);
+  return torch::where(hit & object, random_object, out);
+}
+
+BatchLoss batch_loss(lm::T5ModelImpl& model, const Batch& b, const LossForm& form = {}) {
   const auto& c = model.config();
-  auto logits =
-      model.forward(b.ids, b.mask, lm::shift_right(b.labels, c.decoder_start_token_id, c.pad_token_id));  // [B, Td, V]
+  auto decoder_ids = corrupt_codes(lm::shift_right(b.labels, c.decoder_start_token_id, c.pad_token_id),
+                                   form.decoder_noise, form.vocab);
+  auto logits = model.forward(b.ids, b.mask, decoder_ids);  // [B, Td, V]
   namespace F = torch::nn::functional;
   auto per_token = F::cross_entropy(logits.reshape({-1, logits.size(-1)}), b.labels.reshape({-1}),
                                     F::CrossEntropyFuncOptions().ignore_index(-100).reduction(torch::kNone))
                        .reshape(b.labels.sizes());  // [B, Td], 0 on padding
   auto valid = (b.labels != -100).to(torch::kFloat);
   BatchLoss out;
-  out.loss = per_token.sum() / valid.sum();
+  out.loss = form.per_example ? (per_token.sum(1) / valid.sum(1).clamp_min(1)).mean() : per_token.sum() / valid.sum();
   out.sums = per_token.detach().sum(1).to(torch::kCPU, torch::kDouble);
   out.counts = valid.sum(1).to(torch::kCPU, torch::kDouble);
   return out;
@@ -326,9 +348,9 @@ std::vector<Example> validation_examples(const ExampleMaker& maker, const TaskCo
   return out;
 }
 
-// val_loss_<kind> for each kind and val_loss, their mean (every kind weighs the same).
-void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std::vector<Example>& examples,
-                           const std::vector<ExampleKind>& kinds, int64_t batch, torch::Device device) {
+// The per-kind teacher-forced losses of fixed examples, in batches.
+KindLosses example_losses(lm::T5ModelImpl& model, const std::vector<Example>& examples, int64_t batch,
+                          torch::Device device) {
   torch::NoGradGuard ng;
   KindLosses kl;
   for (size_t from = 0; from < examples.size(); from += static_cast<size_t>(batch)) {
@@ -340,11 +362,37 @@ void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std:
     }
     kl.add(batch_loss(model, make_batch(chunk, device)), ck);
   }
+  return kl;
+}
+
+// The examples with each target paired with the input of the next example of its kind (another
+// sequence): what the loss would be if the model ignored what it is given.
+std::vector<Example> mismatched_inputs(const std::vector<Example>& examples) {
+  std::vector<Example> out = examples;
+  for (size_t i = 0; i < examples.size(); ++i)
+    for (size_t step = 1; step < examples.size(); ++step) {
+      const auto& other = examples[(i + step) % examples.size()];
+      if (other.kind == examples[i].kind && other.input != examples[i].input) {
+        out[i].input = other.input;
+        break;
+      }
+    }
+  return out;
+}
+
+// val_loss_<kind> for each kind and val_loss, their mean (every kind weighs the same), and
+// val_gap_<kind>: how much the loss rises when each target is given another example's input. A gap
+// near 0 means the decoder does not read its input (it has become an unconditional model).
+void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std::vector<Example>& examples,
+                           const std::vector<ExampleKind>& kinds, int64_t batch, torch::Device device) {
+  const auto kl = example_losses(model, examples, batch, device);
+  const auto mismatched = example_losses(model, mismatched_inputs(examples), batch, device);
   double total = 0;
   int n = 0;
   for (auto k : kinds)
     if (kl.has(k)) {
       j["val_loss_" + kind_name(k)] = kl.mean(k);
+      j["val_gap_" + kind_name(k)] = mismatched.mean(k) - kl.mean(k);
       total += kl.mean(k);
       ++n;
     }
@@ -402,7 +450,7 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
     r.kinds.push_back(e.kind);
   }
   const auto batch = make_batch(ptrs, o.device);
-  r.loss = batch_loss(model, batch);
+  r.loss = batch_loss(model, batch, {o.loss_per == "example", o.decoder_noise, maker.vocab()});
   r.value = r.loss.loss.item<double>();
   r.tokens = batch.tokens;
   check(std::isfinite(r.value), "lm train: the loss became " + std::to_string(r.value) + " at step " +

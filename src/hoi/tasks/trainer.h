@@ -28,6 +28,8 @@ struct LmTrainOptions {
   double clip = 1.0;               // global gradient-norm clip (0 = off)
   double weight_decay = 0.01;      // AdamW decoupled decay (matrices only)
   uint64_t seed = 0;               // example draws, dropout
+  std::string loss_per = "token";  // "token": one token mean over the batch; "example": each example weighs the same
+  double decoder_noise = 0;        // share of teacher-forced HOI code inputs replaced by random codes (T2M-GPT)
   Mixture mixture;                 // empty = Mixture::pretrain() / instruct() for the stage
   ExampleOptions examples;         // template split, length prompts, span noise
   int64_t log_every = 20;          // steps per log.jsonl line (and per running-loss reset)
