@@ -258,6 +258,8 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ct->add_option("--decoder-noise", tr->o.decoder_noise,
                  "share of teacher-forced HOI code inputs replaced by random codes (T2M-GPT's corruption)")
       ->capture_default_str();
+  ct->add_flag("--task-batches", tr->o.task_batches,
+              "every batch holds one task drawn from the mixture (default: each example draws its own)");
   ct->add_option("--val-examples", tr->o.val_examples, "validation examples per task kind")->capture_default_str();
   ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")
       ->capture_default_str();

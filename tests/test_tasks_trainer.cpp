@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -285,6 +286,31 @@ TEST(TrainLm, TheInputGapRisesWhenTheModelReadsItsInput) {
   EXPECT_GT(gaps.back(), 2 * gaps.front()) << gaps.front() << " -> " << gaps.back();
 }
 
+TEST(TrainLm, TaskBatchesHoldOneTaskEach) {
+  // With one log line per step, a line's per-task losses name the tasks of that step's batch.
+  auto kinds_per_line = [](const fs::path& dir) {
+    std::vector<size_t> n;
+    for (const auto& l : log_lines(dir)) {
+      if (!l.contains("loss")) continue;
+      size_t k = 0;
+      for (auto it = l.begin(); it != l.end(); ++it) k += it.key().rfind("loss_", 0) == 0;
+      n.push_back(k);
+    }
+    return n;
+  };
+  std::ostringstream log;
+  auto o = short_options("instruct", 6, log);
+  o.log_every = 1;
+  auto mixed = prepared_copy("mixed_batches"), single = prepared_copy("task_batches");
+  train_lm(mixed.string(), train_corpus(), val_corpus(), o, false);
+  o.task_batches = true;
+  train_lm(single.string(), train_corpus(), val_corpus(), o, false);
+  auto m = kinds_per_line(mixed), t = kinds_per_line(single);
+  ASSERT_EQ(t.size(), 6u);
+  for (size_t k : t) EXPECT_EQ(k, 1u);
+  EXPECT_GT(*std::max_element(m.begin(), m.end()), 1u);
+}
+
 TEST(TrainLm, ExampleMeanLossAndDecoderNoiseResumeExactly) {
   // Both draw from the step's seed (the noise from torch's generator), so a resumed run repeats
   // the uninterrupted one bit for bit; and they change what is learned.
@@ -412,6 +438,7 @@ TEST(LmTrainOptions, JsonRoundTrip) {
   o.evaluator = "evaluator";
   o.loss_per = "example";
   o.decoder_noise = 0.25;
+  o.task_batches = true;
   auto back = LmTrainOptions::from_json(o.to_json(), "options.json");
   EXPECT_EQ(back.to_json(), o.to_json());
   EXPECT_EQ(back.mixture.to_json_text(), Mixture::pretrain().to_json_text());

@@ -76,6 +76,7 @@ nlohmann::json LmTrainOptions::to_json() const {
           {"seed", seed},
           {"loss_per", loss_per},
           {"decoder_noise", decoder_noise},
+          {"task_batches", task_batches},
           {"mixture", nlohmann::json::parse(resolved_mixture().to_json_text())},
           {"examples",
            {{"held_out_templates", examples.held_out_templates},
@@ -133,6 +134,10 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
       number(v, k, o.weight_decay);
     else if (k == "decoder_noise")
       number(v, k, o.decoder_noise);
+    else if (k == "task_batches") {
+      check(v.is_boolean(), source + ": 'task_batches' must be true or false");
+      o.task_batches = v.get<bool>();
+    }
     else if (k == "seed") {
       check(v.is_number_unsigned(), source + ": 'seed' must be a non-negative integer");
       o.seed = v.get<uint64_t>();

@@ -399,14 +399,16 @@ void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std:
   if (n > 0) j["val_loss"] = total / n;
 }
 
-// A training batch: `batch` examples, each of a kind drawn from the mixture and on a sequence
-// drawn uniformly (as examples.cpp draws).
+// A training batch: `batch` examples on sequences drawn uniformly, each of a kind drawn from the
+// mixture, or all of one kind drawn once (`one_task`).
 std::vector<Example> draw_examples(const ExampleMaker& maker, const TaskCorpus& train, const Mixture& mixture,
-                                   int64_t batch, std::mt19937_64& rng) {
+                                   int64_t batch, bool one_task, std::mt19937_64& rng) {
   std::vector<Example> examples;
   examples.reserve(static_cast<size_t>(batch));
+  // Drawn only for one-task batches, so mixed runs see the examples they always saw.
+  const std::optional<ExampleKind> batch_kind = one_task ? std::optional(mixture.draw(rng)) : std::nullopt;
   for (int64_t i = 0; i < batch; ++i) {
-    const auto kind = mixture.draw(rng);
+    const auto kind = batch_kind ? *batch_kind : mixture.draw(rng);
     const auto& s = train.sequences[static_cast<size_t>(rng() % train.size())];
     examples.push_back(maker.make(kind, s, rng));
   }
@@ -442,7 +444,7 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
   const uint64_t seed = train::step_seed(o.seed, step, kStepSalt);
   torch::manual_seed(seed);
   std::mt19937_64 rng(seed);
-  const auto examples = draw_examples(maker, train, mixture, o.batch, rng);
+  const auto examples = draw_examples(maker, train, mixture, o.batch, o.task_batches, rng);
   std::vector<const Example*> ptrs;
   LmStep r;
   for (const auto& e : examples) {

@@ -30,6 +30,7 @@ struct LmTrainOptions {
   uint64_t seed = 0;               // example draws, dropout
   std::string loss_per = "token";  // "token": one token mean over the batch; "example": each example weighs the same
   double decoder_noise = 0;        // share of teacher-forced HOI code inputs replaced by random codes (T2M-GPT)
+  bool task_batches = false;       // every batch holds one task, drawn from the mixture (MotionGPT's loader)
   Mixture mixture;                 // empty = Mixture::pretrain() / instruct() for the stage
   ExampleOptions examples;         // template split, length prompts, span noise
   int64_t log_every = 20;          // steps per log.jsonl line (and per running-loss reset)
