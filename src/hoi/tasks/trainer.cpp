@@ -365,15 +365,17 @@ KindLosses example_losses(lm::T5ModelImpl& model, const std::vector<Example>& ex
   return kl;
 }
 
-// The examples with each target paired with the input of the next example of its kind (another
-// sequence): what the loss would be if the model ignored what it is given.
+// The examples with each target paired with the input of the next example of its kind that has
+// another input (another sequence): what the loss would be if the model ignored what it is given.
+// An example whose kind has no other input is left out.
 std::vector<Example> mismatched_inputs(const std::vector<Example>& examples) {
-  std::vector<Example> out = examples;
+  std::vector<Example> out;
   for (size_t i = 0; i < examples.size(); ++i)
     for (size_t step = 1; step < examples.size(); ++step) {
       const auto& other = examples[(i + step) % examples.size()];
       if (other.kind == examples[i].kind && other.input != examples[i].input) {
-        out[i].input = other.input;
+        out.push_back(examples[i]);
+        out.back().input = other.input;
         break;
       }
     }
@@ -392,7 +394,7 @@ void add_validation_losses(nlohmann::json& j, lm::T5ModelImpl& model, const std:
   for (auto k : kinds)
     if (kl.has(k)) {
       j["val_loss_" + kind_name(k)] = kl.mean(k);
-      j["val_gap_" + kind_name(k)] = mismatched.mean(k) - kl.mean(k);
+      if (mismatched.has(k)) j["val_gap_" + kind_name(k)] = mismatched.mean(k) - kl.mean(k);
       total += kl.mean(k);
       ++n;
     }
