@@ -121,6 +121,14 @@ LmTrainOptions short_options(const std::string& stage, int64_t steps, std::ostre
   return o;
 }
 
+// Whether two model folders' LM weights are bit for bit the same (each tensor reported).
+void expect_same_weights(const fs::path& a_dir, const fs::path& b_dir) {
+  auto a = io::load_safetensors((a_dir / "lm" / "model.safetensors").string());
+  auto b = io::load_safetensors((b_dir / "lm" / "model.safetensors").string());
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  for (const auto& [name, t] : a.tensors) EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
+}
+
 std::vector<nlohmann::json> log_lines(const fs::path& dir) {
   std::vector<nlohmann::json> lines;
   std::ifstream in(dir / "log.jsonl");
@@ -254,10 +262,7 @@ TEST(TrainLm, ResumeContinuesExactly) {
   EXPECT_EQ(train_lm(stopped.string(), train_corpus(), val_corpus(), first, false).steps, 6);
   EXPECT_EQ(train_lm(stopped.string(), train_corpus(), val_corpus(), o, true).steps, 12);
 
-  auto a = io::load_safetensors((straight / "lm" / "model.safetensors").string());
-  auto b = io::load_safetensors((stopped / "lm" / "model.safetensors").string());
-  ASSERT_EQ(a.tensors.size(), b.tensors.size());
-  for (const auto& [name, t] : a.tensors) EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
+  expect_same_weights(straight, stopped);
   auto sa = io::load_safetensors((straight / "train_state.safetensors").string());
   auto sb = io::load_safetensors((stopped / "train_state.safetensors").string());
   for (const auto& [name, t] : sa.tensors) EXPECT_TRUE(torch::equal(t, sb.at(name))) << name;
@@ -327,14 +332,11 @@ TEST(TrainLm, ExampleMeanLossAndDecoderNoiseResumeExactly) {
   train_lm(stopped.string(), train_corpus(), val_corpus(), first, false);
   train_lm(stopped.string(), train_corpus(), val_corpus(), o, true);
   train_lm(plain.string(), train_corpus(), val_corpus(), short_options("instruct", 8, log), false);
+  expect_same_weights(straight, stopped);
   auto a = io::load_safetensors((straight / "lm" / "model.safetensors").string());
-  auto b = io::load_safetensors((stopped / "lm" / "model.safetensors").string());
   auto c = io::load_safetensors((plain / "lm" / "model.safetensors").string());
   bool differs = false;
-  for (const auto& [name, t] : a.tensors) {
-    EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
-    differs = differs || !torch::equal(t, c.at(name));
-  }
+  for (const auto& [name, t] : a.tensors) differs = differs || !torch::equal(t, c.at(name));
   EXPECT_TRUE(differs) << "--loss-per example and --decoder-noise changed nothing";
 }
 
@@ -363,6 +365,19 @@ TEST(TrainLm, ResumeRefusesAChangedBatchStageOrSeed) {
   auto fresh = prepared_copy("fresh");
   msg = message_of([&] { train_lm(fresh.string(), train_corpus(), val_corpus(), o, true); });
   EXPECT_NE(msg.find("no train_state"), std::string::npos) << msg;
+  // A run saved before an option existed ran with its default: resuming with the default is no
+  // change, and is not reported as one.
+  const auto state_path = (dir / "train_state.safetensors").string();
+  auto state = io::load_safetensors(state_path);
+  auto saved_options = nlohmann::json::parse(state.metadata.at("options"));
+  saved_options.erase("decoder_noise");
+  state.metadata["options"] = saved_options.dump();
+  io::save_safetensors(state_path, state.tensors, state.metadata);
+  log.str("");
+  other = o;
+  other.stop_after = 1;
+  EXPECT_EQ(train_lm(dir.string(), train_corpus(), val_corpus(), other, true).steps, 3);
+  EXPECT_EQ(log.str().find("changed from"), std::string::npos) << log.str();
   // A changed learning rate is allowed and reported.
   other = o;
   other.lr = 1e-3;

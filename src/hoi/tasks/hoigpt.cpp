@@ -168,9 +168,10 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
   config["lm"] = "lm";
   config["templates"] = "templates.json";
   // An exported folder names its start by folder name, never by a path of the training machine.
-  if (config.contains("lm_start") && config["lm_start"].is_string() &&
-      fs::path(config["lm_start"].get<std::string>()).is_absolute())
-    config["lm_start"] = fs::path(config["lm_start"].get<std::string>()).filename().string();
+  if (auto start = config.find("lm_start"); start != config.end() && start->is_string()) {
+    const fs::path p = start->get<std::string>();
+    if (p.is_absolute()) *start = p.filename().string();
+  }
   HoiGpt::write_config(tmp, m.examples().templates(), config);
   for (const char* f : {"log.jsonl", "loss.png"})
     if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);

@@ -98,6 +98,10 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
     check(v.is_number_integer(), source + ": '" + k + "' must be an integer");
     field = v.get<int64_t>();
   };
+  auto text = [&](const nlohmann::json& v, const std::string& k, std::string& field) {
+    check(v.is_string(), source + ": '" + k + "' must be a string");
+    field = v.get<std::string>();
+  };
   auto number = [&](const nlohmann::json& v, const std::string& k, double& field) {
     check(v.is_number(), source + ": '" + k + "' must be a number");
     field = v.get<double>();
@@ -105,10 +109,13 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
   for (auto it = j.begin(); it != j.end(); ++it) {
     const auto& k = it.key();
     const auto& v = *it;
-    if (k == "stage" || k == "evaluator" || k == "loss_per") {
-      check(v.is_string(), source + ": '" + k + "' must be a string");
-      (k == "stage" ? o.stage : k == "evaluator" ? o.evaluator : o.loss_per) = v.get<std::string>();
-    } else if (k == "steps")
+    if (k == "stage")
+      text(v, k, o.stage);
+    else if (k == "evaluator")
+      text(v, k, o.evaluator);
+    else if (k == "loss_per")
+      text(v, k, o.loss_per);
+    else if (k == "steps")
       integer(v, k, o.steps);
     else if (k == "batch")
       integer(v, k, o.batch);

@@ -170,12 +170,19 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
         << (was.is_null() ? std::string("(unset)") : was.dump()) << " to " << is.dump()
         << "; the run goes on with the new value and no longer matches an uninterrupted one\n";
   };
+  // A key the saved options lack is one added since the run started; it ran with its default,
+  // which reproduces what the run did before the key existed.
+  static const nlohmann::json defaults = LmTrainOptions{}.to_json();
+  auto value_in = [](const nlohmann::json& j, const std::string& key, const nlohmann::json& fallback) {
+    return j.is_object() && j.contains(key) ? j[key] : fallback;
+  };
   for (auto it = now.begin(); it != now.end(); ++it) {
     if (std::find(expected.begin(), expected.end(), it.key()) != expected.end()) continue;
-    const auto was = saved.contains(it.key()) ? saved[it.key()] : nlohmann::json();
+    const auto fallback = value_in(defaults, it.key(), nlohmann::json());
+    const auto was = value_in(saved, it.key(), fallback);
     if (it->is_object() && it.key() == "examples") {  // one flag per field
       for (auto e = it->begin(); e != it->end(); ++e)
-        report(e.key(), was.is_object() && was.contains(e.key()) ? was[e.key()] : nlohmann::json(), *e);
+        report(e.key(), value_in(was, e.key(), value_in(fallback, e.key(), nlohmann::json())), *e);
     } else {
       report(it.key(), was, *it);
     }
