@@ -29,6 +29,11 @@ find_package(PNG QUIET)
 find_package(CLI11 QUIET)
 find_path(TINYGLTF_INCLUDE_DIR tiny_gltf.h)
 find_package(ZLIB QUIET)
+# assimp by its library file, not the assimp::assimp target: that target's interface puts
+# libdraco on every consumer's link line, and Debian's libdraco exports its own tinygltf, which
+# then shadows ours (the WebXR hand loader crashed inside draco's copy).
+find_library(ASSIMP_LIBRARY NAMES assimp)
+find_path(ASSIMP_INCLUDE_DIR assimp/Importer.hpp)
 
 # ---- the library: one static archive per module, each reaching only down the ladder ---------
 # core <- geometry, io <- hand, objects, render <- data <- synth <- (later: tokenizer, lm, eval)
@@ -92,6 +97,11 @@ endif()
 if(ZLIB_FOUND)  # deflated .npz members (src/hoi/io/npz.cpp)
   target_link_libraries(hoi_io PRIVATE ZLIB::ZLIB)
   target_compile_definitions(hoi_io PRIVATE HOIGPT_HAVE_ZLIB=1)
+endif()
+if(ASSIMP_LIBRARY AND ASSIMP_INCLUDE_DIR)  # mesh files for `objects import` (src/hoi/geometry/mesh_file.cpp)
+  target_link_libraries(hoi_geometry PRIVATE ${ASSIMP_LIBRARY})
+  target_include_directories(hoi_geometry PRIVATE ${ASSIMP_INCLUDE_DIR})
+  target_compile_definitions(hoi_geometry PRIVATE HOIGPT_HAVE_ASSIMP=1)
 endif()
 if(PNG_FOUND)
   target_link_libraries(hoi_core PUBLIC PNG::PNG)

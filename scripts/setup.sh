@@ -6,7 +6,7 @@ set -euo pipefail
 ASSETS="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
 PACKAGES=(build-essential cmake ninja-build pkg-config
   libtorch-dev libopenblas0-pthread libgloo-dev libsentencepiece-dev sentencepiece
-  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev python3-numpy)
+  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev python3-numpy)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi

@@ -300,5 +300,19 @@ expect_error "--seconds must lie in" "$BIN" generate --model "$OUT/hg" "Lift the
 expect_error "not a hoigpt model" "$BIN" generate --model "$TOK" "Lift the mug." --out "$OUT/x5"
 expect_error "unknown task" "$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task dance --out "$OUT/x6"
 
+# objects import: a rigid object from a millimetre .obj, seen by list and show through --objects-dir
+printf 'v 0 0 0\nv 60 0 0\nv 0 40 0\nv 60 40 0\nv 0 0 20\nv 60 0 20\nv 0 40 20\nv 60 40 20\nf 1 5 7 3\nf 2 4 8 6\nf 1 2 6 5\nf 3 7 8 4\nf 1 3 4 2\nf 5 6 8 7\n' >"$OUT/brick.obj"
+imp="$("$BIN" objects import --name clibrick --mesh "$OUT/brick.obj" --units mm --out "$OUT/uobj" 2>&1)"
+if grep -q "libassimp-dev" <<<"$imp"; then
+  echo "skipped objects import: this build reads no mesh files"
+else
+  grep -q "0.060 x 0.040 x 0.020 m" <<<"$imp" || fail "objects import said '$imp', want a 0.060 x 0.040 x 0.020 m object"
+  "$BIN" objects list --json --objects-dir "$OUT/uobj" | grep -q '"name": "clibrick"' || fail "objects list --objects-dir: no clibrick"
+  "$BIN" objects show clibrick --objects-dir "$OUT/uobj" --png "$OUT/brick.png" >/dev/null || fail "objects show clibrick"
+  expect_error "is a built-in object" "$BIN" objects import --name mug --mesh "$OUT/brick.obj" --out "$OUT/uobj"
+  expect_error "exists; give --force" "$BIN" objects import --name clibrick --mesh "$OUT/brick.obj" --out "$OUT/uobj"
+  expect_error "nothere.ply' does not exist" "$BIN" objects import --name x --mesh "$OUT/nothere.ply" --out "$OUT/uobj"
+fi
+
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
 echo "all CLI checks passed"

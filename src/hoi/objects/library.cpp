@@ -10,11 +10,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <optional>
+#include <set>
 
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/catalog.h"
+#include "hoi/objects/user_objects.h"
 
 namespace hoi::objects {
 namespace {
@@ -133,9 +135,43 @@ ObjectLibrary::ObjectLibrary(LibraryOptions options) : options_(std::move(option
         "hoi::objects::LibraryOptions: grid_padding = " + std::to_string(options_.grid_padding) +
             " must be a finite length >= 0 in metres");
   if (options_.cache_dir.empty()) options_.cache_dir = (std::filesystem::path(assets_dir()) / "cache").string();
+  names_ = catalog_names();
+  const std::set<std::string> builtin(names_.begin(), names_.end());
+  for (const auto& dir : options_.user_dirs) {
+    std::error_code ec;
+    check(std::filesystem::is_directory(dir, ec),
+          "objects folder '" + dir + "' does not exist; import an object into it with `hoigpt objects import --out " +
+              dir + "` or leave it out");
+    std::vector<std::filesystem::path> files;
+    for (const auto& e : std::filesystem::directory_iterator(dir))
+      if (e.is_regular_file() && e.path().extension() == ".safetensors") files.push_back(e.path());
+    std::sort(files.begin(), files.end());
+    for (const auto& path : files) {
+      const std::string name = path.stem().string();
+      auto file = read_object_file(path.string());
+      if (!file) {  // a dataset's record of an object: fine when the library has that object
+        if (!builtin.count(name)) load_user_object(path.string());  // throws, naming the fix
+        continue;
+      }
+      check(!builtin.count(name), "'" + path.string() + "' is an imported object called '" + name +
+                                      "', which is a built-in object's name; import it again with another --name");
+      if (auto seen = user_.find(name); seen != user_.end())
+        throw Error("objects '" + seen->second.first + "' and '" + path.string() +
+                    "' have the same name; rename one (import it again with another --name)");
+      user_.emplace(name, std::make_pair(path.string(), std::move(file->definition)));
+    }
+  }
+  for (const auto& [name, entry] : user_) names_.push_back(name);
 }
 
-const std::vector<std::string>& ObjectLibrary::names() const { return catalog_names(); }
+std::string default_user_objects_dir() { return (std::filesystem::path(assets_dir()) / "user-objects").string(); }
+
+const std::vector<std::string>& ObjectLibrary::names() const { return names_; }
+
+std::string ObjectLibrary::user_file(const std::string& name) const {
+  auto it = user_.find(name);
+  return it == user_.end() ? "" : it->second.first;
+}
 
 bool ObjectLibrary::contains(const std::string& name) const {
   const auto& n = names();
@@ -152,8 +188,14 @@ std::shared_ptr<const Object> ObjectLibrary::get(const std::string& name) const 
   std::lock_guard<std::mutex> lock(mutex_);
   auto it = objects_.find(name);
   if (it != objects_.end()) return it->second;
-  check(contains(name), unknown_object_message(name));
-  auto object = std::make_shared<const Object>(make_definition(name), cached_grids(options_, cache_path(name)));
+  auto user = user_.find(name);
+  if (user == user_.end() && !contains(name)) {
+    std::string known;
+    for (const auto& n : names_) known += (known.empty() ? "" : ", ") + n;
+    throw Error("unknown object '" + name + "'; known objects: " + known);
+  }
+  auto object = std::make_shared<const Object>(user != user_.end() ? user->second.second : make_definition(name),
+                                               cached_grids(options_, cache_path(name)));
   objects_.emplace(name, object);
   return object;
 }

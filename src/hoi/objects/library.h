@@ -1,5 +1,5 @@
-// The object library: the catalogue's objects by name, built on first use, with the signed-
-// distance grids of scanned meshes cached on disk so that only the first run pays for them.
+// The object library: the catalogue's objects and imported ones by name, built on first use, with
+// the signed-distance grids of mesh parts cached on disk so that only the first run pays for them.
 #pragma once
 #include <nlohmann/json_fwd.hpp>
 
@@ -18,13 +18,22 @@ struct LibraryOptions {
   int grid_resolution = 64;     // grid samples along a scanned part's longest side
   float grid_padding = 0.015f;  // metres of grid beyond a scanned part's bounds
   bool use_cache = true;        // false: build grids in memory, never read or write files
+  std::vector<std::string> user_dirs;  // folders of imported objects (<name>.safetensors, `objects import`)
 };
+
+// Where `hoigpt objects import` writes by default and `objects list` / `show` also look:
+// <assets_dir()>/user-objects.
+std::string default_user_objects_dir();
 
 class ObjectLibrary {
  public:
+  // Reads the imported objects of options.user_dirs (their meshes; objects are built on first
+  // use). A dataset's records of built-in objects (points only) are skipped. Throws hoi::Error
+  // naming the file for a missing folder, a damaged file, a record without meshes of an object
+  // the library lacks, or a name that a built-in object or another folder already has.
   explicit ObjectLibrary(LibraryOptions options = {});
 
-  // Every object name: rigid ones, then articulated ones.
+  // Every object name: built-in rigid ones, then articulated ones, then imported ones by name.
   const std::vector<std::string>& names() const;
   bool contains(const std::string& name) const;
   // The object `name`, built on first use (meshes and surface points, milliseconds); grids of
@@ -37,9 +46,13 @@ class ObjectLibrary {
   const LibraryOptions& options() const { return options_; }
   // Where the grids of `name` are cached: <cache_dir>/<name>_sdf_<resolution>.safetensors.
   std::string cache_path(const std::string& name) const;
+  // The file an imported object was read from; "" for a built-in one (or an unknown name).
+  std::string user_file(const std::string& name) const;
 
  private:
   LibraryOptions options_;
+  std::vector<std::string> names_;
+  std::map<std::string, std::pair<std::string, ObjectDefinition>> user_;  // name -> (file, definition)
   mutable std::mutex mutex_;
   mutable std::map<std::string, std::shared_ptr<const Object>> objects_;
 };
