@@ -184,7 +184,7 @@ void print_stats(const measure::DatasetStats& s) {
 }
 
 int run_stats(const StatsArgs& a, int threads) {
-  objects::ObjectLibrary lib;
+  objects::ObjectLibrary lib(objects::dataset_library_options(a.dir));
   auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
   auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
   auto right = hand::load_hand_model("webxr", hand::Side::kRight);
@@ -220,7 +220,7 @@ struct ShowArgs {
 
 int run_show(const ShowArgs& a) {
   if (a.png.empty() && a.glb.empty()) throw Error("data show: give --png FILE and/or --glb FILE");
-  objects::ObjectLibrary lib;
+  objects::ObjectLibrary lib(objects::dataset_library_options(a.dir));
   auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
   bool known = false;
   for (const auto& s : d.sequences()) known = known || s.id == a.id;
@@ -268,7 +268,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   v->add_flag("--json", a->json, "print the summary as JSON");
   v->callback([a, &g] {
     g.action = [a] {
-      objects::ObjectLibrary lib;
+      objects::ObjectLibrary lib(objects::dataset_library_options(a->dir));
       return run_validate(*a, std::set<std::string>(lib.names().begin(), lib.names().end()));
     };
   });

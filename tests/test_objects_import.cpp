@@ -351,6 +351,17 @@ TEST(ObjectsImport, TheLibraryListsAndGetsImportedObjects) {
 
   // Without the folder the library is the built-in one.
   EXPECT_FALSE(ho::ObjectLibrary().contains("brick"));
+
+  // A dataset folder (here d, holding objects/) lends its imported objects to the commands that
+  // open it; a folder without objects/ adds none.
+  ho::LibraryOptions base;
+  base.cache_dir = lo.cache_dir;
+  const auto dso = ho::dataset_library_options(d.string(), base);
+  ASSERT_EQ(dso.user_dirs.size(), 1u);
+  EXPECT_EQ(fs::path(dso.user_dirs[0]), objects);
+  EXPECT_EQ(dso.cache_dir, lo.cache_dir);
+  EXPECT_TRUE(ho::ObjectLibrary(dso).contains("brick"));
+  EXPECT_TRUE(ho::dataset_library_options((d / "cache").string()).user_dirs.empty());
 }
 
 TEST(ObjectsImport, TheLibraryRefusesCollisionsAndDamagedFiles) {

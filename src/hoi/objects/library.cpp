@@ -166,6 +166,13 @@ ObjectLibrary::ObjectLibrary(LibraryOptions options) : options_(std::move(option
 
 std::string default_user_objects_dir() { return (std::filesystem::path(assets_dir()) / "user-objects").string(); }
 
+LibraryOptions dataset_library_options(const std::string& dataset_dir, LibraryOptions base) {
+  const auto dir = std::filesystem::path(dataset_dir) / "objects";
+  std::error_code ec;
+  if (std::filesystem::is_directory(dir, ec)) base.user_dirs.push_back(dir.string());
+  return base;
+}
+
 const std::vector<std::string>& ObjectLibrary::names() const { return names_; }
 
 std::string ObjectLibrary::user_file(const std::string& name) const {

@@ -25,6 +25,11 @@ struct LibraryOptions {
 // <assets_dir()>/user-objects.
 std::string default_user_objects_dir();
 
+// The options of a library that also holds the objects imported into a dataset folder
+// (DATASET/objects/, where `objects import --out DATASET/objects` puts them); a dataset without
+// that folder gets the built-in objects alone.
+LibraryOptions dataset_library_options(const std::string& dataset_dir, LibraryOptions base = {});
+
 class ObjectLibrary {
  public:
   // Reads the imported objects of options.user_dirs (their meshes; objects are built on first
