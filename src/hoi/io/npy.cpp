@@ -281,21 +281,7 @@ PyValue numpy_array_from_bytes(std::string_view data, const NumpyDtype& dtype, c
           for (size_t c = 0; c < chars; ++c) {
             uint64_t cp = read_unsigned(e + 4 * c, 4, little);
             if (cp > 0x10FFFF) fail(source, "text element holds a code point beyond U+10FFFF");
-            if (cp < 0x80) {
-              out.push_back(static_cast<char>(cp));
-            } else if (cp < 0x800) {
-              out.push_back(static_cast<char>(0xC0 | (cp >> 6)));
-              out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-            } else if (cp < 0x10000) {
-              out.push_back(static_cast<char>(0xE0 | (cp >> 12)));
-              out.push_back(static_cast<char>(0x80 | ((cp >> 6) & 0x3F)));
-              out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-            } else {
-              out.push_back(static_cast<char>(0xF0 | (cp >> 18)));
-              out.push_back(static_cast<char>(0x80 | ((cp >> 12) & 0x3F)));
-              out.push_back(static_cast<char>(0x80 | ((cp >> 6) & 0x3F)));
-              out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-            }
+            append_utf8(out, static_cast<uint32_t>(cp));
           }
           return PyValue::str(std::move(out));
         },

@@ -302,32 +302,27 @@ std::string serialize_npz(const std::vector<std::pair<std::string, PyValue>>& ar
     const uint32_t crc = crc32_of(data);
     const uint16_t method = compress ? 8 : 0;
     const uint64_t offset = out.size();
-    // local header: version 20, no flags, time 00:00 1980-01-01
+    // The fields the local and the central header share, from "version needed" to the extra
+    // field's length: version 20, no flags, time 00:00 1980-01-01, no extra field.
+    auto put_entry = [&](std::string& to) {
+      put(to, 20, 2);
+      put(to, 0, 2);
+      put(to, method, 2);
+      put(to, 0, 2);
+      put(to, 0x21, 2);
+      put(to, crc, 4);
+      put(to, packed.size(), 4);
+      put(to, data.size(), 4);
+      put(to, file.size(), 2);
+      put(to, 0, 2);
+    };
     put(out, kLocalSig, 4);
-    put(out, 20, 2);
-    put(out, 0, 2);
-    put(out, method, 2);
-    put(out, 0, 2);
-    put(out, 0x21, 2);
-    put(out, crc, 4);
-    put(out, packed.size(), 4);
-    put(out, data.size(), 4);
-    put(out, file.size(), 2);
-    put(out, 0, 2);
+    put_entry(out);
     out += file;
     out += packed;
     put(central, kCentralSig, 4);
-    put(central, 0x0314, 2);
-    put(central, 20, 2);
-    put(central, 0, 2);
-    put(central, method, 2);
-    put(central, 0, 2);
-    put(central, 0x21, 2);
-    put(central, crc, 4);
-    put(central, packed.size(), 4);
-    put(central, data.size(), 4);
-    put(central, file.size(), 2);
-    put(central, 0, 2);
+    put(central, 0x0314, 2);  // made by: Unix, 2.0
+    put_entry(central);
     put(central, 0, 2);
     put(central, 0, 2);
     put(central, 0, 2);

@@ -32,16 +32,6 @@ struct PyValue::Opaque {
   PyValue value;          // Type::Array: the array, or an object array's payload
 };
 
-namespace {
-
-constexpr int kMaxDepth = 200;  // nesting of containers in one value
-
-std::string in_quotes(const std::string& source) { return "'" + source + "'"; }
-
-const std::string kUnnamed = "value";
-
-// ---- UTF-8 -------------------------------------------------------------------------------------
-
 void append_utf8(std::string& out, uint32_t cp) {
   if (cp < 0x80) {
     out.push_back(static_cast<char>(cp));
@@ -59,6 +49,15 @@ void append_utf8(std::string& out, uint32_t cp) {
     out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
   }
 }
+
+namespace {
+
+constexpr int kMaxDepth = 200;  // nesting of containers in one value
+
+std::string in_quotes(const std::string& source) { return "'" + source + "'"; }
+
+const std::string kUnnamed = "value";
+
 
 // Latin-1 bytes of UTF-8 text whose code points are all below 256; false otherwise.
 bool utf8_to_latin1(const std::string& text, std::string& out) {

@@ -110,6 +110,8 @@ class PyValue {
 // (a file name, or "file.npz/member.npy"). The result holds no Object values: numpy arrays come
 // back as Array, 0-d object arrays as their element, n-d object arrays as nested lists.
 PyValue parse_pickle(const std::string& bytes, const std::string& source);
+// Appends the UTF-8 bytes of code point `cp` (at most U+10FFFF) to `out` (str values are UTF-8).
+void append_utf8(std::string& out, uint32_t cp);
 PyValue load_pickle(const std::string& path);  // a `.pkl` file
 
 // Pickles `value` in protocol 2 as Python 3 and numpy write it (arrays through
