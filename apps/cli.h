@@ -33,6 +33,8 @@ int run_selected(GlobalOptions& global);
 
 // `hoigpt data synth` (cmd_synth.cpp), added under the `data` group by cmd_data.cpp.
 void register_data_synth(CLI::App& data, GlobalOptions& global);
+// `data import …` / `data export …` (cmd_import.cpp).
+void register_data_import(CLI::App& data, GlobalOptions& global);
 
 // `hoigpt lm train-spm|tokenize|detokenize` (cmd_lm_text.cpp), added under the `lm` group by cmd_lm.cpp.
 void register_lm_text(CLI::App& lm, GlobalOptions& global);

@@ -293,6 +293,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->check(CLI::PositiveNumber);
   show->callback([sh, &g] { g.action = [sh] { return run_show(*sh); }; });
   register_data_synth(*data, g);
+  register_data_import(*data, g);
 });
 
 }  // namespace

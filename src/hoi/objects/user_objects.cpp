@@ -143,9 +143,12 @@ ImportResult import_object(const ImportOptions& o) {
     d.parts.push_back({part, std::move(m), {}});
     r.parts.push_back(info);
   }
+  r.file_rotation = to_canonical;
+  r.file_offset = to_canonical * (o.pivot * (rigid ? 0.f : -o.scale));
   if (rigid) {
     const Vec3f centre = geometry::bounds(d.parts[0].mesh.vertices).center();
     for (auto& v : d.parts[0].mesh.vertices) v = v - centre;
+    r.file_offset = r.file_offset - centre;
   } else {
     d.articulation_range = o.range;
     d.rest_rotation = up * hinge.transposed();

@@ -46,6 +46,10 @@ struct ImportResult {
   std::vector<ImportedPart> parts;              // bottom, then top when articulated
   std::vector<std::string> warnings;            // holes, flipped faces, a size that suggests other units
   std::map<std::string, std::string> metadata;  // what save_user_object records of the sources
+  // Where the files' points went: canonical = file_rotation (scale p) + file_offset (metres), so
+  // importers can carry poses given for the files' frame over to the canonical one.
+  geometry::Mat3f file_rotation;
+  geometry::Vec3f file_offset{0, 0, 0};
 };
 
 // Reads the mesh files, moves them into the canonical frame (rigid: centred on the bounding box,

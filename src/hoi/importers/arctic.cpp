@@ -1,0 +1,484 @@
+#include "hoi/importers/arctic.h"
+
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "hoi/core/error.h"
+#include "hoi/core/files.h"
+#include "hoi/core/json_file.h"
+#include "hoi/core/progress.h"
+#include "hoi/data/dataset.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/importers/mano_params.h"
+#include "hoi/importers/world_frame.h"
+#include "hoi/io/npy.h"
+#include "hoi/io/pickle.h"
+#include "hoi/measure/contact.h"
+#include "hoi/objects/library.h"
+#include "hoi/objects/user_objects.h"
+
+namespace hoi::importers {
+
+namespace fs = std::filesystem;
+namespace geo = hoi::geometry;
+
+namespace {
+
+// One sequence of the release.
+struct SeqFile {
+  std::string subject, name, object, action;  // "s01", "box_grab_01", "box", "grab"
+  fs::path mano, object_npy;
+  std::string key() const { return subject + "/" + name; }
+};
+
+// The folder holding raw_seqs/ and meta/: ROOT itself, or ROOT/arctic_data/data, or ROOT/data.
+fs::path find_root(const std::string& root) {
+  std::error_code ec;
+  for (const fs::path& p : {fs::path(root), fs::path(root) / "arctic_data" / "data", fs::path(root) / "data"})
+    if (fs::is_directory(p / "raw_seqs", ec)) return p;
+  throw Error("data import arctic: '" + root +
+              "' holds no raw_seqs/ folder (nor arctic_data/data/raw_seqs/); give --root the release's data "
+              "folder, where raw_seqs/ and meta/ are (unzip the MoCap and meta downloads there)");
+}
+
+std::vector<SeqFile> list_sequences(const fs::path& root, const std::vector<std::string>& subjects) {
+  std::vector<SeqFile> out;
+  std::vector<fs::path> dirs;
+  for (const auto& e : fs::directory_iterator(root / "raw_seqs"))
+    if (e.is_directory()) dirs.push_back(e.path());
+  std::sort(dirs.begin(), dirs.end());
+  std::set<std::string> wanted(subjects.begin(), subjects.end()), found;
+  const std::string suffix = ".mano.npy";
+  for (const auto& dir : dirs) {
+    const std::string subject = dir.filename().string();
+    if (!wanted.empty() && !wanted.count(subject)) continue;
+    found.insert(subject);
+    std::vector<fs::path> files;
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const auto f = e.path().filename().string();
+      if (e.is_regular_file() && f.size() > suffix.size() && f.compare(f.size() - suffix.size(), suffix.size(), suffix) == 0)
+        files.push_back(e.path());
+    }
+    std::sort(files.begin(), files.end());
+    for (const auto& f : files) {
+      SeqFile s;
+      s.subject = subject;
+      const auto file = f.filename().string();
+      s.name = file.substr(0, file.size() - suffix.size());
+      const auto last = s.name.rfind('_');
+      const auto second = last == std::string::npos || last == 0 ? std::string::npos : s.name.rfind('_', last - 1);
+      check(second != std::string::npos && second > 0,
+            "'" + f.string() + "': the name is not <object>_<action>_<NN> as ARCTIC names its sequences");
+      s.object = s.name.substr(0, second);
+      s.action = s.name.substr(second + 1, last - second - 1);
+      s.mano = f;
+      s.object_npy = dir / (s.name + ".object.npy");
+      check(fs::exists(s.object_npy), "'" + s.object_npy.string() + "' is missing (every " + suffix +
+                                          " needs its .object.npy next to it); unzip the MoCap download again");
+      out.push_back(std::move(s));
+    }
+  }
+  for (const auto& s : wanted)
+    check(found.count(s), "data import arctic: no subject folder raw_seqs/" + s + " under '" + root.string() + "'");
+  return out;
+}
+
+// The object track [T, 7] (articulation, axis-angle, translation in mm) as float32.
+torch::Tensor read_object_track(const fs::path& path) {
+  auto t = io::load_npy_tensor(path.string());
+  check(t.dim() == 2 && t.size(1) == 7 && t.size(0) > 1,
+        "'" + path.string() + "' has shape " + c10::str(t.sizes()) +
+            ", expected [frames, 7] (articulation, axis-angle rotation, translation in mm)");
+  t = t.to(torch::kFloat);
+  check(t.isfinite().all().item<bool>(), "'" + path.string() + "' holds NaN or infinite values");
+  return t.contiguous();
+}
+
+ManoParams read_hand(const io::PyValue& dict, const std::string& side, const std::string& source) {
+  const auto* h = dict.find(side);
+  check(h != nullptr && h->is_dict(), source + ": no '" + side + "' dict (ARCTIC's .mano.npy holds 'right' and "
+                                                   "'left', each with rot, pose, trans and shape)");
+  auto get = [&](const char* key) {
+    const auto* v = h->find(key);
+    check(v != nullptr && v->is_array(), source + "['" + side + "']: no '" + key + "' array");
+    return v->tensor().to(torch::kFloat);
+  };
+  return {get("rot"), get("pose"), get("trans"), get("shape")};
+}
+
+std::string display_name(const std::string& object) {
+  static const std::map<std::string, std::string> names = {{"capsulemachine", "capsule machine"},
+                                                           {"espressomachine", "espresso machine"},
+                                                           {"waffleiron", "waffle iron"},
+                                                           {"ketchup", "ketchup bottle"},
+                                                           {"waterbottle", "water bottle"},
+                                                           {"wineglass", "wine glass"},
+                                                           {"fryingpan", "frying pan"},
+                                                           {"stanfordbunny", "bunny"},
+                                                           {"lightbulb", "light bulb"}};
+  auto it = names.find(object);
+  return it == names.end() ? object : it->second;
+}
+
+// Three paraphrases for an action of the release, naming the hands measured in contact.
+std::vector<std::string> captions_for(const std::string& action, const std::string& object, bool left, bool right) {
+  const bool one = left != right;
+  const std::string who = left && right ? "Both hands" : left ? "The left hand" : right ? "The right hand" : "The hands";
+  auto v = [&](const std::string& verb) { return one ? verb + "s" : verb; };
+  const std::string o = display_name(object);
+  if (action == "use")
+    return {who + " " + v("open") + " and " + v("close") + " the " + o + ".",
+            who + " " + v("use") + " the " + o + ", moving its top part back and forth.",
+            who + " " + v("operate") + " the " + o + ", opening it and closing it again."};
+  if (action == "grab")
+    return {who + " " + v("pick") + " up the " + o + " and " + v("move") + " it around.",
+            who + " " + v("lift") + " the " + o + ", " + v("turn") + " it in the air and " + v("put") + " it down.",
+            who + " " + v("grab") + " the " + o + " and " + v("hold") + " it up."};
+  return {who + " " + v("handle") + " the " + o + " (" + action + ").", who + " " + v("work") + " with the " + o + ".",
+          who + " " + v("interact") + " with the " + o + "."};
+}
+
+torch::Tensor mat_tensor(const geo::Mat3f& m) {
+  auto t = torch::empty({3, 3});
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) t[i][j] = m.m[i][j];
+  return t;
+}
+
+// The sequence's split from the split file's lists.
+struct Splits {
+  std::map<std::string, std::string> of;  // "s05/box_use_01" or "s05" -> split
+  std::string split(const SeqFile& s) const {
+    if (auto it = of.find(s.key()); it != of.end()) return it->second;
+    if (auto it = of.find(s.subject); it != of.end()) return it->second;
+    return "train";
+  }
+};
+
+Splits read_splits(const std::string& path) {
+  Splits s;
+  if (path.empty()) return s;
+  const auto j = read_json_file(path);
+  check(j.is_object(), "'" + path + "': a split file is a JSON object {\"train\": [...], \"val\": [...], \"test\": [...]}");
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    check(it.key() == "train" || it.key() == "val" || it.key() == "test",
+          "'" + path + "': unknown split '" + it.key() + "'; use train, val and test");
+    check(it->is_array(), "'" + path + "': '" + it.key() + "' must be a list of \"sNN/<sequence>\" or \"sNN\" names");
+    for (const auto& e : *it) {
+      check(e.is_string(), "'" + path + "': '" + it.key() + "' holds a non-string entry");
+      s.of[e.get<std::string>()] = it.key();
+    }
+  }
+  return s;
+}
+
+// Per-frame velocity of a track [T, ...] (central differences, one-sided at the ends), per frame.
+torch::Tensor frame_velocity(const torch::Tensor& x) {
+  const int64_t T = x.size(0);
+  if (T == 1) return torch::zeros_like(x);
+  auto v = torch::empty_like(x);
+  v.narrow(0, 0, 1).copy_(x.narrow(0, 1, 1) - x.narrow(0, 0, 1));
+  v.narrow(0, T - 1, 1).copy_(x.narrow(0, T - 1, 1) - x.narrow(0, T - 2, 1));
+  if (T > 2) v.narrow(0, 1, T - 2).copy_((x.narrow(0, 2, T - 2) - x.narrow(0, 0, T - 2)) * 0.5);
+  return v;
+}
+
+// Body-frame angular velocity per frame of rotations [T, n, 3, 3] (axis-angle per frame).
+torch::Tensor frame_angular_velocity(const torch::Tensor& R) {
+  const int64_t T = R.size(0);
+  if (T == 1) return torch::zeros({T, R.size(1), 3});
+  auto rel = [&](int64_t a, int64_t b, int64_t n) {  // log(R_a^T R_b) for n frames
+    return geo::matrix_to_axis_angle(torch::matmul(R.narrow(0, a, n).transpose(-1, -2), R.narrow(0, b, n)));
+  };
+  auto w = torch::empty({T, R.size(1), 3});
+  w.narrow(0, 0, 1).copy_(rel(0, 1, 1));
+  w.narrow(0, T - 1, 1).copy_(rel(T - 2, T - 1, 1));
+  if (T > 2) w.narrow(0, 1, T - 2).copy_((rel(1, 2, T - 2) - rel(1, 0, T - 2)) * 0.5);
+  return w;
+}
+
+// 20-fps samples -> 30 fps: sample j sits at 2j/3 frames; it is its nearest frame k moved by
+// (2j/3 - k) frames of that frame's velocity. Odd frames fall midway between two samples whose
+// offsets cancel, so a linear / slerp 30 -> 20 fps resampling returns every frame.
+struct Upsample {
+  std::vector<int64_t> nearest;
+  std::vector<float> offset;  // in 20-fps frames: 0 or +-1/3
+  explicit Upsample(int64_t T) {
+    const int64_t M = static_cast<int64_t>(std::ceil(1.5 * static_cast<double>(T - 1) - 1e-9)) + 1;
+    for (int64_t j = 0; j < M; ++j) {
+      const double u = 2.0 * static_cast<double>(j) / 3.0;
+      const int64_t k = std::min<int64_t>(T - 1, static_cast<int64_t>(std::llround(u)));
+      nearest.push_back(k);
+      offset.push_back(static_cast<float>(u - static_cast<double>(k)));
+    }
+  }
+  torch::Tensor index() const { return torch::tensor(nearest, torch::kLong); }
+  torch::Tensor shift() const { return torch::tensor(offset, torch::kFloat); }
+  torch::Tensor linear(const torch::Tensor& x) const {  // [T, ...]
+    auto v = frame_velocity(x).index_select(0, index()), base = x.index_select(0, index());
+    auto s = shift();
+    for (int64_t d = 1; d < x.dim(); ++d) s = s.unsqueeze(-1);
+    return (base + v * s).contiguous();
+  }
+  torch::Tensor rotation(const torch::Tensor& R) const {  // [T, n, 3, 3]
+    auto w = frame_angular_velocity(R).index_select(0, index()) * shift().view({-1, 1, 1});
+    return torch::matmul(R.index_select(0, index()), geo::axis_angle_to_matrix(w)).contiguous();
+  }
+};
+
+void write_obj(const fs::path& path, const geo::TriMesh& mesh, float scale) {
+  std::ostringstream out;
+  out << std::setprecision(9) << "# written by hoigpt data export arctic (millimetres)\n";
+  for (const auto& v : mesh.vertices) out << "v " << v.x * scale << ' ' << v.y * scale << ' ' << v.z * scale << '\n';
+  for (const auto& f : mesh.faces) out << "f " << f[0] + 1 << ' ' << f[1] + 1 << ' ' << f[2] + 1 << '\n';
+  write_file_atomic(path.string(), out.str());
+}
+
+}  // namespace
+
+ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log) {
+  check(!o.out.empty(), "data import arctic: --out DATASET is required");
+  check(o.fps > 0 && std::isfinite(o.fps), "data import arctic: --fps must be positive");
+  std::error_code ec;
+  check(!fs::exists(fs::path(o.out) / "manifest.jsonl", ec),
+        "data import arctic: '" + o.out + "' already holds a dataset; choose another --out or remove it");
+  const fs::path root = find_root(o.root);
+  auto files = list_sequences(root, o.subjects);
+  check(!files.empty(), "data import arctic: no *.mano.npy under '" + (root / "raw_seqs").string() + "'");
+  if (o.max_sequences > 0 && static_cast<int64_t>(files.size()) > o.max_sequences) files.resize(o.max_sequences);
+  const Splits splits = read_splits(o.split_file);
+  ArcticImportReport report;
+
+  // Object tracks first: they fix the up axis and the objects' articulation ranges.
+  std::vector<torch::Tensor> tracks;
+  for (const auto& f : files) tracks.push_back(read_object_track(f.object_npy));
+  std::vector<torch::Tensor> positions;
+  for (const auto& t : tracks) positions.push_back(t.narrow(1, 4, 3) / 1000.0);
+  if (o.up == "auto") {
+    const auto est = estimate_up_axis(positions);
+    report.up = est.axis;
+    log << "data import arctic: up axis " << est.axis << " (estimated from how the objects are lifted; scores "
+        << est.scores << "); pass --up to override\n";
+  } else {
+    report.up = o.up;
+  }
+  const torch::Tensor W = up_rotation(report.up, "--up");  // release world -> z up
+
+  const auto mano = ManoConversion::load(o.mano_dir);
+  if (!mano.exact())
+    report.warnings.push_back(
+        "no --mano: wrists use MANO's mean-shape J_0 (a few mm off for other shapes) and the finger poses lack "
+        "MANO's hands_mean, which ARCTIC's fits (flat_hand_mean=False) are relative to, so fingers are "
+        "approximate; pass --mano DIR with MANO_RIGHT/LEFT.safetensors for exact hands");
+
+  // The objects, from the release's meshes.
+  fs::create_directories(fs::path(o.out) / "objects");
+  struct Imported {
+    std::shared_ptr<const objects::Object> object;
+    torch::Tensor F, offset;  // canonical = F (file metres) + offset
+  };
+  std::map<std::string, Imported> imported;
+  for (size_t i = 0; i < files.size(); ++i) {
+    const auto& name = files[i].object;
+    if (imported.count(name)) continue;
+    const fs::path dir = root / "meta" / "object_vtemplates" / name;
+    objects::ImportOptions io;
+    io.name = "arctic_" + name;
+    io.scale = 0.001f;
+    io.axis = "z";
+    if (fs::exists(dir / "top.obj") && fs::exists(dir / "bottom.obj")) {
+      io.top = (dir / "top.obj").string();
+      io.bottom = (dir / "bottom.obj").string();
+    } else {
+      check(fs::exists(dir / "mesh.obj"), "'" + dir.string() + "' holds neither top.obj + bottom.obj nor mesh.obj; "
+                                          "unzip the release's meta download (meta/object_vtemplates/)");
+      io.mesh = (dir / "mesh.obj").string();
+    }
+    float lo = 0, hi = 0;
+    for (size_t k = 0; k < files.size(); ++k)
+      if (files[k].object == name) {
+        lo = std::min(lo, tracks[k].select(1, 0).min().item<float>());
+        hi = std::max(hi, tracks[k].select(1, 0).max().item<float>());
+      }
+    io.range = {lo - 0.02f, std::max(hi + 0.02f, lo + 0.1f)};
+    // Up at rest: the object's axis that points up in its first frame.
+    auto R0 = torch::matmul(W, geo::axis_angle_to_matrix(tracks[i][0].narrow(0, 1, 3)));
+    io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
+    io.description = "ARCTIC's " + display_name(name) + " (meta/object_vtemplates/" + name + ")";
+    auto result = objects::import_object(io);
+    for (const auto& w : result.warnings) report.warnings.push_back(w);
+    objects::save_user_object((fs::path(o.out) / "objects" / (io.name + ".safetensors")).string(), *result.object,
+                              result.metadata);
+    Imported im{result.object, mat_tensor(result.file_rotation),
+                torch::tensor({result.file_offset.x, result.file_offset.y, result.file_offset.z})};
+    imported.emplace(name, std::move(im));
+    report.objects.push_back(io.name);
+  }
+
+  auto left_model = mano.exact() ? hand::load_hand_model("mano", Side::kLeft, (fs::path(o.mano_dir) / "MANO_LEFT.safetensors").string())
+                                 : hand::load_hand_model("webxr", Side::kLeft);
+  auto right_model = mano.exact() ? hand::load_hand_model("mano", Side::kRight, (fs::path(o.mano_dir) / "MANO_RIGHT.safetensors").string())
+                                  : hand::load_hand_model("webxr", Side::kRight);
+
+  data::DatasetWriter writer(o.out);
+  std::map<std::string, int64_t> per_split;
+  Progress progress("data import arctic", static_cast<int64_t>(files.size()), "sequences", &log);
+  for (size_t i = 0; i < files.size(); ++i) {
+    const auto& f = files[i];
+    const auto& im = imported.at(f.object);
+    const auto source = "'" + f.mano.string() + "'";
+    const auto dict = io::load_npy(f.mano.string());
+    check(dict.is_dict(), source + " does not hold a dict (ARCTIC's .mano.npy is a pickled dict of 'right' and 'left')");
+    const auto& track = tracks[i];
+    const int64_t T = track.size(0);
+    HandTrack hands[2];
+    for (Side s : {Side::kLeft, Side::kRight}) {
+      const std::string key = s == Side::kLeft ? "left" : "right";
+      auto p = read_hand(dict, key, source);
+      check(p.rot.dim() == 2 && p.rot.size(0) == T, source + "['" + key + "']: " +
+                                                        std::to_string(p.rot.dim() == 2 ? p.rot.size(0) : 0) +
+                                                        " frames, but the .object.npy has " + std::to_string(T));
+      auto h = hand_from_mano(p, s, mano, /*add_hands_mean=*/true, source + "['" + key + "']");
+      h.rotations.select(1, 0).copy_(torch::matmul(W, h.rotations.select(1, 0)));
+      h.wrist = torch::matmul(h.wrist, W.transpose(0, 1));
+      hands[s == Side::kLeft ? 0 : 1] = h;
+    }
+    // The object: release pose of the files' frame, carried to the canonical frame, then turned.
+    auto angle = track.select(1, 0).contiguous();
+    auto Ra = geo::axis_angle_to_matrix(track.narrow(1, 1, 3));
+    auto ta = track.narrow(1, 4, 3) / 1000.0;
+    auto RaFt = torch::matmul(Ra, im.F.transpose(0, 1));
+    auto R = torch::matmul(W, RaFt).contiguous();
+    auto t = torch::matmul(ta - torch::matmul(RaFt, im.offset), W.transpose(0, 1)).contiguous();
+    // The support plane: the lowest point the object reaches.
+    const double floor = lowest_point(*im.object, angle, R, t);
+    auto lift = torch::tensor({0.f, 0.f, static_cast<float>(-floor)});
+    t = t + lift;
+    for (auto& h : hands) h.wrist = h.wrist + lift;
+    auto seq = data::HoiSequence::from_components(hands[0].rotations, hands[0].wrist, hands[1].rotations,
+                                                  hands[1].wrist, angle, R, t, im.object->name(), o.fps)
+                   .resampled(20.0);
+    seq.validate(source);
+    // Contact, as the data engine measures it.
+    auto posed = measure::pose_sequence(seq, *left_model, *right_model);
+    auto m = measure::measure_frames(posed, *im.object);
+    const bool left = m.contact[0].any().item<bool>(), right = m.contact[1].any().item<bool>();
+    data::SequenceInfo info;
+    info.id = f.subject + "_" + f.name;
+    info.split = splits.split(f);
+    info.captions = captions_for(f.action, f.object, left, right);
+    data::ActionSpan span;
+    span.name = f.action;
+    if (left) span.hands.push_back("left");
+    if (right) span.hands.push_back("right");
+    span.start = 0;
+    span.end = seq.n_frames();
+    info.actions.push_back(span);
+    info.contact_left = left;
+    info.contact_right = right;
+    info.extra["source"] = "arctic";
+    info.extra["arctic_sequence"] = f.key();
+    info.extra["subject"] = f.subject;
+    writer.add(info, seq);
+    ++per_split[info.split];
+    progress.advance(1, f.key());
+  }
+  progress.finish();
+  writer.finish();
+  report.sequences = static_cast<int64_t>(files.size());
+  for (const auto& [k, n] : per_split) report.splits.emplace_back(k, n);
+  return report;
+}
+
+ArcticExportReport export_arctic(const ArcticExportOptions& o, std::ostream& log) {
+  check(!o.out.empty(), "data export arctic: --out ROOT is required");
+  check(!o.subject.empty() && o.subject.find('/') == std::string::npos,
+        "data export arctic: --subject must be a folder name such as s01");
+  objects::ObjectLibrary library(objects::dataset_library_options(o.data));
+  const std::set<std::string> known(library.names().begin(), library.names().end());
+  const auto ds = data::Dataset::open(o.data, known);
+  std::vector<data::SequenceInfo> infos;
+  if (o.ids.empty()) {
+    infos = ds.sequences();
+  } else {
+    for (const auto& id : o.ids) infos.push_back(ds.info(id));
+  }
+  check(!infos.empty(), "data export arctic: '" + o.data + "' has no sequences to write");
+  const torch::Tensor E = up_rotation(o.up, "--up").transpose(0, 1);  // z up -> the written world
+  const auto mano = ManoConversion::load(o.mano_dir);
+  const fs::path root(o.out), seqs = root / "raw_seqs" / o.subject;
+  fs::create_directories(seqs);
+  fs::create_directories(root / "splits_json");
+  std::map<std::string, int> counters;
+  std::set<std::string> written_objects;
+  nlohmann::json split_lists = {{"train", nlohmann::json::array()}, {"val", nlohmann::json::array()},
+                                {"test", nlohmann::json::array()}};
+  ArcticExportReport report;
+  Progress progress("data export arctic", static_cast<int64_t>(infos.size()), "sequences", &log);
+  for (const auto& info : infos) {
+    const auto seq = ds.load(info.id);
+    const auto object = library.get(seq.object);
+    check(seq.object.find('_') == std::string::npos,
+          "data export arctic: object '" + seq.object + "' has '_' in its name, which ARCTIC's <object>_<action>_NN "
+          "file names cannot hold; import it again under another name");
+    const int64_t T = seq.n_frames();
+    const Upsample up(T);
+    auto origin = seq.origin.defined() ? seq.origin.to(torch::kFloat) : torch::zeros({3});
+    auto angle = up.linear(seq.object_articulation().contiguous());
+    auto R = torch::matmul(E, up.rotation(seq.object_rotation().unsqueeze(1)).squeeze(1));
+    auto t = torch::matmul(up.linear(seq.object_translation().contiguous() + origin), E.transpose(0, 1));
+    const bool moves_top = object->articulated() && (seq.object_articulation().max() - seq.object_articulation().min()).item<float>() > 0.1f;
+    const std::string action = moves_top ? "use" : "grab";
+    char num[8];
+    std::snprintf(num, sizeof num, "%02d", ++counters[seq.object + "_" + action]);
+    const std::string name = seq.object + "_" + action + "_" + num;
+    auto dict = io::PyValue::dict();
+    for (Side s : {Side::kRight, Side::kLeft}) {
+      HandTrack h;
+      h.rotations = up.rotation(seq.hand_rotations(s).contiguous());
+      h.rotations.select(1, 0).copy_(torch::matmul(E, h.rotations.select(1, 0)));
+      h.wrist = torch::matmul(up.linear(seq.hand_translation(s).contiguous() + origin), E.transpose(0, 1));
+      const auto p = mano_from_hand(h, s, mano, /*subtract_hands_mean=*/true, torch::zeros({10}));
+      auto hd = io::PyValue::dict();
+      hd.set("rot", io::PyValue::array(p.rot));
+      hd.set("pose", io::PyValue::array(p.pose));
+      hd.set("trans", io::PyValue::array(p.trans));
+      hd.set("shape", io::PyValue::array(p.shape));
+      hd.set("fitting_err", io::PyValue::array(torch::zeros({p.rot.size(0)})));
+      dict.set(s == Side::kLeft ? "left" : "right", hd);
+    }
+    io::save_npy_object((seqs / (name + ".mano.npy")).string(), dict);
+    auto track = torch::cat({angle.unsqueeze(1), geo::matrix_to_axis_angle(R), t * 1000.0}, 1);
+    io::save_npy((seqs / (name + ".object.npy")).string(), track.contiguous());
+    if (written_objects.insert(seq.object).second) {
+      const fs::path dir = root / "meta" / "object_vtemplates" / seq.object;
+      fs::create_directories(dir);
+      const auto& parts = object->parts();
+      if (object->articulated()) {
+        write_obj(dir / "bottom.obj", parts[static_cast<size_t>(object->part_index("bottom"))].mesh, 1000.f);
+        write_obj(dir / "top.obj", parts[static_cast<size_t>(object->part_index("top"))].mesh, 1000.f);
+      } else {
+        write_obj(dir / "mesh.obj", parts.front().mesh, 1000.f);
+      }
+    }
+    const std::string key = o.subject + "/" + name;
+    split_lists[info.split == "val" || info.split == "test" ? info.split : "train"].push_back(key);
+    report.names.emplace_back(info.id, key);
+    progress.advance(1, key);
+  }
+  progress.finish();
+  write_file_atomic((root / "splits_json" / "protocol_hoigpt.json").string(), split_lists.dump(2) + "\n");
+  return report;
+}
+
+}  // namespace hoi::importers

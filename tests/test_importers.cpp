@@ -1,0 +1,224 @@
+// Captured data sets in and out: MANO parameters <-> hands, the world frame, and a synthetic data
+// set written in ARCTIC's layout and imported back.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "hoi/core/files.h"
+#include "hoi/data/dataset.h"
+#include "hoi/geometry/mesh_file.h"
+#include "hoi/geometry/rotation.h"
+#include "hoi/importers/arctic.h"
+#include "hoi/importers/mano_params.h"
+#include "hoi/importers/world_frame.h"
+#include "hoi/io/npy.h"
+#include "hoi/io/pickle.h"
+#include "hoi/objects/library.h"
+#include "test_support.h"
+
+namespace fs = std::filesystem;
+namespace geo = hoi::geometry;
+using namespace hoi;
+using hoi::test_support::message_of;
+
+namespace {
+
+torch::Tensor rot_axis(const torch::Tensor& angle, int axis) {  // [T] -> [T, 3, 3]
+  auto aa = torch::zeros({angle.size(0), 3});
+  aa.select(1, axis).copy_(angle);
+  return geo::axis_angle_to_matrix(aa);
+}
+
+// An object lifted off the table and turned, two hands reaching for it with moving fingers:
+// `T` frames at 20 fps, the object resting at first (lowest point on z = 0).
+data::HoiSequence lifted(const objects::Object& object, int64_t T, float phase) {
+  auto s = torch::arange(T, torch::kFloat) / static_cast<float>(T - 1);  // 0..1
+  auto ease = s * s * (3 - 2 * s);
+  auto angle = object.articulated() ? 0.9f * ease : torch::zeros({T});
+  geo::Mat3f rest = object.rest_rotation();
+  auto R0 = torch::empty({3, 3});
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) R0[i][j] = rest.m[i][j];
+  auto R = torch::matmul(rot_axis(0.6f * ease + phase, 2), R0.expand({T, 3, 3}));
+  auto t = torch::stack({0.1f * ease, -0.05f * ease, object.rest_height() + 0.15f * ease}, 1);
+  auto hand_rot = [&](float sign) {
+    auto aa = torch::zeros({T, 16, 3});
+    aa.select(1, 0).select(1, 0).copy_(sign * (0.3f + 0.5f * s));
+    aa.select(1, 0).select(1, 2).copy_(0.2f * torch::sin(6 * s + phase));
+    for (int j = 1; j < 16; ++j) aa.select(1, j).select(1, 2).copy_(0.4f * ease + 0.02f * j);
+    return geo::axis_angle_to_matrix(aa);
+  };
+  auto lt = t + torch::stack({-0.12f + 0.02f * torch::sin(5 * s), torch::zeros({T}), 0.05f * torch::ones({T})}, 1);
+  auto rt = t + torch::stack({0.12f * torch::ones({T}), 0.01f * torch::cos(4 * s), 0.06f * torch::ones({T})}, 1);
+  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, angle, R, t, object.name(), 20.0);
+}
+
+// The angle between rotations [.., 3, 3] in degrees.
+torch::Tensor angle_deg(const torch::Tensor& A, const torch::Tensor& B) {
+  auto c = (torch::matmul(A.transpose(-1, -2), B).diagonal(0, -2, -1).sum(-1) - 1) / 2;
+  return torch::acos(c.clamp(-1, 1)) * (180.0 / M_PI);
+}
+
+torch::Tensor world(const data::HoiSequence& s, const torch::Tensor& t) { return t + s.origin.to(torch::kFloat); }
+
+}  // namespace
+
+TEST(Mano, ParametersRoundTripThroughHands) {
+  const auto mano = importers::ManoConversion::load("");
+  EXPECT_FALSE(mano.exact());
+  const int64_t T = 5;
+  importers::ManoParams p{torch::randn({T, 3}) * 0.5, torch::randn({T, 45}) * 0.3, torch::randn({T, 3}) * 0.2,
+                          torch::zeros({10})};
+  auto h = importers::hand_from_mano(p, Side::kRight, mano, true, "test");
+  // MANO's wrist: trans + J_0 (mean shape).
+  EXPECT_TRUE(torch::allclose(h.wrist - p.trans, importers::mean_shape_rest_wrist(Side::kRight).expand({T, 3})));
+  auto back = importers::mano_from_hand(h, Side::kRight, mano, true, torch::zeros({10}));
+  EXPECT_LT((back.trans - p.trans).abs().max().item<float>(), 1e-6);
+  auto R1 = geo::axis_angle_to_matrix(back.pose.view({T, 15, 3})), R0 = geo::axis_angle_to_matrix(p.pose.view({T, 15, 3}));
+  EXPECT_LT((R1 - R0).abs().max().item<float>(), 1e-4);
+  // Bad shapes name the array.
+  importers::ManoParams bad = p;
+  bad.pose = torch::zeros({T, 44});
+  EXPECT_NE(message_of([&] { importers::hand_from_mano(bad, Side::kRight, mano, true, "x.mano.npy['right']"); })
+                .find("x.mano.npy['right']: 'pose' has shape"),
+            std::string::npos);
+  EXPECT_NE(message_of([] { importers::ManoConversion::load("/nonexistent-mano"); }).find("is not a folder"),
+            std::string::npos);
+}
+
+TEST(WorldFrame, UpRotationsAndTheLiftEstimate) {
+  for (const std::string a : {"x", "-x", "y", "-y", "z", "-z"}) {
+    auto R = importers::up_rotation(a, "--up");
+    EXPECT_NEAR(torch::det(R).item<float>(), 1.f, 1e-6) << a;
+    auto v = torch::zeros({3});
+    v[a.back() - 'x'] = a[0] == '-' ? -1.f : 1.f;
+    EXPECT_TRUE(torch::allclose(R.matmul(v), torch::tensor({0.f, 0.f, 1.f}))) << a;
+    EXPECT_EQ(importers::nearest_axis_name(v), a);
+  }
+  EXPECT_NE(message_of([] { importers::up_rotation("up", "--up"); }).find("--up 'up' is not an axis"), std::string::npos);
+  // Objects lifted along -y, carried both ways along x and z.
+  std::vector<torch::Tensor> tracks;
+  for (int k = 0; k < 4; ++k) {
+    auto s = torch::linspace(0, 1, 50);
+    auto lift = 0.2f * torch::sin(s * M_PI);
+    tracks.push_back(torch::stack({(k % 2 ? 0.15f : -0.15f) * s, -lift, (k < 2 ? 0.1f : -0.1f) * s}, 1));
+  }
+  EXPECT_EQ(importers::estimate_up_axis(tracks).axis, "-y");
+  EXPECT_NE(message_of([] { importers::estimate_up_axis({torch::zeros({10, 3})}); }).find("pass --up"),
+            std::string::npos);
+}
+
+TEST(Arctic, ExportThenImportGivesTheSequencesBack) {
+  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
+  if (!test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`";
+  const auto src = test_support::scratch_dir("importers", "src");
+  const auto root = test_support::scratch_dir("importers", "release");
+  const auto out = test_support::scratch_dir("importers", "imported");
+  objects::ObjectLibrary library;
+  {
+    data::DatasetWriter w(src.string());
+    const std::vector<std::tuple<std::string, int64_t, std::string>> seqs = {
+        {"box", 41, "train"}, {"mug", 36, "test"}, {"box", 30, "val"}};
+    int k = 0;
+    for (const auto& [name, T, split] : seqs) {
+      data::SequenceInfo info;
+      info.id = "seq" + std::to_string(k);
+      info.split = split;
+      info.captions = {"A hand lifts the " + name + "."};
+      w.add(info, lifted(*library.get(name), T, 0.3f * static_cast<float>(k++)));
+    }
+    w.finish();
+  }
+  std::ostringstream log;
+  importers::ArcticExportOptions eo;
+  eo.data = src.string();
+  eo.out = root.string();
+  eo.subject = "s07";
+  eo.up = "-y";
+  const auto exported = importers::export_arctic(eo, log);
+  ASSERT_EQ(exported.names.size(), 3u);
+  EXPECT_EQ(exported.names[0].second, "s07/box_use_01");
+  EXPECT_EQ(exported.names[1].second, "s07/mug_grab_01");
+  EXPECT_TRUE(fs::exists(root / "raw_seqs" / "s07" / "box_use_01.object.npy"));
+  EXPECT_TRUE(fs::exists(root / "meta" / "object_vtemplates" / "box" / "top.obj"));
+  EXPECT_TRUE(fs::exists(root / "meta" / "object_vtemplates" / "mug" / "mesh.obj"));
+  // The release's layout: a pickled dict per hand, [T, 7] object tracks at 30 fps, in mm.
+  const auto mano = io::load_npy((root / "raw_seqs" / "s07" / "box_use_01.mano.npy").string());
+  EXPECT_EQ(mano.at("right").at("pose").tensor().sizes(), (std::vector<int64_t>{61, 45}));
+  const auto track = io::load_npy_tensor((root / "raw_seqs" / "s07" / "box_use_01.object.npy").string());
+  EXPECT_EQ(track.sizes(), (std::vector<int64_t>{61, 7}));
+
+  importers::ArcticImportOptions io;
+  io.root = root.string();
+  io.out = out.string();
+  io.split_file = (root / "splits_json" / "protocol_hoigpt.json").string();
+  const auto report = importers::import_arctic(io, log);
+  EXPECT_EQ(report.up, "-y") << log.str();
+  EXPECT_EQ(report.sequences, 3);
+  objects::ObjectLibrary imported(objects::dataset_library_options(out.string()));
+  const auto ds = data::Dataset::open(out.string(), {imported.names().begin(), imported.names().end()});
+  EXPECT_EQ(ds.validate_all(), 3u);
+  const auto srcds = data::Dataset::open(src.string(), {library.names().begin(), library.names().end()});
+  for (const auto& [id, key] : exported.names) {
+    const auto original = srcds.load(id);
+    const std::string new_id = key.substr(0, 3) + "_" + key.substr(4);
+    const auto& info = ds.info(new_id);
+    EXPECT_EQ(info.split, srcds.info(id).split) << key;
+    EXPECT_EQ(info.fps, 20.0);
+    EXPECT_FALSE(info.captions.empty());
+    const auto back = ds.load(new_id);
+    ASSERT_EQ(back.n_frames(), original.n_frames()) << key;
+    EXPECT_EQ(back.object, "arctic_" + original.object);
+    for (Side s : {Side::kLeft, Side::kRight}) {
+      const float mm = (world(back, back.hand_translation(s)) - world(original, original.hand_translation(s)))
+                           .norm(2, 1).max().item<float>() * 1000.f;
+      EXPECT_LT(mm, 1.f) << key << " wrist";
+      EXPECT_LT(angle_deg(back.hand_rotations(s), original.hand_rotations(s)).max().item<float>(), 1.f) << key;
+    }
+    EXPECT_LT(angle_deg(back.object_rotation(), original.object_rotation()).max().item<float>(), 1.f) << key;
+    EXPECT_LT((back.object_articulation() - original.object_articulation()).abs().max().item<float>(), 0.0175f);
+    // The object's bounding-box centre in the world (the import centres rigid meshes anew).
+    auto centre = [](const objects::Object& o) {
+      const auto c = o.canonical_bounds().center();
+      return torch::tensor({c.x, c.y, c.z});
+    };
+    auto at = [&](const data::HoiSequence& q, const objects::Object& o) {
+      return torch::matmul(q.object_rotation(), centre(o)) + world(q, q.object_translation());
+    };
+    const float obj_mm =
+        (at(back, *imported.get(back.object)) - at(original, *library.get(original.object))).norm(2, 1).max().item<float>() *
+        1000.f;
+    EXPECT_LT(obj_mm, 1.f) << key << " object";
+  }
+}
+
+TEST(Arctic, MissingTruncatedAndMisShapedFilesNameTheFile) {
+  const auto root = test_support::scratch_dir("importers", "broken");
+  std::ostringstream log;
+  importers::ArcticImportOptions io;
+  io.root = root.string();
+  io.out = (root / "out").string();
+  EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("holds no raw_seqs/"), std::string::npos);
+  const auto dir = root / "raw_seqs" / "s01";
+  fs::create_directories(dir);
+  auto dict = io::PyValue::dict();
+  io::save_npy_object((dir / "box_grab_01.mano.npy").string(), dict);
+  EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("box_grab_01.object.npy' is missing"),
+            std::string::npos);
+  io::save_npy((dir / "box_grab_01.object.npy").string(), torch::zeros({10, 6}));
+  io.up = "z";
+  EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("expected [frames, 7]"), std::string::npos);
+  // A truncated .npy names the file.
+  io::save_npy((dir / "box_grab_01.object.npy").string(), torch::zeros({10, 7}));
+  const auto bytes = read_file((dir / "box_grab_01.object.npy").string());
+  write_file_atomic((dir / "box_grab_01.object.npy").string(), bytes.substr(0, bytes.size() / 2));
+  EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("box_grab_01.object.npy"), std::string::npos);
+  // An unknown subject and a bad split file.
+  io.subjects = {"s09"};
+  EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("no subject folder raw_seqs/s09"),
+            std::string::npos);
+}
