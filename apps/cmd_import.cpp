@@ -7,8 +7,23 @@
 
 #include "apps/cli.h"
 #include "hoi/importers/arctic.h"
+#include "hoi/importers/grab.h"
 
 namespace hoi::cli {
+
+namespace {
+// The warnings, then one line: how many sequences went where, the up axis and the objects.
+template <class Report>
+int print_import(const Report& r, const std::string& out) {
+  for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
+  std::cout << "imported " << r.sequences << " sequences into " << out << " (up axis " << r.up << "; ";
+  for (size_t i = 0; i < r.splits.size(); ++i) std::cout << (i ? ", " : "") << r.splits[i].second << " " << r.splits[i].first;
+  std::cout << "); objects:";
+  for (const auto& o : r.objects) std::cout << " " << o;
+  std::cout << "\n";
+  return 0;
+}
+}  // namespace
 
 void register_data_import(CLI::App& data, GlobalOptions& g) {
   auto* imp = data.add_subcommand("import", "read a captured data set's release into a dataset folder");
@@ -29,15 +44,26 @@ void register_data_import(CLI::App& data, GlobalOptions& g) {
       ->check(CLI::NonNegativeNumber);
   arctic->callback([a, &g] {
     g.action = [a] {
-      const auto r = importers::import_arctic(*a, std::cerr);
-      for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
-      std::cout << "imported " << r.sequences << " sequences into " << a->out << " (up axis " << r.up << "; ";
-      for (size_t i = 0; i < r.splits.size(); ++i)
-        std::cout << (i ? ", " : "") << r.splits[i].second << " " << r.splits[i].first;
-      std::cout << "); objects:";
-      for (const auto& o : r.objects) std::cout << " " << o;
-      std::cout << "\n";
-      return 0;
+      return print_import(importers::import_arctic(*a, std::cerr), a->out);
+    };
+  });
+
+  auto ga = std::make_shared<importers::GrabImportOptions>();
+  auto* grab = imp->add_subcommand("grab", "GRAB's release (grab/sN/*.npz, tools/object_meshes/) -> a dataset folder at 20 fps");
+  grab->add_option("--root", ga->root, "the release folder (holding grab/ and tools/)")->required();
+  grab->add_option("--out", ga->out, "dataset folder to write")->required();
+  grab->add_option("--mano", ga->mano_dir,
+                   "folder with MANO_RIGHT/LEFT.safetensors (needed when the files hold PCA hand poses only)");
+  grab->add_option("--subjects", ga->subjects, "subject folders to read (s1 s2 …; default: all)");
+  grab->add_option("--split-file", ga->split_file,
+                   "JSON {\"train\"|\"val\"|\"test\": [\"s1/mug_pass_1\" or \"s1\", …]}; unlisted sequences are train");
+  grab->add_option("--up", ga->up, "the release world's up axis: auto, x, y, z, -x, -y or -z")->capture_default_str();
+  grab->add_option("--max-sequences", ga->max_sequences, "import at most this many (0 = all)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  grab->callback([ga, &g] {
+    g.action = [ga] {
+      return print_import(importers::import_grab(*ga, std::cerr), ga->out);
     };
   });
 

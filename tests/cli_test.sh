@@ -312,6 +312,18 @@ else
   expect_error "is a built-in object" "$BIN" objects import --name mug --mesh "$OUT/brick.obj" --out "$OUT/uobj"
   expect_error "exists; give --force" "$BIN" objects import --name clibrick --mesh "$OUT/brick.obj" --out "$OUT/uobj"
   expect_error "nothere.ply' does not exist" "$BIN" objects import --name x --mesh "$OUT/nothere.ply" --out "$OUT/uobj"
+
+  # data export arctic, then data import arctic: the synthesised set through ARCTIC's layout
+  "$BIN" data export arctic --data "$OUT/synA" --out "$OUT/arctic" --up y >/dev/null 2>&1 || fail "data export arctic"
+  ls "$OUT/arctic/raw_seqs/s01/"*.mano.npy >/dev/null 2>&1 || fail "data export arctic: no .mano.npy files"
+  imp="$("$BIN" data import arctic --root "$OUT/arctic" --out "$OUT/arcimp" \
+    --split-file "$OUT/arctic/splits_json/protocol_hoigpt.json" 2>&1)" || fail "data import arctic: $imp"
+  grep -q "imported 8 sequences" <<<"$imp" || fail "data import arctic said '$imp', want 8 sequences"
+  grep -q "up axis y" <<<"$imp" || fail "data import arctic said '$imp', want the up axis y estimated"
+  "$BIN" data validate "$OUT/arcimp" >/dev/null || fail "data validate of an imported set"
+  expect_error "already holds a dataset" "$BIN" data import arctic --root "$OUT/arctic" --out "$OUT/arcimp"
+  expect_error "holds no raw_seqs/" "$BIN" data import arctic --root "$OUT/none" --out "$OUT/arcimp2"
+  expect_error "no grab/ folder" "$BIN" data import grab --root "$OUT/none" --out "$OUT/grabimp"
 fi
 
 if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi

@@ -13,9 +13,11 @@
 #include "hoi/geometry/mesh_file.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/importers/arctic.h"
+#include "hoi/importers/grab.h"
 #include "hoi/importers/mano_params.h"
 #include "hoi/importers/world_frame.h"
 #include "hoi/io/npy.h"
+#include "hoi/io/npz.h"
 #include "hoi/io/pickle.h"
 #include "hoi/objects/library.h"
 #include "test_support.h"
@@ -35,7 +37,7 @@ torch::Tensor rot_axis(const torch::Tensor& angle, int axis) {  // [T] -> [T, 3,
 
 // An object lifted off the table and turned, two hands reaching for it with moving fingers:
 // `T` frames at 20 fps, the object resting at first (lowest point on z = 0).
-data::HoiSequence lifted(const objects::Object& object, int64_t T, float phase) {
+data::HoiSequence lifted(const objects::Object& object, int64_t T, float phase, double fps = 20.0) {
   auto s = torch::arange(T, torch::kFloat) / static_cast<float>(T - 1);  // 0..1
   auto ease = s * s * (3 - 2 * s);
   auto angle = object.articulated() ? 0.9f * ease : torch::zeros({T});
@@ -54,7 +56,7 @@ data::HoiSequence lifted(const objects::Object& object, int64_t T, float phase) 
   };
   auto lt = t + torch::stack({-0.12f + 0.02f * torch::sin(5 * s), torch::zeros({T}), 0.05f * torch::ones({T})}, 1);
   auto rt = t + torch::stack({0.12f * torch::ones({T}), 0.01f * torch::cos(4 * s), 0.06f * torch::ones({T})}, 1);
-  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, angle, R, t, object.name(), 20.0);
+  return data::HoiSequence::from_components(hand_rot(1), lt, hand_rot(-1), rt, angle, R, t, object.name(), fps);
 }
 
 // The angle between rotations [.., 3, 3] in degrees.
@@ -64,6 +66,31 @@ torch::Tensor angle_deg(const torch::Tensor& A, const torch::Tensor& B) {
 }
 
 torch::Tensor world(const data::HoiSequence& s, const torch::Tensor& t) { return t + s.origin.to(torch::kFloat); }
+
+// The world position of the object's bounding-box centre per frame (importers centre rigid meshes anew).
+torch::Tensor centre_in_world(const data::HoiSequence& q, const objects::Object& o) {
+  const auto c = o.canonical_bounds().center();
+  return torch::matmul(q.object_rotation(), torch::tensor({c.x, c.y, c.z})) + world(q, q.object_translation());
+}
+
+// Hands and object of `back` against `original`, frame by frame, in millimetres and degrees.
+void expect_same_motion(const data::HoiSequence& back, const objects::Object& back_object,
+                        const data::HoiSequence& original, const objects::Object& original_object,
+                        const std::string& what) {
+  ASSERT_EQ(back.n_frames(), original.n_frames()) << what;
+  for (Side s : {Side::kLeft, Side::kRight}) {
+    const float mm = (world(back, back.hand_translation(s)) - world(original, original.hand_translation(s)))
+                         .norm(2, 1).max().item<float>() * 1000.f;
+    EXPECT_LT(mm, 1.f) << what << " wrist";
+    EXPECT_LT(angle_deg(back.hand_rotations(s), original.hand_rotations(s)).max().item<float>(), 1.f) << what;
+  }
+  EXPECT_LT(angle_deg(back.object_rotation(), original.object_rotation()).max().item<float>(), 1.f) << what;
+  EXPECT_LT((back.object_articulation() - original.object_articulation()).abs().max().item<float>(), 0.0175f) << what;
+  const float obj_mm =
+      (centre_in_world(back, back_object) - centre_in_world(original, original_object)).norm(2, 1).max().item<float>() *
+      1000.f;
+  EXPECT_LT(obj_mm, 1.f) << what << " object";
+}
 
 }  // namespace
 
@@ -171,28 +198,8 @@ TEST(Arctic, ExportThenImportGivesTheSequencesBack) {
     EXPECT_EQ(info.fps, 20.0);
     EXPECT_FALSE(info.captions.empty());
     const auto back = ds.load(new_id);
-    ASSERT_EQ(back.n_frames(), original.n_frames()) << key;
     EXPECT_EQ(back.object, "arctic_" + original.object);
-    for (Side s : {Side::kLeft, Side::kRight}) {
-      const float mm = (world(back, back.hand_translation(s)) - world(original, original.hand_translation(s)))
-                           .norm(2, 1).max().item<float>() * 1000.f;
-      EXPECT_LT(mm, 1.f) << key << " wrist";
-      EXPECT_LT(angle_deg(back.hand_rotations(s), original.hand_rotations(s)).max().item<float>(), 1.f) << key;
-    }
-    EXPECT_LT(angle_deg(back.object_rotation(), original.object_rotation()).max().item<float>(), 1.f) << key;
-    EXPECT_LT((back.object_articulation() - original.object_articulation()).abs().max().item<float>(), 0.0175f);
-    // The object's bounding-box centre in the world (the import centres rigid meshes anew).
-    auto centre = [](const objects::Object& o) {
-      const auto c = o.canonical_bounds().center();
-      return torch::tensor({c.x, c.y, c.z});
-    };
-    auto at = [&](const data::HoiSequence& q, const objects::Object& o) {
-      return torch::matmul(q.object_rotation(), centre(o)) + world(q, q.object_translation());
-    };
-    const float obj_mm =
-        (at(back, *imported.get(back.object)) - at(original, *library.get(original.object))).norm(2, 1).max().item<float>() *
-        1000.f;
-    EXPECT_LT(obj_mm, 1.f) << key << " object";
+    expect_same_motion(back, *imported.get(back.object), original, *library.get(original.object), key);
   }
 }
 
@@ -221,4 +228,100 @@ TEST(Arctic, MissingTruncatedAndMisShapedFilesNameTheFile) {
   io.subjects = {"s09"};
   EXPECT_NE(message_of([&] { importers::import_arctic(io, log); }).find("no subject folder raw_seqs/s09"),
             std::string::npos);
+}
+
+TEST(Grab, ImportReadsTheReleaseLayoutAt120Fps) {
+  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
+  if (!test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`";
+  const auto root = test_support::scratch_dir("importers", "grab");
+  const auto out = test_support::scratch_dir("importers", "grab_imported");
+  objects::ObjectLibrary library;
+  const auto mug = library.get("mug");
+  // The mug's mesh as GRAB ships its meshes: ASCII PLY, metres, in the frame its poses refer to.
+  fs::create_directories(root / "tools" / "object_meshes" / "contact_meshes");
+  {
+    const auto& m = mug->parts().front().mesh;
+    std::ostringstream ply;
+    ply << "ply\nformat ascii 1.0\nelement vertex " << m.vertices.size()
+        << "\nproperty float x\nproperty float y\nproperty float z\nelement face " << m.faces.size()
+        << "\nproperty list uchar int vertex_indices\nend_header\n";
+    ply.precision(9);
+    for (const auto& v : m.vertices) ply << v.x << ' ' << v.y << ' ' << v.z << '\n';
+    for (const auto& f : m.faces) ply << "3 " << f[0] << ' ' << f[1] << ' ' << f[2] << '\n';
+    write_file_atomic((root / "tools" / "object_meshes" / "contact_meshes" / "mug.ply").string(), ply.str());
+  }
+  // 2 s at 120 fps in a y-up world; frames 0, 6, 12 … are the 20-fps sequence's.
+  const auto at120 = lifted(*mug, 241, 0.2f, 120.0), at20 = lifted(*mug, 41, 0.2f, 20.0);
+  const auto E = importers::up_rotation("y", "--up").transpose(0, 1);  // z up -> y up
+  auto aa = [](const torch::Tensor& R) { return geo::matrix_to_axis_angle(R).contiguous(); };
+  auto params = [](std::vector<std::pair<std::string, torch::Tensor>> kv) {
+    auto d = io::PyValue::dict();
+    for (auto& [k, v] : kv) d.set(k, io::PyValue::array(v));
+    return d;
+  };
+  std::vector<std::pair<std::string, io::PyValue>> members;
+  members.emplace_back("framerate", io::PyValue::real(120.0));
+  members.emplace_back("n_frames", io::PyValue::integer(241));
+  members.emplace_back("obj_name", io::PyValue::str("mug"));
+  members.emplace_back("motion_intent", io::PyValue::str("lift"));
+  const int64_t T = at120.n_frames();
+  for (Side s : {Side::kLeft, Side::kRight}) {
+    auto R = at120.hand_rotations(s).clone();
+    R.select(1, 0).copy_(torch::matmul(E, R.select(1, 0)));
+    auto wrist = torch::matmul(world(at120, at120.hand_translation(s)), E.transpose(0, 1));
+    auto hand = io::PyValue::dict();
+    hand.set("params", params({{"global_orient", aa(R.select(1, 0))},
+                               {"hand_pose", torch::zeros({T, 24})},
+                               {"transl", (wrist - importers::mean_shape_rest_wrist(s)).contiguous()},
+                               {"fullpose", aa(R.narrow(1, 1, 15)).reshape({T, 45})}}));
+    hand.set("vtemp", io::PyValue::str("tools/subject_meshes/male/s1_hand.ply"));
+    members.emplace_back(s == Side::kLeft ? "lhand" : "rhand", hand);
+  }
+  auto obj = io::PyValue::dict();
+  auto Ro = torch::matmul(E, at120.object_rotation());
+  obj.set("params", params({{"global_orient", aa(Ro.transpose(-1, -2))},  // GRAB: x R(aa) on rows
+                            {"transl", torch::matmul(world(at120, at120.object_translation()), E.transpose(0, 1)).contiguous()}}));
+  obj.set("object_mesh", io::PyValue::str("tools/object_meshes/contact_meshes/mug.ply"));
+  members.emplace_back("object", obj);
+  fs::create_directories(root / "grab" / "s1");
+  io::save_npz((root / "grab" / "s1" / "mug_lift_1.npz").string(), members, io::npz_deflate_available());
+
+  std::ostringstream log;
+  importers::GrabImportOptions go;
+  go.root = root.string();
+  go.out = out.string();
+  const auto report = importers::import_grab(go, log);
+  EXPECT_EQ(report.up, "y") << log.str();
+  ASSERT_EQ(report.sequences, 1);
+  objects::ObjectLibrary imported(objects::dataset_library_options(out.string()));
+  const auto ds = data::Dataset::open(out.string(), {imported.names().begin(), imported.names().end()});
+  const auto& info = ds.info("s1_mug_lift_1");
+  EXPECT_EQ(info.fps, 20.0);
+  ASSERT_FALSE(info.captions.empty());
+  EXPECT_NE(info.captions[0].find("mug"), std::string::npos) << info.captions[0];
+  const auto back = ds.load("s1_mug_lift_1");
+  EXPECT_EQ(back.object, "grab_mug");
+  expect_same_motion(back, *imported.get("grab_mug"), at20, *mug, "grab");
+  // PCA-only hands need MANO's components.
+  const auto out2 = test_support::scratch_dir("importers", "grab_pca");
+  for (auto& [k, v] : members)
+    if (k == "rhand") {
+      auto d = io::PyValue::dict();
+      d.set("params", params({{"global_orient", torch::zeros({T, 3})}, {"hand_pose", torch::zeros({T, 24})},
+                              {"transl", torch::zeros({T, 3})}}));
+      v = d;
+    }
+  io::save_npz((root / "grab" / "s1" / "mug_lift_1.npz").string(), members, false);
+  go.out = out2.string();
+  EXPECT_NE(message_of([&] { importers::import_grab(go, log); }).find("pass --mano DIR"), std::string::npos);
+}
+
+TEST(Grab, CaptionsNameTheIntentAndTheHands) {
+  auto c = importers::grab_captions("pass", "mug", false, true);
+  ASSERT_EQ(c.size(), 3u);
+  EXPECT_EQ(c[1], "The right hand passes the mug across the table.");
+  c = importers::grab_captions("lift", "alarmclock", true, true);
+  EXPECT_EQ(c[0], "Both hands lift the alarm clock off the table and put it back down.");
+  c = importers::grab_captions("squeeze", "toothpaste", true, false);
+  EXPECT_EQ(c[0], "The left hand uses the toothpaste to squeeze.");
 }

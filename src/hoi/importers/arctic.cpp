@@ -19,6 +19,7 @@
 #include "hoi/data/dataset.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/importers/common.h"
 #include "hoi/importers/mano_params.h"
 #include "hoi/importers/world_frame.h"
 #include "hoi/io/npy.h"
@@ -116,25 +117,11 @@ ManoParams read_hand(const io::PyValue& dict, const std::string& side, const std
   return {get("rot"), get("pose"), get("trans"), get("shape")};
 }
 
-std::string display_name(const std::string& object) {
-  static const std::map<std::string, std::string> names = {{"capsulemachine", "capsule machine"},
-                                                           {"espressomachine", "espresso machine"},
-                                                           {"waffleiron", "waffle iron"},
-                                                           {"ketchup", "ketchup bottle"},
-                                                           {"waterbottle", "water bottle"},
-                                                           {"wineglass", "wine glass"},
-                                                           {"fryingpan", "frying pan"},
-                                                           {"stanfordbunny", "bunny"},
-                                                           {"lightbulb", "light bulb"}};
-  auto it = names.find(object);
-  return it == names.end() ? object : it->second;
-}
-
 // Three paraphrases for an action of the release, naming the hands measured in contact.
 std::vector<std::string> captions_for(const std::string& action, const std::string& object, bool left, bool right) {
-  const bool one = left != right;
-  const std::string who = left && right ? "Both hands" : left ? "The left hand" : right ? "The right hand" : "The hands";
-  auto v = [&](const std::string& verb) { return one ? verb + "s" : verb; };
+  const auto c = CaptionSubject::of(left, right);
+  const std::string& who = c.who;
+  auto v = [&](const std::string& verb) { return c.verb(verb); };
   const std::string o = display_name(object);
   if (action == "use")
     return {who + " " + v("open") + " and " + v("close") + " the " + o + ".",
@@ -146,40 +133,6 @@ std::vector<std::string> captions_for(const std::string& action, const std::stri
             who + " " + v("grab") + " the " + o + " and " + v("hold") + " it up."};
   return {who + " " + v("handle") + " the " + o + " (" + action + ").", who + " " + v("work") + " with the " + o + ".",
           who + " " + v("interact") + " with the " + o + "."};
-}
-
-torch::Tensor mat_tensor(const geo::Mat3f& m) {
-  auto t = torch::empty({3, 3});
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) t[i][j] = m.m[i][j];
-  return t;
-}
-
-// The sequence's split from the split file's lists.
-struct Splits {
-  std::map<std::string, std::string> of;  // "s05/box_use_01" or "s05" -> split
-  std::string split(const SeqFile& s) const {
-    if (auto it = of.find(s.key()); it != of.end()) return it->second;
-    if (auto it = of.find(s.subject); it != of.end()) return it->second;
-    return "train";
-  }
-};
-
-Splits read_splits(const std::string& path) {
-  Splits s;
-  if (path.empty()) return s;
-  const auto j = read_json_file(path);
-  check(j.is_object(), "'" + path + "': a split file is a JSON object {\"train\": [...], \"val\": [...], \"test\": [...]}");
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    check(it.key() == "train" || it.key() == "val" || it.key() == "test",
-          "'" + path + "': unknown split '" + it.key() + "'; use train, val and test");
-    check(it->is_array(), "'" + path + "': '" + it.key() + "' must be a list of \"sNN/<sequence>\" or \"sNN\" names");
-    for (const auto& e : *it) {
-      check(e.is_string(), "'" + path + "': '" + it.key() + "' holds a non-string entry");
-      s.of[e.get<std::string>()] = it.key();
-    }
-  }
-  return s;
 }
 
 // Per-frame velocity of a track [T, ...] (central differences, one-sided at the ends), per frame.
@@ -247,22 +200,18 @@ void write_obj(const fs::path& path, const geo::TriMesh& mesh, float scale) {
 }  // namespace
 
 ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log) {
-  check(!o.out.empty(), "data import arctic: --out DATASET is required");
+  check_new_dataset(o.out, "data import arctic");
   check(o.fps > 0 && std::isfinite(o.fps), "data import arctic: --fps must be positive");
-  std::error_code ec;
-  check(!fs::exists(fs::path(o.out) / "manifest.jsonl", ec),
-        "data import arctic: '" + o.out + "' already holds a dataset; choose another --out or remove it");
   const fs::path root = find_root(o.root);
   auto files = list_sequences(root, o.subjects);
   check(!files.empty(), "data import arctic: no *.mano.npy under '" + (root / "raw_seqs").string() + "'");
   if (o.max_sequences > 0 && static_cast<int64_t>(files.size()) > o.max_sequences) files.resize(o.max_sequences);
-  const Splits splits = read_splits(o.split_file);
+  const auto splits = SplitFile::read(o.split_file);
   ArcticImportReport report;
 
   // Object tracks first: they fix the up axis and the objects' articulation ranges.
-  std::vector<torch::Tensor> tracks;
+  std::vector<torch::Tensor> tracks, positions;
   for (const auto& f : files) tracks.push_back(read_object_track(f.object_npy));
-  std::vector<torch::Tensor> positions;
   for (const auto& t : tracks) positions.push_back(t.narrow(1, 4, 3) / 1000.0);
   if (o.up == "auto") {
     const auto est = estimate_up_axis(positions);
@@ -282,12 +231,7 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
         "approximate; pass --mano DIR with MANO_RIGHT/LEFT.safetensors for exact hands");
 
   // The objects, from the release's meshes.
-  fs::create_directories(fs::path(o.out) / "objects");
-  struct Imported {
-    std::shared_ptr<const objects::Object> object;
-    torch::Tensor F, offset;  // canonical = F (file metres) + offset
-  };
-  std::map<std::string, Imported> imported;
+  std::map<std::string, ReleaseObject> imported;
   for (size_t i = 0; i < files.size(); ++i) {
     const auto& name = files[i].object;
     if (imported.count(name)) continue;
@@ -315,21 +259,11 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
     auto R0 = torch::matmul(W, geo::axis_angle_to_matrix(tracks[i][0].narrow(0, 1, 3)));
     io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
     io.description = "ARCTIC's " + display_name(name) + " (meta/object_vtemplates/" + name + ")";
-    auto result = objects::import_object(io);
-    for (const auto& w : result.warnings) report.warnings.push_back(w);
-    objects::save_user_object((fs::path(o.out) / "objects" / (io.name + ".safetensors")).string(), *result.object,
-                              result.metadata);
-    Imported im{result.object, mat_tensor(result.file_rotation),
-                torch::tensor({result.file_offset.x, result.file_offset.y, result.file_offset.z})};
-    imported.emplace(name, std::move(im));
+    imported.emplace(name, import_release_object(io, o.out, report.warnings));
     report.objects.push_back(io.name);
   }
 
-  auto left_model = mano.exact() ? hand::load_hand_model("mano", Side::kLeft, (fs::path(o.mano_dir) / "MANO_LEFT.safetensors").string())
-                                 : hand::load_hand_model("webxr", Side::kLeft);
-  auto right_model = mano.exact() ? hand::load_hand_model("mano", Side::kRight, (fs::path(o.mano_dir) / "MANO_RIGHT.safetensors").string())
-                                  : hand::load_hand_model("webxr", Side::kRight);
-
+  const auto contact_hands = ContactHands::load(o.mano_dir);
   data::DatasetWriter writer(o.out);
   std::map<std::string, int64_t> per_split;
   Progress progress("data import arctic", static_cast<int64_t>(files.size()), "sequences", &log);
@@ -341,41 +275,24 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
     check(dict.is_dict(), source + " does not hold a dict (ARCTIC's .mano.npy is a pickled dict of 'right' and 'left')");
     const auto& track = tracks[i];
     const int64_t T = track.size(0);
-    HandTrack hands[2];
+    CapturedSequence c;
+    c.fps = o.fps;
     for (Side s : {Side::kLeft, Side::kRight}) {
       const std::string key = s == Side::kLeft ? "left" : "right";
       auto p = read_hand(dict, key, source);
       check(p.rot.dim() == 2 && p.rot.size(0) == T, source + "['" + key + "']: " +
                                                         std::to_string(p.rot.dim() == 2 ? p.rot.size(0) : 0) +
                                                         " frames, but the .object.npy has " + std::to_string(T));
-      auto h = hand_from_mano(p, s, mano, /*add_hands_mean=*/true, source + "['" + key + "']");
-      h.rotations.select(1, 0).copy_(torch::matmul(W, h.rotations.select(1, 0)));
-      h.wrist = torch::matmul(h.wrist, W.transpose(0, 1));
-      hands[s == Side::kLeft ? 0 : 1] = h;
+      c.hands[s == Side::kLeft ? 0 : 1] = hand_from_mano(p, s, mano, /*add_hands_mean=*/true, source + "['" + key + "']");
     }
-    // The object: release pose of the files' frame, carried to the canonical frame, then turned.
-    auto angle = track.select(1, 0).contiguous();
-    auto Ra = geo::axis_angle_to_matrix(track.narrow(1, 1, 3));
-    auto ta = track.narrow(1, 4, 3) / 1000.0;
-    auto RaFt = torch::matmul(Ra, im.F.transpose(0, 1));
-    auto R = torch::matmul(W, RaFt).contiguous();
-    auto t = torch::matmul(ta - torch::matmul(RaFt, im.offset), W.transpose(0, 1)).contiguous();
-    // The support plane: the lowest point the object reaches.
-    const double floor = lowest_point(*im.object, angle, R, t);
-    auto lift = torch::tensor({0.f, 0.f, static_cast<float>(-floor)});
-    t = t + lift;
-    for (auto& h : hands) h.wrist = h.wrist + lift;
-    auto seq = data::HoiSequence::from_components(hands[0].rotations, hands[0].wrist, hands[1].rotations,
-                                                  hands[1].wrist, angle, R, t, im.object->name(), o.fps)
-                   .resampled(20.0);
-    seq.validate(source);
-    // Contact, as the data engine measures it.
-    auto posed = measure::pose_sequence(seq, *left_model, *right_model);
-    auto m = measure::measure_frames(posed, *im.object);
-    const bool left = m.contact[0].any().item<bool>(), right = m.contact[1].any().item<bool>();
+    c.angle = track.select(1, 0);
+    c.R = geo::axis_angle_to_matrix(track.narrow(1, 1, 3));
+    c.t = track.narrow(1, 4, 3) / 1000.0;
+    const auto seq = place_in_world(c, W, im, source);
+    const auto [left, right] = measure_contact(seq, *im.object, contact_hands);
     data::SequenceInfo info;
     info.id = f.subject + "_" + f.name;
-    info.split = splits.split(f);
+    info.split = splits.split(f.subject, f.name);
     info.captions = captions_for(f.action, f.object, left, right);
     data::ActionSpan span;
     span.name = f.action;
@@ -439,7 +356,7 @@ ArcticExportReport export_arctic(const ArcticExportOptions& o, std::ostream& log
     auto t = torch::matmul(up.linear(seq.object_translation().contiguous() + origin), E.transpose(0, 1));
     const bool moves_top = object->articulated() && (seq.object_articulation().max() - seq.object_articulation().min()).item<float>() > 0.1f;
     const std::string action = moves_top ? "use" : "grab";
-    char num[8];
+    char num[16];
     std::snprintf(num, sizeof num, "%02d", ++counters[seq.object + "_" + action]);
     const std::string name = seq.object + "_" + action + "_" + num;
     auto dict = io::PyValue::dict();
