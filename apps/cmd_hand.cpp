@@ -3,6 +3,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <filesystem>
 #include <iomanip>
 #include <iostream>
 
@@ -10,6 +11,7 @@
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/hand/mano_convert.h"
 #include "hoi/hand/poses.h"
 #include "hoi/render/glb_writer.h"
 #include "hoi/render/mesh_sequence.h"
@@ -152,6 +154,33 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   show->add_option("--png", a->png, "write a picture");
   show->add_option("--glb", a->glb, "write an animated glTF (one pose per second)");
   show->callback([a, &g] { g.action = [a] { return run_show(*a); }; });
+
+  auto cm = std::make_shared<std::pair<std::string, std::string>>();
+  auto* convert = hand->add_subcommand(
+      "convert-mano", "MANO's MANO_RIGHT.pkl / MANO_LEFT.pkl -> the .safetensors arrays --kind mano and --mano read");
+  convert->add_option("--in", cm->first, "a MANO .pkl, or the folder holding MANO_RIGHT.pkl and MANO_LEFT.pkl")
+      ->required();
+  convert->add_option("--out", cm->second, "folder for MANO_RIGHT.safetensors / MANO_LEFT.safetensors")->required();
+  convert->callback([cm, &g] {
+    g.action = [cm] {
+      std::vector<std::string> inputs;
+      if (std::filesystem::is_directory(cm->first)) {
+        for (const char* f : {"MANO_RIGHT.pkl", "MANO_LEFT.pkl"}) {
+          const auto p = std::filesystem::path(cm->first) / f;
+          check(std::filesystem::exists(p), "hand convert-mano: '" + p.string() +
+                                                "' is missing; give the MANO download's models/ folder or one .pkl");
+          inputs.push_back(p.string());
+        }
+      } else {
+        inputs.push_back(cm->first);
+      }
+      for (const auto& in : inputs) {
+        const auto r = hand::convert_mano_pickle(in, cm->second);
+        std::cout << "wrote " << r.path << " (" << r.side << " hand, from " << in << ")\n";
+      }
+      return 0;
+    };
+  });
 });
 
 }  // namespace

@@ -5,18 +5,24 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <string>
 
+#include "fake_mano.h"
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/hand/mano_convert.h"
 #include "hoi/hand/mano_hand.h"
 #include "hoi/hand/poses.h"
 #include "hoi/hand/webxr_hand.h"
+#include "hoi/io/npy.h"
+#include "hoi/io/pickle.h"
 #include "hoi/io/safetensors.h"
 #include "test_support.h"
 
@@ -25,6 +31,7 @@ namespace {
 using namespace hoi::hand;
 constexpr double kPi = 3.14159265358979323846;
 
+using hoi::test_support::fake_mano_arrays;
 using hoi::test_support::webxr;
 
 torch::Tensor identity_pose(int64_t B, torch::Dtype dtype = torch::kFloat) {
@@ -341,43 +348,6 @@ TEST(Poses, NamedPosesAreWithinLimitsAndLookRight) {
 
 // ---- MANO loader ---------------------------------------------------------------------------
 
-// A well-formed MANO file with random contents on a hand-like skeleton (fingers along -x).
-std::map<std::string, torch::Tensor> fake_mano_arrays() {
-  torch::manual_seed(7);
-  const int64_t V = 778;
-  auto skeleton =
-      torch::tensor({{0.095f, 0.006f, 0.006f},  // wrist
-                     {0.007f, 0.001f, 0.027f},   {-0.025f, 0.005f, 0.029f},  {-0.047f, 0.004f, 0.029f},
-                     {0.001f, 0.005f, 0.003f},   {-0.030f, 0.007f, -0.003f}, {-0.053f, 0.006f, -0.007f},
-                     {0.027f, -0.004f, -0.037f}, {0.010f, -0.003f, -0.050f}, {-0.006f, -0.004f, -0.060f},
-                     {0.014f, 0.002f, -0.020f},  {-0.014f, 0.004f, -0.026f}, {-0.038f, 0.003f, -0.033f},
-                     {0.072f, -0.009f, 0.032f},  {0.052f, -0.008f, 0.056f},  {0.030f, -0.014f, 0.070f},
-                     {0.010f, -0.016f, 0.080f},  {-0.070f, 0.003f, 0.028f},  {-0.077f, 0.005f, -0.009f},
-                     {-0.060f, 0.002f, -0.038f}, {-0.024f, -0.004f, -0.066f}});  // [21, 3] a MANO-like right hand
-  auto v = torch::randn({V, 3}) * 0.03;                                          // [778, 3]
-  v.narrow(0, 0, 16).copy_(skeleton.narrow(0, 0, 16));
-  const auto& tips = ManoHandModel::tip_vertices();
-  for (int i = 0; i < kNumTips; ++i) v[tips[static_cast<size_t>(i)]].copy_(skeleton[kNumJoints + i]);
-  auto jreg = torch::zeros({16, V});
-  for (int j = 0; j < 16; ++j) jreg[j][j] = 1;
-  auto w = torch::rand({V, 16}).pow(4);
-  w = w / w.sum(1, true);
-  auto kintree = torch::empty({2, 16}, torch::kLong);
-  for (int j = 0; j < 16; ++j) {
-    kintree[0][j] = j == 0 ? int64_t{4294967295} : int64_t{mano_parents()[static_cast<size_t>(j)]};
-    kintree[1][j] = j;
-  }
-  return {{"v_template", v},
-          {"shapedirs", torch::randn({V, 3, 10}, torch::kDouble) * 0.01},
-          {"posedirs", torch::randn({V, 3, 135}) * 0.01},
-          {"J_regressor", jreg},
-          {"weights", w},
-          {"kintree_table", kintree},
-          {"f", torch::randint(0, V, {1538, 3}, torch::kInt)},
-          {"hands_components", torch::randn({45, 45})},
-          {"hands_mean", torch::randn({45}) * 0.1}};
-}
-
 std::string write_mano(const std::string& name, const std::map<std::string, torch::Tensor>& arrays) {
   const std::string path = (std::filesystem::path(testing::TempDir()) / name).string();
   hoi::io::save_safetensors(path, arrays);
@@ -473,6 +443,65 @@ TEST(WebxrHand, ForwardRejectsBadInputs) {
   EXPECT_NE(msg.find("no shape space"), std::string::npos) << msg;
   msg = error_of([] { webxr(Side::kRight).forward(identity_pose(2), torch::zeros({3, 3})); });
   EXPECT_NE(msg.find("translation must have shape [2, 3]"), std::string::npos) << msg;
+}
+
+
+// MANO's pickles hold chumpy and scipy.sparse objects; a look-alike built by real pickle (with
+// stand-in classes of those names) converts to the arrays it was made from, in protocols 0 and 2.
+TEST(ManoHand, ConvertsManoPicklesWithoutRunningThem) {
+  std::string python;
+  for (const char* p : {"/usr/bin/python3", "python3"})
+    if (python.empty() && std::system((std::string(p) + " -c 'import numpy' >/dev/null 2>&1").c_str()) == 0) python = p;
+  if (python.empty()) GTEST_SKIP() << "no python3 with numpy to write the stand-in MANO pickle";
+  const auto dir = std::filesystem::path(testing::TempDir()) / "mano_pkl";
+  std::filesystem::create_directories(dir);
+  const auto arrays = fake_mano_arrays();
+  for (const auto& [k, v] : arrays) hoi::io::save_npy((dir / (k + ".npy")).string(), v);
+  const std::string script =
+      "import numpy as np, pickle, sys, types\n"
+      "d, proto, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]\n"
+      "def module(name, cls):\n"
+      "    parts = name.split('.')\n"
+      "    for i in range(1, len(parts) + 1): sys.modules.setdefault('.'.join(parts[:i]), types.ModuleType('.'.join(parts[:i])))\n"
+      "    c = type(cls, (object,), {}); c.__module__ = name; c.__qualname__ = cls\n"
+      "    setattr(sys.modules[name], cls, c); return c\n"
+      "Ch = module('chumpy.ch', 'Ch'); Csc = module('scipy.sparse.csc', 'csc_matrix')\n"
+      "a = {k: np.load(d + '/' + k + '.npy') for k in ['v_template', 'shapedirs', 'posedirs', 'J_regressor', 'weights',\n"
+      "     'kintree_table', 'f', 'hands_components', 'hands_mean']}\n"
+      "m = {k: a[k].astype(np.float64) for k in ['v_template', 'posedirs', 'weights', 'hands_components', 'hands_mean']}\n"
+      "m['kintree_table'] = a['kintree_table'].astype(np.int64); m['f'] = a['f'].astype(np.uint32)\n"
+      "s = Ch(); s.x = a['shapedirs']; s._dirty_vars = set(); m['shapedirs'] = s\n"
+      "J = a['J_regressor'].astype(np.float64); j = Csc(); data, idx, ptr = [], [], [0]\n"
+      "for c in range(J.shape[1]):\n"
+      "    nz = np.nonzero(J[:, c])[0]; idx += list(nz); data += list(J[nz, c]); ptr.append(len(idx))\n"
+      "j.data = np.array(data); j.indices = np.array(idx, np.int32); j.indptr = np.array(ptr, np.int32)\n"
+      "j._shape = J.shape; j.maxprint = 50; m['J_regressor'] = j; m['bs_style'] = 'lbs'\n"
+      "pickle.dump(m, open(out, 'wb'), protocol=proto)\n"
+      "if proto == 2:\n"
+      "    Evil = module('evil', 'Thing'); e = Evil(); e.x = 1; m['J_regressor'] = e\n"
+      "    pickle.dump(m, open(d + '/evil.pkl', 'wb'), protocol=2)\n";
+  hoi::write_file_atomic((dir / "make.py").string(), script);
+  for (int proto : {0, 2}) {
+    const auto pkl = dir / ("MANO_RIGHT_" + std::to_string(proto) + ".pkl");
+    ASSERT_EQ(std::system((python + " " + (dir / "make.py").string() + " " + dir.string() + " " + std::to_string(proto) +
+                           " " + pkl.string())
+                              .c_str()),
+              0);
+    const auto out = dir / ("out" + std::to_string(proto));
+    const auto r = convert_mano_pickle(pkl.string(), out.string());
+    EXPECT_EQ(r.side, "right");
+    const auto file = hoi::io::load_safetensors(r.path);
+    for (const auto& [k, v] : arrays)
+      EXPECT_TRUE(torch::allclose(file.at(k).to(torch::kDouble), v.to(torch::kDouble), 1e-5, 1e-6)) << k << " proto " << proto;
+    EXPECT_EQ(load_hand_model("mano", "right", r.path)->num_vertices(), 778);
+  }
+  // A class that is neither chumpy's nor scipy's is refused by name, and nothing is written.
+  const auto msg = error_of([&] { convert_mano_pickle((dir / "evil.pkl").string(), (dir / "out_evil").string()); });
+  EXPECT_NE(msg.find("refuses the global 'evil.Thing'"), std::string::npos) << msg;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out_evil" / "MANO_RIGHT.safetensors"));
+  // The same pickle without the record classes asked for is refused too.
+  const auto plain = error_of([&] { hoi::io::load_pickle((dir / "MANO_RIGHT_2.pkl").string()); });
+  EXPECT_NE(plain.find("chumpy.ch.Ch"), std::string::npos) << plain;
 }
 
 }  // namespace

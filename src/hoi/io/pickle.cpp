@@ -13,6 +13,8 @@
 #include <functional>
 #include <unordered_map>
 
+#include <algorithm>
+
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/io/npy.h"
@@ -20,16 +22,17 @@
 namespace hoi::io {
 
 // The unpickler's objects that are not data: a global from the allowed table, a numpy dtype
-// (code and byte order), or a numpy array made by _reconstruct and filled in by BUILD.
+// (code and byte order), a numpy array made by _reconstruct and filled in by BUILD, or an
+// instance of a record class the caller accepts (PickleOptions), read as a dict of its state.
 struct PyValue::Opaque {
-  enum class Type { Global, Dtype, Array };
+  enum class Type { Global, Dtype, Array, Record };
   Type type = Type::Global;
   int global = 0;         // Type::Global: which entry of the allowed table
   std::string name;       // Type::Global: "module.name"
   std::string code;       // Type::Dtype: numpy's code as pickled ("f4", "U5", "O8")
   char byte_order = '=';  // Type::Dtype: set by BUILD
   bool built = false;     // Type::Array: BUILD has given it shape, dtype and data
-  PyValue value;          // Type::Array: the array, or an object array's payload
+  PyValue value;          // Type::Array: the array, or an object array's payload; Type::Record: its dict
 };
 
 void append_utf8(std::string& out, uint32_t cp) {
@@ -97,7 +100,20 @@ bool is_ascii(const std::string& s) {
 
 // ---- the allowed globals -----------------------------------------------------------------------
 
-enum Global { kReconstruct, kNdarray, kDtype, kScalar, kFrombuffer, kCodecsEncode, kBytearray, kBytes, kSet };
+enum Global {
+  kReconstruct,
+  kNdarray,
+  kDtype,
+  kScalar,
+  kFrombuffer,
+  kCodecsEncode,
+  kBytearray,
+  kBytes,
+  kSet,
+  kRecordClass,    // a class of PickleOptions::record_classes
+  kReconstructor,  // copyreg._reconstructor (protocols 0-1 instances), only beside record classes
+  kObject,         // builtins.object, _reconstructor's base, only beside record classes
+};
 
 struct AllowedGlobal {
   const char* module;
@@ -129,8 +145,8 @@ const AllowedGlobal kAllowed[] = {
 
 class Unpickler {
  public:
-  Unpickler(const std::string& bytes, const std::string& source)
-      : b_(bytes), source_(source), budget_(4 * bytes.size() + (1u << 20)) {}
+  Unpickler(const std::string& bytes, const std::string& source, const PickleOptions& options)
+      : b_(bytes), source_(source), options_(options), budget_(4 * bytes.size() + (1u << 20)) {}
   ~Unpickler() { break_cycles(); }
   PyValue run();
 
@@ -159,6 +175,7 @@ class Unpickler {
   PyValue make_tuple(PyValue::Items items);
   PyValue make_dict();
   PyValue make_object(std::shared_ptr<Opaque> o);
+  PyValue make_record(const std::string& cls);
   void charge(uint64_t n);
 
   PyValue python2_string(std::string bytes) const;
@@ -180,6 +197,7 @@ class Unpickler {
 
   const std::string& b_;
   std::string source_;
+  const PickleOptions& options_;
   size_t pos_ = 0;
   size_t op_pos_ = 0;
   uint8_t op_ = 0;
@@ -379,6 +397,16 @@ PyValue Unpickler::make_object(std::shared_ptr<Opaque> o) {
   return PyValue::object(std::move(o));
 }
 
+PyValue Unpickler::make_record(const std::string& cls) {
+  auto o = std::make_shared<Opaque>();
+  o->type = Opaque::Type::Record;
+  o->name = cls;
+  o->built = true;
+  o->value = make_dict();
+  o->value.set("__class__", PyValue::str(cls));
+  return make_object(std::move(o));
+}
+
 void Unpickler::charge(uint64_t n) {
   if (n > budget_)
     fail("builds more data than " + std::to_string(4 * b_.size()) +
@@ -486,14 +514,20 @@ int64_t Unpickler::decode_long(const std::string& bytes) const {
 }
 
 PyValue Unpickler::global(const std::string& module, const std::string& name) {
-  for (const auto& g : kAllowed) {
-    if (module == g.module && name == g.name) {
-      auto o = std::make_shared<Opaque>();
-      o->type = Opaque::Type::Global;
-      o->global = g.which;
-      o->name = module + "." + name;
-      return make_object(std::move(o));
-    }
+  auto make = [&](int which) {
+    auto o = std::make_shared<Opaque>();
+    o->type = Opaque::Type::Global;
+    o->global = which;
+    o->name = module + "." + name;
+    return make_object(std::move(o));
+  };
+  for (const auto& g : kAllowed)
+    if (module == g.module && name == g.name) return make(g.which);
+  const auto& records = options_.record_classes;
+  if (!records.empty()) {
+    if (std::find(records.begin(), records.end(), module + "." + name) != records.end()) return make(kRecordClass);
+    if ((module == "copy_reg" || module == "copyreg") && name == "_reconstructor") return make(kReconstructor);
+    if ((module == "__builtin__" || module == "builtins") && name == "object") return make(kObject);
   }
   std::string shown = module.substr(0, 80) + "." + name.substr(0, 80);
   refuse("refuses the global '" + shown + "'");
@@ -586,7 +620,20 @@ PyValue Unpickler::call(const PyValue& callable, const PyValue& args) {
   if (callable.kind() != PyValue::Kind::Object || callable.object_ptr()->type != Opaque::Type::Global)
     fail("calls a " + std::string(callable.kind_name()) + ", which is not a global");
   const Opaque& g = *callable.object_ptr();
+  auto is_global = [](const PyValue& v, int which) {
+    return v.kind() == PyValue::Kind::Object && v.object_ptr()->type == Opaque::Type::Global &&
+           v.object_ptr()->global == which;
+  };
   switch (g.global) {
+    case kReconstructor: {  // _reconstructor(cls, object, None): an instance whose state BUILD sets
+      const auto& a = args_of(args, 3, 3, g.name);
+      if (!is_global(a[0], kRecordClass)) refuse(g.name + " is asked for a class hoigpt does not read as data");
+      if (!is_global(a[1], kObject) || !a[2].is_none())
+        refuse(g.name + " is asked for an instance built from another base than object");
+      return make_record(a[0].object_ptr()->name);
+    }
+    case kRecordClass: refuse("calls the class " + g.name + " (its instances are read only as their state)");
+    case kObject: refuse("calls builtins.object");
     case kReconstruct: {
       const auto& a = args_of(args, 3, 3, g.name);
       if (a[0].kind() != PyValue::Kind::Object || a[0].object_ptr()->type != Opaque::Type::Global ||
@@ -676,6 +723,20 @@ void Unpickler::build(PyValue& obj, const PyValue& state) {
   if (obj.kind() != PyValue::Kind::Object)
     fail("sets the state of a " + std::string(obj.kind_name()), " (BUILD is read only for numpy arrays and dtypes)");
   Opaque& o = *obj.object_ptr();
+  if (o.type == Opaque::Type::Record) {  // the instance's __dict__ (and slots): copied into its dict
+    auto merge = [&](const PyValue& d) {
+      if (d.is_none()) return;
+      if (!d.is_dict()) fail("the state of a " + o.name + " is a " + d.kind_name() + ", not a dict");
+      for (const auto& [key, value] : d.entries()) o.value.set(key, value);
+    };
+    if (state.kind() == PyValue::Kind::Tuple && state.size() == 2) {
+      merge(state.item(0));
+      merge(state.item(1));
+    } else {
+      merge(state);
+    }
+    return;
+  }
   if (o.type == Opaque::Type::Dtype) {
     if (state.kind() != PyValue::Kind::Tuple || state.size() < 5)
       fail("a numpy dtype's state is not a tuple of 5 or more");
@@ -933,10 +994,16 @@ PyValue Unpickler::run() {
       case 0x81: {
         PyValue args = pop();
         PyValue callable = pop();
-        if (op_ == 0x81 &&
-            !(callable.kind() == PyValue::Kind::Object && callable.object_ptr()->type == Opaque::Type::Global &&
-              callable.object_ptr()->global == kBytearray))
-          refuse("creates an object of a class (NEWOBJ is read only for bytearray)");
+        const bool global = callable.kind() == PyValue::Kind::Object && callable.object_ptr()->type == Opaque::Type::Global;
+        if (op_ == 0x81 && global && callable.object_ptr()->global == kRecordClass) {
+          // cls.__new__(cls): an instance of a record class, its state set by BUILD next
+          if (args.kind() != PyValue::Kind::Tuple || args.size() != 0)
+            refuse("creates a " + callable.object_ptr()->name + " with arguments to __new__");
+          push(make_record(callable.object_ptr()->name));
+          break;
+        }
+        if (op_ == 0x81 && !(global && callable.object_ptr()->global == kBytearray))
+          refuse("creates an object of a class (NEWOBJ is read only for bytearray and the record classes asked for)");
         push(call(callable, args));
         break;
       }
@@ -1453,9 +1520,17 @@ const std::shared_ptr<PyValue::Opaque>& PyValue::object_ptr() const {
 
 // ---- entry points ------------------------------------------------------------------------------
 
-PyValue parse_pickle(const std::string& bytes, const std::string& source) {
-  Unpickler u(bytes, source);
+PyValue parse_pickle(const std::string& bytes, const std::string& source, const PickleOptions& options) {
+  Unpickler u(bytes, source, options);
   return u.run();
+}
+
+PyValue parse_pickle(const std::string& bytes, const std::string& source) {
+  return parse_pickle(bytes, source, PickleOptions{});
+}
+
+PyValue load_pickle(const std::string& path, const PickleOptions& options) {
+  return parse_pickle(read_file(path), path, options);
 }
 
 PyValue load_pickle(const std::string& path) { return parse_pickle(read_file(path), path); }

@@ -110,6 +110,17 @@ class PyValue {
 // (a file name, or "file.npz/member.npy"). The result holds no Object values: numpy arrays come
 // back as Array, 0-d object arrays as their element, n-d object arrays as nested lists.
 PyValue parse_pickle(const std::string& bytes, const std::string& source);
+// What a caller accepts beyond plain data.
+struct PickleOptions {
+  // "module.Class" names whose instances are read as data: an instance pickled through
+  // copyreg._reconstructor(cls, object, None) (protocols 0-1) or NEWOBJ with no arguments
+  // (protocol 2+), then BUILD, becomes a dict of its state (the instance's __dict__, and slots)
+  // with "__class__" = the class name. Nothing of the class runs. E.g. MANO's pickles hold
+  // chumpy.ch.Ch and scipy.sparse.csc_matrix instances (`hoigpt hand convert-mano`).
+  std::vector<std::string> record_classes;
+};
+PyValue parse_pickle(const std::string& bytes, const std::string& source, const PickleOptions& options);
+PyValue load_pickle(const std::string& path, const PickleOptions& options);
 // Appends the UTF-8 bytes of code point `cp` (at most U+10FFFF) to `out` (str values are UTF-8).
 void append_utf8(std::string& out, uint32_t cp);
 PyValue load_pickle(const std::string& path);  // a `.pkl` file
