@@ -8,6 +8,7 @@
 #include <iostream>
 
 #include "hoi/core/assets.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 
@@ -26,6 +27,7 @@ int run_selected(GlobalOptions& global) {
     }
     torch::manual_seed(global.seed);
     if (!global.assets.empty()) set_assets_dir(global.assets);
+    hand::set_hand_choice({global.hand, global.mano});
     if (global.device == "cuda" && !torch::cuda::is_available())
       throw Error("--device cuda: no CUDA device is available in this build; use --device cpu");
     if (!global.action) throw Error("no command chosen: see `hoigpt --help`");

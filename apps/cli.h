@@ -16,6 +16,8 @@ struct GlobalOptions {
   std::string device = "cpu";  // cpu | cuda
   uint64_t seed = 0;
   std::string assets;           // empty: default asset folder
+  std::string hand = "webxr";   // the hand model commands pose sequences with: webxr | mano
+  std::string mano;             // --hand mano: folder of MANO_RIGHT/LEFT.safetensors
   std::function<int()> action;  // set by the chosen sub-command
 };
 

@@ -186,8 +186,8 @@ void print_stats(const measure::DatasetStats& s) {
 int run_stats(const StatsArgs& a, int threads) {
   objects::ObjectLibrary lib(objects::dataset_library_options(a.dir));
   auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
   measure::StatsOptions opt;
   opt.iv_frames = a.iv_frames;
   opt.workers = threads;  // --threads, 0 = every core
@@ -239,8 +239,8 @@ int run_show(const ShowArgs& a) {
     throw Error("sequence '" + a.id + "' is of object '" + seq.object +
                 "', which the object library lacks: `data show` draws library objects only");
   auto object = lib.get(seq.object);
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
   const render::MeshSequence meshes = viz::sequence_meshes(seq, *left, *right, *object);
   if (!a.png.empty()) {
     render::PanelGridOptions opt;

@@ -20,6 +20,7 @@
 #include "hoi/tasks/corpus.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/outputs.h"
+#include "hoi/tokenizer/tokenizer.h"
 #include "hoi/viz/train_plots.h"
 
 namespace hoi::cli {
@@ -60,8 +61,7 @@ struct EmbedArgs {
 
 int run_embed(const EmbedArgs& a) {
   auto ev = eval::Evaluator::load(a.ckpt);
-  objects::ObjectLibrary library;
-  auto dataset = data::Dataset::open(a.data, std::set<std::string>(library.names().begin(), library.names().end()));
+  auto dataset = data::Dataset::open(a.data, objects::dataset_object_names(a.data));
   auto e = eval::embed_split(ev, dataset, a.split, a.workers);
   eval::save_split_embeddings(a.out, e, {{"evaluator", a.ckpt}, {"data", a.data}, {"split", a.split}});
   std::cout << "eval embed: " << e.motion.size(0) << " motions and " << e.text.size(0) << " captions of '" << a.split
@@ -69,10 +69,7 @@ int run_embed(const EmbedArgs& a) {
   return 0;
 }
 
-data::Dataset open_dataset(const std::string& dir) {
-  objects::ObjectLibrary library;
-  return data::Dataset::open(dir, std::set<std::string>(library.names().begin(), library.names().end()));
-}
+data::Dataset open_dataset(const std::string& dir) { return data::Dataset::open(dir, objects::dataset_object_names(dir)); }
 
 struct ProtocolArgs {
   std::string data, generated, evaluator = "models/evaluator-small", name = "generated", markdown;
@@ -153,8 +150,8 @@ std::string completion_table(const std::string& name, const nlohmann::json& j) {
 
 int run_complete(const CompleteArgs& a) {
   const auto task = tasks::task_from_name(a.task);
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
   auto j = tasks::evaluate_completion(open_dataset(a.data), open_dataset(a.generated), task, *left, *right, a.split);
   j["name"] = a.name;
   ProtocolArgs p;
@@ -192,8 +189,8 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
   a.options.decode.do_sample = !a.greedy && (a.sample || a.options.task != tasks::Task::kHoiToText);
   auto model =
       tasks::HoiGpt::load(a.model, g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU));
-  objects::ObjectLibrary lib;
-  auto ds = data::Dataset::open(a.data, std::set<std::string>(lib.names().begin(), lib.names().end()));
+  auto ds = data::Dataset::open(a.data, objects::dataset_object_names(a.data));
+  model.tokenizer().use_objects_of(a.data);
   const auto corpus = a.corpus.empty() ? tasks::default_corpus_dir(a.data, model.tokenizer_dir()) : a.corpus;
   auto test = tasks::cached_task_corpus(corpus, "test", model.tokenizer(), model.tokenizer_dir(), ds, a.workers);
   auto summary = tasks::eval_generate(model, test, a.options, a.out);

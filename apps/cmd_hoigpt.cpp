@@ -28,10 +28,7 @@ torch::Device device_of(const GlobalOptions& g) {
   return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
 }
 
-data::Dataset open_dataset(const std::string& dir) {
-  objects::ObjectLibrary lib;
-  return data::Dataset::open(dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
-}
+data::Dataset open_dataset(const std::string& dir) { return data::Dataset::open(dir, objects::dataset_object_names(dir)); }
 
 // Decoding flags every task command shares. Motion is sampled by default (temperature 1, the 50
 // most likely tokens: what MotionGPT and Hugging Face's generate do for motion), captions take the
@@ -60,6 +57,7 @@ struct CorpusArgs {
 int run_corpus(const CorpusArgs& a) {
   auto ds = open_dataset(a.data);
   tokenizer::Tokenizer tok = tokenizer::Tokenizer::load(a.tokenizer);
+  tok.use_objects_of(a.data);
   auto search = tok.search();
   search.sweeps = 0;  // the corpus uses nearest codes (docs/hoigpt.md)
   tok.set_search(search);
@@ -83,10 +81,12 @@ struct TrainArgs {
 
 int run_train(TrainArgs a, const GlobalOptions& g) {
   a.o.device = device_of(g);
+  a.o.data = a.data;
   if (!a.mixture.empty()) a.o.mixture = tasks::Mixture::from_json_text(a.mixture, "--mixture");
   a.o.validate();
   auto ds = open_dataset(a.data);
   tokenizer::Tokenizer tok = tokenizer::Tokenizer::load(a.tokenizer);
+  tok.use_objects_of(a.data);
   auto search = tok.search();
   search.sweeps = 0;
   tok.set_search(search);
@@ -97,6 +97,13 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
     check(!fs::exists(fs::path(a.out) / "config.json"),
           a.out + " already holds a model; continue it with --resume or give a new --out");
     tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed);
+    // The data's imported objects travel with the model, so that generate knows them.
+    const objects::ObjectLibrary lib(objects::dataset_library_options(a.data));
+    for (const auto& name : lib.names())
+      if (const auto file = lib.user_file(name); !file.empty()) {
+        fs::create_directories(fs::path(a.out) / "objects");
+        fs::copy_file(file, fs::path(a.out) / "objects" / fs::path(file).filename(), fs::copy_options::overwrite_existing);
+      }
   }
   a.o.on_checkpoint = viz::lm_loss_plot();
   auto r = tasks::train_lm(a.out, train, val, a.o, a.resume);
@@ -148,8 +155,8 @@ int run_generate(GenerateArgs a, const GlobalOptions& g) {
       seqs.emplace_back(info, std::move(out[k]));
     }
   }
-  tasks::write_sequences(a.out, seqs);
-  tasks::write_views(views, titles, a.png, a.glb);
+  tasks::write_sequences(a.out, seqs, model.dir());
+  tasks::write_views(views, titles, a.png, a.glb, 6, model.dir());
   std::cout << "generate: " << seqs.size() << " sequence(s) -> " << a.out << (a.png.empty() ? "" : ", " + a.png)
             << (a.glb.empty() ? "" : ", " + a.glb) << "\n";
   return 0;
@@ -196,8 +203,8 @@ int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
     views.push_back(out[k]);
     seqs.emplace_back(gi, std::move(out[k]));
   }
-  tasks::write_sequences(a.out, seqs);
-  tasks::write_views(views, titles, a.png, a.glb.empty() ? "" : a.glb);
+  tasks::write_sequences(a.out, seqs, a.data);
+  tasks::write_views(views, titles, a.png, a.glb.empty() ? "" : a.glb, 6, a.data);
   std::cout << tasks::task_name(task) << ": " << seqs.size() << " sequence(s) of " << seq.n_frames() << " frames -> "
             << a.out << "\n";
   return 0;

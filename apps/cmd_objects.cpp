@@ -196,6 +196,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->delimiter(',')
       ->default_str("0,1.5708");
   imp->add_option("--description", opt.description, "one line describing it (default: imported from FILE)");
+  imp->add_option("--display", opt.display, "how captions name it, e.g. \"water bottle\" (default: the name)");
   imp->add_option("--out", im->out, "folder to write NAME.safetensors to (a dataset's objects/ works too)")
       ->default_str("<assets>/user-objects");
   imp->add_flag("--force", im->force, "replace an existing NAME.safetensors");

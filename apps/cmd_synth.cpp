@@ -90,8 +90,8 @@ int run_synth(SynthArgs a, int threads) {
   if (names.empty()) names = lib.names();
   std::vector<std::shared_ptr<const objects::Object>> objs;
   for (const auto& n : names) objs.push_back(lib.get(n));  // throws for unknown names, listing them
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
 
   std::cerr << "data synth: grasp libraries of " << objs.size() << " objects (cached after the first run)\n";
   synth::GraspOptions gopt;

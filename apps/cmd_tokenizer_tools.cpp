@@ -22,10 +22,6 @@
 namespace hoi::cli {
 namespace {
 
-std::set<std::string> library_names() {
-  objects::ObjectLibrary lib;
-  return {lib.names().begin(), lib.names().end()};
-}
 
 // The value of --refine / --search when the flag is not given: the model folder's setting holds.
 constexpr int kFolderDefault = -1000000;
@@ -58,7 +54,8 @@ void set_refine(tokenizer::Tokenizer& tok, int steps) {
 int run_encode(const CodecArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
   set_search(tok, a.search);
-  auto ds = data::Dataset::open(a.data, library_names());
+  tok.use_objects_of(a.data);
+  auto ds = data::Dataset::open(a.data, objects::dataset_object_names(a.data));
   auto corpus = tokenizer::encode_dataset(tok, ds, a.split, a.ckpt, a.workers);
   tokenizer::save_corpus(a.out, corpus);
   int64_t windows = 0;
@@ -112,7 +109,8 @@ int run_eval(const EvalArgs& a) {
   auto tok = tokenizer::Tokenizer::load(a.ckpt);
   set_refine(tok, a.refine);
   set_search(tok, a.search);
-  auto ds = data::Dataset::open(a.data, library_names());
+  tok.use_objects_of(a.data);
+  auto ds = data::Dataset::open(a.data, objects::dataset_object_names(a.data));
   tokenizer::ReconEvalOptions o;
   o.split = a.split;
   o.max_sequences = a.max_sequences;

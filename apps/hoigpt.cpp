@@ -26,6 +26,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--seed", global.seed, "random seed")->capture_default_str();
   app.add_option("--assets", global.assets, "asset folder (default: $HOIGPT_ASSETS or ~/.cache/hoigpt/assets)");
+  app.add_option("--hand", global.hand, "hand model for posing sequences: webxr, or mano with --mano DIR")
+      ->capture_default_str();
+  app.add_option("--mano", global.mano,
+                 "folder of MANO_RIGHT/LEFT.safetensors (`hoigpt hand convert-mano`) for --hand mano");
 
   for (const auto& reg : hoi::cli::registry()) reg(app, global);
 

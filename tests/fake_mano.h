@@ -50,4 +50,17 @@ inline std::map<std::string, torch::Tensor> fake_mano_arrays() {
           {"hands_mean", torch::randn({45}) * 0.1}};
 }
 
+// The same model mirrored in x: a left hand (fingers along +x), faces turned to stay outward.
+inline std::map<std::string, torch::Tensor> fake_mano_arrays_left() {
+  auto a = fake_mano_arrays();
+  a["v_template"] = a["v_template"] * torch::tensor({-1.f, 1.f, 1.f});
+  for (const char* k : {"shapedirs", "posedirs"}) {
+    auto t = a[k].clone();
+    t.select(1, 0).neg_();
+    a[k] = t;
+  }
+  a["f"] = a["f"].index_select(1, torch::tensor({0, 2, 1}));
+  return a;
+}
+
 }  // namespace hoi::test_support

@@ -12,6 +12,7 @@
 #include "hoi/data/dataset.h"
 #include "hoi/geometry/mesh_file.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/importers/arctic.h"
 #include "hoi/importers/grab.h"
 #include "hoi/importers/mano_params.h"
@@ -19,7 +20,9 @@
 #include "hoi/io/npy.h"
 #include "hoi/io/npz.h"
 #include "hoi/io/pickle.h"
+#include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
+#include "fake_mano.h"
 #include "test_support.h"
 
 namespace fs = std::filesystem;
@@ -92,6 +95,30 @@ void expect_same_motion(const data::HoiSequence& back, const objects::Object& ba
   EXPECT_LT(obj_mm, 1.f) << what << " object";
 }
 
+// Three lifted sequences (a box twice, a mug) in train, test and val.
+void write_source_dataset(const fs::path& dir, const objects::ObjectLibrary& library) {
+  data::DatasetWriter w(dir.string());
+  const std::vector<std::tuple<std::string, int64_t, std::string>> seqs = {
+      {"box", 41, "train"}, {"mug", 36, "test"}, {"box", 30, "val"}};
+  int k = 0;
+  for (const auto& [name, T, split] : seqs) {
+    data::SequenceInfo info;
+    info.id = "seq" + std::to_string(k);
+    info.split = split;
+    info.captions = {"A hand lifts the " + name + "."};
+    w.add(info, lifted(*library.get(name), T, 0.3f * static_cast<float>(k++)));
+  }
+  w.finish();
+}
+
+// A folder with the stand-in MANO arrays of both hands.
+fs::path fake_mano_dir() {
+  const auto dir = test_support::scratch_dir("importers", "mano");
+  io::save_safetensors((dir / "MANO_RIGHT.safetensors").string(), test_support::fake_mano_arrays());
+  io::save_safetensors((dir / "MANO_LEFT.safetensors").string(), test_support::fake_mano_arrays_left());
+  return dir;
+}
+
 }  // namespace
 
 TEST(Mano, ParametersRoundTripThroughHands) {
@@ -146,20 +173,7 @@ TEST(Arctic, ExportThenImportGivesTheSequencesBack) {
   const auto root = test_support::scratch_dir("importers", "release");
   const auto out = test_support::scratch_dir("importers", "imported");
   objects::ObjectLibrary library;
-  {
-    data::DatasetWriter w(src.string());
-    const std::vector<std::tuple<std::string, int64_t, std::string>> seqs = {
-        {"box", 41, "train"}, {"mug", 36, "test"}, {"box", 30, "val"}};
-    int k = 0;
-    for (const auto& [name, T, split] : seqs) {
-      data::SequenceInfo info;
-      info.id = "seq" + std::to_string(k);
-      info.split = split;
-      info.captions = {"A hand lifts the " + name + "."};
-      w.add(info, lifted(*library.get(name), T, 0.3f * static_cast<float>(k++)));
-    }
-    w.finish();
-  }
+  write_source_dataset(src, library);
   std::ostringstream log;
   importers::ArcticExportOptions eo;
   eo.data = src.string();
@@ -187,6 +201,7 @@ TEST(Arctic, ExportThenImportGivesTheSequencesBack) {
   EXPECT_EQ(report.up, "-y") << log.str();
   EXPECT_EQ(report.sequences, 3);
   objects::ObjectLibrary imported(objects::dataset_library_options(out.string()));
+  EXPECT_EQ(imported.user_display("arctic_box"), "box");  // captions and prompts say "box"
   const auto ds = data::Dataset::open(out.string(), {imported.names().begin(), imported.names().end()});
   EXPECT_EQ(ds.validate_all(), 3u);
   const auto srcds = data::Dataset::open(src.string(), {library.names().begin(), library.names().end()});
@@ -324,4 +339,69 @@ TEST(Grab, CaptionsNameTheIntentAndTheHands) {
   EXPECT_EQ(c[0], "Both hands lift the alarm clock off the table and put it back down.");
   c = importers::grab_captions("squeeze", "toothpaste", true, false);
   EXPECT_EQ(c[0], "The left hand uses the toothpaste to squeeze.");
+}
+
+TEST(Mano, TheChosenHandIsAnchoredAtTheWrist) {
+  const auto dir = fake_mano_dir();
+  EXPECT_NE(message_of([] { hand::set_hand_choice({"robot", ""}); }).find("not a hand model"), std::string::npos);
+  EXPECT_NE(message_of([] { hand::set_hand_choice({"mano", ""}); }).find("--hand mano needs --mano DIR"),
+            std::string::npos);
+  EXPECT_NE(message_of([] { hand::set_hand_choice({"mano", "/nonexistent-mano"}); }).find("hand convert-mano"),
+            std::string::npos);
+  hand::set_hand_choice({"mano", dir.string()});
+  for (Side s : {Side::kLeft, Side::kRight}) {
+    auto m = hand::load_chosen_hand(s);
+    EXPECT_EQ(m->kind(), "mano");
+    EXPECT_EQ(m->num_vertices(), 778);
+    const auto w = torch::tensor({{0.1f, -0.2f, 0.3f}});
+    auto rot = geo::axis_angle_to_matrix(torch::randn({1, 16, 3}) * 0.3);
+    EXPECT_TRUE(torch::allclose(m->forward(rot, w).joints[0][0], w[0], 1e-5, 1e-6));  // the wrist where it is put
+  }
+  hand::set_hand_choice({});
+  EXPECT_EQ(hand::load_chosen_hand(Side::kRight)->kind(), "webxr");
+}
+
+TEST(Arctic, WithManoExportAndImportCarryHandsMeanAndJ0) {
+  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
+  const auto src = test_support::scratch_dir("importers", "src_mano");
+  const auto root = test_support::scratch_dir("importers", "release_mano");
+  const auto root0 = test_support::scratch_dir("importers", "release_plain");
+  const auto out = test_support::scratch_dir("importers", "imported_mano");
+  const auto mano_dir = fake_mano_dir();
+  objects::ObjectLibrary library;
+  write_source_dataset(src, library);
+  std::ostringstream log;
+  importers::ArcticExportOptions eo;
+  eo.data = src.string();
+  eo.out = root0.string();
+  importers::export_arctic(eo, log);
+  eo.out = root.string();
+  eo.mano_dir = mano_dir.string();
+  const auto exported = importers::export_arctic(eo, log);
+  // The fits are relative to hands_mean, and trans is the wrist less the fake model's J_0.
+  const auto mano = importers::ManoConversion::load(mano_dir.string());
+  const auto plain = io::load_npy((root0 / "raw_seqs" / "s01" / "box_use_01.mano.npy").string());
+  const auto with = io::load_npy((root / "raw_seqs" / "s01" / "box_use_01.mano.npy").string());
+  for (Side s : {Side::kLeft, Side::kRight}) {
+    const std::string k = s == Side::kLeft ? "left" : "right";
+    auto d = plain.at(k).at("pose").tensor() - with.at(k).at("pose").tensor();
+    EXPECT_TRUE(torch::allclose(d, mano.hands_mean(s).expand_as(d), 1e-4, 1e-5)) << k;
+    auto j0 = plain.at(k).at("trans").tensor() - with.at(k).at("trans").tensor();  // J_0(fake) - J_0(mean)
+    auto want = mano.rest_wrist(s, torch::zeros({10}), 1)[0] - importers::mean_shape_rest_wrist(s);
+    EXPECT_TRUE(torch::allclose(j0, want.expand_as(j0), 1e-5, 1e-6)) << k;
+  }
+  importers::ArcticImportOptions io;
+  io.root = root.string();
+  io.out = out.string();
+  io.mano_dir = mano_dir.string();
+  io.split_file = (root / "splits_json" / "protocol_hoigpt.json").string();
+  const auto report = importers::import_arctic(io, log);
+  EXPECT_TRUE(report.warnings.empty() || report.warnings[0].find("no --mano") == std::string::npos);
+  objects::ObjectLibrary imported(objects::dataset_library_options(out.string()));
+  const auto ds = data::Dataset::open(out.string(), {imported.names().begin(), imported.names().end()});
+  const auto srcds = data::Dataset::open(src.string(), {library.names().begin(), library.names().end()});
+  for (const auto& [id, key] : exported.names) {
+    const auto back = ds.load(key.substr(0, 3) + "_" + key.substr(4));
+    expect_same_motion(back, *imported.get(back.object), srcds.load(id), *library.get(srcds.load(id).object), key);
+  }
 }

@@ -313,9 +313,7 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
   train::Run run("eval train-evaluator", opt.out_dir, opt.resume);
   run.hook = opt.on_checkpoint;
-  objects::ObjectLibrary library;
-  auto dataset =
-      data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
+  auto dataset = data::Dataset::open(opt.data_dir, objects::dataset_object_names(opt.data_dir));
   log << "eval train-evaluator: loading '" << opt.data_dir << "'\n";
   auto train = load_split(dataset, "train", opt.workers);
   const std::string val_name = dataset.split("val").empty() ? "test" : "val";

@@ -152,10 +152,10 @@ MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, con
   out.r_precision[2] = estimate(top3);
   out.mm_dist = estimate(mmd);
   if (multi.defined()) out.multimodality = estimate(mmod);
-  if (o.iv_sequences > 0) {
-    objects::ObjectLibrary library;
-    auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-    auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  if (o.iv_sequences > 0) {  // the generations' objects: built in, or imported into the real set
+    objects::ObjectLibrary library(objects::dataset_library_options(real.dir()));
+    auto left = hand::load_chosen_hand(hand::Side::kLeft);
+    auto right = hand::load_chosen_hand(hand::Side::kRight);
     GeometryOptions g;
     g.iv_frames = o.iv_frames;
     double sum = 0;

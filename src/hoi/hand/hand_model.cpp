@@ -2,6 +2,8 @@
 // factory that picks a model by name.
 #include "hoi/hand/hand_model.h"
 
+#include <filesystem>
+
 #include "hoi/core/assets.h"
 #include "hoi/core/error.h"
 #include "hoi/geometry/rotation.h"
@@ -92,6 +94,38 @@ std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side, c
 
 std::unique_ptr<HandModel> load_hand_model(const std::string& kind, const std::string& side, const std::string& path) {
   return load_hand_model(kind, parse_side(side), path);
+}
+
+namespace {
+HandChoice& chosen() {
+  static HandChoice c;
+  return c;
+}
+std::string mano_file(const std::string& dir, Side side) {
+  return (std::filesystem::path(dir) / (side == Side::kLeft ? "MANO_LEFT.safetensors" : "MANO_RIGHT.safetensors"))
+      .string();
+}
+}  // namespace
+
+void set_hand_choice(const HandChoice& c) {
+  check(c.kind == "webxr" || c.kind == "mano", "--hand '" + c.kind + "' is not a hand model; use webxr or mano");
+  if (c.kind == "mano") {
+    check(!c.mano_dir.empty(), "--hand mano needs --mano DIR, the folder where `hoigpt hand convert-mano` wrote "
+                               "MANO_RIGHT.safetensors and MANO_LEFT.safetensors");
+    for (Side s : {Side::kLeft, Side::kRight})
+      check(std::filesystem::exists(mano_file(c.mano_dir, s)),
+            "'" + mano_file(c.mano_dir, s) + "' does not exist; convert MANO's pickles into --mano with `hoigpt hand "
+            "convert-mano --in MANO_DOWNLOAD/models --out " + c.mano_dir + "`");
+  }
+  chosen() = c;
+}
+
+const HandChoice& hand_choice() { return chosen(); }
+
+std::unique_ptr<HandModel> load_chosen_hand(Side side) {
+  const auto& c = chosen();
+  if (c.kind == "mano") return ManoHandModel::load(mano_file(c.mano_dir, side), side, ManoHandModel::Anchor::kWrist);
+  return load_hand_model("webxr", side);
 }
 
 }  // namespace hoi::hand

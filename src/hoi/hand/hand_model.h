@@ -84,4 +84,19 @@ std::unique_ptr<HandModel> load_hand_model(const std::string& kind, Side side, c
 std::unique_ptr<HandModel> load_hand_model(const std::string& kind, const std::string& side,
                                            const std::string& path = "");
 
+// The hand model every command poses hoigpt's sequences with (statistics, contact, the
+// tokenizer's geometric losses and refinement, evaluation, pictures, generation): the WebXR hand
+// by default, or the user's MANO (`--hand mano --mano DIR`, DIR holding MANO_RIGHT.safetensors
+// and MANO_LEFT.safetensors from `hoigpt hand convert-mano`), anchored at the wrist so that a
+// sequence's hand translation is the wrist position for both. Set once at start-up by the CLI.
+struct HandChoice {
+  std::string kind = "webxr";  // webxr | mano
+  std::string mano_dir;        // kind mano: the folder of the converted arrays
+};
+// Checks the choice (an unknown kind, or mano without a folder holding both files, is an error
+// naming the fix) and makes it the one load_chosen_hand uses.
+void set_hand_choice(const HandChoice& choice);
+const HandChoice& hand_choice();
+std::unique_ptr<HandModel> load_chosen_hand(Side side);
+
 }  // namespace hoi::hand

@@ -42,7 +42,7 @@ const std::array<int64_t, kNumTips>& ManoHandModel::tip_vertices() {
   return tips;
 }
 
-std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side side) {
+std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side side, Anchor anchor) {
   const io::SafetensorsFile file = io::load_safetensors(path);
   const int64_t V = kVertices;
   std::unique_ptr<ManoHandModel> m(new ManoHandModel());
@@ -76,6 +76,8 @@ std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side
   m->skinning_weights_ = weights / sums.unsqueeze(1);
 
   m->tip_index_ = torch::tensor(std::vector<int64_t>(tip_vertices().begin(), tip_vertices().end()));
+  if (anchor == Anchor::kWrist)  // the rest wrist to the origin
+    m->template_vertices_ = m->template_vertices_ - torch::matmul(m->j_regressor_[0], m->template_vertices_);
   m->rest_joints_ = torch::matmul(m->j_regressor_, m->template_vertices_);                                   // [16, 3]
   m->rest_keypoints_ = torch::cat({m->rest_joints_, m->template_vertices_.index_select(0, m->tip_index_)});  // [21, 3]
 

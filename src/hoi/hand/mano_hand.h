@@ -16,13 +16,17 @@ namespace hoi::hand {
 // added to every output point. Tips are the vertices tip_vertices().
 class ManoHandModel : public HandModel {
  public:
+  // Where the rest wrist sits: MANO's J_0 (its own translation semantics, for release
+  // parameters), or the origin, so that `translation` is the wrist's position as in hoigpt's
+  // sequences and the WebXR hand (the mesh and joints shifted by the mean shape's J_0).
+  enum class Anchor { kMano, kWrist };
   static constexpr int64_t kVertices = 778, kFaces = 1538, kBetas = 10, kPoseBasis = 135, kPcaComponents = 45;
 
   // Reads the arrays v_template [778,3], shapedirs [778,3,10], posedirs [778,3,135],
   // J_regressor [16,778], weights [778,16], kintree_table [2,16], f [1538,3],
   // hands_components [45,45], hands_mean [45]; throws hoi::Error naming the file, the array
   // and the expected shape when one is missing or malformed.
-  static std::unique_ptr<ManoHandModel> load(const std::string& path, Side side);
+  static std::unique_ptr<ManoHandModel> load(const std::string& path, Side side, Anchor anchor = Anchor::kMano);
 
   int64_t num_betas() const override { return kBetas; }
   HandOutput forward(const torch::Tensor& rotations, const torch::Tensor& translation = {},

@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <iomanip>
 #include <map>
 #include <set>
@@ -14,17 +13,14 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
-#include "hoi/core/json_file.h"
 #include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
 #include "hoi/geometry/rotation.h"
-#include "hoi/hand/hand_model.h"
 #include "hoi/importers/common.h"
 #include "hoi/importers/mano_params.h"
 #include "hoi/importers/world_frame.h"
 #include "hoi/io/npy.h"
 #include "hoi/io/pickle.h"
-#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
 #include "hoi/objects/user_objects.h"
 
@@ -259,6 +255,7 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
     auto R0 = torch::matmul(W, geo::axis_angle_to_matrix(tracks[i][0].narrow(0, 1, 3)));
     io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
     io.description = "ARCTIC's " + display_name(name) + " (meta/object_vtemplates/" + name + ")";
+    io.display = display_name(name);
     imported.emplace(name, import_release_object(io, o.out, report.warnings));
     report.objects.push_back(io.name);
   }

@@ -8,6 +8,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/json_file.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/hand/mano_hand.h"
 #include "hoi/importers/world_frame.h"
 #include "hoi/measure/contact.h"
 
@@ -60,11 +61,12 @@ data::HoiSequence place_in_world(const CapturedSequence& c, const torch::Tensor&
 ContactHands ContactHands::load(const std::string& mano_dir) {
   ContactHands h;
   if (mano_dir.empty()) {
-    h.left = hand::load_hand_model("webxr", Side::kLeft);
-    h.right = hand::load_hand_model("webxr", Side::kRight);
-  } else {
-    h.left = hand::load_hand_model("mano", Side::kLeft, (fs::path(mano_dir) / "MANO_LEFT.safetensors").string());
-    h.right = hand::load_hand_model("mano", Side::kRight, (fs::path(mano_dir) / "MANO_RIGHT.safetensors").string());
+    h.left = hand::load_chosen_hand(Side::kLeft);
+    h.right = hand::load_chosen_hand(Side::kRight);
+  } else {  // anchored at the wrist: the sequences' hand translations are wrist positions
+    const auto anchor = hand::ManoHandModel::Anchor::kWrist;
+    h.left = hand::ManoHandModel::load((fs::path(mano_dir) / "MANO_LEFT.safetensors").string(), Side::kLeft, anchor);
+    h.right = hand::ManoHandModel::load((fs::path(mano_dir) / "MANO_RIGHT.safetensors").string(), Side::kRight, anchor);
   }
   return h;
 }

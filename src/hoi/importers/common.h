@@ -12,13 +12,10 @@
 #include <vector>
 
 #include "hoi/data/dataset.h"
+#include "hoi/hand/hand_model.h"
 #include "hoi/importers/mano_params.h"
 #include "hoi/objects/object.h"
 #include "hoi/objects/user_objects.h"
-
-namespace hoi::hand {
-class HandModel;
-}
 
 namespace hoi::importers {
 

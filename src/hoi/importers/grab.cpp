@@ -233,6 +233,7 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
     auto R0 = torch::matmul(W, l.R[0]);
     io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
     io.description = "GRAB's " + display_name(l.object) + " (tools/object_meshes/contact_meshes/" + l.object + ".ply)";
+    io.display = display_name(l.object);
     objects.emplace(l.object, import_release_object(io, o.out, report.warnings));
     report.objects.push_back(io.name);
   }

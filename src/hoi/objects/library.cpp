@@ -158,6 +158,7 @@ ObjectLibrary::ObjectLibrary(LibraryOptions options) : options_(std::move(option
       if (auto seen = user_.find(name); seen != user_.end())
         throw Error("objects '" + seen->second.first + "' and '" + path.string() +
                     "' have the same name; rename one (import it again with another --name)");
+      if (auto d = file->metadata.find("display"); d != file->metadata.end()) user_display_[name] = d->second;
       user_.emplace(name, std::make_pair(path.string(), std::move(file->definition)));
     }
   }
@@ -167,10 +168,16 @@ ObjectLibrary::ObjectLibrary(LibraryOptions options) : options_(std::move(option
 std::string default_user_objects_dir() { return (std::filesystem::path(assets_dir()) / "user-objects").string(); }
 
 LibraryOptions dataset_library_options(const std::string& dataset_dir, LibraryOptions base) {
+  if (dataset_dir.empty()) return base;
   const auto dir = std::filesystem::path(dataset_dir) / "objects";
   std::error_code ec;
   if (std::filesystem::is_directory(dir, ec)) base.user_dirs.push_back(dir.string());
   return base;
+}
+
+std::set<std::string> dataset_object_names(const std::string& dataset_dir) {
+  ObjectLibrary library(dataset_library_options(dataset_dir));
+  return {library.names().begin(), library.names().end()};
 }
 
 const std::vector<std::string>& ObjectLibrary::names() const { return names_; }
@@ -178,6 +185,11 @@ const std::vector<std::string>& ObjectLibrary::names() const { return names_; }
 std::string ObjectLibrary::user_file(const std::string& name) const {
   auto it = user_.find(name);
   return it == user_.end() ? "" : it->second.first;
+}
+
+std::string ObjectLibrary::user_display(const std::string& name) const {
+  auto it = user_display_.find(name);
+  return it == user_display_.end() ? "" : it->second;
 }
 
 bool ObjectLibrary::contains(const std::string& name) const {

@@ -6,6 +6,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,8 @@ std::string default_user_objects_dir();
 // (DATASET/objects/, where `objects import --out DATASET/objects` puts them); a dataset without
 // that folder gets the built-in objects alone.
 LibraryOptions dataset_library_options(const std::string& dataset_dir, LibraryOptions base = {});
+// Every object name such a library holds: what Dataset::open needs to accept the dataset's lines.
+std::set<std::string> dataset_object_names(const std::string& dataset_dir);
 
 class ObjectLibrary {
  public:
@@ -53,11 +56,15 @@ class ObjectLibrary {
   std::string cache_path(const std::string& name) const;
   // The file an imported object was read from; "" for a built-in one (or an unknown name).
   std::string user_file(const std::string& name) const;
+  // How captions name an imported object (its file's "display", e.g. "box" for arctic_box); ""
+  // for a built-in one or an imported one without it.
+  std::string user_display(const std::string& name) const;
 
  private:
   LibraryOptions options_;
   std::vector<std::string> names_;
   std::map<std::string, std::pair<std::string, ObjectDefinition>> user_;  // name -> (file, definition)
+  std::map<std::string, std::string> user_display_;                        // name -> display name
   mutable std::mutex mutex_;
   mutable std::map<std::string, std::shared_ptr<const Object>> objects_;
 };

@@ -189,6 +189,7 @@ ImportResult import_object(const ImportOptions& o) {
                 {"up", o.up},
                 {"watertight", watertight},
                 {"sdf", "grid, sign from generalised winding numbers"}};
+  if (!o.display.empty()) r.metadata["display"] = o.display;
   if (!rigid) {
     r.metadata["axis"] = o.axis;
     r.metadata["pivot"] = fmt(o.pivot.x) + "," + fmt(o.pivot.y) + "," + fmt(o.pivot.z);

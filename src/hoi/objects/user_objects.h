@@ -26,6 +26,7 @@ struct ImportOptions {
   geometry::Vec3f pivot{0, 0, 0};               // articulated: a point on the hinge, in the files' units
   std::array<float, 2> range{0, 1.5707964f};    // articulated: the top's angles, radians [min, max]
   std::string description;                      // one line; "" = "imported from FILE"
+  std::string display;                          // how a caption names it ("water bottle"); "" = the name
   int grid_resolution = 64;                     // signed-distance grid samples along the longest side
   float grid_padding = 0.015f;                  // metres of grid beyond the mesh bounds
 };

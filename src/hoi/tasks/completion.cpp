@@ -145,7 +145,7 @@ void write_completion_baseline(const data::Dataset& ds, Task task, const std::st
     seqs.emplace_back(gi, complete_baseline(ds.load(info.id), task, kind, fpc));
     progress.advance(1);
   }
-  write_sequences(out, seqs);
+  write_sequences(out, seqs, ds.dir());
 }
 
 nlohmann::json evaluate_completion(const data::Dataset& real, const data::Dataset& generated, Task task,

@@ -175,6 +175,8 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
   HoiGpt::write_config(tmp, m.examples().templates(), config);
   for (const char* f : {"log.jsonl", "loss.png"})
     if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
+  if (fs::is_directory(fs::path(src) / "objects"))  // the imported objects of its training data
+    fs::copy(fs::path(src) / "objects", fs::path(tmp) / "objects", fs::copy_options::recursive);
   fs::rename(tmp, dst);
 }
 
@@ -206,7 +208,7 @@ HoiGpt HoiGpt::from_parts(std::string dir, std::shared_ptr<tokenizer::Tokenizer>
   const auto& mc = m.tokenizer_->config().model;
   m.examples_ =
       std::make_shared<ExampleMaker>(*m.text_, std::move(templates), ExampleOptions{}, mc.hand_codes, mc.object_codes);
-  objects::ObjectLibrary library;
+  objects::ObjectLibrary library(objects::dataset_library_options(m.dir_));  // built in, and MODEL/objects/
   m.objects_ = object_names(library);
   std::map<std::string, std::string> display;
   for (const auto& o : m.objects_) display[o.name] = o.display;
@@ -228,6 +230,7 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   const auto tok_dir = resolve(dir, j["tokenizer"].get<std::string>());
   const auto lm_dir = resolve(dir, j["lm"].get<std::string>());
   auto tok = std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load(tok_dir));
+  if (fs::is_directory(fs::path(dir) / "objects")) tok->use_objects_of(dir);  // its training data's imported objects
   auto search = tok->search();
   search.sweeps = j.value("corpus_search_sweeps", 0);
   tok->set_search(search);

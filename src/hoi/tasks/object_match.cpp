@@ -78,7 +78,8 @@ std::vector<ObjectName> object_names(const objects::ObjectLibrary& library) {
     const auto object = library.get(name);
     const auto size = object->rest_size();
     const auto traits = synth::object_traits(name, object->articulated(), std::max({size.x, size.y, size.z}));
-    out.push_back({name, traits.display});
+    const auto own = library.user_display(name);
+    out.push_back({name, own.empty() ? traits.display : own});
   }
   return out;
 }

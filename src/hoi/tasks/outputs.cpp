@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <set>
 #include <fstream>
 #include <iostream>
 
@@ -24,23 +25,32 @@ namespace hoi::tasks {
 
 namespace fs = std::filesystem;
 
-void write_sequences(const std::string& dir,
-                     const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs) {
+void write_sequences(const std::string& dir, const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs,
+                     const std::string& objects_from) {
   check(!seqs.empty(), "write_sequences: nothing to write to " + dir);
   check(!fs::exists(fs::path(dir) / "manifest.jsonl"),
         dir + " already holds a dataset (manifest.jsonl); give a new --out folder or delete it");
   data::DatasetWriter w(dir);
   for (size_t i = 0; i < seqs.size(); ++i) w.add(seqs[i].first, seqs[i].second, static_cast<int64_t>(i));
   w.finish();
+  if (objects_from.empty()) return;
+  const objects::ObjectLibrary lib(objects::dataset_library_options(objects_from));
+  std::set<std::string> copied;
+  for (const auto& [info, seq] : seqs) {
+    const auto file = lib.user_file(seq.object);
+    if (file.empty() || !copied.insert(seq.object).second) continue;
+    fs::create_directories(fs::path(dir) / "objects");
+    fs::copy_file(file, fs::path(dir) / "objects" / fs::path(file).filename(), fs::copy_options::overwrite_existing);
+  }
 }
 
 void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles,
-                 const std::string& png, const std::string& glb, int panels) {
+                 const std::string& png, const std::string& glb, int panels, const std::string& objects_from) {
   if (png.empty() && glb.empty()) return;
   check(!seqs.empty(), "write_views: no sequences");
-  objects::ObjectLibrary lib;
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  objects::ObjectLibrary lib(objects::dataset_library_options(objects_from));
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
   std::vector<render::Image> strips;
   for (size_t i = 0; i < seqs.size(); ++i) {
     const auto meshes = viz::sequence_meshes(seqs[i], *left, *right, *lib.get(seqs[i].object));
@@ -123,7 +133,7 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
     if (fs::path(out).has_parent_path()) fs::create_directories(fs::path(out).parent_path());
     hoi::write_file_atomic(out, text_lines);
   } else {
-    write_sequences(out, motions);
+    write_sequences(out, motions, model.dir());
   }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   nlohmann::json j{{"task", task_name(o.task)},

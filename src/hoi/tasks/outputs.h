@@ -11,13 +11,17 @@
 
 namespace hoi::tasks {
 
-// Writes each (manifest line, sequence) into dataset folder `dir` (manifest.jsonl, seq/).
-void write_sequences(const std::string& dir, const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs);
+// Writes each (manifest line, sequence) into dataset folder `dir` (manifest.jsonl, seq/). The
+// imported objects the sequences use are copied from `objects_from`'s objects/ (a dataset or
+// model folder), so the folder opens anywhere.
+void write_sequences(const std::string& dir, const std::vector<std::pair<data::SequenceInfo, data::HoiSequence>>& seqs,
+                     const std::string& objects_from = "");
 
 // A filmstrip picture (`png`, skipped when "") and an animated glTF (`glb`, skipped when "") of
 // several sequences: one strip row per sequence.
+// Imported objects come from `objects_from`'s objects/.
 void write_views(const std::vector<data::HoiSequence>& seqs, const std::vector<std::string>& titles,
-                 const std::string& png, const std::string& glb, int panels = 6);
+                 const std::string& png, const std::string& glb, int panels = 6, const std::string& objects_from = "");
 
 struct EvalGenerateOptions {
   Task task = Task::kTextToHoi;     // which task answers each test sequence

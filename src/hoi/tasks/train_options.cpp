@@ -88,7 +88,8 @@ nlohmann::json LmTrainOptions::to_json() const {
           {"save_every", save_every},
           {"val_examples", val_examples},
           {"val_rprecision", val_rprecision},
-          {"evaluator", evaluator}};
+          {"evaluator", evaluator},
+          {"data", data}};
 }
 
 LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::string& source) {
@@ -113,6 +114,8 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
       text(v, k, o.stage);
     else if (k == "evaluator")
       text(v, k, o.evaluator);
+    else if (k == "data")
+      text(v, k, o.data);
     else if (k == "loss_per")
       text(v, k, o.loss_per);
     else if (k == "steps")

@@ -163,7 +163,7 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
   }
   // What a resume is expected to change: how far the run goes, how often it logs, saves and validates.
   static const std::vector<std::string> expected = {"steps",        "log_every",      "val_every", "save_every",
-                                                    "val_examples", "val_rprecision", "evaluator"};
+                                                    "val_examples", "val_rprecision", "evaluator", "data"};
   auto report = [&](const std::string& key, const nlohmann::json& was, const nlohmann::json& is) {
     if (was == is) return;
     log << "lm train --resume: " << flag_of(key) << " changed from "
@@ -257,7 +257,8 @@ Prompting load_prompting(const fs::path& out, const TaskCorpus& train, const LmT
                                                    : PromptTemplates::builtin();
   p.maker = std::make_unique<ExampleMaker>(*p.text, p.templates, o.examples, train.hand_codes, train.object_codes);
   std::map<std::string, std::string> display;
-  for (const auto& n : object_names(objects::ObjectLibrary())) display[n.name] = n.display;
+  for (const auto& n : object_names(objects::ObjectLibrary(objects::dataset_library_options(o.data))))
+    display[n.name] = n.display;
   p.maker->set_display_names(std::move(display));
   return p;
 }
@@ -292,9 +293,10 @@ int64_t resume_state(train::Run& run, lm::T5ModelImpl& model, AdamW& adam, const
 // The evaluator and the folder's HOI tokenizer load up front, so a wrong path fails at once.
 class RPrecisionCheck {
  public:
-  RPrecisionCheck(const fs::path& out, const TaskCorpus& train, const std::string& evaluator)
+  RPrecisionCheck(const fs::path& out, const TaskCorpus& train, const std::string& evaluator, const std::string& data)
       : evaluator_(eval::Evaluator::load(evaluator)),
         tokenizer_(std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load((out / "tokenizer").string()))) {
+    if (!data.empty()) tokenizer_->use_objects_of(data);
     const auto& mc = tokenizer_->config().model;
     check(mc.hand_codes == train.hand_codes && mc.object_codes == train.object_codes,
           "lm train: '" + (out / "tokenizer").string() + "' has " + std::to_string(mc.hand_codes) + " hand and " +
@@ -527,7 +529,7 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
     if (w > 0 && std::find(kinds.begin(), kinds.end(), k) == kinds.end()) kinds.push_back(k);
   const auto val_examples = validation_examples(*prompting.maker, val, kinds, o);
   std::optional<RPrecisionCheck> rprecision;
-  if (!o.evaluator.empty() && o.val_rprecision > 0) rprecision.emplace(out, train, o.evaluator);
+  if (!o.evaluator.empty() && o.val_rprecision > 0) rprecision.emplace(out, train, o.evaluator, o.data);
   int64_t params = 0;
   for (const auto& p : model->parameters()) params += p.numel();
   log << "lm train: stage " << o.stage << ", " << train.size() << " training and " << val.size()

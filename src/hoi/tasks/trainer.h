@@ -40,6 +40,7 @@ struct LmTrainOptions {
   int64_t val_rprecision =
       32;  // test sequences for text→HOI R-Precision through the evaluator at each validation (0 = off)
   std::string evaluator;  // evaluator folder for that R-Precision ("" = off)
+  std::string data;       // the dataset the corpora come from: its imported objects (DATASET/objects/) are known
   // Not part of the run's record (to_json leaves them out):
   int64_t stop_after = 0;  // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   torch::Device device = torch::kCPU;   // where the LM trains

@@ -79,7 +79,7 @@ nlohmann::json TokenizerBenchResult::to_json() const {
 TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
   check(o.steps > 0 && o.sequences > 0 && o.paper_batch > 0,
         "tokenizer bench: --steps, --sequences and --paper-batch must be positive");
-  objects::ObjectLibrary library;
+  objects::ObjectLibrary library(objects::dataset_library_options(o.data_dir));
   const std::set<std::string> names(library.names().begin(), library.names().end());
   auto ds = data::Dataset::open(o.data_dir, names);
   auto train = load_split(ds, "train", library);

@@ -94,9 +94,9 @@ ReconScores evaluate_reconstruction(const Tokenizer& tok, const data::Dataset& d
   auto infos = dataset.split(o.split);
   if (infos.empty()) throw Error("tokenizer eval: '" + dataset.dir() + "' has no sequences in split '" + o.split + "'");
   if (o.max_sequences > 0 && static_cast<int>(infos.size()) > o.max_sequences) infos.resize(o.max_sequences);
-  objects::ObjectLibrary library;
-  auto left = hand::load_hand_model("webxr", hand::Side::kLeft);
-  auto right = hand::load_hand_model("webxr", hand::Side::kRight);
+  objects::ObjectLibrary library(objects::dataset_library_options(dataset.dir()));
+  auto left = hand::load_chosen_hand(hand::Side::kLeft);
+  auto right = hand::load_chosen_hand(hand::Side::kRight);
   std::vector<SeqResult> res(infos.size());
   Progress progress("tokenizer eval", static_cast<int64_t>(infos.size()), "sequences");
   parallel_for_each(infos.size(), default_workers(o.workers), [&](size_t i) {

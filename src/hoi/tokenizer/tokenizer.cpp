@@ -56,6 +56,12 @@ TokenizerConfig load_config(const std::string& dir) {
   return config_from_json(j, cfg_path);
 }
 
+void Tokenizer::use_objects_of(const std::string& dataset_dir) {
+  library_ = std::make_shared<objects::ObjectLibrary>(objects::dataset_library_options(dataset_dir));
+  std::lock_guard<std::mutex> lock(*mu_);
+  points_.clear();
+}
+
 Tokenizer Tokenizer::load(const std::string& dir) {
   auto cfg = load_config(dir);
   const auto model_path = (fs::path(dir) / "model.safetensors").string();
@@ -118,7 +124,7 @@ void Tokenizer::set_refinement(const RefineOptions& options) {
   if (options.steps > 0)
     for (int s = 0; s < 2; ++s)
       refine_hands_[s] =
-          hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)), options.vertices);
+          hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)), options.vertices);
 }
 
 void Tokenizer::set_search(const SearchOptions& options) {
@@ -134,7 +140,7 @@ void Tokenizer::set_search(const SearchOptions& options) {
   if (options.sweeps > 0 &&
       (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
-      search_hands_[s] = hand::make_hand_subset(*hand::load_hand_model("webxr", static_cast<hand::Side>(s)),
+      search_hands_[s] = hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)),
                                                 static_cast<int>(vertices));
 }
 

@@ -39,6 +39,10 @@ class Tokenizer {
   int frames_per_code() const { return config_.model.frames_per_code(); }
   int num_streams() const { return model_->num_streams(); }
 
+  // Also knows the objects imported into a dataset (DATASET/objects/), for encoding and decoding
+  // its sequences; call before encoding a dataset that has them.
+  void use_objects_of(const std::string& dataset_dir);
+
   // The PointNet input for an object of the library: [P, 3] canonical points (cached).
   torch::Tensor object_points(const std::string& object) const;
 

@@ -174,7 +174,7 @@ torch::Tensor feature_weights(const LossConfig& l) {
 LossComputer::LossComputer(const TokenizerConfig& config, std::vector<std::shared_ptr<const objects::Object>> objects)
     : config_(config), weights_(feature_weights(config.loss)), objects_(std::move(objects)) {
   for (int s = 0; s < 2; ++s) {
-    auto model = hand::load_hand_model("webxr", static_cast<hand::Side>(s));
+    auto model = hand::load_chosen_hand(static_cast<hand::Side>(s));
     hands_[s] = make_hand_subset(*model, config.loss.geo_vertices);
   }
 }
@@ -447,7 +447,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
         "of them");
   train::Run run("tokenizer train", opt.out_dir, opt.resume);
   run.hook = opt.on_checkpoint;
-  objects::ObjectLibrary library;
+  objects::ObjectLibrary library(objects::dataset_library_options(opt.data_dir));
   auto dataset =
       data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
   // A fine-tune keeps the sizes of the model it starts from; losses and schedule are this run's.
