@@ -286,23 +286,9 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
     c.R = geo::axis_angle_to_matrix(track.narrow(1, 1, 3));
     c.t = track.narrow(1, 4, 3) / 1000.0;
     const auto seq = place_in_world(c, W, im, source);
-    const auto [left, right] = measure_contact(seq, *im.object, contact_hands);
-    data::SequenceInfo info;
-    info.id = f.subject + "_" + f.name;
-    info.split = splits.split(f.subject, f.name);
-    info.captions = captions_for(f.action, f.object, left, right);
-    data::ActionSpan span;
-    span.name = f.action;
-    if (left) span.hands.push_back("left");
-    if (right) span.hands.push_back("right");
-    span.start = 0;
-    span.end = seq.n_frames();
-    info.actions.push_back(span);
-    info.contact_left = left;
-    info.contact_right = right;
-    info.extra["source"] = "arctic";
-    info.extra["arctic_sequence"] = f.key();
-    info.extra["subject"] = f.subject;
+    const auto contact = measure_contact(seq, *im.object, contact_hands);
+    const auto info = release_info("arctic", f.subject, f.name, splits.split(f.subject, f.name), f.action,
+                                   captions_for(f.action, f.object, contact[0], contact[1]), contact, seq.n_frames());
     writer.add(info, seq);
     ++per_split[info.split];
     progress.advance(1, f.key());

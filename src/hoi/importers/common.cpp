@@ -78,6 +78,28 @@ std::array<bool, 2> measure_contact(const data::HoiSequence& seq, const objects:
   return {m.contact[0].any().item<bool>(), m.contact[1].any().item<bool>()};
 }
 
+data::SequenceInfo release_info(const std::string& source, const std::string& subject, const std::string& name,
+                                const std::string& split, const std::string& action, std::vector<std::string> captions,
+                                std::array<bool, 2> contact, int64_t n_frames) {
+  data::SequenceInfo info;
+  info.id = subject + "_" + name;
+  info.split = split;
+  info.captions = std::move(captions);
+  data::ActionSpan span;
+  span.name = action;
+  if (contact[0]) span.hands.push_back("left");
+  if (contact[1]) span.hands.push_back("right");
+  span.start = 0;
+  span.end = n_frames;
+  info.actions.push_back(span);
+  info.contact_left = contact[0];
+  info.contact_right = contact[1];
+  info.extra["source"] = source;
+  info.extra[source + "_sequence"] = subject + "/" + name;
+  info.extra["subject"] = subject;
+  return info;
+}
+
 std::string display_name(const std::string& object) {
   static const std::map<std::string, std::string> names = {
       {"capsulemachine", "capsule machine"}, {"espressomachine", "espresso machine"}, {"waffleiron", "waffle iron"},

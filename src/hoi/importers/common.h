@@ -54,6 +54,13 @@ struct ContactHands {
 std::array<bool, 2> measure_contact(const data::HoiSequence& seq, const objects::Object& object,
                                     const ContactHands& hands);
 
+// The manifest line of a take `subject`/`name` of release `source` ("arctic", "grab"): id
+// "<subject>_<name>", one action span over the whole take with the hands in contact, and
+// `source`, `<source>_sequence` and `subject` as extra fields.
+data::SequenceInfo release_info(const std::string& source, const std::string& subject, const std::string& name,
+                                const std::string& split, const std::string& action, std::vector<std::string> captions,
+                                std::array<bool, 2> contact, int64_t n_frames);
+
 // How a caption names an object ("capsulemachine" -> "capsule machine").
 std::string display_name(const std::string& object);
 // The caption's subject for the hands in contact ("The right hand", "Both hands", "The hands")

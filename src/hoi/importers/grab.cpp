@@ -272,23 +272,9 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
       c.hands[k] = hand_from_mano(p, s, mano, /*add_hands_mean=*/false, params.path());
     }
     const auto seq = place_in_world(c, W, objects.at(l.object), source);
-    const auto [left, right] = measure_contact(seq, *objects.at(l.object).object, contact_hands);
-    data::SequenceInfo info;
-    info.id = f.subject + "_" + f.name;
-    info.split = splits.split(f.subject, f.name);
-    info.captions = grab_captions(l.intent, l.object, left, right);
-    data::ActionSpan span;
-    span.name = l.intent;
-    if (left) span.hands.push_back("left");
-    if (right) span.hands.push_back("right");
-    span.start = 0;
-    span.end = seq.n_frames();
-    info.actions.push_back(span);
-    info.contact_left = left;
-    info.contact_right = right;
-    info.extra["source"] = "grab";
-    info.extra["grab_sequence"] = f.subject + "/" + f.name;
-    info.extra["subject"] = f.subject;
+    const auto contact = measure_contact(seq, *objects.at(l.object).object, contact_hands);
+    const auto info = release_info("grab", f.subject, f.name, splits.split(f.subject, f.name), l.intent,
+                                   grab_captions(l.intent, l.object, contact[0], contact[1]), contact, seq.n_frames());
     writer.add(info, seq);
     ++per_split[info.split];
     progress.advance(1, f.subject + "/" + f.name);
