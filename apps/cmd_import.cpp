@@ -4,6 +4,7 @@
 
 #include <iostream>
 #include <memory>
+#include <utility>
 
 #include "apps/cli.h"
 #include "hoi/importers/arctic.h"
@@ -13,11 +14,11 @@ namespace hoi::cli {
 
 namespace {
 // The warnings, then one line: how many sequences went where, the up axis and the objects.
-template <class Report>
-int print_import(const Report& r, const std::string& out) {
+int print_import(const importers::ImportReport& r, const std::string& out) {
   for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
   std::cout << "imported " << r.sequences << " sequences into " << out << " (up axis " << r.up << "; ";
-  for (size_t i = 0; i < r.splits.size(); ++i) std::cout << (i ? ", " : "") << r.splits[i].second << " " << r.splits[i].first;
+  const char* sep = "";
+  for (const auto& [split, n] : r.splits) std::cout << std::exchange(sep, ", ") << n << " " << split;
   std::cout << "); objects:";
   for (const auto& o : r.objects) std::cout << " " << o;
   std::cout << "\n";

@@ -101,10 +101,6 @@ HandChoice& chosen() {
   static HandChoice c;
   return c;
 }
-std::string mano_file(const std::string& dir, Side side) {
-  return (std::filesystem::path(dir) / (side == Side::kLeft ? "MANO_LEFT.safetensors" : "MANO_RIGHT.safetensors"))
-      .string();
-}
 }  // namespace
 
 void set_hand_choice(const HandChoice& c) {

@@ -94,7 +94,7 @@ ManoConvertResult convert_mano_pickle(const std::string& pkl_path, const std::st
   ManoConvertResult r;
   r.side = wrist_x >= 0 ? "right" : "left";
   fs::create_directories(out_dir);
-  r.path = (fs::path(out_dir) / (r.side == "right" ? "MANO_RIGHT.safetensors" : "MANO_LEFT.safetensors")).string();
+  r.path = mano_file(out_dir, r.side == "right" ? Side::kRight : Side::kLeft);
   const auto tmp = r.path + ".check";
   io::save_safetensors(tmp, arrays, {{"format", "mano-arrays"}, {"source", fs::path(pkl_path).filename().string()}});
   try {

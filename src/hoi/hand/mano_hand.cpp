@@ -2,6 +2,8 @@
 // shared kinematics and skinning of skinning.h.
 #include "hoi/hand/mano_hand.h"
 
+#include <filesystem>
+
 #include <vector>
 
 #include "hoi/core/error.h"
@@ -89,6 +91,11 @@ std::unique_ptr<ManoHandModel> ManoHandModel::load(const std::string& path, Side
   m->anatomy_ =
       HandAnatomy::build(side, m->rest_keypoints_, HandAnatomy::skeleton_pad_directions(side, m->rest_keypoints_));
   return m;
+}
+
+std::string mano_file(const std::string& dir, Side side) {
+  return (std::filesystem::path(dir) / (side == Side::kLeft ? "MANO_LEFT.safetensors" : "MANO_RIGHT.safetensors"))
+      .string();
 }
 
 HandOutput ManoHandModel::forward(const torch::Tensor& rotations, const torch::Tensor& translation,

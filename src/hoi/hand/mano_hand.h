@@ -14,6 +14,10 @@ namespace hoi::hand {
 // MANO's own frame and translation semantics (so ARCTIC/GRAB parameters apply unchanged): the
 // rest wrist sits at J_0 (not the origin), the global rotation turns about it, and translation is
 // added to every output point. Tips are the vertices tip_vertices().
+// Where `hoigpt hand convert-mano` puts, and every --mano DIR holds, the arrays of `side`:
+// DIR/MANO_RIGHT.safetensors or DIR/MANO_LEFT.safetensors.
+std::string mano_file(const std::string& dir, Side side);
+
 class ManoHandModel : public HandModel {
  public:
   // Where the rest wrist sits: MANO's J_0 (its own translation semantics, for release

@@ -195,7 +195,7 @@ void write_obj(const fs::path& path, const geo::TriMesh& mesh, float scale) {
 
 }  // namespace
 
-ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log) {
+ImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log) {
   check_new_dataset(o.out, "data import arctic");
   check(o.fps > 0 && std::isfinite(o.fps), "data import arctic: --fps must be positive");
   const fs::path root = find_root(o.root);
@@ -203,20 +203,13 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
   check(!files.empty(), "data import arctic: no *.mano.npy under '" + (root / "raw_seqs").string() + "'");
   if (o.max_sequences > 0 && static_cast<int64_t>(files.size()) > o.max_sequences) files.resize(o.max_sequences);
   const auto splits = SplitFile::read(o.split_file);
-  ArcticImportReport report;
+  ImportReport report;
 
   // Object tracks first: they fix the up axis and the objects' articulation ranges.
   std::vector<torch::Tensor> tracks, positions;
   for (const auto& f : files) tracks.push_back(read_object_track(f.object_npy));
   for (const auto& t : tracks) positions.push_back(t.narrow(1, 4, 3) / 1000.0);
-  if (o.up == "auto") {
-    const auto est = estimate_up_axis(positions);
-    report.up = est.axis;
-    log << "data import arctic: up axis " << est.axis << " (estimated from how the objects are lifted; scores "
-        << est.scores << "); pass --up to override\n";
-  } else {
-    report.up = o.up;
-  }
+  report.up = choose_up_axis(o.up, positions, "data import arctic", log);
   const torch::Tensor W = up_rotation(report.up, "--up");  // release world -> z up
 
   const auto mano = ManoConversion::load(o.mano_dir);
@@ -252,8 +245,7 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
       }
     io.range = {lo - 0.02f, std::max(hi + 0.02f, lo + 0.1f)};
     // Up at rest: the object's axis that points up in its first frame.
-    auto R0 = torch::matmul(W, geo::axis_angle_to_matrix(tracks[i][0].narrow(0, 1, 3)));
-    io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
+    io.up = upward_axis(torch::matmul(W, geo::axis_angle_to_matrix(tracks[i][0].narrow(0, 1, 3))));
     io.description = "ARCTIC's " + display_name(name) + " (meta/object_vtemplates/" + name + ")";
     io.display = display_name(name);
     imported.emplace(name, import_release_object(io, o.out, report.warnings));
@@ -262,7 +254,6 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
 
   const auto contact_hands = ContactHands::load(o.mano_dir);
   data::DatasetWriter writer(o.out);
-  std::map<std::string, int64_t> per_split;
   Progress progress("data import arctic", static_cast<int64_t>(files.size()), "sequences", &log);
   for (size_t i = 0; i < files.size(); ++i) {
     const auto& f = files[i];
@@ -290,13 +281,12 @@ ArcticImportReport import_arctic(const ArcticImportOptions& o, std::ostream& log
     const auto info = release_info("arctic", f.subject, f.name, splits.split(f.subject, f.name), f.action,
                                    captions_for(f.action, f.object, contact[0], contact[1]), contact, seq.n_frames());
     writer.add(info, seq);
-    ++per_split[info.split];
+    ++report.splits[info.split];
     progress.advance(1, f.key());
   }
   progress.finish();
   writer.finish();
   report.sequences = static_cast<int64_t>(files.size());
-  for (const auto& [k, n] : per_split) report.splits.emplace_back(k, n);
   return report;
 }
 

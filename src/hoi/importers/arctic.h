@@ -17,6 +17,8 @@
 #include <utility>
 #include <vector>
 
+#include "hoi/importers/import_report.h"
+
 namespace hoi::importers {
 
 struct ArcticImportOptions {
@@ -30,21 +32,13 @@ struct ArcticImportOptions {
   int64_t max_sequences = 0;          // import at most this many (0 = all)
 };
 
-struct ArcticImportReport {
-  int64_t sequences = 0;
-  std::vector<std::string> objects;    // library names of the imported objects ("arctic_box" …)
-  std::string up;                      // the up axis used (estimated or given)
-  std::vector<std::string> warnings;   // what is approximate or suspect
-  std::vector<std::pair<std::string, int64_t>> splits;  // sequences per split
-};
-
 // Reads the sequences and object meshes, resamples to 20 fps (rotations by slerp), converts MANO
 // parameters to hoigpt's hands (wrist = trans + J_0(shape); hands_mean added), turns the world so
 // that `up` is +z with the support plane at z = 0 (the lowest point the object reaches), measures
 // contact and writes captions from the action names. The objects go into OUT/objects/ as
 // imported objects named arctic_<object>. Progress goes to `log`. Throws hoi::Error naming the
 // file and the fix for a missing, truncated or mis-shaped file.
-ArcticImportReport import_arctic(const ArcticImportOptions& options, std::ostream& log);
+ImportReport import_arctic(const ArcticImportOptions& options, std::ostream& log);
 
 struct ArcticExportOptions {
   std::string data;              // dataset folder to read

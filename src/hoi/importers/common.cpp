@@ -65,8 +65,8 @@ ContactHands ContactHands::load(const std::string& mano_dir) {
     h.right = hand::load_chosen_hand(Side::kRight);
   } else {  // anchored at the wrist: the sequences' hand translations are wrist positions
     const auto anchor = hand::ManoHandModel::Anchor::kWrist;
-    h.left = hand::ManoHandModel::load((fs::path(mano_dir) / "MANO_LEFT.safetensors").string(), Side::kLeft, anchor);
-    h.right = hand::ManoHandModel::load((fs::path(mano_dir) / "MANO_RIGHT.safetensors").string(), Side::kRight, anchor);
+    h.left = hand::ManoHandModel::load(hand::mano_file(mano_dir, Side::kLeft), Side::kLeft, anchor);
+    h.right = hand::ManoHandModel::load(hand::mano_file(mano_dir, Side::kRight), Side::kRight, anchor);
   }
   return h;
 }

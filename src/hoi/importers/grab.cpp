@@ -167,20 +167,15 @@ std::vector<std::string> grab_captions(const std::string& intent, const std::str
   return out;
 }
 
-GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
+ImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
   check_new_dataset(o.out, "data import grab");
   const fs::path root = find_root(o.root);
   auto files = list_sequences(root, o.subjects);
   check(!files.empty(), "data import grab: no *.npz under '" + (root / "grab").string() + "'");
   if (o.max_sequences > 0 && static_cast<int64_t>(files.size()) > o.max_sequences) files.resize(o.max_sequences);
   const auto splits = SplitFile::read(o.split_file);
-  GrabImportReport report;
+  ImportReport report;
   const auto mano = ManoConversion::load(o.mano_dir);
-  std::unique_ptr<hand::ManoHandModel> pca[2];
-  if (mano.exact())
-    for (Side s : {Side::kLeft, Side::kRight})
-      pca[s == Side::kLeft ? 0 : 1] = hand::ManoHandModel::load(
-          (fs::path(o.mano_dir) / (s == Side::kLeft ? "MANO_LEFT.safetensors" : "MANO_RIGHT.safetensors")).string(), s);
 
   // First pass: each file's object track, for the up axis.
   struct Loaded {
@@ -209,14 +204,7 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
     positions.push_back(l.t);
     seqs.push_back(std::move(l));
   }
-  if (o.up == "auto") {
-    const auto est = estimate_up_axis(positions);
-    report.up = est.axis;
-    log << "data import grab: up axis " << est.axis << " (estimated from how the objects are lifted; scores "
-        << est.scores << "); pass --up to override\n";
-  } else {
-    report.up = o.up;
-  }
+  report.up = choose_up_axis(o.up, positions, "data import grab", log);
   const torch::Tensor W = up_rotation(report.up, "--up");
   if (!mano.exact())
     report.warnings.push_back("no --mano: wrists use MANO's mean-shape J_0, not GRAB's per-subject hand templates (a "
@@ -230,8 +218,7 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
     const fs::path mesh = root / "tools" / "object_meshes" / "contact_meshes" / (l.object + ".ply");
     check(fs::exists(mesh), "'" + mesh.string() + "' is missing; unzip GRAB's object meshes (tools/object_meshes/)");
     io.mesh = mesh.string();
-    auto R0 = torch::matmul(W, l.R[0]);
-    io.up = nearest_axis_name(R0.transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
+    io.up = upward_axis(torch::matmul(W, l.R[0]));
     io.description = "GRAB's " + display_name(l.object) + " (tools/object_meshes/contact_meshes/" + l.object + ".ply)";
     io.display = display_name(l.object);
     objects.emplace(l.object, import_release_object(io, o.out, report.warnings));
@@ -240,7 +227,6 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
 
   const auto contact_hands = ContactHands::load(o.mano_dir);
   data::DatasetWriter writer(o.out);
-  std::map<std::string, int64_t> per_split;
   Progress progress("data import grab", static_cast<int64_t>(files.size()), "sequences", &log);
   for (size_t i = 0; i < files.size(); ++i) {
     const auto& f = files[i];
@@ -264,10 +250,10 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
               params.at("fullpose").path() + " has " + std::to_string(full.size(1)) + " values per frame, expected 45");
         p.pose = full.size(1) == 48 ? full.narrow(1, 3, 45).contiguous() : full;
       } else {
-        check(pca[k] != nullptr, source + ": the hands hold PCA coefficients only (no 'fullpose'); pass --mano DIR "
+        check(mano.exact(), source + ": the hands hold PCA coefficients only (no 'fullpose'); pass --mano DIR "
                                           "so that MANO's hands_components turn them into joint rotations");
         auto coeff = array_of(params, "hand_pose", l.T, -1);
-        p.pose = pca[k]->pca_to_axis_angle(coeff, /*add_mean=*/false).reshape({l.T, 45});
+        p.pose = mano.model(s)->pca_to_axis_angle(coeff, /*add_mean=*/false).reshape({l.T, 45});
       }
       c.hands[k] = hand_from_mano(p, s, mano, /*add_hands_mean=*/false, params.path());
     }
@@ -276,13 +262,12 @@ GrabImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
     const auto info = release_info("grab", f.subject, f.name, splits.split(f.subject, f.name), l.intent,
                                    grab_captions(l.intent, l.object, contact[0], contact[1]), contact, seq.n_frames());
     writer.add(info, seq);
-    ++per_split[info.split];
+    ++report.splits[info.split];
     progress.advance(1, f.subject + "/" + f.name);
   }
   progress.finish();
   writer.finish();
   report.sequences = static_cast<int64_t>(files.size());
-  for (const auto& [k, n] : per_split) report.splits.emplace_back(k, n);
   return report;
 }
 

@@ -13,8 +13,9 @@
 #include <cstdint>
 #include <ostream>
 #include <string>
-#include <utility>
 #include <vector>
+
+#include "hoi/importers/import_report.h"
 
 namespace hoi::importers {
 
@@ -28,19 +29,11 @@ struct GrabImportOptions {
   int64_t max_sequences = 0;          // import at most this many (0 = all)
 };
 
-struct GrabImportReport {
-  int64_t sequences = 0;
-  std::vector<std::string> objects;  // library names ("grab_mug" …)
-  std::string up;
-  std::vector<std::string> warnings;
-  std::vector<std::pair<std::string, int64_t>> splits;
-};
-
 // Reads every sequence whole (GRAB's multi-action takes are kept), resamples 120 -> 20 fps,
 // converts MANO (fullpose, or the PCA coefficients through MANO's components) to hoigpt's hands,
 // places the world as the ARCTIC importer does, measures contact and writes captions from the
 // intent. Objects go into OUT/objects/ as grab_<object>.
-GrabImportReport import_grab(const GrabImportOptions& options, std::ostream& log);
+ImportReport import_grab(const GrabImportOptions& options, std::ostream& log);
 
 // Three captions for a GRAB intent ("lift", "pass", "offhand", "drink", …) naming the hands in
 // contact; an intent without a phrase of its own is said as "use the <object> to <intent>".

@@ -14,7 +14,6 @@ namespace geo = hoi::geometry;
 
 namespace {
 int index_of(Side s) { return s == Side::kLeft ? 0 : 1; }
-const char* file_of(Side s) { return s == Side::kLeft ? "MANO_LEFT.safetensors" : "MANO_RIGHT.safetensors"; }
 
 void check_shape(const torch::Tensor& t, std::vector<int64_t> shape, const std::string& what) {
   check(t.defined(), what + " is missing");
@@ -47,7 +46,7 @@ ManoConversion ManoConversion::load(const std::string& mano_dir) {
         "--mano '" + mano_dir + "' is not a folder; give the folder holding MANO_RIGHT.safetensors and "
         "MANO_LEFT.safetensors (docs/hand-model.md, The MANO file)");
   for (Side s : {Side::kLeft, Side::kRight}) {
-    const auto path = (std::filesystem::path(mano_dir) / file_of(s)).string();
+    const auto path = hand::mano_file(mano_dir, s);
     check(std::filesystem::exists(path, ec), "'" + path + "' does not exist; convert MANO's " +
                                                  (s == Side::kLeft ? "MANO_LEFT.pkl" : "MANO_RIGHT.pkl") +
                                                  " into it as docs/hand-model.md shows");

@@ -43,6 +43,8 @@ class ManoConversion {
   // = the approximate fallback. A missing or damaged file is an error naming it.
   static ManoConversion load(const std::string& mano_dir);
   bool exact() const { return models_[0] != nullptr; }
+  // The MANO model of `side` (MANO's own translation semantics); null without MANO.
+  const hand::ManoHandModel* model(Side side) const { return models_[side == Side::kLeft ? 0 : 1].get(); }
   // J_0 for `shape` [T, 10] or [10] (mean-shape constant without MANO), broadcast to [T, 3].
   torch::Tensor rest_wrist(Side side, const torch::Tensor& shape, int64_t frames) const;
   // MANO's hands_mean [45] for `side`; undefined without MANO.

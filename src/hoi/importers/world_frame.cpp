@@ -66,6 +66,19 @@ UpEstimate estimate_up_axis(const std::vector<torch::Tensor>& positions) {
   return {kAxes[best], s.str()};
 }
 
+std::string choose_up_axis(const std::string& up, const std::vector<torch::Tensor>& positions,
+                           const std::string& command, std::ostream& log) {
+  if (up != "auto") return up;
+  const auto est = estimate_up_axis(positions);
+  log << command << ": up axis " << est.axis << " (estimated from how the objects are lifted; scores " << est.scores
+      << "); pass --up to override\n";
+  return est.axis;
+}
+
+std::string upward_axis(const torch::Tensor& R) {
+  return nearest_axis_name(R.to(torch::kFloat).transpose(0, 1).matmul(torch::tensor({0.f, 0.f, 1.f})));
+}
+
 double lowest_point(const objects::Object& object, const torch::Tensor& angle, const torch::Tensor& R,
                     const torch::Tensor& t) {
   auto pts = object.posed_points(angle.to(torch::kFloat), R.to(torch::kFloat), t.to(torch::kFloat)).points;

@@ -3,6 +3,7 @@
 
 #include <torch/types.h>
 
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -28,6 +29,14 @@ struct UpEstimate {
 // the first frame reaches high (95th percentile) and never far below 0 (5th percentile, weighed
 // 4x). Throws when no object rises 2 cm anywhere: the axis cannot be told, pass it.
 UpEstimate estimate_up_axis(const std::vector<torch::Tensor>& positions);
+
+// The up axis an importer uses: `up` itself, or for "auto" estimate_up_axis(positions), said on
+// `log` with its scores under `command`'s name.
+std::string choose_up_axis(const std::string& up, const std::vector<torch::Tensor>& positions,
+                           const std::string& command, std::ostream& log);
+
+// The object's own signed axis that points up (+z) when it is turned by R [3, 3].
+std::string upward_axis(const torch::Tensor& R);
 
 // The lowest z an object posed by angle [T], R [T, 3, 3], t [T, 3] reaches: the frame whose
 // surface samples are lowest, then that frame's mesh vertices.
