@@ -449,9 +449,7 @@ TEST(WebxrHand, ForwardRejectsBadInputs) {
 // MANO's pickles hold chumpy and scipy.sparse objects; a look-alike built by real pickle (with
 // stand-in classes of those names) converts to the arrays it was made from, in protocols 0 and 2.
 TEST(ManoHand, ConvertsManoPicklesWithoutRunningThem) {
-  std::string python;
-  for (const char* p : {"/usr/bin/python3", "python3"})
-    if (python.empty() && std::system((std::string(p) + " -c 'import numpy' >/dev/null 2>&1").c_str()) == 0) python = p;
+  const std::string python = hoi::test_support::python_with_numpy();
   if (python.empty()) GTEST_SKIP() << "no python3 with numpy to write the stand-in MANO pickle";
   const auto dir = std::filesystem::path(testing::TempDir()) / "mano_pkl";
   std::filesystem::create_directories(dir);

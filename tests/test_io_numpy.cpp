@@ -508,9 +508,7 @@ TEST(Pickle, WriterRoundTrips) {
 // What the writers produce loads in real numpy (skipped where neither /usr/bin/python3 nor the
 // python3 on PATH has numpy).
 TEST(Pickle, WrittenFilesLoadInNumpy) {
-  std::string python;
-  for (const char* p : {"/usr/bin/python3", "python3"})
-    if (python.empty() && std::system((std::string(p) + " -c 'import numpy' >/dev/null 2>&1").c_str()) == 0) python = p;
+  const std::string python = hoi::test_support::python_with_numpy();
   if (python.empty()) GTEST_SKIP() << "no python3 with numpy";
   PyValue mano = PyValue::dict();
   PyValue right = PyValue::dict();

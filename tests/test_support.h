@@ -30,6 +30,13 @@ inline std::string message_of(const std::function<void()>& fn) {
   return "";
 }
 
+// /usr/bin/python3, else the python3 on PATH, when it has numpy; "" when neither does.
+inline std::string python_with_numpy() {
+  for (const char* p : {"/usr/bin/python3", "python3"})
+    if (std::system((std::string(p) + " -c 'import numpy' >/dev/null 2>&1").c_str()) == 0) return p;
+  return "";
+}
+
 inline bool have_webxr_assets() {
   const auto dir = std::filesystem::path(hoi::assets_dir()) / "hand";
   return std::filesystem::exists(dir / "right.glb") && std::filesystem::exists(dir / "left.glb");
