@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -280,18 +281,22 @@ TEST(Grab, ImportReadsTheReleaseLayoutAt120Fps) {
   members.emplace_back("obj_name", io::PyValue::str("mug"));
   members.emplace_back("motion_intent", io::PyValue::str("lift"));
   const int64_t T = at120.n_frames();
-  for (Side s : {Side::kLeft, Side::kRight}) {
+  // A hand as GRAB fits it: transl = wrist - J_0 of the subject's shape (`rest` [3] or [T, 3]).
+  auto hand_of = [&](Side s, const torch::Tensor& rest) {
     auto R = at120.hand_rotations(s).clone();
     R.select(1, 0).copy_(torch::matmul(E, R.select(1, 0)));
     auto wrist = torch::matmul(world(at120, at120.hand_translation(s)), E.transpose(0, 1));
     auto hand = io::PyValue::dict();
     hand.set("params", params({{"global_orient", aa(R.select(1, 0))},
                                {"hand_pose", torch::zeros({T, 24})},
-                               {"transl", (wrist - importers::mean_shape_rest_wrist(s)).contiguous()},
+                               {"transl", (wrist - rest).contiguous()},
                                {"fullpose", aa(R.narrow(1, 1, 15)).reshape({T, 45})}}));
-    hand.set("vtemp", io::PyValue::str("tools/subject_meshes/male/s1_hand.ply"));
-    members.emplace_back(s == Side::kLeft ? "lhand" : "rhand", hand);
-  }
+    hand.set("vtemp", io::PyValue::str(std::string("tools/subject_meshes/male/s1_") +
+                                       (s == Side::kLeft ? "lhand" : "rhand") + ".ply"));
+    return hand;
+  };
+  for (Side s : {Side::kLeft, Side::kRight})
+    members.emplace_back(s == Side::kLeft ? "lhand" : "rhand", hand_of(s, importers::mean_shape_rest_wrist(s)));
   auto obj = io::PyValue::dict();
   auto Ro = torch::matmul(E, at120.object_rotation());
   obj.set("params", params({{"global_orient", aa(Ro.transpose(-1, -2))},  // GRAB: x R(aa) on rows
@@ -317,6 +322,40 @@ TEST(Grab, ImportReadsTheReleaseLayoutAt120Fps) {
   const auto back = ds.load("s1_mug_lift_1");
   EXPECT_EQ(back.object, "grab_mug");
   expect_same_motion(back, *imported.get("grab_mug"), at20, *mug, "grab");
+  // With MANO, the wrist is transl + J_0 of the betas GRAB fitted to each subject's hand template.
+  {
+    const auto mano_dir = fake_mano_dir();
+    const auto mano = importers::ManoConversion::load(mano_dir.string());
+    fs::create_directories(root / "tools" / "subject_meshes" / "male");
+    for (auto& [k, v] : members) {
+      if (k != "lhand" && k != "rhand") continue;
+      const Side s = k == "lhand" ? Side::kLeft : Side::kRight;
+      const auto betas = torch::randn({10}) * 2;
+      io::save_npy((root / "tools" / "subject_meshes" / "male" / ("s1_" + k + "_betas.npy")).string(), betas);
+      const auto rest = mano.rest_wrist(s, betas, T);
+      ASSERT_GT((rest[0] - importers::mean_shape_rest_wrist(s)).norm().item<float>(), 0.002f)
+          << "the betas must move J_0 for this check to tell them apart";
+      v = hand_of(s, rest);
+    }
+    io::save_npz((root / "grab" / "s1" / "mug_lift_1.npz").string(), members, false);
+    const auto out3 = test_support::scratch_dir("importers", "grab_betas");
+    auto with_mano = go;
+    with_mano.out = out3.string();
+    with_mano.mano_dir = mano_dir.string();
+    std::ostringstream log3;
+    const auto r3 = importers::import_grab(with_mano, log3);
+    for (const auto& w : r3.warnings) EXPECT_EQ(w.find("betas"), std::string::npos) << w;
+    objects::ObjectLibrary lib3(objects::dataset_library_options(out3.string()));
+    const auto ds3 = data::Dataset::open(out3.string(), {lib3.names().begin(), lib3.names().end()});
+    expect_same_motion(ds3.load("s1_mug_lift_1"), *lib3.get("grab_mug"), at20, *mug, "grab with betas");
+    // A missing betas file is a warning, and the wrist falls back to the mean shape.
+    fs::remove(root / "tools" / "subject_meshes" / "male" / "s1_rhand_betas.npy");
+    with_mano.out = test_support::scratch_dir("importers", "grab_nobetas").string();
+    const auto r4 = importers::import_grab(with_mano, log3);
+    EXPECT_TRUE(std::any_of(r4.warnings.begin(), r4.warnings.end(), [](const std::string& w) {
+      return w.find("s1_rhand_betas.npy' is missing") != std::string::npos;
+    }));
+  }
   // PCA-only hands need MANO's components.
   const auto out2 = test_support::scratch_dir("importers", "grab_pca");
   for (auto& [k, v] : members)

@@ -16,6 +16,7 @@
 #include "hoi/importers/common.h"
 #include "hoi/importers/mano_params.h"
 #include "hoi/importers/world_frame.h"
+#include "hoi/io/npy.h"
 #include "hoi/io/npz.h"
 #include "hoi/io/pickle.h"
 
@@ -104,6 +105,32 @@ const io::PyValue& dict_of(const io::NpzFile& npz, const std::string& member, co
   const auto& v = npz.at(member);
   check(v.is_dict(), source + ": '" + member + "' is not a dict (GRAB stores it as a 0-d object array holding one)");
   return v;
+}
+
+// The MANO betas GRAB fitted to a subject's hand template: the template path `vtemp`
+// ("tools/subject_meshes/male/s1_rhand.ply") with _betas.npy for .ply. Zeros (the mean shape) and
+// a warning when the hand names no template or the file is missing.
+torch::Tensor subject_betas(const fs::path& root, const io::PyValue& hand, const std::string& source,
+                            std::vector<std::string>& warnings) {
+  const auto* vtemp = hand.find("vtemp");
+  if (vtemp == nullptr || vtemp->kind() != io::PyValue::Kind::Str) {
+    warnings.push_back(source + ": " + hand.path() + " names no 'vtemp' template; the wrist uses MANO's mean shape");
+    return torch::zeros({10});
+  }
+  fs::path path = root / vtemp->as_str();
+  path.replace_extension();
+  path += "_betas.npy";
+  std::error_code ec;
+  if (!fs::exists(path, ec)) {
+    warnings.push_back("'" + path.string() + "' is missing (unzip GRAB's tools/subject_meshes/); the wrist uses " +
+                       "MANO's mean shape");
+    return torch::zeros({10});
+  }
+  auto betas = io::load_npy_tensor(path.string()).to(torch::kFloat).flatten();
+  check(betas.numel() == 10, "'" + path.string() + "' holds " + std::to_string(betas.numel()) +
+                                 " values, expected MANO's 10 betas");
+  check(betas.isfinite().all().item<bool>(), "'" + path.string() + "' holds NaN or infinite values");
+  return betas.contiguous();
 }
 
 }  // namespace
@@ -207,8 +234,8 @@ ImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
   report.up = choose_up_axis(o.up, positions, "data import grab", log);
   const torch::Tensor W = up_rotation(report.up, "--up");
   if (!mano.exact())
-    report.warnings.push_back("no --mano: wrists use MANO's mean-shape J_0, not GRAB's per-subject hand templates (a "
-                              "few mm); the finger poses come from GRAB's fullpose as given");
+    report.warnings.push_back("no --mano: wrists use MANO's mean-shape J_0, not J_0 of each subject's fitted hand "
+                              "shape (a few mm); the finger poses come from GRAB's fullpose as given");
 
   std::map<std::string, ReleaseObject> objects;
   for (const auto& l : seqs) {
@@ -239,11 +266,13 @@ ImportReport import_grab(const GrabImportOptions& o, std::ostream& log) {
     c.t = l.t;
     for (Side s : {Side::kLeft, Side::kRight}) {
       const int k = s == Side::kLeft ? 0 : 1;
-      const auto& params = dict_of(l.npz, k == 0 ? "lhand" : "rhand", source).at("params");
+      const auto& hand = dict_of(l.npz, k == 0 ? "lhand" : "rhand", source);
+      const auto& params = hand.at("params");
       ManoParams p;
       p.rot = array_of(params, "global_orient", l.T, 3);
       p.trans = array_of(params, "transl", l.T, 3);
-      p.shape = torch::zeros({10});
+      // Only J_0 depends on the shape; without MANO it is the mean shape's whatever the betas.
+      p.shape = mano.exact() ? subject_betas(root, hand, source, report.warnings) : torch::zeros({10});
       if (params.find("fullpose")) {
         auto full = array_of(params, "fullpose", l.T, -1);
         check(full.size(1) == 45 || full.size(1) == 48,

@@ -22,7 +22,7 @@ namespace hoi::importers {
 struct GrabImportOptions {
   std::string root;                   // the release folder (with grab/ and tools/)
   std::string out;                    // dataset folder to write (must not hold a manifest yet)
-  std::string mano_dir;               // MANO_RIGHT/LEFT.safetensors: needed for PCA-only hand poses
+  std::string mano_dir;               // MANO_RIGHT/LEFT.safetensors: PCA-only poses, J_0 of the subjects' betas
   std::vector<std::string> subjects;  // "s1" …; empty = every subject folder
   std::string split_file;             // {"train"/"val"/"test": ["s1/mug_pass_1" or "s1", …]}; unlisted = train
   std::string up = "auto";            // the release world's up axis: auto | x | y | z | -x | -y | -z
