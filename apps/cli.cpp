@@ -11,8 +11,29 @@
 #include "hoi/hand/hand_model.h"
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
+#include "hoi/dist/communicator.h"
+#include "hoi/dist/environment.h"
 
 namespace hoi::cli {
+
+namespace {
+std::string& rank_label() {  // " (rank R of N)" in a distributed job, for error messages
+  static std::string label;
+  return label;
+}
+}  // namespace
+
+std::shared_ptr<dist::Communicator> job(const GlobalOptions& global) {
+  static std::shared_ptr<dist::Communicator> comm;
+  if (!comm) {
+    const auto env = dist::read_environment();
+    if (env.distributed())
+      rank_label() = " (rank " + std::to_string(env.rank) + " of " + std::to_string(env.world_size) + ")";
+    comm = dist::connect(env, global.device == "cuda" ? torch::Device(torch::kCUDA, static_cast<int8_t>(env.local_rank))
+                                                     : torch::Device(torch::kCPU));
+  }
+  return comm;
+}
 
 std::vector<Registrar>& registry() {
   static std::vector<Registrar> r;
@@ -33,10 +54,10 @@ int run_selected(GlobalOptions& global) {
     if (!global.action) throw Error("no command chosen: see `hoigpt --help`");
     return global.action();
   } catch (const Error& e) {
-    std::cerr << "hoigpt: error: " << e.what() << "\n";
+    std::cerr << "hoigpt: error" << rank_label() << ": " << e.what() << "\n";
     return 1;
   } catch (const std::exception& e) {
-    std::cerr << "hoigpt: error: " << e.what() << "\n";
+    std::cerr << "hoigpt: error" << rank_label() << ": " << e.what() << "\n";
     return 1;
   }
 }

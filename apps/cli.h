@@ -2,11 +2,15 @@
 // runner that turns hoi::Error into a message and a non-zero exit.
 #pragma once
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace CLI {
 class App;
+}
+namespace hoi::dist {
+class Communicator;
 }
 
 namespace hoi::cli {
@@ -32,6 +36,11 @@ struct Register {
 // Applies the global options (threads, seed, assets) and runs the chosen action; hoi::Error and
 // other exceptions become "hoigpt: error: …" on stderr and exit code 1.
 int run_selected(GlobalOptions& global);
+
+// The distributed job this process is a rank of (docs/distributed.md), joined on first use from
+// the launcher's variables (torchrun, srun, mpirun, `hoigpt launch`); this process alone without
+// them. The trainers take it; rank 0 prepares folders and corpora while the others wait.
+std::shared_ptr<dist::Communicator> job(const GlobalOptions& global);
 
 // `hoigpt data synth` (cmd_synth.cpp), added under the `data` group by cmd_data.cpp.
 void register_data_synth(CLI::App& data, GlobalOptions& global);

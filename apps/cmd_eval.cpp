@@ -9,6 +9,7 @@
 #include "apps/cli.h"
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
 #include "hoi/eval/metrics.h"
@@ -42,7 +43,9 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   o.workers = a.workers;
   o.stop_after = a.stop_after;
   o.on_checkpoint = viz::evaluator_loss_plot();
+  o.comm = job(g);
   auto r = eval::train_evaluator(eval::EvaluatorConfig{}, a.train, o);
+  if (!o.comm->main()) return 0;
   const auto& v = r.validation;
   std::cout << "eval train-evaluator: " << r.steps << " steps, last loss " << r.last_loss << "; " << r.split;
   if (v.batches > 0)

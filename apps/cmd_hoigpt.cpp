@@ -10,6 +10,8 @@
 #include "apps/cli.h"
 #include "hoi/core/error.h"
 #include "hoi/data/dataset.h"
+#include "hoi/dist/communicator.h"
+#include "hoi/dist/environment.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/tasks/hoigpt.h"
@@ -80,7 +82,11 @@ struct TrainArgs {
 };
 
 int run_train(TrainArgs a, const GlobalOptions& g) {
+  a.o.comm = job(g);
+  const auto& comm = *a.o.comm;
   a.o.device = device_of(g);
+  if (a.o.device.is_cuda() && comm.world_size() > 1)
+    a.o.device = torch::Device(torch::kCUDA, static_cast<int8_t>(dist::read_environment().local_rank));
   a.o.data = a.data;
   if (!a.mixture.empty()) a.o.mixture = tasks::Mixture::from_json_text(a.mixture, "--mixture");
   a.o.validate();
@@ -91,9 +97,11 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   search.sweeps = 0;
   tok.set_search(search);
   const auto corpus = a.corpus.empty() ? tasks::default_corpus_dir(a.data, a.tokenizer) : a.corpus;
+  // Rank 0 encodes the corpora and prepares the folder; the other ranks then read them.
+  if (!comm.main()) a.o.comm->barrier();
   auto train = tasks::cached_task_corpus(corpus, "train", tok, a.tokenizer, ds, a.workers);
   auto val = tasks::cached_task_corpus(corpus, "test", tok, a.tokenizer, ds, a.workers);
-  if (!a.resume) {
+  if (!a.resume && comm.main()) {
     check(!fs::exists(fs::path(a.out) / "config.json"),
           a.out + " already holds a model; continue it with --resume or give a new --out");
     tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed);
@@ -105,10 +113,12 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
         fs::copy_file(file, fs::path(a.out) / "objects" / fs::path(file).filename(), fs::copy_options::overwrite_existing);
       }
   }
+  if (comm.main()) a.o.comm->barrier();
   a.o.on_checkpoint = viz::lm_loss_plot();
   auto r = tasks::train_lm(a.out, train, val, a.o, a.resume);
-  std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss
-            << "; model folder " << a.out << "\n";
+  if (comm.main())
+    std::cout << "train: " << a.o.stage << " reached step " << r.steps << ", last loss " << r.last_loss
+              << "; model folder " << a.out << "\n";
   return 0;
 }
 

@@ -8,6 +8,7 @@
 #include "apps/cmd_tokenizer.h"
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/tokenizer/config.h"
 #include "hoi/tokenizer/trainer.h"
@@ -56,8 +57,10 @@ int run_train(const TrainArgs& a, const GlobalOptions& g) {
   o.workers = a.workers;
   o.stop_after = a.stop_after;
   o.on_checkpoint = viz::tokenizer_loss_plot();
+  o.comm = job(g);
   auto r = tokenizer::train_tokenizer(cfg, o);
-  std::cout << "tokenizer train: " << r.steps << " steps, last loss " << r.last_loss << ", validation recon "
+  if (o.comm->main())
+    std::cout << "tokenizer train: " << r.steps << " steps, last loss " << r.last_loss << ", validation recon "
             << r.val_recon << "; model folder " << a.out << "\n";
   return 0;
 }

@@ -209,6 +209,15 @@ grep -q '"format": "hoigpt-evaluator-1"' "$EV/config.json" || fail "eval train-e
 ev2="$("$BIN" --threads 1 eval train-evaluator --data "$OUT/synA" --out "$EV" --steps 4 --batch 4 --resume 2>"$OUT/ev2.log")" || fail "eval train-evaluator --resume exited non-zero"
 grep -q "resuming at step 2 of 4" "$OUT/ev2.log" || fail "eval train-evaluator --resume: no resume line"
 grep -q "^eval train-evaluator: 4 steps, last loss .*not scored (fewer than 32 sequences)" <<<"$ev2" || fail "eval train-evaluator: summary line: $ev2"
+# launch: the evaluator trained by two processes of batch 2 (the job's batch of 4); rank 0 alone
+# writes and prints; a rank's error names the rank and ends the job with status 1
+EVD="$OUT/evaluator_dist"
+ev3="$("$BIN" launch --nproc 2 -- hoigpt --threads 1 eval train-evaluator --data "$OUT/synA" --out "$EVD" --steps 2 --batch 2 --log-every 1 2>"$OUT/ev3.log")" || { fail "launch --nproc 2 eval train-evaluator exited non-zero"; cat "$OUT/ev3.log"; }
+[ "$(grep -c '^eval train-evaluator: 2 steps' <<<"$ev3")" = 1 ] || fail "launch: one summary line (rank 0's), got: $ev3"
+grep -q '"batch": 4' "$EVD/config.json" || fail "launch: config.json should record the job's batch of 4"
+grep -q "rendezvous at 127.0.0.1:" "$OUT/ev3.log" || fail "launch: no rendezvous line"
+expect_error " of 2): " "$BIN" launch --nproc 2 -- hoigpt eval train-evaluator --data "$OUT/nowhere" --out "$OUT/evd2"
+expect_error "give the command" "$BIN" launch --nproc 2 --
 emb="$("$BIN" eval embed --ckpt "$EV" --data "$OUT/synA" --out "$OUT/emb.safetensors")" || fail "eval embed exited non-zero"
 grep -Eq "^eval embed: 2 motions and [0-9]+ captions of 'test' embedded in 512 dimensions" <<<"$emb" || fail "eval embed: summary line: $emb"
 head -c 4000 "$OUT/emb.safetensors" | grep -aq '"text_offsets"' || fail "eval embed: no text_offsets tensor"

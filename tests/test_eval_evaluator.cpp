@@ -7,8 +7,11 @@
 #include <filesystem>
 #include <fstream>
 
+#include "dist_support.h"
 #include "hoi/core/files.h"
 #include "hoi/data/dataset.h"
+#include "hoi/dist/communicator.h"
+#include "hoi/dist/environment.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/evaluator_train.h"
 #include "hoi/io/safetensors.h"
@@ -306,4 +309,55 @@ TEST(EvaluatorTraining, ToyClassesLearnedAndResumeIsExact) {
   EXPECT_NE(message_of([&] { train_evaluator(tiny_model(), toy_training(20), c); }).find("holds no train_state"),
             std::string::npos);
   fs::remove_all(root);
+}
+
+// ---- several processes (c10d Gloo on loopback) ----------------------------------------------
+
+namespace {
+// Dropout masks differ between one process and two by design.
+EvaluatorConfig tiny_model_without_dropout() {
+  auto c = tiny_model();
+  c.dropout = 0;
+  return c;
+}
+}  // namespace
+
+TEST(EvaluatorTrainingWorker, TwoRanks) {
+  if (test_support::dist_scenario() != "evaluator") GTEST_SKIP() << "run by EvaluatorTrainingDistributed.*";
+  std::ostringstream quiet;
+  EvaluatorTrainOptions o;
+  o.data_dir = std::getenv("HOIGPT_TEST_DATA");
+  o.out_dir = std::getenv("HOIGPT_TEST_OUT");
+  o.workers = 1;
+  o.log = &quiet;
+  o.comm = dist::connect(dist::read_environment());
+  auto t = toy_training(8);
+  t.batch = 8;  // per rank: 2 x 8 = the one process's 16
+  train_evaluator(tiny_model_without_dropout(), t, o);
+}
+
+TEST(EvaluatorTrainingDistributed, TwoRanksOfEightMatchOneProcessOfSixteen) {
+  if (!dist::gloo_available()) GTEST_SKIP() << "this LibTorch has no c10d Gloo";
+  auto root = temp_dir("dist");
+  const auto data_dir = (root / "data").string();
+  write_class_dataset(data_dir, 64, 64);
+  std::ostringstream quiet;
+  EvaluatorTrainOptions o;
+  o.data_dir = data_dir;
+  o.out_dir = (root / "one").string();
+  o.workers = 1;
+  o.log = &quiet;
+  train_evaluator(tiny_model_without_dropout(), toy_training(8), o);
+  const auto two = (root / "two").string();
+  EXPECT_EQ(test_support::run_ranks(2, "EvaluatorTrainingWorker.TwoRanks", "evaluator",
+                                    {{"HOIGPT_TEST_DATA", data_dir}, {"HOIGPT_TEST_OUT", two}}),
+            (std::vector<int>{0, 0}));
+  auto wa = io::load_safetensors(o.out_dir + "/model.safetensors"), wb = io::load_safetensors(two + "/model.safetensors");
+  ASSERT_EQ(wa.tensors.size(), wb.tensors.size());
+  double worst = 0;
+  for (const auto& [name, t] : wa.tensors)
+    if (t.is_floating_point()) worst = std::max(worst, (t - wb.at(name)).abs().max().item<double>());
+  EXPECT_LT(worst, 2e-5) << "largest weight difference between one process and two";
+  // The folder records the job's batch of 16.
+  EXPECT_EQ(nlohmann::json::parse(read_file(two + "/config.json"))["train"]["batch"], 16);
 }

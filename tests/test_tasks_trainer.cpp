@@ -1,6 +1,7 @@
 // The LM trainer on a hand-made corpus of random codes: model folders from a preset, a Hugging
 // Face folder and a stage-1 folder; the loss falls in both stages; --resume continues exactly and
-// refuses a changed batch; option checks; R-Precision through an (untrained) evaluator.
+// refuses a changed batch; option checks; R-Precision through an (untrained) evaluator; two
+// processes of batch 4 train what one of batch 8 does, and resume its checkpoint.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
@@ -11,7 +12,10 @@
 #include <random>
 #include <sstream>
 
+#include "dist_support.h"
 #include "hoi/core/files.h"
+#include "hoi/dist/communicator.h"
+#include "hoi/dist/environment.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -484,4 +488,70 @@ TEST(TrainLm, EmptyCorpusOrUnpreparedFolderIsAnError) {
   EXPECT_NE(msg.find("training corpus is empty"), std::string::npos) << msg;
   msg = message_of([&] { train_lm(temp_dir("unprepared").string(), train_corpus(), val_corpus(), o, false); });
   EXPECT_NE(msg.find("not a prepared model folder"), std::string::npos) << msg;
+}
+
+// ---- several processes (c10d Gloo on loopback) ----------------------------------------------
+
+namespace {
+
+// A prepared copy without dropout: dropout masks differ between one process and two by design.
+fs::path prepared_copy_without_dropout(const std::string& name) {
+  auto d = prepared_copy(name);
+  const auto cfg_path = d / "lm" / "config.json";
+  auto j = nlohmann::json::parse(hoi::read_file(cfg_path.string()));
+  j["dropout_rate"] = 0.0;
+  hoi::write_file_atomic(cfg_path.string(), j.dump(2));
+  return d;
+}
+
+void expect_close_weights(const fs::path& a_dir, const fs::path& b_dir, double atol) {
+  auto a = io::load_safetensors((a_dir / "lm" / "model.safetensors").string());
+  auto b = io::load_safetensors((b_dir / "lm" / "model.safetensors").string());
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  double worst = 0;
+  for (const auto& [name, t] : a.tensors) worst = std::max(worst, (t - b.at(name)).abs().max().item<double>());
+  EXPECT_LT(worst, atol) << "largest weight difference between one process and two";
+}
+
+}  // namespace
+
+TEST(TrainLmWorker, TwoRanks) {
+  const auto scenario = test_support::dist_scenario();
+  if (scenario != "lm" && scenario != "lm-resume") GTEST_SKIP() << "run by TrainLmDistributed.*";
+  std::ostringstream log;
+  auto o = short_options("instruct", 6, log);
+  o.batch = 4;  // per rank: 2 x 4 = the one process's 8
+  o.save_every = 3;
+  o.comm = dist::connect(dist::read_environment());
+  train_lm(std::getenv("HOIGPT_TEST_OUT"), train_corpus(), val_corpus(), o, scenario == "lm-resume");
+}
+
+TEST(TrainLmDistributed, TwoRanksOfFourMatchOneProcessOfEight) {
+  if (!dist::gloo_available()) GTEST_SKIP() << "this LibTorch has no c10d Gloo";
+  auto one = prepared_copy_without_dropout("dist_one"), two = prepared_copy_without_dropout("dist_two"),
+       resumed = prepared_copy_without_dropout("dist_resumed");
+  std::ostringstream log;
+  auto o = short_options("instruct", 6, log);
+  o.save_every = 3;
+  train_lm(one.string(), train_corpus(), val_corpus(), o, false);
+  EXPECT_EQ(test_support::run_ranks(2, "TrainLmWorker.TwoRanks", "lm", {{"HOIGPT_TEST_OUT", two.string()}}),
+            (std::vector<int>{0, 0}));
+  expect_close_weights(one, two, 2e-5);
+  // The log's losses are the whole batch's.
+  const auto a = log_lines(one), b = log_lines(two);
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_NEAR(a.front()["loss"].get<double>(), b.front()["loss"].get<double>(), 1e-4);
+  // A run saved by one process at step 3 continues on two.
+  auto first = o;
+  first.stop_after = 3;
+  train_lm(resumed.string(), train_corpus(), val_corpus(), first, false);
+  EXPECT_EQ(test_support::run_ranks(2, "TrainLmWorker.TwoRanks", "lm-resume", {{"HOIGPT_TEST_OUT", resumed.string()}}),
+            (std::vector<int>{0, 0}));
+  expect_close_weights(one, resumed, 2e-5);
+  // Three processes of 4 are not the run's 8 examples per step.
+  o.batch = 4;
+  o.comm = dist::local();
+  EXPECT_NE(message_of([&] { train_lm(resumed.string(), train_corpus(), val_corpus(), o, true); })
+                .find("8 examples per step (--batch times the processes), not 4"),
+            std::string::npos);
 }

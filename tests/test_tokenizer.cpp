@@ -6,8 +6,11 @@
 #include <filesystem>
 #include <fstream>
 
+#include "dist_support.h"
 #include "hoi/core/files.h"
 #include "hoi/data/dataset.h"
+#include "hoi/dist/communicator.h"
+#include "hoi/dist/environment.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
@@ -1064,4 +1067,68 @@ TEST(Tokenizer, ModelFolderSetsTheEncodeSearch) {
   EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("encode.search_penetration"), std::string::npos);
   j["encode"] = {{"sweeps", 3}};
   EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("unknown key 'sweeps'"), std::string::npos);
+}
+
+// ---- several processes (c10d Gloo on loopback) ----------------------------------------------
+
+namespace {
+// Random masking draws differ between one process and two by design.
+TokenizerConfig distributed_config(int batch) {
+  auto cfg = short_run_config(6);
+  cfg.loss.mask_prob = 0;
+  cfg.train.batch = batch;
+  cfg.train.save_every = 3;
+  return cfg;
+}
+}  // namespace
+
+TEST(TokenizerTrainingWorker, TwoRanks) {
+  const auto scenario = test_support::dist_scenario();
+  if (scenario != "tokenizer" && scenario != "tokenizer-resume") GTEST_SKIP() << "run by TokenizerTrainingDistributed.*";
+  std::ostringstream quiet;
+  TrainOptions o;
+  o.data_dir = std::getenv("HOIGPT_TEST_DATA");
+  o.out_dir = std::getenv("HOIGPT_TEST_OUT");
+  o.workers = 1;
+  o.log = &quiet;
+  o.resume = scenario == "tokenizer-resume";
+  o.comm = dist::connect(dist::read_environment());
+  train_tokenizer(distributed_config(4), o);  // per rank: 2 x 4 = the one process's 8
+}
+
+TEST(TokenizerTrainingDistributed, TwoRanksOfFourMatchOneProcessOfEight) {
+  REQUIRE_WEBXR_ASSETS();
+  if (!dist::gloo_available()) GTEST_SKIP() << "this LibTorch has no c10d Gloo";
+  auto root = temp_dir("dist");
+  std::ostringstream quiet;
+  auto o = toy_training(root, &quiet);
+  o.out_dir = (root / "one").string();
+  train_tokenizer(distributed_config(8), o);
+  auto compare = [&](const std::string& other) {
+    auto a = io::load_safetensors((root / "one" / "model.safetensors").string());
+    auto b = io::load_safetensors((root / other / "model.safetensors").string());
+    ASSERT_EQ(a.tensors.size(), b.tensors.size());
+    double worst = 0, worst_codebook = 0;
+    for (const auto& [name, t] : a.tensors) {
+      if (!t.is_floating_point()) continue;
+      const double d = (t - b.tensors.at(name)).abs().max().item<double>();
+      worst = std::max(worst, d);
+      if (name.find("codebook") != std::string::npos) worst_codebook = std::max(worst_codebook, d);
+    }
+    EXPECT_LT(worst, 1e-4) << other << ": largest weight difference between one process and two";
+    EXPECT_LT(worst_codebook, 1e-4) << other << ": codebooks";
+  };
+  const std::map<std::string, std::string> env{{"HOIGPT_TEST_DATA", o.data_dir},
+                                               {"HOIGPT_TEST_OUT", (root / "two").string()}};
+  EXPECT_EQ(test_support::run_ranks(2, "TokenizerTrainingWorker.TwoRanks", "tokenizer", env), (std::vector<int>{0, 0}));
+  compare("two");
+  // A run one process saved at step 3 continues on two.
+  o.out_dir = (root / "resumed").string();
+  o.stop_after = 3;
+  train_tokenizer(distributed_config(8), o);
+  auto env2 = env;
+  env2["HOIGPT_TEST_OUT"] = o.out_dir;
+  EXPECT_EQ(test_support::run_ranks(2, "TokenizerTrainingWorker.TwoRanks", "tokenizer-resume", env2),
+            (std::vector<int>{0, 0}));
+  compare("resumed");
 }

@@ -43,7 +43,10 @@ void bucketed(std::vector<torch::Tensor>& tensors, int64_t bucket_bytes, Op op) 
       std::vector<torch::Tensor> flat_parts;
       for (size_t i : bucket) flat_parts.push_back(tensors[i].detach().reshape({-1}));
       auto flat = bucket.size() == 1 ? flat_parts[0].clone() : torch::cat(flat_parts);
+      // Gloo has no bool: flags travel as bytes (a sum is then an "or").
+      if (dtype == torch::kBool) flat = flat.to(torch::kByte);
       op(flat);
+      if (dtype == torch::kBool) flat = flat.to(torch::kBool);
       int64_t at = 0;
       for (size_t i : bucket) {
         const int64_t n = tensors[i].numel();
@@ -131,10 +134,14 @@ class ProcessGroupCommunicator : public Communicator {
     } catch (const Error&) {
       throw;
     } catch (const std::exception& e) {
+      const std::string why = first_line(e.what());
+      const bool peer = why.find("losed") != std::string::npos || why.find("imed out") != std::string::npos ||
+                        why.find("imeout") != std::string::npos || why.find("reset by peer") != std::string::npos;
       throw Error("rank " + std::to_string(env_.rank) + " of " + std::to_string(env_.world_size) + ": the " + what +
-                  " failed (" + first_line(e.what()) +
-                  "); another rank stopped or did not answer within HOIGPT_DIST_TIMEOUT=" +
-                  std::to_string(env_.timeout_s) + " s: see that rank's own error");
+                  " failed (" + why + ")" +
+                  (peer ? "; another rank stopped or did not answer within HOIGPT_DIST_TIMEOUT=" +
+                              std::to_string(env_.timeout_s) + " s: see that rank's own error"
+                        : std::string("")));
     }
   }
   static std::string first_line(const std::string& s) { return s.substr(0, s.find('\n')); }

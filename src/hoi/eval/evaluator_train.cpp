@@ -16,6 +16,7 @@
 #include "hoi/core/json_file.h"
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/train/run.h"
@@ -277,16 +278,33 @@ std::string unknown_words(const Vocabulary& vocab, const Split& val, const std::
 struct ContrastiveStep {
   double loss = 0, top1 = 0, lr = 0;
 };
+// On several ranks every rank draws the whole batch (tc.batch, the job's) from the step's seed
+// and embeds its shard; the embeddings are gathered so that every rank scores the whole batch's
+// [B, B] logits with its own shard's rows and columns differentiable. The gradients summed over
+// the ranks are then those of one process with the whole batch.
 ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabulary& vocab, const Split& train,
-                                 const EvaluatorTrainConfig& tc, int64_t step) {
+                                 const EvaluatorTrainConfig& tc, dist::Communicator& comm, int64_t step) {
   const uint64_t seed = train::step_seed(tc.seed, step, kStepSalt);
   torch::manual_seed(seed);
   std::mt19937_64 rng(seed);
   auto pairs = draw_pairs(train, tc.batch, rng);
-  auto tb = make_text_batch(vocab, pairs.text);
-  auto mb = make_motion_batch(model, pairs.frames);
-  auto t = model->text->forward(tb.ids, tb.lengths);  // [B, D]
-  auto m = model->motion->forward(mb.x, mb.lengths);  // [B, D]
+  const auto mine = dist::shard(tc.batch, comm);
+  if (comm.rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm.rank())));
+  std::vector<std::string> text(pairs.text.begin() + mine.begin, pairs.text.begin() + mine.end);
+  std::vector<torch::Tensor> frames(pairs.frames.begin() + mine.begin, pairs.frames.begin() + mine.end);
+  auto tb = make_text_batch(vocab, text);
+  auto mb = make_motion_batch(model, frames);
+  auto t = model->text->forward(tb.ids, tb.lengths);  // [b, D]
+  auto m = model->motion->forward(mb.x, mb.lengths);  // [b, D]
+  if (comm.world_size() > 1) {
+    auto whole = [&](const torch::Tensor& local) {
+      auto parts = comm.all_gather(local.detach());
+      parts[static_cast<size_t>(comm.rank())] = local;
+      return torch::cat(parts);  // [B, D]
+    };
+    t = whole(t);
+    m = whole(m);
+  }
   // Unit vectors: ||t - m||^2 = 2 - 2 t.m, so these logits are InfoNCE on negative squared
   // Euclidean distances (up to a constant), the distance R-Precision and MM-Dist rank by.
   auto logits = torch::matmul(t, m.t()) / tc.temperature;  // [B, B]
@@ -297,6 +315,7 @@ ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabul
                                    std::to_string(step) + "; lower --lr or resume from the last checkpoint");
   model->zero_grad();
   loss.backward();
+  dist::sum_gradients(comm, *model);
   if (tc.clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), tc.clip);
   r.lr = warmup_cosine_lr(tc.lr, tc.warmup, tc.steps, tc.min_lr_ratio, step);
   adam.step(r.lr, tc.weight_decay);
@@ -309,10 +328,12 @@ ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabul
 
 EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig tcfg,
                                      const EvaluatorTrainOptions& opt) {
-  std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "eval train-evaluator: give --data DIR and --out DIR");
-  train::Run run("eval train-evaluator", opt.out_dir, opt.resume);
+  train::Run run("eval train-evaluator", opt.out_dir, opt.resume, "choose another --out", opt.comm);
   run.hook = opt.on_checkpoint;
+  auto& comm = run.comm();
+  std::ostream& log = run.log_stream(opt.log ? *opt.log : std::cerr);
+  tcfg.batch *= static_cast<int>(comm.world_size());  // the job's batch; a resume reads it from the folder
   auto dataset = data::Dataset::open(opt.data_dir, objects::dataset_object_names(opt.data_dir));
   log << "eval train-evaluator: loading '" << opt.data_dir << "'\n";
   auto train = load_split(dataset, "train", opt.workers);
@@ -321,6 +342,10 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
   auto s = start_run(run, mcfg, tcfg, train);
   auto& model = s.model;
   const auto& tc = s.train_config;
+  check(tc.batch % comm.world_size() == 0,
+        "eval train-evaluator: the run's batch of " + std::to_string(tc.batch) + " does not split evenly over " +
+            std::to_string(comm.world_size()) + " processes; use a number of processes that divides it");
+  run.synchronize(*model, *s.adam);
   if (run.resuming()) log << "eval train-evaluator: resuming at step " << s.step << " of " << tc.steps << "\n";
   check(tc.batch >= 2 && static_cast<size_t>(tc.batch) <= train.size(),
         "eval train-evaluator: --batch " + std::to_string(tc.batch) + " needs between 2 and " +
@@ -365,7 +390,7 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
   bool first_interval = true;
   auto t_last = std::chrono::steady_clock::now();
   for (int64_t step = s.step; step < tc.steps; ++step) {
-    const auto [lv, top1, lr] = contrastive_step(model, *s.adam, s.vocab, train, tc, step);
+    const auto [lv, top1, lr] = contrastive_step(model, *s.adam, s.vocab, train, tc, comm, step);
     acc_loss += lv;
     acc_top1 += top1;
     ++acc_n;
@@ -392,9 +417,9 @@ EvaluatorTrainResult train_evaluator(EvaluatorConfig mcfg, EvaluatorTrainConfig 
       acc_n = 0;
     }
     progress.advance(1, status.str());
-    if (train::due(done, tc.val_every, tc.steps)) result.validation = validate(done);
+    if (train::due(done, tc.val_every, tc.steps) && run.main()) result.validation = validate(done);
     const bool stopping = opt.stop_after > 0 && done - s.step >= opt.stop_after;
-    if (train::due(done, tc.save_every, tc.steps) || stopping) {
+    if ((train::due(done, tc.save_every, tc.steps) || stopping) && run.main()) {
       Evaluator(s.model_config, s.vocab, model)
           .save(opt.out_dir, {{"step", std::to_string(done)}, {"data", opt.data_dir}}, to_json(tc));
       model->train();

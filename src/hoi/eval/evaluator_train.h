@@ -39,6 +39,7 @@ struct EvaluatorTrainOptions {
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
   train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::evaluator_loss_plot()
+  std::shared_ptr<dist::Communicator> comm;  // the job's process group: the batch is per rank (null: one process)
 };
 
 // R-Precision and MM-Dist on the validation split: each sequence with its first caption, in a

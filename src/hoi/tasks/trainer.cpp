@@ -17,6 +17,7 @@
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/core/json_file.h"
 #include "hoi/core/progress.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/eval/evaluator.h"
 #include "hoi/eval/metrics.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -138,6 +139,22 @@ struct KindLosses {
       count[static_cast<size_t>(kinds[i])] += n[static_cast<int64_t>(i)];
     }
   }
+  // The sums of every rank's examples: this rank's, then summed over the job.
+  KindLosses all_ranks(dist::Communicator& comm) const {
+    std::vector<double> v(sum.begin(), sum.end());
+    v.insert(v.end(), count.begin(), count.end());
+    v = dist::sum(comm, v);
+    KindLosses out;
+    std::copy(v.begin(), v.begin() + kExampleKinds, out.sum.begin());
+    std::copy(v.begin() + kExampleKinds, v.end(), out.count.begin());
+    return out;
+  }
+  void add(const KindLosses& o) {
+    for (size_t i = 0; i < sum.size(); ++i) {
+      sum[i] += o.sum[i];
+      count[i] += o.count[i];
+    }
+  }
   bool has(ExampleKind k) const { return count[static_cast<size_t>(k)] > 0; }
   double mean(ExampleKind k) const { return sum[static_cast<size_t>(k)] / count[static_cast<size_t>(k)]; }
 };
@@ -157,6 +174,11 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
     check(saved.contains(key), source + ": metadata 'options' lacks '" + key + "'; the run cannot be resumed exactly");
     const auto was = saved[key].is_string() ? saved[key].get<std::string>() : saved[key].dump();
     const auto is = now[key].is_string() ? now[key].get<std::string>() : now[key].dump();
+    if (std::string(key) == "batch")  // the whole job's batch: --batch times the processes
+      check(was == is, "lm train --resume: the run was started with " + was +
+                           " examples per step (--batch times the processes), not " + is +
+                           "; pass --batch so that --batch times the processes is " + was +
+                           ", or start a new run in another folder");
     check(was == is, "lm train --resume: the run was started with " + flag_of(key) + " " + was + ", not " + is +
                          "; pass " + flag_of(key) + " " + was +
                          " to continue it, or start a new run in another folder");
@@ -444,32 +466,56 @@ std::string status_text(int64_t done, double loss, const KindLosses& running, co
 
 // One optimisation step of the schedule: the step's examples (seeded by train::step_seed), their
 // loss, backward, gradient clipping and AdamW at the scheduled lr.
+// On several ranks the step draws the whole job's batch (world × batch examples) from the step's
+// seed and each rank takes its shard; the loss is scaled so that the gradients summed over the
+// ranks are those of the whole batch, as one process with world × batch would compute them.
 struct LmStep {
-  BatchLoss loss;
-  std::vector<ExampleKind> kinds;  // of the batch's examples, in order
+  KindLosses kinds;  // the whole batch's summed token losses and counts per kind
   double value = 0, lr = 0;
-  int64_t tokens = 0;
+  int64_t tokens = 0;         // of the whole batch
+  double comm_seconds = 0;    // spent in collectives (several ranks)
 };
 LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, const TaskCorpus& train,
-               const Mixture& mixture, const LmTrainOptions& o, int64_t step) {
+               const Mixture& mixture, const LmTrainOptions& o, dist::Communicator& comm, int64_t step) {
   const uint64_t seed = train::step_seed(o.seed, step, kStepSalt);
   torch::manual_seed(seed);
   std::mt19937_64 rng(seed);
-  const auto examples = draw_examples(maker, train, mixture, o.batch, o.task_batches, rng);
+  const int64_t world = comm.world_size();
+  const auto examples = draw_examples(maker, train, mixture, o.batch * world, o.task_batches, rng);
+  const auto mine = dist::shard(static_cast<int64_t>(examples.size()), comm);
+  // Dropout and decoder noise differ between ranks (rank 0 draws what one process draws).
+  if (comm.rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm.rank())));
   std::vector<const Example*> ptrs;
-  LmStep r;
-  for (const auto& e : examples) {
-    ptrs.push_back(&e);
-    r.kinds.push_back(e.kind);
+  std::vector<ExampleKind> kinds;
+  for (int64_t i = mine.begin; i < mine.end; ++i) {
+    ptrs.push_back(&examples[static_cast<size_t>(i)]);
+    kinds.push_back(examples[static_cast<size_t>(i)].kind);
   }
   const auto batch = make_batch(ptrs, o.device);
-  r.loss = batch_loss(model, batch, {o.loss_per == "example", o.decoder_noise, maker.vocab()});
-  r.value = r.loss.loss.item<double>();
-  r.tokens = batch.tokens;
+  const bool per_example = o.loss_per == "example";
+  auto loss = batch_loss(model, batch, {per_example, o.decoder_noise, maker.vocab()});
+  LmStep r;
+  r.kinds.add(loss, kinds);
+  const auto c0 = std::chrono::steady_clock::now();
+  if (world > 1) {
+    // This rank's share of the whole batch's mean: its examples' (or tokens') part of the total.
+    const double local_units = per_example ? static_cast<double>(ptrs.size()) : loss.counts.sum().item<double>();
+    const auto totals = dist::sum(comm, {local_units, static_cast<double>(batch.tokens)});
+    loss.loss = loss.loss * (local_units / std::max(totals[0], 1.0));
+    r.tokens = static_cast<int64_t>(totals[1]);
+    r.kinds = r.kinds.all_ranks(comm);
+  } else {
+    r.tokens = batch.tokens;
+  }
+  r.value = dist::sum(comm, loss.loss.item<double>());
+  r.comm_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
   check(std::isfinite(r.value), "lm train: the loss became " + std::to_string(r.value) + " at step " +
                                     std::to_string(step) + "; lower --lr or resume from the last checkpoint");
   model.zero_grad();
-  r.loss.loss.backward();
+  loss.loss.backward();
+  const auto c1 = std::chrono::steady_clock::now();
+  dist::sum_gradients(comm, model);
+  r.comm_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - c1).count();
   if (o.clip > 0) torch::nn::utils::clip_grad_norm_(model.parameters(), o.clip);
   r.lr = warmup_cosine_lr(o.lr, o.warmup, o.steps, o.min_lr_ratio, step);
   adam.step(r.lr, o.weight_decay);
@@ -479,20 +525,25 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
 // The training losses of one log interval: the mean, per kind, and tokens per second.
 struct LogInterval {
   KindLosses running;
-  double loss = 0, seconds = 0;
+  double loss = 0, seconds = 0, comm_seconds = 0;
   int64_t n = 0, tokens = 0;
   void add(const LmStep& s, double step_seconds) {
-    running.add(s.loss, s.kinds);
+    running.add(s.kinds);
     loss += s.value;
     tokens += s.tokens;
     ++n;
     seconds += step_seconds;
+    comm_seconds += s.comm_seconds;
   }
   double mean_loss() const { return loss / static_cast<double>(n); }
   double tokens_per_s() const { return static_cast<double>(tokens) / std::max(seconds, 1e-9); }
   // The log.jsonl line of the interval ending at `step`; starts the next interval.
   nlohmann::json close(int64_t step, double lr, const std::vector<ExampleKind>& kinds) {
     nlohmann::json j{{"step", step}, {"lr", lr}, {"loss", mean_loss()}, {"tokens_per_s", tokens_per_s()}};
+    if (comm_seconds > 0) {  // several ranks: the share of the step spent communicating
+      j["step_s"] = seconds / static_cast<double>(n);
+      j["comm_s"] = comm_seconds / static_cast<double>(n);
+    }
     for (auto k : kinds)
       if (running.has(k)) j["loss_" + kind_name(k)] = running.mean(k);
     *this = LogInterval{};
@@ -504,14 +555,15 @@ struct LogInterval {
 
 LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, const TaskCorpus& val,
                        const LmTrainOptions& o, bool resume) {
-  std::ostream& log = o.log ? *o.log : std::cerr;
   o.validate();
   check(!out_dir.empty(), "lm train: give the model folder to train (--out DIR)");
   const fs::path out(out_dir);
   const fs::path lm_dir = out / "lm";
   check_inputs(out, train, val, o);
-  train::Run run("lm train", out_dir, resume, "prepare another model folder");
+  train::Run run("lm train", out_dir, resume, "prepare another model folder", o.comm);
   run.hook = o.on_checkpoint;
+  auto& comm = run.comm();
+  std::ostream& log = run.log_stream(o.log ? *o.log : std::cerr);
   const auto prompting = load_prompting(out, train, o);
   lm::T5Model model = lm::load_t5(lm_dir.string(), o.device);
   check(model->config().vocab_size >= prompting.text->size(),
@@ -519,8 +571,11 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
             " rows for a text tokenizer of " + std::to_string(prompting.text->size()) +
             " tokens; prepare the folder again");
   AdamW adam(*model, kLmAdamW);
-  const nlohmann::json options_json = o.to_json();
+  // The record holds the whole job's batch, so a run resumes at any number of processes.
+  nlohmann::json options_json = o.to_json();
+  options_json["batch"] = o.batch * comm.world_size();
   const int64_t start_step = resume ? resume_state(run, *model, adam, options_json, lm_dir.string(), log) : 0;
+  run.synchronize(*model, adam);
   if (resume) log << "lm train: resuming at step " << start_step << " of " << o.steps << "\n";
 
   const Mixture mixture = o.resolved_mixture();
@@ -528,13 +583,17 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   for (const auto& [k, w] : mixture.weights)
     if (w > 0 && std::find(kinds.begin(), kinds.end(), k) == kinds.end()) kinds.push_back(k);
   const auto val_examples = validation_examples(*prompting.maker, val, kinds, o);
-  std::optional<RPrecisionCheck> rprecision;
-  if (!o.evaluator.empty() && o.val_rprecision > 0) rprecision.emplace(out, train, o.evaluator, o.data);
+  std::optional<RPrecisionCheck> rprecision;  // rank 0 validates; the others wait at the next step
+  if (!o.evaluator.empty() && o.val_rprecision > 0 && run.main()) rprecision.emplace(out, train, o.evaluator, o.data);
   int64_t params = 0;
   for (const auto& p : model->parameters()) params += p.numel();
   log << "lm train: stage " << o.stage << ", " << train.size() << " training and " << val.size()
       << " validation sequences, " << params << " parameters, vocabulary " << model->config().vocab_size << ", mixture "
-      << mixture.to_json_text() << "\n";
+      << mixture.to_json_text()
+      << (comm.world_size() > 1 ? ", " + std::to_string(comm.world_size()) + " processes (" + comm.backend() + ") of " +
+                                      std::to_string(o.batch) + " examples each"
+                                : std::string())
+      << "\n";
 
   auto validate = [&](int64_t step) {
     nlohmann::json j{{"step", step}};
@@ -562,7 +621,7 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   LogInterval interval;
   for (int64_t step = start_step; step < o.steps; ++step) {
     const auto t0 = std::chrono::steady_clock::now();
-    const auto st = lm_step(*model, adam, *prompting.maker, train, mixture, o, step);
+    const auto st = lm_step(*model, adam, *prompting.maker, train, mixture, o, comm, step);
     interval.add(st, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     const int64_t done = step + 1;
     const auto status =
@@ -571,7 +630,7 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
       result.last_loss = interval.mean_loss();
       run.add(interval.close(done, st.lr, kinds));
     }
-    if (train::due(done, o.val_every, o.steps)) {
+    if (train::due(done, o.val_every, o.steps) && run.main()) {
       auto j = validate(done);
       if (j.size() > 1) {
         run.add(j);
@@ -581,7 +640,7 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
     }
     progress.advance(1, status);
     const bool stopping = o.stop_after > 0 && done - start_step >= o.stop_after;
-    if (train::due(done, o.save_every, o.steps) || stopping) {
+    if ((train::due(done, o.save_every, o.steps) || stopping) && run.main()) {
       lm::save_t5(*model, lm_dir.string());
       prompting.text->save(lm_dir.string());
       write_model_config(out, prompting.templates, o.stage, done);

@@ -44,6 +44,7 @@ struct LmTrainOptions {
   // Not part of the run's record (to_json leaves them out):
   int64_t stop_after = 0;  // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   torch::Device device = torch::kCPU;   // where the LM trains
+  std::shared_ptr<dist::Communicator> comm;  // the job's process group: `batch` examples per rank (null: one process)
   std::ostream* log = nullptr;          // progress and summaries (nullptr = std::cerr)
   train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::lm_loss_plot()
 
@@ -69,7 +70,8 @@ struct LmTrainResult {
 // cosine, clipping. Every step re-seeds torch (dropout) and its example generator from (seed, step), so a resumed
 // run draws what the uninterrupted one would have and no generator state needs saving.
 // Progress line: step, rate, ETA, loss, tokens/s and the running loss per kind. log.jsonl lines {step, lr, loss,
-// loss_<kind>…, tokens_per_s} and validation lines {step, val_loss, val_loss_<kind>…, val_rprecision_top1/2/3};
+// loss_<kind>…, tokens_per_s; on several ranks also step_s and comm_s, seconds per step and in collectives} and
+// validation lines {step, val_loss, val_loss_<kind>…, val_rprecision_top1/2/3};
 // options.on_checkpoint may plot them (viz::lm_loss_plot). Checkpoints every save_every steps, at a stop and at
 // the end: out/lm (save_t5 + the text tokenizer), out/config.json ("stage", "steps") and out/train_state.safetensors
 // (AdamW moments, step, a copy of the weights, the options JSON in metadata "options"), each atomic. `resume` continues

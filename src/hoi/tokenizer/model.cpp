@@ -283,7 +283,7 @@ VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& poin
     std::vector<torch::Tensor> flats;
     for (size_t s : streams) flats.push_back(flat(z[s]));
     const int book = stream_codebook(static_cast<int>(streams.front()));
-    auto qo = codebook(book)->forward(torch::cat(flats, 0));
+    auto qo = codebook(book)->forward(torch::cat(flats, 0), static_cast<int64_t>(streams.size()));
     out.commit = out.commit + qo.commit * static_cast<double>(streams.size());
     out.perplexity[book] = qo.perplexity;
     const int64_t n = flats.front().size(0);

@@ -48,35 +48,60 @@ torch::Tensor EmaQuantizerImpl::lookup(const torch::Tensor& ids) const {
   return torch::embedding(codebook_, ids.to(torch::kLong));
 }
 
-void EmaQuantizerImpl::update(const torch::Tensor& z, const torch::Tensor& codes) {
+torch::Tensor EmaQuantizerImpl::all_rows(const torch::Tensor& z, int64_t streams) const {
+  if (!distributed()) return z;
+  check(streams >= 1 && z.size(0) % streams == 0,
+        "EmaQuantizer: " + std::to_string(z.size(0)) + " rows do not split into " + std::to_string(streams) + " streams");
+  std::vector<torch::Tensor> blocks;
+  for (auto& block : z.chunk(streams, 0))
+    for (auto& part : comm_->all_gather(block.contiguous())) blocks.push_back(part);
+  return torch::cat(blocks);
+}
+
+void EmaQuantizerImpl::update(const torch::Tensor& z, const torch::Tensor& codes, int64_t streams) {
   torch::NoGradGuard ng;
   auto zf = z.detach().to(codebook_.dtype());
   auto onehot = torch::zeros({codes_, zf.size(0)}, zf.options());
   onehot.scatter_(0, codes.view({1, -1}), 1.0);
   auto sum = torch::mm(onehot, zf);  // [K, D]
   auto count = onehot.sum(1);        // [K]
+  double rows = static_cast<double>(zf.size(0));
+  if (distributed()) {
+    std::vector<torch::Tensor> t{sum, count};
+    comm_->all_reduce_sum(t);
+    rows = dist::sum(*comm_, rows);
+  }
   code_sum_.mul_(decay_).add_(sum, 1 - decay_);
   code_count_.mul_(decay_).add_(count, 1 - decay_);
-  const double threshold = dead_ratio_ * static_cast<double>(zf.size(0)) / static_cast<double>(codes_);
+  const double threshold = dead_ratio_ * rows / static_cast<double>(codes_);
   auto usage = (code_count_ >= threshold).to(zf.dtype()).unsqueeze(1);
   auto updated = code_sum_ / code_count_.clamp_min(1e-5).unsqueeze(1);
-  auto fresh = random_rows(zf, codes_);
+  const bool any_dead = (usage == 0).any().item<bool>();  // the same on every rank (summed counts)
+  auto fresh = random_rows(all_rows(zf, streams), codes_);
   codebook_.copy_(usage * updated + (1 - usage) * fresh);
+  if (distributed() && any_dead) {
+    std::vector<torch::Tensor> t{codebook_};
+    comm_->broadcast(t, 0);
+  }
 }
 
-QuantizerOutput EmaQuantizerImpl::forward(const torch::Tensor& z) {
+QuantizerOutput EmaQuantizerImpl::forward(const torch::Tensor& z, int64_t streams) {
   check(z.dim() == 2 && z.size(1) == dim_,
         "EmaQuantizer: expects latents [N, " + std::to_string(dim_) + "], got " + c10::str(z.sizes()));
   if (is_training() && !initialised()) {
     torch::NoGradGuard ng;
-    codebook_.copy_(random_rows(z.detach().to(codebook_.dtype()), codes_));
+    codebook_.copy_(random_rows(all_rows(z.detach().to(codebook_.dtype()), streams), codes_));
+    if (distributed()) {
+      std::vector<torch::Tensor> t{codebook_};
+      comm_->broadcast(t, 0);
+    }
     code_sum_.copy_(codebook_);
     code_count_.fill_(1.0);
     initialised_.fill_(true);
   }
   QuantizerOutput out;
   out.codes = nearest(z);
-  if (is_training()) update(z, out.codes);
+  if (is_training()) update(z, out.codes, streams);
   auto q = torch::embedding(codebook_, out.codes).to(z.dtype());
   out.commit = (z - q.detach()).pow(2).mean();
   out.quantized = z + (q - z).detach();

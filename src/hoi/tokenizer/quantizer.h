@@ -5,6 +5,10 @@
 #include <torch/nn/module.h>
 #include <torch/types.h>
 
+#include <memory>
+
+#include "hoi/dist/communicator.h"
+
 namespace hoi::tokenizer {
 
 struct QuantizerOutput {
@@ -22,8 +26,10 @@ class EmaQuantizerImpl : public torch::nn::Module {
   EmaQuantizerImpl(int64_t codes, int64_t dim, double decay = 0.99, double dead_ratio = 0.1);
 
   // z [N, D]. In training mode the codebook is updated from z (first call: initialised from z);
-  // dead codes are reset to random rows of z.
-  QuantizerOutput forward(const torch::Tensor& z);
+  // dead codes are reset to random rows of z. z may stack `streams` equal blocks (both hands);
+  // on several ranks each block is gathered over the ranks on its own, so the rows line up as
+  // one process with the whole batch would stack them.
+  QuantizerOutput forward(const torch::Tensor& z, int64_t streams = 1);
   // Nearest code per row of z [N, D] -> [N] (no update).
   torch::Tensor nearest(const torch::Tensor& z) const;
   // Code vectors for ids [...] -> [..., D]; throws hoi::Error for ids out of range.
@@ -36,12 +42,22 @@ class EmaQuantizerImpl : public torch::nn::Module {
   bool initialised() const { return initialised_.item<bool>(); }
 
   // The EMA update and reset on its own (forward calls it in training mode); exposed for tests.
-  void update(const torch::Tensor& z, const torch::Tensor& codes);
+  void update(const torch::Tensor& z, const torch::Tensor& codes, int64_t streams = 1);
+
+  // Training on several ranks: the EMA sums and counts are summed over the ranks, and the
+  // initialisation and dead-code resets draw from every rank's latents on rank 0 and are
+  // broadcast, so the codebook stays the same everywhere (and equals one process's with the
+  // whole batch). Null: this process alone.
+  void set_communicator(std::shared_ptr<dist::Communicator> comm) { comm_ = std::move(comm); }
 
  private:
   int64_t codes_, dim_;
   double decay_, dead_ratio_;
   torch::Tensor codebook_, code_sum_, code_count_, initialised_;
+  std::shared_ptr<dist::Communicator> comm_;
+  bool distributed() const { return comm_ && comm_->world_size() > 1; }
+  // Every rank's rows of z, block by block in rank order (z itself for one process).
+  torch::Tensor all_rows(const torch::Tensor& z, int64_t streams) const;
 };
 TORCH_MODULE(EmaQuantizer);
 

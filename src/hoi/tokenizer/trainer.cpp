@@ -18,6 +18,7 @@
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/train/run.h"
 
 namespace hoi::tokenizer {
@@ -131,9 +132,10 @@ torch::Tensor batch_points(const torch::Tensor& table, const Batch& b) {
 }
 
 void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
-                    double weight_decay) {
+                    double weight_decay, dist::Communicator* comm) {
   model->zero_grad();
   loss.backward();
+  if (comm != nullptr) dist::sum_gradients(*comm, *model);
   if (clip > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), clip);
   adam.step(lr, weight_decay);
 }
@@ -143,18 +145,36 @@ constexpr uint64_t kStepSalt = 17;  // train::step_seed's salt of the tokenizer'
 }  // namespace
 
 StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, const TokenizerConfig& cfg,
-                         const SplitData& train, const torch::Tensor& points, int64_t step) {
+                         const SplitData& train, const torch::Tensor& points, int64_t step, dist::Communicator* comm) {
   const uint64_t seed = train::step_seed(cfg.train.seed, step, kStepSalt);
   torch::manual_seed(seed);
   std::mt19937_64 rng(seed);
   auto batch = sample_batch(train, cfg.train.batch, cfg.train.window, rng, cfg.train.objects_per_batch,
                             cfg.train.sampling == "frame");
+  const bool several = comm != nullptr && comm->world_size() > 1;
+  double share = 1;  // this rank's part of the whole batch
+  if (several) {
+    const auto mine = dist::shard(cfg.train.batch, *comm);
+    batch.frames = batch.frames.narrow(0, mine.begin, mine.size());
+    batch.object_index = std::vector<int>(batch.object_index.begin() + mine.begin, batch.object_index.begin() + mine.end);
+    share = static_cast<double>(mine.size()) / cfg.train.batch;
+    if (comm->rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm->rank())));
+  }
   StepResult r;
   auto loss = losses.compute(model, batch, batch_points(points, batch), true, r.stats, geometry_scale(cfg, step));
+  if (several) {
+    // The batch means of every term add up over the ranks weighted by their shares.
+    loss = loss * share;
+    auto v = dist::sum(*comm, {r.stats.loss * share, r.stats.recon * share, r.stats.velocity * share,
+                               r.stats.commit * share, r.stats.penetration * share, r.stats.contact * share,
+                               r.stats.region * share, r.stats.keypoint * share});
+    r.stats.loss = v[0], r.stats.recon = v[1], r.stats.velocity = v[2], r.stats.commit = v[3];
+    r.stats.penetration = v[4], r.stats.contact = v[5], r.stats.region = v[6], r.stats.keypoint = v[7];
+  }
   check(std::isfinite(r.stats.loss), "tokenizer train: the loss became " + std::to_string(r.stats.loss) + " at step " +
                                          std::to_string(step) + "; lower --lr or resume from the last checkpoint");
   r.lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
-  optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay);
+  optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay, comm);
   return r;
 }
 
@@ -440,13 +460,15 @@ class Interval {
 }  // namespace
 
 TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
-  std::ostream& log = opt.log ? *opt.log : std::cerr;
   check(!opt.data_dir.empty() && !opt.out_dir.empty(), "tokenizer train: give --data DIR and --out DIR");
   check(!(opt.resume && !opt.init_dir.empty()),
         "tokenizer train: --resume continues the run in --out, --init starts a new one from a model folder; pass one "
         "of them");
-  train::Run run("tokenizer train", opt.out_dir, opt.resume);
+  train::Run run("tokenizer train", opt.out_dir, opt.resume, "choose another --out", opt.comm);
   run.hook = opt.on_checkpoint;
+  auto& comm = run.comm();
+  std::ostream& log = run.log_stream(opt.log ? *opt.log : std::cerr);
+  cfg.train.batch *= static_cast<int>(comm.world_size());  // the job's batch; a resume reads it from the folder
   objects::ObjectLibrary library(objects::dataset_library_options(opt.data_dir));
   auto dataset =
       data::Dataset::open(opt.data_dir, std::set<std::string>(library.names().begin(), library.names().end()));
@@ -458,8 +480,12 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     cfg = load_config(opt.out_dir);
     cfg.train.steps = steps;
   }
+  check(cfg.train.batch % comm.world_size() == 0,
+        "tokenizer train: the run's batch of " + std::to_string(cfg.train.batch) + " does not split evenly over " +
+            std::to_string(comm.world_size()) + " processes; use a number of processes that divides it");
   torch::manual_seed(cfg.train.seed);  // initial weights depend on the seed only
   HoiVqVae model(cfg.model);
+  for (int i = 0; i < model->num_codebooks(); ++i) model->codebook(i)->set_communicator(opt.comm);
 
   log << "tokenizer train: loading '" << opt.data_dir << "'\n";
   auto d = load_run_data(dataset, library, cfg.model.points, opt.workers);
@@ -469,6 +495,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   AdamW adam(*model, kTokenizerAdamW);
   int64_t start_step = 0;
   start_weights(model, run, adam, opt, d.train, start_step);
+  run.synchronize(*model, adam);
   if (run.resuming())
     log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
   else if (!opt.init_dir.empty())
@@ -487,7 +514,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   Interval interval(model);
   const int64_t last = cfg.train.steps;
   for (int64_t step = start_step; step < last; ++step) {
-    const auto [st, lr] = training_step(model, adam, losses, cfg, d.train, d.points, step);
+    const auto [st, lr] = training_step(model, adam, losses, cfg, d.train, d.points, step, &comm);
     interval.add(st);
     const int64_t done = step + 1;
     std::ostringstream status;
@@ -499,7 +526,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
       result.last_loss = interval.mean_loss();
       run.add(interval.close(done, lr, cfg.loss.keypoint > 0, text));
     }
-    if (train::due(done, cfg.train.val_every, last)) {
+    if (train::due(done, cfg.train.val_every, last) && run.main()) {
       auto j = validation_line(model, val_batches, d.points, cfg, done);
       result.val_recon = j["val_recon"].get<double>();
       run.add(j);
@@ -507,7 +534,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
     }
     progress.advance(1, text);
     const bool stopping = opt.stop_after > 0 && done - start_step >= opt.stop_after;
-    if (train::due(done, cfg.train.save_every, last) || stopping) {
+    if ((train::due(done, cfg.train.save_every, last) || stopping) && run.main()) {
       save_model_folder(opt.out_dir, cfg, model, {{"step", std::to_string(done)}, {"data", opt.data_dir}});
       run.checkpoint(done, adam, io::module_tensors(*model), {}, log);
     }

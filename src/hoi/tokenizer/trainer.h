@@ -94,21 +94,24 @@ class LossComputer {
   HandSubset hands_[2];
 };
 
-// Backward of `loss`, gradient-norm clip (0 = off), one AdamW step: what a training step does
-// after LossComputer::compute.
+// Backward of `loss`, the gradients summed over `comm`'s ranks, gradient-norm clip (0 = off), one
+// AdamW step: what a training step does after LossComputer::compute.
 void optimizer_step(HoiVqVae& model, AdamW& adam, const torch::Tensor& loss, double clip, double lr,
-                    double weight_decay);
+                    double weight_decay, dist::Communicator* comm = nullptr);
 
 // Training step `step` of the schedule in `config`: the step's seed (train::step_seed), its batch
 // of windows from `train` with their object points (`points`: object_point_table of
 // train.objects), the losses and one AdamW step at the scheduled lr. Throws when the loss is not
-// finite. What `train_tokenizer` runs every step and `tokenizer bench` times.
+// finite. What `train_tokenizer` runs every step and `tokenizer bench` times. With `comm` of
+// several ranks, config.train.batch is the whole job's: every rank draws it, trains on its shard
+// and the gradients are summed, so the step is one process's with the whole batch.
 struct StepResult {
   StepStats stats;
   double lr = 0;
 };
 StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, const TokenizerConfig& config,
-                         const SplitData& train, const torch::Tensor& points, int64_t step);
+                         const SplitData& train, const torch::Tensor& points, int64_t step,
+                         dist::Communicator* comm = nullptr);
 
 struct TrainOptions {
   std::string data_dir;
@@ -119,6 +122,7 @@ struct TrainOptions {
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
   train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::tokenizer_loss_plot()
+  std::shared_ptr<dist::Communicator> comm;  // the job's process group: the batch is per rank (null: one process)
 };
 
 struct TrainResult {

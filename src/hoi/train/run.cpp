@@ -29,8 +29,9 @@ std::vector<nlohmann::json> read_log(const std::string& path, int64_t up_to) {
   return lines;
 }
 
-Run::Run(std::string name, std::string out_dir, bool resume, std::string another)
-    : name_(std::move(name)), out_dir_(std::move(out_dir)), resume_(resume) {
+Run::Run(std::string name, std::string out_dir, bool resume, std::string another,
+         std::shared_ptr<dist::Communicator> comm)
+    : name_(std::move(name)), out_dir_(std::move(out_dir)), resume_(resume), comm_(comm ? comm : dist::local()) {
   check(!out_dir_.empty(), name_ + ": give the run folder (--out DIR)");
   const bool has_state = fs::exists(state_path());
   if (!resume_ && has_state)
@@ -61,8 +62,22 @@ Run::Saved Run::resume(AdamW& adam) {
   return saved;
 }
 
+std::ostream& Run::log_stream(std::ostream& log) const {
+  static std::ostream silent(nullptr);  // a stream without a buffer drops what it is given
+  return main() ? log : silent;
+}
+
+void Run::synchronize(torch::nn::Module& model, AdamW& adam) const {
+  if (comm_->world_size() == 1) return;
+  dist::broadcast_module(*comm_, model);
+  auto state = adam.state();
+  dist::broadcast_tensors(*comm_, state);
+  adam.load_state(state, name_ + ": rank 0's optimizer state");
+}
+
 void Run::checkpoint(int64_t step, const AdamW& adam, const std::map<std::string, torch::Tensor>& weights,
                      std::map<std::string, std::string> metadata, std::ostream& log) {
+  if (!main()) return;
   fs::create_directories(out_dir_);
   auto state = adam.state();
   for (const auto& [k, t] : weights) state["model." + k] = t.detach().cpu().contiguous();

@@ -10,8 +10,11 @@
 #include <functional>
 #include <iosfwd>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
+
+#include "hoi/dist/communicator.h"
 
 namespace hoi {
 class AdamW;
@@ -39,7 +42,17 @@ class Run {
   // `name` prefixes every message ("tokenizer train"); `out_dir` is the run folder. A new run
   // (resume false) refuses a folder that already holds train_state.safetensors; a resume refuses
   // one that does not. `another` says what to do instead of overwriting ("choose another --out").
-  Run(std::string name, std::string out_dir, bool resume, std::string another = "choose another --out");
+  // `comm` is the job's process group (null: this process alone); only its rank 0 writes.
+  Run(std::string name, std::string out_dir, bool resume, std::string another = "choose another --out",
+      std::shared_ptr<dist::Communicator> comm = nullptr);
+
+  dist::Communicator& comm() const { return *comm_; }
+  bool main() const { return comm_->main(); }
+  // `log` on rank 0; on the other ranks a stream that drops everything (progress, summaries).
+  std::ostream& log_stream(std::ostream& log) const;
+  // Every rank takes rank 0's weights, buffers and AdamW state (after a resume or a seeded init),
+  // so the ranks start identical whatever each read or drew. Nothing to do for one process.
+  void synchronize(torch::nn::Module& model, AdamW& adam) const;
 
   const std::string& name() const { return name_; }
   const std::string& out_dir() const { return out_dir_; }
@@ -60,7 +73,7 @@ class Run {
   std::vector<nlohmann::json>& lines() { return lines_; }
   void add(nlohmann::json line) { lines_.push_back(std::move(line)); }
 
-  // Writes train_state.safetensors (the moments, `weights` as "model.<name>", `metadata` with
+  // Rank 0 writes train_state.safetensors (the moments, `weights` as "model.<name>", `metadata` with
   // "step") atomically, then log.jsonl, then runs `hook`. Write the model folder's own files
   // first: train_state carries its own weights, so a stop between the two cannot pair weights
   // and moments of different steps.
@@ -72,6 +85,7 @@ class Run {
  private:
   std::string name_, out_dir_;
   bool resume_;
+  std::shared_ptr<dist::Communicator> comm_;
   std::vector<nlohmann::json> lines_;
 };
 
