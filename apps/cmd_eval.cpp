@@ -212,7 +212,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   tr->add_option("--out", ta->out, "evaluator folder to write (config.json, model.safetensors, log.jsonl, loss.png)")
       ->required();
   tr->add_option("--steps", ta->train.steps, "optimisation steps")->capture_default_str();
-  tr->add_option("--batch", ta->train.batch, "caption-motion pairs per step (in-batch negatives)")
+  tr->add_option("--batch", ta->train.batch, "caption-motion pairs per step and process (negatives from all)")
       ->capture_default_str();
   tr->add_option("--lr", ta->train.lr, "peak learning rate (AdamW, warm-up then cosine)")->capture_default_str();
   tr->add_option("--temperature", ta->train.temperature, "InfoNCE temperature on cosine similarity")

@@ -263,7 +263,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ct->add_option("--corpus", tr->corpus,
                  "corpus folder (default: DATA/lm-corpus/<tokenizer digest>, built when missing)");
   ct->add_option("--steps", tr->o.steps, "optimizer steps in all")->capture_default_str();
-  ct->add_option("--batch", tr->o.batch, "examples per step")->capture_default_str();
+  ct->add_option("--batch", tr->o.batch, "examples per step and process (docs/distributed.md)")->capture_default_str();
   ct->add_option("--lr", tr->o.lr, "peak learning rate")->capture_default_str();
   ct->add_option("--warmup", tr->o.warmup, "warm-up steps")->capture_default_str();
   ct->add_option("--min-lr-ratio", tr->o.min_lr_ratio, "cosine floor, of --lr")->capture_default_str();

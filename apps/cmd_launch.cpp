@@ -39,8 +39,9 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   launch->add_option("--master-port", a->o.master_port, "its port (0: a free one)")->capture_default_str();
   launch->add_option("command", a->command, "the command after --, e.g. -- hoigpt train --data …");
-  launch->footer("Example: hoigpt launch --nproc 2 -- hoigpt train --data data/default --tokenizer "
-                 "models/tokenizer-small --out runs/lm --batch 8   (2 processes x 8 examples = one process x 16)");
+  launch->footer(
+      "Example: hoigpt launch --nproc 2 -- hoigpt train --data data/default --tokenizer "
+      "models/tokenizer-small --out runs/lm --batch 8   (2 processes x 8 examples = one process x 16)");
   launch->callback([a, &g] { g.action = [a] { return run_launch(*a); }; });
 });
 

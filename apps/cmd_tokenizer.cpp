@@ -80,7 +80,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   tr->add_option("--config", ta->config,
                  "JSON file whose keys override the preset, e.g. {\"loss\": {\"region\": 0.2}}");
   tr->add_option("--steps", ta->steps, "optimisation steps (0 = the preset's)");
-  tr->add_option("--batch", ta->batch, "windows per step (0 = the preset's)");
+  tr->add_option("--batch", ta->batch, "windows per step and process (0 = the preset's)");
   tr->add_option("--lr", ta->lr, "peak learning rate (0 = the preset's)");
   tr->add_option("--save-every", ta->save_every, "checkpoint interval in steps (0 = the preset's)");
   tr->add_option("--val-every", ta->val_every, "validation interval in steps (0 = the preset's)");

@@ -38,8 +38,8 @@ TEST(DistEnvironment, ReadsTorchrunSlurmAndOpenMpi) {
   EXPECT_FALSE(none.distributed());
   EXPECT_EQ(none.launcher, "none");
 
-  auto t = dist::read_environment(vars({{"RANK", "3"}, {"WORLD_SIZE", "8"}, {"LOCAL_RANK", "1"},
-                                        {"MASTER_ADDR", "node7"}, {"MASTER_PORT", "29411"}}));
+  auto t = dist::read_environment(vars(
+      {{"RANK", "3"}, {"WORLD_SIZE", "8"}, {"LOCAL_RANK", "1"}, {"MASTER_ADDR", "node7"}, {"MASTER_PORT", "29411"}}));
   EXPECT_EQ(t.launcher, "torchrun");
   EXPECT_EQ(t.rank, 3);
   EXPECT_EQ(t.world_size, 8);
@@ -47,7 +47,9 @@ TEST(DistEnvironment, ReadsTorchrunSlurmAndOpenMpi) {
   EXPECT_EQ(t.master_addr, "node7");
   EXPECT_EQ(t.master_port, 29411);
 
-  auto s = dist::read_environment(vars({{"SLURM_PROCID", "5"}, {"SLURM_NTASKS", "6"}, {"SLURM_LOCALID", "2"},
+  auto s = dist::read_environment(vars({{"SLURM_PROCID", "5"},
+                                        {"SLURM_NTASKS", "6"},
+                                        {"SLURM_LOCALID", "2"},
                                         {"SLURM_JOB_NODELIST", "gpu[03-05,07],cpu1"}}));
   EXPECT_EQ(s.launcher, "slurm");
   EXPECT_EQ(s.rank, 5);
@@ -56,8 +58,10 @@ TEST(DistEnvironment, ReadsTorchrunSlurmAndOpenMpi) {
   EXPECT_EQ(s.master_addr, "gpu03");
   EXPECT_EQ(s.master_port, 29500);
 
-  auto m = dist::read_environment(vars({{"OMPI_COMM_WORLD_RANK", "1"}, {"OMPI_COMM_WORLD_SIZE", "2"},
-                                        {"OMPI_COMM_WORLD_LOCAL_RANK", "1"}, {"OMPI_COMM_WORLD_LOCAL_SIZE", "2"},
+  auto m = dist::read_environment(vars({{"OMPI_COMM_WORLD_RANK", "1"},
+                                        {"OMPI_COMM_WORLD_SIZE", "2"},
+                                        {"OMPI_COMM_WORLD_LOCAL_RANK", "1"},
+                                        {"OMPI_COMM_WORLD_LOCAL_SIZE", "2"},
                                         {"HOIGPT_DIST_TIMEOUT", "42"}}));
   EXPECT_EQ(m.launcher, "mpi");
   EXPECT_EQ(m.rank, 1);
@@ -70,17 +74,21 @@ TEST(DistEnvironment, ReadsTorchrunSlurmAndOpenMpi) {
 }
 
 TEST(DistEnvironment, MalformedVariablesNameTheVariable) {
-  EXPECT_NE(message_of([] { dist::read_environment(vars({{"RANK", "2"}, {"WORLD_SIZE", "2"}})); }).find("RANK='2'"),
+  EXPECT_NE(message_of([] {
+              dist::read_environment(vars({{"RANK", "2"}, {"WORLD_SIZE", "2"}}));
+            }).find("RANK='2'"),
             std::string::npos);
-  EXPECT_NE(message_of([] { dist::read_environment(vars({{"RANK", "0"}, {"WORLD_SIZE", "two"}})); }).find("WORLD_SIZE"),
+  EXPECT_NE(message_of([] {
+              dist::read_environment(vars({{"RANK", "0"}, {"WORLD_SIZE", "two"}}));
+            }).find("WORLD_SIZE"),
             std::string::npos);
   EXPECT_NE(message_of([] {
               dist::read_environment(vars({{"RANK", "0"}, {"WORLD_SIZE", "2"}, {"MASTER_PORT", "70000"}}));
             }).find("MASTER_PORT"),
             std::string::npos);
   EXPECT_NE(message_of([] {
-              dist::read_environment(vars({{"OMPI_COMM_WORLD_RANK", "0"}, {"OMPI_COMM_WORLD_SIZE", "4"},
-                                           {"OMPI_COMM_WORLD_LOCAL_SIZE", "2"}}));
+              dist::read_environment(vars(
+                  {{"OMPI_COMM_WORLD_RANK", "0"}, {"OMPI_COMM_WORLD_SIZE", "4"}, {"OMPI_COMM_WORLD_LOCAL_SIZE", "2"}}));
             }).find("MASTER_ADDR"),
             std::string::npos);
 }

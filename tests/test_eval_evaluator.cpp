@@ -352,7 +352,8 @@ TEST(EvaluatorTrainingDistributed, TwoRanksOfEightMatchOneProcessOfSixteen) {
   EXPECT_EQ(test_support::run_ranks(2, "EvaluatorTrainingWorker.TwoRanks", "evaluator",
                                     {{"HOIGPT_TEST_DATA", data_dir}, {"HOIGPT_TEST_OUT", two}}),
             (std::vector<int>{0, 0}));
-  auto wa = io::load_safetensors(o.out_dir + "/model.safetensors"), wb = io::load_safetensors(two + "/model.safetensors");
+  auto wa = io::load_safetensors(o.out_dir + "/model.safetensors");
+  auto wb = io::load_safetensors(two + "/model.safetensors");
   ASSERT_EQ(wa.tensors.size(), wb.tensors.size());
   double worst = 0;
   for (const auto& [name, t] : wa.tensors)

@@ -1084,7 +1084,8 @@ TokenizerConfig distributed_config(int batch) {
 
 TEST(TokenizerTrainingWorker, TwoRanks) {
   const auto scenario = test_support::dist_scenario();
-  if (scenario != "tokenizer" && scenario != "tokenizer-resume") GTEST_SKIP() << "run by TokenizerTrainingDistributed.*";
+  if (scenario != "tokenizer" && scenario != "tokenizer-resume")
+    GTEST_SKIP() << "run by TokenizerTrainingDistributed.*";
   std::ostringstream quiet;
   TrainOptions o;
   o.data_dir = std::getenv("HOIGPT_TEST_DATA");

@@ -189,28 +189,29 @@ std::shared_ptr<Communicator> connect(const Environment& env, torch::Device devi
     o->devices.push_back(ifname && *ifname ? c10d::ProcessGroupGloo::createDeviceForInterface(ifname)
                          : loopback        ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
                                            : c10d::ProcessGroupGloo::createDefaultDevice());
-    auto gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("gloo", store),
-                                                            static_cast<int>(env.rank),
-                                                            static_cast<int>(env.world_size), o);
+    auto gloo =
+        c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("gloo", store),
+                                                    static_cast<int>(env.rank), static_cast<int>(env.world_size), o);
 #if HOIGPT_HAVE_C10D_NCCL
     c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
     if (device.is_cuda()) {
       auto no = c10d::ProcessGroupNCCL::Options::create();
       no->timeout = std::chrono::milliseconds(env.timeout_s * 1000);
-      nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(c10::make_intrusive<c10d::PrefixStore>("nccl", store),
-                                                         static_cast<int>(env.rank),
-                                                         static_cast<int>(env.world_size), no);
+      nccl =
+          c10::make_intrusive<c10d::ProcessGroupNCCL>(c10::make_intrusive<c10d::PrefixStore>("nccl", store),
+                                                      static_cast<int>(env.rank), static_cast<int>(env.world_size), no);
     }
     return std::make_shared<ProcessGroupCommunicator>(store, gloo, nccl, env);
 #else
-    check(!device.is_cuda(), who + ": this LibTorch has no NCCL; train on CPU with Gloo, or build against a CUDA LibTorch");
+    check(!device.is_cuda(),
+          who + ": this LibTorch has no NCCL; train on CPU with Gloo, or build against a CUDA LibTorch");
     return std::make_shared<ProcessGroupCommunicator>(store, gloo, env);
 #endif
   } catch (const Error&) {
     throw;
   } catch (const std::exception& e) {
-    throw Error(who + ": building the process group at " + where + " failed (" +
-                std::string(e.what()).substr(0, 300) + "); every rank must be started with the same WORLD_SIZE");
+    throw Error(who + ": building the process group at " + where + " failed (" + std::string(e.what()).substr(0, 300) +
+                "); every rank must be started with the same WORLD_SIZE");
   }
 #else
   (void)device;
@@ -246,11 +247,14 @@ void broadcast_tensors(Communicator& comm, std::map<std::string, torch::Tensor>&
   // The names must agree, or the ranks would pair different tensors.
   std::string names;
   for (const auto& [k, v] : tensors) names += k + ";";
-  auto count = sum(comm, {static_cast<double>(tensors.size()), static_cast<double>(std::hash<std::string>{}(names) % 1000003)});
+  auto count =
+      sum(comm, {static_cast<double>(tensors.size()), static_cast<double>(std::hash<std::string>{}(names) % 1000003)});
   check(count[0] == static_cast<double>(tensors.size() * comm.world_size()) &&
-            count[1] == static_cast<double>(std::hash<std::string>{}(names) % 1000003) * static_cast<double>(comm.world_size()),
-        "rank " + std::to_string(comm.rank()) + ": the ranks hold different training states; start every rank "
-        "with the same command and --out");
+            count[1] ==
+                static_cast<double>(std::hash<std::string>{}(names) % 1000003) * static_cast<double>(comm.world_size()),
+        "rank " + std::to_string(comm.rank()) +
+            ": the ranks hold different training states; start every rank "
+            "with the same command and --out");
   std::vector<torch::Tensor> t;
   for (auto& [k, v] : tensors) {
     v = v.contiguous();

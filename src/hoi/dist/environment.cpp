@@ -38,8 +38,7 @@ std::string first_slurm_host(const std::string& nodelist) {
   // "prefix[a-b,c],other" -> prefix + a; "host1,host2" -> host1.
   const size_t comma = nodelist.find(',');
   const size_t bracket = nodelist.find('[');
-  if (bracket == std::string::npos || (comma != std::string::npos && comma < bracket))
-    return nodelist.substr(0, comma);
+  if (bracket == std::string::npos || (comma != std::string::npos && comma < bracket)) return nodelist.substr(0, comma);
   const size_t end = nodelist.find_first_of("-,]", bracket + 1);
   check(end != std::string::npos, "SLURM_JOB_NODELIST='" + nodelist + "' has an unclosed '['; set MASTER_ADDR");
   return nodelist.substr(0, bracket) + nodelist.substr(bracket + 1, end - bracket - 1);
@@ -70,9 +69,10 @@ Environment read_environment(const Lookup& env) {
     e.launcher = "mpi";
     e.world_size = integer(env, "OMPI_COMM_WORLD_SIZE", 1, kMaxWorld);
     e.rank = integer(env, "OMPI_COMM_WORLD_RANK", 0, e.world_size - 1);
-    e.local_rank = env("OMPI_COMM_WORLD_LOCAL_RANK") ? integer(env, "OMPI_COMM_WORLD_LOCAL_RANK", 0, e.world_size - 1) : 0;
-    one_machine = env("OMPI_COMM_WORLD_LOCAL_SIZE") &&
-                  integer(env, "OMPI_COMM_WORLD_LOCAL_SIZE", 1, kMaxWorld) == e.world_size;
+    e.local_rank =
+        env("OMPI_COMM_WORLD_LOCAL_RANK") ? integer(env, "OMPI_COMM_WORLD_LOCAL_RANK", 0, e.world_size - 1) : 0;
+    one_machine =
+        env("OMPI_COMM_WORLD_LOCAL_SIZE") && integer(env, "OMPI_COMM_WORLD_LOCAL_SIZE", 1, kMaxWorld) == e.world_size;
     check(env("MASTER_ADDR").has_value() || one_machine || e.world_size == 1,
           "mpirun over several machines: export MASTER_ADDR (rank 0's host name) with mpirun -x MASTER_ADDR");
   }
@@ -80,7 +80,8 @@ Environment read_environment(const Lookup& env) {
     check(!a->empty(), "MASTER_ADDR is empty; set it to rank 0's host name or address");
     e.master_addr = *a;
   } else if (e.launcher == "torchrun" && e.world_size > 1 && !one_machine && e.rank != e.local_rank) {
-    throw Error("MASTER_ADDR is not set; set it to rank 0's host name (torchrun --rdzv-endpoint or --master-addr sets it)");
+    throw Error(
+        "MASTER_ADDR is not set; set it to rank 0's host name (torchrun --rdzv-endpoint or --master-addr sets it)");
   }
   if (env("MASTER_PORT")) e.master_port = static_cast<int>(integer(env, "MASTER_PORT", 1, 65535));
   if (env("HOIGPT_DIST_TIMEOUT")) e.timeout_s = integer(env, "HOIGPT_DIST_TIMEOUT", 1, 7 * 24 * 3600);

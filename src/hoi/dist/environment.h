@@ -12,13 +12,13 @@
 namespace hoi::dist {
 
 struct Environment {
-  int64_t rank = 0;                      // this process among all of the job's
-  int64_t world_size = 1;                // processes in the job
-  int64_t local_rank = 0;                // this process among those on its machine (its GPU index)
-  std::string master_addr = "127.0.0.1"; // where rank 0 serves the rendezvous store
-  int master_port = 29500;               // its TCP port
-  std::string launcher = "none";         // "torchrun", "slurm", "mpi" or "none": which variables were read
-  int64_t timeout_s = 1800;              // HOIGPT_DIST_TIMEOUT: seconds a collective waits for the others
+  int64_t rank = 0;                       // this process among all of the job's
+  int64_t world_size = 1;                 // processes in the job
+  int64_t local_rank = 0;                 // this process among those on its machine (its GPU index)
+  std::string master_addr = "127.0.0.1";  // where rank 0 serves the rendezvous store
+  int master_port = 29500;                // its TCP port
+  std::string launcher = "none";          // "torchrun", "slurm", "mpi" or "none": which variables were read
+  int64_t timeout_s = 1800;               // HOIGPT_DIST_TIMEOUT: seconds a collective waits for the others
 
   bool distributed() const { return world_size > 1; }
 };

@@ -1,11 +1,11 @@
 #include "hoi/dist/launch.h"
 
 #include <arpa/inet.h>
-#include <csignal>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <csignal>
 
 #include <chrono>
 #include <cstring>
@@ -98,8 +98,7 @@ int launch(const std::vector<std::string>& command, const LaunchOptions& o, std:
           << "); stopping the other ranks\n";
       stop_all(SIGTERM);
       stopping = true;
-      deadline = std::chrono::steady_clock::now() +
-                 std::chrono::milliseconds(static_cast<int64_t>(o.grace_s * 1000));
+      deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<int64_t>(o.grace_s * 1000));
     }
   }
   return result;

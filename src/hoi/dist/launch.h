@@ -10,10 +10,10 @@
 namespace hoi::dist {
 
 struct LaunchOptions {
-  int64_t nproc = 2;                     // processes to start on this machine
-  std::string master_addr = "127.0.0.1"; // the rendezvous address they are given
-  int master_port = 0;                   // its port; 0 = a free one this machine picks
-  double grace_s = 10;                   // seconds between SIGTERM and SIGKILL for the others after a failure
+  int64_t nproc = 2;                      // processes to start on this machine
+  std::string master_addr = "127.0.0.1";  // the rendezvous address they are given
+  int master_port = 0;                    // its port; 0 = a free one this machine picks
+  double grace_s = 10;                    // seconds between SIGTERM and SIGKILL for the others after a failure
 };
 
 // Starts `command` (argv[0] found on PATH, or a path) nproc times and waits for all. Returns 0

@@ -176,9 +176,9 @@ void check_resume_options(const nlohmann::json& saved, const nlohmann::json& now
     const auto is = now[key].is_string() ? now[key].get<std::string>() : now[key].dump();
     if (std::string(key) == "batch")  // the whole job's batch: --batch times the processes
       check(was == is, "lm train --resume: the run was started with " + was +
-                           " examples per step (--batch times the processes), not " + is +
-                           "; pass --batch so that --batch times the processes is " + was +
-                           ", or start a new run in another folder");
+                           " examples per step (--batch times the processes), not " + is + "; pass --batch " + was +
+                           " on one process (on several, --batch times the processes must be " + was +
+                           "), or start a new run in another folder");
     check(was == is, "lm train --resume: the run was started with " + flag_of(key) + " " + was + ", not " + is +
                          "; pass " + flag_of(key) + " " + was +
                          " to continue it, or start a new run in another folder");

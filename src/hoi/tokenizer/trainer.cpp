@@ -156,7 +156,8 @@ StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, con
   if (several) {
     const auto mine = dist::shard(cfg.train.batch, *comm);
     batch.frames = batch.frames.narrow(0, mine.begin, mine.size());
-    batch.object_index = std::vector<int>(batch.object_index.begin() + mine.begin, batch.object_index.begin() + mine.end);
+    const auto& all = batch.object_index;
+    batch.object_index = std::vector<int>(all.begin() + mine.begin, all.begin() + mine.end);
     share = static_cast<double>(mine.size()) / cfg.train.batch;
     if (comm->rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm->rank())));
   }
