@@ -361,4 +361,11 @@ TEST(EvaluatorTrainingDistributed, TwoRanksOfEightMatchOneProcessOfSixteen) {
   EXPECT_LT(worst, 2e-5) << "largest weight difference between one process and two";
   // The folder records the job's batch of 16.
   EXPECT_EQ(nlohmann::json::parse(read_file(two + "/config.json"))["train"]["batch"], 16);
+  // Two processes again: the same weights bit for bit.
+  const auto again = (root / "two_again").string();
+  EXPECT_EQ(test_support::run_ranks(2, "EvaluatorTrainingWorker.TwoRanks", "evaluator",
+                                    {{"HOIGPT_TEST_DATA", data_dir}, {"HOIGPT_TEST_OUT", again}}),
+            (std::vector<int>{0, 0}));
+  auto wc = io::load_safetensors(again + "/model.safetensors");
+  for (const auto& [name, t] : wb.tensors) EXPECT_TRUE(torch::equal(t, wc.at(name))) << name;
 }
