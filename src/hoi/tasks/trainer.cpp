@@ -508,14 +508,14 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
     r.tokens = batch.tokens;
   }
   r.value = dist::sum(comm, loss.loss.item<double>());
-  r.comm_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+  if (world > 1) r.comm_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
   check(std::isfinite(r.value), "lm train: the loss became " + std::to_string(r.value) + " at step " +
                                     std::to_string(step) + "; lower --lr or resume from the last checkpoint");
   model.zero_grad();
   loss.loss.backward();
   const auto c1 = std::chrono::steady_clock::now();
   dist::sum_gradients(comm, model);
-  r.comm_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - c1).count();
+  if (world > 1) r.comm_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - c1).count();
   if (o.clip > 0) torch::nn::utils::clip_grad_norm_(model.parameters(), o.clip);
   r.lr = warmup_cosine_lr(o.lr, o.warmup, o.steps, o.min_lr_ratio, step);
   adam.step(r.lr, o.weight_decay);
