@@ -6,7 +6,7 @@ set -euo pipefail
 ASSETS="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
 PACKAGES=(build-essential cmake ninja-build pkg-config
   libtorch-dev libopenblas0-pthread libgloo-dev libsentencepiece-dev sentencepiece
-  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev python3-numpy)
+  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev libcpp-httplib-dev python3-numpy)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
@@ -35,6 +35,7 @@ NPM_ASSETS=(
   "@webxr-input-profiles/assets@1.0.20 30df2a2268220fc0d0e034bed1550aabdd7a2500573c5216f64fc70d59c3d91e webxr-input-profiles-assets-1.0.20.tgz"
   "bunny@1.0.1 381e02c74b98cf18814d7bec794726ef70b9c67e037273e82054d0043f6ae303 bunny-1.0.1.tgz"
   "teapot@1.0.0 ebe7143533ff1a35ea25738b43112d36fd9ae072652bde9b2144057e7218890f teapot-1.0.0.tgz"
+  "three@0.160.0 1ee2f935c4f555814b388e87b5ef78a44856bd2e9d0feb88643a6e193fb42856 three-0.160.0.tgz"
 )
 mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects" "$ASSETS/cache"
 # Grasp libraries made with the default options ship in models/grasps (docs/grasps.md): seed the
@@ -42,7 +43,7 @@ mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects" "$ASSETS/cache"
 for f in "$(dirname "$0")"/../models/grasps/*_grasps_v*.safetensors; do
   if [ -f "$f" ] && [ ! -f "$ASSETS/cache/$(basename "$f")" ]; then cp "$f" "$ASSETS/cache/"; fi
 done
-if [ -f "$ASSETS/.complete" ]; then
+if [ -f "$ASSETS/.complete-2" ]; then
   echo "setup: assets present in $ASSETS"
   exit 0
 fi
@@ -80,5 +81,15 @@ for name in bunny teapot; do
     fs.writeFileSync('$ASSETS/objects/$name.json', JSON.stringify({positions: m.positions, cells: m.cells}));
   "
 done
-touch "$ASSETS/.complete"
+# three.js for `hoigpt serve`'s page: the module build and the loaders it uses, served from here.
+mkdir -p "$ASSETS/three/addons/loaders" "$ASSETS/three/addons/controls" "$ASSETS/three/addons/utils"
+tar -xzf "$ASSETS/npm/three-0.160.0.tgz" -C "$tmp" package/build/three.module.js package/LICENSE \
+  package/examples/jsm/loaders/GLTFLoader.js package/examples/jsm/controls/OrbitControls.js \
+  package/examples/jsm/utils/BufferGeometryUtils.js
+cp "$tmp/package/build/three.module.js" "$tmp/package/LICENSE" "$ASSETS/three/"
+cp "$tmp/package/examples/jsm/loaders/GLTFLoader.js" "$ASSETS/three/addons/loaders/"
+cp "$tmp/package/examples/jsm/controls/OrbitControls.js" "$ASSETS/three/addons/controls/"
+cp "$tmp/package/examples/jsm/utils/BufferGeometryUtils.js" "$ASSETS/three/addons/utils/"
+rm -rf "$tmp/package"
+touch "$ASSETS/.complete-2"
 echo "setup: assets ready in $ASSETS"
