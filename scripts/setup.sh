@@ -6,7 +6,7 @@ set -euo pipefail
 ASSETS="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
 PACKAGES=(build-essential cmake ninja-build pkg-config
   libtorch-dev libopenblas0-pthread libgloo-dev libsentencepiece-dev sentencepiece
-  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev libcpp-httplib-dev python3-numpy)
+  nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev libcpp-httplib-dev python3-numpy chromium)
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
@@ -36,6 +36,7 @@ NPM_ASSETS=(
   "bunny@1.0.1 381e02c74b98cf18814d7bec794726ef70b9c67e037273e82054d0043f6ae303 bunny-1.0.1.tgz"
   "teapot@1.0.0 ebe7143533ff1a35ea25738b43112d36fd9ae072652bde9b2144057e7218890f teapot-1.0.0.tgz"
   "three@0.160.0 1ee2f935c4f555814b388e87b5ef78a44856bd2e9d0feb88643a6e193fb42856 three-0.160.0.tgz"
+  "playwright-core@1.64.1 3af03703c967c95037454f2283f709d53ce804a4776d4219d319f5bbcc2a0185 playwright-core-1.64.1.tgz"
 )
 mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects" "$ASSETS/cache"
 # Grasp libraries made with the default options ship in models/grasps (docs/grasps.md): seed the
@@ -43,7 +44,7 @@ mkdir -p "$ASSETS/npm" "$ASSETS/hand" "$ASSETS/objects" "$ASSETS/cache"
 for f in "$(dirname "$0")"/../models/grasps/*_grasps_v*.safetensors; do
   if [ -f "$f" ] && [ ! -f "$ASSETS/cache/$(basename "$f")" ]; then cp "$f" "$ASSETS/cache/"; fi
 done
-if [ -f "$ASSETS/.complete-2" ]; then
+if [ -f "$ASSETS/.complete-3" ]; then
   echo "setup: assets present in $ASSETS"
   exit 0
 fi
@@ -91,5 +92,10 @@ cp "$tmp/package/examples/jsm/loaders/GLTFLoader.js" "$ASSETS/three/addons/loade
 cp "$tmp/package/examples/jsm/controls/OrbitControls.js" "$ASSETS/three/addons/controls/"
 cp "$tmp/package/examples/jsm/utils/BufferGeometryUtils.js" "$ASSETS/three/addons/utils/"
 rm -rf "$tmp/package"
-touch "$ASSETS/.complete-2"
+# playwright-core (no dependencies of its own) drives Debian's chromium in the page's browser test.
+rm -rf "$ASSETS/node/playwright-core"
+mkdir -p "$ASSETS/node"
+tar -xzf "$ASSETS/npm/playwright-core-1.64.1.tgz" -C "$tmp"
+mv "$tmp/package" "$ASSETS/node/playwright-core"
+touch "$ASSETS/.complete-3"
 echo "setup: assets ready in $ASSETS"

@@ -298,6 +298,26 @@ test_id="$(grep -o '"id":"test_[^"]*"' "$OUT/synA/manifest.jsonl" | head -1 | cu
 "$BIN" complete --model "$OUT/hg" --data "$OUT/synA" "$test_id" --predict --out "$OUT/pred" >/dev/null 2>&1 || fail "complete --predict exited non-zero"
 "$BIN" complete --model "$OUT/hg" --data "$OUT/synA" "$test_id" --interpolate --out "$OUT/interp" >/dev/null 2>&1 || fail "complete --interpolate exited non-zero"
 "$BIN" handgen --model "$OUT/hg" --data "$OUT/synA" "$test_id" --out "$OUT/hands" --png "$OUT/hands.png" >/dev/null 2>&1 || fail "handgen exited non-zero"
+
+# serve: the page in headless Chromium through Playwright with the tiny model: browse, open, scrub,
+# generate, errors. Screenshots stay in build/serve_screenshots for a person to look at.
+ASSETS_DIR="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
+if command -v chromium >/dev/null 2>&1 && command -v node >/dev/null 2>&1 && [ -d "$ASSETS_DIR/node/playwright-core" ]; then
+  "$BIN" --threads 1 serve --data "$OUT/synA" --model "$OUT/hg" --port 0 --quiet >"$OUT/serve.out" 2>"$OUT/serve.err" &
+  serve_pid=$!
+  for _ in $(seq 1 100); do grep -q "^serve: http://" "$OUT/serve.out" 2>/dev/null && break; sleep 0.2; done
+  url="$(grep -o 'http://[0-9.]*:[0-9]*' "$OUT/serve.out" | head -1)"
+  if [ -z "$url" ]; then
+    fail "serve did not start: $(cat "$OUT/serve.err")"
+  else
+    HOIGPT_PLAYWRIGHT="$ASSETS_DIR/node/playwright-core" timeout 600 node "$(dirname "$0")/browser/serve_page.mjs" "$url" \
+      "$(dirname "$BIN")/serve_screenshots" >"$OUT/browser.log" 2>&1 || { fail "the page in Chromium"; cat "$OUT/browser.log"; }
+  fi
+  kill "$serve_pid" 2>/dev/null; wait "$serve_pid" 2>/dev/null
+  expect_error "cannot listen on 203.0.113.7" "$BIN" serve --data "$OUT/synA" --host 203.0.113.7 --port 0
+else
+  echo "cli: skipping the browser test (needs chromium, node and make setup's playwright-core)"
+fi
 "$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task t2hoi --samples 2 --out "$OUT/eg" 2>/dev/null | grep -q '"length_within_one_window":1' || fail "eval generate t2hoi: want every length within one window"
 [ "$(wc -l <"$OUT/eg/manifest.jsonl")" = 4 ] || fail "eval generate --samples 2: want 2 x 2 test sequences"
 "$BIN" eval generate --model "$OUT/hg" --data "$OUT/synA" --task hoi2t --out "$OUT/eg.jsonl" >/dev/null 2>&1 || fail "eval generate hoi2t exited non-zero"

@@ -220,3 +220,63 @@ TEST(Serve, BadAddressesAndFoldersAreClearErrors) {
   o.data = {(dir / "missing").string()};
   EXPECT_NE(message_of([&] { serve::Server c(o); }).find("missing"), std::string::npos);
 }
+
+// The tasks through the shipped model: caption and completion of a served sequence, generation,
+// and 503 while a long generation holds the one-place queue.
+TEST(ServeWithModel, TasksRunAndAFullQueueAnswers503) {
+  if (!test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`";
+  const std::string model = std::string(HOIGPT_TEST_SOURCE_DIR) + "/../models/hoigpt-small";
+  const auto dir = test_support::scratch_dir("serve", "tasks");
+  {
+    data::DatasetWriter w(dir.string());
+    data::SequenceInfo info;
+    info.id = "test_0";
+    info.split = "test";
+    info.captions = {"Both hands circle the box."};
+    w.add(info, test_support::toy_sequence(40, 0.0, "box"));
+    w.finish();
+  }
+  serve::ServeOptions o;
+  o.port = 0;
+  o.data = {dir.string()};
+  o.model = model;
+  o.queue = 1;
+  serve::Server server(o);
+  const int port = server.bind();
+  std::thread t([&] { server.listen(); });
+  auto post = [&](const std::string& path, const json& body) {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(300, 0);
+    auto r = c.Post(path.c_str(), body.dump(), "application/json");
+    return r ? std::make_pair(r->status, json::parse(r->body, nullptr, false)) : std::make_pair(-1, json());
+  };
+  auto [cs, cap] = post("/api/caption", {{"dataset", "tasks"}, {"id", "test_0"}});
+  EXPECT_EQ(cs, 200) << cap.dump();
+  EXPECT_FALSE(cap["captions"].empty());
+  auto [ps, pred] = post("/api/complete", {{"dataset", "tasks"}, {"id", "test_0"}, {"task", "predict"}});
+  EXPECT_EQ(ps, 200) << pred.dump();
+  ASSERT_EQ(pred["sequences"].size(), 1u);
+  EXPECT_EQ(pred["sequences"][0]["frames"], 40);
+  httplib::Client c("127.0.0.1", port);
+  auto glb = c.Get(pred["sequences"][0]["glb"].get<std::string>().c_str());
+  ASSERT_TRUE(glb);
+  EXPECT_EQ(glb->body.substr(0, 4), "glTF");
+  // A 30 s generation holds the queue; a second request meanwhile is answered 503 at once.
+  auto slow = std::async(std::launch::async, [&] {
+    return post("/api/generate", {{"text", "The right hand picks up the box."}, {"seconds", 30}});
+  });
+  for (int k = 0; k < 200; ++k) {  // until the slow one holds the queue
+    auto st = c.Get("/api/status");
+    if (st && json::parse(st->body)["queue"]["pending"] == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  auto busy = post("/api/generate", {{"text", "Lift the box."}, {"seconds", 1}});
+  EXPECT_EQ(busy.first, 503);
+  EXPECT_NE(busy.second.value("error", "").find("busy"), std::string::npos) << busy.second.dump();
+  auto [gs, gen] = slow.get();
+  EXPECT_EQ(gs, 200) << gen.dump();
+  ASSERT_EQ(gen["sequences"].size(), 1u);
+  EXPECT_EQ(gen["sequences"][0]["frames"], 600);
+  server.stop();
+  t.join();
+}

@@ -65,13 +65,23 @@ async function openGlb(url, label, info, pair) {
   const gltf = await new GLTFLoader().loadAsync(url);
   v.root = gltf.scene;
   v.scene.add(v.root);
-  const box = new THREE.Box3().setFromObject(v.root);
-  const c = box.getCenter(new THREE.Vector3());
-  v.controls.target.copy(c);
-  v.camera.position.copy(c).add(new THREE.Vector3(0.5, 0.45, 0.7));
-  v.controls.update();
   v.mixer = new THREE.AnimationMixer(v.root);
-  if (gltf.animations.length) v.mixer.clipAction(gltf.animations[0]).play();
+  const clip = gltf.animations[0];
+  if (clip) v.mixer.clipAction(clip).play();
+  // Frame the whole motion: the objects' boxes at eight times (the hands' morph targets are in
+  // their geometry's box already).
+  const box = new THREE.Box3();
+  for (let k = 0; k < 8; ++k) {
+    v.mixer.setTime(clip ? (clip.duration * k) / 7 : 0);
+    v.root.updateMatrixWorld(true);
+    box.expandByObject(v.root);
+  }
+  v.mixer.setTime(0);
+  const c = box.getCenter(new THREE.Vector3());
+  const size = Math.max(0.3, box.getSize(new THREE.Vector3()).length());
+  v.controls.target.copy(c);
+  v.camera.position.copy(c).add(new THREE.Vector3(0.55, 0.5, 0.75).multiplyScalar(size * 1.1));
+  v.controls.update();
   state.fps = info.fps || 20;
   state.frames = Math.max(...state.views.map((w) => w.frames || 0), info.frames || 1);
   v.frames = info.frames || 1;
