@@ -36,7 +36,31 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // The group the words named so far ("hoigpt data"), and a word that is none of its commands.
+    CLI::App* group = &app;
+    std::string path = "hoigpt";
+    while (!group->get_subcommands().empty()) {
+      group = group->get_subcommands().front();
+      path += " " + group->get_name();
+    }
+    std::string unknown;
+    for (const auto& w : group->remaining())
+      if (!w.empty() && w[0] != '-') {
+        unknown = w;
+        break;
+      }
+    const auto commands = group->get_subcommands([](CLI::App*) { return true; });
+    if (!commands.empty() && (!unknown.empty() || e.get_exit_code() != 0)) {
+      std::string list;
+      for (const auto* c : commands) list += (list.empty() ? "" : ", ") + c->get_name();
+      std::cerr << "hoigpt: error: "
+                << (unknown.empty() ? "'" + path + "' needs a command" : "'" + path + " " + unknown + "' is no command")
+                << "; the commands of '" << path << "' are: " << list << " (see " << path << " --help)\n";
+      return 1;
+    }
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version
+    std::cerr << "hoigpt: error: " << e.what() << " (see " << path << " --help)\n";
+    return 1;
   }
   return hoi::cli::run_selected(global);
 }

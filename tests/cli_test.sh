@@ -41,6 +41,13 @@ expect_error() {  # expected-substring command...
   [ "$rc" = 1 ] || fail "'$*' exited $rc, want 1"
   grep -q -- "$want" <<<"$err" || fail "'$*' said '$err', want '$want'"
 }
+# unknown commands name themselves and list the valid ones; parse errors exit 1 with the help to see
+expect_error "'hoigpt foo' is no command; the commands of 'hoigpt' are: data, eval" "$BIN" foo
+expect_error "'hoigpt data foo' is no command; the commands of 'hoigpt data' are: validate, stats" "$BIN" data foo
+expect_error "'hoigpt foo' is no command" "$BIN" foo --help
+expect_error "'hoigpt data' needs a command" "$BIN" data
+expect_error "not expected: .*--bogus (see hoigpt data stats --help)" "$BIN" data stats --bogus 3 "$OUT"
+"$BIN" data stats --help >/dev/null || fail "data stats --help exited non-zero"
 expect_error "unknown object 'spaceship'" "$BIN" objects show spaceship --png "$OUT/x.png"
 expect_error "unknown hand pose 'wave'" "$BIN" hand show --pose wave --png "$OUT/x.png"
 expect_error "does not exist" "$BIN" data validate "$OUT/none"

@@ -111,6 +111,14 @@ TEST(Safetensors, CorruptHeadersRejected) {
             std::string::npos);
   std::string meta = R"({"__metadata__":{"a":1}})";
   EXPECT_NE(message_of([&] { parse_safetensors(with_header(meta, ""), "c"); }).find("not a string"), std::string::npos);
+  // A mangled header's bytes never reach the message raw: they are quoted as \xNN.
+  for (const std::string& mangled : {std::string("{\"x\xff\xfe\x01\":{\"dtype\":\"F8\",\"shape\":[1],\"data_offsets\":[0,1]}}"),
+                                     std::string("{\x80\x81\x00\x1b[31m") + std::string(2000, '\xee')}) {
+    const auto msg = message_of([&] { parse_safetensors(with_header(mangled, "a"), "c"); });
+    ASSERT_FALSE(msg.empty());
+    for (unsigned char ch : msg) EXPECT_TRUE(ch >= 0x20 && ch < 0x7f) << "byte " << int(ch) << " in: " << msg;
+    EXPECT_LT(msg.size(), 700u);
+  }
 }
 
 TEST(Safetensors, MissingTensorAndMissingFileNamed) {

@@ -50,8 +50,29 @@ std::string where(const std::string& source) {
   return source.empty() ? std::string("safetensors data") : "'" + source + "'";
 }
 
+// `what` as printable ASCII: a corrupt header's bytes (quoted by the JSON parser, or as a name)
+// become \xNN, and a long quote is cut, so a message never prints raw bytes of a bad file.
+std::string printable(const std::string& what) {
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned char c : what) {
+    if (out.size() > 400) {
+      out += "...";
+      break;
+    }
+    if (c >= 0x20 && c < 0x7f) {
+      out += static_cast<char>(c);
+    } else {
+      out += "\\x";
+      out += hex[c >> 4];
+      out += hex[c & 15];
+    }
+  }
+  return out;
+}
+
 [[noreturn]] void fail(const std::string& source, const std::string& what) {
-  throw Error(where(source) + ": " + what +
+  throw Error(where(source) + ": " + printable(what) +
               " (the file is not valid safetensors; re-create it or restore it from a backup)");
 }
 
