@@ -19,6 +19,7 @@
 #include "hoi/dist/communicator.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
+#include "hoi/train/rank_seed.h"
 #include "hoi/train/run.h"
 
 namespace hoi::eval {
@@ -289,7 +290,7 @@ ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabul
   std::mt19937_64 rng(seed);
   auto pairs = draw_pairs(train, tc.batch, rng);
   const auto mine = dist::shard(tc.batch, comm);
-  if (comm.rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm.rank())));
+  train::seed_rank_draws(seed, comm);
   std::vector<std::string> text(pairs.text.begin() + mine.begin, pairs.text.begin() + mine.end);
   std::vector<torch::Tensor> frames(pairs.frames.begin() + mine.begin, pairs.frames.begin() + mine.end);
   auto tb = make_text_batch(vocab, text);

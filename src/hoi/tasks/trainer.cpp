@@ -28,6 +28,7 @@
 #include "hoi/tasks/model_folder.h"
 #include "hoi/tasks/templates.h"
 #include "hoi/tokenizer/tokenizer.h"
+#include "hoi/train/rank_seed.h"
 #include "hoi/train/run.h"
 
 namespace hoi::tasks {
@@ -484,7 +485,7 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
   const auto examples = draw_examples(maker, train, mixture, o.batch * world, o.task_batches, rng);
   const auto mine = dist::shard(static_cast<int64_t>(examples.size()), comm);
   // Dropout and decoder noise differ between ranks (rank 0 draws what one process draws).
-  if (comm.rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm.rank())));
+  train::seed_rank_draws(seed, comm);
   std::vector<const Example*> ptrs;
   std::vector<ExampleKind> kinds;
   for (int64_t i = mine.begin; i < mine.end; ++i) {

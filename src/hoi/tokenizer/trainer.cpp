@@ -19,6 +19,7 @@
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "hoi/dist/communicator.h"
+#include "hoi/train/rank_seed.h"
 #include "hoi/train/run.h"
 
 namespace hoi::tokenizer {
@@ -159,7 +160,7 @@ StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, con
     const auto& all = batch.object_index;
     batch.object_index = std::vector<int>(all.begin() + mine.begin, all.begin() + mine.end);
     share = static_cast<double>(mine.size()) / cfg.train.batch;
-    if (comm->rank() > 0) torch::manual_seed(seed ^ (0x9E3779B97F4A7C15ull * static_cast<uint64_t>(comm->rank())));
+    train::seed_rank_draws(seed, *comm);
   }
   StepResult r;
   auto loss = losses.compute(model, batch, batch_points(points, batch), true, r.stats, geometry_scale(cfg, step));
