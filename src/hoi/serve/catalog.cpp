@@ -32,6 +32,32 @@ bool matches(const data::SequenceInfo& info, const std::string& q) {
 }
 }  // namespace
 
+void Drawing::load_hands() const {
+  std::call_once(loaded_, [this] {  // a load that throws is tried again next time
+    auto left = hand::load_chosen_hand(hand::Side::kLeft);
+    right_ = hand::load_chosen_hand(hand::Side::kRight);
+    left_ = std::move(left);
+  });
+}
+
+std::vector<uint8_t> Drawing::glb(const data::HoiSequence& seq, const objects::Object& object) const {
+  load_hands();
+  return render::encode_glb(viz::sequence_meshes(seq, *left_, *right_, object));
+}
+
+nlohmann::json Drawing::contact(const data::HoiSequence& seq, const objects::Object& object) const {
+  load_hands();
+  const auto m = measure::measure_frames(measure::pose_sequence(seq, *left_, *right_), object);
+  nlohmann::json j;
+  for (int k = 0; k < 2; ++k) {
+    const std::string side = k == 0 ? "left" : "right";
+    auto c = m.contact[k].to(torch::kInt).contiguous();
+    j["contact_" + side] = std::vector<int>(c.data_ptr<int>(), c.data_ptr<int>() + c.numel());
+    j["max_penetration_mm_" + side] = m.penetration_m[k].max().item<double>() * 1000.0;
+  }
+  return j;
+}
+
 Catalog::Catalog(const std::vector<std::string>& dirs) {
   for (const auto& dir : dirs) {
     std::string base = fs::path(dir).filename().string();
@@ -40,8 +66,8 @@ Catalog::Catalog(const std::vector<std::string>& dirs) {
     std::string name = base;
     for (int k = 2; sets_.count(name); ++k) name = base + "-" + std::to_string(k);
     Set s;
-    s.dir = dir;
     s.dataset = std::make_unique<data::Dataset>(data::Dataset::open(dir, objects::dataset_object_names(dir)));
+    s.library = std::make_unique<objects::ObjectLibrary>(objects::dataset_library_options(dir));
     const auto& seqs = s.dataset->sequences();
     for (size_t i = 0; i < seqs.size(); ++i) s.index[seqs[i].id] = i;
     sets_.emplace(name, std::move(s));
@@ -104,19 +130,8 @@ nlohmann::json Catalog::sequence(const std::string& dataset, const std::string& 
   const auto& s = set(dataset);
   auto j = data::to_json(info(s, id, dataset));
   // Per-frame contact and depth for the timeline, measured as `data stats` measures them.
-  const auto seq = load(dataset, id);
-  const objects::ObjectLibrary lib(objects::dataset_library_options(s.dir));
-  if (lib.contains(seq.object)) {
-    auto left = hand::load_chosen_hand(hand::Side::kLeft);
-    auto right = hand::load_chosen_hand(hand::Side::kRight);
-    const auto m = measure::measure_frames(measure::pose_sequence(seq, *left, *right), *lib.get(seq.object));
-    for (int k = 0; k < 2; ++k) {
-      const std::string side = k == 0 ? "left" : "right";
-      auto c = m.contact[k].to(torch::kInt).contiguous();
-      j["contact_" + side] = std::vector<int>(c.data_ptr<int>(), c.data_ptr<int>() + c.numel());
-      j["max_penetration_mm_" + side] = m.penetration_m[k].max().item<double>() * 1000.0;
-    }
-  }
+  const auto seq = s.dataset->load(id);
+  if (s.library->contains(seq.object)) j.update(drawing_.contact(seq, *s.library->get(seq.object)));
   j["frames"] = seq.n_frames();
   return j;
 }
@@ -134,13 +149,10 @@ std::shared_ptr<const std::vector<uint8_t>> Catalog::glb(const std::string& data
     if (auto it = glb_cache_.find(key); it != glb_cache_.end()) return it->second;
   }
   const auto seq = load(dataset, id);
-  const objects::ObjectLibrary lib(objects::dataset_library_options(set(dataset).dir));
+  const auto& lib = *set(dataset).library;
   check(lib.contains(seq.object), "sequence '" + id + "' is of object '" + seq.object +
                                       "', which the object library lacks; it cannot be drawn");
-  auto left = hand::load_chosen_hand(hand::Side::kLeft);
-  auto right = hand::load_chosen_hand(hand::Side::kRight);
-  auto bytes = std::make_shared<const std::vector<uint8_t>>(
-      render::encode_glb(viz::sequence_meshes(seq, *left, *right, *lib.get(seq.object))));
+  auto bytes = std::make_shared<const std::vector<uint8_t>>(drawing_.glb(seq, *lib.get(seq.object)));
   std::lock_guard<std::mutex> lock(mu_);
   if (!glb_cache_.count(key)) {
     glb_cache_[key] = bytes;

@@ -13,8 +13,25 @@
 #include <vector>
 
 #include "hoi/data/dataset.h"
+#include "hoi/hand/hand_model.h"
+#include "hoi/objects/library.h"
 
 namespace hoi::serve {
+
+// What the page shows of a sequence besides its manifest line, through the chosen hand models
+// (loaded once, at first use): the animated .glb, and each hand's contact per frame and deepest
+// penetration.
+class Drawing {
+ public:
+  std::vector<uint8_t> glb(const data::HoiSequence& seq, const objects::Object& object) const;
+  // {contact_left: [0|1 per frame], contact_right, max_penetration_mm_left, max_penetration_mm_right}
+  nlohmann::json contact(const data::HoiSequence& seq, const objects::Object& object) const;
+
+ private:
+  void load_hands() const;
+  mutable std::once_flag loaded_;
+  mutable std::unique_ptr<hand::HandModel> left_, right_;
+};
 
 struct Page {
   int64_t offset = 0;  // first item
@@ -41,16 +58,18 @@ class Catalog {
   data::HoiSequence load(const std::string& dataset, const std::string& id) const;
 
   bool has(const std::string& dataset) const { return sets_.count(dataset) > 0; }
+  const Drawing& drawing() const { return drawing_; }
 
  private:
   struct Set {
-    std::string dir;
     std::unique_ptr<data::Dataset> dataset;
-    std::map<std::string, size_t> index;  // id -> position in sequences()
+    std::unique_ptr<objects::ObjectLibrary> library;  // built-in objects and the folder's objects/
+    std::map<std::string, size_t> index;              // id -> position in sequences()
   };
   const Set& set(const std::string& name) const;
   const data::SequenceInfo& info(const Set& s, const std::string& id, const std::string& name) const;
 
+  Drawing drawing_;
   std::map<std::string, Set> sets_;
   mutable std::mutex mu_;
   mutable std::map<std::string, std::shared_ptr<const std::vector<uint8_t>>> glb_cache_;

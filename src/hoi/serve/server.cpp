@@ -14,15 +14,12 @@
 
 #include "hoi/core/assets.h"
 #include "hoi/core/files.h"
-#include "hoi/hand/hand_model.h"
-#include "hoi/measure/contact.h"
+#include "hoi/core/whole_number.h"
 #include "hoi/objects/library.h"
-#include "hoi/render/glb_writer.h"
 #include "hoi/serve/catalog.h"
 #include "hoi/serve/job_queue.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/templates.h"
-#include "hoi/viz/sequence_view.h"
 
 namespace hoi::serve {
 
@@ -75,15 +72,9 @@ double number_field(const json& j, const std::string& key, double fallback, doub
 int64_t query_int(const httplib::Request& req, const std::string& key, int64_t fallback) {
   if (!req.has_param(key.c_str())) return fallback;
   const auto v = req.get_param_value(key.c_str());
-  size_t used = 0;
-  int64_t x = 0;
-  try {
-    x = std::stoll(v, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != v.size()) throw HttpError(400, "'" + key + "=" + v + "' is not a whole number");
-  return x;
+  const auto x = whole_number(v);
+  if (!x) throw HttpError(400, "'" + key + "=" + v + "' is not a whole number");
+  return *x;
 }
 
 }  // namespace
@@ -159,18 +150,10 @@ struct Server::Impl {
     check(model_objects->contains(seq.object), "the model generated object '" + seq.object +
                                                    "', which its object library lacks; it cannot be drawn");
     const auto& object = *model_objects->get(seq.object);
-    auto left = hand::load_chosen_hand(hand::Side::kLeft);
-    auto right = hand::load_chosen_hand(hand::Side::kRight);
-    auto bytes = std::make_shared<const std::vector<uint8_t>>(
-        render::encode_glb(viz::sequence_meshes(seq, *left, *right, object)));
-    const auto m = measure::measure_frames(measure::pose_sequence(seq, *left, *right), object);
+    const auto& drawing = catalog->drawing();
+    auto bytes = std::make_shared<const std::vector<uint8_t>>(drawing.glb(seq, object));
     json j{{"frames", seq.n_frames()}, {"fps", seq.fps}, {"object", seq.object}};
-    for (int s = 0; s < 2; ++s) {
-      const std::string side = s == 0 ? "left" : "right";
-      auto c = m.contact[s].to(torch::kInt).contiguous();
-      j["contact_" + side] = std::vector<int>(c.data_ptr<int>(), c.data_ptr<int>() + c.numel());
-      j["max_penetration_mm_" + side] = m.penetration_m[s].max().item<double>() * 1000.0;
-    }
+    j.update(drawing.contact(seq, object));
     std::lock_guard<std::mutex> lock(mu);
     const std::string id = "gen" + std::to_string(generated_count++);
     generated[id] = bytes;
