@@ -11,6 +11,7 @@
 #include "apps/cli.h"
 #include "apps/cmd_lm.h"
 #include "hoi/core/error.h"
+#include "hoi/core/whole_number.h"
 #include "hoi/lm/text_tokenizer.h"
 
 namespace hoi::cli {
@@ -20,17 +21,10 @@ std::vector<int64_t> parse_numbers(const std::string& text, const std::string& f
   std::vector<int64_t> out;
   std::stringstream ss(text);
   for (std::string item; std::getline(ss, item, ',');) {
-    size_t used = 0;
-    int64_t v = 0;
-    try {
-      v = std::stoll(item, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    while (used < item.size() && item[used] == ' ') ++used;
-    check(used > 0 && used == item.size() && v >= 0,
+    const auto v = whole_number(item.substr(0, item.find_last_not_of(' ') + 1));  // trailing blanks allowed
+    check(v && *v >= 0,
           flag + ": '" + item + "' is not a non-negative integer; give comma-separated numbers, e.g. " + example);
-    out.push_back(v);
+    out.push_back(*v);
   }
   check(!out.empty(), flag + " is empty; give comma-separated numbers, e.g. " + example);
   return out;

@@ -247,11 +247,12 @@ void broadcast_tensors(Communicator& comm, std::map<std::string, torch::Tensor>&
   // The names must agree, or the ranks would pair different tensors.
   std::string names;
   for (const auto& [k, v] : tensors) names += k + ";";
-  auto count =
-      sum(comm, {static_cast<double>(tensors.size()), static_cast<double>(std::hash<std::string>{}(names) % 1000003)});
-  check(count[0] == static_cast<double>(tensors.size() * comm.world_size()) &&
-            count[1] ==
-                static_cast<double>(std::hash<std::string>{}(names) % 1000003) * static_cast<double>(comm.world_size()),
+  // This rank's count and name digest; every rank's sum equals world × its own when all agree.
+  const std::vector<double> mine{static_cast<double>(tensors.size()),
+                                 static_cast<double>(std::hash<std::string>{}(names) % 1000003)};
+  const auto all = sum(comm, mine);
+  const double world = static_cast<double>(comm.world_size());
+  check(all[0] == mine[0] * world && all[1] == mine[1] * world,
         "rank " + std::to_string(comm.rank()) +
             ": the ranks hold different training states; start every rank "
             "with the same command and --out");

@@ -3,6 +3,7 @@
 #include <cstdlib>
 
 #include "hoi/core/error.h"
+#include "hoi/core/whole_number.h"
 
 namespace hoi::dist {
 
@@ -11,17 +12,11 @@ namespace {
 int64_t integer(const Lookup& env, const std::string& name, int64_t lo, int64_t hi) {
   const auto v = env(name);
   check(v.has_value(), name + " is not set");
-  size_t used = 0;
-  int64_t x = 0;
-  try {
-    x = std::stoll(*v, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  check(used > 0 && used == v->size() && x >= lo && x <= hi,
+  const auto x = whole_number(*v);
+  check(x && *x >= lo && *x <= hi,
         name + "='" + *v + "' is not a whole number from " + std::to_string(lo) + " to " + std::to_string(hi) +
             "; the launcher sets it (torchrun, srun, mpirun or `hoigpt launch`), or unset it to run one process");
-  return x;
+  return *x;
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
+#include "hoi/core/whole_number.h"
 
 namespace hoi::io {
 namespace {
@@ -97,16 +98,9 @@ const std::string& SafetensorsFile::meta(const std::string& key, const std::stri
 
 int64_t SafetensorsFile::meta_int(const std::string& key, const std::string& source, const std::string& fix) const {
   const auto& text = meta(key, source, fix);
-  size_t used = 0;
-  int64_t v = 0;
-  try {
-    v = std::stoll(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != text.size())
-    throw Error(where(source) + ": metadata '" + key + "' is '" + text + "', not an integer" + fix);
-  return v;
+  const auto v = whole_number(text);
+  if (!v) throw Error(where(source) + ": metadata '" + key + "' is '" + text + "', not an integer" + fix);
+  return *v;
 }
 
 const torch::Tensor& SafetensorsFile::at(const std::string& name, const std::string& source) const {
