@@ -75,7 +75,7 @@ int run_corpus(const CorpusArgs& a) {
 // ---- train ----------------------------------------------------------------------------------
 
 struct TrainArgs {
-  std::string data, tokenizer, out, init, lm = "small", corpus, mixture;
+  std::string data, tokenizer, out, init, lm = "small", corpus, mixture, code_embeddings = "random";
   int spm_vocab = 256, workers = 0;
   bool resume = false;
   tasks::LmTrainOptions o;
@@ -104,7 +104,8 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   if (!a.resume && comm.main()) {
     check(!fs::exists(fs::path(a.out) / "config.json"),
           a.out + " already holds a model; continue it with --resume or give a new --out");
-    tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed);
+    tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed,
+                                a.code_embeddings == "codebook");
     // The data's imported objects travel with the model, so that generate knows them.
     const objects::ObjectLibrary lib(objects::dataset_library_options(a.data));
     for (const auto& name : lib.names())
@@ -257,6 +258,10 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   ct->add_option("--init", tr->init, "start from this hoigpt model folder (e.g. the pretrain stage's)");
   ct->add_option("--lm", tr->lm, "without --init: an LM preset (tiny, mini, small, base) or a Hugging Face T5 folder")
+      ->capture_default_str();
+  ct->add_option("--code-embeddings", tr->code_embeddings,
+                 "with a preset: random, or codebook (HOI code rows start from the tokenizer's codebooks)")
+      ->check(CLI::IsMember({"random", "codebook"}))
       ->capture_default_str();
   ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")
       ->capture_default_str();

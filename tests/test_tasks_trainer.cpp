@@ -170,6 +170,67 @@ TEST(PrepareModelFolder, FromPresetTrainsTheTextTokenizerAndAddsTheHoiTokens) {
   EXPECT_NE(msg.find("already exists"), std::string::npos) << msg;
 }
 
+// --code-embeddings codebook: the code rows follow the tokenizer's codebook geometry (rows of codes
+// whose code vectors are close are close), the text rows are those of the random start, and the
+// flag is refused for a start that is not a preset.
+TEST(PrepareModelFolder, CodeRowsFromTheCodebooks) {
+  const auto root = temp_dir("codebook_rows");
+  fs::remove_all(root);
+  // A tokenizer whose codebooks hold distinct vectors (a trained one's do; the untrained folder's are zero).
+  const auto tok = root / "tokenizer";
+  {
+    auto cfg = tokenizer::preset("tiny");
+    cfg.model.hand_codes = kHandCodes;
+    cfg.model.object_codes = kObjectCodes;
+    torch::manual_seed(4);
+    tokenizer::HoiVqVae model(cfg.model);
+    torch::NoGradGuard no_grad;
+    for (auto& b : model->named_buffers())
+      if (b.key().find("codebook.codebook") != std::string::npos) b.value().normal_();
+    tokenizer::save_model_folder(tok.string(), cfg, model);
+  }
+  const auto untrained = message_of([&] {
+    prepare_model_folder((root / "untrained").string(), tokenizer_folder().string(), "tiny", train_corpus(), 150, 5,
+                         true);
+  });
+  EXPECT_NE(untrained.find("untrained tokenizer"), std::string::npos) << untrained;
+  prepare_model_folder((root / "random").string(), tok.string(), "tiny", train_corpus(), 150, 5);
+  prepare_model_folder((root / "codebook").string(), tok.string(), "tiny", train_corpus(), 150, 5, true);
+  EXPECT_EQ(read_config(root / "codebook")["code_embeddings"], "codebook");
+  auto random = lm::load_t5((root / "random" / "lm").string());
+  auto mapped = lm::load_t5((root / "codebook" / "lm").string());
+  const auto vocab = *lm::TextTokenizer::load((root / "codebook" / "lm").string()).hoi_vocab();
+  const auto r = random->shared->weight.detach(), m = mapped->shared->weight.detach();
+  EXPECT_TRUE(torch::equal(r.narrow(0, 0, vocab.hand_first), m.narrow(0, 0, vocab.hand_first)));
+  const auto file = io::load_safetensors((tok / "model.safetensors").string());
+  for (const auto& [name, first, count] :
+       {std::tuple{"hand_codebook.codebook", vocab.hand_first, vocab.hand_count},
+        std::tuple{"object_codebook.codebook", vocab.object_first, vocab.object_count}}) {
+    const auto book = file.at(name).to(torch::kFloat);
+    const auto rows = m.narrow(0, first, count);
+    // Pairwise distances of the rows against those of the code vectors: correlated for the codebook start,
+    // not for the random one.
+    auto corr = [&](const torch::Tensor& e) {
+      const auto pairs = torch::ones({book.size(0), book.size(0)}).triu(1).to(torch::kBool);  // each pair once
+      const auto a = torch::cdist(book, book).masked_select(pairs), b = torch::cdist(e, e).masked_select(pairs);
+      const auto ac = a - a.mean(), bc = b - b.mean();
+      return ((ac * bc).sum() / (ac.norm() * bc.norm())).item<double>();
+    };
+    EXPECT_GT(corr(rows), 0.6) << name;
+    EXPECT_LT(std::abs(corr(r.narrow(0, first, count))), 0.4) << name;
+    // The rows keep the scale of the random start.
+    EXPECT_NEAR(rows.norm(2, 1).mean().item<double>(), r.narrow(0, first, count).norm(2, 1).mean().item<double>(),
+                0.2 * r.narrow(0, first, count).norm(2, 1).mean().item<double>())
+        << name;
+  }
+  const auto msg = message_of([&] {
+    prepare_model_folder((root / "bad").string(), tok.string(), (root / "random").string(), train_corpus(), 150, 5,
+                         true);
+  });
+  EXPECT_NE(msg.find("--code-embeddings"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(root / "bad"));
+}
+
 TEST(PrepareModelFolder, FromHuggingFaceFolderAndFromStageOneFolder) {
   auto root = temp_dir("hf");
   // A Hugging Face style folder: a text tokenizer without HOI tokens, an LM with 4 spare rows.

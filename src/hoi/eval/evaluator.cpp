@@ -279,7 +279,7 @@ Vocabulary vocabulary_from_metadata(const std::map<std::string, std::string>& me
   }
 }
 
-Evaluator Evaluator::load(const std::string& dir) {
+EvaluatorConfig load_evaluator_config(const std::string& dir) {
   const auto cfg_path = (fs::path(dir) / "config.json").string();
   const auto model_path = (fs::path(dir) / "model.safetensors").string();
   check(fs::is_directory(dir),
@@ -292,13 +292,18 @@ Evaluator Evaluator::load(const std::string& dir) {
   } catch (const nlohmann::json::exception& e) {
     throw Error(cfg_path + ": not valid JSON (" + e.what() + ")");
   }
-  check(j.is_object() && j.value("format", "") == kFormat,
+  check(j.is_object() && j.contains("format") && j["format"].is_string() && j["format"] == kFormat,
         cfg_path + ": not an evaluator config (want \"format\": \"" + kFormat + "\")");
   check(j.contains("model"), cfg_path + ": key 'model' is missing");
   for (auto it = j.begin(); it != j.end(); ++it)
     check(it.key() == "format" || it.key() == "model" || it.key() == "train",
           cfg_path + ": unknown key '" + it.key() + "' (known: format, model, train)");
-  auto cfg = evaluator_config_from_json(j["model"], cfg_path);
+  return evaluator_config_from_json(j["model"], cfg_path);
+}
+
+Evaluator Evaluator::load(const std::string& dir) {
+  const auto model_path = (fs::path(dir) / "model.safetensors").string();
+  auto cfg = load_evaluator_config(dir);
   auto file = io::load_safetensors(model_path);
   auto vocab = vocabulary_from_metadata(file.metadata, model_path);
   check(vocab.size() == cfg.vocab, model_path + ": the vocabulary holds " + std::to_string(vocab.size()) +

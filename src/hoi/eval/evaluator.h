@@ -61,6 +61,9 @@ struct EvaluatorConfig {
 nlohmann::json to_json(const EvaluatorConfig& c);
 // Unknown keys and wrong types are errors naming `source` and the key.
 EvaluatorConfig evaluator_config_from_json(const nlohmann::json& j, const std::string& source);
+// The model settings of evaluator folder `dir` (config.json: format, model, train); throws hoi::Error naming the file
+// when the folder lacks config.json or model.safetensors or the config is not an evaluator's.
+EvaluatorConfig load_evaluator_config(const std::string& dir);
 
 // Words -> bidirectional GRU -> both final states -> linear -> unit-length embedding.
 struct TextEncoderImpl : torch::nn::Module {

@@ -11,6 +11,7 @@
 #include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/core/json_file.h"
+#include "hoi/io/safetensors.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5_config.h"
 #include "hoi/lm/text_tokenizer.h"
@@ -79,8 +80,41 @@ void check_hoi_tokens(const lm::TextTokenizer& text, int64_t hand_codes, int64_t
                                             "the same tokenizer, or from a preset or a Hugging Face folder");
 }
 
+void embed_codebooks(lm::T5ModelImpl& model, const HoiVocab& vocab, const std::string& tokenizer_dir, uint64_t seed) {
+  const auto path = (fs::path(tokenizer_dir) / "model.safetensors").string();
+  const auto file = io::load_safetensors(path);
+  torch::NoGradGuard no_grad;
+  auto gen = at::detail::createCPUGenerator(seed ^ 0x636f6465626f6f6bULL);  // "codebook"
+  const int64_t d = model.config().d_model;
+  auto fill = [&](const std::string& name, int64_t first, int64_t count) {
+    const auto book = file.at(name, path).to(torch::kFloat);
+    check(book.dim() == 2 && book.size(0) == count && book.size(1) > 0,
+          "embed_codebooks: '" + path + "' has " + name + " of " + std::to_string(book.dim() > 0 ? book.size(0) : 0) + " rows for " +
+              std::to_string(count) + " code tokens; use the tokenizer the corpus was encoded with");
+    const auto centred = book - book.mean(0, true);
+    const double spread = centred.pow(2).mean().sqrt().item<double>();
+    check(std::isfinite(spread) && spread > 1e-8,
+          "embed_codebooks: " + name + " of '" + path + "' " +
+              (std::isfinite(spread) ? "holds one vector only (an untrained tokenizer)" : "is not finite") +
+              "; start from a trained tokenizer, or leave --code-embeddings codebook out");
+    const auto z = centred / spread;  // unit variance per entry
+    const int64_t k = std::min<int64_t>(z.size(1), d);
+    const auto q = std::get<0>(at::linalg_qr(torch::randn({d, k}, gen)));   // [d, k], orthonormal columns
+    auto mapped = torch::matmul(z.narrow(1, 0, k), q.t());                  // [count, d]
+    auto place = [&](torch::Tensor rows) {
+      auto own = rows.narrow(0, first, count);
+      const auto scale = own.norm(2, 1).mean() / mapped.norm(2, 1).mean().clamp_min(1e-8);
+      own.copy_(std::sqrt(0.75) * mapped.to(own.dtype()) * scale + std::sqrt(0.25) * own);
+    };
+    place(model.shared->weight);
+    if (model.lm_head) place(model.lm_head->weight);
+  };
+  fill("hand_codebook.codebook", vocab.hand_first, vocab.hand_count);
+  fill("object_codebook.codebook", vocab.object_first, vocab.object_count);
+}
+
 void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
-                          const TaskCorpus& train, int spm_vocab, uint64_t seed) {
+                          const TaskCorpus& train, int spm_vocab, uint64_t seed, bool code_embeddings) {
   const std::string p = "lm prepare: ";
   check(!out.empty(), p + "give the model folder to create (--out DIR)");
   check(!fs::exists(out), p + "'" + out + "' already exists; choose another --out, or delete it to start over");
@@ -115,7 +149,10 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
     nlohmann::json extra{{"corpus_search_sweeps", train.search_sweeps}, {"lm_start", lm_start}, {"steps", 0}};
     const auto presets = lm::t5_preset_names();
     const fs::path start(lm_start);
-    if (std::find(presets.begin(), presets.end(), lm_start) != presets.end()) {
+    const bool preset = std::find(presets.begin(), presets.end(), lm_start) != presets.end();
+    check(preset || !code_embeddings, p + "--code-embeddings codebook sets a new LM's code rows; '" + lm_start +
+                                          "' is not a preset, so leave the flag out");
+    if (preset) {
       const auto text_path = dir / "spm_input.txt";
       hoi::write_file_atomic(text_path.string(), spm_training_text(train, templates));
       lm::train_sentencepiece(text_path.string(), spm_vocab, lm_dir.string(), 100, seed);
@@ -131,6 +168,10 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
       if (model->lm_head) {
         torch::NoGradGuard no_grad;
         model->lm_head->weight.mul_(1.0 / std::sqrt(static_cast<double>(config.d_model)));
+      }
+      if (code_embeddings) {
+        embed_codebooks(*model, *text.hoi_vocab(), tokenizer_dir, seed);
+        extra["code_embeddings"] = "codebook";
       }
       lm::save_t5(*model, lm_dir.string());
       text.save(lm_dir.string());
