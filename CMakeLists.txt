@@ -248,6 +248,7 @@ if(HOIGPT_BUILD_TESTS)
                          PROPERTIES ENVIRONMENT "OMP_NUM_THREADS=1;MALLOC_MMAP_THRESHOLD_=1000000000;MALLOC_TRIM_THRESHOLD_=1000000000")
   endforeach()
   add_test(NAME cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_test.sh $<TARGET_FILE:hoigpt>)
+  add_test(NAME faults COMMAND bash ${CMAKE_SOURCE_DIR}/tests/fault_test.sh $<TARGET_FILE:hoigpt>)
   add_test(NAME lm_reference COMMAND bash ${CMAKE_SOURCE_DIR}/tests/lm_reference_test.sh $<TARGET_FILE:hoigpt>)
 endif()
 

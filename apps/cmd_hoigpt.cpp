@@ -9,6 +9,7 @@
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
+#include "hoi/core/json_file.h"
 #include "hoi/data/dataset.h"
 #include "hoi/dist/communicator.h"
 #include "hoi/dist/environment.h"
@@ -81,6 +82,17 @@ struct TrainArgs {
   tasks::LmTrainOptions o;
 };
 
+// A model folder prepared by `train` (its config says step 0) that no training step has changed.
+bool never_trained(const fs::path& config) {
+  try {
+    const auto j = read_json_file(config.string());
+    return j.is_object() && j.contains("lm_start") && j.contains("steps") && j["steps"].is_number_integer() &&
+           j["steps"].get<int64_t>() == 0;
+  } catch (const Error&) {
+    return false;
+  }
+}
+
 int run_train(TrainArgs a, const GlobalOptions& g) {
   a.o.comm = job(g);
   const auto& comm = *a.o.comm;
@@ -102,8 +114,13 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
   auto train = tasks::cached_task_corpus(corpus, "train", tok, a.tokenizer, ds, a.workers);
   auto val = tasks::cached_task_corpus(corpus, "test", tok, a.tokenizer, ds, a.workers);
   if (!a.resume && comm.main()) {
-    check(!fs::exists(fs::path(a.out) / "config.json"),
-          a.out + " already holds a model; continue it with --resume or give a new --out");
+    // A folder this command prepared that never saved a training state (a kill came first) is made again.
+    const auto config = fs::path(a.out) / "config.json";
+    if (fs::exists(config) && !fs::exists(fs::path(a.out) / "train_state.safetensors") && never_trained(config)) {
+      std::cerr << "train: " << a.out << " was prepared but never trained; preparing it again\n";
+      fs::remove_all(a.out);
+    }
+    check(!fs::exists(config), a.out + " already holds a model; continue it with --resume or give a new --out");
     tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed,
                                 a.code_embeddings == "codebook");
     // The data's imported objects travel with the model, so that generate knows them.

@@ -6,6 +6,7 @@
 #include <torch/types.h>
 #include <torch/utils.h>
 
+#include <csignal>
 #include <iostream>
 
 #include "apps/cli.h"
@@ -15,6 +16,9 @@
 
 int main(int argc, char** argv) {
   hoi::keep_freed_memory();
+  // Past a file-size limit (ulimit -f) a write then fails with EFBIG and is reported like a full
+  // disk, instead of the signal ending the process mid-checkpoint.
+  std::signal(SIGXFSZ, SIG_IGN);
   CLI::App app{"hoigpt: hand-object interaction generation and understanding with a language model"};
   app.set_version_flag("--version", std::string("hoigpt ") + HOIGPT_VERSION);
   app.require_subcommand(1);

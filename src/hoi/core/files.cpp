@@ -1,13 +1,16 @@
 #include "hoi/core/files.h"
 
 #include <unistd.h>
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <sstream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/fault.h"
 
 namespace hoi {
 
@@ -36,14 +39,22 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   if (!f)
     throw Error("cannot write '" + path + "': cannot open '" + tmp +
                 "' for writing; check that the folder exists and is writable");
-  bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
-  ok = std::fflush(f) == 0 && ok;
-  ok = ::fsync(::fileno(f)) == 0 && ok;
-  ok = std::fclose(f) == 0 && ok;
-  if (!ok) {
+  // The first failure's errno names the cause (No space left on device, File too large, …).
+  int err = 0;
+  auto step = [&](bool fine) {
+    if (!fine && err == 0) err = errno != 0 ? errno : EIO;
+  };
+  errno = 0;
+  step(std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size());
+  step(std::fflush(f) == 0);
+  step(::fsync(::fileno(f)) == 0);
+  step(std::fclose(f) == 0);
+  if (err != 0) {
     std::remove(tmp.c_str());
-    throw Error("writing '" + path + "' failed (disk full?); the previous file, if any, is untouched");
+    throw Error("writing '" + path + "' failed: " + std::strerror(err) +
+                "; free disk space (or raise the file-size limit) and retry; the previous file, if any, is untouched");
   }
+  fault_point("write");
   std::error_code ec;
   fs::rename(tmp, target, ec);
   if (ec) {

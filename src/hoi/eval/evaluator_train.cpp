@@ -312,8 +312,7 @@ ContrastiveStep contrastive_step(EvaluatorNet& model, AdamW& adam, const Vocabul
   auto loss = info_nce(logits, pairs.false_negatives);
   ContrastiveStep r;
   r.loss = loss.item<double>();
-  check(std::isfinite(r.loss), "eval train-evaluator: the loss became " + std::to_string(r.loss) + " at step " +
-                                   std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  train::check_loss_terms("eval train-evaluator", step + 1, {{"contrastive", r.loss}});
   model->zero_grad();
   loss.backward();
   dist::sum_gradients(comm, *model);

@@ -510,8 +510,12 @@ LmStep lm_step(lm::T5ModelImpl& model, AdamW& adam, const ExampleMaker& maker, c
   }
   r.value = dist::sum(comm, loss.loss.item<double>());
   if (world > 1) r.comm_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
-  check(std::isfinite(r.value), "lm train: the loss became " + std::to_string(r.value) + " at step " +
-                                    std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  std::vector<std::pair<std::string, double>> terms;
+  for (int k = 0; k < kExampleKinds; ++k)
+    if (r.kinds.has(static_cast<ExampleKind>(k)))
+      terms.emplace_back(kind_name(static_cast<ExampleKind>(k)), r.kinds.mean(static_cast<ExampleKind>(k)));
+  terms.emplace_back("loss", r.value);
+  train::check_loss_terms("lm train", step + 1, terms);
   model.zero_grad();
   loss.loss.backward();
   const auto c1 = std::chrono::steady_clock::now();
@@ -578,6 +582,9 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   const int64_t start_step = resume ? resume_state(run, *model, adam, options_json, lm_dir.string(), log) : 0;
   run.synchronize(*model, adam);
   if (resume) log << "lm train: resuming at step " << start_step << " of " << o.steps << "\n";
+  // A new run saves its starting state at once: a kill before (or inside) the first checkpoint then leaves a run to
+  // --resume exactly, even when lm/ already holds that checkpoint's weights.
+  if (!resume && run.main()) run.checkpoint(0, adam, lm::t5_state_dict(*model), {{"options", options_json.dump()}}, log);
 
   const Mixture mixture = o.resolved_mixture();
   std::vector<ExampleKind> kinds;

@@ -173,8 +173,11 @@ StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, con
     r.stats.loss = v[0], r.stats.recon = v[1], r.stats.velocity = v[2], r.stats.commit = v[3];
     r.stats.penetration = v[4], r.stats.contact = v[5], r.stats.region = v[6], r.stats.keypoint = v[7];
   }
-  check(std::isfinite(r.stats.loss), "tokenizer train: the loss became " + std::to_string(r.stats.loss) + " at step " +
-                                         std::to_string(step) + "; lower --lr or resume from the last checkpoint");
+  const auto& st = r.stats;
+  train::check_loss_terms("tokenizer train", step + 1,
+                          {{"recon", st.recon}, {"velocity", st.velocity}, {"commit", st.commit},
+                           {"penetration", st.penetration}, {"contact", st.contact}, {"region", st.region},
+                           {"keypoint", st.keypoint}, {"loss", st.loss}});
   r.lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
   optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay, comm);
   return r;

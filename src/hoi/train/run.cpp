@@ -1,17 +1,30 @@
 #include "hoi/train/run.h"
 
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <fstream>
 #include <ostream>
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/fault.h"
 #include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
 
 namespace fs = std::filesystem;
 
 namespace hoi::train {
+
+void check_loss_terms(const std::string& who, int64_t step, const std::vector<std::pair<std::string, double>>& terms) {
+  for (const auto& [name, measured] : terms) {
+    const double v = fault_nan(name, step) ? std::numeric_limits<double>::quiet_NaN() : measured;
+    if (std::isfinite(v)) continue;
+    throw Error(who + ": the loss term '" + name + "' became " + (std::isnan(v) ? "NaN" : v > 0 ? "inf" : "-inf") +
+                " at step " + std::to_string(step) +
+                "; nothing of this step was saved, so resume from the last checkpoint (--resume) with a lower --lr");
+  }
+}
 
 uint64_t step_seed(uint64_t seed, int64_t step, uint64_t salt) {
   return seed * 1000003ull + static_cast<uint64_t>(step) * 7919ull + salt;
@@ -86,7 +99,7 @@ void Run::checkpoint(int64_t step, const AdamW& adam, const std::map<std::string
   std::string text;
   for (const auto& l : lines_) text += l.dump() + "\n";
   hoi::write_file_atomic(log_path(), text);
-  if (!hook) return;
+  if (!hook || lines_.empty()) return;
   try {
     hook(out_dir_, lines_);
   } catch (const Error& e) {

@@ -33,6 +33,11 @@ uint64_t step_seed(uint64_t seed, int64_t step, uint64_t salt);
 // True on the steps where something done every `every` steps happens, and on the last one.
 inline bool due(int64_t done, int64_t every, int64_t last) { return (every > 0 && done % every == 0) || done == last; }
 
+// The loss terms (name, value) of training step `step`, checked before the step changes any weight: the first
+// that is NaN or infinite (or that HOIGPT_FAULT's nan@TERM#STEP poisons, for the tests) is an hoi::Error naming
+// `who`, the term, its value and the step, with the fix. The run folder then still holds the last checkpoint.
+void check_loss_terms(const std::string& who, int64_t step, const std::vector<std::pair<std::string, double>>& terms);
+
 // The log lines of a log.jsonl up to step `up_to` (later ones belong to steps a resume redoes);
 // none when the file is absent. Unreadable lines are skipped.
 std::vector<nlohmann::json> read_log(const std::string& path, int64_t up_to);
