@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -122,6 +123,7 @@ TEST(TrainRun, TheHookRunsAfterEachCheckpointAndItsErrorsDoNotStopTraining) {
     if (lines.size() == 2) throw Error("no room for loss.png");
   };
   std::ostringstream log;
+  run.checkpoint(0, adam, io::module_tensors(*m), {}, log);  // a starting state: no log lines, no hook
   run.add({{"step", 1}});
   run.checkpoint(1, adam, io::module_tensors(*m), {}, log);
   run.add({{"step", 2}});
@@ -149,4 +151,15 @@ TEST(TrainRun, DueOnEveryNthAndTheLastStep) {
   EXPECT_NE(train::step_seed(0, 5, 17), train::step_seed(0, 5, 29));
   EXPECT_NE(train::step_seed(0, 5, 17), train::step_seed(0, 6, 17));
   EXPECT_EQ(train::step_seed(2, 3, 17), 2 * 1000003ull + 3 * 7919ull + 17);  // the trainers' seeds as before
+}
+
+TEST(TrainRun, LossTermChecksNameTheTermAndTheStep) {
+  EXPECT_NO_THROW(train::check_loss_terms("t", 3, {{"recon", 0.5}, {"loss", 1.0}}));
+  const auto nan = message_of([] {
+    train::check_loss_terms("tokenizer train", 7, {{"recon", 0.5}, {"contact", std::nan("")}, {"loss", 1.0}});
+  });
+  EXPECT_NE(nan.find("tokenizer train: the loss term 'contact' became NaN at step 7"), std::string::npos) << nan;
+  EXPECT_NE(nan.find("--resume"), std::string::npos) << nan;
+  const auto inf = message_of([] { train::check_loss_terms("t", 2, {{"loss", -INFINITY}}); });
+  EXPECT_NE(inf.find("'loss' became -inf at step 2"), std::string::npos) << inf;
 }
