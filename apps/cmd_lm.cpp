@@ -251,6 +251,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ci->add_option("--preset", init->preset, "sizes")->check(CLI::IsMember(lm::t5_preset_names()))->capture_default_str();
   ci->add_option("--out", init->out, "model folder to write")->required();
   ci->add_option("--vocab", init->vocab, "vocabulary size (0: the preset's, or the tokenizer's size)")
+      ->check(CLI::Range(0, 10000000))
       ->capture_default_str();
   ci->add_option("--tokenizer", init->tokenizer, "text tokenizer folder to copy in (sets the vocabulary)");
   ci->add_option("--hoi-codes", init->hoi_codes,
@@ -274,7 +275,9 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cf->add_option("--decoder-ids", fw->decoder_ids, "decoder input ids, comma-separated (start with 0, the start token)")
       ->required();
   cf->add_option("--dtype", fw->dtype, "float32 or bfloat16")->capture_default_str();
-  cf->add_option("--top", fw->top, "top logits per position for large vocabularies")->capture_default_str();
+  cf->add_option("--top", fw->top, "top logits per position for large vocabularies")
+      ->check(CLI::Range(0, 10000000))
+      ->capture_default_str();
   cf->add_flag("--json", fw->json,
                "JSON: every logit for small models ({shape, logits}), else the top ones ({shape, top})");
   cf->callback([fw, &g] { g.action = [fw, &g] { return run_forward(*fw, g); }; });
@@ -309,13 +312,13 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cb->add_option("--model", bench->options.model_dir, "time this folder instead of the presets");
   cb->add_option("--presets", bench->presets, "random-weight presets to time")->capture_default_str();
   cb->add_option("--batches", bench->batches, "decoding batch sizes")->capture_default_str();
-  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")
+  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")->check(CLI::Range(1, 100000))
       ->capture_default_str();
-  cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")->capture_default_str();
-  cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")->capture_default_str();
-  cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")->capture_default_str();
-  cb->add_option("--train-steps", bench->options.train_steps, "training steps timed")->capture_default_str();
-  cb->add_option("--gemm", bench->options.gemm_size, "roofline GEMM size")->capture_default_str();
+  cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")->check(CLI::Range(1, 100000))->capture_default_str();
+  cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")->check(CLI::Range(1, 100000))->capture_default_str();
+  cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")->check(CLI::Range(1, 100000))->capture_default_str();
+  cb->add_option("--train-steps", bench->options.train_steps, "training steps timed")->check(CLI::Range(1, 100000))->capture_default_str();
+  cb->add_option("--gemm", bench->options.gemm_size, "roofline GEMM size")->check(CLI::Range(1, 100000))->capture_default_str();
   cb->callback([bench, &g] { g.action = [bench, &g] { return run_bench(*bench, g); }; });
 
   register_lm_text(*lm, g);

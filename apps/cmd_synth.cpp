@@ -194,16 +194,21 @@ void register_data_synth(CLI::App& data, GlobalOptions& g) {
                 "1-8 actions (more often many), manipulations repeated up to 4 times, up to 800 frames (40 s), 1000 + "
                 "200, pauses 0.2-0.8 s (docs/data-engine.md)")
       ->capture_default_str();
-  s->add_option("--train", a->train, "training sequences (default: the profile's)");
+  s->add_option("--train", a->train, "training sequences (default: the profile's)")
+      ->check(CLI::Range(-1, 10000000));
   s->add_option("--test", a->test,
-                "test sequences (their object+script combinations never appear in training; default: the profile's)");
+                "test sequences (their object+script combinations never appear in training; default: the profile's)")
+      ->check(CLI::Range(-1, 10000000));
   s->add_option("--seed", a->seed, "seed: the same seed and arguments give byte-identical files")
       ->capture_default_str();
-  s->add_option("--min-frames", a->min_frames, "shortest sequence (frames at 20 fps; default: the profile's)");
+  s->add_option("--min-frames", a->min_frames, "shortest sequence (frames at 20 fps; default: the profile's)")
+      ->check(CLI::Range(-1, 10000000));
   s->add_option(
       "--max-frames", a->max_frames,
-      "longest sequence; a longer script keeps the actions that fit, at natural speed (default: the profile's)");
-  s->add_option("--max-actions", a->max_actions, "actions per sequence at most (1..12; default: the profile's)");
+      "longest sequence; a longer script keeps the actions that fit, at natural speed (default: the profile's)")
+      ->check(CLI::Range(-1, 10000000));
+  s->add_option("--max-actions", a->max_actions, "actions per sequence at most (1..12; default: the profile's)")
+      ->check(CLI::Range(-1, 10000000));
   s->add_option("--captions", a->captions, "paraphrases per sequence")->capture_default_str();
   s->add_option("--objects", a->objects, "comma-separated object names (default: the whole library)");
   s->add_option("--grasp-cache", a->grasp_cache, "folder of cached grasp libraries (default: <assets>/cache)");

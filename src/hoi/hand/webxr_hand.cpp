@@ -2,6 +2,8 @@
 // bind pose, folds the 25 WebXR joints onto MANO's 16 and moves everything to the canonical frame.
 #include "hoi/hand/webxr_hand.h"
 
+#include <filesystem>
+
 #include <tiny_gltf.h>
 
 #include <array>
@@ -12,6 +14,7 @@
 #include <vector>
 
 #include "hoi/core/error.h"
+#include "hoi/core/files.h"
 #include "hoi/geometry/rigid.h"
 #include "hoi/hand/skinning.h"
 
@@ -335,7 +338,13 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   tinygltf::Model g;
   tinygltf::TinyGLTF loader;
   std::string err, warn;
-  check(loader.LoadBinaryFromFile(&g, &err, &warn, path),
+  // Read here, not by tinygltf: its file reader answers a folder or a missing path with std::bad_alloc.
+  check(std::filesystem::is_regular_file(path),
+        "hand model '" + path + "' is not a file; give a WebXR hand .glb (run `make setup` to fetch the WebXR hands)");
+  const std::string bytes = read_file(path);
+  check(loader.LoadBinaryFromMemory(&g, &err, &warn, reinterpret_cast<const unsigned char*>(bytes.data()),
+                                    static_cast<unsigned int>(bytes.size()),
+                                    std::filesystem::path(path).parent_path().string()),
         path + ": not a readable glTF binary (.glb): " + err + " (run `make setup` to fetch the WebXR hand again)");
   check(g.skins.size() == 1, path + ": expected one skin, found " + std::to_string(g.skins.size()));
   const tinygltf::Skin& skin = g.skins[0];

@@ -80,7 +80,9 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
       models.emplace_back(p, m);
     }
   }
-  for (auto& [name, model] : models) {
+  for (auto& named : models) {
+    const auto& name = named.first;
+    auto& model = named.second;  // a plain reference: the lambdas below capture it (C++17 cannot capture a binding)
     ModelSpeed entry;
     entry.name = name;
     for (auto& p : model->parameters()) entry.parameters += p.numel();

@@ -24,18 +24,22 @@ std::string number_text(double v) {
 void LmTrainOptions::validate() const {
   const std::string p = "lm train: ";
   check(stage == "pretrain" || stage == "instruct", p + "--stage must be pretrain or instruct (got '" + stage + "')");
-  auto at_least = [&](int64_t v, int64_t min, const std::string& flag, const std::string& what) {
-    check(v >= min, p + flag + " must be " + what + " (got " + std::to_string(v) + ")");
+  // The upper ends only catch what no run means (a mistyped or overflowed number: CLI11 reads one past int64 as
+  // its largest value).
+  constexpr int64_t kManySteps = 1000000000, kManyExamples = 1000000;
+  auto within = [&](int64_t v, int64_t min, int64_t max, const std::string& flag, const std::string& what) {
+    check(v >= min && v <= max,
+          p + flag + " must be " + what + ", at most " + std::to_string(max) + " (got " + std::to_string(v) + ")");
   };
-  at_least(steps, 1, "--steps", "at least 1");
-  at_least(batch, 1, "--batch", "at least 1 example");
-  at_least(warmup, 0, "--warmup", "0 (none) or a number of steps");
-  at_least(log_every, 1, "--log-every", "at least 1 step");
-  at_least(val_every, 1, "--val-every", "at least 1 step");
-  at_least(save_every, 1, "--save-every", "at least 1 step");
-  at_least(val_examples, 0, "--val-examples", "0 (no validation losses) or a number of examples per kind");
-  at_least(val_rprecision, 0, "--val-rprecision", "0 (off) or a number of sequences");
-  at_least(stop_after, 0, "--stop-after", "0 (run to the end) or a number of steps");
+  within(steps, 1, kManySteps, "--steps", "at least 1");
+  within(batch, 1, kManyExamples, "--batch", "at least 1 example");
+  within(warmup, 0, kManySteps, "--warmup", "0 (none) or a number of steps");
+  within(log_every, 1, kManySteps, "--log-every", "at least 1 step");
+  within(val_every, 1, kManySteps, "--val-every", "at least 1 step");
+  within(save_every, 1, kManySteps, "--save-every", "at least 1 step");
+  within(val_examples, 0, kManyExamples, "--val-examples", "0 (no validation losses) or a number of examples per kind");
+  within(val_rprecision, 0, kManyExamples, "--val-rprecision", "0 (off) or a number of sequences");
+  within(stop_after, 0, kManySteps, "--stop-after", "0 (run to the end) or a number of steps");
   check(std::isfinite(lr) && lr > 0, p + "--lr must be a positive learning rate (got " + number_text(lr) + ")");
   check(min_lr_ratio >= 0 && min_lr_ratio <= 1,
         p + "--min-lr-ratio must be between 0 and 1, a share of --lr (got " + number_text(min_lr_ratio) + ")");
