@@ -3,12 +3,13 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 GENERATOR := $(shell command -v ninja >/dev/null 2>&1 && echo "-G Ninja")
 
-.PHONY: setup build test demo clean sanitize-build fuzz test-sanitize
+.PHONY: setup build test demo clean sanitize-setup sanitize-build fuzz test-sanitize
 
 # The sanitizer build (clang, ASan + UBSan, libFuzzer instrumentation): `make fuzz` builds only the
 # fuzz programs there, `make test-sanitize` the whole suite (docs/reliability.md).
 SAN_BUILD ?= build-asan
 FUZZ_SECONDS ?= 20
+FUZZ_SEED ?= 0
 
 setup:
 	bash scripts/setup.sh
@@ -29,11 +30,14 @@ sanitize-build:
 	@if [ ! -f $(SAN_BUILD)/CMakeCache.txt ]; then CC=clang CXX=clang++ cmake -S . -B $(SAN_BUILD) $(GENERATOR) \
 	  -DCMAKE_BUILD_TYPE=Release -DHOIGPT_FUZZ=ON -DHOIGPT_SANITIZE=ON -DHOIGPT_BUILD_BENCH=OFF; fi
 
-fuzz: setup sanitize-build
-	cmake --build $(SAN_BUILD) -j $(JOBS) --target fuzz_all
-	bash scripts/fuzz.sh $(SAN_BUILD) $(FUZZ_SECONDS)
+sanitize-setup:
+	bash scripts/setup.sh --sanitize
 
-test-sanitize: setup sanitize-build
+fuzz: sanitize-setup sanitize-build
+	cmake --build $(SAN_BUILD) -j $(JOBS) --target fuzz_all
+	FUZZ_SEED=$(FUZZ_SEED) bash scripts/fuzz.sh $(SAN_BUILD) $(FUZZ_SECONDS)
+
+test-sanitize: sanitize-setup sanitize-build
 	cmake --build $(SAN_BUILD) -j $(JOBS)
 	cd $(SAN_BUILD) && ASAN_OPTIONS=detect_leaks=0 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
 	  ctest --output-on-failure -j $(JOBS)

@@ -4,6 +4,8 @@
 # (seeded from tests/fuzz/<reader>); a crash is saved as BUILD/fuzz-crashes/<reader>-crash-<hash>,
 # to be fixed and then committed under tests/fuzz/<reader>/ for the replay test.
 #   scripts/fuzz.sh BUILD SECONDS [READER...]     (make fuzz: BUILD=build-asan, FUZZ_SECONDS=20)
+# FUZZ_SEED=S (not 0) fixes libFuzzer's seed: from the same corpus, a shorter run then explores a prefix of
+# what a longer one did, which is how CI's short run is known clean beforehand.
 set -euo pipefail
 build=${1:?usage: scripts/fuzz.sh BUILD SECONDS [READER...]}
 seconds=${2:?usage: scripts/fuzz.sh BUILD SECONDS [READER...]}
@@ -29,7 +31,7 @@ for r in "${readers[@]}"; do
   mkdir -p "$corpus"
   log="$build/fuzz-logs/$r.log"
   set +e
-  "$bin" -max_total_time="$seconds" -max_len=262144 -timeout=10 -rss_limit_mb=4096 -print_final_stats=1 \
+  "$bin" -seed="${FUZZ_SEED:-0}" -max_total_time="$seconds" -max_len=262144 -timeout=10 -rss_limit_mb=4096 -print_final_stats=1 \
     -artifact_prefix="$build/fuzz-crashes/$r-" "$corpus" "$root/tests/fuzz/$r" > "$log" 2>&1
   rc=$?
   set -e

@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
 # Installs hoigpt's Debian packages and fetches its npm assets into a cache folder outside git.
 # Idempotent: packages already present and assets already verified are skipped.
+#   scripts/setup.sh [--sanitize]    (--sanitize: also clang for make fuzz / make test-sanitize)
 set -euo pipefail
 
 ASSETS="${HOIGPT_ASSETS:-$HOME/.cache/hoigpt/assets}"
 PACKAGES=(build-essential cmake ninja-build pkg-config
   libtorch-dev libopenblas0-pthread libgloo-dev libsentencepiece-dev sentencepiece
   nlohmann-json3-dev libtinygltf-dev libcli11-dev libgtest-dev libbenchmark-dev libpng-dev zlib1g-dev libassimp-dev libcpp-httplib-dev python3-numpy chromium)
+
+# `make fuzz` and `make test-sanitize` (scripts/setup.sh --sanitize): clang with its sanitizer and libFuzzer runtimes.
+if [ "${1:-}" = "--sanitize" ]; then
+  PACKAGES+=(clang libclang-rt-dev llvm)
+fi
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
