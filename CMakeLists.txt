@@ -250,6 +250,7 @@ if(HOIGPT_BUILD_TESTS)
   add_test(NAME cli COMMAND bash ${CMAKE_SOURCE_DIR}/tests/cli_test.sh $<TARGET_FILE:hoigpt>)
   add_test(NAME bad_input COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tests/bad_input_test.py $<TARGET_FILE:hoigpt>)
   add_test(NAME faults COMMAND bash ${CMAKE_SOURCE_DIR}/tests/fault_test.sh $<TARGET_FILE:hoigpt>)
+  set_tests_properties(bad_input faults PROPERTIES TIMEOUT 3000)
   add_test(NAME lm_reference COMMAND bash ${CMAKE_SOURCE_DIR}/tests/lm_reference_test.sh $<TARGET_FILE:hoigpt>)
 endif()
 

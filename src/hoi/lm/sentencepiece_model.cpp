@@ -561,13 +561,19 @@ void train_unigram(const std::string& input_file, int vocab_size, const std::str
         "cannot create a temporary folder in " + fs::temp_directory_path().string() + ": " + std::strerror(errno));
   TempDir cleanup{dir};
   // spm_train records its --input and --model_prefix in the model, so it runs inside the
-  // temporary folder with a fixed prefix: the same input file gives byte-identical models.
+  // temporary folder on a copy of the input with fixed names: the same text gives byte-identical
+  // models wherever it lies, and no model names a folder of the machine that trained it.
   const std::string log = dir + "/spm_train.log";
+  {
+    std::error_code ec;
+    fs::copy_file(input_file, fs::path(dir) / "input.txt", ec);
+    check(!ec, "cannot copy the SentencePiece training input " + input_file + " to " + dir + ": " + ec.message());
+  }
   // T5's special pieces and ids; every character of the text kept (no <unk> for rare letters);
   // one thread, because the unigram EM sums per-thread statistics and the model would depend on
   // the count.
   std::vector<std::string> args = {"spm_train",
-                                   "--input=" + fs::absolute(input_file).string(),
+                                   "--input=input.txt",
                                    "--model_prefix=spm",
                                    "--model_type=unigram",
                                    "--vocab_size=" + std::to_string(vocab_size),
