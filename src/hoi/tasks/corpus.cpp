@@ -170,9 +170,13 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
                                                       jpath + ")");
     auto oa = off.accessor<int64_t, 1>();
     check(oa[0] == 0 && oa[n] == ids.size(0), tpath + ": '" + name + "_offsets' do not cover '" + name + "'");
+    // Every offset checked before any is used: one past the rows must not reach narrow().
+    for (int64_t i = 0; i < n; ++i)
+      check(oa[i + 1] > oa[i] && oa[i + 1] <= ids.size(0),
+            tpath + ": sequence '" + c.sequences[i].info.id + "' has no '" + name + "' windows, or '" + name +
+                "_offsets' run past them; rebuild the corpus");
     auto ids64 = ids.to(torch::kLong);
     for (int64_t i = 0; i < n; ++i) {
-      check(oa[i + 1] > oa[i], tpath + ": sequence '" + c.sequences[i].info.id + "' has no '" + name + "' windows");
       auto s = ids64.narrow(0, oa[i], oa[i + 1] - oa[i]).clone();
       const bool in_range = s.min().item<int64_t>() >= 0 && s.narrow(1, 0, 2).max().item<int64_t>() < c.hand_codes &&
                             s.select(1, kObjectStream).max().item<int64_t>() < c.object_codes;

@@ -223,7 +223,7 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   check(fs::exists(cpath),
         "'" + dir + "' has no config.json, so it is not a hoigpt model folder (train one with `hoigpt train`)");
   const nlohmann::json j = read_json_file(cpath, "restore the folder or train it again");
-  check(j.is_object() && j.value("format", "") == kModelFormat,
+  check(j.is_object() && j.contains("format") && j["format"].is_string() && j["format"] == kModelFormat,
         cpath + ": not a hoigpt model config (want \"format\": \"" + kModelFormat + "\")");
   for (const char* key : {"tokenizer", "lm"})
     check(j.contains(key) && j[key].is_string(), cpath + ": key \"" + key + "\" (a folder path) is missing");
@@ -232,11 +232,14 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   auto tok = std::make_shared<tokenizer::Tokenizer>(tokenizer::Tokenizer::load(tok_dir));
   if (fs::is_directory(fs::path(dir) / "objects")) tok->use_objects_of(dir);  // its training data's imported objects
   auto search = tok->search();
+  check(!j.contains("corpus_search_sweeps") || j["corpus_search_sweeps"].is_number_integer(),
+        cpath + ": \"corpus_search_sweeps\" must be a whole number");
   search.sweeps = j.value("corpus_search_sweeps", 0);
   tok->set_search(search);
   auto text = std::make_shared<lm::TextTokenizer>(lm::TextTokenizer::load(lm_dir));
   auto model = lm::load_t5(lm_dir, device);
   model->eval();
+  check(!j.contains("templates") || j["templates"].is_string(), cpath + ": \"templates\" must be a file name");
   const auto tpath = resolve(dir, j.value("templates", std::string("templates.json")));
   auto templates = fs::exists(tpath) ? PromptTemplates::load(tpath) : PromptTemplates::builtin();
   auto m = from_parts(dir, std::move(tok), std::move(model), std::move(text), std::move(templates));

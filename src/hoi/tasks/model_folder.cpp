@@ -29,7 +29,7 @@ bool is_hoigpt_folder(const fs::path& dir) {
   const auto cfg = dir / "config.json";
   if (!fs::exists(cfg)) return false;
   auto j = nlohmann::json::parse(hoi::read_file(cfg.string()), nullptr, false);
-  return j.is_object() && j.value("format", std::string()) == "hoigpt-model-1";
+  return j.is_object() && j.contains("format") && j["format"].is_string() && j["format"] == "hoigpt-model-1";
 }
 
 // `dir` relative to a model folder's config.json entry `key` (default `key` itself).

@@ -155,7 +155,7 @@ PromptTemplates PromptTemplates::parse(const std::string& json_text, const std::
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(json_text);
-  } catch (const nlohmann::json::parse_error& e) {
+  } catch (const nlohmann::json::exception& e) {  // parse errors, and numbers past a double
     throw Error(source + ": not valid JSON (" + e.what() + "); fix the syntax");
   }
   check(j.is_object(), source + ": must be a JSON object whose keys are " + comma_list(list_names()));

@@ -180,10 +180,16 @@ nlohmann::json to_json(const TokenizerConfig& c) {
 
 TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& source) {
   if (!j.is_object()) throw Error(source + ": the tokenizer config must be a JSON object");
-  if (j.value("format", "") != "hoigpt-tokenizer-1")
+  // A text field, or `fallback` when absent; another type is an error naming the key.
+  auto text = [&](const char* key, const std::string& fallback) {
+    if (!j.contains(key)) return fallback;
+    check(j.at(key).is_string(), source + ": '" + key + "' must be a string");
+    return j.at(key).get<std::string>();
+  };
+  if (text("format", "") != "hoigpt-tokenizer-1")
     throw Error(source + ": not a hoigpt tokenizer config (format must be \"hoigpt-tokenizer-1\")");
-  TokenizerConfig c = preset(j.value("preset", std::string("small")));
-  if (j.contains("variant")) c.model.variant = variant_from_string(j.at("variant").get<std::string>());
+  TokenizerConfig c = preset(text("preset", "small"));
+  if (j.contains("variant")) c.model.variant = variant_from_string(text("variant", ""));
   if (j.contains("model"))
     read_section(
         j.at("model"), c.model, [](auto& s, auto&& f) { each_model(s, f); }, source + ": model");

@@ -37,7 +37,10 @@ std::vector<nlohmann::json> read_log(const std::string& path, int64_t up_to) {
   for (std::string line; std::getline(in, line);) {
     if (line.empty()) continue;
     auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_object() && j.value("step", int64_t{0}) <= up_to) lines.push_back(std::move(j));
+    if (!j.is_object()) continue;
+    const bool has_step = j.contains("step");
+    if (has_step && !j["step"].is_number_integer()) continue;  // unreadable: skipped
+    if (!has_step || j["step"].get<int64_t>() <= up_to) lines.push_back(std::move(j));
   }
   return lines;
 }
