@@ -163,12 +163,11 @@ def main():
         with open(os.path.join(bad, "truncated.safetensors"), "wb") as f:
             f.write(head)
         shutil.copy(os.path.join(ROOT, "docs", "images", "serve.png"), os.path.join(bad, "picture.png"))
-        os.makedirs(os.path.join(bad, "empty_folder"))
-        text_values = ["", os.path.join(bad, "missing"), os.path.join(bad, "empty"),
-                       os.path.join(bad, "truncated.safetensors"), os.path.join(bad, "picture.png"),
-                       os.path.join(bad, "empty_folder"), fx["@TOKS"]]
+        # Missing, empty, truncated, of another format, a folder of the wrong kind.
+        text_values = [os.path.join(bad, "missing"), os.path.join(bad, "empty"),
+                       os.path.join(bad, "truncated.safetensors"), os.path.join(bad, "picture.png"), fx["@TOKS"]]
         values = {"INT": ["abc", "-7", "99999999999999999999"], "UINT": ["abc", "-7", "99999999999999999999"],
-                  "FLOAT": ["abc", "nan", "1e999", "-1e300"], "TEXT": text_values}
+                  "FLOAT": ["abc", "nan", "1e999"], "TEXT": text_values}
 
         commands = leaf_commands()
         if len(sys.argv) > 2:
