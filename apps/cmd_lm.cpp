@@ -312,13 +312,24 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cb->add_option("--model", bench->options.model_dir, "time this folder instead of the presets");
   cb->add_option("--presets", bench->presets, "random-weight presets to time")->capture_default_str();
   cb->add_option("--batches", bench->batches, "decoding batch sizes")->capture_default_str();
-  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")->check(CLI::Range(1, 100000))
+  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")
+      ->check(CLI::Range(1, 100000))
       ->capture_default_str();
-  cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")->check(CLI::Range(1, 100000))->capture_default_str();
-  cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")->check(CLI::Range(1, 100000))->capture_default_str();
-  cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")->check(CLI::Range(1, 100000))->capture_default_str();
-  cb->add_option("--train-steps", bench->options.train_steps, "training steps timed")->check(CLI::Range(1, 100000))->capture_default_str();
-  cb->add_option("--gemm", bench->options.gemm_size, "roofline GEMM size")->check(CLI::Range(1, 100000))->capture_default_str();
+  cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
+  cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
+  cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
+  cb->add_option("--train-steps", bench->options.train_steps, "training steps timed")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
+  cb->add_option("--gemm", bench->options.gemm_size, "roofline GEMM size")
+      ->check(CLI::Range(1, 100000))
+      ->capture_default_str();
   cb->callback([bench, &g] { g.action = [bench, &g] { return run_bench(*bench, g); }; });
 
   register_lm_text(*lm, g);

@@ -12,7 +12,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const auto& target = hoi::fuzz::reader(HOIGPT_FUZZ_READER);
   try {
     target.read(std::string(reinterpret_cast<const char*>(data), size));
-  } catch (const hoi::Error&) {
-  }
+  } catch (const hoi::Error&) {}
   return 0;
 }

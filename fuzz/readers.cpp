@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
+#include <utility>
+#include <vector>
 
 #include "hoi/core/error.h"
 #include "hoi/core/hoi_tokens.h"
@@ -45,19 +47,21 @@ class Scratch {
     std::error_code ec;
     fs::remove_all(dir_, ec);
   }
-  // Writes `bytes` as `name` in a fresh sub-folder `folder` (emptied first) and returns its path.
+  // Writes `bytes` as `name` in sub-folder `folder` (made when missing) and returns its path.
   std::string put(const std::string& folder, const std::string& name, const std::string& bytes) {
     const auto sub = dir_ / folder;
     fs::create_directories(sub);
     const auto path = sub / name;
-    std::ofstream(path, std::ios::binary | std::ios::trunc).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+    std::ofstream(path, std::ios::binary | std::ios::trunc)
+        .write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
     return path.string();
   }
-  // An emptied sub-folder.
-  std::string fresh(const std::string& folder) {
+  // Sub-folder `folder`, emptied, holding `files` (name, bytes); returns its path.
+  std::string folder(const std::string& folder, const std::vector<std::pair<std::string, std::string>>& files) {
     const auto sub = dir_ / folder;
     std::error_code ec;
     fs::remove_all(sub, ec);
+    for (const auto& [name, bytes] : files) put(folder, name, bytes);
     fs::create_directories(sub);
     return sub.string();
   }
@@ -87,49 +91,37 @@ void read_manifest(const std::string& b) { data::read_info_lines(scratch().put("
 
 void read_token_corpus(const std::string& b) {
   const auto parts = split_parts(b, 2);
-  const auto dir = scratch().fresh("token_corpus");
-  scratch().put("token_corpus", "tokens.safetensors", parts[0]);
-  scratch().put("token_corpus", "tokens.jsonl", parts[1]);
-  tokenizer::load_corpus(dir);
+  tokenizer::load_corpus(
+      scratch().folder("token_corpus", {{"tokens.safetensors", parts[0]}, {"tokens.jsonl", parts[1]}}));
 }
 
 void read_task_corpus(const std::string& b) {
   const auto parts = split_parts(b, 2);
-  const auto dir = scratch().fresh("task_corpus");
-  scratch().put("task_corpus", "test.safetensors", parts[0]);
-  scratch().put("task_corpus", "test.jsonl", parts[1]);
-  tasks::load_task_corpus(dir, "test");
+  tasks::load_task_corpus(scratch().folder("task_corpus", {{"test.safetensors", parts[0]}, {"test.jsonl", parts[1]}}),
+                          "test");
 }
 
-// A folder's config.json beside an empty model.safetensors (the loaders check that both exist).
-std::string config_folder(const std::string& folder, const std::string& config) {
-  const auto dir = scratch().fresh(folder);
-  scratch().put(folder, "config.json", config);
-  scratch().put(folder, "model.safetensors", "");
-  return dir;
+// A config.json beside an empty model.safetensors (the loaders check that both exist).
+void read_tokenizer_config(const std::string& b) {
+  tokenizer::load_config(scratch().folder("tokenizer_config", {{"config.json", b}, {"model.safetensors", ""}}));
 }
 
-void read_tokenizer_config(const std::string& b) { tokenizer::load_config(config_folder("tokenizer_config", b)); }
-
-void read_evaluator_config(const std::string& b) { eval::load_evaluator_config(config_folder("evaluator_config", b)); }
-
-void read_t5_config(const std::string& b) {
-  const auto dir = scratch().fresh("t5_config");
-  scratch().put("t5_config", "config.json", b);
-  lm::load_t5_config(dir);
+void read_evaluator_config(const std::string& b) {
+  eval::load_evaluator_config(scratch().folder("evaluator_config", {{"config.json", b}, {"model.safetensors", ""}}));
 }
+
+void read_t5_config(const std::string& b) { lm::load_t5_config(scratch().folder("t5_config", {{"config.json", b}})); }
 
 // A sharded checkpoint: the index, then one shard under the name a Hugging Face save gives it,
 // beside a fixed tiny config.
 void read_t5_index(const std::string& b) {
   const auto parts = split_parts(b, 2);
-  const auto dir = scratch().fresh("t5_index");
-  scratch().put("t5_index", "config.json",
-                R"({"d_model": 8, "d_ff": 16, "d_kv": 4, "num_heads": 2, "num_layers": 1, "num_decoder_layers": 1,
-                    "vocab_size": 16, "feed_forward_proj": "gated-gelu", "tie_word_embeddings": false})");
-  scratch().put("t5_index", "model.safetensors.index.json", parts[0]);
-  scratch().put("t5_index", "model-00001-of-00001.safetensors", parts[1]);
-  lm::load_t5(dir);
+  const std::string config =
+      R"({"d_model": 8, "d_ff": 16, "d_kv": 4, "num_heads": 2, "num_layers": 1, "num_decoder_layers": 1,
+          "vocab_size": 16, "feed_forward_proj": "gated-gelu", "tie_word_embeddings": false})";
+  lm::load_t5(scratch().folder("t5_index", {{"config.json", config},
+                                            {"model.safetensors.index.json", parts[0]},
+                                            {"model-00001-of-00001.safetensors", parts[1]}}));
 }
 
 void read_spiece(const std::string& b) {
@@ -157,7 +149,9 @@ void read_templates(const std::string& b) {
 void read_npy(const std::string& b) { io::parse_npy(b, "fuzz input"); }
 void read_npz(const std::string& b) { io::parse_npz(b, "fuzz input"); }
 void read_pickle(const std::string& b) { io::parse_pickle(b, "fuzz input"); }
-void read_mano_pickle(const std::string& b) { hand::mano_arrays_from_pickle(scratch().put("mano", "MANO_RIGHT.pkl", b)); }
+void read_mano_pickle(const std::string& b) {
+  hand::mano_arrays_from_pickle(scratch().put("mano", "MANO_RIGHT.pkl", b));
+}
 
 void read_mesh_obj(const std::string& b) {
   if (!geometry::mesh_files_supported()) return;
@@ -166,7 +160,9 @@ void read_mesh_obj(const std::string& b) {
 
 void read_mesh_json(const std::string& b) { objects::load_json_mesh(scratch().put("mesh_json", "mesh.json", b)); }
 
-void read_object_file(const std::string& b) { objects::read_object_file(scratch().put("object", "mug.safetensors", b)); }
+void read_object_file(const std::string& b) {
+  objects::read_object_file(scratch().put("object", "mug.safetensors", b));
+}
 
 void read_generated_text(const std::string& b) {
   eval::load_generated_text(scratch().put("generated_text", "captions.jsonl", b));

@@ -20,16 +20,17 @@ BIN = os.path.abspath(sys.argv[1])
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TIMEOUT = 60
 
-# Each leaf command with a valid, cheap invocation: @D a small dataset, @TOK a tiny tokenizer, @EV a tiny evaluator,
-# @M a tiny model folder, @TOKS a token corpus, @CAP generated captions, @LM the model's lm/ folder, @NEW a fresh
-# path per case.
+# Each leaf command with a valid, cheap invocation: @D a small dataset, @ARC it in ARCTIC's layout, @TOK a tiny
+# tokenizer, @EV a tiny evaluator, @M a tiny model folder, @TOKS a token corpus, @CAP generated captions, @LM the
+# model's lm/ folder, @NEW a fresh path per case. Each must parse (its own run may still fail, e.g. on a missing
+# release).
 BASE = {
     "data validate": ["@D"],
     "data stats": ["@D"],
     "data show": ["@D", "test_000000", "--png", "@NEW.png", "--panels", "2"],
     "data synth": ["--out", "@NEW", "--objects", "mug", "--train", "1", "--test", "1"],
-    "data import arctic": ["--in", "@NEW", "--out", "@NEW"],
-    "data import grab": ["--in", "@NEW", "--out", "@NEW"],
+    "data import arctic": ["--root", "@ARC", "--out", "@NEW"],
+    "data import grab": ["--root", "@NEW", "--out", "@NEW.data"],
     "data export arctic": ["--data", "@D", "--out", "@NEW"],
     "hand info": [],
     "hand show": ["--pose", "fist", "--png", "@NEW.png"],
@@ -110,20 +111,14 @@ def leaf_commands():
 
 
 def options_of(cmd):
-    """(flag, type) of every option taking a value, and the count of positionals."""
+    """(flag, type) of every option taking a value."""
     text = subprocess.run([BIN] + cmd.split() + ["--help"], capture_output=True, text=True).stdout
-    opts, positionals = [], 0
-    section = ""
+    opts = []
     for line in text.splitlines():
-        if line.strip().endswith(":") and not line.startswith(" "):
-            section = line.strip()
-            continue
         m = re.match(r"^\s+(?:-\w,)?(--[a-z][a-z0-9-]*)(?:,--[a-z-]+)?(?:\{[^}]*\})?\s+([A-Z]+)(?:[:\[{=]|\s|$)", line)
         if m and m.group(1) != "--help":
             opts.append((m.group(1), m.group(2)))
-        elif section.startswith("POSITIONALS") and re.match(r"^\s+[a-z]", line):
-            positionals += 1
-    return opts, positionals
+    return opts
 
 
 def main():
@@ -133,6 +128,8 @@ def main():
         fx["@D"] = os.path.join(tmp, "data")
         must(["data", "synth", "--objects", "mug,box", "--train", "4", "--test", "2", "--seed", "2", "--out", fx["@D"]],
              "a dataset")
+        fx["@ARC"] = os.path.join(tmp, "arctic")
+        must(["data", "export", "arctic", "--data", fx["@D"], "--out", fx["@ARC"]], "the dataset in ARCTIC's layout")
         fx["@TOK"] = os.path.join(tmp, "tok")
         must(["tokenizer", "train", "--preset", "tiny", "--data", fx["@D"], "--out", fx["@TOK"], "--steps", "2"], "a tokenizer")
         fx["@TOKS"] = os.path.join(tmp, "tokens")
@@ -179,7 +176,7 @@ def main():
         for cmd in commands:
             if cmd not in BASE:
                 continue
-            opts, positionals = options_of(cmd)
+            opts = options_of(cmd)
             base = BASE[cmd]
             flags = {o for o, _ in opts}
             # Positionals: the leading base words that are not options or option values.
@@ -201,7 +198,8 @@ def main():
                     else:
                         args[len(args) if "--" not in args else args.index("--"):0] = [flag, v]
                     cases.append((cmd, f"{flag} {v!r}", args))
-            for pi in pos_index[:max(positionals, len(pos_index))]:
+            cases.append((cmd, "its BASE line", list(base)))
+            for pi in pos_index:
                 for v in text_values:
                     args = list(base)
                     args[pi] = v
@@ -230,6 +228,8 @@ def main():
                 return f"{cmd} {what}: crash text in the output: {CRASH.search(err).group(0)!r}: {last}"
             if rc == 1 and "error" not in err:
                 return f"{cmd} {what}: status 1 without an error message: {last!r}"
+            if what == "its BASE line" and "--help)" in err:
+                return f"{cmd}: its BASE line in tests/bad_input_test.py does not parse: {last}"
             return None
 
         with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:

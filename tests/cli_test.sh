@@ -3,10 +3,7 @@
 # answered with a message and exit status 1.
 set -uo pipefail
 BIN="$1"
-OUT="$(mktemp -d)"
-trap 'rm -rf "$OUT"' EXIT
-fails=0
-fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/shell_support.sh"
 
 # hand info --json: 16 joints, 21 keypoints, 1360 vertices per hand, wrist-middle tip 0.15-0.22 m
 info="$("$BIN" hand info --json)" || fail "hand info exited non-zero"
@@ -365,5 +362,4 @@ else
   expect_error "no grab/ folder" "$BIN" data import grab --root "$OUT/none" --out "$OUT/grabimp"
 fi
 
-if [ "$fails" -gt 0 ]; then echo "$fails CLI check(s) failed"; exit 1; fi
-echo "all CLI checks passed"
+finish cli

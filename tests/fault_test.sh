@@ -14,10 +14,7 @@
 #   tests/fault_test.sh BUILD/hoigpt
 set -uo pipefail
 BIN="$1"
-OUT="$(mktemp -d)"
-trap 'rm -rf "$OUT"' EXIT
-fails=0
-fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/shell_support.sh"
 
 "$BIN" data synth --objects mug,box --train 6 --test 2 --seed 3 --out "$OUT/data" >/dev/null 2>&1 || { echo "FAIL: data synth"; exit 1; }
 TOKBASE="$OUT/tokbase"
@@ -112,8 +109,4 @@ check_trainer lm t2hoi
 err="$(HOIGPT_FAULT="boom" "$BIN" --threads 1 tokenizer train --preset tiny --data "$OUT/data" --out "$OUT/bad" --steps 2 2>&1 >/dev/null)"
 grep -q "HOIGPT_FAULT: 'boom'" <<<"$err" || fail "a malformed HOIGPT_FAULT said '$err'"
 
-if [ "$fails" -gt 0 ]; then
-  echo "$fails fault check(s) failed"
-  exit 1
-fi
-echo "fault checks passed"
+finish faults

@@ -21,10 +21,7 @@ if [ -z "$PY" ]; then
   exit 1
 fi
 
-OUT="$(mktemp -d)"
-trap 'rm -rf "$OUT"' EXIT
-fails=0
-fail() { echo "FAIL: $*"; fails=$((fails + 1)); }
+source "$(dirname "$0")/shell_support.sh"
 
 # ids NAME VOCAB COUNT SEED: a comma-separated list of COUNT ids below VOCAB (deterministic)
 ids() {
@@ -143,8 +140,4 @@ if [ -d "$OUT/relu_tied" ]; then
   expect_error "config.json without d_model" "config.json" "$OUT/no_d_model"
 fi
 
-if [ "$fails" -gt 0 ]; then
-  echo "lm_reference: $fails failure(s)"
-  exit 1
-fi
-echo "lm_reference: all checks passed"
+finish lm_reference

@@ -27,7 +27,8 @@ const std::vector<Spec>& specs() {
     for (std::string item; std::getline(ss, item, ',');) {
       const auto at = item.find('@'), hash = item.find('#');
       const auto bad = [&] {
-        return Error("HOIGPT_FAULT: '" + item + "' is not kill@write#N or nan@TERM#STEP; unset HOIGPT_FAULT to run normally");
+        return Error("HOIGPT_FAULT: '" + item +
+                     "' is not kill@write#N or nan@TERM#STEP; unset HOIGPT_FAULT to run normally");
       };
       if (at == std::string::npos || hash == std::string::npos || hash < at) throw bad();
       Spec s{item.substr(0, at), item.substr(at + 1, hash - at - 1), 0};
