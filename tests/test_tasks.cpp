@@ -262,13 +262,20 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
     auto e = ex.make(ExampleKind::kTextToHoi, s, rng);
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
     EXPECT_EQ(count(e.input, v.open), 0);
+    EXPECT_TRUE(e.given.empty());
     e = ex.make(ExampleKind::kHoiToText, s, rng);
     EXPECT_EQ(e.target, t.text->encode(kCaptions[0]));
     EXPECT_EQ(count(e.input, v.open), 1);
+    EXPECT_TRUE(e.given.empty());
+    // Prediction: the prompt holds the first P windows, the target the whole stream with those
+    // windows (encoded alone) given: fed to the decoder at positions 1 … 3P, not scored.
     e = ex.make(ExampleKind::kPredict, s, rng);
-    EXPECT_EQ(e.target, with_eos(v.stream(s.codes.narrow(0, P, W - P))));
+    EXPECT_EQ(count(e.input, v.open), 1);
+    EXPECT_EQ(e.target, with_eos(v.stream(torch::cat({s.prefix.to(torch::kLong), s.codes.narrow(0, P, W - P)}, 0))));
     EXPECT_EQ(hoi_stream_error(std::vector<int64_t>(e.target.begin(), e.target.end() - 1), v, HoiMode::kHoiOnly, true),
               "");
+    ASSERT_EQ(e.given.size(), e.target.size());
+    for (size_t i = 0; i < e.given.size(); ++i) EXPECT_EQ(e.given[i], i >= 1 && i <= static_cast<size_t>(3 * P)) << i;
     e = ex.make(ExampleKind::kInterpolate, s, rng);
     EXPECT_EQ(count(e.input, v.mask), 3 * (second - first));
     auto target = v.codes(std::vector<int64_t>(e.target.begin(), e.target.end() - 1));
@@ -276,9 +283,18 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
     EXPECT_TRUE(torch::equal(target.narrow(0, second, W - second), s.tail.to(torch::kLong)));
     EXPECT_TRUE(torch::equal(target.narrow(0, first, second - first),
                              s.codes.narrow(0, first, second - first).to(torch::kLong)));
+    ASSERT_EQ(e.given.size(), e.target.size());
+    for (size_t i = 0; i < e.given.size(); ++i) {
+      const int64_t t = (static_cast<int64_t>(i) - 1) / 3;  // the window of stream position i
+      const bool in_window = i >= 1 && i <= static_cast<size_t>(3 * W);
+      EXPECT_EQ(e.given[i], in_window && (t < first || t >= second)) << i;
+    }
     e = ex.make(ExampleKind::kHandGen, s, rng);
     EXPECT_EQ(count(e.input, v.mask), 2 * W);
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
+    ASSERT_EQ(e.given.size(), e.target.size());
+    for (size_t i = 0; i < e.given.size(); ++i)  // the object tokens are given, the hands scored
+      EXPECT_EQ(e.given[i], i >= 1 && i <= static_cast<size_t>(3 * W) && (i - 1) % 3 == 2) << i;
     for (auto k : {ExampleKind::kSpanText, ExampleKind::kSpanHoi, ExampleKind::kSpanPair}) {
       e = ex.make(k, s, rng);
       EXPECT_EQ(e.input.back(), v.eos);

@@ -356,6 +356,48 @@ TEST(TrainLm, TheInputGapRisesWhenTheModelReadsItsInput) {
   EXPECT_GT(gaps.back(), 2 * gaps.front()) << gaps.front() << " -> " << gaps.back();
 }
 
+TEST(TrainLm, GivenPositionsAreFedButNotScored) {
+  // A hand-generation example's object tokens are given: the loss is the mean cross-entropy of
+  // the other positions, with the decoder fed the whole target (computed here from its logits).
+  auto dir = prepared_copy("given");
+  auto model = lm::load_t5((dir / "lm").string());
+  model->eval();
+  auto text = lm::TextTokenizer::load((dir / "lm").string());
+  ExampleMaker maker(text, PromptTemplates::builtin(), {}, kHandCodes, kObjectCodes);
+  std::mt19937_64 rng(3);
+  auto e = maker.make(ExampleKind::kHandGen, train_corpus().sequences[0], rng);
+  const auto other = maker.make(ExampleKind::kTextToHoi, train_corpus().sequences[1], rng);
+  ASSERT_EQ(e.given.size(), e.target.size());
+  const auto T = static_cast<int64_t>(e.target.size());
+  auto ids = torch::tensor(e.input).unsqueeze(0);
+  auto target = torch::tensor(e.target).unsqueeze(0);
+  torch::NoGradGuard ng;
+  auto logp = torch::log_softmax(model->forward(ids, torch::ones_like(ids), lm::shift_right(target, 0, 0))[0], -1);
+  double scored = 0, all = 0;
+  int n = 0;
+  for (int64_t i = 0; i < T; ++i) {
+    const double nll = -logp[i][e.target[static_cast<size_t>(i)]].item<double>();
+    all += nll;
+    if (!e.given[static_cast<size_t>(i)]) {
+      scored += nll;
+      ++n;
+    }
+  }
+  ASSERT_LT(n, T);
+  auto every = e;
+  every.given.clear();
+  // Alone, beside a shorter example of another task (padding), and with every position scored.
+  const auto got = scored_losses(*model, {e, other, every}, 3);
+  ASSERT_EQ(got.size(), 3u);
+  EXPECT_NEAR(got[0], scored / n, 1e-4);
+  EXPECT_NEAR(got[2], all / static_cast<double>(T), 1e-4);
+  EXPECT_GT(std::abs(got[0] - got[2]), 1e-4);
+  EXPECT_NEAR(scored_losses(*model, {e}, 1)[0], got[0], 1e-5);
+  auto bad = e;
+  bad.given.pop_back();
+  EXPECT_NE(message_of([&] { scored_losses(*model, {bad}); }).find("given flags"), std::string::npos);
+}
+
 TEST(TrainLm, TaskBatchesHoldOneTaskEach) {
   // With one log line per step, a line's per-task losses name the tasks of that step's batch.
   auto kinds_per_line = [](const fs::path& dir) {

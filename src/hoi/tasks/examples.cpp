@@ -105,9 +105,24 @@ std::string Mixture::to_json_text() const {
 // ---- the tasks' streams ---------------------------------------------------------------------
 
 torch::Tensor given_codes(Task task, const TaskSequence& s) {
-  const int64_t W = s.windows();
   switch (task) {
     case Task::kPredict: return s.prefix;
+    case Task::kInterpolate:
+    case Task::kHandGen: return fixed_codes(task, s);
+    case Task::kTextToHoi:
+    case Task::kHoiToText: return s.codes;
+  }
+  return s.codes;
+}
+
+torch::Tensor fixed_codes(Task task, const TaskSequence& s) {
+  const int64_t W = s.windows();
+  switch (task) {
+    case Task::kPredict: {
+      const int64_t P = s.prefix.size(0);
+      auto rest = torch::full({W - P, kWindowStreams}, -1, torch::kLong);
+      return torch::cat({s.prefix.to(torch::kLong), rest}, 0);
+    }
     case Task::kInterpolate: {
       const auto [first, second] = interpolation_windows(W);
       auto hidden = torch::full({second - first, kWindowStreams}, -1, torch::kLong);
@@ -119,26 +134,27 @@ torch::Tensor given_codes(Task task, const TaskSequence& s) {
       return g;
     }
     case Task::kTextToHoi:
-    case Task::kHoiToText: return s.codes;
+    case Task::kHoiToText: return torch::full({W, kWindowStreams}, -1, torch::kLong);
   }
-  return s.codes;
+  return torch::full({W, kWindowStreams}, -1, torch::kLong);
 }
 
 torch::Tensor target_codes(Task task, const TaskSequence& s) {
-  const int64_t W = s.windows();
-  switch (task) {
-    case Task::kPredict: {
-      const int64_t P = prediction_windows(W);
-      return s.codes.narrow(0, P, W - P);
+  auto fixed = fixed_codes(task, s);
+  return torch::where(fixed >= 0, fixed, s.codes.to(torch::kLong));
+}
+
+std::vector<uint8_t> given_positions(const torch::Tensor& fixed, size_t target_length) {
+  std::vector<uint8_t> given(target_length, 0);
+  auto f = fixed.to(torch::kLong).contiguous();
+  auto a = f.accessor<int64_t, 2>();
+  for (int64_t t = 0; t < f.size(0); ++t)
+    for (int k = 0; k < kWindowStreams; ++k) {
+      const auto at = static_cast<size_t>(1 + kWindowStreams * t + k);
+      check(at < target_length, "given_positions: window " + std::to_string(t) + " lies past the target");
+      if (a[t][k] >= 0) given[at] = 1;
     }
-    case Task::kInterpolate: {
-      const auto [first, second] = interpolation_windows(W);
-      return torch::cat(
-          {s.head.to(torch::kLong), s.codes.to(torch::kLong).narrow(0, first, second - first), s.tail.to(torch::kLong)},
-          0);
-    }
-    default: return s.codes;
-  }
+  return given;
 }
 
 // ---- examples -------------------------------------------------------------------------------
@@ -194,7 +210,7 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
   auto span = [&](const std::vector<int64_t>& tokens) {
     auto c = span_corrupt(
         tokens, o_.spans, rng, [&](int k) { return text_.extra_id(k); }, text_.extra_ids(), eos);
-    return Example{std::move(c.input), std::move(c.target), kind};
+    return Example{std::move(c.input), std::move(c.target), kind, {}};
   };
   PromptFields f = fields_of(s.info);
   f.caption = caption;
@@ -209,11 +225,11 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
     }
     case ExampleKind::kTextToHoi: {
       const bool length = uniform01(rng) < o_.length_prob;
-      return {prompt(from(length ? "t2hoi_length" : "t2hoi"), f), with_eos(vocab_.stream(s.codes), eos), kind};
+      return {prompt(from(length ? "t2hoi_length" : "t2hoi"), f), with_eos(vocab_.stream(s.codes), eos), kind, {}};
     }
     case ExampleKind::kHoiToText:
       f.motion = hoi_text(s.codes);
-      return {prompt(from("hoi2t"), f), text_.encode(caption, true), kind};
+      return {prompt(from("hoi2t"), f), text_.encode(caption, true), kind, {}};
     case ExampleKind::kPredict:
     case ExampleKind::kInterpolate:
     case ExampleKind::kHandGen: {
@@ -221,7 +237,9 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
                         : kind == ExampleKind::kInterpolate ? Task::kInterpolate
                                                             : Task::kHandGen;
       f.motion = hoi_text(given_codes(task, s));
-      return {prompt(from(task_name(task)), f), with_eos(vocab_.stream(target_codes(task, s)), eos), kind};
+      auto target = with_eos(vocab_.stream(target_codes(task, s)), eos);
+      auto given = given_positions(fixed_codes(task, s), target.size());
+      return {prompt(from(task_name(task)), f), std::move(target), kind, std::move(given)};
     }
   }
   throw Error("unknown example kind");

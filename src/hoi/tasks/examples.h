@@ -52,13 +52,25 @@ struct ExampleOptions {
 struct Example {
   std::vector<int64_t> input, target;  // target ends with eos
   ExampleKind kind = ExampleKind::kTextToHoi;
+  // 1 at the target positions the task fixes (the given windows, forced at generation): the
+  // decoder is fed them but they are never scored. Empty: every position is scored.
+  std::vector<uint8_t> given;
 };
 
-// The stream given to each completion task, as codes [W', 3] (< 0 = <hoi_mask>).
+// The stream given to each completion task in its prompt, as codes [W', 3] (< 0 = <hoi_mask>):
+// the first P windows for predict, every window with the hidden ones masked otherwise.
 torch::Tensor given_codes(Task task, const TaskSequence& s);
-// The whole target stream of a task (codes [W'', 3]): the rest for predict, the whole sequence
-// otherwise, with the given windows of interpolate taken from the input.
+// What a completion task fixes in its output, codes [W, 3] over every window (< 0 = generated):
+// the prefix for predict, the head and tail for interpolate, the object stream for handgen. The
+// output carries these tokens exactly (the decoder is handed them), so a continuation reads the
+// given windows through its own history as well as through the encoder.
+torch::Tensor fixed_codes(Task task, const TaskSequence& s);
+// The whole target stream of a task, codes [W, 3]: the sequence's codes with the fixed windows
+// taken from what the task gives (each given part is encoded from its own frames).
 torch::Tensor target_codes(Task task, const TaskSequence& s);
+// The Example::given flags of a target `with_eos(vocab.stream(target))` whose fixed codes are
+// `fixed` [W, 3]: window t's stream k sits at 1 + 3t + k, after <hoi>.
+std::vector<uint8_t> given_positions(const torch::Tensor& fixed, size_t target_length);
 
 class ExampleMaker {
  public:

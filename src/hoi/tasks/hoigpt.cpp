@@ -61,6 +61,20 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
   return g;
 }
 
+// The constraint row of an output whose every window is generated except the codes >= 0 of
+// `fixed` [W, 3], which it must carry.
+StreamConstraint::Row fixed_row(const torch::Tensor& fixed, const HoiVocab& v) {
+  StreamConstraint::Row row;
+  row.windows = fixed.size(0);
+  row.fixed.assign(static_cast<size_t>(kWindowStreams * row.windows), -1);
+  auto f = fixed.to(torch::kLong).contiguous();
+  auto a = f.accessor<int64_t, 2>();
+  for (int64_t t = 0; t < row.windows; ++t)
+    for (int k = 0; k < kWindowStreams; ++k)
+      if (a[t][k] >= 0) row.fixed[kWindowStreams * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + a[t][k];
+  return row;
+}
+
 // The prompt template: the caller's, else the first seen one of `list`.
 std::string template_of(const ExampleMaker& ex, const TaskOptions& o, const std::string& list) {
   if (!o.templ.empty()) return o.templ;
@@ -362,10 +376,12 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     f.object = examples_->display_name(seq.object);
     f.frames = (given_windows + windows) * fpc;
     f.seconds = f.frames / 20.0;
-    auto gen =
-        generate_codes(examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f), windows, options);
-    auto chunk = tokenizer_->decode(torch::cat({given, gen.front()}, 0), seq.object, (given_windows + windows) * fpc,
-                                    seq.origin, seq.fps);
+    // The output holds the given windows (forced), then the new ones: a prediction's stream.
+    auto fixed = torch::cat({given.to(torch::kLong), torch::full({windows, kWindowStreams}, -1, torch::kLong)}, 0);
+    StreamRequest r{examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f),
+                    fixed_row(fixed, examples_->vocab())};
+    auto gen = generate_streams({r}, options).front();
+    auto chunk = tokenizer_->decode(gen.front(), seq.object, (given_windows + windows) * fpc, seq.origin, seq.fps);
     // Fade the overlap from what exists to the chunk's own reconstruction of it.
     auto old_part = seq.frames.narrow(0, seq.n_frames() - overlap, overlap);
     auto new_part = chunk.frames.narrow(0, 0, overlap);
@@ -423,29 +439,14 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
     check(W <= kMaxWindows, "sequence '" + s->info.id + "' has " + std::to_string(W) +
                                 " windows; a completion handles at most " + std::to_string(kMaxWindows) + " (" +
                                 std::to_string(kMaxWindows * 4 / 20.0) + " s)");
-    auto given = given_codes(task, *s).to(torch::kLong).contiguous();
     PromptFields f = examples_->fields_of(s->info);
-    f.motion = hoi_text(given);
+    f.motion = hoi_text(given_codes(task, *s));
     StreamRequest r;
     r.prompt = examples_->prompt(template_of(*examples_, options, task_name(task)), f);
-    if (task == Task::kPredict) {
-      r.constraint.windows = W - given.size(0);
-    } else {
-      r.constraint.windows = W;
-      auto ga = given.accessor<int64_t, 2>();
-      r.constraint.fixed.assign(static_cast<size_t>(3 * W), -1);
-      for (int64_t t = 0; t < W; ++t)
-        for (int k = 0; k < kWindowStreams; ++k)
-          if (ga[t][k] >= 0)
-            r.constraint.fixed[3 * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + ga[t][k];
-    }
+    r.constraint = fixed_row(fixed_codes(task, *s), v);
     requests.push_back(std::move(r));
   }
-  auto out = generate_streams(requests, options);
-  if (task == Task::kPredict)
-    for (size_t i = 0; i < out.size(); ++i)
-      for (auto& c : out[i]) c = torch::cat({seqs[i]->prefix.to(torch::kLong), c}, 0);
-  return out;
+  return generate_streams(requests, options);
 }
 
 std::vector<data::HoiSequence> HoiGpt::complete(Task task, const data::HoiSequence& seq,

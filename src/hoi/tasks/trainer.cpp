@@ -54,8 +54,9 @@ uint64_t validation_seed(uint64_t seed, ExampleKind kind) {
 struct Batch {
   torch::Tensor ids;     // [B, Ts] inputs, pad 0
   torch::Tensor mask;    // [B, Ts] 1 = token
-  torch::Tensor labels;  // [B, Td] targets, -100 on padding
-  int64_t tokens = 0;    // input and target tokens, padding not counted
+  torch::Tensor targets;  // [B, Td] targets, -100 on padding: what the decoder is fed (shifted right)
+  torch::Tensor labels;   // [B, Td] the targets with -100 also on the given positions: what is scored
+  int64_t tokens = 0;     // input and target tokens, padding not counted
 };
 
 Batch make_batch(const std::vector<const Example*>& examples, torch::Device device) {
@@ -67,8 +68,10 @@ Batch make_batch(const std::vector<const Example*>& examples, torch::Device devi
   }
   auto ids = torch::zeros({B, static_cast<int64_t>(ts)}, torch::kLong);
   auto mask = torch::zeros({B, static_cast<int64_t>(ts)}, torch::kLong);
+  auto targets = torch::full({B, static_cast<int64_t>(td)}, -100, torch::kLong);
   auto labels = torch::full({B, static_cast<int64_t>(td)}, -100, torch::kLong);
-  auto ia = ids.accessor<int64_t, 2>(), ma = mask.accessor<int64_t, 2>(), la = labels.accessor<int64_t, 2>();
+  auto ia = ids.accessor<int64_t, 2>(), ma = mask.accessor<int64_t, 2>(), ta = targets.accessor<int64_t, 2>(),
+       la = labels.accessor<int64_t, 2>();
   Batch b;
   for (int64_t r = 0; r < B; ++r) {
     const auto& e = *examples[static_cast<size_t>(r)];
@@ -76,11 +79,16 @@ Batch make_batch(const std::vector<const Example*>& examples, torch::Device devi
       ia[r][static_cast<int64_t>(i)] = e.input[i];
       ma[r][static_cast<int64_t>(i)] = 1;
     }
-    for (size_t i = 0; i < e.target.size(); ++i) la[r][static_cast<int64_t>(i)] = e.target[i];
+    check(e.given.empty() || e.given.size() == e.target.size(), "an example's given flags do not match its target");
+    for (size_t i = 0; i < e.target.size(); ++i) {
+      ta[r][static_cast<int64_t>(i)] = e.target[i];
+      if (e.given.empty() || !e.given[i]) la[r][static_cast<int64_t>(i)] = e.target[i];
+    }
     b.tokens += static_cast<int64_t>(e.input.size() + e.target.size());
   }
   b.ids = ids.to(device);
   b.mask = mask.to(device);
+  b.targets = targets.to(device);
   b.labels = labels.to(device);
   return b;
 }
@@ -115,7 +123,7 @@ torch::Tensor corrupt_codes(const torch::Tensor& ids, double noise, const HoiVoc
 
 BatchLoss batch_loss(lm::T5ModelImpl& model, const Batch& b, const LossForm& form = {}) {
   const auto& c = model.config();
-  auto decoder_ids = corrupt_codes(lm::shift_right(b.labels, c.decoder_start_token_id, c.pad_token_id),
+  auto decoder_ids = corrupt_codes(lm::shift_right(b.targets, c.decoder_start_token_id, c.pad_token_id),
                                    form.decoder_noise, form.vocab);
   auto logits = model.forward(b.ids, b.mask, decoder_ids);  // [B, Td, V]
   namespace F = torch::nn::functional;
@@ -557,6 +565,22 @@ struct LogInterval {
 };
 
 }  // namespace
+
+std::vector<double> scored_losses(lm::T5ModelImpl& model, const std::vector<Example>& examples, int64_t batch,
+                                  torch::Device device) {
+  check(batch >= 1, "scored_losses: the batch must hold at least one example");
+  torch::NoGradGuard ng;
+  std::vector<double> out;
+  for (size_t from = 0; from < examples.size(); from += static_cast<size_t>(batch)) {
+    std::vector<const Example*> chunk;
+    for (size_t i = from; i < std::min(examples.size(), from + static_cast<size_t>(batch)); ++i)
+      chunk.push_back(&examples[i]);
+    const auto l = batch_loss(model, make_batch(chunk, device));
+    auto s = l.sums.accessor<double, 1>(), n = l.counts.accessor<double, 1>();
+    for (int64_t i = 0; i < l.sums.size(0); ++i) out.push_back(s[i] / std::max(n[i], 1.0));
+  }
+  return out;
+}
 
 LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, const TaskCorpus& val,
                        const LmTrainOptions& o, bool resume) {

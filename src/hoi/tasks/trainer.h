@@ -16,6 +16,10 @@
 #include "hoi/tasks/examples.h"
 #include "hoi/train/run.h"
 
+namespace hoi::lm {
+class T5ModelImpl;
+}
+
 namespace hoi::tasks {
 
 struct LmTrainOptions {
@@ -82,5 +86,11 @@ struct LmTrainResult {
 // count), decoded by out/tokenizer and ranked by eval::r_precision in batches of min(32, N).
 LmTrainResult train_lm(const std::string& out, const TaskCorpus& train, const TaskCorpus& val, const LmTrainOptions& o,
                        bool resume);
+
+// Each example's teacher-forced loss per scored target token, in the model's current mode (eval
+// for what validation averages): the decoder is fed the whole target, Example::given positions included,
+// and the given positions are not scored. Batches of `batch` examples, padded as in training.
+std::vector<double> scored_losses(lm::T5ModelImpl& model, const std::vector<Example>& examples, int64_t batch = 8,
+                                  torch::Device device = torch::kCPU);
 
 }  // namespace hoi::tasks
