@@ -263,10 +263,15 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
     EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
     EXPECT_EQ(count(e.input, v.open), 0);
     EXPECT_TRUE(e.given.empty());
+    // Captioning: the stream (given), then the caption.
     e = ex.make(ExampleKind::kHoiToText, s, rng);
-    EXPECT_EQ(e.target, t.text->encode(kCaptions[0]));
+    auto stream_then_caption = v.stream(s.codes);
+    const auto caption = t.text->encode(kCaptions[0]);
+    stream_then_caption.insert(stream_then_caption.end(), caption.begin(), caption.end());
+    EXPECT_EQ(e.target, stream_then_caption);
     EXPECT_EQ(count(e.input, v.open), 1);
-    EXPECT_TRUE(e.given.empty());
+    ASSERT_EQ(e.given.size(), e.target.size());
+    for (size_t i = 0; i < e.given.size(); ++i) EXPECT_EQ(e.given[i], i < v.stream(s.codes).size()) << i;
     // Prediction: the prompt holds the first P windows, the target the whole stream with those
     // windows (encoded alone) given: fed to the decoder at positions 1 … 3P, not scored.
     e = ex.make(ExampleKind::kPredict, s, rng);
@@ -383,9 +388,26 @@ TEST(HoiGptTasks, ConstraintsHoldOnARandomModel) {
   EXPECT_EQ(seqs[0].n_frames(), 42);
   EXPECT_EQ(seqs[0].object, "box");
   EXPECT_EQ(hoi_stream_error(v.stream(model.tokenizer().encode(seqs[0])), v, HoiMode::kHoiOnly, true), "");
+  // Captions follow the given stream (forced into the decoder), hold no HOI token and at least
+  // one word, greedy, sampled and by beam search.
   auto caps = model.caption(seqs[0]);
   ASSERT_EQ(caps.size(), 1u);
-  EXPECT_EQ(caps[0].find("<hoi"), std::string::npos);  // captions hold no HOI token
+  EXPECT_EQ(caps[0].find("<hoi"), std::string::npos);
+  EXPECT_FALSE(caps[0].empty());
+  TaskOptions sampled;
+  sampled.samples = 2;
+  sampled.do_sample = true;
+  TaskOptions beams;
+  beams.num_beams = 3;
+  for (const auto& o : {sampled, beams}) {
+    auto more = model.caption(seqs[0], o);
+    ASSERT_EQ(more.size(), static_cast<size_t>(o.samples));
+    for (const auto& c : more) {
+      EXPECT_EQ(c.find("<hoi"), std::string::npos);
+      EXPECT_EQ(c.find("hand_"), std::string::npos);
+      EXPECT_FALSE(c.empty());
+    }
+  }
 }
 
 TEST(HoiGptTasks, LongRequestsAreContinuedChunkByChunk) {

@@ -227,9 +227,17 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
       const bool length = uniform01(rng) < o_.length_prob;
       return {prompt(from(length ? "t2hoi_length" : "t2hoi"), f), with_eos(vocab_.stream(s.codes), eos), kind, {}};
     }
-    case ExampleKind::kHoiToText:
+    case ExampleKind::kHoiToText: {
       f.motion = hoi_text(s.codes);
-      return {prompt(from("hoi2t"), f), text_.encode(caption, true), kind, {}};
+      // The caption follows the stream: the decoder is handed the stream (given, not scored) and
+      // reads it through its own history, as it reads the streams it writes.
+      auto target = vocab_.stream(s.codes);
+      std::vector<uint8_t> given(target.size(), 1);
+      const auto words = text_.encode(caption, true);
+      target.insert(target.end(), words.begin(), words.end());
+      given.resize(target.size(), 0);
+      return {prompt(from("hoi2t"), f), std::move(target), kind, std::move(given)};
+    }
     case ExampleKind::kPredict:
     case ExampleKind::kInterpolate:
     case ExampleKind::kHandGen: {

@@ -41,6 +41,32 @@ class TextOnly : public lm::LogitsProcessor {
   HoiVocab v_;
 };
 
+// Forces each row's first tokens to a given prefix (row r belongs to input r / rows_per_input),
+// and forbids eos right after it, so a caption that follows a given stream has a word.
+class ForcedPrefix : public lm::LogitsProcessor {
+ public:
+  ForcedPrefix(std::vector<std::vector<int64_t>> prefixes, int64_t rows_per_input, int64_t eos)
+      : prefixes_(std::move(prefixes)), per_(rows_per_input), eos_(eos) {}
+  void apply(const std::vector<std::vector<int64_t>>& rows, torch::Tensor& scores) const override {
+    for (size_t r = 0; r < rows.size(); ++r) {
+      const auto& prefix = prefixes_.at(r / static_cast<size_t>(per_));
+      const size_t q = rows[r].size();
+      auto s = scores[static_cast<int64_t>(r)];
+      if (q < prefix.size()) {
+        s.fill_(kNegInf);
+        s[prefix[q]] = 0.0;
+      } else if (q == prefix.size()) {
+        s[eos_] = kNegInf;
+      }
+    }
+  }
+
+ private:
+  std::vector<std::vector<int64_t>> prefixes_;
+  int64_t per_;
+  int64_t eos_;
+};
+
 std::string resolve(const std::string& dir, const std::string& path) {
   return fs::path(path).is_absolute() ? path : (fs::path(dir) / path).string();
 }
@@ -409,22 +435,33 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
-  std::vector<std::vector<int64_t>> prompts;
+  const auto& v = examples_->vocab();
+  std::vector<std::vector<int64_t>> prompts, streams;
+  size_t longest = 0;
   for (const TaskSequence* s : seqs) {
     PromptFields f = examples_->fields_of(s->info);
     f.motion = hoi_text(s->codes);
     prompts.push_back(examples_->prompt(template_of(*examples_, options, "hoi2t"), f));
+    // The decoder is handed the stream first; the caption follows it (as in training).
+    streams.push_back(v.stream(s->codes));
+    longest = std::max(longest, streams.back().size());
   }
-  auto g = generation_options(options, options.max_caption_tokens);
+  auto g = generation_options(options, options.max_caption_tokens + static_cast<int>(longest));
   torch::NoGradGuard no_grad;
-  TextOnly text_only(examples_->vocab());
+  TextOnly text_only(v);
   std::vector<const lm::LogitsProcessor*> processors{&text_only};
   std::optional<lm::NoRepeatNGram> no_repeat;
   if (options.no_repeat_ngram > 0) processors.push_back(&no_repeat.emplace(options.no_repeat_ngram));
+  ForcedPrefix forced(streams, g.num_beams > 1 ? g.num_beams : g.num_return_sequences, v.eos);
+  processors.push_back(&forced);  // last: it overrides the masks above while the stream is fed
   auto out = lm::generate(*lm_.ptr(), prompts, g, processors);
   std::vector<std::vector<std::string>> captions(out.size());
   for (size_t i = 0; i < out.size(); ++i)
-    for (const auto& gen : out[i]) captions[i].push_back(text_->decode(gen.ids));
+    for (const auto& gen : out[i]) {
+      check(gen.ids.size() >= streams[i].size(), "caption: the model stopped inside the given stream");
+      captions[i].push_back(
+          text_->decode(std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end())));
+    }
   return captions;
 }
 
