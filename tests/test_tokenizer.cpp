@@ -885,7 +885,13 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
   REQUIRE_WEBXR_ASSETS();
   for (auto v : {Variant::decomposed, Variant::joint}) {
     SearchToy toy(v);
-    auto& [cfg, model, tok, seq, frames, x, points] = toy;
+    auto& cfg = toy.cfg;
+    auto& model = toy.model;
+    auto& tok = toy.tok;
+    auto& seq = toy.seq;
+    auto& frames = toy.frames;
+    auto& x = toy.x;
+    auto& points = toy.points;
     objects::ObjectLibrary lib;
     HandSubset hands[2];
     for (int s = 0; s < 2; ++s)
@@ -961,7 +967,13 @@ TEST(CodeSearch, TokenReachBoundsTheFramesATokenMoves) {
 TEST(CodeSearch, LocalMeasurementChoosesAsTheWholeSequenceDoes) {
   REQUIRE_WEBXR_ASSETS();
   SearchToy toy(Variant::decomposed, 80);
-  auto& [cfg, model, tok, seq, frames, x, points] = toy;
+  auto& cfg = toy.cfg;
+  auto& model = toy.model;
+  auto& tok = toy.tok;
+  auto& seq = toy.seq;
+  auto& frames = toy.frames;
+  auto& x = toy.x;
+  auto& points = toy.points;
   objects::ObjectLibrary lib;
   HandSubset hands[2];
   for (int s = 0; s < 2; ++s)
@@ -986,7 +998,13 @@ TEST(CodeSearch, LocalMeasurementChoosesAsTheWholeSequenceDoes) {
 TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
   REQUIRE_WEBXR_ASSETS();
   SearchToy toy(Variant::decomposed);
-  auto& [cfg, model, tok, seq, frames, x, points] = toy;
+  auto& cfg = toy.cfg;
+  auto& model = toy.model;
+  auto& tok = toy.tok;
+  auto& seq = toy.seq;
+  auto& frames = toy.frames;
+  auto& x = toy.x;
+  auto& points = toy.points;
   objects::ObjectLibrary lib;
   const auto& box = *lib.get("box");
   HandSubset hands[2];
