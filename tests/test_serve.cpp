@@ -38,6 +38,22 @@ TEST(JobQueue, RunsJobsInOrderAndRefusesWhenFull) {
   EXPECT_FALSE(none.submit([] {}).has_value());
 }
 
+TEST(JobQueue, AFinishedJobHasFreedItsSlot) {
+  // A client that sends its next request the moment it has an answer must find the slot free:
+  // the queue releases it before the job's future becomes ready.
+  serve::JobQueue q(1);
+  for (int k = 0; k < 300; ++k) {
+    auto f = q.submit([] {});
+    ASSERT_TRUE(f) << "job " << k << " was refused by the one before it";
+    f->get();
+    EXPECT_EQ(q.pending(), 0u) << "job " << k;
+  }
+  auto failing = q.submit([] { throw std::runtime_error("boom"); });
+  ASSERT_TRUE(failing);
+  EXPECT_THROW(failing->get(), std::runtime_error);
+  EXPECT_EQ(q.pending(), 0u);
+}
+
 namespace {
 
 // A served folder of 12 toy sequences, and a server on a free loopback port.

@@ -17,9 +17,9 @@ JobQueue::~JobQueue() {
 std::optional<std::future<void>> JobQueue::submit(std::function<void()> job) {
   std::lock_guard<std::mutex> lock(mu_);
   if (stopping_ || jobs_.size() + running_ >= capacity_) return std::nullopt;
-  std::packaged_task<void()> task(std::move(job));
-  auto f = task.get_future();
-  jobs_.push_back(std::move(task));
+  Job j{std::move(job), {}};
+  auto f = j.done.get_future();
+  jobs_.push_back(std::move(j));
   cv_.notify_one();
   return f;
 }
@@ -31,18 +31,31 @@ size_t JobQueue::pending() const {
 
 void JobQueue::run() {
   for (;;) {
-    std::packaged_task<void()> task;
+    Job job;
     {
       std::unique_lock<std::mutex> lock(mu_);
       cv_.wait(lock, [this] { return stopping_ || !jobs_.empty(); });
       if (stopping_) return;
-      task = std::move(jobs_.front());
+      job = std::move(jobs_.front());
       jobs_.pop_front();
       ++running_;
     }
-    task();  // an exception goes into the future
-    std::lock_guard<std::mutex> lock(mu_);
-    --running_;
+    std::exception_ptr error;
+    try {
+      job.fn();
+    } catch (...) {
+      error = std::current_exception();
+    }
+    // The slot is free before the waiter hears of the result, so a client that sends its next
+    // request the moment it has the answer is never refused by the job it just received.
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      --running_;
+    }
+    if (error)
+      job.done.set_exception(error);
+    else
+      job.done.set_value();
   }
 }
 

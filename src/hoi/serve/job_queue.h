@@ -29,7 +29,11 @@ class JobQueue {
   size_t capacity_;
   mutable std::mutex mu_;
   std::condition_variable cv_;
-  std::deque<std::packaged_task<void()>> jobs_;
+  struct Job {
+    std::function<void()> fn;
+    std::promise<void> done;
+  };
+  std::deque<Job> jobs_;
   size_t running_ = 0;
   bool stopping_ = false;
   std::thread worker_;
