@@ -97,7 +97,8 @@ StreamConstraint::Row fixed_row(const torch::Tensor& fixed, const HoiVocab& v) {
   auto a = f.accessor<int64_t, 2>();
   for (int64_t t = 0; t < row.windows; ++t)
     for (int k = 0; k < kWindowStreams; ++k)
-      if (a[t][k] >= 0) row.fixed[kWindowStreams * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + a[t][k];
+      if (a[t][k] >= 0)
+        row.fixed[kWindowStreams * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + a[t][k];
   return row;
 }
 
@@ -459,8 +460,8 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   for (size_t i = 0; i < out.size(); ++i)
     for (const auto& gen : out[i]) {
       check(gen.ids.size() >= streams[i].size(), "caption: the model stopped inside the given stream");
-      captions[i].push_back(
-          text_->decode(std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end())));
+      captions[i].push_back(text_->decode(
+          std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end())));
     }
   return captions;
 }

@@ -52,8 +52,8 @@ uint64_t validation_seed(uint64_t seed, ExampleKind kind) {
 
 // A padded batch of examples.
 struct Batch {
-  torch::Tensor ids;     // [B, Ts] inputs, pad 0
-  torch::Tensor mask;    // [B, Ts] 1 = token
+  torch::Tensor ids;      // [B, Ts] inputs, pad 0
+  torch::Tensor mask;     // [B, Ts] 1 = token
   torch::Tensor targets;  // [B, Td] targets, -100 on padding: what the decoder is fed (shifted right)
   torch::Tensor labels;   // [B, Td] the targets with -100 also on the given positions: what is scored
   int64_t tokens = 0;     // input and target tokens, padding not counted
