@@ -176,7 +176,8 @@ TEST(MeshFile, MissingTruncatedAndGarbageFilesNameTheFile) {
   EXPECT_NE(msg.find("face 12 has no vertices"), std::string::npos) << msg;
 
   const std::string junk = (d / "junk.ply").string();
-  write_file(junk, std::string("\x7f\x01garbage\0\xff\xfe not a mesh", 26));
+  static const char kJunk[] = "\x7f\x01garbage\0\xff\xfe not a mesh";  // with a NUL inside
+  write_file(junk, std::string(kJunk, sizeof(kJunk) - 1));
   msg = message_of([&] { hg::read_mesh_file(junk); });
   EXPECT_NE(msg.find(junk), std::string::npos) << msg;
 
