@@ -262,7 +262,7 @@ TEST(ServeWithModel, TasksRunAndAFullQueueAnswers503) {
   std::thread t([&] { server.listen(); });
   auto post = [&](const std::string& path, const json& body) {
     httplib::Client c("127.0.0.1", port);
-    c.set_read_timeout(300, 0);
+    c.set_read_timeout(1200, 0);  // the 30 s generation below takes minutes under the sanitizers
     auto r = c.Post(path.c_str(), body.dump(), "application/json");
     return r ? std::make_pair(r->status, json::parse(r->body, nullptr, false)) : std::make_pair(-1, json());
   };
