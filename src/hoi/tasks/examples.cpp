@@ -23,6 +23,16 @@ std::vector<int64_t> with_eos(std::vector<int64_t> ids, int64_t eos) {
   return ids;
 }
 
+// The Example::given flags of a target that begins with a stream whose fixed part is `fixed`,
+// the stream of the fixed codes: its code tokens are given, its <hoi_mask> ones (free), <hoi> and
+// </hoi> are not.
+std::vector<uint8_t> given_flags(const std::vector<int64_t>& fixed, const HoiVocab& v, size_t target_length) {
+  std::vector<uint8_t> given(target_length, 0);
+  for (size_t i = 0; i < fixed.size() && i < target_length; ++i)
+    given[i] = v.is_hand(fixed[i]) || v.is_object(fixed[i]);
+  return given;
+}
+
 }  // namespace
 
 std::string kind_name(ExampleKind k) { return kKindNames[static_cast<int>(k)]; }
@@ -144,19 +154,6 @@ torch::Tensor target_codes(Task task, const TaskSequence& s) {
   return torch::where(fixed >= 0, fixed, s.codes.to(torch::kLong));
 }
 
-std::vector<uint8_t> given_positions(const torch::Tensor& fixed, size_t target_length) {
-  std::vector<uint8_t> given(target_length, 0);
-  auto f = fixed.to(torch::kLong).contiguous();
-  auto a = f.accessor<int64_t, 2>();
-  for (int64_t t = 0; t < f.size(0); ++t)
-    for (int k = 0; k < kWindowStreams; ++k) {
-      const auto at = static_cast<size_t>(1 + kWindowStreams * t + k);
-      check(at < target_length, "given_positions: window " + std::to_string(t) + " lies past the target");
-      if (a[t][k] >= 0) given[at] = 1;
-    }
-  return given;
-}
-
 // ---- examples -------------------------------------------------------------------------------
 
 ExampleMaker::ExampleMaker(const lm::TextTokenizer& text, PromptTemplates templates, ExampleOptions options,
@@ -246,7 +243,7 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
                                                             : Task::kHandGen;
       f.motion = hoi_text(given_codes(task, s));
       auto target = with_eos(vocab_.stream(target_codes(task, s)), eos);
-      auto given = given_positions(fixed_codes(task, s), target.size());
+      auto given = given_flags(vocab_.stream(fixed_codes(task, s)), vocab_, target.size());
       return {prompt(from(task_name(task)), f), std::move(target), kind, std::move(given)};
     }
   }

@@ -68,9 +68,6 @@ torch::Tensor fixed_codes(Task task, const TaskSequence& s);
 // The whole target stream of a task, codes [W, 3]: the sequence's codes with the fixed windows
 // taken from what the task gives (each given part is encoded from its own frames).
 torch::Tensor target_codes(Task task, const TaskSequence& s);
-// The Example::given flags of a target `with_eos(vocab.stream(target))` whose fixed codes are
-// `fixed` [W, 3]: window t's stream k sits at 1 + 3t + k, after <hoi>.
-std::vector<uint8_t> given_positions(const torch::Tensor& fixed, size_t target_length);
 
 class ExampleMaker {
  public:

@@ -88,17 +88,13 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
 }
 
 // The constraint row of an output whose every window is generated except the codes >= 0 of
-// `fixed` [W, 3], which it must carry.
+// `fixed` [W, 3], which it must carry: the stream of the fixed codes without <hoi> and </hoi>,
+// its <hoi_mask> tokens free.
 StreamConstraint::Row fixed_row(const torch::Tensor& fixed, const HoiVocab& v) {
+  const auto ids = v.stream(fixed);
   StreamConstraint::Row row;
   row.windows = fixed.size(0);
-  row.fixed.assign(static_cast<size_t>(kWindowStreams * row.windows), -1);
-  auto f = fixed.to(torch::kLong).contiguous();
-  auto a = f.accessor<int64_t, 2>();
-  for (int64_t t = 0; t < row.windows; ++t)
-    for (int k = 0; k < kWindowStreams; ++k)
-      if (a[t][k] >= 0)
-        row.fixed[kWindowStreams * t + k] = (k == kObjectStream ? v.object_first : v.hand_first) + a[t][k];
+  for (size_t i = 1; i + 1 < ids.size(); ++i) row.fixed.push_back(ids[i] == v.mask ? -1 : ids[i]);
   return row;
 }
 
