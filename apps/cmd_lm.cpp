@@ -312,24 +312,16 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cb->add_option("--model", bench->options.model_dir, "time this folder instead of the presets");
   cb->add_option("--presets", bench->presets, "random-weight presets to time")->capture_default_str();
   cb->add_option("--batches", bench->batches, "decoding batch sizes")->capture_default_str();
-  cb->add_option("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
-  cb->add_option("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
-  cb->add_option("--input-tokens", bench->options.input_tokens, "encoder input length")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
-  cb->add_option("--train-batch", bench->options.train_batch, "training step: sequences")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
-  cb->add_option("--train-steps", bench->options.train_steps, "training steps timed")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
-  cb->add_option("--gemm", bench->options.gemm_size, "roofline GEMM size")
-      ->check(CLI::Range(1, 100000))
-      ->capture_default_str();
+  // Every size of the bench is a count in [1, 100000].
+  auto count = [&](const char* name, int& value, const char* help) {
+    cb->add_option(name, value, help)->check(CLI::Range(1, 100000))->capture_default_str();
+  };
+  count("--tokens", bench->options.small_tokens, "tokens decoded per run (every preset but base)");
+  count("--base-tokens", bench->options.base_tokens, "tokens decoded per run for base");
+  count("--input-tokens", bench->options.input_tokens, "encoder input length");
+  count("--train-batch", bench->options.train_batch, "training step: sequences");
+  count("--train-steps", bench->options.train_steps, "training steps timed");
+  count("--gemm", bench->options.gemm_size, "roofline GEMM size");
   cb->callback([bench, &g] { g.action = [bench, &g] { return run_bench(*bench, g); }; });
 
   register_lm_text(*lm, g);

@@ -969,8 +969,6 @@ TEST(CodeSearch, LocalMeasurementChoosesAsTheWholeSequenceDoes) {
   SearchToy toy(Variant::decomposed, 80);
   auto& cfg = toy.cfg;
   auto& model = toy.model;
-  auto& tok = toy.tok;
-  auto& seq = toy.seq;
   auto& frames = toy.frames;
   auto& x = toy.x;
   auto& points = toy.points;
