@@ -270,6 +270,10 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("--temperature", ge->options.decode.temperature, "sampling temperature")->capture_default_str();
   cg->add_option("--top-k", ge->options.decode.top_k, "sampling: keep the k most likely tokens (0 = all)")
       ->capture_default_str();
+  cg->add_option("--guidance", ge->options.decode.guidance,
+                 "t2hoi: classifier-free guidance scale against the null prompt (1 = off; needs a model trained "
+                 "with --null-prompt-prob)")
+      ->capture_default_str();
   cg->add_option("--corpus", ge->corpus,
                  "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();

@@ -50,6 +50,13 @@ void add_decoding(CLI::App* c, tasks::TaskOptions& o, bool motion) {
   c->add_option("--template", o.templ, "prompt template (default: the model's first seen template of the task)");
 }
 
+void add_guidance(CLI::App* c, tasks::TaskOptions& o) {
+  c->add_option("--guidance", o.guidance,
+                "classifier-free guidance scale against the null prompt (1 = off; the model must have been "
+                "trained with --null-prompt-prob)")
+      ->capture_default_str();
+}
+
 // ---- corpus ---------------------------------------------------------------------------------
 
 struct CorpusArgs {
@@ -304,6 +311,9 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   ct->add_option("--length-prob", tr->o.examples.length_prob, "share of text->HOI prompts that state the length")
       ->capture_default_str();
+  ct->add_option("--null-prompt-prob", tr->o.examples.null_prompt_prob,
+                 "share of text->HOI examples trained on the null prompt, so that generation can be guided")
+      ->capture_default_str();
   ct->add_option("--noise-density", tr->o.examples.spans.noise_density, "span corruption: masked share of tokens")
       ->capture_default_str();
   ct->add_option("--mean-span", tr->o.examples.spans.mean_span, "span corruption: mean span length")
@@ -343,6 +353,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cg->add_option("--png", ge->png, "filmstrip picture of the results");
   cg->add_option("--glb", ge->glb, "animated glTF of the first result");
   add_decoding(cg, ge->o, true);
+  add_guidance(cg, ge->o);
   cg->callback([ge, &g] { g.action = [ge, &g] { return run_generate(*ge, g); }; });
 
   auto ca = std::make_shared<SequenceArgs>();

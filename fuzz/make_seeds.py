@@ -181,6 +181,9 @@ def main():
     j._shape, j.maxprint = (16, V), 50
     m["J_regressor"] = j
     out("mano_pickle", "valid_tiny.pkl", pickle.dumps(m, protocol=2))
+    # Column pointers that run past the data before they decrease (an overflow CI's fuzzing found).
+    j.indptr = np.array([0, V + 1000] + list(range(2, V + 1)), np.int32)
+    out("mano_pickle", "crash_indptr_past_data.pkl", pickle.dumps(m, protocol=2))
 
     out("mesh_obj", "valid_tetrahedron.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
     out("mesh_json", "valid_triangle.json", json.dumps({"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "cells": [[0, 1, 2]]}))

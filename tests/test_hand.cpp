@@ -476,6 +476,8 @@ TEST(ManoHand, ConvertsManoPicklesWithoutRunningThem) {
       "j._shape = J.shape; j.maxprint = 50; m['J_regressor'] = j; m['bs_style'] = 'lbs'\n"
       "pickle.dump(m, open(out, 'wb'), protocol=proto)\n"
       "if proto == 2:\n"
+      "    bad = list(ptr); bad[1] = len(idx) + 1000; j.indptr = np.array(bad, np.int32)\n"
+      "    pickle.dump(m, open(d + '/badptr.pkl', 'wb'), protocol=2); j.indptr = np.array(ptr, np.int32)\n"
       "    Evil = module('evil', 'Thing'); e = Evil(); e.x = 1; m['J_regressor'] = e\n"
       "    pickle.dump(m, open(d + '/evil.pkl', 'wb'), protocol=2)\n";
   hoi::write_file_atomic((dir / "make.py").string(), script);
@@ -497,6 +499,11 @@ TEST(ManoHand, ConvertsManoPicklesWithoutRunningThem) {
   const auto msg = error_of([&] { convert_mano_pickle((dir / "evil.pkl").string(), (dir / "out_evil").string()); });
   EXPECT_NE(msg.find("refuses the global 'evil.Thing'"), std::string::npos) << msg;
   EXPECT_FALSE(std::filesystem::exists(dir / "out_evil" / "MANO_RIGHT.safetensors"));
+  // A sparse matrix whose column pointers run past its data is refused before anything is read there.
+  const auto ptr_msg = error_of([&] { convert_mano_pickle((dir / "badptr.pkl").string(), (dir / "out_bad").string()); });
+  EXPECT_NE(ptr_msg.find("J_regressor"), std::string::npos) << ptr_msg;
+  EXPECT_NE(ptr_msg.find("runs past its data"), std::string::npos) << ptr_msg;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out_bad" / "MANO_RIGHT.safetensors"));
   // The same pickle without the record classes asked for is refused too.
   const auto plain = error_of([&] { hoi::io::load_pickle((dir / "MANO_RIGHT_2.pkl").string()); });
   EXPECT_NE(plain.find("chumpy.ch.Ch"), std::string::npos) << plain;

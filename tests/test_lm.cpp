@@ -160,6 +160,42 @@ TEST(T5Decode, SamplingIsSeededAndRespectsTopK) {
   EXPECT_NE(a[0][0].ids, a[0][1].ids);  // hot sampling over 128 tokens: distinct draws
 }
 
+// Classifier-free guidance: scale 0 is decoding from the unconditional prompt alone, scale 1 is
+// plain decoding, and at any scale every greedy token is the argmax of log p_u + s (log p - log p_u)
+// recomputed from two independent forward passes; cached and uncached guided decoding agree.
+TEST(T5Decode, GuidanceMixesTheTwoPromptsLogProbabilities) {
+  auto m = random_model(tiny(), 6);
+  const std::vector<int64_t> cond = {4, 5, 6, 7}, uncond = {1};
+  GenerationOptions plain;
+  plain.max_new_tokens = plain.min_new_tokens = 10;
+  GenerationOptions o = plain;
+  o.unconditional = uncond;
+  o.guidance = 0.0;
+  EXPECT_EQ(generate(*m, {cond}, o)[0][0].ids, generate(*m, {uncond}, plain)[0][0].ids);
+  o.guidance = 1.0;
+  EXPECT_EQ(generate(*m, {cond}, o)[0][0].ids, generate(*m, {cond}, plain)[0][0].ids);
+  o.guidance = 3.0;
+  auto guided = generate(*m, {cond, {9, 10}}, o);
+  EXPECT_NE(guided[0][0].ids, generate(*m, {cond}, plain)[0][0].ids);  // a random model: the scale shows
+  std::vector<int64_t> dec = {0};
+  for (int64_t tok : guided[0][0].ids) {
+    auto c = torch::log_softmax(logits_of(*m, cond, dec).select(1, -1), -1);
+    auto u = torch::log_softmax(logits_of(*m, uncond, dec).select(1, -1), -1);
+    EXPECT_EQ((u + 3.0 * (c - u)).argmax(-1).item<int64_t>(), tok) << "step " << dec.size();
+    dec.push_back(tok);
+  }
+  o.use_cache = false;
+  auto uncached = generate(*m, {cond, {9, 10}}, o);
+  for (size_t i = 0; i < 2; ++i) EXPECT_EQ(uncached[i][0].ids, guided[i][0].ids) << "input " << i;
+  // Sampled rows are guided too: top-1 sampling is the guided greedy answer.
+  o.use_cache = true;
+  o.do_sample = true;
+  o.top_k = 1;
+  o.num_return_sequences = 2;
+  auto sampled = generate(*m, {cond}, o);
+  for (const auto& g : sampled[0]) EXPECT_EQ(g.ids, guided[0][0].ids);
+}
+
 namespace {
 HoiVocab toy_vocab() {
   HoiVocab v;
@@ -371,6 +407,15 @@ TEST(T5Decode, BadInputsAreClearErrors) {
   EXPECT_NE(message_of([&] { generate(*m, {{4, 999}}, o); }).find("999"), std::string::npos);
   o.num_return_sequences = 2;
   EXPECT_NE(message_of([&] { generate(*m, {{4}}, o); }).find("--num-return-sequences"), std::string::npos);
+  o.num_return_sequences = 1;
+  o.guidance = 2.0;  // guidance without the unconditional prompt, or with beams
+  EXPECT_NE(message_of([&] { generate(*m, {{4}}, o); }).find("--null-prompt-prob"), std::string::npos);
+  o.unconditional = {1};
+  o.num_beams = 2;
+  EXPECT_NE(message_of([&] { generate(*m, {{4}}, o); }).find("--guidance"), std::string::npos);
+  o.num_beams = 1;
+  o.guidance = std::nan("");
+  EXPECT_NE(message_of([&] { generate(*m, {{4}}, o); }).find("--guidance"), std::string::npos);
 }
 
 TEST(T5Model, ResizeKeepsOldTokens) {

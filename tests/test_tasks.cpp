@@ -316,6 +316,25 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
   const auto seen = ex.templates_of("hoi2t"), unseen = hx.templates_of("hoi2t");
   for (const auto& u : unseen) EXPECT_EQ(std::count(seen.begin(), seen.end(), u), 0);
   EXPECT_EQ(unseen.size() * 5, PromptTemplates::builtin().all("hoi2t").size() / 5 * 5);
+  // With null_prompt_prob the text -> HOI prompt is sometimes the null prompt (the empty text),
+  // the target unchanged; with it 0 no prompt is empty.
+  ExampleOptions nulls;
+  nulls.null_prompt_prob = 0.5;
+  ExampleMaker nx(*t.text, PromptTemplates::builtin(), nulls, mc.hand_codes, mc.object_codes);
+  EXPECT_EQ(nx.null_prompt(), std::vector<int64_t>{v.eos});
+  int null_prompts = 0;
+  for (int rep = 0; rep < 200; ++rep) {
+    auto e = nx.make(ExampleKind::kTextToHoi, s, rng);
+    EXPECT_EQ(e.target, with_eos(v.stream(s.codes)));
+    null_prompts += e.input == nx.null_prompt();
+    EXPECT_NE(ex.make(ExampleKind::kTextToHoi, s, rng).input, ex.null_prompt());
+  }
+  EXPECT_GT(null_prompts, 70);
+  EXPECT_LT(null_prompts, 130);
+  nulls.null_prompt_prob = 1.5;
+  EXPECT_NE(message_of([&] { ExampleMaker(*t.text, PromptTemplates::builtin(), nulls, mc.hand_codes, mc.object_codes); })
+                .find("null_prompt_prob"),
+            std::string::npos);
   // A text tokenizer of other code counts is refused.
   EXPECT_NE(message_of([&] {
               ExampleMaker(*t.text, PromptTemplates::builtin(), {}, mc.hand_codes + 1, mc.object_codes);
@@ -383,6 +402,12 @@ TEST(HoiGptTasks, ConstraintsHoldOnARandomModel) {
   T2HoiRequest r;
   r.text = "Grab the box with your left hand.";
   r.seconds = 2.1;
+  TaskOptions guided;  // guided against the null prompt, sampled twice: the same grammar and length
+  guided.guidance = 2.5;
+  guided.samples = 2;
+  auto guided_seqs = model.generate(r, guided);
+  ASSERT_EQ(guided_seqs.size(), 2u);
+  for (const auto& g : guided_seqs) EXPECT_EQ(g.n_frames(), 42);
   auto seqs = model.generate(r);
   ASSERT_EQ(seqs.size(), 1u);
   EXPECT_EQ(seqs[0].n_frames(), 42);
@@ -488,6 +513,14 @@ TEST(HoiGptTasks, BadRequestsAreClearErrors) {
   r.seconds = 0;
   r.object = "spaceship";
   EXPECT_NE(message_of([&] { model.generate(r); }).find("not in the object library"), std::string::npos);
+  // Guidance is for text -> HOI only.
+  TaskOptions guided;
+  guided.guidance = 2.0;
+  auto s = task_sequence(model.tokenizer(), 40, 0.1);
+  EXPECT_NE(message_of([&] { model.caption_codes({&s}, guided); }).find("--guidance applies to text -> HOI only"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { model.complete_codes(Task::kPredict, {&s}, guided); }).find("--guidance"),
+            std::string::npos);
 }
 
 // ---- model folders --------------------------------------------------------------------------

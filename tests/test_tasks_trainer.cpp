@@ -544,6 +544,8 @@ TEST(LmTrainOptions, ValidationNamesTheFlag) {
   EXPECT_NE(bad([](LmTrainOptions& o) { o.save_every = 0; }).find("--save-every"), std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.val_examples = -1; }).find("--val-examples"), std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.length_prob = 2; }).find("--length-prob"), std::string::npos);
+  EXPECT_NE(bad([](LmTrainOptions& o) { o.examples.null_prompt_prob = -0.1; }).find("--null-prompt-prob"),
+            std::string::npos);
   EXPECT_NE(bad([](LmTrainOptions& o) {
               o.mixture.weights = {{ExampleKind::kTextToHoi, 0}};
             }).find("--mixture"),
@@ -562,12 +564,14 @@ TEST(LmTrainOptions, JsonRoundTrip) {
   o.seed = 12;
   o.examples.held_out_templates = true;
   o.examples.spans.mean_span = 2.5;
+  o.examples.null_prompt_prob = 0.1;
   o.evaluator = "evaluator";
   o.loss_per = "example";
   o.decoder_noise = 0.25;
   o.task_batches = true;
   auto back = LmTrainOptions::from_json(o.to_json(), "options.json");
   EXPECT_EQ(back.to_json(), o.to_json());
+  EXPECT_DOUBLE_EQ(back.examples.null_prompt_prob, 0.1);
   EXPECT_EQ(back.mixture.to_json_text(), Mixture::pretrain().to_json_text());
   auto msg = message_of([] { LmTrainOptions::from_json({{"steps", 10}, {"bogus", 1}}, "options.json"); });
   EXPECT_NE(msg.find("options.json"), std::string::npos) << msg;

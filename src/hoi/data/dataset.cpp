@@ -111,8 +111,17 @@ std::vector<JsonLine> read_json_lines(const std::string& path, const std::string
   for (size_t line_no = 1; std::getline(in, line); ++line_no) {
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::string where = path + ":" + std::to_string(line_no);
+    // A line nested thousands deep parses, but copying it recurses that deep; none of ours nests past 4.
+    constexpr int kMaxDepth = 32;
+    bool too_deep = false;
+    auto depth_limit = [&](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+      if (depth > kMaxDepth) too_deep = true;
+      return !too_deep;
+    };
     try {
-      out.push_back({where, nlohmann::json::parse(line)});
+      auto j = nlohmann::json::parse(line, depth_limit);
+      if (too_deep) throw Error(where + ": the JSON nests deeper than " + std::to_string(kMaxDepth) + " levels" + fix);
+      out.push_back({where, std::move(j)});
     } catch (const nlohmann::json::exception& e) {
       throw Error(where + ": not valid JSON (" + e.what() + ")" + fix);
     }

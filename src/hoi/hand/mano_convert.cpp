@@ -31,7 +31,7 @@ torch::Tensor densify(const io::PyValue& m, const std::string& where) {
   const auto* shape = m.find("_shape") ? m.find("_shape") : m.find("shape");
   check(shape != nullptr && shape->size() == 2, where + ": the sparse matrix has no 2-d shape");
   const int64_t rows = shape->item(0).as_int(), cols = shape->item(1).as_int();
-  check(rows > 0 && cols > 0 && rows * cols <= (int64_t{1} << 26), where + ": the sparse matrix shape is implausible");
+  check(rows > 0 && cols > 0 && rows <= (int64_t{1} << 26) / cols, where + ": the sparse matrix shape is implausible");
   auto data = m.at("data").tensor().to(torch::kDouble).contiguous();
   auto indices = m.at("indices").tensor().to(torch::kLong).contiguous();
   auto indptr = m.at("indptr").tensor().to(torch::kLong).contiguous();
@@ -46,7 +46,8 @@ torch::Tensor densify(const io::PyValue& m, const std::string& where) {
   auto p = indptr.accessor<int64_t, 1>();
   check(p[0] == 0 && p[major] == data.numel(), where + ": the sparse matrix's indptr does not span its data");
   for (int64_t a = 0; a < major; ++a) {
-    check(p[a] <= p[a + 1], where + ": the sparse matrix's indptr decreases");
+    check(p[a] <= p[a + 1] && p[a + 1] <= data.numel(),
+          where + ": the sparse matrix's indptr decreases or runs past its data");
     for (int64_t k = p[a]; k < p[a + 1]; ++k) {
       check(ix[k] >= 0 && ix[k] < minor, where + ": a sparse index lies outside the matrix");
       (csc ? o[ix[k]][a] : o[a][ix[k]]) += d[k];

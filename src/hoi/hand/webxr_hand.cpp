@@ -6,10 +6,10 @@
 
 #include <tiny_gltf.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstring>
-#include <functional>
 #include <map>
 #include <vector>
 
@@ -78,22 +78,26 @@ std::vector<Affine> world_transforms(const tinygltf::Model& g, const std::string
                 "; the file is not a valid glTF tree");
       parent[static_cast<size_t>(c)] = static_cast<int>(i);
     }
+  // Walked without recursion (a file may chain its nodes arbitrarily deep): the chain of a node's
+  // unfinished ancestors, then their transforms from the top down.
   std::vector<Affine> world(n);
-  std::vector<int> state(n, 0);  // 0 todo, 1 in progress, 2 done
-  std::function<void(size_t)> visit = [&](size_t i) {
-    check(state[i] != 1, path + ": the node graph has a cycle at '" + g.nodes[i].name + "'");
-    if (state[i] == 2) return;
-    state[i] = 1;
-    Affine local = local_transform(g.nodes[i]);
-    if (parent[i] >= 0) {
-      visit(static_cast<size_t>(parent[i]));
-      world[i] = world[static_cast<size_t>(parent[i])] * local;
-    } else {
-      world[i] = local;
+  std::vector<int> state(n, 0);  // 0 todo, 1 on the current chain, 2 done
+  std::vector<size_t> chain;
+  for (size_t start = 0; start < n; ++start) {
+    chain.clear();
+    for (int64_t i = static_cast<int64_t>(start); i >= 0 && state[static_cast<size_t>(i)] != 2; i = parent[static_cast<size_t>(i)]) {
+      check(state[static_cast<size_t>(i)] != 1,
+            path + ": the node graph has a cycle at '" + g.nodes[static_cast<size_t>(i)].name + "'");
+      state[static_cast<size_t>(i)] = 1;
+      chain.push_back(static_cast<size_t>(i));
     }
-    state[i] = 2;
-  };
-  for (size_t i = 0; i < n; ++i) visit(i);
+    for (auto it = chain.rbegin(); it != chain.rend(); ++it) {
+      const size_t i = *it;
+      const Affine local = local_transform(g.nodes[i]);
+      world[i] = parent[i] >= 0 ? world[static_cast<size_t>(parent[i])] * local : local;
+      state[i] = 2;
+    }
+  }
   return world;
 }
 
@@ -124,11 +128,15 @@ std::vector<double> read_accessor(const tinygltf::Model& g, int index, int compo
   check(csize > 0, where + " has an unknown component type " + std::to_string(acc.componentType));
   const int stride = acc.ByteStride(view);
   check(stride > 0, where + " has an invalid byte stride");
-  const size_t begin = view.byteOffset + acc.byteOffset;
+  // Every bound in an order where no sum or product of the file's numbers can wrap: the view lies
+  // in its buffer, the accessor's first element in its view, and the last one too.
   const size_t elem = static_cast<size_t>(csize) * static_cast<size_t>(components);
-  check(acc.count == 0 || (begin + (acc.count - 1) * static_cast<size_t>(stride) + elem <= data.size() &&
-                           acc.byteOffset + (acc.count - 1) * static_cast<size_t>(stride) + elem <= view.byteLength),
-        where + " reads past the end of its buffer; the file is truncated or corrupt");
+  const std::string past = where + " reads past the end of its buffer; the file is truncated or corrupt";
+  check(view.byteOffset <= data.size() && view.byteLength <= data.size() - view.byteOffset, past);
+  check(acc.byteOffset <= view.byteLength, past);
+  const size_t room = view.byteLength - acc.byteOffset;  // bytes of the view from the accessor's start
+  check(acc.count == 0 || (elem <= room && acc.count - 1 <= (room - elem) / static_cast<size_t>(stride)), past);
+  const size_t begin = view.byteOffset + acc.byteOffset;
   std::vector<double> out(acc.count * static_cast<size_t>(components));
   for (size_t i = 0; i < acc.count; ++i) {
     const unsigned char* p = data.data() + begin + i * static_cast<size_t>(stride);
@@ -334,6 +342,37 @@ torch::Tensor read_faces(const tinygltf::Model& g, const tinygltf::Primitive& pr
 
 }  // namespace
 
+namespace {
+
+// The deepest nesting of arrays and objects in a .glb's JSON chunk (strings skipped). tinygltf
+// copies `extras` recursively, so a file nested thousands deep would overflow the stack there.
+size_t glb_json_depth(const std::string& bytes) {
+  if (bytes.size() < 20) return 0;  // too short to hold a chunk: tinygltf refuses it
+  uint32_t length = 0;
+  std::memcpy(&length, bytes.data() + 12, 4);
+  const size_t end = 20 + std::min<size_t>(length, bytes.size() - 20);
+  size_t depth = 0, deepest = 0;
+  bool in_string = false;
+  for (size_t i = 20; i < end; ++i) {
+    const char c = bytes[i];
+    if (in_string) {
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        in_string = false;
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      deepest = std::max(deepest, ++depth);
+    } else if ((c == ']' || c == '}') && depth > 0) {
+      --depth;
+    }
+  }
+  return deepest;
+}
+
+}  // namespace
+
 std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Side side) {
   tinygltf::Model g;
   tinygltf::TinyGLTF loader;
@@ -342,6 +381,11 @@ std::unique_ptr<WebxrHandModel> WebxrHandModel::load(const std::string& path, Si
   check(std::filesystem::is_regular_file(path),
         "hand model '" + path + "' is not a file; give a WebXR hand .glb (run `make setup` to fetch the WebXR hands)");
   const std::string bytes = read_file(path);
+  constexpr size_t kMaxJsonDepth = 64;  // a WebXR hand's JSON nests 5 deep
+  check(glb_json_depth(bytes) <= kMaxJsonDepth, path + ": the glTF JSON nests deeper than " +
+                                                   std::to_string(kMaxJsonDepth) +
+                                                   " levels; the file is corrupt (run `make setup` to fetch the "
+                                                   "WebXR hand again)");
   check(loader.LoadBinaryFromMemory(&g, &err, &warn, reinterpret_cast<const unsigned char*>(bytes.data()),
                                     static_cast<unsigned int>(bytes.size()),
                                     std::filesystem::path(path).parent_path().string()),

@@ -175,7 +175,7 @@ PyValue nest_numpy_elements(const std::vector<int64_t>& shape, bool fortran_orde
                  : prefix * static_cast<uint64_t>(shape[k]);
     lists += prefix;
   }
-  if (lists > (uint64_t(1) << 24))
+  if (lists > (uint64_t(1) << 20))
     fail(source, "an array of shape " + shape_text(shape) + " would be " + std::to_string(lists) + " nested lists");
   std::vector<uint64_t> stride(shape.size(), 1);
   if (fortran_order) {
@@ -245,12 +245,13 @@ NumpyDtype parse_numpy_dtype(const std::string& descr, const std::string& source
 
 PyValue numpy_array_from_bytes(std::string_view data, const NumpyDtype& dtype, const std::vector<int64_t>& shape,
                                bool fortran_order, const std::string& source) {
-  uint64_t count = 1;
+  uint64_t count = 1, extent = 1;  // extent: the product of the sizes other than 0 (the array's strides)
   for (int64_t s : shape) {
     if (s < 0) fail(source, "shape " + shape_text(shape) + " has a negative size");
-    if (s != 0 && count > (uint64_t(1) << 62) / static_cast<uint64_t>(s))
+    if (s != 0 && extent > (uint64_t(1) << 62) / static_cast<uint64_t>(s))
       fail(source, "shape " + shape_text(shape) + " overflows");
     count *= static_cast<uint64_t>(s);
+    extent *= static_cast<uint64_t>(std::max<int64_t>(s, 1));
   }
   const uint64_t itemsize = static_cast<uint64_t>(dtype.itemsize);
   if (itemsize != 0 && count > (uint64_t(1) << 62) / itemsize)

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <set>
 
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
@@ -260,6 +261,7 @@ NpzFile parse_npz(const std::string& b, const std::string& source) {
 
   NpzFile out;
   out.source = source;
+  std::set<uint64_t> offsets;
   uint64_t p = cd_offset;
   for (uint64_t i = 0; i < count; ++i) {
     r.need(p, 46, "a central directory entry");
@@ -281,6 +283,9 @@ NpzFile parse_npz(const std::string& b, const std::string& source) {
       out.other_members.push_back(m.name);
       continue;
     }
+    // Each member's data once: entries that share a local header would inflate it again and again.
+    if (!offsets.insert(m.offset).second)
+      fail(source, "two directory entries point at the same member (at byte " + std::to_string(m.offset) + ")");
     std::string bytes = member_bytes(b, r, m, source);
     out.arrays.emplace_back(m.name.substr(0, m.name.size() - 4), parse_npy(bytes, source + "/" + m.name));
   }

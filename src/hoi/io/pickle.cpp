@@ -581,6 +581,7 @@ PyValue Unpickler::array_from(const PyValue& data, const NumpyDtype& dtype, cons
   std::string latin1;
   if (data.kind() != PyValue::Kind::Bytes) latin1 = raw_bytes(data, "array data");
   const std::string& raw = data.kind() == PyValue::Kind::Bytes ? data.as_bytes() : latin1;
+  if (dtype.itemsize <= 0) fail("an array of dtype " + dtype.text + " has elements of 0 bytes, which hoigpt does not read");
   uint64_t count = 1;
   for (int64_t d : shape) {
     if (d != 0 && count > (uint64_t(1) << 62) / static_cast<uint64_t>(d)) fail("array shape overflows");
@@ -1027,6 +1028,19 @@ PyValue Unpickler::run() {
   }
 }
 
+namespace {
+
+// A value's path for error messages, kept short: every reference to a shared value stores one,
+// so long keys and deep nests must not multiply into gigabytes.
+std::string child_path(const std::string& path, const std::string& sub) {
+  constexpr size_t kLongest = 240;
+  if (path.size() >= kLongest) return path;  // already cut, ends in "..."
+  std::string p = path + (sub.size() > 48 ? sub.substr(0, 44) + "...]" : sub);
+  return p.size() <= kLongest ? p : p.substr(0, kLongest - 3) + "...";
+}
+
+}  // namespace
+
 void Unpickler::resolve(PyValue& v, const std::string& path, int depth) {
   if (depth > kMaxDepth)
     throw Error(path.substr(0, 200) + "...: nests deeper than " + std::to_string(kMaxDepth) +
@@ -1041,7 +1055,7 @@ void Unpickler::resolve(PyValue& v, const std::string& path, int depth) {
       if (st == 2) return;
       st = 1;
       for (size_t i = 0; i < s->items.size(); ++i)
-        resolve(s->items[i], path + "[" + std::to_string(i) + "]", depth + 1);
+        resolve(s->items[i], child_path(path, "[" + std::to_string(i) + "]"), depth + 1);
       visit_[s] = 2;
       return;
     }
@@ -1055,7 +1069,7 @@ void Unpickler::resolve(PyValue& v, const std::string& path, int depth) {
       for (auto& [key, value] : m->entries) {
         std::string sub =
             key.kind() == PyValue::Kind::Str ? "['" + key.as_str() + "']" : "[" + std::to_string(key.as_int()) + "]";
-        resolve(value, path + sub, depth + 1);
+        resolve(value, child_path(path, sub), depth + 1);
       }
       visit_[m] = 2;
       return;

@@ -7,6 +7,7 @@
 
 #include <unistd.h>
 #include <cstdio>
+#include <algorithm>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -157,13 +158,14 @@ SafetensorsFile parse_safetensors(const std::string& bytes, const std::string& s
     const auto& shape_j = entry["shape"];
     if (!shape_j.is_array()) fail(source, ctx + ": shape is not an array");
     std::vector<int64_t> shape;
-    uint64_t numel = 1;
+    uint64_t numel = 1, extent = 1;  // extent: the product of the sizes other than 0 (a tensor's strides)
     for (const auto& d : shape_j) {
       if (!d.is_number_unsigned()) fail(source, ctx + ": shape has a non-integer or negative entry");
       uint64_t v = d.get<uint64_t>();
-      if (v > (uint64_t(1) << 40) || (v != 0 && numel > (uint64_t(1) << 48) / v))
+      if (v > (uint64_t(1) << 40) || (v != 0 && extent > (uint64_t(1) << 48) / v))
         fail(source, ctx + ": shape is implausibly large");
       numel *= v;
+      extent *= std::max<uint64_t>(v, 1);
       shape.push_back(static_cast<int64_t>(v));
     }
     const auto& off = entry["data_offsets"];

@@ -26,6 +26,10 @@ void GenerationOptions::validate() const {
   check(num_beams >= 1, "--num-beams must be at least 1");
   check(num_return_sequences >= 1, "--num-return-sequences must be at least 1");
   check(std::isfinite(length_penalty), "--length-penalty must be finite");
+  check(std::isfinite(guidance) && guidance >= 0, "--guidance must be 0 or more (1 = off)");
+  check(guidance == 1.0 || !unconditional.empty(),
+        "guidance needs the unconditional prompt; this model names none (train it with --null-prompt-prob)");
+  check(guidance == 1.0 || num_beams == 1, "--guidance with --num-beams > 1 is not supported; use one beam");
   check(!(do_sample && num_beams > 1),
         "--sample with --num-beams > 1 is not supported: sample with one beam, or search without --sample");
   if (num_beams > 1)
@@ -372,18 +376,32 @@ std::vector<std::vector<Generation>> generate(T5ModelImpl& model, const std::vec
   const auto device = model.shared->weight.device();
   torch::NoGradGuard no_grad;
   EvalMode eval(model);
-  auto p = prepare(model, inputs);
-  const int64_t B = p.batch;
+  // With guidance the unconditional prompt rides along as one more input; its R decoder rows
+  // follow the R conditioned ones in every step's batch.
+  const bool guided = options.guidance != 1.0;
+  auto all_inputs = inputs;
+  if (guided) all_inputs.push_back(options.unconditional);
+  auto p = prepare(model, all_inputs);
+  const int64_t B = static_cast<int64_t>(inputs.size());
   const int64_t per = options.num_return_sequences, R = B * per;
-  auto mem = p.memory.repeat_interleave(per, 0);
-  auto mm = p.mask.repeat_interleave(per, 0);
+  auto mem = p.memory.narrow(0, 0, B).repeat_interleave(per, 0);
+  auto mm = p.mask.narrow(0, 0, B).repeat_interleave(per, 0);
+  if (guided) {
+    mem = torch::cat({mem, p.memory.narrow(0, B, 1).expand({R, -1, -1})}, 0);
+    mm = torch::cat({mm, p.mask.narrow(0, B, 1).expand({R, -1})}, 0);
+  }
   Stepper step{model, mem, mm, options.use_cache, {}, {}};
   std::vector<std::vector<int64_t>> prefixes(R);
   std::vector<Generation> gens(R);
   std::mt19937_64 rng(options.seed);
   auto last = torch::full({R, 1}, c.decoder_start_token_id, torch::TensorOptions().dtype(torch::kLong).device(device));
   for (int t = 0; t < options.max_new_tokens; ++t) {
-    auto scores = step.logits(last);
+    auto scores = step.logits(guided ? torch::cat({last, last}, 0) : last);
+    if (guided) {
+      auto cond = torch::log_softmax(scores.narrow(0, 0, R), -1);
+      auto uncond = torch::log_softmax(scores.narrow(0, R, R), -1);
+      scores = uncond + options.guidance * (cond - uncond);
+    }
     process(scores, prefixes, options, c.eos_token_id, processors);
     std::vector<int64_t> pick;
     if (options.do_sample) {

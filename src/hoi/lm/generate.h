@@ -27,6 +27,8 @@ struct GenerationOptions {
   int num_return_sequences = 1;  // outputs per input (<= num_beams for beam search)
   bool use_cache = true;         // decoder KV cache (false recomputes the whole prefix every step)
   uint64_t seed = 0;             // sampling
+  double guidance = 1.0;         // != 1: classifier-free guidance, log p_u + guidance · (log p − log p_u)
+  std::vector<int64_t> unconditional;  // guidance: the prompt p_u is conditioned on (the model's null prompt)
   // Throws hoi::Error naming the option when a value is out of range.
   void validate() const;
 };

@@ -153,6 +153,8 @@ TaskCorpus load_task_corpus(const std::string& dir, const std::string& split) {
   c.object_codes = f.meta_int("object_codes", tpath, fix);
   c.frames_per_code = f.meta_int("frames_per_code", tpath, fix);
   c.search_sweeps = static_cast<int>(f.meta_int("search_sweeps", tpath, fix));
+  check(c.frames_per_code >= 1 && c.frames_per_code <= 64,
+        tpath + ": frames_per_code " + std::to_string(c.frames_per_code) + " is implausible" + fix);
   for (auto& line : data::read_info_lines(jpath, {}, "; rebuild the corpus")) {
     TaskSequence s;
     s.info = std::move(line.info);

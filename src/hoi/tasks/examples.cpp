@@ -161,6 +161,7 @@ ExampleMaker::ExampleMaker(const lm::TextTokenizer& text, PromptTemplates templa
     : text_(text), templates_(std::move(templates)), o_(options) {
   o_.spans.validate();
   check(o_.length_prob >= 0 && o_.length_prob <= 1, "length_prob must lie in [0, 1]");
+  check(o_.null_prompt_prob >= 0 && o_.null_prompt_prob <= 1, "null_prompt_prob must lie in [0, 1]");
   auto v = text_.hoi_vocab();
   check(v.has_value(),
         "the LM's text tokenizer has no HOI tokens (<hoi> …); make the model folder with `hoigpt train`, "
@@ -194,6 +195,14 @@ std::vector<int64_t> ExampleMaker::prompt(const std::string& templ, const Prompt
   return text_.encode(PromptTemplates::fill(templ, fields), true);
 }
 
+std::vector<int64_t> ExampleMaker::null_prompt() const { return text_.encode("", true); }
+
+ExampleMaker ExampleMaker::without_null_prompts() const {
+  ExampleMaker m = *this;
+  m.o_.null_prompt_prob = 0;
+  return m;
+}
+
 Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937_64& rng) const {
   check(!s.info.captions.empty(), "sequence '" + s.info.id + "' has no caption");
   const std::string& caption = s.info.captions[pick(s.info.captions.size(), rng)];
@@ -221,6 +230,9 @@ Example ExampleMaker::make(ExampleKind kind, const TaskSequence& s, std::mt19937
       return span(t);
     }
     case ExampleKind::kTextToHoi: {
+      // Drawn only when asked for, so that runs without null prompts draw what they always drew.
+      if (o_.null_prompt_prob > 0 && uniform01(rng) < o_.null_prompt_prob)
+        return {null_prompt(), with_eos(vocab_.stream(s.codes), eos), kind, {}};
       const bool length = uniform01(rng) < o_.length_prob;
       return {prompt(from(length ? "t2hoi_length" : "t2hoi"), f), with_eos(vocab_.stream(s.codes), eos), kind, {}};
     }

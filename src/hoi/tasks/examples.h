@@ -46,6 +46,7 @@ struct Mixture {
 struct ExampleOptions {
   bool held_out_templates = false;  // draw from the held-out fifth of the templates instead of the seen ones
   double length_prob = 0.5;         // t2hoi: share of prompts that state the length
+  double null_prompt_prob = 0;      // t2hoi: share of examples whose prompt is the null prompt (for guidance)
   SpanCorruptionOptions spans;      // stage 1 noise
 };
 
@@ -79,6 +80,11 @@ class ExampleMaker {
   // The prompt of a task from a given template and fields ({motion} filled by the caller with a
   // stream's text form).
   std::vector<int64_t> prompt(const std::string& templ, const PromptFields& fields) const;
+  // The prompt that says nothing (the empty text): what text → HOI is conditioned on when a
+  // model trained with null_prompt_prob > 0 is guided (lm::GenerationOptions::guidance).
+  std::vector<int64_t> null_prompt() const;
+  // A copy that never draws the null prompt: validation measures the prompts users give.
+  ExampleMaker without_null_prompts() const;
   const HoiVocab& vocab() const { return vocab_; }
   const lm::TextTokenizer& text() const { return text_; }
   const PromptTemplates& templates() const { return templates_; }

@@ -84,6 +84,7 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
   g.num_return_sequences = o.samples;
   g.seed = o.seed;
   g.validate();
+  g.guidance = o.guidance;  // checked by lm::generate, once the caller has set the unconditional prompt
   return g;
 }
 
@@ -302,6 +303,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
   }
   const auto& v = examples_->vocab();
   auto g = generation_options(options, static_cast<int>(3 * longest + 3));
+  if (g.guidance != 1.0) g.unconditional = examples_->null_prompt();
   torch::NoGradGuard no_grad;
   lm::HoiGrammar grammar(v, lm_->config().vocab_size, HoiMode::kHoiOnly, g.max_new_tokens);
   StreamConstraint constraint(v, rows, g.num_beams > 1 ? g.num_beams : g.num_return_sequences);
@@ -372,6 +374,7 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
     if (windows > kMaxWindows) {
       TaskOptions one = options;
       one.samples = 1;
+      one.guidance = 1.0;  // the continuation chunks are predictions, conditioned on their given windows
       one.seed = options.seed + 7919 * (k + 1);
       seq = continue_to(seq, frames, one, joins ? &(*joins)[k] : nullptr);
     } else if (frames > 0) {
@@ -432,6 +435,7 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
+  check(options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for captions");
   const auto& v = examples_->vocab();
   std::vector<std::vector<int64_t>> prompts, streams;
   size_t longest = 0;
@@ -466,6 +470,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
                                                                const TaskOptions& options) const {
   check(task == Task::kPredict || task == Task::kInterpolate || task == Task::kHandGen,
         "complete: the task must be predict, interpolate or handgen, not " + task_name(task));
+  check(options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for " + task_name(task));
   const auto& v = examples_->vocab();
   std::vector<StreamRequest> requests;
   for (const TaskSequence* s : seqs) {

@@ -41,6 +41,8 @@ struct TaskOptions {
   std::string templ;            // the prompt template ("" = the first seen template of the task)
   int max_caption_tokens = 64;  // hoi2t: tokens generated at most
   int no_repeat_ngram = 3;      // hoi2t: a caption never repeats a run of this many tokens (0 = off)
+  double guidance = 1.0;        // t2hoi: classifier-free guidance scale against the null prompt (1 = off;
+                                // needs a model trained with --null-prompt-prob)
 };
 
 struct T2HoiRequest {

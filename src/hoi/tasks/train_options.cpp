@@ -49,6 +49,8 @@ void LmTrainOptions::validate() const {
         p + "--weight-decay must be 0 (off) or positive (got " + number_text(weight_decay) + ")");
   check(examples.length_prob >= 0 && examples.length_prob <= 1,
         p + "--length-prob must be between 0 and 1 (got " + number_text(examples.length_prob) + ")");
+  check(examples.null_prompt_prob >= 0 && examples.null_prompt_prob <= 1,
+        p + "--null-prompt-prob must be between 0 and 1 (got " + number_text(examples.null_prompt_prob) + ")");
   check(loss_per == "token" || loss_per == "example",
         p + "--loss-per must be token or example (got '" + loss_per + "')");
   check(decoder_noise >= 0 && decoder_noise < 1,
@@ -85,6 +87,7 @@ nlohmann::json LmTrainOptions::to_json() const {
           {"examples",
            {{"held_out_templates", examples.held_out_templates},
             {"length_prob", examples.length_prob},
+            {"null_prompt_prob", examples.null_prompt_prob},
             {"noise_density", examples.spans.noise_density},
             {"mean_span", examples.spans.mean_span}}},
           {"log_every", log_every},
@@ -168,13 +171,15 @@ LmTrainOptions LmTrainOptions::from_json(const nlohmann::json& j, const std::str
           o.examples.held_out_templates = e->get<bool>();
         } else if (e.key() == "length_prob")
           number(*e, ek, o.examples.length_prob);
+        else if (e.key() == "null_prompt_prob")
+          number(*e, ek, o.examples.null_prompt_prob);
         else if (e.key() == "noise_density")
           number(*e, ek, o.examples.spans.noise_density);
         else if (e.key() == "mean_span")
           number(*e, ek, o.examples.spans.mean_span);
         else
           throw Error(source + ": unknown key '" + ek +
-                      "' (held_out_templates, length_prob, noise_density, mean_span)");
+                      "' (held_out_templates, length_prob, null_prompt_prob, noise_density, mean_span)");
       }
     } else {
       throw Error(source + ": unknown LM training key '" + k + "'");

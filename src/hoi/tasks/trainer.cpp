@@ -614,7 +614,7 @@ LmTrainResult train_lm(const std::string& out_dir, const TaskCorpus& train, cons
   std::vector<ExampleKind> kinds;
   for (const auto& [k, w] : mixture.weights)
     if (w > 0 && std::find(kinds.begin(), kinds.end(), k) == kinds.end()) kinds.push_back(k);
-  const auto val_examples = validation_examples(*prompting.maker, val, kinds, o);
+  const auto val_examples = validation_examples(prompting.maker->without_null_prompts(), val, kinds, o);
   std::optional<RPrecisionCheck> rprecision;  // rank 0 validates; the others wait at the next step
   if (!o.evaluator.empty() && o.val_rprecision > 0 && run.main()) rprecision.emplace(out, train, o.evaluator, o.data);
   int64_t params = 0;

@@ -87,6 +87,9 @@ TokenCorpus load_corpus(const std::string& dir) {
   c.frames_per_code = f.meta_int("frames_per_code", tpath);
   c.hand_codes = f.meta_int("hand_codes", tpath);
   c.object_codes = f.meta_int("object_codes", tpath);
+  if (c.frames_per_code < 1 || c.frames_per_code > 64 || c.streams < 1 || c.streams > 3)
+    throw Error(tpath + ": frames_per_code " + std::to_string(c.frames_per_code) + " or streams " +
+                std::to_string(c.streams) + " is implausible; rebuild the corpus");
   const auto& ids = f.at("ids", tpath);
   const auto& offsets = f.at("offsets", tpath);
   const auto& frames = f.at("n_frames", tpath);
@@ -105,8 +108,11 @@ TokenCorpus load_corpus(const std::string& dir) {
     throw Error(jpath + ": " + std::to_string(c.infos.size()) + " lines, but tokens.safetensors holds " +
                 std::to_string(n) + " sequences");
   auto fa = frames.to(torch::kLong);
+  // Every offset checked before any is used: one past the ids must not reach narrow().
+  for (int64_t i = 0; i < n; ++i)
+    if (oa[i + 1] <= oa[i] || oa[i + 1] > ids.size(0))
+      throw Error(tpath + ": sequence " + std::to_string(i) + " has no windows, or the offsets run past the ids");
   for (int64_t i = 0; i < n; ++i) {
-    if (oa[i + 1] <= oa[i]) throw Error(tpath + ": sequence " + std::to_string(i) + " has no windows");
     if (fa[i].item<int64_t>() > (oa[i + 1] - oa[i]) * c.frames_per_code || fa[i].item<int64_t>() != c.infos[i].n_frames)
       throw Error(tpath + ": sequence '" + c.infos[i].id +
                   "' has a frame count that its windows or its line disagree with");
