@@ -609,6 +609,7 @@ PyValue Unpickler::object_array(const PyValue::Items& items, const std::vector<i
   if (count != items.size())
     fail("object array of " + std::to_string(count) + " elements holds " + std::to_string(items.size()) + " items");
   if (shape.empty()) return items[0];
+  charge(8 * items.size());  // the nested lists copy every item
   try {
     return nest_numpy_elements(
         shape, fortran, [&](uint64_t flat) { return items[flat]; }, source_);
@@ -714,6 +715,7 @@ PyValue Unpickler::call(const PyValue& callable, const PyValue& args) {
       if (a.empty()) return make_list();
       if (a[0].kind() != PyValue::Kind::List && a[0].kind() != PyValue::Kind::Tuple)
         fail("builds a set from a " + std::string(a[0].kind_name()) + ", not a list");
+      charge(8 * a[0].items().size());  // a copy: a memoised list reused N times is N copies
       return make_list(a[0].items());
     }
   }
@@ -728,6 +730,7 @@ void Unpickler::build(PyValue& obj, const PyValue& state) {
     auto merge = [&](const PyValue& d) {
       if (d.is_none()) return;
       if (!d.is_dict()) fail("the state of a " + o.name + " is a " + d.kind_name() + ", not a dict");
+      charge(16 * d.entries().size());
       for (const auto& [key, value] : d.entries()) o.value.set(key, value);
     };
     if (state.kind() == PyValue::Kind::Tuple && state.size() == 2) {
