@@ -272,8 +272,9 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str();
   cg->add_option("--guidance", ge->options.decode.guidance,
                  "t2hoi: classifier-free guidance scale against the null prompt (1 = off; needs a model trained "
-                 "with --null-prompt-prob)")
-      ->capture_default_str();
+                 "with --null-prompt-prob; default: the model folder's \"guidance\", else 1)")
+      ->check(CLI::Range(0.0, 100.0))
+      ->default_str("the model's");
   cg->add_option("--corpus", ge->corpus,
                  "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();

@@ -53,8 +53,9 @@ void add_decoding(CLI::App* c, tasks::TaskOptions& o, bool motion) {
 void add_guidance(CLI::App* c, tasks::TaskOptions& o) {
   c->add_option("--guidance", o.guidance,
                 "classifier-free guidance scale against the null prompt (1 = off; the model must have been "
-                "trained with --null-prompt-prob)")
-      ->capture_default_str();
+                "trained with --null-prompt-prob; default: the model folder's \"guidance\", else 1)")
+      ->check(CLI::Range(0.0, 100.0))
+      ->default_str("the model's");
 }
 
 // ---- corpus ---------------------------------------------------------------------------------

@@ -541,6 +541,23 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not valid JSON"), std::string::npos);
   hoi::write_file_atomic(cfg, R"({"format": "something-else"})");
   EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("not a hoigpt model config"), std::string::npos);
+  // The folder's guidance scale is what a request that leaves it to the model gets.
+  EXPECT_EQ(m.guidance(), 1.0);
+  auto with_guidance = nlohmann::json::parse(good);
+  with_guidance["guidance"] = "strong";
+  hoi::write_file_atomic(cfg, with_guidance.dump());
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("\"guidance\" must be a number"), std::string::npos);
+  with_guidance["guidance"] = 2.5;
+  hoi::write_file_atomic(cfg, with_guidance.dump());
+  auto guided = HoiGpt::load(model_dir.string());
+  EXPECT_EQ(guided.guidance(), 2.5);
+  TaskOptions by_model, explicit_scale, off;
+  explicit_scale.guidance = 2.5;
+  off.guidance = 1.0;
+  const auto prompt = guided.text_prompt("The right hand picks up the box.", "box", 1.4, by_model);
+  const auto a = guided.generate_codes(prompt, 7, by_model).front();
+  EXPECT_TRUE(torch::equal(a, guided.generate_codes(prompt, 7, explicit_scale).front()));
+  EXPECT_TRUE(torch::equal(m.generate_codes(prompt, 7, off).front(), m.generate_codes(prompt, 7, by_model).front()));
   hoi::write_file_atomic(cfg, good);
   // An LM whose text tokenizer holds other code counts than the tokenizer.
   auto other = tiny_text(dir / "other", t.tok->config().model.hand_codes / 2, t.tok->config().model.object_codes);

@@ -84,7 +84,9 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
   g.num_return_sequences = o.samples;
   g.seed = o.seed;
   g.validate();
-  g.guidance = o.guidance;  // checked by lm::generate, once the caller has set the unconditional prompt
+  // Checked by lm::generate once the caller has set the unconditional prompt; the model's own
+  // scale (a negative request) is generate_streams' to resolve.
+  g.guidance = o.guidance < 0 ? 1.0 : o.guidance;
   return g;
 }
 
@@ -280,8 +282,12 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   check(!j.contains("templates") || j["templates"].is_string(), cpath + ": \"templates\" must be a file name");
   const auto tpath = resolve(dir, j.value("templates", std::string("templates.json")));
   auto templates = fs::exists(tpath) ? PromptTemplates::load(tpath) : PromptTemplates::builtin();
+  check(!j.contains("guidance") || (j["guidance"].is_number() && j["guidance"].get<double>() >= 0 &&
+                                     std::isfinite(j["guidance"].get<double>())),
+        cpath + ": \"guidance\" must be a number of 0 or more (1 = off)");
   auto m = from_parts(dir, std::move(tok), std::move(model), std::move(text), std::move(templates));
   m.tokenizer_dir_ = tok_dir;
+  m.guidance_ = j.value("guidance", 1.0);
   return m;
 }
 
@@ -303,6 +309,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
   }
   const auto& v = examples_->vocab();
   auto g = generation_options(options, static_cast<int>(3 * longest + 3));
+  if (options.guidance < 0) g.guidance = guidance_;
   if (g.guidance != 1.0) g.unconditional = examples_->null_prompt();
   torch::NoGradGuard no_grad;
   lm::HoiGrammar grammar(v, lm_->config().vocab_size, HoiMode::kHoiOnly, g.max_new_tokens);
@@ -435,7 +442,7 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
-  check(options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for captions");
+  check(options.guidance < 0 || options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for captions");
   const auto& v = examples_->vocab();
   std::vector<std::vector<int64_t>> prompts, streams;
   size_t longest = 0;
@@ -470,7 +477,10 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
                                                                const TaskOptions& options) const {
   check(task == Task::kPredict || task == Task::kInterpolate || task == Task::kHandGen,
         "complete: the task must be predict, interpolate or handgen, not " + task_name(task));
-  check(options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for " + task_name(task));
+  check(options.guidance < 0 || options.guidance == 1.0,
+        "--guidance applies to text -> HOI only; drop it for " + task_name(task));
+  TaskOptions unguided = options;
+  unguided.guidance = 1.0;
   const auto& v = examples_->vocab();
   std::vector<StreamRequest> requests;
   for (const TaskSequence* s : seqs) {
@@ -485,7 +495,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
     r.constraint = fixed_row(fixed_codes(task, *s), v);
     requests.push_back(std::move(r));
   }
-  return generate_streams(requests, options);
+  return generate_streams(requests, unguided);
 }
 
 std::vector<data::HoiSequence> HoiGpt::complete(Task task, const data::HoiSequence& seq,

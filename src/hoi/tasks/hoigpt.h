@@ -41,8 +41,8 @@ struct TaskOptions {
   std::string templ;            // the prompt template ("" = the first seen template of the task)
   int max_caption_tokens = 64;  // hoi2t: tokens generated at most
   int no_repeat_ngram = 3;      // hoi2t: a caption never repeats a run of this many tokens (0 = off)
-  double guidance = 1.0;        // t2hoi: classifier-free guidance scale against the null prompt (1 = off;
-                                // needs a model trained with --null-prompt-prob)
+  double guidance = -1;         // t2hoi: classifier-free guidance scale against the null prompt (1 = off;
+                                // needs a model trained with --null-prompt-prob); < 0: the model folder's
 };
 
 struct T2HoiRequest {
@@ -124,6 +124,9 @@ class HoiGpt {
   const lm::TextTokenizer& text() const { return *text_; }
   const ExampleMaker& examples() const { return *examples_; }
   const std::vector<ObjectName>& objects() const { return objects_; }
+  // The text → HOI guidance scale used when a request leaves it to the model: config.json's
+  // "guidance" (1, none, when the folder names none).
+  double guidance() const { return guidance_; }
 
   // Text → HOI: `samples` sequences of the object the text names. With `joins`, the first frame
   // of every continuation chunk's cross-fade, per sample (empty for one-chunk sequences).
@@ -165,6 +168,7 @@ class HoiGpt {
                                 std::vector<int64_t>* joins) const;
 
   std::string dir_, tokenizer_dir_;
+  double guidance_ = 1.0;
   std::shared_ptr<tokenizer::Tokenizer> tokenizer_;
   lm::T5Model lm_{nullptr};
   std::shared_ptr<lm::TextTokenizer> text_;
