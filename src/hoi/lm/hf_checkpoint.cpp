@@ -58,7 +58,13 @@ std::map<std::string, std::pair<torch::Tensor, std::string>> read_weights(const 
     std::set<std::string> files;
     for (auto& [name, file] : j["weight_map"].items()) {
       check(file.is_string(), index.string() + ": weight_map['" + name + "'] must be a file name");
-      files.insert(file.get<std::string>());
+      // A shard lies in the folder itself, as Hugging Face writes them: no path may lead elsewhere.
+      const auto f = file.get<std::string>();
+      check(!f.empty() && f.find('/') == std::string::npos && f.find('\\') == std::string::npos && f != "." &&
+                f != "..",
+            index.string() + ": weight_map['" + name + "'] names '" + f +
+                "', not a file of the model folder (a shard's name holds no path)");
+      files.insert(f);
     }
     for (const auto& f : files) {
       const auto p = fs::path(dir) / f;
