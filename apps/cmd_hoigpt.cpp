@@ -248,11 +248,12 @@ int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
 
 struct ExportArgs {
   std::string model, out, dtype = "bfloat16";
+  double guidance = -1;
 };
 
 int run_export(const ExportArgs& a) {
   check(a.dtype == "bfloat16" || a.dtype == "float32", "--dtype '" + a.dtype + "': use bfloat16 or float32");
-  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat);
+  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat, a.guidance);
   std::cout << "export: " << a.model << " -> " << a.out << " (LM weights in " << a.dtype << ")\n";
   return 0;
 }
@@ -340,6 +341,10 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ce->add_option("--model", ex->model, "trained hoigpt model folder")->required();
   ce->add_option("--out", ex->out, "folder to write")->required();
   ce->add_option("--dtype", ex->dtype, "bfloat16 or float32")->capture_default_str();
+  ce->add_option("--guidance", ex->guidance,
+                 "the exported folder's text -> HOI guidance scale (config.json \"guidance\"; default: the source's)")
+      ->check(CLI::Range(0.0, 100.0))
+      ->default_str("the source's");
   ce->callback([ex, &g] { g.action = [ex] { return run_export(*ex); }; });
 
   auto ge = std::make_shared<GenerateArgs>();

@@ -588,7 +588,11 @@ TEST(HoiGptFolder, ExportWritesABfloat16FolderThatLoadsBack) {
             hoi::read_file((model_dir / "tokenizer" / "model.safetensors").string()));
   auto m = HoiGpt::load(out.string());
   EXPECT_EQ(m.examples().vocab().hand_count, t.tok->config().model.hand_codes);
+  EXPECT_EQ(m.guidance(), 1.0);
   EXPECT_FALSE(fs::exists(dir / "shipped.partial"));
+  // A guidance scale given to the export is the folder's.
+  export_model(model_dir.string(), (dir / "guided").string(), torch::kBFloat16, 3.0);
+  EXPECT_EQ(HoiGpt::load((dir / "guided").string()).guidance(), 3.0);
   // Never over an existing folder.
   EXPECT_NE(
       message_of([&] { export_model(model_dir.string(), out.string(), torch::kBFloat16); }).find("already exists"),

@@ -191,7 +191,8 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
   return r;
 }
 
-void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype) {
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance) {
+  check(!std::isnan(guidance) && guidance <= 100, "export: --guidance must lie in [0, 100]");
   auto m = HoiGpt::load(src);  // validates the folder
   check(!fs::exists(dst), dst + " already exists; give a new folder to export to");
   const auto tmp = dst + ".partial";
@@ -212,6 +213,7 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
     const fs::path p = start->get<std::string>();
     if (p.is_absolute()) *start = p.filename().string();
   }
+  if (guidance >= 0) config["guidance"] = guidance;
   HoiGpt::write_config(tmp, m.examples().templates(), config);
   for (const char* f : {"log.jsonl", "loss.png"})
     if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);

@@ -85,7 +85,9 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
 
 // Copies model folder `src` to `dst` for shipping: the LM's weights in `dtype` (bfloat16 halves
 // them), the tokenizer's config and weights, the templates and config; no training state.
-void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype);
+// `guidance` >= 0 sets the folder's text → HOI guidance scale ("guidance" in config.json); < 0
+// keeps the source's.
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance = -1);
 
 // Forces the parts of an HOI-only output a task fixes: the number of windows (then </hoi>), and
 // per stream position a given token. Row r of a batch belongs to input r / rows_per_input.
