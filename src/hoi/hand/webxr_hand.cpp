@@ -85,11 +85,12 @@ std::vector<Affine> world_transforms(const tinygltf::Model& g, const std::string
   std::vector<size_t> chain;
   for (size_t start = 0; start < n; ++start) {
     chain.clear();
-    for (int64_t i = static_cast<int64_t>(start); i >= 0 && state[static_cast<size_t>(i)] != 2; i = parent[static_cast<size_t>(i)]) {
-      check(state[static_cast<size_t>(i)] != 1,
-            path + ": the node graph has a cycle at '" + g.nodes[static_cast<size_t>(i)].name + "'");
-      state[static_cast<size_t>(i)] = 1;
-      chain.push_back(static_cast<size_t>(i));
+    for (int i = static_cast<int>(start); i >= 0; i = parent[static_cast<size_t>(i)]) {
+      const auto u = static_cast<size_t>(i);
+      if (state[u] == 2) break;
+      check(state[u] != 1, path + ": the node graph has a cycle at '" + g.nodes[u].name + "'");
+      state[u] = 1;
+      chain.push_back(u);
     }
     for (auto it = chain.rbegin(); it != chain.rend(); ++it) {
       const size_t i = *it;
@@ -339,10 +340,6 @@ torch::Tensor read_faces(const tinygltf::Model& g, const tinygltf::Primitive& pr
     }
   return faces;
 }
-
-}  // namespace
-
-namespace {
 
 // The deepest nesting of arrays and objects in a .glb's JSON chunk (strings skipped). tinygltf
 // copies `extras` recursively, so a file nested thousands deep would overflow the stack there.

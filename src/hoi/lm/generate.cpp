@@ -379,9 +379,12 @@ std::vector<std::vector<Generation>> generate(T5ModelImpl& model, const std::vec
   // With guidance the unconditional prompt rides along as one more input; its R decoder rows
   // follow the R conditioned ones in every step's batch.
   const bool guided = options.guidance != 1.0;
-  auto all_inputs = inputs;
-  if (guided) all_inputs.push_back(options.unconditional);
-  auto p = prepare(model, all_inputs);
+  std::vector<std::vector<int64_t>> with_unconditional;
+  if (guided) {
+    with_unconditional = inputs;
+    with_unconditional.push_back(options.unconditional);
+  }
+  auto p = prepare(model, guided ? with_unconditional : inputs);
   const int64_t B = static_cast<int64_t>(inputs.size());
   const int64_t per = options.num_return_sequences, R = B * per;
   auto mem = p.memory.narrow(0, 0, B).repeat_interleave(per, 0);

@@ -90,6 +90,12 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
   return g;
 }
 
+// Guidance is text → HOI's: a request of another task may leave the scale to the model or turn
+// it off, nothing else.
+void check_unguided(const TaskOptions& o, const std::string& what) {
+  check(o.guidance < 0 || o.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for " + what);
+}
+
 // The constraint row of an output whose every window is generated except the codes >= 0 of
 // `fixed` [W, 3], which it must carry: the stream of the fixed codes without <hoi> and </hoi>,
 // its <hoi_mask> tokens free.
@@ -444,7 +450,7 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
-  check(options.guidance < 0 || options.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for captions");
+  check_unguided(options, "captions");
   const auto& v = examples_->vocab();
   std::vector<std::vector<int64_t>> prompts, streams;
   size_t longest = 0;
@@ -479,8 +485,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
                                                                const TaskOptions& options) const {
   check(task == Task::kPredict || task == Task::kInterpolate || task == Task::kHandGen,
         "complete: the task must be predict, interpolate or handgen, not " + task_name(task));
-  check(options.guidance < 0 || options.guidance == 1.0,
-        "--guidance applies to text -> HOI only; drop it for " + task_name(task));
+  check_unguided(options, task_name(task));
   TaskOptions unguided = options;
   unguided.guidance = 1.0;
   const auto& v = examples_->vocab();

@@ -160,18 +160,19 @@ void read_section(const nlohmann::json& j, S& s, Each each, const std::string& w
       using T = std::remove_reference_t<decltype(v)>;
       const auto& x = j.at(k);
       if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
-        // nlohmann casts a float such as 1e300 to an int unchecked; whole numbers in range only.
-        const bool fits =
-            x.is_number_unsigned()  ? x.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<T>::max())
-            : x.is_number_integer() ? x.get<int64_t>() >= static_cast<int64_t>(std::numeric_limits<T>::min()) &&
-                                          (x.get<int64_t>() < 0 || static_cast<uint64_t>(x.get<int64_t>()) <=
-                                                                       static_cast<uint64_t>(std::numeric_limits<T>::max()))
-                                    : false;
+        // nlohmann casts a float such as 1e300 to an int unchecked: whole numbers in T's range only.
+        using Limits = std::numeric_limits<T>;
+        bool fits = false;
+        if (x.is_number_unsigned()) {
+          fits = x.get<uint64_t>() <= static_cast<uint64_t>(Limits::max());
+        } else if (x.is_number_integer()) {
+          const int64_t i = x.get<int64_t>();
+          fits = i >= static_cast<int64_t>(Limits::min()) &&
+                 (i < 0 || static_cast<uint64_t>(i) <= static_cast<uint64_t>(Limits::max()));
+        }
         if (!fits) throw Error(where + "." + k + ": must be a whole number of " + std::to_string(sizeof(T) * 8) + " bits");
-        v = x.is_number_unsigned() ? static_cast<T>(x.get<uint64_t>()) : static_cast<T>(x.get<int64_t>());
-      } else {
-        v = x.get<T>();
       }
+      v = x.get<T>();
     } catch (const Error&) {
       throw;
     } catch (const std::exception& e) {
