@@ -275,6 +275,12 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
                  "with --null-prompt-prob; default: the model folder's \"guidance\", else 1)")
       ->check(CLI::Range(0.0, 100.0))
       ->default_str("the model's");
+  cg->add_option("--rerank", ge->options.decode.rerank,
+                 "t2hoi and hoi2t: keep the best of K sampled candidates per output, by the model's own "
+                 "likelihood of the other side (t2hoi: of the caption given the motion, default the model folder's "
+                 "\"rerank\", else 1; hoi2t: of the motion given the caption, default 1 = off)")
+      ->check(CLI::Range(1, tasks::kMaxRerank))
+      ->default_str("the model's");
   cg->add_option("--corpus", ge->corpus,
                  "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();

@@ -56,6 +56,11 @@ void add_guidance(CLI::App* c, tasks::TaskOptions& o) {
                 "trained with --null-prompt-prob; default: the model folder's \"guidance\", else 1)")
       ->check(CLI::Range(0.0, 100.0))
       ->default_str("the model's");
+  c->add_option("--rerank", o.rerank,
+                "keep the best of K sampled candidates per output, by the model's own caption likelihood of the "
+                "sentence (1 = off; default: the model folder's \"rerank\", else 1)")
+      ->check(CLI::Range(1, tasks::kMaxRerank))
+      ->default_str("the model's");
 }
 
 // ---- corpus ---------------------------------------------------------------------------------
@@ -249,11 +254,13 @@ int run_complete(SequenceArgs a, tasks::Task task, const GlobalOptions& g) {
 struct ExportArgs {
   std::string model, out, dtype = "bfloat16";
   double guidance = -1;
+  int rerank = -1;
 };
 
 int run_export(const ExportArgs& a) {
   check(a.dtype == "bfloat16" || a.dtype == "float32", "--dtype '" + a.dtype + "': use bfloat16 or float32");
-  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat, a.guidance);
+  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat, a.guidance,
+                       a.rerank);
   std::cout << "export: " << a.model << " -> " << a.out << " (LM weights in " << a.dtype << ")\n";
   return 0;
 }
@@ -345,6 +352,11 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
                  "the exported folder's text -> HOI guidance scale (config.json \"guidance\"; default: the source's)")
       ->check(CLI::Range(0.0, 100.0))
       ->default_str("the source's");
+  ce->add_option("--rerank", ex->rerank,
+                 "the exported folder's text -> HOI candidates per output (config.json \"rerank\"; default: the "
+                 "source's)")
+      ->check(CLI::Range(1, tasks::kMaxRerank))
+      ->default_str("the source's");
   ce->callback([ex, &g] { g.action = [ex] { return run_export(*ex); }; });
 
   auto ge = std::make_shared<GenerateArgs>();
@@ -368,6 +380,11 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   cc2->add_option("--data", ca->data, "dataset folder")->required();
   cc2->add_option("id", ca->id, "sequence id")->required();
   add_decoding(cc2, ca->o, false);
+  cc2->add_option("--rerank", ca->o.rerank,
+                  "keep the best of K sampled captions, by the model's own likelihood of the motion given each (1 = "
+                  "off)")
+      ->check(CLI::Range(1, tasks::kMaxRerank))
+      ->default_str("1");
   cc2->callback([ca, &g] { g.action = [ca, &g] { return run_caption(*ca, g); }; });
 
   auto co = std::make_shared<SequenceArgs>();

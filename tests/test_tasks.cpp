@@ -435,6 +435,117 @@ TEST(HoiGptTasks, ConstraintsHoldOnARandomModel) {
   }
 }
 
+TEST(HoiGptTasks, RerankingKeepsTheCandidateTheCaptionerFindsLikeliest) {
+  const auto dir = temp_dir("rerank");
+  auto model = tiny_model(dir);
+  const std::string sentence = "The right hand picks up the box.";
+  TaskOptions draw;
+  draw.do_sample = true;
+  draw.seed = 5;
+  draw.rerank = 1;
+  draw.samples = 4;
+  const HoiGpt::StreamRequest request{model.text_prompt(sentence, "box", 1.4, draw), {7, {}}, sentence, "box"};
+  const auto candidates = model.generate_streams({request}, draw).front();
+  ASSERT_EQ(candidates.size(), 4u);
+  bool differ = false;  // the choice below is a real one
+  for (const auto& c : candidates) differ = differ || !torch::equal(c, candidates[0]);
+  EXPECT_TRUE(differ);
+  const auto score = model.caption_log_likelihood(candidates, "box", sentence);
+  ASSERT_EQ(score.size(), 4u);
+  for (double x : score) EXPECT_TRUE(std::isfinite(x) && x < 0) << x;
+  // The score is the LM's own teacher-forced loss over stream + caption less that over the stream
+  // alone (the decoder is causal), each times its token count.
+  {
+    const auto& ex = model.examples();
+    PromptFields f;
+    f.object = ex.display_name("box");
+    f.frames = candidates[1].size(0) * model.tokenizer().frames_per_code();
+    f.seconds = f.frames / 20.0;
+    f.motion = hoi_text(candidates[1]);
+    const auto prompt = ex.prompt(ex.templates_of("hoi2t").front(), f);
+    auto labels = ex.vocab().stream(candidates[1]);
+    const auto stream_length = static_cast<int64_t>(labels.size());
+    const auto words = model.text().encode(sentence, true);
+    labels.insert(labels.end(), words.begin(), words.end());
+    auto lab = torch::tensor(labels, torch::kLong).unsqueeze(0);
+    auto ids = torch::tensor(prompt, torch::kLong).unsqueeze(0);
+    torch::NoGradGuard no_grad;
+    const double whole = model.lm().loss(ids, torch::ones_like(ids), lab).item<double>() * lab.size(1);
+    const double stream = model.lm().loss(ids, torch::ones_like(ids), lab.narrow(1, 0, stream_length)).item<double>() *
+                          static_cast<double>(stream_length);
+    EXPECT_NEAR(stream - whole, score[1], 1e-3 * std::abs(score[1]));
+  }
+  // rerank 4: the best of the four the same draw gives; rerank 2 with two samples: the best of each pair.
+  TaskOptions best = draw;
+  best.samples = 1;
+  best.rerank = 4;
+  const auto top = std::max_element(score.begin(), score.end()) - score.begin();
+  const auto one = model.generate_streams({request}, best).front();
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_TRUE(torch::equal(one[0], candidates[static_cast<size_t>(top)]));
+  best.samples = 2;
+  best.rerank = 2;
+  const auto two = model.generate_streams({request}, best).front();
+  ASSERT_EQ(two.size(), 2u);
+  for (int k = 0; k < 2; ++k)
+    EXPECT_TRUE(torch::equal(two[static_cast<size_t>(k)], candidates[2 * k + (score[2 * k + 1] > score[2 * k] ? 1 : 0)]));
+  // A sentence the model generates for: the reranked sequence has the requested length.
+  T2HoiRequest r;
+  r.text = sentence;
+  r.seconds = 1.4;
+  TaskOptions four;
+  four.rerank = 4;
+  auto seqs = model.generate(r, four);
+  ASSERT_EQ(seqs.size(), 1u);
+  EXPECT_EQ(seqs[0].n_frames(), 28);
+  // Reranking is for text -> HOI and sampled candidates only.
+  TaskOptions beams = four;
+  beams.num_beams = 2;
+  EXPECT_NE(message_of([&] { model.generate(r, beams); }).find("cannot be combined with beams"), std::string::npos);
+  auto s = task_sequence(model.tokenizer(), 40, 0.1);
+  EXPECT_NE(message_of([&] { model.complete_codes(Task::kPredict, {&s}, four); }).find("--rerank applies to text -> HOI only"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { model.caption_codes({&s}, beams); }).find("cannot be combined with beams"),
+            std::string::npos);
+  EXPECT_NE(message_of([&] { model.caption_log_likelihood(candidates, "box", " "); }).find("the sentence is empty"),
+            std::string::npos);
+}
+
+TEST(HoiGptTasks, CaptionRerankingKeepsTheCaptionUnderWhichTheMotionIsLikeliest) {
+  const auto dir = temp_dir("caption_rerank");
+  auto model = tiny_model(dir);
+  auto s = task_sequence(model.tokenizer(), 40, 0.1);
+  TaskOptions draw;
+  draw.do_sample = true;
+  draw.seed = 3;
+  draw.samples = 3;
+  const auto candidates = model.caption_codes({&s}, draw).front();
+  ASSERT_EQ(candidates.size(), 3u);
+  EXPECT_FALSE(candidates[0] == candidates[1] && candidates[1] == candidates[2]);  // a real choice
+  const auto score = model.motion_log_likelihood(s.codes, s.info.object, candidates);
+  ASSERT_EQ(score.size(), 3u);
+  // The score is the LM's teacher-forced text -> HOI loss of the stream (eos included) times its length.
+  {
+    const auto& ex = model.examples();
+    PromptFields f;
+    f.caption = candidates[2];
+    f.object = ex.display_name(s.info.object);
+    auto target = ex.vocab().stream(s.codes);
+    target.push_back(ex.vocab().eos);
+    auto ids = torch::tensor(ex.prompt(ex.templates_of("t2hoi").front(), f), torch::kLong).unsqueeze(0);
+    auto lab = torch::tensor(target, torch::kLong).unsqueeze(0);
+    torch::NoGradGuard no_grad;
+    const double loss = model.lm().loss(ids, torch::ones_like(ids), lab).item<double>();
+    EXPECT_NEAR(-loss * static_cast<double>(target.size()), score[2], 1e-3 * std::abs(score[2]));
+  }
+  TaskOptions best = draw;
+  best.samples = 1;
+  best.rerank = 3;
+  const auto one = model.caption_codes({&s}, best).front();
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_EQ(one[0], candidates[static_cast<size_t>(std::max_element(score.begin(), score.end()) - score.begin())]);
+}
+
 TEST(HoiGptTasks, LongRequestsAreContinuedChunkByChunk) {
   const auto dir = temp_dir("long");
   auto model = tiny_model(dir);
@@ -558,6 +669,15 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   const auto a = guided.generate_codes(prompt, 7, by_model).front();
   EXPECT_TRUE(torch::equal(a, guided.generate_codes(prompt, 7, explicit_scale).front()));
   EXPECT_TRUE(torch::equal(m.generate_codes(prompt, 7, off).front(), m.generate_codes(prompt, 7, by_model).front()));
+  // The folder's candidates per output: a whole number from 1.
+  for (const auto bad : {nlohmann::json(0), nlohmann::json(2.5), nlohmann::json("many"), nlohmann::json(1000)}) {
+    auto with_rerank = nlohmann::json::parse(good);
+    with_rerank["rerank"] = bad;
+    hoi::write_file_atomic(cfg, with_rerank.dump());
+    EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("\"rerank\" must be a whole number"),
+              std::string::npos)
+        << bad;
+  }
   hoi::write_file_atomic(cfg, good);
   // An LM whose text tokenizer holds other code counts than the tokenizer.
   auto other = tiny_text(dir / "other", t.tok->config().model.hand_codes / 2, t.tok->config().model.object_codes);
@@ -591,8 +711,10 @@ TEST(HoiGptFolder, ExportWritesABfloat16FolderThatLoadsBack) {
   EXPECT_EQ(m.guidance(), 1.0);
   EXPECT_FALSE(fs::exists(dir / "shipped.partial"));
   // A guidance scale given to the export is the folder's.
-  export_model(model_dir.string(), (dir / "guided").string(), torch::kBFloat16, 3.0);
+  export_model(model_dir.string(), (dir / "guided").string(), torch::kBFloat16, 3.0, 4);
   EXPECT_EQ(HoiGpt::load((dir / "guided").string()).guidance(), 3.0);
+  EXPECT_EQ(HoiGpt::load((dir / "guided").string()).rerank(), 4);
+  EXPECT_EQ(m.rerank(), 1);
   // Never over an existing folder.
   EXPECT_NE(
       message_of([&] { export_model(model_dir.string(), out.string(), torch::kBFloat16); }).find("already exists"),

@@ -94,6 +94,7 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
 // it off, nothing else.
 void check_unguided(const TaskOptions& o, const std::string& what) {
   check(o.guidance < 0 || o.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for " + what);
+  check(o.rerank < 0 || o.rerank == 1, "--rerank applies to text -> HOI only; drop it for " + what);
 }
 
 // The constraint row of an output whose every window is generated except the codes >= 0 of
@@ -197,8 +198,10 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
   return r;
 }
 
-void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance) {
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance,
+                  int rerank) {
   check(!std::isnan(guidance) && guidance <= 100, "export: --guidance must lie in [0, 100]");
+  check(rerank <= kMaxRerank, "export: --rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
   auto m = HoiGpt::load(src);  // validates the folder
   check(!fs::exists(dst), dst + " already exists; give a new folder to export to");
   const auto tmp = dst + ".partial";
@@ -220,6 +223,7 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
     if (p.is_absolute()) *start = p.filename().string();
   }
   if (guidance >= 0) config["guidance"] = guidance;
+  if (rerank >= 1) config["rerank"] = rerank;
   HoiGpt::write_config(tmp, m.examples().templates(), config);
   for (const char* f : {"log.jsonl", "loss.png"})
     if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
@@ -296,6 +300,10 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   auto m = from_parts(dir, std::move(tok), std::move(model), std::move(text), std::move(templates));
   m.tokenizer_dir_ = tok_dir;
   m.guidance_ = j.value("guidance", 1.0);
+  check(!j.contains("rerank") || (j["rerank"].is_number_integer() && j["rerank"].get<int64_t>() >= 1 &&
+                                   j["rerank"].get<int64_t>() <= kMaxRerank),
+        cpath + ": \"rerank\" must be a whole number from 1 (off) to " + std::to_string(kMaxRerank));
+  m.rerank_ = static_cast<int>(j.value("rerank", int64_t{1}));
   return m;
 }
 
@@ -316,7 +324,17 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
     rows.push_back(r.constraint);
   }
   const auto& v = examples_->vocab();
-  auto g = generation_options(options, static_cast<int>(3 * longest + 3));
+  const bool text_requests = !requests.front().sentence.empty();
+  for (const auto& r : requests)
+    check(r.sentence.empty() != text_requests, "generate: text -> HOI requests and completions cannot share a batch");
+  const int rerank = text_requests ? (options.rerank < 0 ? rerank_ : options.rerank) : 1;
+  check(rerank >= 1 && rerank <= kMaxRerank, "--rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
+  check(options.rerank <= 1 || text_requests, "--rerank applies to text -> HOI only");
+  check(rerank == 1 || options.num_beams == 1, "--rerank draws sampled candidates; it cannot be combined with beams");
+  TaskOptions drawn = options;
+  drawn.samples = options.samples * rerank;
+  if (rerank > 1) drawn.do_sample = true;
+  auto g = generation_options(drawn, static_cast<int>(3 * longest + 3));
   if (options.guidance < 0) g.guidance = guidance_;
   if (g.guidance != 1.0) g.unconditional = examples_->null_prompt();
   torch::NoGradGuard no_grad;
@@ -335,12 +353,97 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
       codes[i].push_back(c);
     }
   }
-  return codes;
+  if (rerank == 1) return codes;
+  // Each output is the likeliest-captioned of its `rerank` candidates (drawn consecutively).
+  std::vector<std::vector<torch::Tensor>> best(codes.size());
+  for (size_t i = 0; i < codes.size(); ++i) {
+    const auto score = caption_log_likelihood(codes[i], requests[i].object, requests[i].sentence);
+    for (size_t k0 = 0; k0 < codes[i].size(); k0 += static_cast<size_t>(rerank)) {
+      const auto first = score.begin() + static_cast<std::ptrdiff_t>(k0);
+      const auto top = std::max_element(first, first + rerank) - score.begin();
+      best[i].push_back(codes[i][static_cast<size_t>(top)]);
+    }
+  }
+  return best;
+}
+
+std::vector<double> HoiGpt::target_log_likelihood(const std::vector<std::vector<int64_t>>& prompts,
+                                                  const std::vector<std::vector<int64_t>>& targets,
+                                                  const std::vector<int64_t>& scored_from) const {
+  const int64_t B = static_cast<int64_t>(prompts.size());
+  size_t ts = 0, td = 0;
+  for (int64_t b = 0; b < B; ++b) {
+    ts = std::max(ts, prompts[static_cast<size_t>(b)].size());
+    td = std::max(td, targets[static_cast<size_t>(b)].size());
+  }
+  const auto& cfg = lm_->config();
+  auto ids = torch::full({B, static_cast<int64_t>(ts)}, cfg.pad_token_id, torch::kLong);
+  auto mask = torch::zeros({B, static_cast<int64_t>(ts)}, torch::kLong);
+  auto lab = torch::full({B, static_cast<int64_t>(td)}, int64_t{-100}, torch::kLong);
+  auto scored = torch::zeros({B, static_cast<int64_t>(td)}, torch::kDouble);
+  for (int64_t b = 0; b < B; ++b) {
+    const auto& p = prompts[static_cast<size_t>(b)];
+    const auto& t = targets[static_cast<size_t>(b)];
+    const int64_t from = scored_from[static_cast<size_t>(b)];
+    ids[b].narrow(0, 0, static_cast<int64_t>(p.size())).copy_(torch::tensor(p, torch::kLong));
+    mask[b].narrow(0, 0, static_cast<int64_t>(p.size())).fill_(1);
+    lab[b].narrow(0, 0, static_cast<int64_t>(t.size())).copy_(torch::tensor(t, torch::kLong));
+    scored[b].narrow(0, from, static_cast<int64_t>(t.size()) - from).fill_(1);
+  }
+  torch::NoGradGuard no_grad;
+  const auto device = lm_->shared->weight.device();
+  auto logits = lm_.ptr()->forward(ids.to(device), mask.to(device),
+                                   lm::shift_right(lab, cfg.decoder_start_token_id, cfg.pad_token_id).to(device));
+  auto logp = logits.log_softmax(-1).gather(-1, lab.clamp_min(0).to(device).unsqueeze(-1)).squeeze(-1).cpu();
+  auto sums = (logp.to(torch::kDouble) * scored).sum(1).contiguous();
+  return std::vector<double>(sums.data_ptr<double>(), sums.data_ptr<double>() + B);
+}
+
+std::vector<double> HoiGpt::caption_log_likelihood(const std::vector<torch::Tensor>& codes, const std::string& object,
+                                                   const std::string& sentence) const {
+  check(!codes.empty(), "caption likelihood: no candidates were given");
+  check(sentence.find_first_not_of(" \t\n\r") != std::string::npos, "caption likelihood: the sentence is empty");
+  const auto& v = examples_->vocab();
+  const auto words = text_->encode(sentence, true);  // the caption's tokens, eos last
+  const auto templ = template_of(*examples_, TaskOptions{}, "hoi2t");
+  const int64_t fpc = tokenizer_->frames_per_code();
+  std::vector<std::vector<int64_t>> prompts, targets;
+  std::vector<int64_t> given;
+  for (const auto& c : codes) {
+    PromptFields f;
+    f.object = examples_->display_name(object);
+    f.frames = c.size(0) * fpc;
+    f.seconds = static_cast<double>(f.frames) / 20.0;
+    f.motion = hoi_text(c);
+    prompts.push_back(examples_->prompt(templ, f));
+    auto target = v.stream(c);  // handed to the decoder, not scored
+    given.push_back(static_cast<int64_t>(target.size()));
+    target.insert(target.end(), words.begin(), words.end());
+    targets.push_back(std::move(target));
+  }
+  return target_log_likelihood(prompts, targets, given);
+}
+
+std::vector<double> HoiGpt::motion_log_likelihood(const torch::Tensor& codes, const std::string& object,
+                                                  const std::vector<std::string>& sentences) const {
+  check(!sentences.empty(), "motion likelihood: no sentences were given");
+  const auto templ = template_of(*examples_, TaskOptions{}, "t2hoi");
+  auto target = examples_->vocab().stream(codes);
+  target.push_back(examples_->vocab().eos);  // as the text -> HOI examples end
+  std::vector<std::vector<int64_t>> prompts;
+  for (const auto& sentence : sentences) {
+    PromptFields f;
+    f.caption = sentence;
+    f.object = examples_->display_name(object);
+    prompts.push_back(examples_->prompt(templ, f));
+  }
+  return target_log_likelihood(prompts, std::vector<std::vector<int64_t>>(sentences.size(), target),
+                               std::vector<int64_t>(sentences.size(), 0));
 }
 
 std::vector<torch::Tensor> HoiGpt::generate_codes(const std::vector<int64_t>& prompt, int64_t windows,
                                                   const TaskOptions& options) const {
-  return generate_streams({{prompt, {windows, {}}}}, options).front();
+  return generate_streams({{prompt, {windows, {}}, "", ""}}, options).front();
 }
 
 std::vector<int64_t> HoiGpt::text_prompt(const std::string& text, const std::string& object, double seconds,
@@ -380,8 +483,9 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
     throw Error("--seconds " + std::to_string(request.seconds) + " is shorter than the shortest interaction (" +
                 std::to_string(3 * fpc) + " frames, 0.6 s)");
   const double first_seconds = windows > kMaxWindows ? kMaxWindows * fpc / 20.0 : request.seconds;
-  auto first = generate_codes(text_prompt(request.text, object, first_seconds, options),
-                              windows > kMaxWindows ? kMaxWindows : windows, options);
+  StreamRequest first_request{text_prompt(request.text, object, first_seconds, options),
+                              {windows > kMaxWindows ? kMaxWindows : windows, {}}, request.text, object};
+  auto first = generate_streams({first_request}, options).front();
   std::vector<data::HoiSequence> out;
   if (joins) joins->assign(first.size(), {});
   for (size_t k = 0; k < first.size(); ++k) {
@@ -390,6 +494,7 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
       TaskOptions one = options;
       one.samples = 1;
       one.guidance = 1.0;  // the continuation chunks are predictions, conditioned on their given windows
+      one.rerank = 1;
       one.seed = options.seed + 7919 * (k + 1);
       seq = continue_to(seq, frames, one, joins ? &(*joins)[k] : nullptr);
     } else if (frames > 0) {
@@ -420,7 +525,7 @@ data::HoiSequence HoiGpt::continue_to(data::HoiSequence seq, int64_t frames, Tas
     // The output holds the given windows (forced), then the new ones: a prediction's stream.
     auto fixed = torch::cat({given.to(torch::kLong), torch::full({windows, kWindowStreams}, -1, torch::kLong)}, 0);
     StreamRequest r{examples_->prompt(template_of(*examples_, TaskOptions{}, "predict"), f),
-                    fixed_row(fixed, examples_->vocab())};
+                    fixed_row(fixed, examples_->vocab()), "", ""};
     auto gen = generate_streams({r}, options).front();
     auto chunk = tokenizer_->decode(gen.front(), seq.object, (given_windows + windows) * fpc, seq.origin, seq.fps);
     // Fade the overlap from what exists to the chunk's own reconstruction of it.
@@ -450,7 +555,14 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
-  check_unguided(options, "captions");
+  check(options.guidance < 0 || options.guidance == 1.0,
+        "--guidance applies to text -> HOI only; drop it for captions");
+  const int rerank = options.rerank < 0 ? 1 : options.rerank;
+  check(rerank >= 1 && rerank <= kMaxRerank, "--rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
+  check(rerank == 1 || options.num_beams == 1, "--rerank draws sampled candidates; it cannot be combined with beams");
+  TaskOptions drawn = options;
+  drawn.samples = options.samples * rerank;
+  if (rerank > 1) drawn.do_sample = true;
   const auto& v = examples_->vocab();
   std::vector<std::vector<int64_t>> prompts, streams;
   size_t longest = 0;
@@ -462,7 +574,7 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
     streams.push_back(v.stream(s->codes));
     longest = std::max(longest, streams.back().size());
   }
-  auto g = generation_options(options, options.max_caption_tokens + static_cast<int>(longest));
+  auto g = generation_options(drawn, options.max_caption_tokens + static_cast<int>(longest));
   torch::NoGradGuard no_grad;
   TextOnly text_only(v);
   std::vector<const lm::LogitsProcessor*> processors{&text_only};
@@ -478,7 +590,17 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
       captions[i].push_back(text_->decode(
           std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end())));
     }
-  return captions;
+  if (rerank == 1) return captions;
+  // Each output is the candidate under which the given motion is likeliest (drawn consecutively).
+  std::vector<std::vector<std::string>> best(captions.size());
+  for (size_t i = 0; i < captions.size(); ++i) {
+    const auto score = motion_log_likelihood(seqs[i]->codes, seqs[i]->info.object, captions[i]);
+    for (size_t k0 = 0; k0 < captions[i].size(); k0 += static_cast<size_t>(rerank)) {
+      const auto first = score.begin() + static_cast<std::ptrdiff_t>(k0);
+      best[i].push_back(captions[i][static_cast<size_t>(std::max_element(first, first + rerank) - score.begin())]);
+    }
+  }
+  return best;
 }
 
 std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const std::vector<const TaskSequence*>& seqs,
@@ -488,6 +610,7 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
   check_unguided(options, task_name(task));
   TaskOptions unguided = options;
   unguided.guidance = 1.0;
+  unguided.rerank = 1;
   const auto& v = examples_->vocab();
   std::vector<StreamRequest> requests;
   for (const TaskSequence* s : seqs) {

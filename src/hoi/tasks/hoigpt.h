@@ -43,6 +43,10 @@ struct TaskOptions {
   int no_repeat_ngram = 3;      // hoi2t: a caption never repeats a run of this many tokens (0 = off)
   double guidance = -1;         // t2hoi: classifier-free guidance scale against the null prompt (1 = off;
                                 // needs a model trained with --null-prompt-prob); < 0: the model folder's
+  int rerank = -1;              // each output is the best of this many sampled candidates by the model's own
+                                // likelihood of the other side: t2hoi, of the sentence as the motion's caption
+                                // (< 0: the model folder's); hoi2t, of the motion given the caption (< 0: off);
+                                // 1 = off
 };
 
 struct T2HoiRequest {
@@ -57,6 +61,8 @@ struct T2HoiRequest {
 inline constexpr int64_t kMaxWindows = 49;
 // Longest sequence a request may ask for.
 inline constexpr double kMaxSeconds = 120.0;
+// Most text → HOI candidates an output may be chosen from.
+inline constexpr int kMaxRerank = 64;
 
 // Frames a continuation chunk is cross-faded over (the prediction prompt's 10 windows).
 inline constexpr int64_t kJoinFrames = 40;
@@ -85,9 +91,10 @@ JoinReport measure_joins(const data::HoiSequence& seq, const std::vector<int64_t
 
 // Copies model folder `src` to `dst` for shipping: the LM's weights in `dtype` (bfloat16 halves
 // them), the tokenizer's config and weights, the templates and config; no training state.
-// `guidance` >= 0 sets the folder's text → HOI guidance scale ("guidance" in config.json); < 0
-// keeps the source's.
-void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance = -1);
+// `guidance` >= 0 sets the folder's text → HOI guidance scale ("guidance" in config.json) and
+// `rerank` >= 1 its candidates per output ("rerank"); below those, the source's hold.
+void export_model(const std::string& src, const std::string& dst, torch::ScalarType dtype, double guidance = -1,
+                  int rerank = -1);
 
 // Forces the parts of an HOI-only output a task fixes: the number of windows (then </hoi>), and
 // per stream position a given token. Row r of a batch belongs to input r / rows_per_input.
@@ -129,6 +136,9 @@ class HoiGpt {
   // The text → HOI guidance scale used when a request leaves it to the model: config.json's
   // "guidance" (1, none, when the folder names none).
   double guidance() const { return guidance_; }
+  // The text → HOI candidates per output used when a request leaves it to the model: config.json's
+  // "rerank" (1, none, when the folder names none).
+  int rerank() const { return rerank_; }
 
   // Text → HOI: `samples` sequences of the object the text names. With `joins`, the first frame
   // of every continuation chunk's cross-fade, per sample (empty for one-chunk sequences).
@@ -138,8 +148,12 @@ class HoiGpt {
   struct StreamRequest {
     std::vector<int64_t> prompt;       // input ids (eos-terminated)
     StreamConstraint::Row constraint;  // window count and forced tokens
+    std::string sentence;              // text → HOI: the sentence asked for ("" for the other tasks)
+    std::string object;                // text → HOI: the object's library name
   };
   // Batched, under the grammar and each request's constraint: codes [W, 3] per request and sample.
+  // Text → HOI requests are reranked when the options (or the folder) ask for it: each output is
+  // the candidate, of `rerank` sampled ones, whose caption likelihood of the sentence is highest.
   std::vector<std::vector<torch::Tensor>> generate_streams(const std::vector<StreamRequest>& requests,
                                                            const TaskOptions& options) const;
   // The text → HOI prompt of a sentence (the length stated when seconds > 0).
@@ -148,6 +162,16 @@ class HoiGpt {
   // Token-level: the codes [W, 3] of each sample, for a prompt and a window count (0 = free).
   std::vector<torch::Tensor> generate_codes(const std::vector<int64_t>& prompt, int64_t windows,
                                             const TaskOptions& options) const;
+  // Per candidate codes [W, 3] of `object`: the log-likelihood (natural log, summed over its tokens
+  // and eos) of `sentence` as the caption the model writes for them, under its first seen caption
+  // template, the stream handed to the decoder first as in captioning.
+  std::vector<double> caption_log_likelihood(const std::vector<torch::Tensor>& codes, const std::string& object,
+                                             const std::string& sentence) const;
+  // Per sentence: the log-likelihood (natural log, summed over the stream's tokens and eos) of the
+  // motion `codes` [W, 3] of `object` as the model's text → HOI answer to it, under its first seen
+  // text → HOI template (no length stated).
+  std::vector<double> motion_log_likelihood(const torch::Tensor& codes, const std::string& object,
+                                            const std::vector<std::string>& sentences) const;
   // HOI → text.
   std::vector<std::string> caption(const data::HoiSequence& seq, const TaskOptions& options = {}) const;
   // Captions of encoded sequences, batched: per input, `samples` captions.
@@ -163,6 +187,11 @@ class HoiGpt {
                                                          const TaskOptions& options) const;
 
  private:
+  // Per row: the summed log-likelihood of targets[b] from position scored_from[b] on, the decoder
+  // teacher-forced with the whole target, the encoder reading prompts[b] (one batch).
+  std::vector<double> target_log_likelihood(const std::vector<std::vector<int64_t>>& prompts,
+                                            const std::vector<std::vector<int64_t>>& targets,
+                                            const std::vector<int64_t>& scored_from) const;
   // Continues `seq` to `frames` frames chunk by chunk: each chunk is a prediction given the last
   // frames (encoded alone), cross-faded into the sequence over those frames (their first frames
   // appended to `joins`).
@@ -171,6 +200,7 @@ class HoiGpt {
 
   std::string dir_, tokenizer_dir_;
   double guidance_ = 1.0;
+  int rerank_ = 1;
   std::shared_ptr<tokenizer::Tokenizer> tokenizer_;
   lm::T5Model lm_{nullptr};
   std::shared_ptr<lm::TextTokenizer> text_;

@@ -109,7 +109,7 @@ nlohmann::json eval_generate(const HoiGpt& model, const TaskCorpus& test, const 
       for (const auto* s : batch) {
         PromptFields f = ex.fields_of(s->info);
         f.caption = s->info.captions.empty() ? s->info.object : s->info.captions.front();
-        reqs.push_back({ex.prompt(d.templ, f), {s->windows(), {}}});
+        reqs.push_back({ex.prompt(d.templ, f), {s->windows(), {}}, f.caption, s->info.object});
       }
       codes = model.generate_streams(reqs, d);
     } else {

@@ -356,7 +356,8 @@ class RPrecisionCheck {
       // What `hoigpt generate` asks with the caption and the true length, held to the true window count.
       const double seconds = static_cast<double>(s->info.n_frames) / s->info.fps;
       requests.push_back(
-          {gpt.text_prompt(captions.back(), s->info.object, seconds, TaskOptions{}), {s->windows(), {}}});
+          {gpt.text_prompt(captions.back(), s->info.object, seconds, TaskOptions{}), {s->windows(), {}},
+           captions.back(), s->info.object});
     }
     const auto streams = gpt.generate_streams(requests, TaskOptions{});
     std::vector<torch::Tensor> frames;
