@@ -281,6 +281,9 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
                  "\"rerank\", else 1; hoi2t: of the motion given the caption, default 1 = off)")
       ->check(CLI::Range(1, tasks::kMaxRerank))
       ->default_str("the model's");
+  cg->add_flag("--raw-captions", ge->options.decode.raw_captions,
+               "hoi2t: keep the LM's words as they are (default: a mention of another library object becomes the "
+               "sequence's object)");
   cg->add_option("--corpus", ge->corpus,
                  "LM corpus folder of the test split (default: under DATA/lm-corpus, built when missing)");
   cg->add_option("--workers", ge->workers, "threads for building the corpus")->capture_default_str();

@@ -385,6 +385,9 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
                   "off)")
       ->check(CLI::Range(1, tasks::kMaxRerank))
       ->default_str("1");
+  cc2->add_flag("--raw-captions", ca->o.raw_captions,
+                "print the LM's words as they are (default: a mention of another library object becomes the "
+                "sequence's object)");
   cc2->callback([ca, &g] { g.action = [ca, &g] { return run_caption(*ca, g); }; });
 
   auto co = std::make_shared<SequenceArgs>();

@@ -341,3 +341,21 @@ TEST(ObjectMatch, TwoObjectsAreAnErrorNamingBoth) {
   const auto msg = message_of([] { match_object("Put the mug into the bowl.", names()); });
   EXPECT_TRUE(contains(msg, "'mug'") && contains(msg, "'bowl'") && contains(msg, "--object NAME")) << msg;
 }
+
+TEST(ObjectMatch, ACaptionNamesItsOwnObject) {
+  EXPECT_EQ(name_the_object("The right hand picks the toothbrush up, then turns it around.", "bowl", names()),
+            "The right hand picks the bowl up, then turns it around.");
+  // Several mentions, multi-word names both ways, articles and capitals agree.
+  EXPECT_EQ(name_the_object("A water bottle is lifted; an apple is left alone.", "mug", names()),
+            "A mug is lifted; a mug is left alone.");
+  EXPECT_EQ(name_the_object("Toothbrush in hand, a hand tilts it.", "waterbottle", names()),
+            "Water bottle in hand, a hand tilts it.");
+  EXPECT_EQ(name_the_object("The left hand lifts a cube.", "apple", names()), "The left hand lifts an apple.");
+  // The object's own name, words inside other words and a caption without objects stay as they are.
+  EXPECT_EQ(name_the_object("The left hand lifts the waterbottle.", "waterbottle", names()),
+            "The left hand lifts the waterbottle.");
+  EXPECT_EQ(name_the_object("The cupboard stays shut.", "mug", names()), "The cupboard stays shut.");
+  EXPECT_EQ(name_the_object("Both hands rest.", "mug", names()), "Both hands rest.");
+  EXPECT_NE(message_of([] { name_the_object("the mug", "spaceship", names()); }).find("spaceship"),
+            std::string::npos);
+}

@@ -587,8 +587,10 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   for (size_t i = 0; i < out.size(); ++i)
     for (const auto& gen : out[i]) {
       check(gen.ids.size() >= streams[i].size(), "caption: the model stopped inside the given stream");
-      captions[i].push_back(text_->decode(
-          std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end())));
+      auto text = text_->decode(
+          std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end()));
+      // The object is an input: a caption names it, whatever the LM read into the stream's codes.
+      captions[i].push_back(options.raw_captions ? text : name_the_object(text, seqs[i]->info.object, objects_));
     }
   if (rerank == 1) return captions;
   // Each output is the candidate under which the given motion is likeliest (drawn consecutively).

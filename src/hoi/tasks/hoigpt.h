@@ -40,6 +40,8 @@ struct TaskOptions {
   uint64_t seed = 0;            // sampling seed
   std::string templ;            // the prompt template ("" = the first seen template of the task)
   int max_caption_tokens = 64;  // hoi2t: tokens generated at most
+  bool raw_captions = false;    // hoi2t: keep the LM's words as they are (false: a caption's mention of
+                                // another library object becomes the input's object, name_the_object)
   int no_repeat_ngram = 3;      // hoi2t: a caption never repeats a run of this many tokens (0 = off)
   double guidance = -1;         // t2hoi: classifier-free guidance scale against the null prompt (1 = off;
                                 // needs a model trained with --null-prompt-prob); < 0: the model folder's

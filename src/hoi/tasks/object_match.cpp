@@ -110,6 +110,45 @@ std::optional<std::string> match_object(const std::string& text, const std::vect
   return names[named.front()].name;
 }
 
+std::string name_the_object(const std::string& text, const std::string& object, const std::vector<ObjectName>& names) {
+  const auto own = std::find_if(names.begin(), names.end(), [&](const ObjectName& o) { return o.name == object; });
+  check(own != names.end(), "name_the_object: '" + object + "' is not among the library's objects");
+  const auto words = words_of(text);
+  std::vector<Match> matches;
+  for (size_t o = 0; o < names.size(); ++o) {
+    find_phrase(words, words_of(names[o].display), o, matches);
+    if (names[o].name != names[o].display) find_phrase(words, words_of(names[o].name), o, matches);
+  }
+  const size_t self = static_cast<size_t>(own - names.begin());
+  std::vector<Match> other;  // mentions of another object, not inside a longer mention of any object
+  for (const auto& m : matches) {
+    const bool covered = std::any_of(matches.begin(), matches.end(), [&](const Match& o) {
+      return o.first <= m.first && m.last <= o.last && o.length > m.length;
+    });
+    const bool taken = std::any_of(other.begin(), other.end(), [&](const Match& o) { return o.first == m.first; });
+    if (m.object != self && !covered && !taken) other.push_back(m);
+  }
+  std::sort(other.begin(), other.end(), [](const Match& a, const Match& b) { return a.first > b.first; });
+  const std::string& display = own->display;
+  const bool vowel = !display.empty() && std::string("aeiou").find(static_cast<char>(
+                                             std::tolower(static_cast<unsigned char>(display[0])))) != std::string::npos;
+  std::string out = text;
+  for (const auto& m : other) {  // from the end, so earlier byte offsets stay valid
+    const size_t begin = words[m.first].begin;
+    std::string name = display;
+    if (std::isupper(static_cast<unsigned char>(out[begin])) && !name.empty())
+      name[0] = static_cast<char>(std::toupper(static_cast<unsigned char>(name[0])));
+    out.replace(begin, words[m.last].end - begin, name);
+    if (m.first > 0 && (words[m.first - 1].text == "a" || words[m.first - 1].text == "an")) {
+      const auto& article = words[m.first - 1];
+      std::string fixed = vowel ? "an" : "a";
+      if (std::isupper(static_cast<unsigned char>(out[article.begin]))) fixed[0] = 'A';
+      out.replace(article.begin, article.end - article.begin, fixed);
+    }
+  }
+  return out;
+}
+
 std::string require_object(const std::string& text, const std::vector<ObjectName>& names) {
   auto found = match_object(text, names);
   check(found.has_value(),

@@ -23,6 +23,12 @@ std::vector<ObjectName> object_names(const objects::ObjectLibrary& library);
 // objects named throws hoi::Error naming both and suggesting --object NAME.
 std::optional<std::string> match_object(const std::string& text, const std::vector<ObjectName>& names);
 
+// `text` with every whole-word mention of another library object (display or library name, the
+// longest match winning as in match_object) replaced by `object`'s display name, and an "a" /
+// "an" before it agreeing: a caption of an interaction with `object` names that object. Throws
+// hoi::Error for an `object` not in `names`.
+std::string name_the_object(const std::string& text, const std::string& object, const std::vector<ObjectName>& names);
+
 // match_object, or hoi::Error "… names no known object; name one of: apple, banana, …, or pass
 // --object NAME" when it finds none.
 std::string require_object(const std::string& text, const std::vector<ObjectName>& names);
