@@ -97,6 +97,27 @@ void check_unguided(const TaskOptions& o, const std::string& what) {
   check(o.rerank < 0 || o.rerank == 1, "--rerank applies to text -> HOI only; drop it for " + what);
 }
 
+// The options that draw `rerank` candidates per output (consecutive), checked.
+TaskOptions candidate_draw(const TaskOptions& o, int rerank) {
+  check(rerank >= 1 && rerank <= kMaxRerank, "--rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
+  check(rerank == 1 || o.num_beams == 1, "--rerank draws sampled candidates; it cannot be combined with beams");
+  TaskOptions drawn = o;
+  drawn.samples = o.samples * rerank;
+  if (rerank > 1) drawn.do_sample = true;
+  return drawn;
+}
+
+// Of each run of `group` consecutive candidates, the one of highest score.
+template <class T>
+std::vector<T> best_of_each(const std::vector<T>& candidates, const std::vector<double>& score, int group) {
+  std::vector<T> best;
+  for (size_t k0 = 0; k0 < candidates.size(); k0 += static_cast<size_t>(group)) {
+    const auto first = score.begin() + static_cast<std::ptrdiff_t>(k0);
+    best.push_back(candidates[static_cast<size_t>(std::max_element(first, first + group) - score.begin())]);
+  }
+  return best;
+}
+
 // The constraint row of an output whose every window is generated except the codes >= 0 of
 // `fixed` [W, 3], which it must carry: the stream of the fixed codes without <hoi> and </hoi>,
 // its <hoi_mask> tokens free.
@@ -327,13 +348,9 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
   const bool text_requests = !requests.front().sentence.empty();
   for (const auto& r : requests)
     check(r.sentence.empty() != text_requests, "generate: text -> HOI requests and completions cannot share a batch");
-  const int rerank = text_requests ? (options.rerank < 0 ? rerank_ : options.rerank) : 1;
-  check(rerank >= 1 && rerank <= kMaxRerank, "--rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
   check(options.rerank <= 1 || text_requests, "--rerank applies to text -> HOI only");
-  check(rerank == 1 || options.num_beams == 1, "--rerank draws sampled candidates; it cannot be combined with beams");
-  TaskOptions drawn = options;
-  drawn.samples = options.samples * rerank;
-  if (rerank > 1) drawn.do_sample = true;
+  const int rerank = text_requests ? (options.rerank < 0 ? rerank_ : options.rerank) : 1;
+  const TaskOptions drawn = candidate_draw(options, rerank);
   auto g = generation_options(drawn, static_cast<int>(3 * longest + 3));
   if (options.guidance < 0) g.guidance = guidance_;
   if (g.guidance != 1.0) g.unconditional = examples_->null_prompt();
@@ -354,17 +371,11 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
     }
   }
   if (rerank == 1) return codes;
-  // Each output is the likeliest-captioned of its `rerank` candidates (drawn consecutively).
-  std::vector<std::vector<torch::Tensor>> best(codes.size());
-  for (size_t i = 0; i < codes.size(); ++i) {
-    const auto score = caption_log_likelihood(codes[i], requests[i].object, requests[i].sentence);
-    for (size_t k0 = 0; k0 < codes[i].size(); k0 += static_cast<size_t>(rerank)) {
-      const auto first = score.begin() + static_cast<std::ptrdiff_t>(k0);
-      const auto top = std::max_element(first, first + rerank) - score.begin();
-      best[i].push_back(codes[i][static_cast<size_t>(top)]);
-    }
-  }
-  return best;
+  // Each output is the likeliest-captioned of its `rerank` candidates.
+  for (size_t i = 0; i < codes.size(); ++i)
+    codes[i] = best_of_each(codes[i], caption_log_likelihood(codes[i], requests[i].object, requests[i].sentence),
+                            rerank);
+  return codes;
 }
 
 std::vector<double> HoiGpt::target_log_likelihood(const std::vector<std::vector<int64_t>>& prompts,
@@ -558,11 +569,7 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   check(options.guidance < 0 || options.guidance == 1.0,
         "--guidance applies to text -> HOI only; drop it for captions");
   const int rerank = options.rerank < 0 ? 1 : options.rerank;
-  check(rerank >= 1 && rerank <= kMaxRerank, "--rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
-  check(rerank == 1 || options.num_beams == 1, "--rerank draws sampled candidates; it cannot be combined with beams");
-  TaskOptions drawn = options;
-  drawn.samples = options.samples * rerank;
-  if (rerank > 1) drawn.do_sample = true;
+  const TaskOptions drawn = candidate_draw(options, rerank);
   const auto& v = examples_->vocab();
   std::vector<std::vector<int64_t>> prompts, streams;
   size_t longest = 0;
@@ -593,16 +600,11 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
       captions[i].push_back(options.raw_captions ? text : name_the_object(text, seqs[i]->info.object, objects_));
     }
   if (rerank == 1) return captions;
-  // Each output is the candidate under which the given motion is likeliest (drawn consecutively).
-  std::vector<std::vector<std::string>> best(captions.size());
-  for (size_t i = 0; i < captions.size(); ++i) {
-    const auto score = motion_log_likelihood(seqs[i]->codes, seqs[i]->info.object, captions[i]);
-    for (size_t k0 = 0; k0 < captions[i].size(); k0 += static_cast<size_t>(rerank)) {
-      const auto first = score.begin() + static_cast<std::ptrdiff_t>(k0);
-      best[i].push_back(captions[i][static_cast<size_t>(std::max_element(first, first + rerank) - score.begin())]);
-    }
-  }
-  return best;
+  // Each output is the candidate under which the given motion is likeliest.
+  for (size_t i = 0; i < captions.size(); ++i)
+    captions[i] =
+        best_of_each(captions[i], motion_log_likelihood(seqs[i]->codes, seqs[i]->info.object, captions[i]), rerank);
+  return captions;
 }
 
 std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const std::vector<const TaskSequence*>& seqs,
