@@ -94,7 +94,6 @@ lm::GenerationOptions generation_options(const TaskOptions& o, int max_new_token
 // it off, nothing else.
 void check_unguided(const TaskOptions& o, const std::string& what) {
   check(o.guidance < 0 || o.guidance == 1.0, "--guidance applies to text -> HOI only; drop it for " + what);
-  check(o.rerank < 0 || o.rerank == 1, "--rerank applies to text -> HOI only; drop it for " + what);
 }
 
 // The options that draw `rerank` candidates per output (consecutive), checked.
@@ -405,8 +404,12 @@ std::vector<double> HoiGpt::target_log_likelihood(const std::vector<std::vector<
   const auto device = lm_->shared->weight.device();
   auto logits = lm_.ptr()->forward(ids.to(device), mask.to(device),
                                    lm::shift_right(lab, cfg.decoder_start_token_id, cfg.pad_token_id).to(device));
-  auto logp = logits.log_softmax(-1).gather(-1, lab.clamp_min(0).to(device).unsqueeze(-1)).squeeze(-1).cpu();
-  auto sums = (logp.to(torch::kDouble) * scored).sum(1).contiguous();
+  // Only the scored positions need normalising (a caption's few tokens after a long stream).
+  const int64_t first = *std::min_element(scored_from.begin(), scored_from.end());
+  const int64_t n = static_cast<int64_t>(td) - first;
+  auto picked = lab.narrow(1, first, n).clamp_min(0).to(device).unsqueeze(-1);
+  auto logp = logits.narrow(1, first, n).log_softmax(-1).gather(-1, picked).squeeze(-1).cpu();
+  auto sums = (logp.to(torch::kDouble) * scored.narrow(1, first, n)).sum(1).contiguous();
   return std::vector<double>(sums.data_ptr<double>(), sums.data_ptr<double>() + B);
 }
 
@@ -566,8 +569,7 @@ std::vector<std::string> HoiGpt::caption(const data::HoiSequence& seq, const Tas
 std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<const TaskSequence*>& seqs,
                                                             const TaskOptions& options) const {
   check(!seqs.empty(), "caption: no sequences were given");
-  check(options.guidance < 0 || options.guidance == 1.0,
-        "--guidance applies to text -> HOI only; drop it for captions");
+  check_unguided(options, "captions");
   const int rerank = options.rerank < 0 ? 1 : options.rerank;
   const TaskOptions drawn = candidate_draw(options, rerank);
   const auto& v = examples_->vocab();
@@ -612,6 +614,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::complete_codes(Task task, const 
   check(task == Task::kPredict || task == Task::kInterpolate || task == Task::kHandGen,
         "complete: the task must be predict, interpolate or handgen, not " + task_name(task));
   check_unguided(options, task_name(task));
+  check(options.rerank < 0 || options.rerank == 1,
+        "--rerank applies to text -> HOI only; drop it for " + task_name(task));
   TaskOptions unguided = options;
   unguided.guidance = 1.0;
   unguided.rerank = 1;

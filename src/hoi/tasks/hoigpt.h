@@ -63,7 +63,7 @@ struct T2HoiRequest {
 inline constexpr int64_t kMaxWindows = 49;
 // Longest sequence a request may ask for.
 inline constexpr double kMaxSeconds = 120.0;
-// Most text → HOI candidates an output may be chosen from.
+// Most candidates a reranked output (text → HOI or caption) may be chosen from.
 inline constexpr int kMaxRerank = 64;
 
 // Frames a continuation chunk is cross-faded over (the prediction prompt's 10 windows).

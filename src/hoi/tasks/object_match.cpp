@@ -61,6 +61,25 @@ void find_phrase(const std::vector<Word>& text, const std::vector<Word>& phrase,
   }
 }
 
+// Every whole-word mention of an object in `words` (its display or library name) that no longer
+// mention covers: a match inside a longer one is not a mention of its own ("bottle" in "water
+// bottle").
+std::vector<Match> mentions(const std::vector<Word>& words, const std::vector<ObjectName>& names) {
+  std::vector<Match> matches;
+  for (size_t o = 0; o < names.size(); ++o) {
+    find_phrase(words, words_of(names[o].display), o, matches);
+    if (names[o].name != names[o].display) find_phrase(words, words_of(names[o].name), o, matches);
+  }
+  std::vector<Match> out;
+  for (const auto& m : matches) {
+    const bool covered = std::any_of(matches.begin(), matches.end(), [&](const Match& other) {
+      return other.first <= m.first && m.last <= other.last && other.length > m.length;
+    });
+    if (!covered) out.push_back(m);
+  }
+  return out;
+}
+
 std::string sorted_names(const std::vector<ObjectName>& names) {
   std::vector<std::string> n;
   for (const auto& o : names) n.push_back(o.name);
@@ -85,21 +104,9 @@ std::vector<ObjectName> object_names(const objects::ObjectLibrary& library) {
 }
 
 std::optional<std::string> match_object(const std::string& text, const std::vector<ObjectName>& names) {
-  const auto words = words_of(text);
-  std::vector<Match> matches;
-  for (size_t o = 0; o < names.size(); ++o) {
-    find_phrase(words, words_of(names[o].display), o, matches);
-    if (names[o].name != names[o].display) find_phrase(words, words_of(names[o].name), o, matches);
-  }
-  // A match inside a longer match of another object is not a mention of its own ("bottle" in
-  // "water bottle").
   std::vector<size_t> named;
-  for (const auto& m : matches) {
-    const bool covered = std::any_of(matches.begin(), matches.end(), [&](const Match& other) {
-      return other.object != m.object && other.first <= m.first && m.last <= other.last && other.length > m.length;
-    });
-    if (!covered && std::find(named.begin(), named.end(), m.object) == named.end()) named.push_back(m.object);
-  }
+  for (const auto& m : mentions(words_of(text), names))
+    if (std::find(named.begin(), named.end(), m.object) == named.end()) named.push_back(m.object);
   if (named.empty()) return std::nullopt;
   if (named.size() > 1) {
     std::string both;
@@ -114,19 +121,11 @@ std::string name_the_object(const std::string& text, const std::string& object, 
   const auto own = std::find_if(names.begin(), names.end(), [&](const ObjectName& o) { return o.name == object; });
   check(own != names.end(), "name_the_object: '" + object + "' is not among the library's objects");
   const auto words = words_of(text);
-  std::vector<Match> matches;
-  for (size_t o = 0; o < names.size(); ++o) {
-    find_phrase(words, words_of(names[o].display), o, matches);
-    if (names[o].name != names[o].display) find_phrase(words, words_of(names[o].name), o, matches);
-  }
   const size_t self = static_cast<size_t>(own - names.begin());
-  std::vector<Match> other;  // mentions of another object, not inside a longer mention of any object
-  for (const auto& m : matches) {
-    const bool covered = std::any_of(matches.begin(), matches.end(), [&](const Match& o) {
-      return o.first <= m.first && m.last <= o.last && o.length > m.length;
-    });
+  std::vector<Match> other;  // mentions of another object, one per place
+  for (const auto& m : mentions(words, names)) {
     const bool taken = std::any_of(other.begin(), other.end(), [&](const Match& o) { return o.first == m.first; });
-    if (m.object != self && !covered && !taken) other.push_back(m);
+    if (m.object != self && !taken) other.push_back(m);
   }
   std::sort(other.begin(), other.end(), [](const Match& a, const Match& b) { return a.first > b.first; });
   const std::string& display = own->display;
