@@ -1,24 +1,30 @@
-// `hoigpt data …`: dataset folders: validation, statistics (stats) and pictures of one sequence
-// (show); synthesis is in cmd_synth.cpp.
+// `hoigpt data …`: dataset folders: validation, statistics (stats), pictures of one sequence
+// (show) and penetration refinement of every sequence (refine); synthesis is in cmd_synth.cpp.
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <filesystem>
 #include <functional>
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <mutex>
 #include <sstream>
 
 #include "apps/cli.h"
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/data/dataset.h"
 #include "hoi/data/motion.h"
 #include "hoi/hand/hand_model.h"
+#include "hoi/hand/hand_subset.h"
 #include "hoi/measure/stats.h"
 #include "hoi/objects/library.h"
 #include "hoi/render/glb_writer.h"
 #include "hoi/render/png.h"
+#include "hoi/tokenizer/refine.h"
 #include "hoi/viz/sequence_view.h"
 
 namespace hoi::cli {
@@ -259,6 +265,58 @@ int run_show(const ShowArgs& a) {
   return 0;
 }
 
+// ---- data refine -------------------------------------------------------------------------------
+
+struct RefineArgs {
+  std::string dir, out;
+  tokenizer::RefineOptions options;
+  int workers = 0;
+};
+
+// Every sequence of a dataset folder through the decode-time penetration refinement
+// (tokenizer/refine.h), written as a new folder: post-processing for motions made elsewhere, and
+// the way to measure a refinement setting on generations made without one.
+int run_refine(RefineArgs a) {
+  namespace fs = std::filesystem;
+  check(a.options.steps > 0, "data refine: --steps must be at least 1 (got " + std::to_string(a.options.steps) + ")");
+  check(a.options.spheres >= 0, "data refine: --spheres must be 0 (vertices only) or more");
+  check(fs::weakly_canonical(a.dir) != fs::weakly_canonical(a.out),
+        "data refine: --out must be a new folder, not the input " + a.dir);
+  check(!fs::exists(fs::path(a.out) / "manifest.jsonl"),
+        "data refine: " + a.out + " already holds a dataset; give a new --out folder or remove it first");
+  objects::ObjectLibrary lib(objects::dataset_library_options(a.dir));
+  auto d = data::Dataset::open(a.dir, std::set<std::string>(lib.names().begin(), lib.names().end()));
+  hand::HandSubset hands[2];
+  for (int s = 0; s < 2; ++s)
+    hands[s] = hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)), a.options.vertices);
+  data::DatasetWriter writer(a.out);
+  if (fs::is_directory(fs::path(a.dir) / "objects"))  // imported objects travel with their sequences
+    fs::copy(fs::path(a.dir) / "objects", fs::path(a.out) / "objects",
+             fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  const auto& infos = d.sequences();
+  Progress progress("data refine", static_cast<int64_t>(infos.size()), "sequences");
+  std::mutex mu;
+  double before = 0, after = 0, sphere_before = 0, sphere_after = 0;
+  parallel_for_each(infos.size(), default_workers(a.workers), [&](size_t i) {
+    auto seq = d.load(infos[i].id);
+    tokenizer::RefineReport rep;
+    seq.frames = tokenizer::refine_penetration(seq.frames, *lib.get(seq.object), hands, a.options, &rep);
+    writer.add(infos[i], seq, static_cast<int64_t>(i));
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      before = std::max(before, rep.depth_before_mm), after = std::max(after, rep.depth_after_mm);
+      sphere_before = std::max(sphere_before, rep.sphere_before_mm);
+      sphere_after = std::max(sphere_after, rep.sphere_after_mm);
+    }
+    progress.advance(1);
+  });
+  writer.finish();
+  std::cout << "data refine: " << infos.size() << " sequences -> " << a.out << "; deepest vertex " << std::fixed
+            << std::setprecision(1) << before << " -> " << after << " mm, deepest sphere overlap " << sphere_before
+            << " -> " << sphere_after << " mm\n";
+  return 0;
+}
+
 Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* data = app.add_subcommand("data", "HOI datasets: manifest.jsonl + seq/*.safetensors + objects/");
   data->require_subcommand(1);
@@ -292,6 +350,23 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   show->callback([sh, &g] { g.action = [sh] { return run_show(*sh); }; });
+  auto ra = std::make_shared<RefineArgs>();
+  ra->options.steps = 60;  // the shipped tokenizer folders' decode.refine_steps
+  auto* rf = data->add_subcommand("refine", "move every sequence's hands out of its object (decode-time refinement)");
+  rf->add_option("dir", ra->dir, "dataset folder to read")->required();
+  rf->add_option("--out", ra->out, "dataset folder to write")->required();
+  rf->add_option("--steps", ra->options.steps, "gradient steps per hand")->capture_default_str()->check(CLI::PositiveNumber);
+  rf->add_option("--spheres", ra->options.spheres, "weight of the hand's inscribed spheres (0 = surface vertices only)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  rf->add_option("--keep", ra->options.keep, "weight holding the decoded contact vertices on the surface")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  rf->add_option("--contact", ra->options.contact, "weight keeping a hand-frame decoded in contact in contact")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  rf->add_option("--workers", ra->workers, "threads (0 = all cores)")->check(CLI::NonNegativeNumber);
+  rf->callback([ra, &g] { g.action = [ra] { return run_refine(*ra); }; });
   register_data_synth(*data, g);
   register_data_import(*data, g);
 });

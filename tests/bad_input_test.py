@@ -28,6 +28,7 @@ BASE = {
     "data validate": ["@D"],
     "data stats": ["@D"],
     "data show": ["@D", "test_000000", "--png", "@NEW.png", "--panels", "2"],
+    "data refine": ["@D", "--out", "@NEW", "--steps", "2", "--workers", "1"],
     "data synth": ["--out", "@NEW", "--objects", "mug", "--train", "1", "--test", "1"],
     "data import arctic": ["--root", "@ARC", "--out", "@NEW"],
     "data import grab": ["--root", "@NEW", "--out", "@NEW.data"],

@@ -78,6 +78,12 @@ expect_error "unknown --profile 'huge'" "$BIN" data synth --profile huge --objec
 "$BIN" data stats "$OUT/synL" --json >"$OUT/synL.json" 2>/dev/null || fail "data stats of the long set exited non-zero"
 grep -q '"hand_peak_speed_median_mps"' "$OUT/synL.json" || fail "data stats: no motion group in the JSON"
 "$BIN" data stats "$OUT/synA" 2>/dev/null | grep -q "hand speed median" || fail "data stats: no motion table in the text output"
+# data refine: a valid set with the same sequences; never over its input or another set
+"$BIN" data refine "$OUT/synA" --out "$OUT/synR" --steps 3 2>/dev/null | grep -q "8 sequences" || fail "data refine exited non-zero"
+"$BIN" data validate "$OUT/synR" >/dev/null || fail "data validate of a refined set"
+cmp -s <(grep -o '"id":"[^"]*"' "$OUT/synA/manifest.jsonl") <(grep -o '"id":"[^"]*"' "$OUT/synR/manifest.jsonl") || fail "data refine: other sequences"
+expect_error "already holds a dataset" "$BIN" data refine "$OUT/synA" --out "$OUT/synR"
+expect_error "not the input" "$BIN" data refine "$OUT/synA" --out "$OUT/synA"
 # tokenizer: a tiny model trains with checkpoints, resumes, refuses to overwrite, encodes a
 # corpus with the <hoi> text form, decodes it to a valid dataset and evaluates it
 TOK="$OUT/tok"

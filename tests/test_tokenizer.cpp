@@ -12,9 +12,13 @@
 #include "hoi/dist/communicator.h"
 #include "hoi/dist/environment.h"
 #include "hoi/geometry/rotation.h"
+#include "hoi/geometry/sdf.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
+#include "hoi/measure/contact.h"
 #include "hoi/objects/library.h"
+#include "hoi/objects/object.h"
+#include "hoi/objects/solid.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
 #include "hoi/tokenizer/geometry_loss.h"
@@ -271,6 +275,107 @@ TEST(Refine, PushesAPenetratingHandOutAndLeavesAClearOneAlone) {
   EXPECT_NE(message_of([&] { refine_penetration(bad, *sphere, hands, o); }).find("NaN"), std::string::npos);
   EXPECT_NE(message_of([&] { refine_penetration(inside.narrow(1, 0, 100), *sphere, hands, o); }).find("[T > 0, 208]"),
             std::string::npos);
+}
+
+TEST(GeometryLoss, InscribedSpheresStayInsideTheHandAsItMoves) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& m = test_support::webxr(hand::Side::kRight);
+  auto sub = make_hand_subset(m, 100);
+  const int64_t S = sub.sphere_radius.size(0);
+  ASSERT_GE(S, 40) << "the palm and every finger bone hold spheres";
+  EXPECT_GE(sub.sphere_radius.min().item<float>(), 0.003f);
+  EXPECT_LT(sub.sphere_radius.max().item<float>(), 0.03f);
+  // At rest each radius is the centre's distance to the surface; posed, every centre is still
+  // inside the skinned mesh (the spheres ride their bones).
+  torch::manual_seed(5);
+  auto rot = geometry::axis_angle_to_matrix(torch::randn({2, 16, 3}) * 0.25);
+  rot[0] = torch::eye(3).expand({16, 3, 3});
+  auto full = m.forward(rot, torch::zeros({2, 3}));
+  auto centres = hand::sphere_centres(sub, full.keypoints).contiguous();  // [2, S, 3]
+  for (int b = 0; b < 2; ++b) {
+    auto mesh = m.mesh(full.vertices[b]);
+    std::vector<geometry::Vec3f> pts(static_cast<size_t>(S));
+    auto c = centres[b];
+    for (int64_t i = 0; i < S; ++i) pts[static_cast<size_t>(i)] = {c[i][0].item<float>(), c[i][1].item<float>(), c[i][2].item<float>()};
+    auto w = geometry::winding_numbers(mesh, pts);
+    int64_t inside = 0;
+    for (float x : w) inside += x >= 0.5f;
+    if (b == 0) {
+      EXPECT_EQ(inside, S);
+      for (int64_t i = 0; i < S; i += 7)
+        EXPECT_NEAR(geometry::unsigned_distance(mesh, pts[static_cast<size_t>(i)]), sub.sphere_radius[i].item<float>(),
+                    1e-5);
+    } else {
+      EXPECT_GE(inside, S * 9 / 10) << "posed: " << inside << " of " << S << " centres inside";
+    }
+  }
+}
+
+TEST(Refine, InscribedSpheresPushAFingerOutOfAPlateNoVertexIsIn) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& right = test_support::webxr(hand::Side::kRight);
+  const HandSubset hands[2] = {make_hand_subset(test_support::webxr(hand::Side::kLeft), 300),
+                               make_hand_subset(right, 300)};
+  // A 1.5 mm plate, 2 cm wide, across the index fingertip between its DIP and its tip, square
+  // to the finger's main axis and put where none of the 300 refined vertices lies: vertex depth
+  // sees nothing, while the last bone's spheres are cut.
+  auto kp = right.rest_keypoints();
+  auto dip = kp[hand::kIndexDip], tip = kp[hand::kIndexTip];
+  const int axis = (tip - dip).abs().argmax().item<int>();
+  auto coord = hands[1].rest_vertices.select(1, axis).contiguous();
+  const float thick = 0.0015f;
+  const float aim = (dip[axis] + 0.8 * (tip[axis] - dip[axis])).item<float>();
+  float at = 0;
+  bool found = false;
+  for (int k = 0; k < 200 && !found; ++k) {  // nearest vertex-free slot to the aim
+    for (float sign : {1.f, -1.f}) {
+      const float c = aim + sign * 0.0001f * static_cast<float>(k);
+      if (((coord - c).abs() < thick / 2 + 1e-4f).any().item<bool>()) continue;
+      at = c, found = true;
+      break;
+    }
+  }
+  ASSERT_TRUE(found);
+  geometry::Vec3f size{0.02f, 0.02f, 0.02f}, centre{tip[0].item<float>(), tip[1].item<float>(), tip[2].item<float>()};
+  size[axis] = thick;
+  centre[axis] = at;
+  objects::ObjectDefinition def;
+  def.name = "wall";
+  def.description = "a thin plate";
+  def.parts.push_back(objects::make_part("bottom", {objects::Solid::box(size).moved(centre)}));
+  objects::Object wall(def, objects::build_grids(16, 0.01f));
+  const int64_t T = 3;
+  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
+  auto frames = data::HoiSequence::from_components(eye, torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone(), eye,
+                                                   torch::zeros({T, 3}), torch::zeros({T}),
+                                                   torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), "wall", 20.0)
+                    .frames;
+  RefineOptions vertices_only;
+  vertices_only.steps = 60;
+  vertices_only.vertices = 300;
+  vertices_only.spheres = 0;
+  RefineReport rep;
+  auto same = refine_penetration(frames, wall, hands, vertices_only, &rep);
+  EXPECT_EQ(rep.depth_before_mm, 0.0);
+  EXPECT_EQ(rep.steps, 0);
+  EXPECT_TRUE(torch::equal(same, frames));
+  RefineOptions o = vertices_only;
+  o.spheres = RefineOptions{}.spheres;
+  auto out = refine_penetration(frames, wall, hands, o, &rep);
+  EXPECT_EQ(rep.steps, 60);
+  EXPECT_GT(rep.sphere_before_mm, 3.0) << "the wall cuts the fingers' spheres";
+  EXPECT_LT(rep.sphere_after_mm, 0.25 * rep.sphere_before_mm);
+  EXPECT_LT(rep.depth_after_mm, 1.0);
+  EXPECT_GT((out - frames).abs().max().item<float>(), 1e-3f);
+  // The interpenetration volume the evaluation counts falls with it.
+  auto volume = [&](const torch::Tensor& f) {
+    data::HoiSequence seq{f, "wall", 20.0, torch::zeros({3})};
+    auto posed = measure::pose_sequence(seq, test_support::webxr(hand::Side::kLeft), right);
+    return measure::interpenetration_volume(posed, right, hand::Side::kRight, 1, wall, 0.002f);
+  };
+  const double before = volume(frames), after = volume(out);
+  EXPECT_GT(before, 1e-7) << "the plate lies inside the finger";
+  EXPECT_LT(after, 0.3 * before);
 }
 
 // ---- model shapes, save / load ----------------------------------------------------------------

@@ -14,6 +14,14 @@ struct HandSubset {
   torch::Tensor rest_tips;      // [5, 3]
   torch::Tensor vertex_ids;     // [K] int64, into the full mesh
   double vertex_area_m2 = 0;    // the rest mesh's surface area / K: the patch each vertex stands for
+  // Spheres inscribed in the rest mesh along the bones (wrist to each MCP/CMC, joint to joint,
+  // last joint to tip): sphere i is centred at (1 - u_i) keypoint a_i + u_i keypoint b_i, so it
+  // follows its bone rigidly, with radius r_i, the centre's distance to the rest surface. They fill
+  // the hand's volume, which surface vertices alone do not: a finger through a thin wall has every
+  // vertex outside the object but spheres inside it.
+  torch::Tensor sphere_a, sphere_b;  // [S] int64 keypoint indices
+  torch::Tensor sphere_u;            // [S] float32 in [0, 1)
+  torch::Tensor sphere_radius;       // [S] float32 metres
 };
 // `n` vertices of `model`, evenly strided over its vertex order (all of them when n exceeds the count).
 HandSubset make_hand_subset(const HandModel& model, int n);
@@ -24,6 +32,8 @@ struct HandPoints {
 };
 // rotations [N, 16, 3, 3], translation [N, 3] -> posed subset (differentiable).
 HandPoints pose_subset(const HandSubset& hand, const torch::Tensor& rotations, const torch::Tensor& translation);
+// Sphere centres [N, S, 3] of a posed hand's keypoints [N, 21, 3] (differentiable).
+torch::Tensor sphere_centres(const HandSubset& hand, const torch::Tensor& keypoints);
 // Both hands, left then right: vertices [N, 2K, 3] and keypoints [N, 42, 3].
 HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2],
                            const torch::Tensor translations[2]);

@@ -27,10 +27,14 @@ struct ObjectPose {
   }
 };
 
-// One hand's block [N, 99] posed: vertices [N, K, 3].
-torch::Tensor hand_vertices(const HandSubset& hand, const torch::Tensor& block) {
+// One hand's block [N, 99] posed: vertices [N, K, 3] and the inscribed sphere centres [N, S, 3].
+struct PosedHand {
+  torch::Tensor vertices, centres;
+};
+PosedHand pose_hand(const HandSubset& hand, const torch::Tensor& block) {
   auto rot = geometry::rot6d_to_matrix(block.narrow(1, 0, L::kHandTrans).reshape({-1, L::kJoints, 6}));
-  return hand::pose_subset(hand, rot, block.narrow(1, L::kHandTrans, 3)).vertices;
+  auto p = hand::pose_subset(hand, rot, block.narrow(1, L::kHandTrans, 3));
+  return {p.vertices, hand::sphere_centres(hand, p.keypoints)};
 }
 torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p, const torch::Tensor& points) {
   return object.sdf(points, p.angle, p.rot, p.trans);
@@ -41,9 +45,9 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
                                  const RefineOptions& o, RefineReport* report) {
   check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
         "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
-  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
+  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.spheres >= 0 && o.contact >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
             o.linear >= 0 && o.translation_scale > 0 && o.near_m > 0 && o.pad >= 0,
-        "refine_penetration: steps, stay, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
+        "refine_penetration: steps, stay, spheres, contact, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
         "translation_scale and near_m > 0");
   check(torch::isfinite(frames).all().item<bool>(), "refine_penetration: the frames hold NaN or infinite values");
   torch::NoGradGuard no_grad;
@@ -58,14 +62,22 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
                    .to(torch::kFloat32);
   auto phys = torch::cat({torch::ones({L::kHandTrans}), torch::full({3}, o.translation_scale)}).to(torch::kFloat32);
   RefineReport rep;
-  double after_mm[2] = {0, 0};
+  double after_mm[2] = {0, 0}, sphere_after_mm[2] = {0, 0};
   for (int s = 0; s < 2; ++s) {
-    auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);   // a view: written in place below
-    auto d0 = signed_distance(object, pose, hand_vertices(hands[s], block));  // [T, K]
+    auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);  // a view: written in place below
+    const auto radius = hands[s].sphere_radius.view({1, -1}) * kCm;  // [1, S] cm
+    const bool use_spheres = o.spheres > 0 && radius.size(1) > 0;
+    const auto posed = pose_hand(hands[s], block);
+    auto d0 = signed_distance(object, pose, posed.vertices);  // [T, K]
     const double before = (-d0).clamp_min(0).max().item<double>();
+    double sphere_before = 0;
+    if (use_spheres)
+      sphere_before = (radius - signed_distance(object, pose, posed.centres) * kCm).clamp_min(0).max().item<double>() / kCm;
     rep.depth_before_mm = std::max(rep.depth_before_mm, before * 1000.0);
+    rep.sphere_before_mm = std::max(rep.sphere_before_mm, sphere_before * 1000.0);
     after_mm[s] = before * 1000.0;
-    if (o.steps == 0 || before <= 0) continue;  // nothing inside the object: left as decoded
+    sphere_after_mm[s] = sphere_before * 1000.0;
+    if (o.steps == 0 || (before <= 0 && (!use_spheres || sphere_before <= 0))) continue;  // nothing in: as decoded
     // The hand-frames within near_m of the surface, widened by `pad` frames each way.
     auto near = (d0.amin(1) < o.near_m).to(torch::kFloat32).view({1, 1, T});
     if (o.pad > 0) near = torch::max_pool1d(near, 2 * o.pad + 1, 1, o.pad);
@@ -74,6 +86,7 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     auto sel = block.index_select(0, idx);
     auto sp = pose.select(idx);
     auto touching = (d0.index_select(0, idx) < o.tau_m).to(torch::kFloat32);  // [N, K]: kept on the surface
+    auto in_contact = touching.amax(1);                                        // [N]: the frame stays in contact
     auto consecutive = N > 1 ? (idx.narrow(0, 1, N - 1) - idx.narrow(0, 0, N - 1) == 1).to(torch::kFloat32).unsqueeze(1)
                              : torch::Tensor();
     torch::AutoGradMode grad_on(true);
@@ -85,12 +98,16 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
       const double c = 0.5 * (1 + std::cos(kPi * step / std::max(1, o.steps - 1)));
       static_cast<torch::optim::AdamOptions&>(opt.param_groups()[0].options()).lr(o.lr * (0.1 + 0.9 * c));
       opt.zero_grad();
-      auto d = signed_distance(object, sp, hand_vertices(hands[s], sel + offset * scale)) * kCm;  // [N, K] cm
+      const auto moved = pose_hand(hands[s], sel + offset * scale);
+      auto d = signed_distance(object, sp, moved.vertices) * kCm;  // [N, K] cm
       auto depth = (-d).clamp_min(0);
-      auto energy = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2))
-                        .sum(1)
-                        .mean() +
-                    o.stay * (offset * phys).pow(2).sum(1).mean();
+      auto per_frame = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1) +
+                       o.contact * in_contact * (d.amin(1) - 0.5 * o.tau_m * kCm).clamp_min(0).pow(2);
+      if (use_spheres) {
+        auto overlap = (radius - signed_distance(object, sp, moved.centres) * kCm).clamp_min(0);  // [N, S] cm
+        per_frame = per_frame + o.spheres * (overlap.pow(2) + o.linear * overlap).sum(1);
+      }
+      auto energy = per_frame.mean() + o.stay * (offset * phys).pow(2).sum(1).mean();
       if (consecutive.defined())
         energy =
             energy +
@@ -102,12 +119,16 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     torch::NoGradGuard ng;
     block.index_copy_(0, idx, sel + offset * scale);
     rep.steps = o.steps;
-    after_mm[s] =
-        (-signed_distance(object, pose, hand_vertices(hands[s], block))).clamp_min(0).max().item<double>() * 1000.0;
+    const auto refined = pose_hand(hands[s], block);
+    after_mm[s] = (-signed_distance(object, pose, refined.vertices)).clamp_min(0).max().item<double>() * 1000.0;
+    if (use_spheres)
+      sphere_after_mm[s] =
+          (radius - signed_distance(object, pose, refined.centres) * kCm).clamp_min(0).max().item<double>() * 10.0;
     rep.max_shift_mm = std::max(rep.max_shift_mm, offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() *
                                                       o.translation_scale * 10.0);
   }
   rep.depth_after_mm = std::max(after_mm[0], after_mm[1]);
+  rep.sphere_after_mm = std::max(sphere_after_mm[0], sphere_after_mm[1]);
   if (report) *report = rep;
   return out;
 }
