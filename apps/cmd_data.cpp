@@ -312,8 +312,10 @@ int run_refine(RefineArgs a) {
   });
   writer.finish();
   std::cout << "data refine: " << infos.size() << " sequences -> " << a.out << "; deepest vertex " << std::fixed
-            << std::setprecision(1) << before << " -> " << after << " mm, deepest sphere overlap " << sphere_before
-            << " -> " << sphere_after << " mm\n";
+            << std::setprecision(1) << before << " -> " << after << " mm";
+  if (a.options.spheres > 0)
+    std::cout << ", deepest sphere overlap " << sphere_before << " -> " << sphere_after << " mm";
+  std::cout << "\n";
   return 0;
 }
 
