@@ -367,6 +367,10 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   rf->add_option("--contact", ra->options.contact, "weight keeping a hand-frame decoded in contact in contact")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
+  rf->add_option("--escape", ra->options.escape_cm,
+                 "farthest rigid shift (cm) a deeply cut hand-frame tries before the descent (0 = off)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   rf->add_option("--workers", ra->workers, "threads (0 = all cores)")->check(CLI::NonNegativeNumber);
   rf->callback([ra, &g] { g.action = [ra] { return run_refine(*ra); }; });
   register_data_synth(*data, g);

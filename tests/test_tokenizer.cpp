@@ -378,6 +378,45 @@ TEST(Refine, InscribedSpheresPushAFingerOutOfAPlateNoVertexIsIn) {
   EXPECT_LT(after, 0.3 * before);
 }
 
+TEST(Refine, EscapeSearchGetsAHandOutOfABulkyObject) {
+  REQUIRE_WEBXR_ASSETS();
+  const auto& right = test_support::webxr(hand::Side::kRight);
+  const HandSubset hands[2] = {make_hand_subset(test_support::webxr(hand::Side::kLeft), 300),
+                               make_hand_subset(right, 300)};
+  // A 6 cm slab round the palm: the palm's spheres on either side of its
+  // mid-plane pull towards opposite faces.
+  auto kp = right.rest_keypoints();
+  auto palm = (kp[hand::kWrist] + kp[hand::kMiddleMcp]) / 2;
+  auto normal = torch::cross(kp[hand::kIndexMcp] - kp[hand::kWrist], kp[hand::kPinkyMcp] - kp[hand::kWrist], 0);
+  const int axis = normal.abs().argmax().item<int>();
+  geometry::Vec3f size{0.2f, 0.2f, 0.2f}, centre{palm[0].item<float>(), palm[1].item<float>(), palm[2].item<float>()};
+  size[axis] = 0.06f;
+  objects::ObjectDefinition def;
+  def.name = "slab";
+  def.description = "a thick slab";
+  def.parts.push_back(objects::make_part("bottom", {objects::Solid::box(size).moved(centre)}));
+  objects::Object slab(def, objects::build_grids(16, 0.01f));
+  const int64_t T = 3;
+  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
+  auto frames = data::HoiSequence::from_components(eye, torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone(), eye,
+                                                   torch::zeros({T, 3}), torch::zeros({T}),
+                                                   torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), "slab", 20.0)
+                    .frames;
+  RefineOptions o;
+  o.steps = 60;
+  o.vertices = 300;
+  RefineReport with_escape, without;
+  refine_penetration(frames, slab, hands, o, &with_escape);
+  o.escape_cm = 0;
+  refine_penetration(frames, slab, hands, o, &without);
+  EXPECT_GT(with_escape.depth_before_mm, 10.0);
+  EXPECT_LT(with_escape.sphere_after_mm, 0.5 * without.sphere_after_mm)
+      << "with the escape " << with_escape.sphere_after_mm << " mm, without " << without.sphere_after_mm << " mm";
+  EXPECT_LT(with_escape.depth_after_mm, 2.0);
+  o.escape_cm = -1;
+  EXPECT_THROW(refine_penetration(frames, slab, hands, o), hoi::Error);
+}
+
 // ---- model shapes, save / load ----------------------------------------------------------------
 
 TEST(Tokenizer, EncodeDecodeShapesForLengthsNotDivisibleByFour) {

@@ -39,15 +39,66 @@ PosedHand pose_hand(const HandSubset& hand, const torch::Tensor& block) {
 torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p, const torch::Tensor& points) {
   return object.sdf(points, p.angle, p.rot, p.trans);
 }
+
+// The escape search of RefineOptions::escape_cm: for each hand-frame of `posed` (at poses `p`)
+// cut deeper than escape_from_mm, the rigid shift (metres) of the least penetration energy over
+// 26 directions x 1..escape_cm cm, kept when it at least halves the frame's energy; zero
+// elsewhere. [N, 3].
+torch::Tensor escape_shifts(const objects::Object& object, const ObjectPose& p, const PosedHand& posed,
+                            const torch::Tensor& radius_cm, bool use_spheres, const RefineOptions& o) {
+  const int64_t N = posed.vertices.size(0);
+  auto shifts = torch::zeros({N, 3});
+  if (o.escape_cm <= 0) return shifts;
+  // Every fourth vertex is enough to rank shifts; their depth counts four times.
+  auto verts = posed.vertices.slice(1, 0, posed.vertices.size(1), 4).contiguous();
+  auto energy_of = [&](const torch::Tensor& v, const torch::Tensor& c, const ObjectPose& q) {  // [B, ...] -> [B]
+    auto depth = (-object.sdf_values(v, q.angle, q.rot, q.trans) * kCm).clamp_min(0);
+    auto e = 4.0 * (depth.pow(2) + o.linear * depth).sum(1);
+    if (use_spheres) {
+      auto cut = (radius_cm - object.sdf_values(c, q.angle, q.rot, q.trans) * kCm).clamp_min(0);
+      e = e + o.spheres * (cut.pow(2) + o.linear * cut).sum(1);
+    }
+    return e;
+  };
+  auto centres = use_spheres ? posed.centres.contiguous() : torch::zeros({N, 0, 3});
+  auto e0 = energy_of(verts, centres, p);  // [N]
+  auto deepest = (-object.sdf_values(verts, p.angle, p.rot, p.trans)).amax(1);
+  if (use_spheres)
+    deepest = torch::max(deepest, ((radius_cm / kCm) - object.sdf_values(centres, p.angle, p.rot, p.trans)).amax(1));
+  auto cut_idx = (deepest > o.escape_from_mm / 1000.0).nonzero().view({-1});
+  if (cut_idx.size(0) == 0) return shifts;
+  // Candidate shifts: the 26 grid directions, normalised, at 1, 2, ... escape_cm cm.
+  std::vector<float> cand;
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z) {
+        if (x == 0 && y == 0 && z == 0) continue;
+        const float n = std::sqrt(static_cast<float>(x * x + y * y + z * z));
+        for (int k = 1; k <= static_cast<int>(o.escape_cm); ++k)
+          for (int d : {x, y, z}) cand.push_back(static_cast<float>(d) / n * static_cast<float>(k) / kCm);
+      }
+  const auto C = static_cast<int64_t>(cand.size() / 3);
+  auto delta = torch::tensor(cand).view({C, 1, 3});
+  for (int64_t i = 0; i < cut_idx.size(0); ++i) {
+    const int64_t f = cut_idx[i].item<int64_t>();
+    auto fi = torch::full({C}, f, torch::kLong);
+    ObjectPose q = p.select(fi);
+    auto e = energy_of((verts[f].unsqueeze(0) + delta).contiguous(), (centres[f].unsqueeze(0) + delta).contiguous(), q) +
+             o.stay * (delta.view({C, 3}) * kCm).pow(2).sum(1);
+    const int64_t best = e.argmin().item<int64_t>();
+    if (e[best].item<double>() <= 0.5 * e0[f].item<double>()) shifts[f] = delta[best][0];
+  }
+  return shifts;
+}
 }  // namespace
 
 torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
                                  const RefineOptions& o, RefineReport* report) {
   check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
         "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
-  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.spheres >= 0 && o.contact >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
+  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.spheres >= 0 && o.contact >= 0 && o.escape_cm >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
             o.linear >= 0 && o.translation_scale > 0 && o.near_m > 0 && o.pad >= 0,
-        "refine_penetration: steps, stay, spheres, contact, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
+        "refine_penetration: steps, stay, spheres, contact, escape_cm, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
         "translation_scale and near_m > 0");
   check(torch::isfinite(frames).all().item<bool>(), "refine_penetration: the frames hold NaN or infinite values");
   torch::NoGradGuard no_grad;
@@ -90,8 +141,12 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     auto consecutive = N > 1 ? (idx.narrow(0, 1, N - 1) - idx.narrow(0, 0, N - 1) == 1).to(torch::kFloat32).unsqueeze(1)
                              : torch::Tensor();
     torch::AutoGradMode grad_on(true);
-    // offset [N, 99]: 96 rotation values (times rotation_scale), then the translation in cm.
-    auto offset = torch::zeros({N, L::kHandDim}, torch::TensorOptions().dtype(torch::kFloat32).requires_grad(true));
+    // offset [N, 99]: 96 rotation values (times rotation_scale), then the translation in cm,
+    // starting from the escape shifts.
+    auto offset = torch::zeros({N, L::kHandDim});
+    offset.narrow(1, L::kHandTrans, 3).copy_(
+        escape_shifts(object, sp, pose_hand(hands[s], sel), radius, use_spheres, o) / (o.translation_scale / kCm));
+    offset.requires_grad_(true);
     torch::optim::Adam opt({offset}, torch::optim::AdamOptions(o.lr));
     for (int step = 0; step < o.steps; ++step) {
       // Cosine decay to a tenth of lr, so the last steps settle rather than oscillate.

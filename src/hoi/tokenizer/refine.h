@@ -35,6 +35,12 @@ struct RefineOptions {
   // Weight of the inscribed spheres' depth (a sphere i is in when D(c_i) < r_i): they see the
   // fingers or palm that pass through a thin wall, where every vertex lies outside. 0 = vertices only.
   double spheres = 4.0;
+  // Before the descent, a hand-frame cut deeper than escape_from_mm (a vertex or a sphere) tries
+  // rigid wrist shifts along 26 directions by 1..escape_cm cm and starts from the one with the
+  // least penetration, when that halves it: a hand inside a bulky object, whose spheres pull
+  // towards opposite faces, gets out instead of staying balanced inside. 0 = off.
+  double escape_cm = 4.0;
+  double escape_from_mm = 10.0;
   double stay = 0.05;
   double smooth = 1.0;
   double keep = 0.03;  // weight holding decoded contact vertices (within tau_m) on the surface
