@@ -39,7 +39,7 @@ struct RefineOptions {
   // rigid wrist shifts along 26 directions by 1..escape_cm cm and starts from the one with the
   // least penetration, when that halves it: a hand inside a bulky object, whose spheres pull
   // towards opposite faces, gets out instead of staying balanced inside. 0 = off.
-  double escape_cm = 4.0;
+  double escape_cm = 8.0;
   double escape_from_mm = 10.0;
   double stay = 0.05;
   double smooth = 1.0;
