@@ -357,7 +357,9 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* rf = data->add_subcommand("refine", "move every sequence's hands out of its object (decode-time refinement)");
   rf->add_option("dir", ra->dir, "dataset folder to read")->required();
   rf->add_option("--out", ra->out, "dataset folder to write")->required();
-  rf->add_option("--steps", ra->options.steps, "gradient steps per hand")->capture_default_str()->check(CLI::PositiveNumber);
+  rf->add_option("--steps", ra->options.steps, "gradient steps per hand")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   rf->add_option("--spheres", ra->options.spheres, "weight of the hand's inscribed spheres (0 = surface vertices only)")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);

@@ -296,7 +296,8 @@ TEST(GeometryLoss, InscribedSpheresStayInsideTheHandAsItMoves) {
     auto mesh = m.mesh(full.vertices[b]);
     std::vector<geometry::Vec3f> pts(static_cast<size_t>(S));
     auto c = centres[b];
-    for (int64_t i = 0; i < S; ++i) pts[static_cast<size_t>(i)] = {c[i][0].item<float>(), c[i][1].item<float>(), c[i][2].item<float>()};
+    for (int64_t i = 0; i < S; ++i)
+      pts[static_cast<size_t>(i)] = {c[i][0].item<float>(), c[i][1].item<float>(), c[i][2].item<float>()};
     auto w = geometry::winding_numbers(mesh, pts);
     int64_t inside = 0;
     for (float x : w) inside += x >= 0.5f;

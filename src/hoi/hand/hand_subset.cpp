@@ -37,8 +37,7 @@ void add_spheres(const HandModel& model, HandSubset& s) {
   const geometry::TriMesh mesh = model.mesh(model.template_vertices());
   std::vector<geometry::Vec3f> centres(a.size());
   for (size_t i = 0; i < a.size(); ++i)
-    for (int d = 0; d < 3; ++d)
-      centres[i][d] = (1 - u[i]) * k[3 * a[i] + d] + u[i] * k[3 * b[i] + d];
+    for (int d = 0; d < 3; ++d) centres[i][d] = (1 - u[i]) * k[3 * a[i] + d] + u[i] * k[3 * b[i] + d];
   const auto w = geometry::winding_numbers(mesh, centres);
   std::vector<int64_t> ka, kb;
   std::vector<float> ku, kr;

@@ -83,8 +83,9 @@ torch::Tensor escape_shifts(const objects::Object& object, const ObjectPose& p, 
     const int64_t f = cut_idx[i].item<int64_t>();
     auto fi = torch::full({C}, f, torch::kLong);
     ObjectPose q = p.select(fi);
-    auto e = energy_of((verts[f].unsqueeze(0) + delta).contiguous(), (centres[f].unsqueeze(0) + delta).contiguous(), q) +
-             o.stay * (delta.view({C, 3}) * kCm).pow(2).sum(1);
+    auto e =
+        energy_of((verts[f].unsqueeze(0) + delta).contiguous(), (centres[f].unsqueeze(0) + delta).contiguous(), q) +
+        o.stay * (delta.view({C, 3}) * kCm).pow(2).sum(1);
     const int64_t best = e.argmin().item<int64_t>();
     if (e[best].item<double>() <= 0.5 * e0[f].item<double>()) shifts[f] = delta[best][0];
   }
@@ -96,9 +97,11 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
                                  const RefineOptions& o, RefineReport* report) {
   check(frames.dim() == 2 && frames.size(1) == L::kFrameDim && frames.size(0) > 0,
         "refine_penetration: expects frames [T > 0, 208], got " + c10::str(frames.sizes()));
-  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.spheres >= 0 && o.contact >= 0 && o.escape_cm >= 0 && o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 &&
-            o.linear >= 0 && o.translation_scale > 0 && o.near_m > 0 && o.pad >= 0,
-        "refine_penetration: steps, stay, spheres, contact, escape_cm, smooth, keep, linear, pad and rotation_scale must be >= 0, lr, "
+  check(o.steps >= 0 && o.lr > 0 && o.stay >= 0 && o.spheres >= 0 && o.contact >= 0 && o.escape_cm >= 0 &&
+            o.smooth >= 0 && o.rotation_scale >= 0 && o.keep >= 0 && o.linear >= 0 && o.translation_scale > 0 &&
+            o.near_m > 0 && o.pad >= 0,
+        "refine_penetration: steps, stay, spheres, contact, escape_cm, smooth, keep, linear, pad and rotation_scale "
+        "must be >= 0, lr, "
         "translation_scale and near_m > 0");
   check(torch::isfinite(frames).all().item<bool>(), "refine_penetration: the frames hold NaN or infinite values");
   torch::NoGradGuard no_grad;
@@ -116,14 +119,15 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
   double after_mm[2] = {0, 0}, sphere_after_mm[2] = {0, 0};
   for (int s = 0; s < 2; ++s) {
     auto block = out.narrow(1, s == 0 ? L::kLeft : L::kRight, L::kHandDim);  // a view: written in place below
-    const auto radius = hands[s].sphere_radius.view({1, -1}) * kCm;  // [1, S] cm
+    const auto radius = hands[s].sphere_radius.view({1, -1}) * kCm;          // [1, S] cm
     const bool use_spheres = o.spheres > 0 && radius.size(1) > 0;
     const auto posed = pose_hand(hands[s], block);
     auto d0 = signed_distance(object, pose, posed.vertices);  // [T, K]
     const double before = (-d0).clamp_min(0).max().item<double>();
     double sphere_before = 0;
     if (use_spheres)
-      sphere_before = (radius - signed_distance(object, pose, posed.centres) * kCm).clamp_min(0).max().item<double>() / kCm;
+      sphere_before =
+          (radius - signed_distance(object, pose, posed.centres) * kCm).clamp_min(0).max().item<double>() / kCm;
     rep.depth_before_mm = std::max(rep.depth_before_mm, before * 1000.0);
     rep.sphere_before_mm = std::max(rep.sphere_before_mm, sphere_before * 1000.0);
     after_mm[s] = before * 1000.0;
@@ -137,15 +141,16 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     auto sel = block.index_select(0, idx);
     auto sp = pose.select(idx);
     auto touching = (d0.index_select(0, idx) < o.tau_m).to(torch::kFloat32);  // [N, K]: kept on the surface
-    auto in_contact = touching.amax(1);                                        // [N]: the frame stays in contact
+    auto in_contact = touching.amax(1);                                       // [N]: the frame stays in contact
     auto consecutive = N > 1 ? (idx.narrow(0, 1, N - 1) - idx.narrow(0, 0, N - 1) == 1).to(torch::kFloat32).unsqueeze(1)
                              : torch::Tensor();
     torch::AutoGradMode grad_on(true);
     // offset [N, 99]: 96 rotation values (times rotation_scale), then the translation in cm,
     // starting from the escape shifts.
     auto offset = torch::zeros({N, L::kHandDim});
-    offset.narrow(1, L::kHandTrans, 3).copy_(
-        escape_shifts(object, sp, pose_hand(hands[s], sel), radius, use_spheres, o) / (o.translation_scale / kCm));
+    offset.narrow(1, L::kHandTrans, 3)
+        .copy_(escape_shifts(object, sp, pose_hand(hands[s], sel), radius, use_spheres, o) /
+               (o.translation_scale / kCm));
     offset.requires_grad_(true);
     torch::optim::Adam opt({offset}, torch::optim::AdamOptions(o.lr));
     for (int step = 0; step < o.steps; ++step) {
@@ -156,8 +161,9 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
       const auto moved = pose_hand(hands[s], sel + offset * scale);
       auto d = signed_distance(object, sp, moved.vertices) * kCm;  // [N, K] cm
       auto depth = (-d).clamp_min(0);
-      auto per_frame = (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1) +
-                       o.contact * in_contact * (d.amin(1) - 0.5 * o.tau_m * kCm).clamp_min(0).pow(2);
+      auto per_frame =
+          (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1) +
+          o.contact * in_contact * (d.amin(1) - 0.5 * o.tau_m * kCm).clamp_min(0).pow(2);
       if (use_spheres) {
         auto overlap = (radius - signed_distance(object, sp, moved.centres) * kCm).clamp_min(0);  // [N, S] cm
         per_frame = per_frame + o.spheres * (overlap.pow(2) + o.linear * overlap).sum(1);
