@@ -278,8 +278,6 @@ struct RefineArgs {
 // the way to measure a refinement setting on generations made without one.
 int run_refine(RefineArgs a) {
   namespace fs = std::filesystem;
-  check(a.options.steps > 0, "data refine: --steps must be at least 1 (got " + std::to_string(a.options.steps) + ")");
-  check(a.options.spheres >= 0, "data refine: --spheres must be 0 (vertices only) or more");
   check(fs::weakly_canonical(a.dir) != fs::weakly_canonical(a.out),
         "data refine: --out must be a new folder, not the input " + a.dir);
   check(!fs::exists(fs::path(a.out) / "manifest.jsonl"),

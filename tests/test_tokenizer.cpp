@@ -5,6 +5,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <memory>
 
 #include "dist_support.h"
 #include "hoi/core/files.h"
@@ -312,6 +313,28 @@ TEST(GeometryLoss, InscribedSpheresStayInsideTheHandAsItMoves) {
   }
 }
 
+namespace {
+// An object of one box of `size` centred at `centre` (metres, canonical frame).
+std::unique_ptr<objects::Object> box_object(const std::string& name, const geometry::Vec3f& size,
+                                            const geometry::Vec3f& centre) {
+  objects::ObjectDefinition def;
+  def.name = name;
+  def.description = "a box";
+  def.parts.push_back(objects::make_part("bottom", {objects::Solid::box(size).moved(centre)}));
+  return std::make_unique<objects::Object>(def, objects::build_grids(16, 0.01f));
+}
+
+// T frames of both hands at rest, the left one half a metre away, the right one at the origin,
+// with `object` at rest at the origin.
+torch::Tensor hands_at_rest(int64_t T, const std::string& object) {
+  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
+  return data::HoiSequence::from_components(eye, torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone(), eye,
+                                            torch::zeros({T, 3}), torch::zeros({T}), torch::eye(3).expand({T, 3, 3}),
+                                            torch::zeros({T, 3}), object, 20.0)
+      .frames;
+}
+}  // namespace
+
 TEST(Refine, InscribedSpheresPushAFingerOutOfAPlateNoVertexIsIn) {
   REQUIRE_WEBXR_ASSETS();
   const auto& right = test_support::webxr(hand::Side::kRight);
@@ -340,17 +363,9 @@ TEST(Refine, InscribedSpheresPushAFingerOutOfAPlateNoVertexIsIn) {
   geometry::Vec3f size{0.02f, 0.02f, 0.02f}, centre{tip[0].item<float>(), tip[1].item<float>(), tip[2].item<float>()};
   size[axis] = thick;
   centre[axis] = at;
-  objects::ObjectDefinition def;
-  def.name = "wall";
-  def.description = "a thin plate";
-  def.parts.push_back(objects::make_part("bottom", {objects::Solid::box(size).moved(centre)}));
-  objects::Object wall(def, objects::build_grids(16, 0.01f));
-  const int64_t T = 3;
-  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
-  auto frames = data::HoiSequence::from_components(eye, torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone(), eye,
-                                                   torch::zeros({T, 3}), torch::zeros({T}),
-                                                   torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), "wall", 20.0)
-                    .frames;
+  const auto plate = box_object("wall", size, centre);
+  const auto& wall = *plate;
+  auto frames = hands_at_rest(3, "wall");
   RefineOptions vertices_only;
   vertices_only.steps = 60;
   vertices_only.vertices = 300;
@@ -392,17 +407,9 @@ TEST(Refine, EscapeSearchGetsAHandOutOfABulkyObject) {
   const int axis = normal.abs().argmax().item<int>();
   geometry::Vec3f size{0.2f, 0.2f, 0.2f}, centre{palm[0].item<float>(), palm[1].item<float>(), palm[2].item<float>()};
   size[axis] = 0.06f;
-  objects::ObjectDefinition def;
-  def.name = "slab";
-  def.description = "a thick slab";
-  def.parts.push_back(objects::make_part("bottom", {objects::Solid::box(size).moved(centre)}));
-  objects::Object slab(def, objects::build_grids(16, 0.01f));
-  const int64_t T = 3;
-  auto eye = torch::eye(3).expand({T, 16, 3, 3}).clone();
-  auto frames = data::HoiSequence::from_components(eye, torch::tensor({-0.5f, 0.f, 0.f}).expand({T, 3}).clone(), eye,
-                                                   torch::zeros({T, 3}), torch::zeros({T}),
-                                                   torch::eye(3).expand({T, 3, 3}), torch::zeros({T, 3}), "slab", 20.0)
-                    .frames;
+  const auto box = box_object("slab", size, centre);
+  const auto& slab = *box;
+  auto frames = hands_at_rest(3, "slab");
   RefineOptions o;
   o.steps = 60;
   o.vertices = 300;

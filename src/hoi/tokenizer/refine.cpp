@@ -39,6 +39,13 @@ PosedHand pose_hand(const HandSubset& hand, const torch::Tensor& block) {
 torch::Tensor signed_distance(const objects::Object& object, const ObjectPose& p, const torch::Tensor& points) {
   return object.sdf(points, p.angle, p.rot, p.trans);
 }
+// How deep each inscribed sphere is cut, r_i - D(c_i) clamped at 0, in cm, from the centres' signed
+// distances (metres) and the radii in cm.
+torch::Tensor sphere_overlap_cm(const torch::Tensor& centre_distance, const torch::Tensor& radius_cm) {
+  return (radius_cm - centre_distance * kCm).clamp_min(0);
+}
+// The penetration energy of a depth x >= 0 in cm: x^2 + linear x.
+torch::Tensor depth_energy(const torch::Tensor& x, double linear) { return x.pow(2) + linear * x; }
 
 // The escape search of RefineOptions::escape_cm: for each hand-frame of `posed` (at poses `p`)
 // cut deeper than escape_from_mm, the rigid shift (metres) of the least penetration energy over
@@ -51,20 +58,23 @@ torch::Tensor escape_shifts(const objects::Object& object, const ObjectPose& p, 
   if (o.escape_cm <= 0) return shifts;
   // Every fourth vertex is enough to rank shifts; their depth counts four times.
   auto verts = posed.vertices.slice(1, 0, posed.vertices.size(1), 4).contiguous();
-  auto energy_of = [&](const torch::Tensor& v, const torch::Tensor& c, const ObjectPose& q) {  // [B, ...] -> [B]
-    auto depth = (-object.sdf_values(v, q.angle, q.rot, q.trans) * kCm).clamp_min(0);
-    auto e = 4.0 * (depth.pow(2) + o.linear * depth).sum(1);
-    if (use_spheres) {
-      auto cut = (radius_cm - object.sdf_values(c, q.angle, q.rot, q.trans) * kCm).clamp_min(0);
-      e = e + o.spheres * (cut.pow(2) + o.linear * cut).sum(1);
-    }
+  auto centres = use_spheres ? posed.centres.contiguous() : torch::zeros({N, 0, 3});
+  auto distance = [&](const torch::Tensor& points, const ObjectPose& q) {
+    return object.sdf_values(points, q.angle, q.rot, q.trans);
+  };
+  auto centre_distance = [&](const torch::Tensor& points, const ObjectPose& q) {  // undefined without spheres
+    return use_spheres ? distance(points, q) : torch::Tensor();
+  };
+  // Energy [B] from the vertices' and centres' signed distances [B, ...] (metres).
+  auto energy_of = [&](const torch::Tensor& dv, const torch::Tensor& dc) {
+    auto e = 4.0 * depth_energy((-dv * kCm).clamp_min(0), o.linear).sum(1);
+    if (use_spheres) e = e + o.spheres * depth_energy(sphere_overlap_cm(dc, radius_cm), o.linear).sum(1);
     return e;
   };
-  auto centres = use_spheres ? posed.centres.contiguous() : torch::zeros({N, 0, 3});
-  auto e0 = energy_of(verts, centres, p);  // [N]
-  auto deepest = (-object.sdf_values(verts, p.angle, p.rot, p.trans)).amax(1);
-  if (use_spheres)
-    deepest = torch::max(deepest, ((radius_cm / kCm) - object.sdf_values(centres, p.angle, p.rot, p.trans)).amax(1));
+  const auto dv0 = distance(verts, p), dc0 = centre_distance(centres, p);
+  auto e0 = energy_of(dv0, dc0);  // [N]
+  auto deepest = (-dv0).amax(1);
+  if (use_spheres) deepest = torch::max(deepest, sphere_overlap_cm(dc0, radius_cm).amax(1) / kCm);
   auto cut_idx = (deepest > o.escape_from_mm / 1000.0).nonzero().view({-1});
   if (cut_idx.size(0) == 0) return shifts;
   // Candidate shifts: the 26 grid directions, normalised, at 1, 2, ... escape_cm cm.
@@ -81,11 +91,10 @@ torch::Tensor escape_shifts(const objects::Object& object, const ObjectPose& p, 
   auto delta = torch::tensor(cand).view({C, 1, 3});
   for (int64_t i = 0; i < cut_idx.size(0); ++i) {
     const int64_t f = cut_idx[i].item<int64_t>();
-    auto fi = torch::full({C}, f, torch::kLong);
-    ObjectPose q = p.select(fi);
-    auto e =
-        energy_of((verts[f].unsqueeze(0) + delta).contiguous(), (centres[f].unsqueeze(0) + delta).contiguous(), q) +
-        o.stay * (delta.view({C, 3}) * kCm).pow(2).sum(1);
+    ObjectPose q = p.select(torch::full({C}, f, torch::kLong));
+    auto e = energy_of(distance((verts[f].unsqueeze(0) + delta).contiguous(), q),
+                       centre_distance((centres[f].unsqueeze(0) + delta).contiguous(), q)) +
+             o.stay * (delta.view({C, 3}) * kCm).pow(2).sum(1);
     const int64_t best = e.argmin().item<int64_t>();
     if (e[best].item<double>() <= 0.5 * e0[f].item<double>()) shifts[f] = delta[best][0];
   }
@@ -124,15 +133,15 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     const auto posed = pose_hand(hands[s], block);
     auto d0 = signed_distance(object, pose, posed.vertices);  // [T, K]
     const double before = (-d0).clamp_min(0).max().item<double>();
-    double sphere_before = 0;
+    double sphere_before_mm = 0;
     if (use_spheres)
-      sphere_before =
-          (radius - signed_distance(object, pose, posed.centres) * kCm).clamp_min(0).max().item<double>() / kCm;
+      sphere_before_mm =
+          sphere_overlap_cm(signed_distance(object, pose, posed.centres), radius).max().item<double>() * 10.0;
     rep.depth_before_mm = std::max(rep.depth_before_mm, before * 1000.0);
-    rep.sphere_before_mm = std::max(rep.sphere_before_mm, sphere_before * 1000.0);
+    rep.sphere_before_mm = std::max(rep.sphere_before_mm, sphere_before_mm);
     after_mm[s] = before * 1000.0;
-    sphere_after_mm[s] = sphere_before * 1000.0;
-    if (o.steps == 0 || (before <= 0 && (!use_spheres || sphere_before <= 0))) continue;  // nothing in: as decoded
+    sphere_after_mm[s] = sphere_before_mm;
+    if (o.steps == 0 || (before <= 0 && sphere_before_mm <= 0)) continue;  // nothing in: as decoded
     // The hand-frames within near_m of the surface, widened by `pad` frames each way.
     auto near = (d0.amin(1) < o.near_m).to(torch::kFloat32).view({1, 1, T});
     if (o.pad > 0) near = torch::max_pool1d(near, 2 * o.pad + 1, 1, o.pad);
@@ -148,9 +157,9 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     // offset [N, 99]: 96 rotation values (times rotation_scale), then the translation in cm,
     // starting from the escape shifts.
     auto offset = torch::zeros({N, L::kHandDim});
+    const PosedHand start{posed.vertices.index_select(0, idx), posed.centres.index_select(0, idx)};
     offset.narrow(1, L::kHandTrans, 3)
-        .copy_(escape_shifts(object, sp, pose_hand(hands[s], sel), radius, use_spheres, o) /
-               (o.translation_scale / kCm));
+        .copy_(escape_shifts(object, sp, start, radius, use_spheres, o) / (o.translation_scale / kCm));
     offset.requires_grad_(true);
     torch::optim::Adam opt({offset}, torch::optim::AdamOptions(o.lr));
     for (int step = 0; step < o.steps; ++step) {
@@ -162,12 +171,13 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
       auto d = signed_distance(object, sp, moved.vertices) * kCm;  // [N, K] cm
       auto depth = (-d).clamp_min(0);
       auto per_frame =
-          (depth.pow(2) + o.linear * depth + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1) +
+          (depth_energy(depth, o.linear) + o.keep * touching * (d - o.tau_m * kCm).clamp_min(0).pow(2)).sum(1) +
           o.contact * in_contact * (d.amin(1) - 0.5 * o.tau_m * kCm).clamp_min(0).pow(2);
-      if (use_spheres) {
-        auto overlap = (radius - signed_distance(object, sp, moved.centres) * kCm).clamp_min(0);  // [N, S] cm
-        per_frame = per_frame + o.spheres * (overlap.pow(2) + o.linear * overlap).sum(1);
-      }
+      if (use_spheres)
+        per_frame =
+            per_frame +
+            o.spheres *
+                depth_energy(sphere_overlap_cm(signed_distance(object, sp, moved.centres), radius), o.linear).sum(1);
       auto energy = per_frame.mean() + o.stay * (offset * phys).pow(2).sum(1).mean();
       if (consecutive.defined())
         energy =
@@ -184,7 +194,7 @@ torch::Tensor refine_penetration(const torch::Tensor& frames, const objects::Obj
     after_mm[s] = (-signed_distance(object, pose, refined.vertices)).clamp_min(0).max().item<double>() * 1000.0;
     if (use_spheres)
       sphere_after_mm[s] =
-          (radius - signed_distance(object, pose, refined.centres) * kCm).clamp_min(0).max().item<double>() * 10.0;
+          sphere_overlap_cm(signed_distance(object, pose, refined.centres), radius).max().item<double>() * 10.0;
     rep.max_shift_mm = std::max(rep.max_shift_mm, offset.narrow(1, L::kHandTrans, 3).norm(2, 1).max().item<double>() *
                                                       o.translation_scale * 10.0);
   }
