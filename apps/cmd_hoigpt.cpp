@@ -31,7 +31,9 @@ torch::Device device_of(const GlobalOptions& g) {
   return g.device == "cuda" ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
 }
 
-data::Dataset open_dataset(const std::string& dir) { return data::Dataset::open(dir, objects::dataset_object_names(dir)); }
+data::Dataset open_dataset(const std::string& dir) {
+  return data::Dataset::open(dir, objects::dataset_object_names(dir));
+}
 
 // Decoding flags every task command shares. Motion is sampled by default (temperature 1, the 50
 // most likely tokens: what MotionGPT and Hugging Face's generate do for motion), captions take the
@@ -91,6 +93,7 @@ int run_corpus(const CorpusArgs& a) {
 struct TrainArgs {
   std::string data, tokenizer, out, init, lm = "small", corpus, mixture, code_embeddings = "random";
   int spm_vocab = 256, workers = 0;
+  double dropout = -1;
   bool resume = false;
   tasks::LmTrainOptions o;
 };
@@ -135,13 +138,14 @@ int run_train(TrainArgs a, const GlobalOptions& g) {
     }
     check(!fs::exists(config), a.out + " already holds a model; continue it with --resume or give a new --out");
     tasks::prepare_model_folder(a.out, a.tokenizer, a.init.empty() ? a.lm : a.init, train, a.spm_vocab, g.seed,
-                                a.code_embeddings == "codebook");
+                                a.code_embeddings == "codebook", a.dropout);
     // The data's imported objects travel with the model, so that generate knows them.
     const objects::ObjectLibrary lib(objects::dataset_library_options(a.data));
     for (const auto& name : lib.names())
       if (const auto file = lib.user_file(name); !file.empty()) {
         fs::create_directories(fs::path(a.out) / "objects");
-        fs::copy_file(file, fs::path(a.out) / "objects" / fs::path(file).filename(), fs::copy_options::overwrite_existing);
+        fs::copy_file(file, fs::path(a.out) / "objects" / fs::path(file).filename(),
+                      fs::copy_options::overwrite_existing);
       }
   }
   if (comm.main()) a.o.comm->barrier();
@@ -259,8 +263,7 @@ struct ExportArgs {
 
 int run_export(const ExportArgs& a) {
   check(a.dtype == "bfloat16" || a.dtype == "float32", "--dtype '" + a.dtype + "': use bfloat16 or float32");
-  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat, a.guidance,
-                       a.rerank);
+  tasks::export_model(a.model, a.out, a.dtype == "bfloat16" ? torch::kBFloat16 : torch::kFloat, a.guidance, a.rerank);
   std::cout << "export: " << a.model << " -> " << a.out << " (LM weights in " << a.dtype << ")\n";
   return 0;
 }
@@ -296,6 +299,10 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
                  "with a preset: random, or codebook (HOI code rows start from the tokenizer's codebooks)")
       ->check(CLI::IsMember({"random", "codebook"}))
       ->capture_default_str();
+  ct->add_option("--dropout", tr->dropout,
+                 "the LM's dropout rate for this training (lm/config.json dropout_rate; default: the start's)")
+      ->check(CLI::Range(0.0, 0.99))
+      ->default_str("the start's");
   ct->add_option("--spm-vocab", tr->spm_vocab, "with a preset: SentencePiece pieces trained on the captions")
       ->capture_default_str();
   ct->add_option("--corpus", tr->corpus,
@@ -308,13 +315,14 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   ct->add_option("--clip", tr->o.clip, "gradient-norm clip (0 = off)")->capture_default_str();
   ct->add_option("--weight-decay", tr->o.weight_decay, "AdamW decoupled weight decay (matrices only)")
       ->capture_default_str();
-  ct->add_option("--loss-per", tr->o.loss_per, "token: one token mean over the batch; example: every example weighs the same")
+  ct->add_option("--loss-per", tr->o.loss_per,
+                 "token: one token mean over the batch; example: every example weighs the same")
       ->capture_default_str();
   ct->add_option("--decoder-noise", tr->o.decoder_noise,
                  "share of teacher-forced HOI code inputs replaced by random codes (T2M-GPT's corruption)")
       ->capture_default_str();
   ct->add_flag("--task-batches", tr->o.task_batches,
-              "every batch holds one task drawn from the mixture (default: each example draws its own)");
+               "every batch holds one task drawn from the mixture (default: each example draws its own)");
   ct->add_option("--val-examples", tr->o.val_examples, "validation examples per task kind")->capture_default_str();
   ct->add_option("--val-rprecision", tr->o.val_rprecision, "test sequences for the validation's R-Precision (0 = off)")
       ->capture_default_str();

@@ -112,8 +112,9 @@ TEST(Safetensors, CorruptHeadersRejected) {
   std::string meta = R"({"__metadata__":{"a":1}})";
   EXPECT_NE(message_of([&] { parse_safetensors(with_header(meta, ""), "c"); }).find("not a string"), std::string::npos);
   // A mangled header's bytes never reach the message raw: they are quoted as \xNN.
-  for (const std::string& mangled : {std::string("{\"x\xff\xfe\x01\":{\"dtype\":\"F8\",\"shape\":[1],\"data_offsets\":[0,1]}}"),
-                                     std::string("{\x80\x81\x00\x1b[31m") + std::string(2000, '\xee')}) {
+  for (const std::string& mangled :
+       {std::string("{\"x\xff\xfe\x01\":{\"dtype\":\"F8\",\"shape\":[1],\"data_offsets\":[0,1]}}"),
+        std::string("{\x80\x81\x00\x1b[31m") + std::string(2000, '\xee')}) {
     const auto msg = message_of([&] { parse_safetensors(with_header(mangled, "a"), "c"); });
     ASSERT_FALSE(msg.empty());
     for (unsigned char ch : msg) EXPECT_TRUE(ch >= 0x20 && ch < 0x7f) << "byte " << int(ch) << " in: " << msg;
@@ -139,6 +140,32 @@ TEST(Safetensors, AtomicWriteLeavesNoTempFiles) {
     if (e.path().string().find("atomic.safetensors.tmp") != std::string::npos) ++others;
   EXPECT_EQ(others, 0);
   EXPECT_TRUE(torch::equal(load_safetensors(path).at("a"), torch::zeros({2})));
+}
+
+// A folder is written whole or not at all; "out/" names "out"; a failure leaves nothing behind.
+TEST(Files, FolderWrittenWholeOrNotAtAll) {
+  const fs::path dir = temp_path("whole_folder");
+  fs::remove_all(dir);
+  hoi::write_folder_atomic(dir.string() + "/", [](const std::string& partial) {
+    EXPECT_EQ(fs::path(partial).filename().string(), "whole_folder.partial");
+    hoi::write_file_atomic(partial + "/a.txt", "a");
+  });
+  EXPECT_EQ(hoi::read_file((dir / "a.txt").string()), "a");
+  EXPECT_FALSE(fs::exists(dir.string() + ".partial"));
+
+  const fs::path failed = temp_path("failed_folder");
+  fs::remove_all(failed);
+  const auto msg = message_of([&] {
+    hoi::write_folder_atomic(failed.string(), [](const std::string& partial) {
+      hoi::write_file_atomic(partial + "/a.txt", "a");
+      throw hoi::Error("stopped half-way");
+    });
+  });
+  EXPECT_NE(msg.find("stopped half-way"), std::string::npos) << msg;
+  EXPECT_FALSE(fs::exists(failed));
+  EXPECT_FALSE(fs::exists(failed.string() + ".partial"));
+  EXPECT_NE(message_of([] { hoi::write_folder_atomic("", [](const std::string&) {}); }).find("names no folder"),
+            std::string::npos);
 }
 
 // The worker pool runs OpenBLAS with one thread while it works and gives the caller's count back.

@@ -63,4 +63,21 @@ void write_file_atomic(const std::string& path, const std::string& bytes) {
   }
 }
 
+void write_folder_atomic(const std::string& dir, const std::function<void(const std::string& partial)>& fill) {
+  namespace fs = std::filesystem;
+  fs::path final_dir(dir);
+  if (final_dir.filename().empty()) final_dir = final_dir.parent_path();
+  if (final_dir.empty()) throw Error("'" + dir + "' names no folder; give a path for the folder to write");
+  const std::string partial = final_dir.string() + ".partial";
+  fs::remove_all(partial);
+  try {
+    fill(partial);
+    fs::rename(partial, final_dir);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(partial, ec);
+    throw;
+  }
+}
+
 }  // namespace hoi

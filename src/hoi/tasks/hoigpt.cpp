@@ -222,34 +222,34 @@ void export_model(const std::string& src, const std::string& dst, torch::ScalarT
                   int rerank) {
   check(!std::isnan(guidance) && guidance <= 100, "export: --guidance must lie in [0, 100]");
   check(rerank <= kMaxRerank, "export: --rerank must lie in [1, " + std::to_string(kMaxRerank) + "]");
+  check(!dst.empty(), "export: give the folder to write (--out DIR)");
   auto m = HoiGpt::load(src);  // validates the folder
   check(!fs::exists(dst), dst + " already exists; give a new folder to export to");
-  const auto tmp = dst + ".partial";
-  fs::remove_all(tmp);
-  fs::create_directories(fs::path(tmp) / "tokenizer");
-  for (const char* f : {"config.json", "model.safetensors"})
-    fs::copy_file(fs::path(m.tokenizer_dir()) / f, fs::path(tmp) / "tokenizer" / f);
-  const auto lm_dir = (fs::path(tmp) / "lm").string();
-  m.lm().to(dtype);
-  lm::save_t5(m.lm(), lm_dir);
-  m.text().save(lm_dir);
-  auto config = read_json_file((fs::path(src) / "config.json").string());
-  config["tokenizer"] = "tokenizer";
-  config["lm"] = "lm";
-  config["templates"] = "templates.json";
-  // An exported folder names its start by folder name, never by a path of the training machine.
-  if (auto start = config.find("lm_start"); start != config.end() && start->is_string()) {
-    const fs::path p = start->get<std::string>();
-    if (p.is_absolute()) *start = p.filename().string();
-  }
-  if (guidance >= 0) config["guidance"] = guidance;
-  if (rerank >= 1) config["rerank"] = rerank;
-  HoiGpt::write_config(tmp, m.examples().templates(), config);
-  for (const char* f : {"log.jsonl", "loss.png"})
-    if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
-  if (fs::is_directory(fs::path(src) / "objects"))  // the imported objects of its training data
-    fs::copy(fs::path(src) / "objects", fs::path(tmp) / "objects", fs::copy_options::recursive);
-  fs::rename(tmp, dst);
+  write_folder_atomic(dst, [&](const std::string& tmp) {
+    fs::create_directories(fs::path(tmp) / "tokenizer");
+    for (const char* f : {"config.json", "model.safetensors"})
+      fs::copy_file(fs::path(m.tokenizer_dir()) / f, fs::path(tmp) / "tokenizer" / f);
+    const auto lm_dir = (fs::path(tmp) / "lm").string();
+    m.lm().to(dtype);
+    lm::save_t5(m.lm(), lm_dir);
+    m.text().save(lm_dir);
+    auto config = read_json_file((fs::path(src) / "config.json").string());
+    config["tokenizer"] = "tokenizer";
+    config["lm"] = "lm";
+    config["templates"] = "templates.json";
+    // An exported folder names its start by folder name, never by a path of the training machine.
+    if (auto start = config.find("lm_start"); start != config.end() && start->is_string()) {
+      const fs::path p = start->get<std::string>();
+      if (p.is_absolute()) *start = p.filename().string();
+    }
+    if (guidance >= 0) config["guidance"] = guidance;
+    if (rerank >= 1) config["rerank"] = rerank;
+    HoiGpt::write_config(tmp, m.examples().templates(), config);
+    for (const char* f : {"log.jsonl", "loss.png"})
+      if (fs::exists(fs::path(src) / f)) fs::copy_file(fs::path(src) / f, fs::path(tmp) / f);
+    if (fs::is_directory(fs::path(src) / "objects"))  // the imported objects of its training data
+      fs::copy(fs::path(src) / "objects", fs::path(tmp) / "objects", fs::copy_options::recursive);
+  });
 }
 
 // ---- the model folder -----------------------------------------------------------------------
@@ -315,13 +315,13 @@ HoiGpt HoiGpt::load(const std::string& dir, torch::Device device) {
   const auto tpath = resolve(dir, j.value("templates", std::string("templates.json")));
   auto templates = fs::exists(tpath) ? PromptTemplates::load(tpath) : PromptTemplates::builtin();
   check(!j.contains("guidance") || (j["guidance"].is_number() && j["guidance"].get<double>() >= 0 &&
-                                     std::isfinite(j["guidance"].get<double>())),
+                                    std::isfinite(j["guidance"].get<double>())),
         cpath + ": \"guidance\" must be a number of 0 or more (1 = off)");
   auto m = from_parts(dir, std::move(tok), std::move(model), std::move(text), std::move(templates));
   m.tokenizer_dir_ = tok_dir;
   m.guidance_ = j.value("guidance", 1.0);
   check(!j.contains("rerank") || (j["rerank"].is_number_integer() && j["rerank"].get<int64_t>() >= 1 &&
-                                   j["rerank"].get<int64_t>() <= kMaxRerank),
+                                  j["rerank"].get<int64_t>() <= kMaxRerank),
         cpath + ": \"rerank\" must be a whole number from 1 (off) to " + std::to_string(kMaxRerank));
   m.rerank_ = static_cast<int>(j.value("rerank", int64_t{1}));
   return m;
@@ -372,8 +372,8 @@ std::vector<std::vector<torch::Tensor>> HoiGpt::generate_streams(const std::vect
   if (rerank == 1) return codes;
   // Each output is the likeliest-captioned of its `rerank` candidates.
   for (size_t i = 0; i < codes.size(); ++i)
-    codes[i] = best_of_each(codes[i], caption_log_likelihood(codes[i], requests[i].object, requests[i].sentence),
-                            rerank);
+    codes[i] =
+        best_of_each(codes[i], caption_log_likelihood(codes[i], requests[i].object, requests[i].sentence), rerank);
   return codes;
 }
 
@@ -498,7 +498,9 @@ std::vector<data::HoiSequence> HoiGpt::generate(const T2HoiRequest& request, con
                 std::to_string(3 * fpc) + " frames, 0.6 s)");
   const double first_seconds = windows > kMaxWindows ? kMaxWindows * fpc / 20.0 : request.seconds;
   StreamRequest first_request{text_prompt(request.text, object, first_seconds, options),
-                              {windows > kMaxWindows ? kMaxWindows : windows, {}}, request.text, object};
+                              {windows > kMaxWindows ? kMaxWindows : windows, {}},
+                              request.text,
+                              object};
   auto first = generate_streams({first_request}, options).front();
   std::vector<data::HoiSequence> out;
   if (joins) joins->assign(first.size(), {});
@@ -596,8 +598,8 @@ std::vector<std::vector<std::string>> HoiGpt::caption_codes(const std::vector<co
   for (size_t i = 0; i < out.size(); ++i)
     for (const auto& gen : out[i]) {
       check(gen.ids.size() >= streams[i].size(), "caption: the model stopped inside the given stream");
-      auto text = text_->decode(
-          std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end()));
+      auto text =
+          text_->decode(std::vector<int64_t>(gen.ids.begin() + static_cast<int64_t>(streams[i].size()), gen.ids.end()));
       // The object is an input: a caption names it, whatever the LM read into the stream's codes.
       captions[i].push_back(options.raw_captions ? text : name_the_object(text, seqs[i]->info.object, objects_));
     }

@@ -89,8 +89,8 @@ void embed_codebooks(lm::T5ModelImpl& model, const HoiVocab& vocab, const std::s
   auto fill = [&](const std::string& name, int64_t first, int64_t count) {
     const auto book = file.at(name, path).to(torch::kFloat);
     check(book.dim() == 2 && book.size(0) == count && book.size(1) > 0,
-          "embed_codebooks: '" + path + "' has " + name + " of " + std::to_string(book.dim() > 0 ? book.size(0) : 0) + " rows for " +
-              std::to_string(count) + " code tokens; use the tokenizer the corpus was encoded with");
+          "embed_codebooks: '" + path + "' has " + name + " of " + std::to_string(book.dim() > 0 ? book.size(0) : 0) +
+              " rows for " + std::to_string(count) + " code tokens; use the tokenizer the corpus was encoded with");
     const auto centred = book - book.mean(0, true);
     const double spread = centred.pow(2).mean().sqrt().item<double>();
     check(std::isfinite(spread) && spread > 1e-8,
@@ -99,8 +99,8 @@ void embed_codebooks(lm::T5ModelImpl& model, const HoiVocab& vocab, const std::s
               "; start from a trained tokenizer, or leave --code-embeddings codebook out");
     const auto z = centred / spread;  // unit variance per entry
     const int64_t k = std::min<int64_t>(z.size(1), d);
-    const auto q = std::get<0>(at::linalg_qr(torch::randn({d, k}, gen)));   // [d, k], orthonormal columns
-    auto mapped = torch::matmul(z.narrow(1, 0, k), q.t());                  // [count, d]
+    const auto q = std::get<0>(at::linalg_qr(torch::randn({d, k}, gen)));  // [d, k], orthonormal columns
+    auto mapped = torch::matmul(z.narrow(1, 0, k), q.t());                 // [count, d]
     auto place = [&](torch::Tensor rows) {
       auto own = rows.narrow(0, first, count);
       const auto scale = own.norm(2, 1).mean() / mapped.norm(2, 1).mean().clamp_min(1e-8);
@@ -114,8 +114,9 @@ void embed_codebooks(lm::T5ModelImpl& model, const HoiVocab& vocab, const std::s
 }
 
 void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
-                          const TaskCorpus& train, int spm_vocab, uint64_t seed, bool code_embeddings) {
+                          const TaskCorpus& train, int spm_vocab, uint64_t seed, bool code_embeddings, double dropout) {
   const std::string p = "lm prepare: ";
+  check(!(dropout >= 1), p + "--dropout " + std::to_string(dropout) + " must lie in [0, 1)");
   check(!out.empty(), p + "give the model folder to create (--out DIR)");
   check(!fs::exists(out), p + "'" + out + "' already exists; choose another --out, or delete it to start over");
   check(train.size() > 0, p + "the training corpus is empty; build it from a dataset split that holds sequences");
@@ -132,11 +133,8 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
             "; pass the tokenizer the corpus was encoded with");
 
   // Assembled beside `out`, renamed into place at the end; a failure removes the partial folder.
-  fs::path final_dir(out);
-  if (final_dir.filename().empty()) final_dir = final_dir.parent_path();
-  const fs::path dir = final_dir.string() + ".partial";
-  fs::remove_all(dir);
-  try {
+  write_folder_atomic(out, [&](const std::string& partial) {
+    const fs::path dir(partial);
     fs::create_directories(dir / "tokenizer");
     // The files Tokenizer::load reads; a tokenizer's own training state and logs stay behind.
     for (const char* f : {"config.json", "model.safetensors"})
@@ -202,13 +200,15 @@ void prepare_model_folder(const std::string& out, const std::string& tokenizer_d
                   "), a Hugging Face T5 folder with spiece.model, nor a hoigpt model folder (config.json of format "
                   "hoigpt-model-1)");
     }
+    if (dropout >= 0) {
+      const auto lm_config = lm_dir / "config.json";
+      auto j = read_json_file(lm_config.string());
+      extra["lm_dropout"] = dropout;
+      j["dropout_rate"] = dropout;
+      hoi::write_file_atomic(lm_config.string(), j.dump(2) + "\n");
+    }
     HoiGpt::write_config(dir.string(), templates, extra);
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-    throw;
-  }
-  fs::rename(dir, final_dir);
+  });
 }
 
 }  // namespace hoi::tasks

@@ -12,7 +12,7 @@ struct HoiVocab;
 namespace hoi::lm {
 class TextTokenizer;
 class T5ModelImpl;
-}
+}  // namespace hoi::lm
 
 namespace hoi::tasks {
 
@@ -24,9 +24,11 @@ namespace hoi::tasks {
 // folder (its lm/ is copied: stage 2 starting from stage 1; its templates.json is kept). Writes config.json via
 // HoiGpt::write_config. The folder is assembled beside `out` and renamed into place, so a failure leaves no half
 // folder; an existing `out` is an error. `code_embeddings` (a preset start only): the HOI code tokens' input and
-// output rows start from the tokenizer's codebooks (embed_codebooks) instead of at random.
+// output rows start from the tokenizer's codebooks (embed_codebooks) instead of at random. `dropout` >= 0 sets the
+// LM's dropout_rate (lm/config.json) for the training to come, whatever the start's; < 0 keeps the start's.
 void prepare_model_folder(const std::string& out, const std::string& tokenizer_dir, const std::string& lm_start,
-                          const TaskCorpus& train, int spm_vocab, uint64_t seed, bool code_embeddings = false);
+                          const TaskCorpus& train, int spm_vocab, uint64_t seed, bool code_embeddings = false,
+                          double dropout = -1);
 
 // Sets the rows of the <hand_k> and <obj_k> tokens of `model` (shared embedding, and lm_head when untied) from the
 // tokenizer's codebooks: each codebook standardised, mapped to d_model by its own random orthonormal map (seeded),
