@@ -61,7 +61,7 @@ int run_train(const TrainArgs& a, const GlobalOptions& g) {
   auto r = tokenizer::train_tokenizer(cfg, o);
   if (o.comm->main())
     std::cout << "tokenizer train: " << r.steps << " steps, last loss " << r.last_loss << ", validation recon "
-            << r.val_recon << "; model folder " << a.out << "\n";
+              << r.val_recon << "; model folder " << a.out << "\n";
   return 0;
 }
 
@@ -79,17 +79,21 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->check(CLI::IsMember({"decomposed", "joint", "separate"}));
   tr->add_option("--config", ta->config,
                  "JSON file whose keys override the preset, e.g. {\"loss\": {\"region\": 0.2}}");
-  tr->add_option("--steps", ta->steps, "optimisation steps (0 = the preset's)");
-  tr->add_option("--batch", ta->batch, "windows per step and process (0 = the preset's)");
+  // Counts where 0 means the preset's (or all cores): never negative.
+  auto count = [&](const char* name, int& value, const char* help) {
+    tr->add_option(name, value, help)->check(CLI::Range(0, 100000000));
+  };
+  count("--steps", ta->steps, "optimisation steps (0 = the preset's)");
+  count("--batch", ta->batch, "windows per step and process (0 = the preset's)");
   tr->add_option("--lr", ta->lr, "peak learning rate (0 = the preset's)");
-  tr->add_option("--save-every", ta->save_every, "checkpoint interval in steps (0 = the preset's)");
-  tr->add_option("--val-every", ta->val_every, "validation interval in steps (0 = the preset's)");
-  tr->add_option("--log-every", ta->log_every, "log interval in steps (0 = the preset's)");
-  tr->add_option("--workers", ta->workers, "data-loading threads (0 = all cores)");
+  count("--save-every", ta->save_every, "checkpoint interval in steps (0 = the preset's)");
+  count("--val-every", ta->val_every, "validation interval in steps (0 = the preset's)");
+  count("--log-every", ta->log_every, "log interval in steps (0 = the preset's)");
+  count("--workers", ta->workers, "data-loading threads (0 = all cores)");
   tr->add_flag("--no-penetration", ta->no_pen, "drop the penetration loss (ablation)");
   tr->add_flag("--no-contact", ta->no_contact, "drop the contact-approach loss (ablation)");
   tr->add_flag("--no-region", ta->no_region, "drop the contact-region loss (ablation)");
-  tr->add_option("--stop-after", ta->stop_after, "checkpoint and stop after N steps of this run (resume later)");
+  count("--stop-after", ta->stop_after, "checkpoint and stop after N steps of this run (resume later)");
   tr->add_flag("--resume", ta->resume, "continue the run in --out exactly where its last checkpoint left it");
   tr->add_option("--init", ta->init,
                  "fine-tune: start from this model folder's weights and sizes (fresh optimizer and schedule)");

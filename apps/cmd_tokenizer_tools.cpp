@@ -22,7 +22,6 @@
 namespace hoi::cli {
 namespace {
 
-
 // The value of --refine / --search when the flag is not given: the model folder's setting holds.
 constexpr int kFolderDefault = -1000000;
 
@@ -218,7 +217,8 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
   ev->add_option("--ckpt", va->ckpt, "model folder")->required();
   ev->add_option("--data", va->data, "dataset folder")->required();
   ev->add_option("--split", va->split, "split to evaluate");
-  ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)");
+  ev->add_option("--max-sequences", va->max_sequences, "evaluate only the first N sequences (0 = all)")
+      ->check(CLI::Range(0, 100000000));
   ev->add_option("--iv-frames", va->iv_frames, "hand-frames whose interpenetration volume is measured");
   ev->add_option("--workers", va->workers, "threads (0 = all cores)");
   ev->add_option(

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """The bad-input matrix: every command of the CLI, each of its options (read from its --help) and
 positional arguments given a value of the wrong type, out of range, a missing or unreadable file,
-an empty file, a truncated file, a file of another format or a folder of the wrong kind, the rest
+an empty value, an empty file, a truncated file, a file of another format or a folder of the wrong kind, the rest
 of the command valid. Each run must end with status 0 (the value is acceptable) or 1 with a
 message; never a signal, an abort, a LibTorch stack trace, an uncaught exception or a hang.
 A new command gets a line in BASE; one missing from it fails the test.
@@ -78,10 +78,15 @@ CRASH = re.compile(r"terminate called|Aborted|Segmentation fault|Exception raise
                    r"AddressSanitizer|runtime error:|std::|c10::|basic_string")
 
 
+# Every case runs in this empty folder; a command that writes beside it (an empty --out naming the
+# working folder, a temporary left behind) leaves something there, which the matrix reports.
+CWD = None
+
+
 def run(args, timeout=TIMEOUT):
     try:
         p = subprocess.run([BIN, "--threads", "1"] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                           timeout=timeout, text=True, errors="replace")
+                           timeout=timeout, text=True, errors="replace", cwd=CWD)
         return p.returncode, p.stderr
     except subprocess.TimeoutExpired as e:
         return 124, (e.stderr or b"").decode(errors="replace") if isinstance(e.stderr, bytes) else (e.stderr or "")
@@ -123,8 +128,11 @@ def options_of(cmd):
 
 
 def main():
+    global CWD
     tmp = tempfile.mkdtemp(prefix="hoigpt-bad-input-")
     try:
+        CWD = os.path.join(tmp, "cwd")
+        os.makedirs(CWD)
         fx = {}
         fx["@D"] = os.path.join(tmp, "data")
         must(["data", "synth", "--objects", "mug,box", "--train", "4", "--test", "2", "--seed", "2", "--out", fx["@D"]],
@@ -161,8 +169,8 @@ def main():
         with open(os.path.join(bad, "truncated.safetensors"), "wb") as f:
             f.write(head)
         shutil.copy(os.path.join(ROOT, "docs", "images", "serve.png"), os.path.join(bad, "picture.png"))
-        # Missing, empty, truncated, of another format, a folder of the wrong kind.
-        text_values = [os.path.join(bad, "missing"), os.path.join(bad, "empty"),
+        # Empty, missing, an empty file, truncated, of another format, a folder of the wrong kind.
+        text_values = ["", os.path.join(bad, "missing"), os.path.join(bad, "empty"),
                        os.path.join(bad, "truncated.safetensors"), os.path.join(bad, "picture.png"), fx["@TOKS"]]
         values = {"INT": ["abc", "-7", "99999999999999999999"], "UINT": ["abc", "-7", "99999999999999999999"],
                   "FLOAT": ["abc", "nan", "1e999"], "TEXT": text_values}
@@ -237,6 +245,9 @@ def main():
             for r in pool.map(lambda kc: check(*kc), enumerate(cases)):
                 if r:
                     failures.append(r)
+        stray = sorted(os.listdir(CWD))
+        if stray:
+            failures.append(f"the cases left {stray} in their working folder: a command wrote where no option named")
         print(f"bad-input matrix: {len(cases)} cases over {len(commands) - len(missing)} commands, "
               f"{len(failures)} failures")
         for f in failures:

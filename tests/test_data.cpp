@@ -164,6 +164,14 @@ TEST(Dataset, UnknownObjectNamed) {
   EXPECT_NO_THROW(Dataset::open(dir, {"spaceship"}));
 }
 
+TEST(Dataset, WriterRefusesAnEmptyFolderPath) {
+  // An empty path would put manifest.jsonl and seq/ into the working folder.
+  const auto before = std::filesystem::exists("seq");
+  std::string msg = message_of([&] { DatasetWriter w(""); });
+  EXPECT_NE(msg.find("dataset folder to write is empty"), std::string::npos) << msg;
+  EXPECT_EQ(std::filesystem::exists("seq"), before);
+}
+
 TEST(Dataset, FrameCountMismatchNamed) {
   std::string dir = temp_dir("mismatch");
   DatasetWriter w(dir);

@@ -208,6 +208,8 @@ std::set<std::string> Dataset::stored_objects() const {
 }
 
 DatasetWriter::DatasetWriter(const std::string& dir) : dir_(dir) {
+  // An empty path would write the manifest and seq/ into the working folder.
+  if (dir.empty()) throw Error("the dataset folder to write is empty; give a folder path (--out DIR)");
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "seq", ec);
   if (ec) throw Error("cannot create dataset folder '" + dir + "': " + ec.message());
