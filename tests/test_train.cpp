@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "hoi/core/adamw.h"
+#include "hoi/core/dropout.h"
 #include "hoi/core/error.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
@@ -162,4 +163,58 @@ TEST(TrainRun, LossTermChecksNameTheTermAndTheStep) {
   EXPECT_NE(nan.find("--resume"), std::string::npos) << nan;
   const auto inf = message_of([] { train::check_loss_terms("t", 2, {{"loss", -INFINITY}}); });
   EXPECT_NE(inf.find("'loss' became -inf at step 2"), std::string::npos) << inf;
+}
+
+// ---- dropout --------------------------------------------------------------------------------
+
+TEST(Dropout, ZeroesTheRateAndScalesTheRest) {
+  torch::manual_seed(3);
+  const auto x = torch::ones({100003});  // not a multiple of the four lanes of a hash
+  const auto y = hoi::dropout(x, 0.1, true);
+  const auto zero = (y == 0);
+  EXPECT_TRUE(torch::logical_or(zero, torch::isclose(y, torch::full_like(y, 1 / 0.9))).all().item<bool>());
+  const double dropped = zero.to(torch::kDouble).mean().item<double>();
+  EXPECT_NEAR(dropped, 0.1, 0.005);  // 5 standard deviations of the share
+  EXPECT_NEAR(y.mean().item<double>(), 1.0, 0.01);
+  // Neighbours (the lanes of one hash, and across hashes) are independent: both dropped at p².
+  const auto both = torch::logical_and(zero.narrow(0, 0, 100002), zero.narrow(0, 1, 100002));
+  EXPECT_NEAR(both.to(torch::kDouble).mean().item<double>(), 0.01, 0.003);
+  // The element past the last whole hash is drawn too: over 200 draws at p = 0.5 it is 0 or 2,
+  // each about half the time.
+  int tail_dropped = 0;
+  for (int r = 0; r < 200; ++r) {
+    const double last = hoi::dropout(torch::ones({5}), 0.5, true)[4].item<double>();
+    ASSERT_TRUE(last == 0 || last == 2) << last;
+    tail_dropped += last == 0;
+  }
+  EXPECT_GT(tail_dropped, 60);
+  EXPECT_LT(tail_dropped, 140);
+}
+
+TEST(Dropout, OffInEvaluationAndAtTheEnds) {
+  const auto x = torch::randn({4, 5});
+  EXPECT_TRUE(hoi::dropout(x, 0.3, false).is_same(x));
+  EXPECT_TRUE(hoi::dropout(x, 0.0, true).is_same(x));
+  EXPECT_EQ(hoi::dropout(x, 1.0, true).abs().sum().item<double>(), 0);
+  EXPECT_NE(message_of([&] { hoi::dropout(x, 1.5, true); }).find("rate must lie in [0, 1]"), std::string::npos);
+}
+
+TEST(Dropout, ReproducibleFromTorchsSeedAndFreshOnEachCall) {
+  const auto x = torch::ones({64, 33}).t();  // not contiguous
+  torch::manual_seed(5);
+  const auto a = hoi::dropout(x, 0.25, true);
+  const auto a2 = hoi::dropout(x, 0.25, true);
+  torch::manual_seed(5);
+  const auto b = hoi::dropout(x, 0.25, true);
+  EXPECT_TRUE(torch::equal(a, b));
+  EXPECT_FALSE(torch::equal(a, a2));
+  EXPECT_EQ(a.sizes(), x.sizes());
+}
+
+TEST(Dropout, TheGradientIsTheMask) {
+  torch::manual_seed(7);
+  const auto x = (torch::rand({300}) + 0.5).requires_grad_(true);
+  const auto y = hoi::dropout(x, 0.2, true);
+  y.sum().backward();
+  EXPECT_TRUE(torch::allclose(x.grad(), y.detach() / x.detach()));
 }

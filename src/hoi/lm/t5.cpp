@@ -8,6 +8,7 @@
 #include <cmath>
 #include <limits>
 
+#include "hoi/core/dropout.h"
 #include "hoi/core/error.h"
 
 namespace hoi::lm {
@@ -126,7 +127,7 @@ torch::Tensor T5AttentionImpl::forward(const torch::Tensor& x, const torch::Tens
   auto scores = torch::matmul(qh, kh.transpose(-1, -2));  // [B, H, Tq, Tk]; T5 does not scale by 1/sqrt(dk)
   if (bias.defined()) scores = scores + bias;
   auto weights = torch::softmax(scores.to(torch::kFloat), -1).to(scores.scalar_type());
-  weights = torch::dropout(weights, dropout_, is_training());
+  weights = hoi::dropout(weights, dropout_, is_training());
   auto out = torch::matmul(weights, vh).transpose(1, 2).reshape({B, Tq, n_heads_ * d_kv_});
   return dense(out, o->weight);
 }
@@ -141,7 +142,7 @@ T5LayerSelfAttentionImpl::T5LayerSelfAttentionImpl(const T5Config& c, bool has_r
 
 torch::Tensor T5LayerSelfAttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& bias, KeyValue* cache) {
   auto h = SelfAttention->forward(layer_norm->forward(x), {}, bias, cache);
-  return x + torch::dropout(h, dropout_, is_training());
+  return x + hoi::dropout(h, dropout_, is_training());
 }
 
 T5LayerCrossAttentionImpl::T5LayerCrossAttentionImpl(const T5Config& c) : dropout_(c.dropout_rate) {
@@ -152,7 +153,7 @@ T5LayerCrossAttentionImpl::T5LayerCrossAttentionImpl(const T5Config& c) : dropou
 torch::Tensor T5LayerCrossAttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& memory,
                                                  const torch::Tensor& bias, KeyValue* cache) {
   auto h = EncDecAttention->forward(layer_norm->forward(x), memory, bias, cache);
-  return x + torch::dropout(h, dropout_, is_training());
+  return x + hoi::dropout(h, dropout_, is_training());
 }
 
 T5DenseActDenseImpl::T5DenseActDenseImpl(const T5Config& c) : act_(c.activation()), dropout_(c.dropout_rate) {
@@ -176,7 +177,7 @@ torch::Tensor T5DenseActDenseImpl::forward(const torch::Tensor& x) {
     return torch::relu(t);
   };
   auto h = wi_0 ? act(dense(x, wi_0->weight)) * dense(x, wi_1->weight) : act(dense(x, wi->weight));
-  h = torch::dropout(h, dropout_, is_training());
+  h = hoi::dropout(h, dropout_, is_training());
   return dense(h.to(wo->weight.scalar_type()), wo->weight);
 }
 
@@ -186,7 +187,7 @@ T5LayerFFImpl::T5LayerFFImpl(const T5Config& c) : dropout_(c.dropout_rate) {
 }
 
 torch::Tensor T5LayerFFImpl::forward(const torch::Tensor& x) {
-  return x + torch::dropout(DenseReluDense->forward(layer_norm->forward(x)), dropout_, is_training());
+  return x + hoi::dropout(DenseReluDense->forward(layer_norm->forward(x)), dropout_, is_training());
 }
 
 // ---- blocks and stacks ----------------------------------------------------------------------
@@ -260,12 +261,12 @@ torch::Tensor T5StackImpl::forward(const torch::Tensor& embeds, const torch::Ten
     cache->self.resize(blocks_.size());
     cache->cross.resize(blocks_.size());
   }
-  auto h = torch::dropout(embeds, dropout_, is_training());
+  auto h = hoi::dropout(embeds, dropout_, is_training());
   for (size_t i = 0; i < blocks_.size(); ++i)
     h = blocks_[i]->forward(h, self_bias, memory, cross_bias, cache ? &cache->self[i] : nullptr,
                             cache ? &cache->cross[i] : nullptr);
   if (cache) cache->length = Tk;
-  return torch::dropout(final_layer_norm->forward(h), dropout_, is_training());
+  return hoi::dropout(final_layer_norm->forward(h), dropout_, is_training());
 }
 
 void DecoderCache::select_rows(const torch::Tensor& rows) {

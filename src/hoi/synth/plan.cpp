@@ -6,16 +6,10 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/core/splitmix.h"
 
 namespace hoi::synth {
 namespace {
-
-uint64_t splitmix64(uint64_t x) {
-  x += 0x9e3779b97f4a7c15ull;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-  return x ^ (x >> 31);
-}
 
 std::string make_id(const std::string& split, int64_t i) {
   char buf[32];
