@@ -52,6 +52,10 @@ TEST(Fid, DiagonalGaussiansMatchTheClosedForm) {
   auto a = gaussian({1, 2}, {1, 0, 0, 4}), b = gaussian({4, -2}, {9, 0, 0, 0.25});
   EXPECT_NEAR(fid(a, b), 31.25, 1e-10);
   EXPECT_NEAR(fid(a, a), 0.0, 1e-12);
+  // The two terms: the means' 25 and the spreads' 4 + 2.25.
+  const auto t = fid_terms(a, b);
+  EXPECT_NEAR(t.mean, 25.0, 1e-10);
+  EXPECT_NEAR(t.cov, 6.25, 1e-10);
 }
 
 TEST(Fid, NonCommutingCovariancesMatchNumPy) {

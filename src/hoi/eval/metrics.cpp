@@ -111,7 +111,7 @@ GaussianStats gaussian_fit(const torch::Tensor& x) {
   return s;
 }
 
-double fid(const GaussianStats& a, const GaussianStats& b) {
+FidTerms fid_terms(const GaussianStats& a, const GaussianStats& b) {
   check_stats(a, "a");
   check_stats(b, "b");
   if (a.mean.size(0) != b.mean.size(0))
@@ -128,18 +128,29 @@ double fid(const GaussianStats& a, const GaussianStats& b) {
   auto m = torch::matmul(torch::matmul(ra, cb), ra);  // [D, D]
   m = (m + m.t()) / 2;
   const double tr_sqrt = torch::linalg_eigvalsh(m).clamp_min(0).sqrt().sum().item<double>();
-  const double d2 = (ma - mb).pow(2).sum().item<double>();
-  const double value = d2 + ca.trace().item<double>() + cb.trace().item<double>() - 2 * tr_sqrt;
-  // A Fréchet distance is >= 0; for identical Gaussians rounding leaves ~1e-12 either side.
-  return std::max(value, 0.0);
+  FidTerms t;
+  t.mean = (ma - mb).pow(2).sum().item<double>();
+  t.cov = ca.trace().item<double>() + cb.trace().item<double>() - 2 * tr_sqrt;
+  return t;
 }
 
-double fid(const torch::Tensor& a, const torch::Tensor& b) {
+double fid(const GaussianStats& a, const GaussianStats& b) {
+  const auto t = fid_terms(a, b);
+  // A Fréchet distance is >= 0; for identical Gaussians rounding leaves ~1e-12 either side.
+  return std::max(t.mean + t.cov, 0.0);
+}
+
+FidTerms fid_terms(const torch::Tensor& a, const torch::Tensor& b) {
   auto ea = embeddings(a, "fid", "a", 2), eb = embeddings(b, "fid", "b", 2);
   if (ea.size(1) != eb.size(1))
     throw Error("fid: arguments 'a' " + shape_of(a) + " and 'b' " + shape_of(b) +
                 " differ in embedding width: compare embeddings of the same evaluator");
-  return fid(gaussian_fit(ea), gaussian_fit(eb));
+  return fid_terms(gaussian_fit(ea), gaussian_fit(eb));
+}
+
+double fid(const torch::Tensor& a, const torch::Tensor& b) {
+  const auto t = fid_terms(a, b);
+  return std::max(t.mean + t.cov, 0.0);
 }
 
 double diversity(const torch::Tensor& x, int pairs, uint64_t seed) {

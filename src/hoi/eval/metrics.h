@@ -39,6 +39,14 @@ double fid(const GaussianStats& a, const GaussianStats& b);
 // The same between the Gaussian fits of a [Na, D] and b [Nb, D].
 double fid(const torch::Tensor& a, const torch::Tensor& b);
 
+// FID's two terms: where the embeddings sit and how they spread. fid() = max(mean + cov, 0).
+struct FidTerms {
+  double mean = 0;  // |μa − μb|²
+  double cov = 0;   // tr(Σa + Σb − 2 (Σa Σb)^½)
+};
+FidTerms fid_terms(const GaussianStats& a, const GaussianStats& b);
+FidTerms fid_terms(const torch::Tensor& a, const torch::Tensor& b);
+
 // Mean Euclidean distance between x[i_k] and x[j_k], k < pairs, where i and j are two
 // independent draws of `pairs` distinct rows (Guo et al.; 300 pairs). Needs 2 <= pairs <= N.
 double diversity(const torch::Tensor& x, int pairs = 300, uint64_t seed = 0);

@@ -119,7 +119,7 @@ MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, con
     multi = torch::stack(per);
   }
 
-  const double fid_value = fid(real_emb, gen_emb);  // generations are fixed: the same every repeat
+  const auto terms = fid_terms(real_emb, gen_emb);  // generations are fixed: the same every repeat
   std::vector<double> top1, top2, top3, mmd, div, mmod;
   const int pairs = std::min<int>(o.diversity_pairs, static_cast<int>(N));
   for (int r = 0; r < o.repeats; ++r) {
@@ -144,7 +144,8 @@ MotionScores evaluate_motion(const Evaluator& ev, const data::Dataset& real, con
   MotionScores out;
   out.sequences = N;
   out.repeats = o.repeats;
-  out.fid = {fid_value, 0.0};
+  out.fid = {std::max(terms.mean + terms.cov, 0.0), 0.0};
+  out.fid_terms = terms;
   out.diversity = estimate(div);
   out.diversity_real = diversity(real_emb, pairs, o.seed);
   out.r_precision[0] = estimate(top1);
@@ -175,6 +176,8 @@ nlohmann::json MotionScores::to_json() const {
   nlohmann::json j{{"sequences", sequences},
                    {"repeats", repeats},
                    {"fid", fid.to_json()},
+                   {"fid_mean_term", fid_terms.mean},
+                   {"fid_cov_term", fid_terms.cov},
                    {"diversity", diversity.to_json()},
                    {"diversity_real", diversity_real},
                    {"r_precision_top1", r_precision[0].to_json()},

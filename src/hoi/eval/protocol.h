@@ -13,6 +13,7 @@
 #include "hoi/data/dataset.h"
 #include "hoi/eval/caption_metrics.h"
 #include "hoi/eval/evaluator.h"
+#include "hoi/eval/metrics.h"
 
 namespace hoi::eval {
 
@@ -44,6 +45,7 @@ struct MotionScores {
   int64_t sequences = 0;  // matched test sequences
   int repeats = 0;
   Estimate fid;                           // generations against the real split (fixed: ci95 0)
+  FidTerms fid_terms;                     // its mean and covariance terms
   Estimate diversity;                     // of the generations
   double diversity_real = 0;              // of the real split, the value Diversity should approach
   Estimate r_precision[3];                // top-1/2/3, captions against generations, batches of `batch`
@@ -51,8 +53,8 @@ struct MotionScores {
   std::optional<Estimate> multimodality;  // only with several generations per text
   std::optional<Estimate> iv_cm3;         // interpenetration volume, when measured
   int64_t iv_sequences = 0;               // the generations iv_cm3 was measured on
-  // {"sequences", "repeats", "fid", "diversity", "diversity_real", "r_precision_top1/2/3",
-  // "mm_dist", "multimodality" (null when absent), "iv_cm3" (null, or with "sequences")}.
+  // {"sequences", "repeats", "fid", "fid_mean_term", "fid_cov_term", "diversity", "diversity_real",
+  // "r_precision_top1/2/3", "mm_dist", "multimodality" (null when absent), "iv_cm3" (null, or with "sequences")}.
   nlohmann::json to_json() const;
 };
 
