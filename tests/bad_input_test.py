@@ -68,6 +68,9 @@ BASE = {
     "caption": ["--model", "@M", "--data", "@D", "test_000000"],
     "complete": ["--model", "@M", "--data", "@D", "test_000000", "--out", "@NEW", "--predict"],
     "handgen": ["--model", "@M", "--data", "@D", "test_000000", "--out", "@NEW"],
+    "scaling": ["--data", "@D", "--tokenizer-preset", "tiny", "--windows", "8,16", "--tokenizer-batch", "2",
+                "--lm-preset", "tiny", "--lengths", "8,16", "--lm-batch", "1", "--steps", "1", "--model", "@M",
+                "--seconds", "1,2", "--png", "@NEW.png"],
     "launch": ["--nproc", "1", "--", BIN, "hand", "info"],
     "serve": ["--data", "@D", "--port", "1"],
 }

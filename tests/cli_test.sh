@@ -127,6 +127,12 @@ grep -q 'hand MPJPE  *[0-9.]* mm' <<<"$evt" || fail "tokenizer eval: the text fo
 expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
 tb="$("$BIN" --threads 1 tokenizer bench --data "$OUT/synA" --ckpt "$OUT/tokref" --presets tiny --steps 1 --sequences 2 2>/dev/null)" || fail "tokenizer bench exited non-zero"
 for k in codec codec_searched codec_refined; do grep -q "\"$k\"" <<<"$tb" || fail "tokenizer bench: no $k for a folder that searches and refines"; done
+# scaling: the tokenizer and LM stages at two sizes each, a table row per size and a plot
+sc="$("$BIN" --threads 1 scaling --data "$OUT/synA" --tokenizer-preset tiny --windows 8,16 --tokenizer-batch 2 \
+  --lm-preset tiny --lengths 8,16 --lm-batch 1 --steps 1 --png "$OUT/scaling.png" 2>/dev/null)" || fail "scaling exited non-zero"
+[ "$(grep -c ' frames | \| tokens | ' <<<"$sc")" = 4 ] || fail "scaling: want 4 table rows, got: $sc"
+[ -s "$OUT/scaling.png" ] || fail "scaling: no plot written"
+expect_error "does not exist; create it first" "$BIN" scaling --data "$OUT/synA" --png "$OUT/none/s.png"
 # --init: a fine-tune from a model folder; not together with --resume.
 "$BIN" tokenizer train --preset tiny --data "$OUT/synA" --out "$OUT/tokft" --init "$TOK" --steps 2 >/dev/null 2>"$OUT/tokft.log" || { fail "tokenizer train --init exited non-zero"; cat "$OUT/tokft.log"; }
 grep -q "starting from the weights of" "$OUT/tokft.log" || fail "tokenizer train --init did not say where it started"

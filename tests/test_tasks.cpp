@@ -5,10 +5,12 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <random>
 
+#include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/core/hoi_tokens.h"
 #include "hoi/core/json_file.h"
@@ -19,6 +21,7 @@
 #include "hoi/tasks/examples.h"
 #include "hoi/tasks/hoigpt.h"
 #include "hoi/tasks/model_folder.h"
+#include "hoi/tasks/scaling.h"
 #include "hoi/tasks/trainer.h"
 #include "hoi/tokenizer/tokenizer.h"
 #include "test_support.h"
@@ -332,8 +335,9 @@ TEST(Examples, EveryTaskHasItsInputAndTarget) {
   EXPECT_GT(null_prompts, 70);
   EXPECT_LT(null_prompts, 130);
   nulls.null_prompt_prob = 1.5;
-  EXPECT_NE(message_of([&] { ExampleMaker(*t.text, PromptTemplates::builtin(), nulls, mc.hand_codes, mc.object_codes); })
-                .find("null_prompt_prob"),
+  EXPECT_NE(message_of([&] {
+              ExampleMaker(*t.text, PromptTemplates::builtin(), nulls, mc.hand_codes, mc.object_codes);
+            }).find("null_prompt_prob"),
             std::string::npos);
   // A text tokenizer of other code counts is refused.
   EXPECT_NE(message_of([&] {
@@ -488,7 +492,8 @@ TEST(HoiGptTasks, RerankingKeepsTheCandidateTheCaptionerFindsLikeliest) {
   const auto two = model.generate_streams({request}, best).front();
   ASSERT_EQ(two.size(), 2u);
   for (int k = 0; k < 2; ++k)
-    EXPECT_TRUE(torch::equal(two[static_cast<size_t>(k)], candidates[2 * k + (score[2 * k + 1] > score[2 * k] ? 1 : 0)]));
+    EXPECT_TRUE(
+        torch::equal(two[static_cast<size_t>(k)], candidates[2 * k + (score[2 * k + 1] > score[2 * k] ? 1 : 0)]));
   // A sentence the model generates for: the reranked sequence has the requested length.
   T2HoiRequest r;
   r.text = sentence;
@@ -503,7 +508,9 @@ TEST(HoiGptTasks, RerankingKeepsTheCandidateTheCaptionerFindsLikeliest) {
   beams.num_beams = 2;
   EXPECT_NE(message_of([&] { model.generate(r, beams); }).find("cannot be combined with beams"), std::string::npos);
   auto s = task_sequence(model.tokenizer(), 40, 0.1);
-  EXPECT_NE(message_of([&] { model.complete_codes(Task::kPredict, {&s}, four); }).find("--rerank applies to text -> HOI only"),
+  EXPECT_NE(message_of([&] {
+              model.complete_codes(Task::kPredict, {&s}, four);
+            }).find("--rerank applies to text -> HOI only"),
             std::string::npos);
   EXPECT_NE(message_of([&] { model.caption_codes({&s}, beams); }).find("cannot be combined with beams"),
             std::string::npos);
@@ -657,7 +664,8 @@ TEST(HoiGptFolder, LoadsAndRefusesBrokenFolders) {
   auto with_guidance = nlohmann::json::parse(good);
   with_guidance["guidance"] = "strong";
   hoi::write_file_atomic(cfg, with_guidance.dump());
-  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("\"guidance\" must be a number"), std::string::npos);
+  EXPECT_NE(message_of([&] { HoiGpt::load(model_dir.string()); }).find("\"guidance\" must be a number"),
+            std::string::npos);
   with_guidance["guidance"] = 2.5;
   hoi::write_file_atomic(cfg, with_guidance.dump());
   auto guided = HoiGpt::load(model_dir.string());
@@ -760,4 +768,35 @@ TEST(HoiGptTraining, ATinyModelLearnsPairsThroughBothStages) {
   }
   EXPECT_EQ(reproduced, 3);
   EXPECT_EQ(captioned, 3);
+}
+
+TEST(Scaling, TheExponentIsTheLogLogSlope) {
+  using hoi::tasks::ScalingPoint;
+  std::vector<ScalingPoint> p;
+  for (double n : {64.0, 128.0, 256.0, 1024.0}) p.push_back({n, 0.1 * std::pow(n / 64.0, 1.5)});
+  EXPECT_NEAR(hoi::tasks::growth_exponent(p), 1.5, 1e-9);
+  // A constant cost has exponent 0; a quadratic one 2, whatever its constant.
+  EXPECT_NEAR(hoi::tasks::growth_exponent({{10, 3.0}, {20, 3.0}}), 0.0, 1e-12);
+  EXPECT_NEAR(hoi::tasks::growth_exponent({{10, 7.0}, {40, 112.0}}), 2.0, 1e-9);
+  EXPECT_EQ(hoi::tasks::growth_exponent({{10, 1.0}}), 0.0);
+}
+
+TEST(Scaling, TableJsonAndPlotShowEveryStage) {
+  hoi::tasks::ScalingResult r;
+  r.threads = 1;
+  r.stages.push_back({"tokenizer step", "frames", {{64, 0.5}, {128, 1.0}}, 1.0});
+  r.stages.push_back({"LM step", "tokens", {{128, 0.2}, {1024, 3.2}}, 4.0 / 3.0});
+  const std::string t = r.markdown();
+  EXPECT_NE(t.find("| tokenizer step | 64 frames | 0.500 | 1.00 | 1.00 |"), std::string::npos) << t;
+  EXPECT_NE(t.find("|  | 1024 tokens | 3.200 | 16.00 |  |"), std::string::npos) << t;
+  const auto j = r.to_json();
+  ASSERT_EQ(j["stages"].size(), 2u);
+  EXPECT_EQ(j["stages"][1]["points"][1]["size"].get<double>(), 1024.0);
+  const auto img = hoi::tasks::scaling_plot(r);
+  EXPECT_EQ(img.width, 720);
+  EXPECT_EQ(img.height, 440);
+  // One size per stage has no growth to draw: a clear error, not an empty plot.
+  hoi::tasks::ScalingResult one;
+  one.stages.push_back({"LM step", "tokens", {{128, 0.2}}, 0});
+  EXPECT_THROW(hoi::tasks::scaling_plot(one), hoi::Error);
 }

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <iostream>
 
+#include "hoi/core/error.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5.h"
@@ -62,6 +63,37 @@ double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_
   return 2.0 * static_cast<double>(batch) * (enc + dec + head);
 }
 
+TrainSpeed time_training_step(T5ModelImpl& model, int batch, int source, int target, int steps, double roofline,
+                              torch::Device device, const std::string& name) {
+  check(batch > 0 && source > 0 && target > 0 && steps > 0,
+        "lm bench: the training step needs a positive batch, source and target lengths and steps");
+  model.train();
+  torch::optim::AdamW opt(model.parameters(), torch::optim::AdamWOptions(1e-4));
+  const int64_t V = model.config().vocab_size;
+  auto ids = torch::randint(3, V, {batch, source}, torch::TensorOptions().dtype(torch::kLong).device(device));
+  auto mask = torch::ones_like(ids);
+  auto labels = torch::randint(3, V, {batch, target}, torch::TensorOptions().dtype(torch::kLong).device(device));
+  auto one_step = [&] {
+    opt.zero_grad();
+    auto loss = model.loss(ids, mask, labels);
+    loss.backward();
+    opt.step();
+    return loss.item<double>();
+  };
+  std::cerr << "lm bench: " << name << " training step, batch " << batch << " x (" << source << " + " << target
+            << ") ..." << std::flush;
+  one_step();
+  auto t0 = std::chrono::steady_clock::now();
+  for (int s = 0; s < steps; ++s) one_step();
+  const double per_step = seconds_since(t0) / steps;
+  const double flops = 3.0 * t5_forward_flops(model.config(), batch, source, target);
+  const double tps = static_cast<double>(batch) * (source + target) / per_step;
+  const double gflops = flops / per_step / 1e9;
+  std::cerr << " " << per_step << " s/step, " << tps << " tok/s, " << gflops << " GFLOP/s\n";
+  model.eval();
+  return {per_step, tps, gflops, roofline > 0 ? gflops / roofline : 0.0, batch, source, target};
+}
+
 LmBenchResult run_lm_bench(const LmBenchOptions& o) {
   LmBenchResult out;
   std::cerr << "lm bench: GEMM " << o.gemm_size << "^3 ..." << std::flush;
@@ -96,33 +128,8 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
       std::cerr << " " << uncached << " tok/s\n";
       entry.decode.push_back({b, tokens, cached, uncached});
     }
-    // One training step: forward, backward, AdamW.
-    model->train();
-    torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(1e-4));
-    const int64_t V = model->config().vocab_size;
-    auto ids = torch::randint(3, V, {o.train_batch, o.train_source},
-                              torch::TensorOptions().dtype(torch::kLong).device(o.device));
-    auto mask = torch::ones_like(ids);
-    auto labels = torch::randint(3, V, {o.train_batch, o.train_target},
-                                 torch::TensorOptions().dtype(torch::kLong).device(o.device));
-    auto one_step = [&] {
-      opt.zero_grad();
-      auto loss = model->loss(ids, mask, labels);
-      loss.backward();
-      opt.step();
-      return loss.item<double>();
-    };
-    std::cerr << "lm bench: " << name << " training step, batch " << o.train_batch << " x (" << o.train_source << " + "
-              << o.train_target << ") ..." << std::flush;
-    one_step();
-    auto t0 = std::chrono::steady_clock::now();
-    for (int s = 0; s < o.train_steps; ++s) one_step();
-    const double per_step = seconds_since(t0) / o.train_steps;
-    const double flops = 3.0 * t5_forward_flops(model->config(), o.train_batch, o.train_source, o.train_target);
-    const double tps = static_cast<double>(o.train_batch) * (o.train_source + o.train_target) / per_step;
-    std::cerr << " " << per_step << " s/step, " << tps << " tok/s, " << flops / per_step / 1e9 << " GFLOP/s\n";
-    entry.train = {per_step,       tps,           flops / per_step / 1e9, flops / per_step / 1e9 / roof, o.train_batch,
-                   o.train_source, o.train_target};
+    entry.train =
+        time_training_step(*model, o.train_batch, o.train_source, o.train_target, o.train_steps, roof, o.device, name);
     model->eval();
     out.models.push_back(entry);
   }

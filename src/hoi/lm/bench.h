@@ -11,6 +11,8 @@
 
 namespace hoi::lm {
 
+class T5ModelImpl;
+
 struct LmBenchOptions {
   std::string model_dir;                                 // non-empty: time this folder instead of the presets
   std::vector<std::string> presets = {"small", "base"};  // random-weight models built in memory
@@ -58,6 +60,12 @@ struct LmBenchResult {
 
 // Runs every measurement; progress lines go to stderr.
 LmBenchResult run_lm_bench(const LmBenchOptions& options);
+
+// Seconds of one training step (forward, backward, AdamW; after one warm-up, the mean of `steps`)
+// on random ids, batch x (source + target) tokens; roofline_fraction against `roofline` GFLOP/s
+// (0: left 0). The model is left in eval mode. `name` labels the progress line.
+TrainSpeed time_training_step(T5ModelImpl& model, int batch, int source, int target, int steps, double roofline,
+                              torch::Device device, const std::string& name);
 
 // Analytic FLOPs of one forward pass (matrix products only) for a batch of `batch` pairs.
 double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_t target);

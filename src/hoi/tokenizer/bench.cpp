@@ -23,12 +23,19 @@ double seconds_since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
 
-TrainStepSpeed time_training_step(const std::string& preset_name, const TokenizerBenchOptions& o,
+}  // namespace
+
+TrainStepSpeed time_training_step(const std::string& preset_name, int window, int batch, int steps, uint64_t seed,
                                   const SplitData& train) {
+  check(steps > 0 && window >= 0 && batch >= 0, "tokenizer bench: steps must be positive, window and batch >= 0");
   auto cfg = preset(preset_name);
-  if (preset_name == "paper") cfg.train.batch = o.paper_batch;
-  cfg.train.seed = o.seed;
-  cfg.train.steps = o.steps + 1;
+  if (batch > 0) cfg.train.batch = batch;
+  if (window > 0) cfg.train.window = window;
+  check(cfg.train.window % cfg.model.frames_per_code() == 0,
+        "tokenizer bench: a window of " + std::to_string(cfg.train.window) + " frames is not a multiple of the " +
+            std::to_string(cfg.model.frames_per_code()) + " frames of a code; give a multiple of it");
+  cfg.train.seed = seed;
+  cfg.train.steps = steps + 1;
   HoiVqVae model(cfg.model);
   auto [mean, std] = feature_statistics(train, model);
   model->set_normalization(mean, std);
@@ -37,7 +44,7 @@ TrainStepSpeed time_training_step(const std::string& preset_name, const Tokenize
   AdamW adam(*model, kTokenizerAdamW);
   model->train();
   double total = 0;
-  for (int s = 0; s <= o.steps; ++s) {  // step 0 warms up
+  for (int s = 0; s <= steps; ++s) {  // step 0 warms up
     const auto t = std::chrono::steady_clock::now();
     training_step(model, adam, losses, cfg, train, points, s);
     if (s > 0) total += seconds_since(t);
@@ -47,14 +54,12 @@ TrainStepSpeed time_training_step(const std::string& preset_name, const Tokenize
   for (const auto& q : model->parameters()) r.parameters += q.numel();
   r.batch = cfg.train.batch;
   r.window = cfg.train.window;
-  r.seconds_per_step = total / o.steps;
+  r.seconds_per_step = total / steps;
   r.frames_per_s = r.batch * r.window / r.seconds_per_step;
   std::cerr << "tokenizer bench: " << preset_name << " training step (batch " << r.batch << " x " << r.window
             << " frames, " << r.parameters << " parameters): " << r.seconds_per_step << " s\n";
   return r;
 }
-
-}  // namespace
 
 nlohmann::json TokenizerBenchResult::to_json() const {
   nlohmann::json j{{"data", data}, {"threads", threads}, {"train_step", nlohmann::json::array()}};
@@ -86,7 +91,8 @@ TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
   TokenizerBenchResult out;
   out.data = o.data_dir;
   out.threads = at::get_num_threads();
-  for (const auto& p : o.presets) out.train_step.push_back(time_training_step(p, o, train));
+  for (const auto& p : o.presets)
+    out.train_step.push_back(time_training_step(p, 0, p == "paper" ? o.paper_batch : 0, o.steps, o.seed, train));
 
   // Encode + decode throughput of a model folder (or a freshly initialised small model).
   std::unique_ptr<Tokenizer> tok;

@@ -51,4 +51,10 @@ struct TokenizerBenchResult {
 // Runs every measurement; progress lines go to stderr.
 TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& options);
 
+struct SplitData;
+// One preset's training step on windows of `train` (random weights; after one warm-up, the mean
+// of `steps`): window and batch 0 keep the preset's.
+TrainStepSpeed time_training_step(const std::string& preset, int window, int batch, int steps, uint64_t seed,
+                                  const SplitData& train);
+
 }  // namespace hoi::tokenizer
