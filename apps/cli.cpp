@@ -8,11 +8,11 @@
 #include <iostream>
 
 #include "hoi/core/assets.h"
-#include "hoi/hand/hand_model.h"
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
 #include "hoi/dist/communicator.h"
 #include "hoi/dist/environment.h"
+#include "hoi/hand/hand_model.h"
 
 namespace hoi::cli {
 
@@ -30,7 +30,7 @@ std::shared_ptr<dist::Communicator> job(const GlobalOptions& global) {
     if (env.distributed())
       rank_label() = " (rank " + std::to_string(env.rank) + " of " + std::to_string(env.world_size) + ")";
     comm = dist::connect(env, global.device == "cuda" ? torch::Device(torch::kCUDA, static_cast<int8_t>(env.local_rank))
-                                                     : torch::Device(torch::kCPU));
+                                                      : torch::Device(torch::kCPU));
   }
   return comm;
 }
@@ -42,10 +42,7 @@ std::vector<Registrar>& registry() {
 
 int run_selected(GlobalOptions& global) {
   try {
-    if (global.threads > 0) {
-      at::set_num_threads(global.threads);
-      set_blas_threads(global.threads);
-    }
+    set_compute_threads(default_workers(global.threads));
     torch::manual_seed(global.seed);
     if (!global.assets.empty()) set_assets_dir(global.assets);
     hand::set_hand_choice({global.hand, global.mano});

@@ -169,6 +169,23 @@ TEST(Files, FolderWrittenWholeOrNotAtAll) {
 }
 
 // The worker pool runs OpenBLAS with one thread while it works and gives the caller's count back.
+TEST(Parallel, ComputeThreadsGoToTheBlasPoolWhereThereIsOne) {
+  const int blas = hoi::set_blas_threads(0);  // 0: read only
+  const int intra_op = at::get_num_threads();
+  hoi::set_compute_threads(2);
+  EXPECT_EQ(hoi::compute_threads(), 2);
+  if (blas > 0) {  // OpenBLAS (Debian's libtorch): its pool takes the threads, LibTorch's stays at one
+    EXPECT_EQ(hoi::set_blas_threads(0), 2);
+    EXPECT_EQ(at::get_num_threads(), 1);
+  } else {
+    EXPECT_EQ(at::get_num_threads(), 2);
+  }
+  hoi::set_compute_threads(0);  // no-op
+  EXPECT_EQ(hoi::compute_threads(), 2);
+  at::set_num_threads(intra_op);
+  if (blas > 0) hoi::set_blas_threads(blas);
+}
+
 TEST(Parallel, WorkersRunBlasSingleThreadedAndRestoreIt) {
   const int before = hoi::set_blas_threads(0);  // 0: only asks
   if (before == 0) GTEST_SKIP() << "this LibTorch's BLAS is not OpenBLAS";

@@ -25,6 +25,25 @@ int set_blas_threads(int n) {
   return before;
 }
 
+namespace {
+std::atomic<int> compute_threads_set{0};
+}
+
+void set_compute_threads(int n) {
+  if (n <= 0) return;
+  if (set_blas_threads(n) > 0) {
+    at::set_num_threads(1);
+  } else {
+    at::set_num_threads(n);
+  }
+  compute_threads_set = n;
+}
+
+int compute_threads() {
+  const int n = compute_threads_set;
+  return n > 0 ? n : at::get_num_threads();
+}
+
 int default_workers(int requested) {
   if (requested > 0) return requested;
   return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));

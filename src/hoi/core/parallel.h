@@ -13,6 +13,18 @@ namespace hoi {
 // a single-threaded caller that leaves it at the core count burns a second core on nothing.
 int set_blas_threads(int n);
 
+// Gives LibTorch's CPU work n threads (n > 0). Where an OpenBLAS pool is loaded, the matrix
+// products run on n BLAS threads and LibTorch's intra-op (OpenMP) pool stays at one thread:
+// both pools at two threads on two cores ran LM decoding and training 2-4x and tokenizer
+// decoding 5x slower than one thread, each pool's idle threads spinning on the cores the other
+// needs, while BLAS threads alone gain 1.3-1.6x on the LM and lose nothing on the tokenizer
+// (docs/benchmarks.md, "Threads"). at::set_num_threads(1) also sizes the pthreadpool of NNPACK's
+// convolutions, which otherwise keeps one spinning thread per core. Without an OpenBLAS pool
+// (MKL, CUDA builds) at::set_num_threads(n).
+void set_compute_threads(int n);
+// The n of the last set_compute_threads, else LibTorch's intra-op thread count.
+int compute_threads();
+
 // `requested` when > 0, else one worker per hardware thread (LibTorch's own default counts
 // physical cores only, 1 on a 2-vCPU machine).
 int default_workers(int requested = 0);

@@ -8,6 +8,7 @@
 #include <iostream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5.h"
@@ -101,7 +102,7 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
   std::cerr << " " << roof << " GFLOP/s\n";
   out.gemm_gflops = roof;
   out.gemm_size = o.gemm_size;
-  out.threads = at::get_num_threads();
+  out.threads = compute_threads();
   std::vector<std::pair<std::string, T5Model>> models;
   if (!o.model_dir.empty()) {
     models.emplace_back(o.model_dir, load_t5(o.model_dir, o.device));

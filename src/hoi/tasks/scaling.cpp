@@ -13,6 +13,7 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "hoi/data/dataset.h"
 #include "hoi/lm/bench.h"
 #include "hoi/lm/t5.h"
@@ -77,7 +78,7 @@ ScalingResult run_scaling(const ScalingOptions& o) {
   tokenizer::preset(o.tokenizer_preset);
   lm::T5Model lm_model(lm::t5_preset(o.lm_preset));
   ScalingResult out;
-  out.threads = at::get_num_threads();
+  out.threads = compute_threads();
 
   {  // The tokenizer's training step against its window.
     objects::ObjectLibrary library(objects::dataset_library_options(o.data_dir));

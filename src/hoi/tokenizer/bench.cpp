@@ -11,6 +11,7 @@
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/parallel.h"
 #include "hoi/data/dataset.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
@@ -90,7 +91,7 @@ TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
   auto train = load_split(ds, "train", library);
   TokenizerBenchResult out;
   out.data = o.data_dir;
-  out.threads = at::get_num_threads();
+  out.threads = compute_threads();
   for (const auto& p : o.presets)
     out.train_step.push_back(time_training_step(p, 0, p == "paper" ? o.paper_batch : 0, o.steps, o.seed, train));
 
