@@ -18,9 +18,8 @@ int set_blas_threads(int n);
 // both pools at two threads on two cores ran LM decoding and training 2-4x and tokenizer
 // decoding 5x slower than one thread, each pool's idle threads spinning on the cores the other
 // needs, while BLAS threads alone gain 1.3-1.6x on the LM and lose nothing on the tokenizer
-// (docs/benchmarks.md, "Threads"). at::set_num_threads(1) also sizes the pthreadpool of NNPACK's
-// convolutions, which otherwise keeps one spinning thread per core. Without an OpenBLAS pool
-// (MKL, CUDA builds) at::set_num_threads(n).
+// (docs/benchmarks.md, "Threads"). Without an OpenBLAS pool (MKL, CUDA builds)
+// at::set_num_threads(n).
 void set_compute_threads(int n);
 // The n of the last set_compute_threads, else LibTorch's intra-op thread count.
 int compute_threads();
