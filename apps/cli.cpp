@@ -35,6 +35,10 @@ std::shared_ptr<dist::Communicator> job(const GlobalOptions& global) {
   return comm;
 }
 
+std::string refuse_empty_path(const std::string& dir) {
+  return dir.empty() ? std::string("an empty path names no folder") : std::string();
+}
+
 std::vector<Registrar>& registry() {
   static std::vector<Registrar> r;
   return r;

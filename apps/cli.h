@@ -42,6 +42,10 @@ int run_selected(GlobalOptions& global);
 // them. The trainers take it; rank 0 prepares folders and corpora while the others wait.
 std::shared_ptr<dist::Communicator> job(const GlobalOptions& global);
 
+// A CLI11 validator for a folder option whose absence changes what a command does (`lm bench
+// --model`, `scaling --model`): an empty value is refused instead of meaning "none".
+std::string refuse_empty_path(const std::string& dir);
+
 // `hoigpt data synth` (cmd_synth.cpp), added under the `data` group by cmd_data.cpp.
 void register_data_synth(CLI::App& data, GlobalOptions& global);
 // `data import …` / `data export …` (cmd_import.cpp).

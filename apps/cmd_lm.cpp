@@ -310,7 +310,7 @@ static Register reg([](CLI::App& app, GlobalOptions& g) {
   auto* cb = lm->add_subcommand(
       "bench", "decoder tokens/s with and without KV cache, training tokens/s and GFLOP/s, GEMM roofline");
   cb->add_option("--model", bench->options.model_dir, "time this folder instead of the presets")
-      ->check([](const std::string& dir) { return dir.empty() ? std::string("an empty path names no folder") : ""; });
+      ->check(refuse_empty_path);
   cb->add_option("--presets", bench->presets, "random-weight presets to time")->capture_default_str();
   cb->add_option("--batches", bench->batches, "decoding batch sizes")->capture_default_str();
   // Every size of the bench is a count in [1, 100000].

@@ -62,7 +62,7 @@ Register reg([](CLI::App& app, GlobalOptions& g) {
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();
   s->add_option("--model", o.model_dir, "hoigpt model folder for the generation stage (default: no generation)")
-      ->check([](const std::string& dir) { return dir.empty() ? std::string("an empty path names no folder") : ""; });
+      ->check(refuse_empty_path);
   s->add_option("--seconds", o.seconds, "requested generation lengths")
       ->delimiter(',')
       ->check(CLI::Range(0.5, 120.0))
