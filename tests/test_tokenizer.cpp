@@ -761,6 +761,73 @@ TEST(TokenizerTraining, InitFineTunesFromAModelFolder) {
   EXPECT_NE(message_of([&] { train_tokenizer(tune, o); }).find("config.json"), std::string::npos);
 }
 
+TEST(TokenizerTraining, FreezeKeepsTheTokensAndTrainsTheDecoders) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("freeze");
+  auto cfg = short_run_config(6);
+  std::ostringstream quiet;
+  auto o = toy_training(root, &quiet);
+  o.out_dir = (root / "source").string();
+  train_tokenizer(cfg, o);
+  const auto src = io::load_safetensors((root / "source" / "model.safetensors").string()).tensors;
+  auto tuned_with = [&](const std::string& part) {
+    auto tune = cfg;
+    tune.train.freeze = part;
+    tune.train.lr = 1e-2;
+    tune.loss.articulation_weight = 50;
+    o.init_dir = (root / "source").string();
+    o.out_dir = (root / part).string();
+    train_tokenizer(tune, o);
+    return io::load_safetensors((root / part / "model.safetensors").string()).tensors;
+  };
+  auto starts = [](const std::string& name, std::initializer_list<const char*> prefixes) {
+    for (const char* p : prefixes)
+      if (name.rfind(p, 0) == 0) return true;
+    return false;
+  };
+  const auto hand_side = {"pointnet.",     "cond_hand.",          "handedness.",
+                          "hand_encoder.", "phase_hand_encoder.", "hand_codebook."};
+  const auto object_side = {"cond_object.", "object_encoder.", "phase_object_encoder.", "object_codebook."};
+  const auto decoders = {"object_decoder.", "hand_decoder.", "object_motion_encoder.", "proj_"};
+  // "encoders": every encoder and codebook (EMA statistics included) stays, the decoders learn.
+  auto enc = tuned_with("encoders");
+  int kept = 0, moved = 0;
+  for (const auto& [name, t] : src) {
+    if (starts(name, hand_side) || starts(name, object_side)) {
+      EXPECT_TRUE(torch::equal(enc.at(name), t)) << name;
+      ++kept;
+    } else if (starts(name, decoders) && !torch::equal(enc.at(name), t)) {
+      ++moved;
+    }
+  }
+  EXPECT_GT(kept, 10);
+  EXPECT_GT(moved, 5);
+  // ... so every sequence keeps its token ids.
+  auto ds = data::Dataset::open(o.data_dir, {"box", "sphere"});
+  auto seq = ds.load("train_0");
+  auto before = Tokenizer::load((root / "source").string()), after = Tokenizer::load((root / "encoders").string());
+  EXPECT_TRUE(torch::equal(before.encode(seq), after.encode(seq)));
+  EXPECT_FALSE(torch::allclose(before.reconstruct(seq).frames, after.reconstruct(seq).frames));
+  // "hands": the hand side stays, the object encoder learns.
+  auto hands = tuned_with("hands");
+  bool object_moved = false;
+  for (const auto& [name, t] : src) {
+    if (starts(name, hand_side)) EXPECT_TRUE(torch::equal(hands.at(name), t)) << name;
+    if (name.rfind("object_encoder.", 0) == 0 && !torch::equal(hands.at(name), t)) object_moved = true;
+  }
+  EXPECT_TRUE(object_moved);
+  EXPECT_EQ(load_config((root / "hands").string()).train.freeze, "hands");
+  // Freezing needs trained weights to keep, and a part the variant has.
+  auto fresh = cfg;
+  fresh.train.freeze = "encoders";
+  o.init_dir.clear();
+  o.out_dir = (root / "fresh").string();
+  EXPECT_NE(message_of([&] { train_tokenizer(fresh, o); }).find("--init"), std::string::npos);
+  auto j = to_json(cfg);
+  j["train"]["freeze"] = "wrists";
+  EXPECT_NE(message_of([&] { config_from_json(j, "c.json"); }).find("train.freeze"), std::string::npos);
+}
+
 TEST(TokenizerTraining, TinyModelOverfitsAHandfulOfSequences) {
   REQUIRE_WEBXR_ASSETS();
   auto root = temp_dir("overfit");
@@ -867,6 +934,12 @@ TEST(TokenizerTraining, FeatureWeightsAndGeometryRamp) {
   EXPECT_NEAR((ww[104] / ww[10]).item<float>(), 25.f, 1e-3);  // right wrist rotation
   EXPECT_NEAR((ww[199] / ww[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);
   EXPECT_NEAR((ww[96] / ww[10]).item<float>(), static_cast<float>(l.translation_weight), 1e-4);
+  // So does the articulation's: the angle alone, not the object's rotation beside it.
+  l.articulation_weight = 200;
+  auto wa = feature_weights(l);
+  EXPECT_NEAR(wa.mean().item<float>(), 1.0f, 1e-5);
+  EXPECT_NEAR((wa[198] / wa[10]).item<float>(), 200.f, 1e-2);
+  EXPECT_NEAR((wa[199] / wa[10]).item<float>(), static_cast<float>(l.root_weight), 1e-4);
   auto c = preset("small");
   c.train.steps = 1000;
   EXPECT_EQ(geometry_scale(c, 0), 0.0);
@@ -939,6 +1012,41 @@ TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
   EXPECT_GT(on.keypoint, 0.1);  // an untrained model's hands are centimetres off
   EXPECT_NEAR(with - base, 0.5 * on.keypoint, 1e-4 * std::max(1.0, with));
   EXPECT_EQ(on.penetration, 0.0);  // the geometric terms stay off
+}
+
+TEST(TokenizerTraining, ArticulationReconSquaresTheAngleColumnAlone) {
+  REQUIRE_WEBXR_ASSETS();
+  auto root = temp_dir("artrecon");
+  write_toy_dataset(root / "data", 3, 1, 32);
+  objects::ObjectLibrary library;
+  auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
+  auto split = load_split(ds, "train", library, 1);
+  std::mt19937_64 rng(3);
+  auto batch = sample_batch(split, 4, 32, rng, 2);
+  auto points = batch_points(object_point_table(split.objects, tiny_config().model.points), batch);
+  auto cfg = tiny_config();
+  cfg.loss.articulation_weight = 40;
+  auto model = live_model(cfg, 8);
+  model->eval();
+  torch::NoGradGuard ng;
+  auto x = model->normalize(batch.frames);
+  auto e = model->forward(x, points).recon - x;  // deterministic in eval mode
+  const auto w = feature_weights(cfg.loss);
+  auto expected = [&](bool squared) {
+    auto err = e.abs().clone();
+    if (squared) err.select(2, data::layout::kObject).copy_(e.select(2, data::layout::kObject).pow(2));
+    return (err * w).mean().item<double>();
+  };
+  StepStats l1, l2;
+  LossComputer(cfg, split.objects).compute(model, batch, points, false, l1, 0.0);
+  cfg.loss.articulation_recon = "l2";
+  LossComputer(cfg, split.objects).compute(model, batch, points, false, l2, 0.0);
+  EXPECT_NEAR(l1.recon, expected(false), 1e-5);
+  EXPECT_NEAR(l2.recon, expected(true), 1e-5);
+  EXPECT_GT(std::abs(l2.recon - l1.recon), 1e-4);  // an untrained decoder misses the angle
+  auto j = to_json(cfg);
+  j["loss"]["articulation_recon"] = "cubic";
+  EXPECT_NE(message_of([&] { config_from_json(j, "c.json"); }).find("loss.articulation_recon"), std::string::npos);
 }
 
 TEST(TokenizerEval, ReconstructionMetricsOnAToySplit) {

@@ -96,6 +96,7 @@ void each_loss(S& l, F&& f) {
   f("translation_weight", l.translation_weight);
   f("root_weight", l.root_weight);
   f("wrist_weight", l.wrist_weight);
+  f("articulation_weight", l.articulation_weight);
   f("recon_velocity", l.recon_velocity);
   f("commit", l.commit);
   f("penetration", l.penetration);
@@ -110,6 +111,7 @@ void each_loss(S& l, F&& f) {
   f("geo_start", l.geo_start);
   f("geo_ramp", l.geo_ramp);
   f("recon", l.recon);
+  f("articulation_recon", l.articulation_recon);
 }
 template <class S, class F>
 void each_train(S& t, F&& f) {
@@ -128,6 +130,7 @@ void each_train(S& t, F&& f) {
   f("log_every", t.log_every);
   f("val_windows", t.val_windows);
   f("seed", t.seed);
+  f("freeze", t.freeze);
 }
 
 template <class S, class F>
@@ -170,7 +173,8 @@ void read_section(const nlohmann::json& j, S& s, Each each, const std::string& w
           fits = i >= static_cast<int64_t>(Limits::min()) &&
                  (i < 0 || static_cast<uint64_t>(i) <= static_cast<uint64_t>(Limits::max()));
         }
-        if (!fits) throw Error(where + "." + k + ": must be a whole number of " + std::to_string(sizeof(T) * 8) + " bits");
+        if (!fits)
+          throw Error(where + "." + k + ": must be a whole number of " + std::to_string(sizeof(T) * 8) + " bits");
       }
       v = x.get<T>();
     } catch (const Error&) {
@@ -237,8 +241,16 @@ TokenizerConfig config_from_json(const nlohmann::json& j, const std::string& sou
   check(m.code_phases >= 0 && (m.code_phases == 0 || c.model.variant == Variant::decomposed),
         source + ": model.code_phases must be 0 (off) or a positive count, and needs the decomposed variant");
   check(c.loss.wrist_weight >= 0, source + ": loss.wrist_weight must be 0 (root_weight's) or a positive weight");
+  check(c.loss.articulation_weight >= 0,
+        source + ": loss.articulation_weight must be 0 (root_weight's) or a positive weight");
+  check(c.train.freeze == "none" ||
+            ((c.train.freeze == "hands" || c.train.freeze == "encoders") && c.model.variant == Variant::decomposed),
+        source + ": train.freeze must be \"none\", or \"hands\" or \"encoders\" with the decomposed variant");
   check(c.loss.keypoint >= 0, source + ": loss.keypoint must be 0 (off) or a positive weight");
   check(c.loss.recon == "l1" || c.loss.recon == "smooth_l1", source + ": loss.recon must be \"l1\" or \"smooth_l1\"");
+  const auto& ar = c.loss.articulation_recon;
+  check(ar.empty() || ar == "l1" || ar == "smooth_l1" || ar == "l2",
+        source + ": loss.articulation_recon must be \"\" (recon's), \"l1\", \"smooth_l1\" or \"l2\"");
   check(c.train.sampling == "sequence" || c.train.sampling == "frame",
         source + ": train.sampling must be \"sequence\" (each sequence equally likely) or \"frame\" (by length)");
   check(c.train.window % m.frames_per_code() == 0,

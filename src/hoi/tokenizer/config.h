@@ -51,6 +51,9 @@ struct LossConfig {
   // ... of the wrist rotations alone when positive (0: root_weight's): the wrist's rotation moves
   // the keypoints through the hand's lever, the object's does not move them at all.
   double wrist_weight = 0;
+  // ... of the object's articulation angle alone when positive (0: root_weight's). Opening a lid
+  // is a few percent of the training frames; at root_weight an L1 decoder keeps it closed.
+  double articulation_weight = 0;
   double recon_velocity = 0.5;  // weight of the velocity (frame-difference) reconstruction term
   double commit = 0.02;         // alpha, eq. 3
   double penetration = 0.1;     // lambda, eq. 4 (on squared depth in cm^2)
@@ -68,6 +71,10 @@ struct LossConfig {
   double geo_start = 0.3;    // share of the steps before the geometric losses start ...
   double geo_ramp = 0.2;     // ... and over which their weights ramp up to full
   std::string recon = "l1";  // reconstruction loss: "l1" (eq. 3) or "smooth_l1"
+  // The articulation angle's own reconstruction error: "" (recon's), "l1", "smooth_l1" or "l2". Under
+  // L1 a decoder whose latents say little about a lid keeps it at the median, closed, and the
+  // gradient gives it no reason to learn more; a squared error grows with the miss.
+  std::string articulation_recon;
 };
 
 struct TrainConfig {
@@ -90,6 +97,11 @@ struct TrainConfig {
   int log_every = 50;
   int val_windows = 256;
   uint64_t seed = 0;
+  // What a fine-tune keeps fixed (decomposed only; needs --init or --resume): "none"; "hands"
+  // (PointNet, the hand encoder and the hand codebook: every hand token keeps its meaning);
+  // "encoders" (every encoder and both codebooks: every sequence keeps its token ids, so a
+  // language model trained on them stays valid, and only the decoders learn).
+  std::string freeze = "none";
 };
 
 // How the model folder decodes; training ignores it.

@@ -264,6 +264,30 @@ torch::Tensor HoiVqVaeImpl::compose_hands(const torch::Tensor& hands, const torc
   return torch::cat(parts, -1).transpose(1, 2);  // [B, 198, T]
 }
 
+void HoiVqVaeImpl::freeze(const std::string& part) {
+  if (part == "none") return;
+  check(config_.variant == Variant::decomposed && (part == "hands" || part == "encoders"),
+        "HoiVqVae::freeze: '" + part + "' is not a part of the " + to_string(config_.variant) +
+            " tokenizer; choose none, or hands or encoders with the decomposed variant");
+  std::vector<std::string> fixed = {"pointnet.",     "cond_hand.",          "handedness.",
+                                    "hand_encoder.", "phase_hand_encoder.", "hand_codebook."};
+  if (part == "encoders")
+    for (const char* p : {"cond_object.", "object_encoder.", "phase_object_encoder.", "object_codebook."})
+      fixed.emplace_back(p);
+  for (auto& p : named_parameters(true))
+    for (const auto& prefix : fixed)
+      if (p.key().rfind(prefix, 0) == 0) p.value().requires_grad_(false);
+  frozen_codebook_[0] = true;
+  frozen_codebook_[1] = part == "encoders";
+  train(is_training());
+}
+
+void HoiVqVaeImpl::train(bool on) {
+  torch::nn::Module::train(on);
+  for (int i = 0; i < num_codebooks(); ++i)
+    if (frozen_codebook_[i]) codebook(i)->eval();
+}
+
 VqOutput HoiVqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& points, double mask_prob,
                                const torch::Tensor& phase) {
   check_input(x, points, "forward");

@@ -29,6 +29,11 @@ class HoiVqVaeImpl : public torch::nn::Module {
   explicit HoiVqVaeImpl(const ModelConfig& config);
 
   const ModelConfig& config() const { return config_; }
+  // Keeps a part fixed in training (TrainConfig::freeze: "none", "hands", "encoders"; decomposed
+  // only): its parameters stop requiring gradients and its codebooks stop their EMA updates and
+  // dead-code resets, in training mode as well.
+  void freeze(const std::string& part);
+  void train(bool on = true) override;
   // Token streams per window: 3 (left hand, right hand, object) or 1 (joint).
   int num_streams() const { return config_.variant == Variant::joint ? 1 : 3; }
   // Codebooks: [0] hand (joint: the one codebook), [1] object (not for joint).
@@ -103,6 +108,7 @@ class HoiVqVaeImpl : public torch::nn::Module {
   torch::nn::Conv1d proj_left_{nullptr}, proj_right_{nullptr}, proj_object_{nullptr};
   EmaQuantizer hand_q_{nullptr}, object_q_{nullptr};
   torch::Tensor mean_, std_;
+  bool frozen_codebook_[2] = {false, false};
 };
 TORCH_MODULE(HoiVqVae);
 

@@ -3,6 +3,7 @@
 #include <torch/torch.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -12,13 +13,13 @@
 #include "hoi/core/parallel.h"
 #include "hoi/core/progress.h"
 #include "hoi/data/hoi_sequence.h"
+#include "hoi/dist/communicator.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/io/module_tensors.h"
 #include "hoi/io/safetensors.h"
 #include "hoi/objects/library.h"
 #include "hoi/tokenizer/tokenizer.h"
-#include "hoi/dist/communicator.h"
 #include "hoi/train/rank_seed.h"
 #include "hoi/train/run.h"
 
@@ -175,9 +176,14 @@ StepResult training_step(HoiVqVae& model, AdamW& adam, LossComputer& losses, con
   }
   const auto& st = r.stats;
   train::check_loss_terms("tokenizer train", step + 1,
-                          {{"recon", st.recon}, {"velocity", st.velocity}, {"commit", st.commit},
-                           {"penetration", st.penetration}, {"contact", st.contact}, {"region", st.region},
-                           {"keypoint", st.keypoint}, {"loss", st.loss}});
+                          {{"recon", st.recon},
+                           {"velocity", st.velocity},
+                           {"commit", st.commit},
+                           {"penetration", st.penetration},
+                           {"contact", st.contact},
+                           {"region", st.region},
+                           {"keypoint", st.keypoint},
+                           {"loss", st.loss}});
   r.lr = warmup_cosine_lr(cfg.train.lr, cfg.train.warmup, cfg.train.steps, cfg.train.min_lr_ratio, step);
   optimizer_step(model, adam, loss, cfg.train.clip, r.lr, cfg.train.weight_decay, comm);
   return r;
@@ -192,6 +198,7 @@ torch::Tensor feature_weights(const LossConfig& l) {
     w.narrow(0, off + L::kHandTrans, 3).fill_(l.translation_weight);
   }
   w.narrow(0, L::kObject, 7).fill_(l.root_weight);  // articulation and rotation
+  if (l.articulation_weight > 0) w.narrow(0, L::kObject, 1).fill_(l.articulation_weight);
   w.narrow(0, L::kObject + 7, 3).fill_(l.translation_weight);
   return w / w.mean();
 }
@@ -207,7 +214,15 @@ LossComputer::LossComputer(const TokenizerConfig& config, std::vector<std::share
 namespace {
 // Per-element reconstruction error, loss.recon "l1" or "smooth_l1".
 torch::Tensor recon_error(const std::string& kind, const torch::Tensor& a, const torch::Tensor& b) {
+  if (kind == "l2") return torch::mse_loss(a, b, at::Reduction::None);
   return kind == "l1" ? torch::l1_loss(a, b, at::Reduction::None) : torch::smooth_l1_loss(a, b, at::Reduction::None);
+}
+// ... with the articulation column's error by its own kind where loss.articulation_recon names one.
+torch::Tensor frame_error(const LossConfig& l, const torch::Tensor& a, const torch::Tensor& b) {
+  auto e = recon_error(l.recon, a, b);
+  if (l.articulation_recon.empty() || l.articulation_recon == l.recon) return e;
+  auto art = recon_error(l.articulation_recon, a.narrow(-1, L::kObject, 1), b.narrow(-1, L::kObject, 1));
+  return torch::cat({e.narrow(-1, 0, L::kObject), art, e.narrow(-1, L::kObject + 1, L::kObjectDim - 1)}, -1);
 }
 }  // namespace
 
@@ -223,7 +238,7 @@ torch::Tensor LossComputer::compute(HoiVqVae& model, const Batch& batch, const t
   auto x = model->normalize(batch.frames);
   auto out = model->forward(x, points, train ? lc.mask_prob : 0.0);
   auto rec_loss = [&](const torch::Tensor& a, const torch::Tensor& b) {
-    return (recon_error(lc.recon, a, b) * weights_).mean();
+    return (frame_error(lc, a, b) * weights_).mean();
   };
   auto recon = rec_loss(out.recon, x);
   auto vel = rec_loss(out.recon.narrow(1, 1, x.size(1) - 1) - out.recon.narrow(1, 0, x.size(1) - 1),
@@ -347,13 +362,16 @@ void start_weights(HoiVqVae& model, train::Run& run, AdamW& adam, const TrainOpt
   }
 }
 
+constexpr double kOpenRad = 0.2;  // an articulation this far from its rest angle counts as open
+
 // The validation line of log.jsonl: reconstruction loss, hand and object translation error (mm)
 // and the codes used, over fixed windows.
 nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batches, const torch::Tensor& points,
                                const TokenizerConfig& cfg, int64_t step) {
   model->eval();
   torch::NoGradGuard ng;
-  double rec = 0, hand_mm = 0, obj_mm = 0;
+  double rec = 0, hand_mm = 0, obj_mm = 0, open_rad = 0;
+  int64_t open_frames = 0;
   std::set<int64_t> used[2];
   for (const auto& b : batches) {
     auto x = model->normalize(b.frames);
@@ -365,6 +383,10 @@ nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batche
     };
     hand_mm += 0.5 * (translation_mm(L::kLeft + L::kHandTrans) + translation_mm(L::kRight + L::kHandTrans));
     obj_mm += translation_mm(L::kObject + 7);
+    // The articulation where it is open (a lid or blade away from its rest angle by 0.2 rad).
+    const auto truth = b.frames.select(2, L::kObject), open = truth.gt(kOpenRad);
+    open_frames += open.sum().item<int64_t>();
+    open_rad += (pred.select(2, L::kObject) - truth).abs().masked_select(open).sum().item<double>();
     for (int s = 0; s < model->num_streams(); ++s) {
       auto c = o.codes.select(2, s).flatten();
       auto acc = c.accessor<int64_t, 1>();
@@ -376,6 +398,7 @@ nlohmann::json validation_line(HoiVqVae& model, const std::vector<Batch>& batche
                    {"val_recon", rec / n},
                    {"val_hand_translation_mm", hand_mm / n},
                    {"val_object_translation_mm", obj_mm / n}};
+  if (open_frames > 0) j["val_open_articulation_deg"] = open_rad / static_cast<double>(open_frames) * 180.0 / M_PI;
   for (int i = 0; i < model->num_codebooks(); ++i)
     j[i == 0 ? "val_hand_codes_used" : "val_object_codes_used"] = used[i].size();
   model->train();
@@ -500,6 +523,14 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
   AdamW adam(*model, kTokenizerAdamW);
   int64_t start_step = 0;
   start_weights(model, run, adam, opt, d.train, start_step);
+  if (cfg.train.freeze != "none") {
+    check(run.resuming() || !opt.init_dir.empty(),
+          "tokenizer train: train.freeze \"" + cfg.train.freeze +
+              "\" keeps trained parts fixed; start from a trained folder with --init (or continue with --resume)");
+    model->freeze(cfg.train.freeze);
+    log << "tokenizer train: keeping "
+        << (cfg.train.freeze == "hands" ? "the hand encoder and codebook" : "every encoder and codebook") << " fixed\n";
+  }
   run.synchronize(*model, adam);
   if (run.resuming())
     log << "tokenizer train: resuming at step " << start_step << " of " << cfg.train.steps << "\n";
