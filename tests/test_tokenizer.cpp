@@ -990,16 +990,31 @@ TEST(TokenizerTraining, FrameSamplingDrawsSequencesByLength) {
   EXPECT_NE(message_of([&] { config_from_json(j, "cfg.json"); }).find("train.sampling"), std::string::npos);
 }
 
-TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
-  REQUIRE_WEBXR_ASSETS();
-  auto root = temp_dir("keypoint");
+namespace {
+// A training split of 3 toy sequences written under temp_dir(name), and one batch of 4 windows
+// of 32 frames from it with their object points: what a loss test feeds LossComputer.
+struct LossFixture {
+  SplitData split;
+  Batch batch;
+  torch::Tensor points;
+};
+LossFixture loss_fixture(const std::string& name) {
+  auto root = temp_dir(name);
   write_toy_dataset(root / "data", 3, 1, 32);
   objects::ObjectLibrary library;
   auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
-  auto split = load_split(ds, "train", library, 1);
+  LossFixture f;
+  f.split = load_split(ds, "train", library, 1);
   std::mt19937_64 rng(3);
-  auto batch = sample_batch(split, 4, 32, rng, 2);
-  auto points = batch_points(object_point_table(split.objects, tiny_config().model.points), batch);
+  f.batch = sample_batch(f.split, 4, 32, rng, 2);
+  f.points = batch_points(object_point_table(f.split.objects, tiny_config().model.points), f.batch);
+  return f;
+}
+}  // namespace
+
+TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
+  REQUIRE_WEBXR_ASSETS();
+  auto [split, batch, points] = loss_fixture("keypoint");
   auto cfg = tiny_config();
   auto model = live_model(cfg, 8);
   model->eval();
@@ -1016,14 +1031,7 @@ TEST(TokenizerTraining, KeypointTermAddsItsWeightedErrorToTheLoss) {
 
 TEST(TokenizerTraining, ArticulationReconSquaresTheAngleColumnAlone) {
   REQUIRE_WEBXR_ASSETS();
-  auto root = temp_dir("artrecon");
-  write_toy_dataset(root / "data", 3, 1, 32);
-  objects::ObjectLibrary library;
-  auto ds = data::Dataset::open((root / "data").string(), {"box", "sphere"});
-  auto split = load_split(ds, "train", library, 1);
-  std::mt19937_64 rng(3);
-  auto batch = sample_batch(split, 4, 32, rng, 2);
-  auto points = batch_points(object_point_table(split.objects, tiny_config().model.points), batch);
+  auto [split, batch, points] = loss_fixture("artrecon");
   auto cfg = tiny_config();
   cfg.loss.articulation_weight = 40;
   auto model = live_model(cfg, 8);

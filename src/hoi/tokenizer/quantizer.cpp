@@ -50,9 +50,9 @@ torch::Tensor EmaQuantizerImpl::lookup(const torch::Tensor& ids) const {
 
 torch::Tensor EmaQuantizerImpl::all_rows(const torch::Tensor& z, int64_t streams) const {
   if (!distributed()) return z;
-  check(
-      streams >= 1 && z.size(0) % streams == 0,
-      "EmaQuantizer: " + std::to_string(z.size(0)) + " rows do not split into " + std::to_string(streams) + " streams");
+  check(streams >= 1 && z.size(0) % streams == 0,
+        "EmaQuantizer: " + std::to_string(z.size(0)) + " rows do not split into " + std::to_string(streams) +
+            " streams");
   std::vector<torch::Tensor> blocks;
   for (auto& block : z.chunk(streams, 0))
     for (auto& part : comm_->all_gather(block.contiguous())) blocks.push_back(part);

@@ -123,7 +123,8 @@ void Tokenizer::set_refinement(const RefineOptions& options) {
   refine_ = options;
   if (options.steps > 0)
     for (int s = 0; s < 2; ++s)
-      refine_hands_[s] = hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)), options.vertices);
+      refine_hands_[s] =
+          hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)), options.vertices);
 }
 
 void Tokenizer::set_search(const SearchOptions& options) {
@@ -139,8 +140,8 @@ void Tokenizer::set_search(const SearchOptions& options) {
   if (options.sweeps > 0 &&
       (!search_hands_[0].rest_joints.defined() || search_hands_[0].rest_vertices.size(0) != vertices))
     for (int s = 0; s < 2; ++s)
-      search_hands_[s] =
-          hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)), static_cast<int>(vertices));
+      search_hands_[s] = hand::make_hand_subset(*hand::load_chosen_hand(static_cast<hand::Side>(s)),
+                                                static_cast<int>(vertices));
 }
 
 data::HoiSequence Tokenizer::reconstruct(const data::HoiSequence& seq) const {

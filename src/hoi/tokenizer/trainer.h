@@ -121,7 +121,7 @@ struct TrainOptions {
   int workers = 0;              // data-loading threads (0 = all)
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps of this run (0 = run to the end)
   std::ostream* log = nullptr;  // progress and summaries (nullptr = std::cerr)
-  train::CheckpointHook on_checkpoint;       // run after each checkpoint, e.g. viz::tokenizer_loss_plot()
+  train::CheckpointHook on_checkpoint;  // run after each checkpoint, e.g. viz::tokenizer_loss_plot()
   std::shared_ptr<dist::Communicator> comm;  // the job's process group: the batch is per rank (null: one process)
 };
 
