@@ -17,6 +17,7 @@
 #include "hoi/tokenizer/bench.h"
 #include "hoi/tokenizer/corpus.h"
 #include "hoi/tokenizer/evaluate.h"
+#include "hoi/tokenizer/same_work.h"
 #include "hoi/tokenizer/tokenizer.h"
 
 namespace hoi::cli {
@@ -175,12 +176,25 @@ int run_eval(const EvalArgs& a) {
 
 struct BenchArgs {
   tokenizer::TokenizerBenchOptions options;
+  bool same_work = false;
+  tokenizer::SameWorkOptions same;
   bool json = false;
 };
 
 int run_bench(BenchArgs a, const GlobalOptions& g) {
-  a.options.seed = g.seed;
-  const auto r = tokenizer::run_tokenizer_bench(a.options).to_json();
+  nlohmann::json r;
+  if (a.same_work) {
+    a.same.seed = g.seed;
+    a.same.steps = a.options.steps;
+    r = tokenizer::run_same_work_bench(a.same).to_json();
+  } else {
+    if (a.options.data_dir.empty())
+      throw Error(
+          "tokenizer bench: --data DIR is required (the windows and sequences come from it); only --same-work "
+          "runs without one");
+    a.options.seed = g.seed;
+    r = tokenizer::run_tokenizer_bench(a.options).to_json();
+  }
   std::cout << (a.json ? r.dump(2) : r.dump()) << "\n";
   return 0;
 }
@@ -234,13 +248,23 @@ void register_tokenizer_tools(CLI::App& tok, GlobalOptions& g) {
 
   auto ba = std::make_shared<BenchArgs>();
   auto* be = tok.add_subcommand("bench", "time a training step (small, paper) and encode+decode throughput");
-  be->add_option("--data", ba->options.data_dir, "dataset folder to draw windows from")->required();
+  be->add_option("--data", ba->options.data_dir, "dataset folder to draw windows from (not with --same-work)");
   be->add_option("--ckpt", ba->options.model_dir, "model folder for the codec timing (default: a random small model)");
   be->add_option("--presets", ba->options.presets, "presets whose training step is timed")->capture_default_str();
   be->add_option("--steps", ba->options.steps, "timed steps per preset")->capture_default_str();
   be->add_option("--sequences", ba->options.sequences, "sequences encoded and decoded")->capture_default_str();
   be->add_option("--paper-batch", ba->options.paper_batch,
                  "batch of the paper-size step (the paper trains at 256 on GPUs)")
+      ->capture_default_str();
+  be->add_flag("--same-work", ba->same_work,
+               "time the official HOIGPT tokenizer's step and encode+decode, rebuilt from this project's layers, "
+               "on random features (bench/hoi_tokenizer_torch.py times the PyTorch original)");
+  be->add_option("--widths", ba->same.widths, "--same-work: conv and code widths, comma-separated")
+      ->delimiter(',')
+      ->capture_default_str();
+  be->add_option("--batch", ba->same.batch, "--same-work: windows per training step")->capture_default_str();
+  be->add_option("--window", ba->same.window, "--same-work: frames per window")->capture_default_str();
+  be->add_option("--forward-batch", ba->same.forward_batch, "--same-work: windows per encode+decode call")
       ->capture_default_str();
   be->add_flag("--json", ba->json, "pretty-print the JSON");
   be->callback([ba, &g] { g.action = [ba, &g] { return run_bench(*ba, g); }; });

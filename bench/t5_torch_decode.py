@@ -8,21 +8,9 @@
 # Needs Debian's python3-torch (apt-get install python3-torch); the project itself never does.
 import argparse, json, math, os, sys, time
 
+import torch_threads
 
-def threads_from_argv(argv):
-    for i, a in enumerate(argv):
-        if a == "--threads" and i + 1 < len(argv):
-            return argv[i + 1]
-        if a.startswith("--threads="):
-            return a.split("=", 1)[1]
-    return "1"
-
-
-# Debian's torch calls OpenBLAS, whose own thread pool is sized when the library loads and which
-# torch.set_num_threads does not reach; with both pools at two threads on two cores, decoding ran
-# 4-5x slower than on one. As `hoigpt --threads N` does (core/parallel.h), the BLAS pool gets the
-# N threads, sized before NumPy or torch loads it, and torch's intra-op pool stays at one.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", threads_from_argv(sys.argv[1:]))
+torch_threads.size_blas_pool(sys.argv[1:])
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
 import numpy as np
 import t5_numpy as ref

@@ -127,6 +127,13 @@ grep -q 'hand MPJPE  *[0-9.]* mm' <<<"$evt" || fail "tokenizer eval: the text fo
 expect_error "search takes a number of sweeps" "$BIN" tokenizer eval --ckpt "$TOK" --data "$OUT/synA" --search -1
 tb="$("$BIN" --threads 1 tokenizer bench --data "$OUT/synA" --ckpt "$OUT/tokref" --presets tiny --steps 1 --sequences 2 2>/dev/null)" || fail "tokenizer bench exited non-zero"
 for k in codec codec_searched codec_refined; do grep -q "\"$k\"" <<<"$tb" || fail "tokenizer bench: no $k for a folder that searches and refines"; done
+# tokenizer bench --same-work: the official tokenizer's graph; at width 32 its parameter count is
+# the official PyTorch model's at the same sizes (171693, printed by bench/hoi_tokenizer_torch.py)
+sw="$("$BIN" --threads 1 tokenizer bench --same-work --widths 32,16 --batch 2 --window 16 --steps 1 --forward-batch 4 2>/dev/null)" || fail "tokenizer bench --same-work exited non-zero"
+grep -q '"parameters":171693,' <<<"$sw" || fail "tokenizer bench --same-work: width 32 should have the official model's 171693 parameters: $sw"
+grep -q '"forward_frames_per_s"' <<<"$sw" || fail "tokenizer bench --same-work: no encode+decode speed: $sw"
+expect_error "a positive multiple of 4 frames" "$BIN" tokenizer bench --same-work --window 6
+expect_error "only --same-work runs without one" "$BIN" tokenizer bench --steps 1
 # scaling: the tokenizer and LM stages at two sizes each, a table row per size and a plot
 sc="$("$BIN" --threads 1 scaling --data "$OUT/synA" --tokenizer-preset tiny --windows 8,16 --tokenizer-batch 2 \
   --lm-preset tiny --lengths 8,16 --lm-batch 1 --steps 1 --png "$OUT/scaling.png" 2>/dev/null)" || fail "scaling exited non-zero"
