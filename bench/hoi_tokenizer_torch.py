@@ -8,6 +8,7 @@
 # 0.99), and encode (nearest codes) + decode at --forward-batch, timed after one warm-up each.
 #   /usr/bin/python3 bench/hoi_tokenizer_torch.py --official HOIGPT/hoitokenizer --t2m T2M-GPT \
 #       [--widths 512,256] [--batch 32] [--window 64] [--steps 3] [--forward-batch 256] [--threads 1]
+#       [--intra-op 1] [--profile]
 # Needs Debian's python3-torch (apt-get install python3-torch); the project itself never does.
 import argparse, json, os, sys, tempfile, time
 
@@ -66,6 +67,17 @@ def time_width(VQVae, a, width):
         if s > 0:
             total += time.perf_counter() - t
     step = total / a.steps
+    if a.profile:
+        from torch.profiler import profile, ProfilerActivity
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(a.steps):
+                out, commit, _ = net(x, None)
+                loss = F.smooth_l1_loss(out, x) + 0.02 * commit
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+        print(f"width {width}, {a.steps} training steps:", file=sys.stderr)
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12), file=sys.stderr)
     net.eval()
     xf = torch.randn(a.forward_batch, a.window, 208)
     forward = 0.0
@@ -100,6 +112,7 @@ def main():
     ap.add_argument("--threads", type=int, default=1, help="OpenBLAS threads (as hoigpt --threads)")
     ap.add_argument("--intra-op", type=int, default=1, help="torch's intra-op threads (hoigpt keeps one)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile", action="store_true", help="print torch.profiler's table of the training steps")
     a = ap.parse_args()
     widths = [int(w) for w in a.widths.split(",") if w]
     if not widths or min(widths) < 1 or min(a.batch, a.window, a.steps, a.forward_batch, a.forward_repeats,

@@ -198,6 +198,31 @@ TEST(Parallel, WorkersRunBlasSingleThreadedAndRestoreIt) {
   EXPECT_EQ(hoi::set_blas_threads(0), before);
 }
 
+// The tokenizer's convolution scope moves the caller's threads to LibTorch's pool and back.
+TEST(Parallel, ConvolutionThreadsMoveTheThreadsToTheIntraOpPoolForTheScope) {
+  const int before = hoi::set_blas_threads(0);
+  if (before == 0) GTEST_SKIP() << "this LibTorch's BLAS is not OpenBLAS";
+  const int intra_op = at::get_num_threads();
+  hoi::set_compute_threads(2);
+  const int pool = hoi::set_blas_threads(0);  // 2 unless this OpenBLAS was built for one thread
+  {
+    hoi::ConvolutionThreads scope;
+    EXPECT_EQ(at::get_num_threads(), pool);
+    EXPECT_EQ(hoi::set_blas_threads(0), 1);
+    {
+      hoi::ConvolutionThreads nested;  // inside the scope the count stays
+      EXPECT_EQ(at::get_num_threads(), pool);
+      EXPECT_EQ(hoi::set_blas_threads(0), 1);
+    }
+    EXPECT_EQ(at::get_num_threads(), pool);
+    EXPECT_EQ(hoi::set_blas_threads(0), 1);
+  }
+  EXPECT_EQ(at::get_num_threads(), 1);
+  EXPECT_EQ(hoi::set_blas_threads(0), pool);
+  at::set_num_threads(intra_op);
+  hoi::set_blas_threads(before);
+}
+
 TEST(Safetensors, MetadataAccessorsNameTheKeyAndTheFix) {
   SafetensorsFile f;
   f.metadata = {{"steps", "120"}, {"name", "tok"}, {"bad", "12x"}};

@@ -44,6 +44,22 @@ int compute_threads() {
   return n > 0 ? n : at::get_num_threads();
 }
 
+ConvolutionThreads::ConvolutionThreads() {
+  const int blas = set_blas_threads(0);
+  if (blas <= 0) return;
+  blas_ = blas;
+  intra_op_ = at::get_num_threads();
+  const int n = std::max(blas_, intra_op_);
+  set_blas_threads(1);
+  at::set_num_threads(n);
+}
+
+ConvolutionThreads::~ConvolutionThreads() {
+  if (blas_ <= 0) return;
+  at::set_num_threads(intra_op_);
+  set_blas_threads(blas_);
+}
+
 int default_workers(int requested) {
   if (requested > 0) return requested;
   return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));

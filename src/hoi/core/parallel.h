@@ -24,6 +24,25 @@ void set_compute_threads(int n);
 // The n of the last set_compute_threads, else LibTorch's intra-op thread count.
 int compute_threads();
 
+// For a scope whose work is batched convolutions (the tokenizer's training steps): where an
+// OpenBLAS pool is loaded, the calling thread's threads (the larger of its BLAS and intra-op
+// counts) go to LibTorch's intra-op pool and BLAS keeps one, then the previous split comes back.
+// LibTorch's convolutions run on oneDNN, which uses the intra-op pool, so set_compute_threads's
+// split (built for the LM's matrix products) leaves the second core idle in them: the official
+// tokenizer's step at width 512 ran 1.75x faster this way on two cores (docs/benchmarks.md,
+// "Threads"). Per-sequence encodes and decodes are too small to gain and keep the split.
+// Without an OpenBLAS pool nothing changes.
+class ConvolutionThreads {
+ public:
+  ConvolutionThreads();
+  ~ConvolutionThreads();
+  ConvolutionThreads(const ConvolutionThreads&) = delete;
+  ConvolutionThreads& operator=(const ConvolutionThreads&) = delete;
+
+ private:
+  int blas_ = 0, intra_op_ = 0;  // the counts to restore (blas_ 0: nothing was changed)
+};
+
 // `requested` when > 0, else one worker per hardware thread (LibTorch's own default counts
 // physical cores only, 1 on a 2-vCPU machine).
 int default_workers(int requested = 0);

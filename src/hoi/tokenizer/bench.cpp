@@ -44,6 +44,7 @@ TrainStepSpeed time_training_step(const std::string& preset_name, int window, in
   LossComputer losses(cfg, train.objects);
   AdamW adam(*model, kTokenizerAdamW);
   model->train();
+  ConvolutionThreads conv_threads;  // as train_tokenizer runs its steps
   double total = 0;
   for (int s = 0; s <= steps; ++s) {  // step 0 warms up
     const auto t = std::chrono::steady_clock::now();

@@ -86,6 +86,7 @@ class ReferenceTokenizerImpl : public torch::nn::Module {
 TORCH_MODULE(ReferenceTokenizer);
 
 SameWorkSpeed time_width(const SameWorkOptions& o, int width) {
+  ConvolutionThreads conv_threads;  // as train_tokenizer runs its steps
   torch::manual_seed(o.seed);
   ReferenceTokenizer model(o, width);
   AdamW adam(*model, kTokenizerAdamW);

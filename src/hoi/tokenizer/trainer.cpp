@@ -494,6 +494,7 @@ TrainResult train_tokenizer(TokenizerConfig cfg, const TrainOptions& opt) {
         "of them");
   train::Run run("tokenizer train", opt.out_dir, opt.resume, "choose another --out", opt.comm);
   run.hook = opt.on_checkpoint;
+  ConvolutionThreads conv_threads;
   auto& comm = run.comm();
   std::ostream& log = run.log_stream(opt.log ? *opt.log : std::cerr);
   cfg.train.batch *= static_cast<int>(comm.world_size());  // the job's batch; a resume reads it from the folder
