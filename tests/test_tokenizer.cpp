@@ -1189,9 +1189,20 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
     EXPECT_LT(r2.error_after_mm, r2.error_before_mm) << to_string(v);
     EXPECT_NEAR(r2.error_after_mm, mpjpe(found), 1e-3) << to_string(v);
     EXPECT_LT(found.max().item<int64_t>(), cfg.model.hand_codes);
-    // Through the tokenizer: encode searches once set, and the ids decode as before.
+    // Its time profile: each pass over a stream decodes every window's K candidates over the
+    // whole sequence, and the measurement's parts lie inside the measurement.
+    EXPECT_EQ(r0.decodes, 0);
+    ASSERT_GT(r2.decodes, 0);
+    EXPECT_EQ(r2.decodes % found.size(0), 0);
+    EXPECT_EQ(r2.decoded_frames, r2.decodes * o.candidates * found.size(0) * cfg.model.frames_per_code());
+    EXPECT_GT(r2.decode_seconds, 0);
+    EXPECT_GT(r2.pose_seconds, 0);
+    EXPECT_LE(r2.pose_seconds + r2.volume_seconds, r2.measure_seconds);
+    // Through the tokenizer: encode searches once set, reports when asked, and the ids decode as before.
     tok.set_search(o);
-    auto ids = tok.encode(seq);
+    SearchReport r3;
+    auto ids = tok.encode(seq, &r3);
+    EXPECT_EQ(r3.swaps, r2.swaps) << to_string(v);
     EXPECT_TRUE(torch::equal(ids, found)) << to_string(v);
     EXPECT_EQ(tok.decode(ids, "box", 30).frames.size(0), 30);
   }

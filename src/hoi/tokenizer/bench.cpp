@@ -72,7 +72,7 @@ nlohmann::json TokenizerBenchResult::to_json() const {
                                {"window", t.window},
                                {"seconds_per_step", t.seconds_per_step},
                                {"frames_per_s", t.frames_per_s}});
-  for (const auto& c : codec)
+  for (const auto& c : codec) {
     j[c.key] = {{"model", c.model},
                 {"sequences", c.sequences},
                 {"frames", c.frames},
@@ -80,6 +80,15 @@ nlohmann::json TokenizerBenchResult::to_json() const {
                 {"frames_per_s", c.frames_per_s},
                 {"refine_steps", c.refine_steps},
                 {"search_sweeps", c.search_sweeps}};
+    if (c.search_decodes > 0) {
+      j[c.key]["search_decodes"] = c.search_decodes;
+      j[c.key]["search_decoded_frames"] = c.search_decoded_frames;
+      j[c.key]["search_decode_seconds"] = c.search_decode_seconds;
+      j[c.key]["search_measure_seconds"] = c.search_measure_seconds;
+      j[c.key]["search_pose_seconds"] = c.search_pose_seconds;
+      j[c.key]["search_volume_seconds"] = c.search_volume_seconds;
+    }
+  }
   return j;
 }
 
@@ -127,8 +136,15 @@ TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
     c.sequences = static_cast<int64_t>(seqs.size());
     const auto t = std::chrono::steady_clock::now();
     for (const auto& s : seqs) {
-      tok->reconstruct(s);
+      SearchReport r;
+      tok->decode(tok->encode(s, &r), s.object, s.n_frames(), s.origin, s.fps);
       c.frames += s.n_frames();
+      c.search_decodes += r.decodes;
+      c.search_decoded_frames += r.decoded_frames;
+      c.search_decode_seconds += r.decode_seconds;
+      c.search_measure_seconds += r.measure_seconds;
+      c.search_pose_seconds += r.pose_seconds;
+      c.search_volume_seconds += r.volume_seconds;
     }
     c.seconds = seconds_since(t);
     c.frames_per_s = c.frames / c.seconds;
@@ -136,6 +152,11 @@ TokenizerBenchResult run_tokenizer_bench(const TokenizerBenchOptions& o) {
     c.search_sweeps = tok->search().sweeps;
     std::cerr << "tokenizer bench: " << what << " " << c.frames << " frames of " << c.sequences << " sequences in "
               << c.seconds << " s = " << c.frames_per_s << " frames/s\n";
+    if (c.search_decodes > 0)
+      std::cerr << "tokenizer bench:   the search: " << c.search_decodes << " candidate decodes ("
+                << c.search_decoded_frames << " frames) in " << c.search_decode_seconds << " s, their measurement "
+                << c.search_measure_seconds << " s (posing " << c.search_pose_seconds << " s, the volume's SDF queries "
+                << c.search_volume_seconds << " s)\n";
     out.codec.push_back(c);
   };
   time_codec("codec", "encode+decode");

@@ -35,6 +35,10 @@ struct CodecSpeed {
   int64_t sequences = 0, frames = 0;
   double seconds = 0, frames_per_s = 0;
   int refine_steps = 0, search_sweeps = 0;
+  // With the search: its candidate decodes (calls, frames) and the seconds of decoding and of
+  // measuring the candidates (SearchReport), summed over the sequences.
+  int64_t search_decodes = 0, search_decoded_frames = 0;
+  double search_decode_seconds = 0, search_measure_seconds = 0, search_pose_seconds = 0, search_volume_seconds = 0;
 };
 
 struct TokenizerBenchResult {
@@ -44,7 +48,9 @@ struct TokenizerBenchResult {
   std::vector<CodecSpeed> codec;  // the network alone, then with the folder's search and refinement where it has them
   // {"data", "threads", "train_step": [{"preset", "parameters", "batch", "window",
   // "seconds_per_step", "frames_per_s"}], and one object per codec setting under its key:
-  // {"model", "sequences", "frames", "seconds", "frames_per_s", "refine_steps", "search_sweeps"}}.
+  // {"model", "sequences", "frames", "seconds", "frames_per_s", "refine_steps", "search_sweeps"}, and with the
+  // search "search_decodes", "search_decoded_frames", "search_decode_seconds", "search_measure_seconds" (of it
+  // "search_pose_seconds" and "search_volume_seconds")}.
   nlohmann::json to_json() const;
 };
 

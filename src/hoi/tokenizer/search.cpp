@@ -2,6 +2,8 @@
 
 #include <torch/torch.h>
 
+#include <chrono>
+
 #include "hoi/core/error.h"
 #include "hoi/data/frame_pose.h"
 #include "hoi/data/hoi_sequence.h"
@@ -14,6 +16,8 @@ using hand::HandSubset;
 namespace {
 
 namespace L = data::layout;
+using Clock = std::chrono::steady_clock;
+double seconds(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // Hand keypoints [N, 42, 3], (with_object) the object's surface points [N, P', 3] and (with_volume)
 // the hands' interpenetration volume estimate per hand-frame [N, 2] (cm³), of world frames
@@ -22,17 +26,29 @@ struct Points {
   torch::Tensor keypoints, object, volume;
 };
 
+// Seconds spent posing (the hands' keypoints and vertices, the object's surface points) and on
+// the interpenetration volume (the SDF queries), summed over the calls given it.
+struct MeasureTime {
+  double pose = 0, volume = 0;
+};
+
 // `reach` (m): a hand-frame none of whose keypoints is this close to the object's surface cannot
 // touch it (the signed distance changes no faster than the point moves, and every vertex lies
 // within `reach` of a keypoint), so only the keypoints are queried for it (0 or less queries every
 // hand-frame's vertices).
 Points frame_points(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
-                    const torch::Tensor& stride, bool with_object, bool with_volume = false, double reach = 0) {
+                    const torch::Tensor& stride, bool with_object, bool with_volume = false, double reach = 0,
+                    MeasureTime* time = nullptr) {
+  auto tick = Clock::now();
   auto p = split_frames(frames);
   Points out;
   auto posed = hand::pose_both_hands(hands, p.hand_rot, p.hand_trans);
   out.keypoints = posed.keypoints;
   if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
+  if (time) {
+    time->pose += seconds(tick);
+    tick = Clock::now();
+  }
   if (with_volume) {
     const int64_t N = frames.size(0), K = posed.vertices.size(1) / 2;
     auto verts = posed.vertices.view({N * 2, K, 3});  // hand-frames: frame-major, left then right
@@ -51,6 +67,7 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
     }
     out.volume = out.volume.view({N, 2});
   }
+  if (time) time->volume += seconds(tick);
   return out;
 }
 
@@ -77,10 +94,10 @@ struct Errors {
 
 Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, int64_t f0, const torch::Tensor& stride,
                const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
-               bool with_volume, double reach) {
+               bool with_volume, double reach, MeasureTime* time = nullptr) {
   const int64_t B = out.size(0), T = out.size(1);
-  auto pr =
-      frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume, reach);
+  auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume,
+                         reach, time);
   Errors e;
   e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.narrow(0, f0, T).unsqueeze(0)).norm(2, 3).mean(2) * 1000.0;
   if (with_object)
@@ -141,6 +158,9 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     report->volume_before_cm3 = with_volume ? cur.volume.mean().item<double>() : 0.0;
   }
   int swaps = 0;
+  int64_t decodes = 0, decoded_frames = 0;
+  double decode_s = 0, measure_s = 0;
+  MeasureTime parts_time;
   // The object stream first: the hand decoder reads the decoded object motion.
   std::vector<int> order;
   if (S == 3)
@@ -158,14 +178,19 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         const int64_t K = c.size(0);
         auto batch = codes.unsqueeze(0).repeat({K, 1, 1});
         batch.select(1, t).select(1, s).copy_(c);
+        auto tick = Clock::now();
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
+        decode_s += seconds(tick);
+        ++decodes;
+        decoded_frames += K * dec.size(1);
         // Only the frames the token reaches can differ between the candidates and the current codes.
         const int64_t f0 = spread < 0 ? 0 : std::max<int64_t>(0, t * fpc - spread);
         const int64_t f1 = spread < 0 ? T : std::min<int64_t>(T, (t + 1) * fpc + spread);
         const bool with_object = !hand_only;
+        tick = Clock::now();
         auto e = measure(model, dec.narrow(1, f0, f1 - f0), gt, f0, stride, object, hands, with_object, o.object_weight,
-                         with_volume, reach);
+                         with_volume, reach, &parts_time);
         auto total = e.hand.sum(1);
         double now = cur.hand.narrow(0, f0, f1 - f0).sum().item<double>();
         if (with_object) {
@@ -177,6 +202,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
           now += pw * cur.volume.narrow(0, f0, f1 - f0).sum().item<double>();
         }
         const int64_t i = total.argmin().item<int64_t>();
+        measure_s += seconds(tick);
         if ((total[i].item<double>() - now) / static_cast<double>(T) < -1e-6 &&
             c[i].item<int64_t>() != codes[t][s].item<int64_t>()) {
           codes[t][s] = c[i];
@@ -197,6 +223,12 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     report->error_after_mm = objective(model.decode(codes.unsqueeze(0), points), &fin);
     report->volume_after_cm3 = with_volume ? fin.volume.mean().item<double>() : 0.0;
     report->swaps = swaps;
+    report->decodes = decodes;
+    report->decoded_frames = decoded_frames;
+    report->decode_seconds = decode_s;
+    report->measure_seconds = measure_s;
+    report->pose_seconds = parts_time.pose;
+    report->volume_seconds = parts_time.volume;
   }
   return codes;
 }

@@ -37,6 +37,11 @@ struct SearchReport {
   double error_before_mm = 0, error_after_mm = 0;      // the objective at the nearest codes and at the end
   double volume_before_cm3 = 0, volume_after_cm3 = 0;  // its penetration part (unweighted), before and after
   int swaps = 0;
+  // Where the time went: the candidates' decodes (calls, frames decoded over all candidates) and
+  // the measurement of their errors, seconds; of the measurement, posing the hands (keypoints and
+  // vertices) and the object's surface points, and the volume's SDF queries.
+  int64_t decodes = 0, decoded_frames = 0;
+  double decode_seconds = 0, measure_seconds = 0, pose_seconds = 0, volume_seconds = 0;
 };
 
 // x [1, T, 208] normalised (T a multiple of frames_per_code), points [1, P, 3] the PointNet input,

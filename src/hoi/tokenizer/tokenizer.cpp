@@ -88,13 +88,13 @@ torch::Tensor pad_frames(const torch::Tensor& frames, int multiple) {
   return torch::cat({frames, frames.narrow(0, T - 1, 1).expand({padded - T, frames.size(1)})}, 0);
 }
 
-torch::Tensor Tokenizer::encode(const data::HoiSequence& seq) const {
+torch::Tensor Tokenizer::encode(const data::HoiSequence& seq, SearchReport* report) const {
   seq.validate("tokenizer encode: sequence");
   auto frames = pad_frames(seq.frames, frames_per_code());
   auto x = model_->normalize(frames).unsqueeze(0);
   auto points = object_points(seq.object).unsqueeze(0);
   if (search_.sweeps > 0)
-    return search_codes(*model_, x, points, frames, *library_->get(seq.object), search_hands_, search_);
+    return search_codes(*model_, x, points, frames, *library_->get(seq.object), search_hands_, search_, report);
   return model_->encode(x, points).squeeze(0);
 }
 

@@ -47,7 +47,8 @@ class Tokenizer {
   torch::Tensor object_points(const std::string& object) const;
 
   // Token ids [ceil(T / 4), S] of a sequence (the last frame repeated up to a multiple of 4).
-  torch::Tensor encode(const data::HoiSequence& seq) const;
+  // With the code search on, `report` (when given) receives its search_codes report.
+  torch::Tensor encode(const data::HoiSequence& seq, SearchReport* report = nullptr) const;
   // The sequence decoded from ids [T', S], cut to n_frames (<= T' * 4; 0 = all), for `object`.
   data::HoiSequence decode(const torch::Tensor& codes, const std::string& object, int64_t n_frames = 0,
                            const torch::Tensor& origin = {}, double fps = 20.0) const;
