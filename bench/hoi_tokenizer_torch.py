@@ -10,7 +10,7 @@
 #       [--widths 512,256] [--batch 32] [--window 64] [--steps 3] [--forward-batch 256] [--threads 1]
 #       [--intra-op 1] [--profile]
 # Needs Debian's python3-torch (apt-get install python3-torch); the project itself never does.
-import argparse, json, os, sys, tempfile, time
+import argparse, atexit, json, os, shutil, sys, tempfile, time
 
 import torch_threads
 
@@ -32,6 +32,7 @@ def official_vqvae(official, t2m):
             sys.exit(f"hoi_tokenizer_torch: {path} is missing; --official is the HOIGPT repository's hoitokenizer/ "
                      f"folder and --t2m a T2M-GPT checkout (its models/resnet.py)")
     root = tempfile.mkdtemp(prefix="hoi-tokenizer-torch-")
+    atexit.register(shutil.rmtree, root, True)
     pkg = os.path.join(root, "hoitok")
     os.makedirs(os.path.join(pkg, "tools"))
     os.makedirs(os.path.join(root, "lib", "utils"))
