@@ -57,14 +57,18 @@ def time_width(VQVae, a, width):
     opt = torch.optim.AdamW(net.parameters(), lr=2e-4, betas=(0.9, 0.99), weight_decay=0.0)
     x = torch.randn(a.batch, a.window, 208)
     net.train()
-    total = 0.0
-    for s in range(a.steps + 1):  # step 0 warms up (and initialises the codebooks)
-        t = time.perf_counter()
+
+    def train_step():
         out, commit, _ = net(x, None)
         loss = F.smooth_l1_loss(out, x) + 0.02 * commit
         opt.zero_grad()
         loss.backward()
         opt.step()
+
+    total = 0.0
+    for s in range(a.steps + 1):  # step 0 warms up (and initialises the codebooks)
+        t = time.perf_counter()
+        train_step()
         if s > 0:
             total += time.perf_counter() - t
     step = total / a.steps
@@ -72,11 +76,7 @@ def time_width(VQVae, a, width):
         from torch.profiler import profile, ProfilerActivity
         with profile(activities=[ProfilerActivity.CPU]) as prof:
             for _ in range(a.steps):
-                out, commit, _ = net(x, None)
-                loss = F.smooth_l1_loss(out, x) + 0.02 * commit
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
+                train_step()
         print(f"width {width}, {a.steps} training steps:", file=sys.stderr)
         print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12), file=sys.stderr)
     net.eval()

@@ -8,6 +8,7 @@
 #include <iostream>
 
 #include "hoi/core/error.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/core/parallel.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
@@ -16,10 +17,6 @@
 namespace hoi::lm {
 
 namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
 
 double gemm_gflops(int n, torch::Device device) {
   auto a = torch::randn({n, n}, torch::TensorOptions().device(device));

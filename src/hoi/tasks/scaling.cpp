@@ -13,6 +13,7 @@
 #include <set>
 
 #include "hoi/core/error.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/core/parallel.h"
 #include "hoi/data/dataset.h"
 #include "hoi/lm/bench.h"
@@ -32,10 +33,6 @@ void check_sizes(const std::vector<T>& sizes, const char* option) {
   check(!sizes.empty(), std::string("scaling: ") + option + " needs at least one size");
   for (const T& s : sizes)
     check(s > 0, std::string("scaling: ") + option + " sizes must be positive, got " + std::to_string(s));
-}
-
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
 
 std::string fixed(double v, int digits) {

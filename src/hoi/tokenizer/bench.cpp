@@ -11,6 +11,7 @@
 
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/core/parallel.h"
 #include "hoi/data/dataset.h"
 #include "hoi/objects/library.h"
@@ -18,14 +19,6 @@
 #include "hoi/tokenizer/trainer.h"
 
 namespace hoi::tokenizer {
-namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
-
-}  // namespace
-
 TrainStepSpeed time_training_step(const std::string& preset_name, int window, int batch, int steps, uint64_t seed,
                                   const SplitData& train) {
   check(steps > 0 && window >= 0 && batch >= 0, "tokenizer bench: steps must be positive, window and batch >= 0");

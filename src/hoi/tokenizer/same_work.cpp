@@ -10,6 +10,7 @@
 #include "hoi/core/adamw.h"
 #include "hoi/core/error.h"
 #include "hoi/core/parallel.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/tokenizer/networks.h"
 #include "hoi/tokenizer/quantizer.h"
 #include "hoi/tokenizer/trainer.h"
@@ -21,10 +22,6 @@ constexpr int kHand = 99, kObject = 10, kFrame = 2 * kHand + kObject;
 
 torch::Tensor flat(const torch::Tensor& z) { return z.permute({0, 2, 1}).reshape({-1, z.size(1)}); }
 torch::Tensor unflat(const torch::Tensor& q, int64_t B) { return q.reshape({B, -1, q.size(1)}).permute({0, 2, 1}); }
-
-double seconds_since(std::chrono::steady_clock::time_point t) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-}
 
 // The official graph (see the header), channels-first throughout.
 class ReferenceTokenizerImpl : public torch::nn::Module {

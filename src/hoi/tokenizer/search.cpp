@@ -5,6 +5,7 @@
 #include <chrono>
 
 #include "hoi/core/error.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/data/frame_pose.h"
 #include "hoi/data/hoi_sequence.h"
 #include "hoi/objects/object.h"
@@ -17,7 +18,6 @@ namespace {
 
 namespace L = data::layout;
 using Clock = std::chrono::steady_clock;
-double seconds(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // Hand keypoints [N, 42, 3], (with_object) the object's surface points [N, P', 3] and (with_volume)
 // the hands' interpenetration volume estimate per hand-frame [N, 2] (cm³), of world frames
@@ -46,7 +46,7 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
   out.keypoints = posed.keypoints;
   if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
   if (time) {
-    time->pose += seconds(tick);
+    time->pose += seconds_since(tick);
     tick = Clock::now();
   }
   if (with_volume) {
@@ -67,7 +67,7 @@ Points frame_points(const torch::Tensor& frames, const objects::Object& object, 
     }
     out.volume = out.volume.view({N, 2});
   }
-  if (time) time->volume += seconds(tick);
+  if (time) time->volume += seconds_since(tick);
   return out;
 }
 
@@ -181,7 +181,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
         auto tick = Clock::now();
         auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
                                 hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        decode_s += seconds(tick);
+        decode_s += seconds_since(tick);
         ++decodes;
         decoded_frames += K * dec.size(1);
         // Only the frames the token reaches can differ between the candidates and the current codes.
@@ -202,7 +202,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
           now += pw * cur.volume.narrow(0, f0, f1 - f0).sum().item<double>();
         }
         const int64_t i = total.argmin().item<int64_t>();
-        measure_s += seconds(tick);
+        measure_s += seconds_since(tick);
         if ((total[i].item<double>() - now) / static_cast<double>(T) < -1e-6 &&
             c[i].item<int64_t>() != codes[t][s].item<int64_t>()) {
           codes[t][s] = c[i];
