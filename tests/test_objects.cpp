@@ -415,6 +415,28 @@ TEST(ObjectLibrary, PlainLoopDistancesMatchTheTensorOnes) {
     ASSERT_EQ(got.sizes(), want.sizes());
     EXPECT_LT((got - want).abs().max().item<double>(), 2e-6);
     EXPECT_GT((want < 0).sum().item<int64_t>(), 0);  // the sample reaches inside
+    // Capped queries: the exact distance below the cap, the cap above it.
+    for (float cap : {0.f, 0.01f}) {
+      auto capped = o->sdf_values(q, angle, R, t, cap);
+      EXPECT_LT((capped - got.clamp_max(cap)).abs().max().item<double>(), 1e-6) << "cap " << cap;
+    }
+    // The same points as one list, each naming its pose, in a shuffled order.
+    auto pose = torch::arange(B, torch::kLong).unsqueeze(1).expand({B, N}).reshape({-1});
+    auto order = torch::randperm(B * N, torch::kLong);
+    auto at = o->sdf_values_at(q.reshape({-1, 3}).index_select(0, order), pose.index_select(0, order), angle, R, t);
+    EXPECT_TRUE(torch::equal(at, got.reshape({-1}).index_select(0, order)));
+    // Surface samples posed in plain loops: posed_points' numbers for the picked samples.
+    auto idx = torch::randint(o->points().size(0), {37}, torch::kLong);
+    auto posed = o->posed_points_values(idx, angle, R, t);
+    EXPECT_LT((posed - pp.points.index_select(1, idx)).abs().max().item<double>(), 1e-6);
+  }
+  {
+    auto o = library().get("laptop");
+    auto R = torch::eye(3).unsqueeze(0);
+    auto t = torch::zeros({1, 3});
+    EXPECT_THROW(o->sdf_values_at(torch::zeros({2, 3}), torch::tensor({0, 1}, torch::kLong), torch::zeros({1}), R, t),
+                 hoi::Error);  // pose 1 of one
+    EXPECT_THROW(o->posed_points_values(torch::tensor({int64_t{5000}}), torch::zeros({1}), R, t), hoi::Error);
   }
   auto o = library().get("mug");
   auto R = torch::eye(3).unsqueeze(0);

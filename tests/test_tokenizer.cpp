@@ -221,6 +221,18 @@ TEST(GeometryLoss, HandSubsetMatchesTheFullModel) {
   auto p = pose_subset(sub, rot, trans);
   EXPECT_TRUE(torch::allclose(p.vertices, full.vertices.index_select(1, sub.vertex_ids), 1e-5, 1e-6));
   EXPECT_TRUE(torch::allclose(p.keypoints, full.keypoints, 1e-5, 1e-6));
+  // The plain-loop posing of the code search, from the 6D rotations: the same points.
+  auto r6 = geometry::matrix_to_rot6d(rot);
+  auto fast = hand::pose_skeleton_values(sub, r6, trans);
+  EXPECT_TRUE(torch::allclose(fast.keypoints, p.keypoints, 1e-5, 1e-6));
+  for (int64_t n = 0; n < 3; ++n)
+    for (int64_t v = 0; v < 50; v += 7) {
+      float x[3];
+      hand::skin_vertex_values(sub, v, fast.transforms[n].data_ptr<float>(), x);
+      for (int i = 0; i < 3; ++i) EXPECT_NEAR(x[i], p.vertices[n][v][i].item<float>(), 2e-6) << n << " " << v;
+    }
+  EXPECT_THROW(hand::pose_skeleton_values(sub, r6.to(torch::kFloat64), trans), hoi::Error);
+  EXPECT_THROW(hand::pose_skeleton_values(sub, r6.narrow(1, 0, 15), trans), hoi::Error);
 }
 
 // ---- decode-time refinement -------------------------------------------------------------------
@@ -1194,7 +1206,11 @@ TEST(CodeSearch, LowersTheDecodedErrorAndReportsItExactly) {
     EXPECT_EQ(r0.decodes, 0);
     ASSERT_GT(r2.decodes, 0);
     EXPECT_EQ(r2.decodes % found.size(0), 0);
-    EXPECT_EQ(r2.decoded_frames, r2.decodes * o.candidates * found.size(0) * cfg.model.frames_per_code());
+    // (a hand token's candidates are decoded on the frames they reach, at most the whole sequence)
+    EXPECT_LE(r2.decoded_frames, r2.decodes * o.candidates * found.size(0) * cfg.model.frames_per_code());
+    EXPECT_GE(r2.decoded_frames,
+              r2.decodes * o.candidates *
+                  std::min<int64_t>(found.size(0) * cfg.model.frames_per_code(), cfg.model.frames_per_code() + 1));
     EXPECT_GT(r2.decode_seconds, 0);
     EXPECT_GT(r2.pose_seconds, 0);
     EXPECT_LE(r2.pose_seconds + r2.volume_seconds, r2.measure_seconds);
@@ -1240,6 +1256,49 @@ TEST(CodeSearch, TokenReachBoundsTheFramesATokenMoves) {
       EXPECT_GE(idx.max().item<int64_t>(), hi - fpc) << to_string(v) << " stream " << s;
     }
   }
+}
+
+// The search's cone decode of a hand token's candidates gives decode()'s numbers on the frames the
+// token reaches: in the middle of a long sequence, at both ends, with and without code phases and
+// object-frame hands.
+TEST(CodeSearch, HandCandidatesOnTheConeDecodeAsTheWholeSequence) {
+  for (int variant = 0; variant < 3; ++variant) {
+    auto cfg = tiny_config();
+    cfg.model.code_phases = variant == 1 ? 4 : 0;
+    cfg.model.object_frame_hands = variant == 2;
+    auto model = live_model(cfg, 6);
+    model->eval();
+    const int64_t W = 24, fpc = cfg.model.frames_per_code(), K = 5;
+    auto points = torch::rand({1, cfg.model.points, 3}) * 0.1;
+    torch::manual_seed(8 + variant);
+    auto codes = torch::randint(0, 32, {1, W, 3}, torch::kLong);
+    auto motion = model->decode(codes, points).narrow(2, 198, 10).contiguous();
+    auto trace = model->hand_trace(codes, points, motion);
+    for (int s = 0; s < 2; ++s)
+      for (int64_t t : {int64_t{0}, W / 2, W - 1}) {
+        auto cand = torch::randint(0, 32, {K}, torch::kLong);
+        int64_t f0 = -1, f1 = -1;
+        auto cone = model->decode_hand_candidates(trace, s, t, cand, &f0, &f1);
+        const int64_t reach = model->token_reach_frames(s);
+        EXPECT_EQ(f0, std::max<int64_t>(0, t * fpc - reach));
+        EXPECT_EQ(f1, std::min<int64_t>(W * fpc, (t + 1) * fpc + reach));
+        auto batch = codes.repeat({K, 1, 1});
+        batch.select(1, t).select(1, s).copy_(cand);
+        auto whole = model->decode(batch, points, {}, motion).narrow(1, f0, f1 - f0);
+        ASSERT_EQ(cone.sizes(), whole.sizes());
+        EXPECT_LT((cone - whole).abs().max().item<double>(), 1e-5) << "variant " << variant << " s " << s << " t " << t;
+      }
+    EXPECT_NE(message_of([&] {
+                model->decode_hand_candidates(trace, 2, 0, torch::zeros({1}, torch::kLong), nullptr, nullptr);
+              }).find("hand stream 0 or 1"),
+              std::string::npos);
+  }
+  auto joint = live_model(tiny_config(Variant::joint), 6);
+  EXPECT_NE(
+      message_of([&] {
+        joint->hand_trace(torch::zeros({1, 4, 1}, torch::kLong), torch::rand({1, 64, 3}), torch::zeros({1, 16, 10}));
+      }).find("decomposed"),
+      std::string::npos);
 }
 
 // Judging hand tokens on the frames they reach picks the same codes as measuring every frame.
@@ -1316,6 +1375,15 @@ TEST(CodeSearch, PenetrationWeightTradesKeypointsForVolume) {
   EXPECT_LT(r1.volume_after_cm3, r1.volume_before_cm3);
   EXPECT_LT(volume(deep), volume(plain));
   EXPECT_LT(r1.error_after_mm, r1.error_before_mm);
+  // Querying every vertex of every hand-frame (no culling) measures the same volumes and so
+  // chooses the same codes.
+  o.cull_vertices = false;
+  SearchReport r2;
+  EXPECT_TRUE(torch::equal(search_codes(*model, x, points, frames, box, hands, o, &r2), deep));
+  EXPECT_NEAR(r2.volume_before_cm3, r1.volume_before_cm3, 1e-6);
+  EXPECT_NEAR(r2.volume_after_cm3, r1.volume_after_cm3, 1e-6);
+  EXPECT_EQ(r2.swaps, r1.swaps);
+  o.cull_vertices = true;
   // Through the tokenizer, which then poses hands with vertices.
   tok.set_search(o);
   EXPECT_TRUE(torch::equal(tok.encode(seq), deep));
@@ -1334,8 +1402,17 @@ TEST(CodeSearch, GivenObjectMotionDecodesAsTheObjectCodes) {
   auto full = model->decode(ids, points);
   auto motion = full.narrow(2, 198, 10).contiguous();
   EXPECT_TRUE(torch::allclose(model->decode(ids, points, {}, motion), full, 1e-5, 1e-6));
-  EXPECT_NE(message_of([&] { model->decode(ids, points, {}, motion.narrow(1, 0, 8)); }).find("[B, T, 10]"),
+  EXPECT_NE(message_of([&] { model->decode(ids, points, {}, motion.narrow(1, 0, 8)); }).find("T, 10]"),
             std::string::npos);
+  // One object's points and one motion serve every row, as their copies would.
+  auto one = points.narrow(0, 0, 1);
+  auto rows = model->decode(ids, one.expand({2, -1, -1}));
+  EXPECT_TRUE(torch::allclose(model->decode(ids, one), rows, 1e-5, 1e-6));
+  auto m0 = rows.narrow(0, 0, 1).narrow(2, 198, 10).contiguous();
+  auto same = ids.clone();
+  same.select(2, 2).copy_(ids.select(2, 2)[0]);  // both rows with row 0's object codes
+  EXPECT_TRUE(torch::allclose(model->decode(same, one, {}, m0), model->decode(same, one), 1e-5, 1e-6));
+  EXPECT_NE(message_of([&] { model->decode(ids, torch::rand({3, 64, 3})); }).find("[1, P, 3]"), std::string::npos);
 }
 
 TEST(Tokenizer, ModelFolderSetsTheEncodeSearch) {

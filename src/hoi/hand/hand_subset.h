@@ -38,4 +38,18 @@ torch::Tensor sphere_centres(const HandSubset& hand, const torch::Tensor& keypoi
 HandPoints pose_both_hands(const HandSubset hands[2], const torch::Tensor rotations[2],
                            const torch::Tensor translations[2]);
 
+// One hand posed without autograd, in plain float loops over the frames (the code search's many
+// small poses): what rot6d_to_matrix, pose_subset and its skinning compute, to float rounding.
+struct PosedSkeleton {
+  torch::Tensor keypoints;   // [N, 21, 3], translation added
+  torch::Tensor transforms;  // [N, 16, 12]: each joint's skinning transform [R_j | p_j + t - R_j J_j], row-major
+};
+// rot6d [N, 16, 6] (6D rotations relative to the parent, as in a frame), translation [N, 3]; CPU
+// float32 (views are fine; other devices and dtypes throw).
+PosedSkeleton pose_skeleton_values(const HandSubset& hand, const torch::Tensor& rot6d,
+                                   const torch::Tensor& translation);
+// Subset vertex `v` of a posed skeleton: sum_j w_vj A_j [v_rest; 1]. `transforms` points at one
+// hand-frame's 16 x 12 floats.
+void skin_vertex_values(const HandSubset& hand, int64_t v, const float* transforms, float out[3]);
+
 }  // namespace hoi::hand

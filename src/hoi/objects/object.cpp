@@ -266,6 +266,10 @@ struct Object::Grids {
 Object::Object(ObjectDefinition definition, GridSource grids)
     : def_(std::move(definition)), grid_source_(std::move(grids)) {
   check_definition(def_);
+  for (const auto& p : def_.parts) {
+    prepared_solids_.emplace_back();
+    for (const auto& solid : p.solids) prepared_solids_.back().push_back(prepare_solid(solid));
+  }
   std::vector<Vec3f> all, rest;
   for (const auto& p : def_.parts) all.insert(all.end(), p.mesh.vertices.begin(), p.mesh.vertices.end());
   canonical_bounds_ = geometry::bounds(all);
@@ -332,37 +336,119 @@ torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angl
   return sdf_canonical(local, angle);
 }
 
-torch::Tensor Object::sdf_values(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
-                                 const torch::Tensor& t) const {
-  check_pose(angle, R, t, "sdf_values");
-  check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
-        "hoi::objects::Object::sdf_values: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) + " as R");
-  for (const auto* x : {&points, &angle, &R, &t})
+namespace {
+void check_values_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t, const char* what) {
+  for (const auto* x : {&angle, &R, &t})
     check(x->device().is_cpu() && x->scalar_type() == at::kFloat,
-          "hoi::objects::Object::sdf_values: takes CPU float32 tensors; use sdf() for other devices and dtypes");
-  const auto P = points.contiguous(), A = angle.contiguous(), Rc = R.contiguous(), T = t.contiguous();
-  const int64_t B = P.size(0), N = P.size(1);
-  auto out = at::empty({B, N}, P.options());
-  const float *p = P.data_ptr<float>(), *a = A.data_ptr<float>(), *r = Rc.data_ptr<float>(), *tt = T.data_ptr<float>();
-  float* o = out.data_ptr<float>();
-  Grids* g = analytic() ? nullptr : &grids();
-  auto part = [&](size_t k, const Vec3f& q) {
-    const Part& pt = def_.parts[k];
-    return pt.solids.empty() ? g->part[k]->query(q) : union_sdf(pt.solids, q);
-  };
-  for (int64_t b = 0; b < B; ++b) {
+          std::string("hoi::objects::Object::") + what + ": takes CPU float32 tensors; use sdf() or posed_points() " +
+              "for other devices and dtypes");
+}
+}  // namespace
+
+// The signed distance of world points under frame poses read from the pose tensors' floats.
+struct Object::PosedQuery {
+  const Object& object;
+  const float *a, *r, *t;
+  Grids* grids;
+  float cap = std::numeric_limits<float>::infinity();  // distances at or above it come back as cap
+  float distance(int64_t b, const float* q) const {
     Mat3f Rt;  // R^T: world -> canonical
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) Rt.m[i][j] = r[b * 9 + j * 3 + i];
-    const Vec3f tb{tt[b * 3], tt[b * 3 + 1], tt[b * 3 + 2]};
-    // Into the top's frame: A^T with A = articulation_rotation(angle), as sdf_canonical's rows.
+    const Vec3f local = Rt * (Vec3f{q[0], q[1], q[2]} - Vec3f{t[b * 3], t[b * 3 + 1], t[b * 3 + 2]});
+    float d = part(0, local);
+    if (object.articulated()) {
+      // Into the top's frame: A^T with A = articulation_rotation(angle), as sdf_canonical's rows.
+      const float c = std::cos(a[b]), s = std::sin(a[b]);
+      d = std::min(d, part(1, Vec3f{c * local.x - s * local.y, s * local.x + c * local.y, local.z}));
+    }
+    return d;
+  }
+  float part(size_t k, const Vec3f& q) const {
+    const Part& pt = object.def_.parts[k];
+    return pt.solids.empty() ? std::min(grids->part[k]->query(q), cap)
+                             : union_sdf_below(pt.solids, object.prepared_solids_[k], q, cap);
+  }
+};
+
+torch::Tensor Object::sdf_values(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
+                                 const torch::Tensor& t, float cap) const {
+  check_pose(angle, R, t, "sdf_values");
+  check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
+        "hoi::objects::Object::sdf_values: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) + " as R");
+  check_values_pose(angle, R, t, "sdf_values");
+  check(points.device().is_cpu() && points.scalar_type() == at::kFloat,
+        "hoi::objects::Object::sdf_values: takes CPU float32 tensors; use sdf() for other devices and dtypes");
+  const auto P = points.contiguous(), A = angle.contiguous(), Rc = R.contiguous(), T = t.contiguous();
+  const int64_t B = P.size(0), N = P.size(1);
+  auto out = at::empty({B, N}, P.options());
+  const PosedQuery query{
+      *this, A.data_ptr<float>(), Rc.data_ptr<float>(), T.data_ptr<float>(), analytic() ? nullptr : &grids(), cap};
+  const float* p = P.data_ptr<float>();
+  float* o = out.data_ptr<float>();
+  for (int64_t b = 0; b < B; ++b)
+    for (int64_t n = 0; n < N; ++n) o[b * N + n] = query.distance(b, p + (b * N + n) * 3);
+  return out;
+}
+
+torch::Tensor Object::sdf_values_at(const torch::Tensor& points, const torch::Tensor& pose, const torch::Tensor& angle,
+                                    const torch::Tensor& R, const torch::Tensor& t, float cap) const {
+  check_pose(angle, R, t, "sdf_values_at");
+  check(points.defined() && points.dim() == 2 && points.size(1) == 3 && pose.defined() && pose.dim() == 1 &&
+            pose.size(0) == points.size(0) && pose.scalar_type() == at::kLong,
+        "hoi::objects::Object::sdf_values_at: points must be [M, 3] and pose [M] int64");
+  check_values_pose(angle, R, t, "sdf_values_at");
+  check(points.device().is_cpu() && points.scalar_type() == at::kFloat,
+        "hoi::objects::Object::sdf_values_at: takes CPU float32 points");
+  const auto P = points.contiguous(), F = pose.contiguous(), A = angle.contiguous(), Rc = R.contiguous(),
+             T = t.contiguous();
+  const int64_t M = P.size(0), B = R.size(0);
+  auto out = at::empty({M}, P.options());
+  const PosedQuery query{
+      *this, A.data_ptr<float>(), Rc.data_ptr<float>(), T.data_ptr<float>(), analytic() ? nullptr : &grids(), cap};
+  const float* p = P.data_ptr<float>();
+  const int64_t* f = F.data_ptr<int64_t>();
+  float* o = out.data_ptr<float>();
+  for (int64_t m = 0; m < M; ++m) {
+    if (f[m] < 0 || f[m] >= B)
+      throw Error("hoi::objects::Object::sdf_values_at: pose index " + std::to_string(f[m]) + " outside the " +
+                  std::to_string(B) + " poses");
+    o[m] = query.distance(f[m], p + m * 3);
+  }
+  return out;
+}
+
+torch::Tensor Object::posed_points_values(const torch::Tensor& index, const torch::Tensor& angle,
+                                          const torch::Tensor& R, const torch::Tensor& t) const {
+  check_pose(angle, R, t, "posed_points_values");
+  check_values_pose(angle, R, t, "posed_points_values");
+  const int64_t P = points_.size(0);
+  check(index.defined() && index.dim() == 1 && index.scalar_type() == at::kLong &&
+            (index.numel() == 0 || (index.min().item<int64_t>() >= 0 && index.max().item<int64_t>() < P)),
+        "hoi::objects::Object::posed_points_values: index must be [I] int64 into the " + std::to_string(P) +
+            " surface points");
+  const auto I = index.contiguous(), A = angle.contiguous(), Rc = R.contiguous(), T = t.contiguous();
+  const auto pts = points_.to(at::kFloat).contiguous();
+  const auto top = top_mask_.contiguous();
+  const int64_t B = R.size(0), n = I.size(0);
+  auto out = at::empty({B, n, 3}, pts.options());
+  const float *p = pts.data_ptr<float>(), *a = A.data_ptr<float>(), *r = Rc.data_ptr<float>(),
+              *tt = T.data_ptr<float>();
+  const bool* on_top = top.data_ptr<bool>();
+  const int64_t* ix = I.data_ptr<int64_t>();
+  float* o = out.data_ptr<float>();
+  for (int64_t b = 0; b < B; ++b) {
     const float c = std::cos(a[b]), s = std::sin(a[b]);
-    for (int64_t n = 0; n < N; ++n) {
-      const float* q = p + (b * N + n) * 3;
-      const Vec3f local = Rt * (Vec3f{q[0], q[1], q[2]} - tb);
-      float d = part(0, local);
-      if (articulated()) d = std::min(d, part(1, Vec3f{c * local.x - s * local.y, s * local.x + c * local.y, local.z}));
-      o[b * N + n] = d;
+    const float* rb = r + b * 9;
+    for (int64_t k = 0; k < n; ++k) {
+      const float* q = p + ix[k] * 3;
+      float x = q[0], y = q[1], z = q[2];
+      if (articulated() && on_top[ix[k]]) {  // p A^T, A = articulation_rotation(angle)
+        const float x2 = c * x + s * y, y2 = -s * x + c * y;
+        x = x2, y = y2;
+      }
+      float* ok = o + (b * n + k) * 3;
+      for (int i = 0; i < 3; ++i) ok[i] = rb[i * 3] * x + rb[i * 3 + 1] * y + rb[i * 3 + 2] * z + tt[b * 3 + i];
     }
   }
   return out;

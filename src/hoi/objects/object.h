@@ -5,6 +5,7 @@
 
 #include <array>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -108,9 +109,19 @@ class Object {
   torch::Tensor sdf_canonical(const torch::Tensor& points, const torch::Tensor& angle) const;
   // sdf() without autograd, in plain float loops over the points: the same values to float
   // rounding, several times faster for the many small queries of the code search. CPU float32
-  // tensors only (others throw); not differentiable.
+  // tensors only (others throw); not differentiable. With a `cap`, distances at or above it come
+  // back as cap, and the solids of an analytic part that cannot come nearer are not evaluated.
   torch::Tensor sdf_values(const torch::Tensor& points, const torch::Tensor& angle, const torch::Tensor& R,
-                           const torch::Tensor& t) const;
+                           const torch::Tensor& t, float cap = std::numeric_limits<float>::infinity()) const;
+  // sdf_values for points of different poses: world points [M, 3], point m posed as frame
+  // pose[m] (int64, into angle [B], R [B, 3, 3], t [B, 3]) -> [M]. CPU float32 as sdf_values.
+  torch::Tensor sdf_values_at(const torch::Tensor& points, const torch::Tensor& pose, const torch::Tensor& angle,
+                              const torch::Tensor& R, const torch::Tensor& t,
+                              float cap = std::numeric_limits<float>::infinity()) const;
+  // posed_points().points of the samples `index` ([I] int64 into points()) without autograd, in
+  // plain float loops: [B, I, 3]. CPU float32 as sdf_values.
+  torch::Tensor posed_points_values(const torch::Tensor& index, const torch::Tensor& angle, const torch::Tensor& R,
+                                    const torch::Tensor& t) const;
   // One part's signed distance for points in that part's canonical frame: [..., 3] -> [...].
   torch::Tensor part_sdf(int part, const torch::Tensor& points) const;
 
@@ -121,6 +132,7 @@ class Object {
 
  private:
   struct Grids;
+  struct PosedQuery;     // sdf_values' per-point kernel
   Grids& grids() const;  // built on first call
 
   ObjectDefinition def_;
@@ -130,6 +142,7 @@ class Object {
   torch::Tensor points_, normals_, point_parts_;
   torch::Tensor top_mask_;  // [P, 1] bool, points of the top part
 
+  std::vector<std::vector<PreparedSolid>> prepared_solids_;  // per part, per solid (PosedQuery's early outs)
   GridSource grid_source_;
   mutable std::once_flag grids_once_;
   mutable std::shared_ptr<Grids> grids_;

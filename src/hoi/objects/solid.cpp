@@ -8,6 +8,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <type_traits>
 #include <utility>
 
 #include "hoi/core/error.h"
@@ -202,8 +203,37 @@ at::Tensor to_solid_frame(const Solid& s, const at::Tensor& p) {
 // Scalar versions of the shapes above, for one point.
 float safe_sqrt(float s) { return std::sqrt(std::max(s, 1e-24f)); }
 
-// polygon_sdf for one point: the outline's consecutive points are the edges (closed: and the
-// last back to the first), with the same crossing rule and nearest-edge distance.
+// The edges of an outline (closed: and the last point back to the first) with their divisions
+// done: a, e = b - a, e.x / e.y (e.y = 0: e.x), 1 / |e|².
+std::vector<std::array<float, 6>> polygon_edges(const std::vector<std::array<float, 2>>& pts, bool closed) {
+  const size_t n = pts.size(), count = closed ? n : n - 1;
+  std::vector<std::array<float, 6>> edges(count);
+  for (size_t e = 0; e < count; ++e) {
+    const float ax = pts[e][0], ay = pts[e][1];
+    const float ex = pts[(e + 1) % n][0] - ax, ey = pts[(e + 1) % n][1] - ay;
+    edges[e] = {ax, ay, ex, ey, ex / (ey == 0 ? 1.f : ey), 1 / std::max(ex * ex + ey * ey, 1e-30f)};
+  }
+  return edges;
+}
+
+// polygon_sdf for one point over prepared edges, with the same crossing rule and nearest-edge
+// distance.
+float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 6>>& edges) {
+  float best = std::numeric_limits<float>::infinity();
+  int crossings = 0;
+  for (const auto& [ax, ay, ex, ey, slope, inv_len2] : edges) {
+    const float px = qx - ax, py = qy - ay;
+    const float cross = py * slope + ax;
+    if (((ay <= qy) != (ay + ey <= qy)) && qx < cross) ++crossings;
+    const float t = std::clamp((px * ex + py * ey) * inv_len2, 0.f, 1.f);
+    const float dx = px - t * ex, dy = py - t * ey;
+    best = std::min(best, dx * dx + dy * dy);
+  }
+  const float dist = safe_sqrt(best);
+  return crossings % 2 == 1 ? -dist : dist;
+}
+
+// The same from the outline's points, without the table (each division done per query).
 float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 2>>& pts, bool closed) {
   const size_t n = pts.size(), edges = closed ? n : n - 1;
   float best = std::numeric_limits<float>::infinity();
@@ -233,12 +263,22 @@ float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
   return a * qr + b * p.z - r1;
 }
 
-float lathe_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& outline) {
-  return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline, false);
+// Lathes and slabs from their outline's points or from its prepared edges.
+template <class Outline>
+float lathe_sdf(const Vec3f& p, const Outline& outline) {
+  if constexpr (std::is_same_v<Outline, std::vector<std::array<float, 6>>>)
+    return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline);
+  else
+    return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline, false);
 }
 
-float slab_sdf(const Vec3f& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
-  const float in_plane = polygon_sdf(p.x, p.y, polygon, true);
+template <class Outline>
+float slab_sdf(const Vec3f& p, const Outline& outline, float thickness) {
+  float in_plane;
+  if constexpr (std::is_same_v<Outline, std::vector<std::array<float, 6>>>)
+    in_plane = polygon_sdf(p.x, p.y, outline);
+  else
+    in_plane = polygon_sdf(p.x, p.y, outline, true);
   const float across = std::fabs(p.z) - thickness / 2;
   const float io = std::max(in_plane, 0.f), ao = std::max(across, 0.f);
   return std::min(std::max(in_plane, across), 0.f) + (in_plane > 0 || across > 0 ? safe_sqrt(io * io + ao * ao) : 0.f);
@@ -401,6 +441,64 @@ float union_sdf(const std::vector<Solid>& solids, const Vec3f& point) {
   check(!solids.empty(), "hoi::objects::union_sdf: no solids; pass at least one");
   float d = solid_sdf(solids[0], point);
   for (size_t i = 1; i < solids.size(); ++i) d = std::min(d, solid_sdf(solids[i], point));
+  return d;
+}
+
+PreparedSolid prepare_solid(const Solid& s) {
+  Vec3f c{0, 0, 0};  // in the solid's own frame
+  float r = 0;
+  switch (s.kind) {
+    case Solid::Kind::box: r = 0.5f * std::sqrt(s.size.x * s.size.x + s.size.y * s.size.y + s.size.z * s.size.z); break;
+    case Solid::Kind::sphere: r = s.size.x; break;
+    case Solid::Kind::cylinder: r = std::sqrt(s.size.x * s.size.x + 0.25f * s.size.y * s.size.y); break;
+    case Solid::Kind::torus: r = s.size.x + s.size.y; break;
+    case Solid::Kind::round_cone:  // the spheres at z = 0 and z = height and the cone between
+      c = Vec3f{0, 0, 0.5f * s.size.z};
+      r = 0.5f * s.size.z + std::max(s.size.x, s.size.y);
+      break;
+    case Solid::Kind::lathe:
+    case Solid::Kind::slab: {
+      float lo[2] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity()};
+      float hi[2] = {-lo[0], -lo[1]};
+      for (const auto& q : s.outline)
+        for (int i = 0; i < 2; ++i) lo[i] = std::min(lo[i], q[i]), hi[i] = std::max(hi[i], q[i]);
+      if (s.kind == Solid::Kind::lathe) {  // (radius, z) revolved: inside radius max|r|, z in [lo, hi]
+        const float rad = std::max(std::fabs(lo[0]), std::fabs(hi[0])), half = 0.5f * (hi[1] - lo[1]);
+        c = Vec3f{0, 0, 0.5f * (lo[1] + hi[1])};
+        r = std::sqrt(rad * rad + half * half);
+      } else {  // polygon in xy, thickness along z
+        c = Vec3f{0.5f * (lo[0] + hi[0]), 0.5f * (lo[1] + hi[1]), 0};
+        float far = 0;
+        for (const auto& q : s.outline) far = std::max(far, (q[0] - c.x) * (q[0] - c.x) + (q[1] - c.y) * (q[1] - c.y));
+        r = std::sqrt(far + 0.25f * s.size.x * s.size.x);
+      }
+      break;
+    }
+  }
+  // 0.1% and 10 µm to spare for float rounding, so that the bound never exceeds the distance.
+  PreparedSolid p{s.rotation * c + s.translation, r * 1.001f + 1e-5f, {}};
+  if (s.kind == Solid::Kind::lathe || s.kind == Solid::Kind::slab)
+    p.edges = polygon_edges(s.outline, s.kind == Solid::Kind::slab);
+  return p;
+}
+
+float union_sdf_below(const std::vector<Solid>& solids, const std::vector<PreparedSolid>& prepared, const Vec3f& point,
+                      float cap) {
+  float d = cap;
+  for (size_t i = 0; i < solids.size(); ++i) {
+    const auto& s = solids[i];
+    const auto& ps = prepared[i];
+    const Vec3f e = point - ps.centre;
+    if (std::sqrt(e.x * e.x + e.y * e.y + e.z * e.z) - ps.radius >= d) continue;
+    float di;
+    if (s.kind == Solid::Kind::lathe || s.kind == Solid::Kind::slab) {
+      const Vec3f q = s.rotation.transposed() * (point - s.translation);
+      di = s.kind == Solid::Kind::lathe ? lathe_sdf(q, ps.edges) : slab_sdf(q, ps.edges, s.size.x);
+    } else {
+      di = solid_sdf(s, point);
+    }
+    d = std::min(d, di);
+  }
   return d;
 }
 

@@ -57,4 +57,19 @@ torch::Tensor union_sdf(const std::vector<Solid>& solids, const torch::Tensor& p
 float solid_sdf(const Solid& solid, const geometry::Vec3f& point);
 float union_sdf(const std::vector<Solid>& solids, const geometry::Vec3f& point);
 
+// What many queries of one solid reuse: a sphere that holds the whole solid, in the part frame
+// (its distance from a point is a lower bound of the solid's signed distance there), and for
+// lathes and slabs their outline's edges with the divisions of the distance done.
+struct PreparedSolid {
+  geometry::Vec3f centre;
+  float radius = 0;
+  std::vector<std::array<float, 6>> edges;  // a, e = b - a, e.x / e.y (e.y = 0: e.x), 1 / |e|²
+};
+PreparedSolid prepare_solid(const Solid& solid);
+// min(union_sdf(solids, point), cap): the union's exact value where it is below cap, and cap
+// elsewhere, skipping each solid whose bounding sphere (prepared[i] of solids[i]) is no nearer
+// than the least distance so far: most solids of a far point are never evaluated.
+float union_sdf_below(const std::vector<Solid>& solids, const std::vector<PreparedSolid>& prepared,
+                      const geometry::Vec3f& point, float cap);
+
 }  // namespace hoi::objects

@@ -234,8 +234,8 @@ torch::Tensor HoiVqVaeImpl::decode_latents(std::vector<torch::Tensor> z, const t
   auto h = proj_left_->forward(z[0]) + proj_right_->forward(z[1]) + proj_object_->forward(z[2].detach()) + cc +
            motion_enc_->forward(obj.detach());
   auto hands = hand_dec_->forward(h, phase_h);  // [B, 198, T] (218 with object_frame_hands)
-  if (config_.object_frame_hands) hands = compose_hands(hands, obj.detach());
-  return torch::cat({hands, obj}, 1).transpose(1, 2);
+  if (config_.object_frame_hands) hands = compose_hands(hands, obj.detach().expand({hands.size(0), -1, -1}));
+  return torch::cat({hands, obj.expand({hands.size(0), -1, -1})}, 1).transpose(1, 2);
 }
 
 torch::Tensor HoiVqVaeImpl::compose_hands(const torch::Tensor& hands, const torch::Tensor& obj) const {
@@ -355,21 +355,63 @@ torch::Tensor HoiVqVaeImpl::decode(const torch::Tensor& codes, const torch::Tens
         "HoiVqVae::decode: expects token ids [B, T', " + std::to_string(num_streams()) + "], got " +
             c10::str(codes.sizes()));
   if (pointnet_)
-    check(points.defined() && points.dim() == 3 && points.size(0) == codes.size(0),
-          "HoiVqVae::decode: expects object points [B, P, 3] for the batch");
+    check(points.defined() && points.dim() == 3 && (points.size(0) == codes.size(0) || points.size(0) == 1),
+          "HoiVqVae::decode: expects object points [B, P, 3] for the batch, or [1, P, 3] for every row");
   torch::NoGradGuard ng;
   std::vector<torch::Tensor> z;
   for (int s = 0; s < num_streams(); ++s)
     z.push_back(codebook(stream_codebook(s))->lookup(codes.select(2, s)).permute({0, 2, 1}));
   const int64_t B = codes.size(0), W = codes.size(1);
   if (object_motion.defined())
-    check(config_.variant == Variant::decomposed && object_motion.dim() == 3 && object_motion.size(0) == B &&
+    check(config_.variant == Variant::decomposed && object_motion.dim() == 3 &&
+              (object_motion.size(0) == B || object_motion.size(0) == 1) &&
               object_motion.size(1) == W * config_.frames_per_code() && object_motion.size(2) == kObjectFeatures,
-          "HoiVqVae::decode: a given object motion needs the decomposed variant and shape [B, T, 10], got " +
+          "HoiVqVae::decode: a given object motion needs the decomposed variant and shape [B or 1, T, 10], got " +
               c10::str(object_motion.sizes()));
   torch::Tensor ph;
   if (config_.code_phases > 0) ph = first_phase(phase, B, codes.device());
   return decode_latents(z, shape_feature(points), ph, object_motion);
+}
+
+HoiVqVaeImpl::HandTrace HoiVqVaeImpl::hand_trace(const torch::Tensor& codes, const torch::Tensor& points,
+                                                 const torch::Tensor& object_motion, const torch::Tensor& phase) {
+  check(config_.variant == Variant::decomposed, "HoiVqVae::hand_trace: needs the decomposed variant");
+  check(codes.dim() == 3 && codes.size(0) == 1 && codes.size(2) == 3 && points.defined() && points.dim() == 3 &&
+            points.size(0) == 1 && object_motion.dim() == 3 && object_motion.size(0) == 1 &&
+            object_motion.size(1) == codes.size(1) * config_.frames_per_code() &&
+            object_motion.size(2) == kObjectFeatures,
+        "HoiVqVae::hand_trace: expects one row of codes [1, T', 3], points [1, P, 3] and object motion [1, T, 10]");
+  torch::NoGradGuard ng;
+  HandTrace tr;
+  for (int s = 0; s < 3; ++s)
+    tr.z.push_back(codebook(stream_codebook(s))->lookup(codes.select(2, s)).permute({0, 2, 1}));
+  const int64_t W = codes.size(1);
+  torch::Tensor phase_h;
+  if (config_.code_phases > 0) phase_h = phase_condition(phase_hand_dec_, first_phase(phase, 1, codes.device()), W, 1);
+  tr.object = object_motion.transpose(1, 2);
+  // decode_latents' hand decoder input
+  auto h = proj_left_->forward(tr.z[0]) + proj_right_->forward(tr.z[1]) + proj_object_->forward(tr.z[2]) +
+           shape_feature(points).unsqueeze(2) + motion_enc_->forward(tr.object);
+  tr.decoder = hand_dec_->trace(h, phase_h);
+  return tr;
+}
+
+torch::Tensor HoiVqVaeImpl::decode_hand_candidates(const HandTrace& tr, int s, int64_t t,
+                                                   const torch::Tensor& candidates, int64_t* f0, int64_t* f1) {
+  const int64_t W = tr.z[0].size(2);
+  check((s == 0 || s == 1) && t >= 0 && t < W && candidates.dim() == 1 && candidates.numel() > 0,
+        "HoiVqVae::decode_hand_candidates: expects hand stream 0 or 1, a window of the trace and codes [K]");
+  torch::NoGradGuard ng;
+  const int64_t K = candidates.size(0);
+  auto e = codebook(0)->lookup(candidates.view({K, 1})).permute({0, 2, 1});  // [K, D, 1]
+  auto& proj = s == 0 ? proj_left_ : proj_right_;
+  // The projections are pointwise: a new code changes the decoder's input at its own window only.
+  auto changed =
+      tr.decoder.z.narrow(2, t, 1) + proj->forward(e) - proj->forward(tr.z[static_cast<size_t>(s)].narrow(2, t, 1));
+  auto hands = hand_dec_->forward_changed(tr.decoder, changed, t, t + 1, f0, f1);
+  auto obj = tr.object.narrow(2, *f0, *f1 - *f0).expand({K, -1, -1});
+  if (config_.object_frame_hands) hands = compose_hands(hands, obj);
+  return torch::cat({hands, obj}, 1).transpose(1, 2);
 }
 
 }  // namespace hoi::tokenizer

@@ -74,9 +74,26 @@ class HoiVqVaeImpl : public torch::nn::Module {
                                              const torch::Tensor& phase = {});
   // Normalised features [B, T' * frames_per_code, 208] from token ids [B, T', S]. With
   // `object_motion` (decomposed only: [B, T, 10], the object block of an earlier decode of the
-  // same object codes) the object decoder is skipped and that motion used.
+  // same object codes) the object decoder is skipped and that motion used; one motion [1, T, 10]
+  // serves every row, and its encoding by the hand decoder's motion encoder runs once. Points
+  // [1, P, 3] likewise serve every row, with one PointNet pass.
   torch::Tensor decode(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& phase = {},
                        const torch::Tensor& object_motion = {});
+  // The code search's decodes of one hand token's candidates (decomposed only). hand_trace keeps
+  // the hand decoder's pass over token ids `codes` [1, T', 3] with the object motion
+  // `object_motion` [1, T, 10] (as decode takes it); decode_hand_candidates then gives, for rows
+  // equal to those codes except hand stream s (0 or 1) of window t, which takes each of
+  // `candidates` [K], the normalised features [K, *f1 - *f0, 208] of the frames [*f0, *f1) the
+  // token reaches: decode()'s numbers there, computed on that cone alone.
+  struct HandTrace {
+    MotionDecoderImpl::Trace decoder;
+    std::vector<torch::Tensor> z;  // the codes' latents per stream [1, D, T']
+    torch::Tensor object;          // the object motion [1, 10, T]
+  };
+  HandTrace hand_trace(const torch::Tensor& codes, const torch::Tensor& points, const torch::Tensor& object_motion,
+                       const torch::Tensor& phase = {});
+  torch::Tensor decode_hand_candidates(const HandTrace& trace, int s, int64_t t, const torch::Tensor& candidates,
+                                       int64_t* f0, int64_t* f1);
   // object_frame_hands: the hand decoder's [B, 218, T] output and the decoded object motion
   // [B, 10, T] (normalised) -> the 198 normalised hand features, each wrist gated between its
   // world prediction and its object-frame prediction carried by the decoded object pose.

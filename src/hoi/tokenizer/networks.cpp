@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
 
 namespace hoi::tokenizer {
@@ -36,6 +37,14 @@ ResStackImpl::ResStackImpl(int width, int depth, int growth) {
 torch::Tensor ResStackImpl::forward(torch::Tensor x) {
   for (size_t i = 0; i < dilated_.size(); ++i)
     x = x + pointwise_[i]->forward(torch::relu(dilated_[i]->forward(torch::relu(x))));
+  return x;
+}
+
+torch::Tensor ResStackImpl::forward_traced(torch::Tensor x, std::vector<torch::Tensor>* inputs) {
+  for (size_t i = 0; i < dilated_.size(); ++i) {
+    inputs->push_back(x);
+    x = x + pointwise_[i]->forward(torch::relu(dilated_[i]->forward(torch::relu(x))));
+  }
   return x;
 }
 
@@ -78,6 +87,91 @@ torch::Tensor MotionDecoderImpl::forward(const torch::Tensor& z, const torch::Te
     h = up_[i]->forward(h);
   }
   return out_->forward(torch::relu(mid_->forward(h)));
+}
+
+namespace {
+// Rows equal to `ref` [1, C, n] except on samples [lo, hi), where they are `cur` [B, C, hi - lo]:
+// their samples [a, b) with a <= lo and hi <= b, zero outside [0, n) (a convolution's padding).
+torch::Tensor spliced(const torch::Tensor& ref, const torch::Tensor& cur, int64_t lo, int64_t hi, int64_t a,
+                      int64_t b) {
+  const int64_t B = cur.size(0), C = cur.size(1), n = ref.size(2);
+  std::vector<torch::Tensor> parts;
+  if (a < 0) parts.push_back(torch::zeros({B, C, -a}, cur.options()));
+  const int64_t l0 = std::max<int64_t>(a, 0);
+  if (lo > l0) parts.push_back(ref.narrow(2, l0, lo - l0).expand({B, C, lo - l0}));
+  parts.push_back(cur);
+  const int64_t r1 = std::min(b, n);
+  if (r1 > hi) parts.push_back(ref.narrow(2, hi, r1 - hi).expand({B, C, r1 - hi}));
+  if (b > n) parts.push_back(torch::zeros({B, C, b - n}, cur.options()));
+  return torch::cat(parts, 2);
+}
+
+// A stride-1 convolution's output on every sample the change on [*lo, *hi) reaches, from the
+// reference input `ref` [1, C, n] spliced with `cur`; updates [*lo, *hi) to that range.
+torch::Tensor conv_changed(const nn::Conv1d& c, const torch::Tensor& ref, const torch::Tensor& cur, int64_t* lo,
+                           int64_t* hi) {
+  const int64_t r = radius(c), n = ref.size(2);
+  const int64_t olo = std::max<int64_t>(0, *lo - r), ohi = std::min(n, *hi + r);
+  auto x = spliced(ref, cur, *lo, *hi, olo - r, ohi + r);
+  *lo = olo, *hi = ohi;
+  const int64_t dilation = c->options.dilation()->at(0);
+  return torch::conv1d(x, c->weight, c->bias, /*stride=*/at::IntArrayRef{1}, /*padding=*/at::IntArrayRef{0},
+                       at::IntArrayRef{dilation});
+}
+
+torch::Tensor upsample(const torch::Tensor& h) {
+  return F::interpolate(h, F::InterpolateFuncOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest));
+}
+}  // namespace
+
+torch::Tensor ResStackImpl::forward_changed(const std::vector<torch::Tensor>& refs, size_t* next, torch::Tensor cur,
+                                            int64_t* lo, int64_t* hi) {
+  for (size_t i = 0; i < dilated_.size(); ++i) {
+    const auto& ref = refs[(*next)++];  // the block's input
+    int64_t a = *lo, b = *hi;
+    auto v = conv_changed(dilated_[i], torch::relu(ref), torch::relu(cur), &a, &b);
+    auto p = pointwise_[i]->forward(torch::relu(v));
+    cur = spliced(ref, cur, *lo, *hi, a, b) + p;
+    *lo = a, *hi = b;
+  }
+  return cur;
+}
+
+MotionDecoderImpl::Trace MotionDecoderImpl::trace(const torch::Tensor& z, const torch::Tensor& condition) {
+  Trace t;
+  t.z = z;
+  t.condition = condition;
+  auto h = torch::relu(add_condition(in_->forward(z), condition));
+  for (size_t i = 0; i < res_.size(); ++i) {
+    h = res_[i]->forward_traced(h, &t.h);
+    h = upsample(h);
+    t.h.push_back(h);  // up i's input
+    h = up_[i]->forward(h);
+  }
+  t.h.push_back(h);  // mid's input
+  h = torch::relu(mid_->forward(h));
+  t.h.push_back(h);  // out's input
+  t.out = out_->forward(h);
+  return t;
+}
+
+torch::Tensor MotionDecoderImpl::forward_changed(const Trace& t, const torch::Tensor& changed, int64_t lo, int64_t hi,
+                                                 int64_t* out_lo, int64_t* out_hi) {
+  auto cur = conv_changed(in_, t.z, changed, &lo, &hi);
+  if (t.condition.defined())
+    cur = cur + (t.condition.dim() == 2 ? t.condition.unsqueeze(2) : t.condition.narrow(2, lo, hi - lo));
+  cur = torch::relu(cur);
+  size_t next = 0;
+  for (size_t i = 0; i < res_.size(); ++i) {
+    cur = res_[i]->forward_changed(t.h, &next, cur, &lo, &hi);
+    cur = upsample(cur);
+    lo *= 2, hi *= 2;
+    cur = conv_changed(up_[i], t.h[next++], cur, &lo, &hi);
+  }
+  cur = torch::relu(conv_changed(mid_, t.h[next++], cur, &lo, &hi));
+  cur = conv_changed(out_, t.h[next++], cur, &lo, &hi);
+  *out_lo = lo, *out_hi = hi;
+  return cur;
 }
 
 int64_t MotionDecoderImpl::reach_frames() const {

@@ -2,17 +2,17 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include "hoi/core/error.h"
 #include "hoi/core/stopwatch.h"
-#include "hoi/data/frame_pose.h"
 #include "hoi/data/hoi_sequence.h"
+#include "hoi/geometry/rotation.h"
 #include "hoi/objects/object.h"
 
 namespace hoi::tokenizer {
 
-using data::split_frames;
 using hand::HandSubset;
 namespace {
 
@@ -32,55 +32,96 @@ struct MeasureTime {
   double pose = 0, volume = 0;
 };
 
-// `reach` (m): a hand-frame none of whose keypoints is this close to the object's surface cannot
-// touch it (the signed distance changes no faster than the point moves, and every vertex lies
-// within `reach` of a keypoint), so only the keypoints are queried for it (0 or less queries every
-// hand-frame's vertices).
+// Which keypoint stands for each subset vertex of a hand in the volume's culling: a vertex lies
+// at most `bound` from its anchor keypoint (its rest distance, with 1 cm to spare for the
+// skinning's stretch), so when the anchor's signed distance exceeds the bound the vertex is
+// outside the object (the signed distance changes no faster than the point moves) and is not
+// queried.
+struct VertexBounds {
+  std::vector<int> anchor[2];
+  std::vector<float> bound[2];
+  double reach = 0;  // the largest bound: a hand-frame whose keypoints are all farther cannot touch
+};
+
+VertexBounds vertex_bounds(const HandSubset hands[2]) {
+  VertexBounds b;
+  for (int s = 0; s < 2; ++s) {
+    auto kp = torch::cat({hands[s].rest_joints, hands[s].rest_tips}, 0);
+    auto d = torch::cdist(hands[s].rest_vertices, kp);  // [K, 21]
+    auto [dist, idx] = d.min(1);
+    const int64_t K = dist.size(0);
+    for (int64_t v = 0; v < K; ++v) {
+      b.anchor[s].push_back(static_cast<int>(idx[v].item<int64_t>()));
+      b.bound[s].push_back(dist[v].item<float>() + 0.01f);
+      b.reach = std::max(b.reach, static_cast<double>(b.bound[s].back()));
+    }
+  }
+  return b;
+}
+
+// Posing without autograd (hand::pose_skeleton_values, Object::posed_points_values); the volume
+// queries only the vertices `bounds` cannot rule out (all of them without bounds).
 Points frame_points(const torch::Tensor& frames, const objects::Object& object, const HandSubset hands[2],
-                    const torch::Tensor& stride, bool with_object, bool with_volume = false, double reach = 0,
-                    MeasureTime* time = nullptr) {
+                    const torch::Tensor& stride, bool with_object, bool with_volume = false,
+                    const VertexBounds* bounds = nullptr, MeasureTime* time = nullptr) {
   auto tick = Clock::now();
-  auto p = split_frames(frames);
+  const auto f = frames.contiguous();
+  const int64_t N = f.size(0);
+  hand::PosedSkeleton posed[2];
+  for (int s = 0; s < 2; ++s) {
+    const int64_t o = s == 0 ? L::kLeft : L::kRight;
+    posed[s] = hand::pose_skeleton_values(hands[s], f.narrow(1, o, L::kHandTrans).reshape({N, L::kJoints, 6}),
+                                          f.narrow(1, o + L::kHandTrans, 3));
+  }
   Points out;
-  auto posed = hand::pose_both_hands(hands, p.hand_rot, p.hand_trans);
-  out.keypoints = posed.keypoints;
-  if (with_object) out.object = object.posed_points(p.angle, p.rot, p.trans).points.index_select(1, stride);
+  out.keypoints = torch::cat({posed[0].keypoints, posed[1].keypoints}, 1);  // [N, 42, 3]
+  const auto angle = f.select(1, L::kObject).contiguous();
+  const auto rot = geometry::rot6d_to_matrix(f.narrow(1, L::kObject + 1, 6)).contiguous();
+  const auto trans = f.narrow(1, L::kObject + 7, 3).contiguous();
+  if (with_object) out.object = object.posed_points_values(stride, angle, rot, trans);
   if (time) {
     time->pose += seconds_since(tick);
     tick = Clock::now();
   }
   if (with_volume) {
-    const int64_t N = frames.size(0), K = posed.vertices.size(1) / 2;
-    auto verts = posed.vertices.view({N * 2, K, 3});  // hand-frames: frame-major, left then right
-    auto rows = torch::arange(N * 2, torch::kLong);
-    if (reach > 0) {
-      auto dist = object.sdf_values(posed.keypoints, p.angle, p.rot, p.trans).view({N, 2, -1}).amin(2).view({N * 2});
-      rows = (dist < reach).nonzero().view({-1});
+    const int64_t K = hands[0].rest_vertices.size(0);
+    std::vector<float> kp_sdf;
+    if (bounds) {
+      // Capped at the reach: a farther keypoint rules out every vertex it stands for all the same.
+      auto d = object.sdf_values(out.keypoints, angle, rot, trans, static_cast<float>(bounds->reach));  // [N, 42]
+      kp_sdf.assign(d.data_ptr<float>(), d.data_ptr<float>() + d.numel());
     }
-    out.volume = torch::zeros({N * 2}, frames.options());
-    if (rows.numel() > 0) {
-      auto f = rows.div(2, "floor");
-      auto depth = (-object.sdf_values(verts.index_select(0, rows), p.angle.index_select(0, f),
-                                       p.rot.index_select(0, f), p.trans.index_select(0, f)))
-                       .clamp_min(0);
-      out.volume.index_copy_(0, rows, depth.sum(1) * (hands[0].vertex_area_m2 * 1e6));  // m * m² -> cm³
+    // The vertices to query, posed, and the hand-frame each belongs to.
+    std::vector<float> pts;
+    std::vector<int64_t> pose, row;
+    for (int64_t n = 0; n < N; ++n)
+      for (int s = 0; s < 2; ++s) {
+        const float* kd = bounds ? kp_sdf.data() + (n * 2 + s) * hand::kNumKeypoints : nullptr;
+        if (bounds && *std::min_element(kd, kd + hand::kNumKeypoints) >= static_cast<float>(bounds->reach)) continue;
+        const float* A = posed[s].transforms.data_ptr<float>() + n * hand::kNumJoints * 12;
+        for (int64_t v = 0; v < K; ++v) {
+          if (bounds && kd[bounds->anchor[s][static_cast<size_t>(v)]] > bounds->bound[s][static_cast<size_t>(v)])
+            continue;
+          float x[3];
+          hand::skin_vertex_values(hands[s], v, A, x);
+          pts.insert(pts.end(), x, x + 3);
+          pose.push_back(n);
+          row.push_back(n * 2 + s);
+        }
+      }
+    std::vector<float> vol(static_cast<size_t>(N * 2), 0.f);
+    if (!pose.empty()) {
+      const auto M = static_cast<int64_t>(pose.size());
+      auto d = object.sdf_values_at(torch::from_blob(pts.data(), {M, 3}, torch::kFloat),
+                                    torch::from_blob(pose.data(), {M}, torch::kLong), angle, rot, trans,
+                                    /*cap=*/0.f);  // only the depth inside counts
+      const float* dv = d.data_ptr<float>();
+      for (int64_t m = 0; m < M; ++m) vol[static_cast<size_t>(row[static_cast<size_t>(m)])] += std::max(-dv[m], 0.f);
     }
-    out.volume = out.volume.view({N, 2});
+    out.volume = torch::tensor(vol, torch::kFloat).view({N, 2}) * (hands[0].vertex_area_m2 * 1e6);  // m * m² -> cm³
   }
   if (time) time->volume += seconds_since(tick);
   return out;
-}
-
-// The farthest a subset vertex lies from its nearest keypoint at rest, with 1 cm to spare for the
-// skinning's stretch: a hand whose keypoints are all farther than this outside the object has no
-// vertex inside it.
-double touch_reach(const HandSubset hands[2]) {
-  double hand = 0;
-  for (int s = 0; s < 2; ++s) {
-    auto kp = torch::cat({hands[s].rest_joints, hands[s].rest_tips}, 0);
-    hand = std::max(hand, torch::cdist(hands[s].rest_vertices, kp).amin(1).max().item<double>());
-  }
-  return hand + 0.01;
 }
 
 // Per-frame parts of the objective for decoded normalised features `out` [B, T', 208] against the
@@ -94,10 +135,10 @@ struct Errors {
 
 Errors measure(HoiVqVaeImpl& model, const torch::Tensor& out, const Points& gt, int64_t f0, const torch::Tensor& stride,
                const objects::Object& object, const HandSubset hands[2], bool with_object, double object_weight,
-               bool with_volume, double reach, MeasureTime* time = nullptr) {
+               bool with_volume, const VertexBounds* bounds, MeasureTime* time = nullptr) {
   const int64_t B = out.size(0), T = out.size(1);
   auto pr = frame_points(model.denormalize(out).reshape({B * T, -1}), object, hands, stride, with_object, with_volume,
-                         reach, time);
+                         bounds, time);
   Errors e;
   e.hand = (pr.keypoints.view({B, T, -1, 3}) - gt.keypoints.narrow(0, f0, T).unsqueeze(0)).norm(2, 3).mean(2) * 1000.0;
   if (with_object)
@@ -118,7 +159,8 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   check(o.sweeps >= 0 && o.candidates > 0 && o.penetration_weight >= 0,
         "search_codes: sweeps and penetration_weight must be >= 0 and candidates > 0");
   const bool with_volume = o.penetration_weight > 0;
-  const double reach = with_volume ? touch_reach(hands) : 0.0;
+  const VertexBounds bounds = vertex_bounds(hands);
+  const VertexBounds* cull = o.cull_vertices ? &bounds : nullptr;
   torch::NoGradGuard ng;
   auto z = model.encoder_latents(x, points);
   const int S = model.num_streams();
@@ -140,7 +182,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
   const double pw = o.penetration_weight;
   // The objective of decoded features [1, T, 208] over the whole sequence.
   auto objective = [&](const torch::Tensor& dec, Errors* parts) {
-    auto e = measure(model, dec, gt, 0, stride, object, hands, true, o.object_weight, with_volume, reach);
+    auto e = measure(model, dec, gt, 0, stride, object, hands, true, o.object_weight, with_volume, cull);
     if (parts) *parts = e;
     return e.hand.mean().item<double>() + e.obj.mean().item<double>() +
            (with_volume ? pw * e.volume.mean().item<double>() : 0.0);
@@ -157,6 +199,9 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
     report->error_before_mm = before;
     report->volume_before_cm3 = with_volume ? cur.volume.mean().item<double>() : 0.0;
   }
+  // The hand decoder's pass over the current codes, rebuilt after a swap.
+  HoiVqVaeImpl::HandTrace trace;
+  bool trace_valid = false;
   int swaps = 0;
   int64_t decodes = 0, decoded_frames = 0;
   double decode_s = 0, measure_s = 0;
@@ -176,21 +221,34 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
       for (int64_t t = 0; t < W; ++t) {
         auto c = cand[s][t];
         const int64_t K = c.size(0);
-        auto batch = codes.unsqueeze(0).repeat({K, 1, 1});
-        batch.select(1, t).select(1, s).copy_(c);
-        auto tick = Clock::now();
-        auto dec = model.decode(batch, points.expand({K, -1, -1}), {},
-                                hand_only ? motion.expand({K, -1, -1}) : torch::Tensor());
-        decode_s += seconds_since(tick);
-        ++decodes;
-        decoded_frames += K * dec.size(1);
         // Only the frames the token reaches can differ between the candidates and the current codes.
         const int64_t f0 = spread < 0 ? 0 : std::max<int64_t>(0, t * fpc - spread);
         const int64_t f1 = spread < 0 ? T : std::min<int64_t>(T, (t + 1) * fpc + spread);
+        auto tick = Clock::now();
+        torch::Tensor dec;  // the candidates' frames [f0, f1)
+        if (hand_only && spread >= 0) {
+          // The hand decoder on the token's cone, from the trace of the current codes.
+          if (!trace_valid) {
+            trace = model.hand_trace(codes.unsqueeze(0), points, motion);
+            trace_valid = true;
+          }
+          int64_t c0 = 0, c1 = 0;
+          dec = model.decode_hand_candidates(trace, s, t, c, &c0, &c1);
+          if (c0 != f0 || c1 != f1)
+            throw Error("search_codes: the hand decoder's cone [" + std::to_string(c0) + ", " + std::to_string(c1) +
+                        ") is not the token's reach [" + std::to_string(f0) + ", " + std::to_string(f1) + ")");
+        } else {
+          auto batch = codes.unsqueeze(0).repeat({K, 1, 1});
+          batch.select(1, t).select(1, s).copy_(c);
+          dec = model.decode(batch, points, {}, hand_only ? motion : torch::Tensor()).narrow(1, f0, f1 - f0);
+        }
+        decode_s += seconds_since(tick);
+        ++decodes;
+        decoded_frames += K * dec.size(1);
         const bool with_object = !hand_only;
         tick = Clock::now();
-        auto e = measure(model, dec.narrow(1, f0, f1 - f0), gt, f0, stride, object, hands, with_object, o.object_weight,
-                         with_volume, reach, &parts_time);
+        auto e = measure(model, dec, gt, f0, stride, object, hands, with_object, o.object_weight, with_volume, cull,
+                         &parts_time);
         auto total = e.hand.sum(1);
         double now = cur.hand.narrow(0, f0, f1 - f0).sum().item<double>();
         if (with_object) {
@@ -210,6 +268,7 @@ torch::Tensor search_codes(HoiVqVaeImpl& model, const torch::Tensor& x, const to
           if (with_object) cur.obj.narrow(0, f0, f1 - f0).copy_(e.obj[i]);
           if (with_volume) cur.volume.narrow(0, f0, f1 - f0).copy_(e.volume[i]);
           if (!hand_only && decomposed) motion = object_block(dec.narrow(0, i, 1));
+          trace_valid = false;
           ++swaps_this;
         }
       }

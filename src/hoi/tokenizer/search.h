@@ -31,6 +31,11 @@ struct SearchOptions {
   // rather than on the whole sequence: the same choice, at a cost that grows with the length
   // instead of its square. false measures every frame (the reference it must agree with).
   bool local = true;
+  // Query the volume's SDF only at the vertices that can be inside the object: a hand-frame whose
+  // keypoints are all far from it is skipped, and a vertex whose nearest keypoint's signed distance
+  // exceeds the vertex's distance from it (plus 1 cm of stretch) is outside. The same volume at a
+  // fraction of the queries; false queries every vertex of every hand-frame (the reference).
+  bool cull_vertices = true;
 };
 
 struct SearchReport {
