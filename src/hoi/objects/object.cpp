@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <map>
 #include <optional>
@@ -337,8 +338,9 @@ torch::Tensor Object::sdf(const torch::Tensor& points, const torch::Tensor& angl
 }
 
 namespace {
-void check_values_pose(const torch::Tensor& angle, const torch::Tensor& R, const torch::Tensor& t, const char* what) {
-  for (const auto* x : {&angle, &R, &t})
+// The plain float paths (the *_values queries) read CPU float32 tensors only.
+void check_cpu_float(std::initializer_list<const torch::Tensor*> tensors, const char* what) {
+  for (const auto* x : tensors)
     check(x->device().is_cpu() && x->scalar_type() == at::kFloat,
           std::string("hoi::objects::Object::") + what + ": takes CPU float32 tensors; use sdf() or posed_points() " +
               "for other devices and dtypes");
@@ -376,9 +378,7 @@ torch::Tensor Object::sdf_values(const torch::Tensor& points, const torch::Tenso
   check_pose(angle, R, t, "sdf_values");
   check(points.defined() && points.dim() == 3 && points.size(0) == R.size(0) && points.size(2) == 3,
         "hoi::objects::Object::sdf_values: points must be [B, N, 3] with B = " + std::to_string(R.size(0)) + " as R");
-  check_values_pose(angle, R, t, "sdf_values");
-  check(points.device().is_cpu() && points.scalar_type() == at::kFloat,
-        "hoi::objects::Object::sdf_values: takes CPU float32 tensors; use sdf() for other devices and dtypes");
+  check_cpu_float({&points, &angle, &R, &t}, "sdf_values");
   const auto P = points.contiguous(), A = angle.contiguous(), Rc = R.contiguous(), T = t.contiguous();
   const int64_t B = P.size(0), N = P.size(1);
   auto out = at::empty({B, N}, P.options());
@@ -397,9 +397,7 @@ torch::Tensor Object::sdf_values_at(const torch::Tensor& points, const torch::Te
   check(points.defined() && points.dim() == 2 && points.size(1) == 3 && pose.defined() && pose.dim() == 1 &&
             pose.size(0) == points.size(0) && pose.scalar_type() == at::kLong,
         "hoi::objects::Object::sdf_values_at: points must be [M, 3] and pose [M] int64");
-  check_values_pose(angle, R, t, "sdf_values_at");
-  check(points.device().is_cpu() && points.scalar_type() == at::kFloat,
-        "hoi::objects::Object::sdf_values_at: takes CPU float32 points");
+  check_cpu_float({&points, &angle, &R, &t}, "sdf_values_at");
   const auto P = points.contiguous(), F = pose.contiguous(), A = angle.contiguous(), Rc = R.contiguous(),
              T = t.contiguous();
   const int64_t M = P.size(0), B = R.size(0);
@@ -421,7 +419,7 @@ torch::Tensor Object::sdf_values_at(const torch::Tensor& points, const torch::Te
 torch::Tensor Object::posed_points_values(const torch::Tensor& index, const torch::Tensor& angle,
                                           const torch::Tensor& R, const torch::Tensor& t) const {
   check_pose(angle, R, t, "posed_points_values");
-  check_values_pose(angle, R, t, "posed_points_values");
+  check_cpu_float({&angle, &R, &t}, "posed_points_values");
   const int64_t P = points_.size(0);
   check(index.defined() && index.dim() == 1 && index.scalar_type() == at::kLong &&
             (index.numel() == 0 || (index.min().item<int64_t>() >= 0 && index.max().item<int64_t>() < P)),

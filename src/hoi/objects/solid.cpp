@@ -8,7 +8,6 @@
 #include <cmath>
 #include <limits>
 #include <string>
-#include <type_traits>
 #include <utility>
 
 #include "hoi/core/error.h"
@@ -167,18 +166,18 @@ at::Tensor round_cone_sdf(const at::Tensor& p, float r1, float r2, float h) {
   return at::where(k < 0, to_bottom, at::where(k > a * h, to_top, to_side));
 }
 
-at::Tensor lathe_sdf(const at::Tensor& p, const std::vector<std::array<float, 2>>& outline) {
+at::Tensor lathe_sdf(const at::Tensor& p, const Solid& s) {
   const auto x = p.select(-1, 0), y = p.select(-1, 1);
   const auto q = at::stack({safe_sqrt(x * x + y * y), p.select(-1, 2)}, -1).reshape({-1, 2});  // [M,2]
-  const auto [a, b] = outline_edges(outline, false, p.options());
+  const auto [a, b] = outline_edges(s.outline, false, p.options());
   return polygon_sdf(q, a, b).view(x.sizes());
 }
 
-at::Tensor slab_sdf(const at::Tensor& p, const std::vector<std::array<float, 2>>& polygon, float thickness) {
+at::Tensor slab_sdf(const at::Tensor& p, const Solid& s) {
   const auto z = p.select(-1, 2);
-  const auto [a, b] = outline_edges(polygon, true, p.options());
+  const auto [a, b] = outline_edges(s.outline, true, p.options());
   const auto in_plane = polygon_sdf(p.slice(-1, 0, 2).reshape({-1, 2}), a, b).view(z.sizes());
-  const auto across = z.abs() - thickness / 2;
+  const auto across = z.abs() - s.size.x / 2;
   const auto outside = safe_sqrt(in_plane.clamp_min(0).pow(2) + across.clamp_min(0).pow(2));
   return at::minimum(at::maximum(in_plane, across), at::zeros_like(z)) +
          at::where((in_plane > 0) | (across > 0), outside, at::zeros_like(z));
@@ -233,26 +232,6 @@ float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 6>>& e
   return crossings % 2 == 1 ? -dist : dist;
 }
 
-// The same from the outline's points, without the table (each division done per query).
-float polygon_sdf(float qx, float qy, const std::vector<std::array<float, 2>>& pts, bool closed) {
-  const size_t n = pts.size(), edges = closed ? n : n - 1;
-  float best = std::numeric_limits<float>::infinity();
-  int crossings = 0;
-  for (size_t e = 0; e < edges; ++e) {
-    const float ax = pts[e][0], ay = pts[e][1];
-    const float ex = pts[(e + 1) % n][0] - ax, ey = pts[(e + 1) % n][1] - ay;
-    const float px = qx - ax, py = qy - ay;
-    const float cross = py * (ex / (ey == 0 ? 1.f : ey)) + ax;
-    if (((ay <= qy) != (ay + ey <= qy)) && qx < cross) ++crossings;
-    const float inv_len2 = 1 / std::max(ex * ex + ey * ey, 1e-30f);
-    const float t = std::clamp((px * ex + py * ey) * inv_len2, 0.f, 1.f);
-    const float dx = px - t * ex, dy = py - t * ey;
-    best = std::min(best, dx * dx + dy * dy);
-  }
-  const float dist = safe_sqrt(best);
-  return crossings % 2 == 1 ? -dist : dist;
-}
-
 float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
   const double bd = (r1 - r2) / h;
   const float b = static_cast<float>(bd), a = static_cast<float>(std::sqrt(1 - bd * bd));
@@ -263,23 +242,12 @@ float round_cone_sdf(const Vec3f& p, float r1, float r2, float h) {
   return a * qr + b * p.z - r1;
 }
 
-// Lathes and slabs from their outline's points or from its prepared edges.
-template <class Outline>
-float lathe_sdf(const Vec3f& p, const Outline& outline) {
-  if constexpr (std::is_same_v<Outline, std::vector<std::array<float, 6>>>)
-    return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline);
-  else
-    return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, outline, false);
-}
+// Lathes and slabs over the edge table their factories build (Solid::edges).
+float lathe_sdf(const Vec3f& p, const Solid& s) { return polygon_sdf(safe_sqrt(p.x * p.x + p.y * p.y), p.z, s.edges); }
 
-template <class Outline>
-float slab_sdf(const Vec3f& p, const Outline& outline, float thickness) {
-  float in_plane;
-  if constexpr (std::is_same_v<Outline, std::vector<std::array<float, 6>>>)
-    in_plane = polygon_sdf(p.x, p.y, outline);
-  else
-    in_plane = polygon_sdf(p.x, p.y, outline, true);
-  const float across = std::fabs(p.z) - thickness / 2;
+float slab_sdf(const Vec3f& p, const Solid& s) {
+  const float in_plane = polygon_sdf(p.x, p.y, s.edges);
+  const float across = std::fabs(p.z) - s.size.x / 2;
   const float io = std::max(in_plane, 0.f), ao = std::max(across, 0.f);
   return std::min(std::max(in_plane, across), 0.f) + (in_plane > 0 || across > 0 ? safe_sqrt(io * io + ao * ao) : 0.f);
 }
@@ -294,8 +262,8 @@ auto sdf_in_own_frame(const Solid& s, const P& q) {
     case Solid::Kind::cylinder: return geometry::sdf_cylinder(q, s.size.x, s.size.y);
     case Solid::Kind::torus: return geometry::sdf_torus(q, s.size.x, s.size.y);
     case Solid::Kind::round_cone: return round_cone_sdf(q, s.size.x, s.size.y, s.size.z);
-    case Solid::Kind::lathe: return lathe_sdf(q, s.outline);
-    case Solid::Kind::slab: return slab_sdf(q, s.outline, s.size.x);
+    case Solid::Kind::lathe: return lathe_sdf(q, s);
+    case Solid::Kind::slab: return slab_sdf(q, s);
   }
   throw Error("hoi::objects::solid_sdf: unknown solid kind");
 }
@@ -384,6 +352,7 @@ Solid Solid::lathe(std::vector<std::array<float, 2>> outline) {
   Solid s;
   s.kind = Kind::lathe;
   s.outline = std::move(outline);
+  s.edges = polygon_edges(s.outline, false);
   return s;
 }
 
@@ -403,6 +372,7 @@ Solid Solid::slab(std::vector<std::array<float, 2>> polygon, float thickness) {
   s.kind = Kind::slab;
   s.size = {thickness, 0, 0};
   s.outline = std::move(polygon);
+  s.edges = polygon_edges(s.outline, true);
   return s;
 }
 
@@ -476,10 +446,7 @@ PreparedSolid prepare_solid(const Solid& s) {
     }
   }
   // 0.1% and 10 µm to spare for float rounding, so that the bound never exceeds the distance.
-  PreparedSolid p{s.rotation * c + s.translation, r * 1.001f + 1e-5f, {}};
-  if (s.kind == Solid::Kind::lathe || s.kind == Solid::Kind::slab)
-    p.edges = polygon_edges(s.outline, s.kind == Solid::Kind::slab);
-  return p;
+  return PreparedSolid{s.rotation * c + s.translation, r * 1.001f + 1e-5f};
 }
 
 float union_sdf_below(const std::vector<Solid>& solids, const std::vector<PreparedSolid>& prepared, const Vec3f& point,
@@ -490,14 +457,7 @@ float union_sdf_below(const std::vector<Solid>& solids, const std::vector<Prepar
     const auto& ps = prepared[i];
     const Vec3f e = point - ps.centre;
     if (std::sqrt(e.x * e.x + e.y * e.y + e.z * e.z) - ps.radius >= d) continue;
-    float di;
-    if (s.kind == Solid::Kind::lathe || s.kind == Solid::Kind::slab) {
-      const Vec3f q = s.rotation.transposed() * (point - s.translation);
-      di = s.kind == Solid::Kind::lathe ? lathe_sdf(q, ps.edges) : slab_sdf(q, ps.edges, s.size.x);
-    } else {
-      di = solid_sdf(s, point);
-    }
-    d = std::min(d, di);
+    d = std::min(d, solid_sdf(s, point));
   }
   return d;
 }

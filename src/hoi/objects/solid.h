@@ -27,6 +27,9 @@ struct Solid {
   std::vector<std::array<float, 2>> outline;  // lathe and slab only
   geometry::Mat3f rotation;                   // solid frame -> part frame
   geometry::Vec3f translation;                // solid frame -> part frame
+  // lathe and slab: the outline's edges with the divisions of the distance done (a, e = b - a,
+  // e.x / e.y (e.y = 0: e.x), 1 / |e|²), built by lathe() and slab() for the plain float queries
+  std::vector<std::array<float, 6>> edges;
 
   static Solid box(const geometry::Vec3f& size);
   static Solid sphere(float radius);
@@ -58,12 +61,10 @@ float solid_sdf(const Solid& solid, const geometry::Vec3f& point);
 float union_sdf(const std::vector<Solid>& solids, const geometry::Vec3f& point);
 
 // What many queries of one solid reuse: a sphere that holds the whole solid, in the part frame
-// (its distance from a point is a lower bound of the solid's signed distance there), and for
-// lathes and slabs their outline's edges with the divisions of the distance done.
+// (its distance from a point is a lower bound of the solid's signed distance there).
 struct PreparedSolid {
   geometry::Vec3f centre;
   float radius = 0;
-  std::vector<std::array<float, 6>> edges;  // a, e = b - a, e.x / e.y (e.y = 0: e.x), 1 / |e|²
 };
 PreparedSolid prepare_solid(const Solid& solid);
 // min(union_sdf(solids, point), cap): the union's exact value where it is below cap, and cap

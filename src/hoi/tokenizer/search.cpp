@@ -48,11 +48,13 @@ VertexBounds vertex_bounds(const HandSubset hands[2]) {
   for (int s = 0; s < 2; ++s) {
     auto kp = torch::cat({hands[s].rest_joints, hands[s].rest_tips}, 0);
     auto d = torch::cdist(hands[s].rest_vertices, kp);  // [K, 21]
-    auto [dist, idx] = d.min(1);
-    const int64_t K = dist.size(0);
-    for (int64_t v = 0; v < K; ++v) {
-      b.anchor[s].push_back(static_cast<int>(idx[v].item<int64_t>()));
-      b.bound[s].push_back(dist[v].item<float>() + 0.01f);
+    const auto [dist, idx] = d.min(1);
+    const auto dc = dist.to(torch::kFloat).contiguous(), ic = idx.contiguous();
+    const float* dv = dc.data_ptr<float>();
+    const int64_t* iv = ic.data_ptr<int64_t>();
+    for (int64_t v = 0; v < dc.size(0); ++v) {
+      b.anchor[s].push_back(static_cast<int>(iv[v]));
+      b.bound[s].push_back(dv[v] + 0.01f);
       b.reach = std::max(b.reach, static_cast<double>(b.bound[s].back()));
     }
   }
