@@ -14,6 +14,7 @@
 #include "hoi/core/error.h"
 #include "hoi/core/files.h"
 #include "hoi/io/safetensors.h"
+#include "hoi/lm/bench.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5.h"
@@ -108,6 +109,38 @@ TEST(T5Decode, CachedEqualsUncachedGreedy) {
     EXPECT_EQ(cached[i][0].ids, plain[i][0].ids) << "input " << i;
   }
   EXPECT_NE(cached[0][0].ids, cached[1][0].ids);
+}
+
+// The cache's logits, one position at a time, are the full forward's at every position: past the
+// cache buffers' first growth, with a padded memory row, and after the rows are reordered (beams).
+TEST(T5Decode, CachedStepLogitsMatchTheFullForward) {
+  torch::NoGradGuard no_grad;
+  auto m = random_model(tiny(), 5);
+  auto ids = torch::tensor({{4, 5, 6, 7, 8}, {9, 10, 0, 0, 0}, {11, 12, 13, 0, 0}}, torch::kLong);
+  auto mask = (ids != 0).to(torch::kLong);
+  auto memory = m->encode(ids, mask);
+  const int64_t steps = 150;  // the self-attention buffers grow at 64 and 128 positions
+  auto dec = torch::randint(3, m->config().vocab_size, {3, steps}, torch::kLong);
+  auto full = m->decode(dec, memory, mask);  // [3, steps, V]
+  auto cache = m->new_cache();
+  double worst = 0;
+  for (int64_t t = 0; t < steps; ++t) {
+    auto step = m->decode(dec.narrow(1, t, 1), memory, mask, &cache);
+    worst = std::max(worst, (step.squeeze(1) - full.select(1, t)).abs().max().item<double>());
+  }
+  EXPECT_LT(worst, 1e-4);
+  // Reordered rows continue from their own prefixes.
+  const auto rows = torch::tensor({2, 0, 0}, torch::kLong);
+  cache.select_rows(rows);
+  auto more = torch::randint(3, m->config().vocab_size, {3, 20}, torch::kLong);
+  auto prefix = torch::cat({dec.index_select(0, rows), more}, 1);
+  auto full2 = m->decode(prefix, memory.index_select(0, rows), mask.index_select(0, rows));
+  worst = 0;
+  for (int64_t t = 0; t < 20; ++t) {
+    auto step = m->decode(more.narrow(1, t, 1), memory.index_select(0, rows), mask.index_select(0, rows), &cache);
+    worst = std::max(worst, (step.squeeze(1) - full2.select(1, steps + t)).abs().max().item<double>());
+  }
+  EXPECT_LT(worst, 1e-4);
 }
 
 TEST(T5Decode, BeamOneEqualsGreedyAndBeamsRankBest) {
@@ -422,6 +455,29 @@ TEST(T5Decode, BadInputsAreClearErrors) {
   o.num_beams = 1;
   o.guidance = std::nan("");
   EXPECT_NE(message_of([&] { generate(*m, {{4}}, o); }).find("--guidance"), std::string::npos);
+}
+
+// The floor of `lm bench` multiplies by exactly the matrices a cached step reads: per decoder
+// layer q, k, v, o, the cross-attention's q and o and the feed-forward's two or three, then the
+// output projection (the shared embedding when tied); never the encoder or the memory's k and v.
+TEST(LmBench, DecodeStepWeightsAreTheMatricesOfOneCachedStep) {
+  for (bool tied : {false, true})
+    for (const std::string ff : {"gated-gelu", "relu"}) {
+      const auto c = tiny(tied, ff);
+      auto m = random_model(c, 1);
+      const auto w = decode_step_weights(*m);
+      const int64_t per_layer = 4 + 2 + (c.gated() ? 3 : 2);
+      ASSERT_EQ(static_cast<int64_t>(w.size()), c.num_decoder_layers * per_layer + 1) << ff << " tied " << tied;
+      const int64_t d = c.d_model, inner = c.inner_dim();
+      int64_t numel = 0;
+      for (const auto& x : w) numel += x.numel();
+      EXPECT_EQ(numel, c.num_decoder_layers * (6 * d * inner + (c.gated() ? 3 : 2) * d * c.d_ff) + c.vocab_size * d);
+      const auto& q = m->decoder->block[0]->as<T5Block>()->self_attention->SelfAttention->q->weight;
+      EXPECT_EQ(w.front().data_ptr(), q.data_ptr());
+      EXPECT_EQ(w.back().data_ptr(), (tied ? m->shared->weight : m->lm_head->weight).data_ptr());
+      EXPECT_GT(decode_step_products_per_s(w, 1, 0.01), 0);
+      EXPECT_GT(decode_step_products_per_s(w, 3, 0.01), 0);
+    }
 }
 
 TEST(T5Model, ResizeKeepsOldTokens) {

@@ -6,10 +6,11 @@
 
 #include <chrono>
 #include <iostream>
+#include <string>
 
 #include "hoi/core/error.h"
-#include "hoi/core/stopwatch.h"
 #include "hoi/core/parallel.h"
+#include "hoi/core/stopwatch.h"
 #include "hoi/lm/generate.h"
 #include "hoi/lm/hf_checkpoint.h"
 #include "hoi/lm/t5.h"
@@ -46,6 +47,46 @@ double decode_tokens_per_s(T5ModelImpl& model, int batch, int input_tokens, int 
 }
 
 }  // namespace
+
+std::vector<torch::Tensor> decode_step_weights(T5ModelImpl& model) {
+  std::vector<torch::Tensor> out;
+  torch::Tensor head;
+  for (const auto& item : model.named_parameters()) {
+    const std::string& name = item.key();
+    const auto& w = item.value();
+    if (name == "lm_head.weight" || (name == "shared.weight" && model.config().tie_word_embeddings)) head = w;
+    if (w.dim() != 2 || name.rfind("decoder.", 0) != 0 || name.find("relative_attention_bias") != std::string::npos ||
+        name.find("embed_tokens") != std::string::npos || name.find("EncDecAttention.k.") != std::string::npos ||
+        name.find("EncDecAttention.v.") != std::string::npos)
+      continue;
+    out.push_back(w.detach());
+  }
+  check(head.defined(), "lm bench: the model has neither lm_head.weight nor a tied shared embedding");
+  out.push_back(head.detach());
+  return out;
+}
+
+double decode_step_products_per_s(const std::vector<torch::Tensor>& weights, int batch, double seconds) {
+  check(!weights.empty() && batch > 0, "lm bench: the decoding floor needs weights and a positive batch");
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> inputs;
+  for (const auto& w : weights) inputs.push_back(torch::randn({batch, w.size(1)}, w.options()));
+  auto pass = [&] {
+    torch::Tensor y;
+    for (size_t i = 0; i < weights.size(); ++i)
+      y = batch == 1 ? at::mv(weights[i], inputs[i][0]) : at::linear(inputs[i], weights[i]);
+    return y;
+  };
+  auto y = pass();  // warm-up
+  int reps = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  while (seconds_since(t0) < seconds || reps < 3) {
+    y = pass();
+    ++reps;
+  }
+  (void)y.sum().item<float>();  // waits for the device
+  return reps / seconds_since(t0);
+}
 
 double t5_forward_flops(const T5Config& c, int64_t batch, int64_t source, int64_t target) {
   const double d = static_cast<double>(c.d_model), inner = static_cast<double>(c.inner_dim());
@@ -117,14 +158,19 @@ LmBenchResult run_lm_bench(const LmBenchOptions& o) {
     entry.name = name;
     for (auto& p : model->parameters()) entry.parameters += p.numel();
     const int tokens = name == "base" ? o.base_tokens : o.small_tokens;
+    const auto weights = decode_step_weights(*model);
+    double weight_bytes = 0;
+    for (const auto& w : weights) weight_bytes += static_cast<double>(w.numel()) * w.element_size();
     for (int b : o.batches) {
       std::cerr << "lm bench: " << name << " decode batch " << b << ", " << tokens << " tokens: cached ..."
                 << std::flush;
       const double cached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, true);
       std::cerr << " " << cached << " tok/s, uncached ..." << std::flush;
       const double uncached = decode_tokens_per_s(*model, b, o.input_tokens, tokens, false);
-      std::cerr << " " << uncached << " tok/s\n";
-      entry.decode.push_back({b, tokens, cached, uncached});
+      std::cerr << " " << uncached << " tok/s, the products alone ..." << std::flush;
+      const double steps = decode_step_products_per_s(weights, b);
+      std::cerr << " " << steps * b << " tok/s (" << steps * weight_bytes / 1e9 << " GB/s of weights)\n";
+      entry.decode.push_back({b, tokens, cached, uncached, steps * b, steps * weight_bytes / 1e9});
     }
     entry.train =
         time_training_step(*model, o.train_batch, o.train_source, o.train_target, o.train_steps, roof, o.device, name);
@@ -145,7 +191,10 @@ nlohmann::json LmBenchResult::to_json() const {
                              {"tokens", d.tokens},
                              {"cached_tokens_per_s", d.cached_tokens_per_s},
                              {"uncached_tokens_per_s", d.uncached_tokens_per_s},
-                             {"speedup", d.cached_tokens_per_s / d.uncached_tokens_per_s}});
+                             {"speedup", d.cached_tokens_per_s / d.uncached_tokens_per_s},
+                             {"floor_tokens_per_s", d.floor_tokens_per_s},
+                             {"floor_gb_per_s", d.floor_gb_per_s},
+                             {"of_floor", d.cached_tokens_per_s / d.floor_tokens_per_s}});
     const auto& t = m.train;
     e["train"] = {{"seconds_per_step", t.seconds_per_step},
                   {"tokens_per_s", t.tokens_per_s},

@@ -111,25 +111,68 @@ torch::Tensor T5AttentionImpl::forward(const torch::Tensor& x, const torch::Tens
     } else {
       kh = heads(dense(memory, k->weight));
       vh = heads(dense(memory, v->weight));
-      if (cache) *cache = {kh, vh};
+      if (cache) {
+        cache->k = kh;
+        cache->v = vh;
+      }
     }
   } else {
     kh = heads(dense(x, k->weight));
     vh = heads(dense(x, v->weight));
     if (cache) {
-      if (cache->k.defined()) {
-        kh = torch::cat({cache->k, kh}, 2);
-        vh = torch::cat({cache->v, vh}, 2);
-      }
-      *cache = {kh, vh};
+      cache->append(kh, vh);
+      kh = cache->k;
+      vh = cache->v;
     }
   }
-  auto scores = torch::matmul(qh, kh.transpose(-1, -2));  // [B, H, Tq, Tk]; T5 does not scale by 1/sqrt(dk)
+  // One query row per head (a decoding step): the products as broadcast multiply-and-sum, which
+  // the element-wise kernels vectorise, where a matrix product per head would pack each head's
+  // keys first; more rows: batched matrix products.
+  const bool one_row = Tq == 1 && !is_training();
+  auto scores = one_row ? (qh * kh).sum(-1, /*keepdim=*/false).unsqueeze(2)  // [B, H, 1, Tk]
+                        : torch::matmul(qh, kh.transpose(-1, -2));           // [B, H, Tq, Tk]
+  // (T5 does not scale the scores by 1/sqrt(dk).)
   if (bias.defined()) scores = scores + bias;
   auto weights = torch::softmax(scores.to(torch::kFloat), -1).to(scores.scalar_type());
   weights = hoi::dropout(weights, dropout_, is_training());
-  auto out = torch::matmul(weights, vh).transpose(1, 2).reshape({B, Tq, n_heads_ * d_kv_});
+  auto mixed = one_row ? (weights.transpose(-1, -2) * vh).sum(2, /*keepdim=*/true)  // [B, H, 1, dk]
+                       : torch::matmul(weights, vh);
+  auto out = mixed.transpose(1, 2).reshape({B, Tq, n_heads_ * d_kv_});
   return dense(out, o->weight);
+}
+
+void KeyValue::append(const torch::Tensor& k_new, const torch::Tensor& v_new) {
+  if (!k.defined()) {
+    k_room = v_room = torch::Tensor();
+    if (torch::GradMode::is_enabled() && (k_new.requires_grad() || v_new.requires_grad())) {
+      k = k_new;
+      v = v_new;
+      return;
+    }
+  } else if (torch::GradMode::is_enabled() && (k.requires_grad() || k_new.requires_grad() || v_new.requires_grad())) {
+    // Writing into a buffer would overwrite what autograd saved: concatenate instead.
+    k = torch::cat({k, k_new}, 2);
+    v = torch::cat({v, v_new}, 2);
+    k_room = v_room = torch::Tensor();
+    return;
+  }
+  const int64_t len = k.defined() ? k.size(2) : 0, add = k_new.size(2);
+  const bool fits = k_room.defined() && k_room.size(0) == k_new.size(0) && len + add <= k_room.size(2) &&
+                    k_room.scalar_type() == k_new.scalar_type() && k_room.device() == k_new.device();
+  if (!fits) {
+    const int64_t capacity = std::max<int64_t>(64, 2 * (len + add));
+    auto grow = [&](const torch::Tensor& old, const torch::Tensor& fresh) {
+      auto room = torch::empty({fresh.size(0), fresh.size(1), capacity, fresh.size(3)}, fresh.options());
+      if (len > 0) room.narrow(2, 0, len).copy_(old);
+      return room;
+    };
+    k_room = grow(k, k_new);
+    v_room = grow(v, v_new);
+  }
+  k_room.narrow(2, len, add).copy_(k_new);
+  v_room.narrow(2, len, add).copy_(v_new);
+  k = k_room.narrow(2, 0, len + add);
+  v = v_room.narrow(2, 0, len + add);
 }
 
 // ---- sub-layers -----------------------------------------------------------------------------
@@ -244,8 +287,20 @@ torch::Tensor T5StackImpl::forward(const torch::Tensor& embeds, const torch::Ten
   const int64_t Tq = embeds.size(1);
   const int64_t offset = cache ? cache->length : 0;
   const int64_t Tk = offset + Tq;
-  // Block 0 owns the position bias; every block reuses it with the masks already added.
-  auto self_bias = blocks_[0]->self_attention->SelfAttention->compute_bias(Tq, Tk, offset).to(dtype);
+  // Block 0 owns the position bias; every block reuses it with the masks already added. A
+  // decoding step's bias depends on its keys' distances only: read from the cache's table.
+  const auto& attention = blocks_[0]->self_attention->SelfAttention;
+  torch::Tensor self_bias;
+  if (is_decoder_ && cache && Tq == 1) {
+    auto& table = cache->bias_by_distance;
+    if (!table.defined() || table.size(-1) < Tk || table.scalar_type() != dtype) {
+      const int64_t n = std::max<int64_t>(64, 2 * Tk);
+      table = attention->compute_bias(1, n, n - 1).to(dtype);  // keys 0 … n-1 from the last: distance n-1-j
+    }
+    self_bias = table.narrow(-1, table.size(-1) - Tk, Tk);
+  } else {
+    self_bias = attention->compute_bias(Tq, Tk, offset).to(dtype);
+  }
   torch::Tensor cross_bias;
   if (is_decoder_) {
     if (Tq > 1) {  // causal: query at offset+i sees keys 0 … offset+i
@@ -275,6 +330,7 @@ void DecoderCache::select_rows(const torch::Tensor& rows) {
     auto r = rows.to(kv.k.device());
     kv.k = kv.k.index_select(0, r);
     kv.v = kv.v.index_select(0, r);
+    kv.k_room = kv.v_room = torch::Tensor();  // the next append makes room for the new rows
   }
   for (auto& kv : cross) {
     if (!kv.k.defined()) continue;

@@ -31,9 +31,15 @@ class T5LayerNormImpl : public torch::nn::Module {
 };
 TORCH_MODULE(T5LayerNorm);
 
-// Keys and values of one attention layer, [B, H, T, d_kv].
+// Keys and values of one attention layer, [B, H, T, d_kv]. A decoding cache's self-attention
+// keeps them as the first T positions of buffers with room to grow (doubling), so that a step
+// appends its position instead of copying the whole prefix.
 struct KeyValue {
   torch::Tensor k, v;
+  torch::Tensor k_room, v_room;  // [B, H, capacity, d_kv] behind k and v; undefined: none yet
+  // Appends the new positions k_new, v_new [B, H, T', d_kv] (into the buffers when no gradient
+  // is recorded, else by concatenation).
+  void append(const torch::Tensor& k_new, const torch::Tensor& v_new);
 };
 
 // Decoding state: self-attention keys/values grow by the new positions every call, the
@@ -42,6 +48,9 @@ struct DecoderCache {
   std::vector<KeyValue> self;   // one per decoder block
   std::vector<KeyValue> cross;  // one per decoder block
   int64_t length = 0;           // decoder positions already cached
+  // The decoder's position bias by distance, [1, H, 1, n]: column n - 1 - d holds distance d, so
+  // a step at position p reads its keys' bias as the last p + 1 columns (T5Stack grows it).
+  torch::Tensor bias_by_distance;
   // Keeps the batch rows `rows` (a Long tensor of row indices), e.g. the surviving beams.
   void select_rows(const torch::Tensor& rows);
 };
