@@ -142,17 +142,11 @@ torch::Tensor T5AttentionImpl::forward(const torch::Tensor& x, const torch::Tens
 }
 
 void KeyValue::append(const torch::Tensor& k_new, const torch::Tensor& v_new) {
-  if (!k.defined()) {
-    k_room = v_room = torch::Tensor();
-    if (torch::GradMode::is_enabled() && (k_new.requires_grad() || v_new.requires_grad())) {
-      k = k_new;
-      v = v_new;
-      return;
-    }
-  } else if (torch::GradMode::is_enabled() && (k.requires_grad() || k_new.requires_grad() || v_new.requires_grad())) {
+  if (torch::GradMode::is_enabled() &&
+      (k_new.requires_grad() || v_new.requires_grad() || (k.defined() && k.requires_grad()))) {
     // Writing into a buffer would overwrite what autograd saved: concatenate instead.
-    k = torch::cat({k, k_new}, 2);
-    v = torch::cat({v, v_new}, 2);
+    k = k.defined() ? torch::cat({k, k_new}, 2) : k_new;
+    v = v.defined() ? torch::cat({v, v_new}, 2) : v_new;
     k_room = v_room = torch::Tensor();
     return;
   }
