@@ -1,11 +1,16 @@
 // Measures the geometry hot spots the object library and tokenizer losses depend on: exact
-// winding numbers, SDF-grid construction (a 48^3 grid over a 3000-triangle mesh), rot6d decoding.
+// winding numbers, SDF-grid construction (a 48^3 grid over a 3000-triangle mesh), rot6d decoding,
+// and reading a mesh file (a 100 000-triangle .obj, by hoigpt's reader and by assimp).
 #include <benchmark/benchmark.h>
 
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <random>
 #include <vector>
 
 #include "hoi/geometry/mesh.h"
+#include "hoi/geometry/mesh_file.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/geometry/sdf.h"
 
@@ -57,5 +62,30 @@ void BM_Rot6dToMatrix(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * state.range(0));
 }
 BENCHMARK(BM_Rot6dToMatrix)->Arg(4096)->Unit(benchmark::kMicrosecond);
+
+
+// A UV sphere of 250 x 200 x 2 = 100 000 triangles as a Wavefront file, written once.
+const std::string& bench_obj() {
+  static const std::string path = [] {
+    const auto m = hg::make_uv_sphere(0.05f, 200, 250);
+    const auto p = (std::filesystem::temp_directory_path() / "hoigpt_bench_sphere.obj").string();
+    std::ofstream o(p);
+    for (const auto& v : m.vertices) o << "v " << v.x << " " << v.y << " " << v.z << "\n";
+    for (const auto& f : m.faces) o << "f " << f[0] + 1 << " " << f[1] + 1 << " " << f[2] + 1 << "\n";
+    return p;
+  }();
+  return path;
+}
+
+void BM_ReadObj(benchmark::State& state) {
+  hg::MeshFileOptions options;
+  options.through_assimp = state.range(0) != 0;
+  if (options.through_assimp && !hg::assimp_available()) return state.SkipWithError("built without assimp");
+  size_t faces = 0;
+  for (auto _ : state) faces = hg::read_mesh_file(bench_obj(), options).mesh.faces.size();
+  state.SetItemsProcessed(state.iterations() * static_cast<int64_t>(faces));
+  state.SetLabel(std::string(options.through_assimp ? "assimp" : "hoigpt") + ", items = triangles");
+}
+BENCHMARK(BM_ReadObj)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
 }  // namespace

@@ -186,6 +186,22 @@ def main():
     out("mano_pickle", "crash_indptr_past_data.pkl", pickle.dumps(m, protocol=2))
 
     out("mesh_obj", "valid_tetrahedron.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    out("mesh_obj", "valid_corners_and_polygons.obj",  # v/vt/vn corners, negative indices, a concave hexagon
+        "# comment\nmtllib x.mtl\no part\nv 0 0 0\nv 2 0 0\nv 2 1 0\nv 1 1 0\nv 1 2 0\nv 0 2 \\\n 0\n"
+        "vt 0 0\nvn 0 0 1\ns off\nf 1/1/1 2/1/1 3/1/1 4//1 5 6\nf -6 -4 -3\nl 1 2\np 3\n")
+    ply_box = "".join(f"{x} {y} {z}\n" for z in (0, 1) for y in (0, 1) for x in (0, 1))
+    out("mesh_ply", "valid_ascii_box.ply",
+        "ply\nformat ascii 1.0\ncomment a unit box\nelement vertex 8\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n" + ply_box +
+        "4 0 4 6 2\n4 1 3 7 5\n4 0 1 5 4\n4 2 6 7 3\n4 0 2 3 1\n4 4 5 7 6\n")
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
+    faces = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]
+    for order, fmt in (("<", "binary_little_endian"), (">", "binary_big_endian")):
+        body = tet.astype(order + "f4").tobytes() + b"".join(
+            bytes([3]) + np.array(f, order + "i4").tobytes() for f in faces)
+        out("mesh_ply", f"valid_{fmt}.ply", ("ply\nformat " + fmt + " 1.0\nelement vertex 4\nproperty float x\n"
+            "property float y\nproperty float z\nelement face 4\nproperty list uchar int vertex_indices\n"
+            "end_header\n").encode() + body)
     out("mesh_json", "valid_triangle.json", json.dumps({"positions": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "cells": [[0, 1, 2]]}))
     t, meta = st_read(os.path.join(a.data, "objects", "mug.safetensors"))
     out("object_file", "valid_dataset_record.safetensors", st_bytes({k: v[:64] for k, v in t.items()}, meta))

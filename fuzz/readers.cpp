@@ -153,10 +153,9 @@ void read_mano_pickle(const std::string& b) {
   hand::mano_arrays_from_pickle(scratch().put("mano", "MANO_RIGHT.pkl", b));
 }
 
-void read_mesh_obj(const std::string& b) {
-  if (!geometry::mesh_files_supported()) return;
-  geometry::read_mesh_file(scratch().put("mesh", "mesh.obj", b));
-}
+void read_mesh_obj(const std::string& b) { geometry::read_mesh_file(scratch().put("mesh", "mesh.obj", b)); }
+
+void read_mesh_ply(const std::string& b) { geometry::read_mesh_file(scratch().put("mesh", "mesh.ply", b)); }
 
 void read_mesh_json(const std::string& b) { objects::load_json_mesh(scratch().put("mesh_json", "mesh.json", b)); }
 
@@ -207,7 +206,8 @@ const std::vector<Reader>& readers() {
       {"npz", "a NumPy .npz archive", read_npz},
       {"pickle", "a Python pickle", read_pickle},
       {"mano_pickle", "MANO's MANO_RIGHT.pkl", read_mano_pickle},
-      {"mesh_obj", "a Wavefront .obj mesh (assimp)", read_mesh_obj},
+      {"mesh_obj", "a Wavefront .obj mesh", read_mesh_obj},
+      {"mesh_ply", "a .ply mesh (ASCII or binary)", read_mesh_ply},
       {"mesh_json", "an object library .json mesh", read_mesh_json},
       {"object_file", "a dataset's objects/<name>.safetensors", read_object_file},
       {"generated_text", "generated captions (JSON lines)", read_generated_text},

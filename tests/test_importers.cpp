@@ -11,7 +11,6 @@
 
 #include "hoi/core/files.h"
 #include "hoi/data/dataset.h"
-#include "hoi/geometry/mesh_file.h"
 #include "hoi/geometry/rotation.h"
 #include "hoi/hand/hand_model.h"
 #include "hoi/importers/arctic.h"
@@ -168,7 +167,6 @@ TEST(WorldFrame, UpRotationsAndTheLiftEstimate) {
 }
 
 TEST(Arctic, ExportThenImportGivesTheSequencesBack) {
-  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
   if (!test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`";
   const auto src = test_support::scratch_dir("importers", "src");
   const auto root = test_support::scratch_dir("importers", "release");
@@ -247,7 +245,6 @@ TEST(Arctic, MissingTruncatedAndMisShapedFilesNameTheFile) {
 }
 
 TEST(Grab, ImportReadsTheReleaseLayoutAt120Fps) {
-  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
   if (!test_support::have_webxr_assets()) GTEST_SKIP() << "WebXR hand assets missing: run `make setup`";
   const auto root = test_support::scratch_dir("importers", "grab");
   const auto out = test_support::scratch_dir("importers", "grab_imported");
@@ -401,7 +398,6 @@ TEST(Mano, TheChosenHandIsAnchoredAtTheWrist) {
 }
 
 TEST(Arctic, WithManoExportAndImportCarryHandsMeanAndJ0) {
-  if (!geometry::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
   const auto src = test_support::scratch_dir("importers", "src_mano");
   const auto root = test_support::scratch_dir("importers", "release_mano");
   const auto root0 = test_support::scratch_dir("importers", "release_plain");

@@ -26,9 +26,6 @@ using hoi::test_support::message_of;
 
 namespace {
 
-#define REQUIRE_MESH_READER() \
-  if (!hg::mesh_files_supported()) GTEST_SKIP() << "built without assimp (libassimp-dev)"
-
 fs::path dir(const std::string& name) { return hoi::test_support::scratch_dir("objects_import", name); }
 
 std::string ply_header(const hg::TriMesh& m, const std::string& format) {
@@ -94,15 +91,111 @@ float lowest_z(const std::vector<hg::TriMesh>& meshes) {
   return z;
 }
 
-TEST(MeshFile, WithoutAReaderSaysWhatToInstall) {
-  if (hg::mesh_files_supported()) GTEST_SKIP() << "this build reads mesh files";
-  const auto msg = message_of([] { hg::read_mesh_file("box.ply"); });
-  EXPECT_NE(msg.find("box.ply"), std::string::npos) << msg;
+TEST(MeshFile, OtherFormatsWithoutAssimpSayWhatToDo) {
+  if (hg::assimp_available()) GTEST_SKIP() << "this build reads other formats through assimp";
+  const auto path = dir("no_assimp") / "box.stl";
+  write_file(path, "solid box\nendsolid box\n");
+  const auto msg = message_of([&] { hg::read_mesh_file(path.string()); });
+  EXPECT_NE(msg.find(path.string()), std::string::npos) << msg;
+  EXPECT_NE(msg.find(".obj or .ply"), std::string::npos) << msg;
   EXPECT_NE(msg.find("libassimp-dev"), std::string::npos) << msg;
 }
 
+// Each triangle as its three corners' coordinates, rotated to start at the smallest, sorted:
+// equal lists are the same surface with the same winding, whatever the vertex numbering.
+std::vector<std::array<float, 9>> triangle_set(const hg::TriMesh& m) {
+  std::vector<std::array<float, 9>> out;
+  for (const auto& f : m.faces) {
+    std::array<std::array<float, 3>, 3> c;
+    for (int k = 0; k < 3; ++k) c[k] = {m.vertices[f[k]].x, m.vertices[f[k]].y, m.vertices[f[k]].z};
+    const int first = static_cast<int>(std::min_element(c.begin(), c.end()) - c.begin());
+    std::array<float, 9> t;
+    for (int k = 0; k < 3; ++k)
+      for (int i = 0; i < 3; ++i) t[3 * k + i] = c[(first + k) % 3][i];
+    out.push_back(t);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+TEST(MeshFile, ObjAndPlyReadersGiveAssimpsSurfaces) {
+  if (!hg::assimp_available()) GTEST_SKIP() << "built without assimp (libassimp-dev)";
+  const auto d = dir("against_assimp");
+  const hg::TriMesh sphere = hg::make_uv_sphere(35.f, 12, 24);
+  std::string big_endian = ply_header(sphere, "binary_big_endian");
+  const auto put_be = [&](const void* p, size_t n) {
+    for (size_t i = n; i-- > 0;) big_endian.push_back(static_cast<const char*>(p)[i]);
+  };
+  for (const auto& v : sphere.vertices)
+    for (int c = 0; c < 3; ++c) {
+      const float x = v[c];
+      put_be(&x, 4);
+    }
+  for (const auto& f : sphere.faces) {
+    big_endian.push_back(3);
+    for (int c = 0; c < 3; ++c) put_be(&f[c], 4);
+  }
+  write_ascii_ply(d / "ascii.ply", moved(hg::make_box({60, 40, 20}), {100, 200, 10}));
+  write_file(d / "little.ply", binary_ply(sphere));
+  write_file(d / "big.ply", big_endian);
+  write_file(d / "box.obj", obj_box({0, 0, 0}, {60, 30, 20}) + "f 1 1 2\n");
+  // Corners with texture and normal numbers, negative numbers, a continued line, and a line,
+  // which has no surface. (Polygons past quads are left out: a concave one has several right
+  // triangulations, and the two readers need not pick the same.)
+  write_file(d / "corners.obj",
+             "v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 \\\n 0\nvt 0 0\nvn 0 0 1\nf 1/1/1 2/1/1 3//1 4\n"
+             "v 0 0 1\nf -5 -1 -4\nl 1 2\n");
+  for (const char* name : {"ascii.ply", "little.ply", "big.ply", "box.obj", "corners.obj"}) {
+    SCOPED_TRACE(name);
+    const auto path = (d / name).string();
+    const auto ours = hg::read_mesh_file(path, {0.001f});
+    hg::MeshFileOptions through;
+    through.scale = 0.001f;
+    through.through_assimp = true;
+    const auto theirs = hg::read_mesh_file(path, through);
+    EXPECT_EQ(ours.mesh.vertices.size(), theirs.mesh.vertices.size());
+    EXPECT_EQ(ours.degenerate_faces, theirs.degenerate_faces);
+    EXPECT_EQ(triangle_set(ours.mesh), triangle_set(theirs.mesh));
+  }
+}
+
+TEST(MeshFile, ConcavePolygonsAreCutIntoTrianglesInsideThem) {
+  // An L of three unit squares, listed from a corner whose fan would cover the missing square.
+  const auto path = dir("concave") / "ell.obj";
+  write_file(path, "v 1 2 0\nv 0 2 0\nv 0 0 0\nv 2 0 0\nv 2 1 0\nv 1 1 0\nf 1 2 3 4 5 6\n");
+  const auto f = hg::read_mesh_file(path.string());
+  ASSERT_EQ(f.mesh.faces.size(), 4u);
+  float area = 0;
+  for (const auto& t : f.mesh.faces) {
+    const auto n =
+        hg::cross(f.mesh.vertices[t[1]] - f.mesh.vertices[t[0]], f.mesh.vertices[t[2]] - f.mesh.vertices[t[0]]);
+    EXPECT_GT(n.z, 0) << "a triangle is wound against the polygon";
+    area += 0.5f * hg::norm(n);
+  }
+  EXPECT_NEAR(area, 3.f, 1e-5f);  // a fan from the first corner would cover 4, one triangle wound back
+}
+
+TEST(MeshFile, DamagedObjNamesTheLine) {
+  const auto path = dir("bad_obj") / "bad.obj";
+  const std::string good = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {good + "v 1 nope 0\nf 1 2 3\n", "line 4: vertex coordinate 2 is not a finite number"},
+      {good + "v 1 1e999 0\nf 1 2 3\n", "line 4: vertex coordinate 2"},
+      {good + "v 1 2\nf 1 2 3\n", "line 4: a vertex needs three coordinates"},
+      {good + "f 1 0 3\n", "line 4: face corner 2 is not a vertex number"},
+      {good + "f 1 2 -4\n", "line 4: face corner 3 counts back 4 vertices"},
+      {good + "f 1 2 9\n", "face 1 uses vertex 9 of 3"},
+      {good + "f 1 2/x 3 x\n", "line 4: face corner 4"},
+  };
+  for (const auto& [text, expected] : cases) {
+    write_file(path, text);
+    const auto msg = message_of([&] { hg::read_mesh_file(path.string()); });
+    EXPECT_NE(msg.find(path.string()), std::string::npos) << msg;
+    EXPECT_NE(msg.find(expected), std::string::npos) << msg;
+  }
+}
+
 TEST(MeshFile, ReadsAsciiPly) {
-  REQUIRE_MESH_READER();
   const auto path = dir("ascii") / "box.ply";
   write_ascii_ply(path, hg::make_box({0.06f, 0.04f, 0.02f}));
   const auto f = hg::read_mesh_file(path.string());
@@ -116,7 +209,6 @@ TEST(MeshFile, ReadsAsciiPly) {
 }
 
 TEST(MeshFile, ReadsBinaryPlyAndScales) {
-  REQUIRE_MESH_READER();
   const hg::TriMesh sphere = hg::make_uv_sphere(35.f, 12, 24);  // millimetres
   const auto path = dir("binary") / "ball.ply";
   write_file(path, binary_ply(sphere));
@@ -130,7 +222,6 @@ TEST(MeshFile, ReadsBinaryPlyAndScales) {
 }
 
 TEST(MeshFile, ReadsObjTriangulatingQuadsAndDroppingDegenerateFaces) {
-  REQUIRE_MESH_READER();
   const auto path = dir("obj") / "box.obj";
   write_file(path, obj_box({0, 0, 0}, {60, 30, 20}) + "f 1 1 2\n");  // the last face has no area
   const auto f = hg::read_mesh_file(path.string(), {0.001f});
@@ -143,7 +234,6 @@ TEST(MeshFile, ReadsObjTriangulatingQuadsAndDroppingDegenerateFaces) {
 }
 
 TEST(MeshFile, MissingTruncatedAndGarbageFilesNameTheFile) {
-  REQUIRE_MESH_READER();
   const auto d = dir("bad");
   const std::string missing = (d / "nothere.ply").string();
   auto msg = message_of([&] { hg::read_mesh_file(missing); });
@@ -188,7 +278,6 @@ TEST(MeshFile, MissingTruncatedAndGarbageFilesNameTheFile) {
 }
 
 TEST(ObjectsImport, RigidObjectHasAnSdfNegativeInsideAndRestsOnTheTable) {
-  REQUIRE_MESH_READER();
   const auto path = dir("rigid") / "brick.ply";
   write_ascii_ply(path, moved(hg::make_box({60, 40, 20}), {100, 200, 10}));  // millimetres, off centre
   ho::ImportOptions opt;
@@ -216,7 +305,6 @@ TEST(ObjectsImport, RigidObjectHasAnSdfNegativeInsideAndRestsOnTheTable) {
 }
 
 TEST(ObjectsImport, ArticulatedTopTurnsAboutTheGivenHinge) {
-  REQUIRE_MESH_READER();
   // A laptop-like pair in metres: base x 0..0.2, z 0..0.02; lid on it, hinged along y at x = 0.
   const auto d = dir("articulated");
   write_file(d / "base.obj", obj_box({0, -0.1f, 0}, {0.2f, 0.2f, 0.02f}));
@@ -249,7 +337,6 @@ TEST(ObjectsImport, ArticulatedTopTurnsAboutTheGivenHinge) {
 }
 
 TEST(ObjectsImport, MeshWithAHoleWarnsAndKeepsAUsableSdf) {
-  REQUIRE_MESH_READER();
   hg::TriMesh ball = hg::make_uv_sphere(0.04f, 16, 32);
   ball.faces.erase(ball.faces.begin(), ball.faces.begin() + 8);  // open the north pole
   const auto path = dir("hole") / "open_ball.ply";
@@ -272,7 +359,6 @@ TEST(ObjectsImport, MeshWithAHoleWarnsAndKeepsAUsableSdf) {
 }
 
 TEST(ObjectsImport, InwardFacesAreTurnedWithAWarning) {
-  REQUIRE_MESH_READER();
   hg::TriMesh box = hg::make_box({0.05f, 0.05f, 0.05f});
   for (auto& f : box.faces) std::swap(f[1], f[2]);
   const auto path = dir("inward") / "inside_out.ply";
@@ -288,7 +374,6 @@ TEST(ObjectsImport, InwardFacesAreTurnedWithAWarning) {
 }
 
 TEST(ObjectsImport, RefusesBadNamesOptionsAndSuspectUnits) {
-  REQUIRE_MESH_READER();
   const auto path = dir("names") / "box.ply";
   write_ascii_ply(path, hg::make_box({0.05f, 0.05f, 0.05f}));
   ho::ImportOptions opt;
@@ -311,7 +396,6 @@ TEST(ObjectsImport, RefusesBadNamesOptionsAndSuspectUnits) {
 }
 
 TEST(ObjectsImport, TheLibraryListsAndGetsImportedObjects) {
-  REQUIRE_MESH_READER();
   const auto d = dir("library");
   const auto objects = d / "objects";
   write_ascii_ply(d / "brick.ply", hg::make_box({0.06f, 0.04f, 0.02f}));
@@ -366,7 +450,6 @@ TEST(ObjectsImport, TheLibraryListsAndGetsImportedObjects) {
 }
 
 TEST(ObjectsImport, TheLibraryRefusesCollisionsAndDamagedFiles) {
-  REQUIRE_MESH_READER();
   const auto d = dir("collide");
   ho::LibraryOptions lo;
   lo.use_cache = false;
@@ -416,7 +499,6 @@ TEST(ObjectsImport, TheLibraryRefusesCollisionsAndDamagedFiles) {
 }
 
 TEST(ObjectsImport, ArticulatedObjectsSurviveTheFile) {
-  REQUIRE_MESH_READER();
   const auto d = dir("roundtrip");
   write_file(d / "base.obj", obj_box({-0.05f, -0.05f, 0}, {0.1f, 0.1f, 0.05f}));
   write_file(d / "cap.obj", obj_box({-0.05f, -0.05f, 0.05f}, {0.1f, 0.1f, 0.01f}));
