@@ -52,7 +52,8 @@ bool parse_whole(std::string_view s, int64_t& out) {
 }
 
 // The triangles of one polygon, in its winding: a fan from its first corner when it is convex,
-// ear clipping in its plane otherwise (a fan again past 256 corners, or where no ear is found).
+// ear clipping in its plane otherwise (a fan again past 64 corners, where clipping
+// would take seconds over a file of such polygons, or where no ear is found).
 void triangulate(const std::vector<Vec3f>& p, const int64_t* c, size_t n, std::vector<std::array<int64_t, 3>>& out) {
   const auto fan = [&](const std::vector<size_t>& ring) {
     for (size_t i = 1; i + 1 < ring.size(); ++i) out.push_back({c[ring[0]], c[ring[i]], c[ring[i + 1]]});
@@ -70,7 +71,7 @@ void triangulate(const std::vector<Vec3f>& p, const int64_t* c, size_t n, std::v
     const Vec3f &a = p[c[(i + n - 1) % n]], &b = p[c[i]], &d = p[c[(i + 1) % n]];
     convex = dot(cross(b - a, d - b), normal) >= 0;
   }
-  if (convex || n > 256 || !(norm(normal) > 0)) return fan(ring);
+  if (convex || n > 64 || !(norm(normal) > 0)) return fan(ring);
   // Project onto the plane that drops the normal's largest axis, counter-clockwise about it.
   const int axis = std::fabs(normal.x) >= std::fabs(normal.y) && std::fabs(normal.x) >= std::fabs(normal.z) ? 0
                    : std::fabs(normal.y) >= std::fabs(normal.z)                                             ? 1
