@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
@@ -48,6 +49,8 @@ struct InitArgs {
 };
 
 int run_init(const InitArgs& a, const GlobalOptions& g) {
+  check(std::isfinite(a.shard_mb) && a.shard_mb >= 0 && a.shard_mb <= 1024 * 1024,
+        "--shard-mb " + std::to_string(a.shard_mb) + " must be a number of MiB from 0 (one file) to 1048576");
   auto config = lm::t5_preset(a.preset);
   if (a.vocab > 0) config.vocab_size = a.vocab;
   std::optional<lm::TextTokenizer> tok;

@@ -18,7 +18,10 @@ import tempfile
 
 BIN = os.path.abspath(sys.argv[1])
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TIMEOUT = 60
+# Seconds a case may run (more under the sanitizers, which run the commands 10-30x slower), and a
+# regular expression over "COMMAND CASE" that selects the cases to run (all by default).
+TIMEOUT = int(os.environ.get("HOIGPT_BAD_INPUT_TIMEOUT", "60"))
+ONLY = re.compile(os.environ.get("HOIGPT_BAD_INPUT_ONLY", ""))
 
 # Each leaf command with a valid, cheap invocation: @D a small dataset, @ARC it in ARCTIC's layout, @TOK a tiny
 # tokenizer, @EV a tiny evaluator, @M a tiny model folder, @TOKS a token corpus, @CAP generated captions, @LM the
@@ -216,6 +219,8 @@ def main():
                     args = list(base)
                     args[pi] = v
                     cases.append((cmd, f"positional {pi} {v!r}", args))
+
+        cases = [c for c in cases if ONLY.search(f"{c[0]} {c[1]}")]
 
         def fill(args, k):
             out = []
