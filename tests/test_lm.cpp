@@ -111,6 +111,35 @@ TEST(T5Decode, CachedEqualsUncachedGreedy) {
   EXPECT_NE(cached[0][0].ids, cached[1][0].ids);
 }
 
+// One and two rows go through matrix-vector products, more through GEMM: the same numbers, and two
+// rows that autograd records take the GEMM (which it differentiates in one node).
+TEST(T5Dense, FewRowsMatchLinear) {
+  torch::manual_seed(5);
+  const auto w = torch::randn({37, 19});
+  for (const auto& shape : std::vector<std::vector<int64_t>>{{19}, {1, 19}, {2, 19}, {1, 2, 19}, {2, 1, 19}, {3, 19}}) {
+    const auto x = torch::randn(shape);
+    const auto y = dense(x, w);
+    EXPECT_EQ(y.sizes().vec().back(), 37);
+    EXPECT_EQ(y.dim(), x.dim());
+    EXPECT_LT((y - at::linear(x, w)).abs().max().item<float>(), 1e-5f) << x.sizes();
+  }
+  auto wg = w.clone().requires_grad_(true);
+  dense(torch::randn({2, 19}), wg).sum().backward();
+  ASSERT_TRUE(wg.grad().defined());
+  EXPECT_GT(wg.grad().abs().sum().item<float>(), 0.f);
+}
+
+// Two prompts decoded together (two-row steps) give what each gives alone (one-row steps).
+TEST(T5Decode, TwoRowsTogetherEqualEachAlone) {
+  auto m = random_model(tiny(), 4);
+  GenerationOptions o;
+  o.max_new_tokens = 16;
+  o.min_new_tokens = 16;
+  const std::vector<std::vector<int64_t>> in = {{4, 5, 6, 7, 8}, {9, 10, 11, 12, 13}};
+  const auto both = generate(*m, in, o);
+  for (size_t i = 0; i < in.size(); ++i) EXPECT_EQ(both[i][0].ids, generate(*m, {in[i]}, o)[0][0].ids) << "input " << i;
+}
+
 // The cache's logits, one position at a time, are the full forward's at every position: past the
 // cache buffers' first growth, with a padded memory row, and after the rows are reordered (beams).
 TEST(T5Decode, CachedStepLogitsMatchTheFullForward) {
@@ -432,7 +461,8 @@ TEST(T5Checkpoint, BadFoldersAreClearErrors) {
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("model.safetensors"), std::string::npos);
   // A shard index may not name a file outside the folder (a real one beside it, here).
   fs::rename(dir / "model.safetensors", dir.parent_path() / (dir.filename().string() + "_outside.safetensors"));
-  const nlohmann::json index = {{"weight_map", {{"shared.weight", "../" + dir.filename().string() + "_outside.safetensors"}}}};
+  const nlohmann::json index = {
+      {"weight_map", {{"shared.weight", "../" + dir.filename().string() + "_outside.safetensors"}}}};
   hoi::write_file_atomic((dir / "model.safetensors.index.json").string(), index.dump());
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("a shard's name holds no path"), std::string::npos);
   fs::remove(dir.parent_path() / (dir.filename().string() + "_outside.safetensors"));

@@ -73,8 +73,7 @@ double decode_step_products_per_s(const std::vector<torch::Tensor>& weights, int
   for (const auto& w : weights) inputs.push_back(torch::randn({batch, w.size(1)}, w.options()));
   auto pass = [&] {
     torch::Tensor y;
-    for (size_t i = 0; i < weights.size(); ++i)
-      y = batch == 1 ? at::mv(weights[i], inputs[i][0]) : at::linear(inputs[i], weights[i]);
+    for (size_t i = 0; i < weights.size(); ++i) y = dense(inputs[i], weights[i]);  // as the step computes them
     return y;
   };
   auto y = pass();  // warm-up

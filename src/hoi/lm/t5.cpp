@@ -5,6 +5,7 @@
 #include <torch/nn/init.h>
 #include <torch/utils.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -40,17 +41,25 @@ torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, b
 // x [..., in] times weight [out, in]^T. One row (batch-1 decoding) goes through a matrix-vector
 // product: OpenBLAS's GEMM with a single row ran 5-6x slower than its GEMV on these shapes
 // (384x384: 46 vs 8 us; 5248x384: 379 vs 71 us, one thread), and batch-1 decoding is nothing
-// but such products.
-namespace {
+// but such products. Two rows (batch-1 decoding with classifier-free guidance) go through two:
+// a two-row GEMM still took longer than two passes over the weight (docs/benchmarks.md,
+// "Threads"); from four rows on GEMM wins.
 torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight) {
-  if (x.numel() == x.size(-1)) {
+  const int64_t rows = x.numel() / std::max<int64_t>(x.size(-1), 1);
+  if (rows == 1 || (rows == 2 && !(at::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad())))) {
     auto shape = x.sizes().vec();
     shape.back() = weight.size(0);
-    return at::mv(weight, x.reshape({-1})).view(shape);
+    if (rows == 1) return at::mv(weight, x.reshape({-1})).view(shape);
+    const auto x2 = x.reshape({2, -1});
+    auto y = torch::empty({2, weight.size(0)}, x.options());
+    for (int64_t r = 0; r < 2; ++r) {
+      auto row = y[r];
+      at::mv_out(row, weight, x2[r]);
+    }
+    return y.view(shape);
   }
   return at::linear(x, weight);
 }
-}  // namespace
 
 // ---- norm -----------------------------------------------------------------------------------
 

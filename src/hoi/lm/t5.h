@@ -13,6 +13,10 @@
 
 namespace hoi::lm {
 
+// x [..., in] times weight [out, in]^T, as every projection of the model computes it: one or two
+// rows through matrix-vector products, more through GEMM (t5.cpp says why).
+torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight);
+
 // T5's bucket of each key-minus-query offset: exact for small offsets, log-spaced up to
 // max_distance, saturating beyond. Bidirectional (encoder) spends half the buckets on positive
 // offsets; causal (decoder) buckets only the past. Long tensor of the same shape.
