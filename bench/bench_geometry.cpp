@@ -3,7 +3,6 @@
 // and reading a mesh file (a 100 000-triangle .obj, by hoigpt's reader and by assimp).
 #include <benchmark/benchmark.h>
 
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -62,7 +61,6 @@ void BM_Rot6dToMatrix(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations() * state.range(0));
 }
 BENCHMARK(BM_Rot6dToMatrix)->Arg(4096)->Unit(benchmark::kMicrosecond);
-
 
 // A UV sphere of 250 x 200 x 2 = 100 000 triangles as a Wavefront file, written once.
 const std::string& bench_obj() {

@@ -461,8 +461,7 @@ TEST(T5Checkpoint, BadFoldersAreClearErrors) {
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("model.safetensors"), std::string::npos);
   // A shard index may not name a file outside the folder (a real one beside it, here).
   fs::rename(dir / "model.safetensors", dir.parent_path() / (dir.filename().string() + "_outside.safetensors"));
-  const nlohmann::json index = {
-      {"weight_map", {{"shared.weight", "../" + dir.filename().string() + "_outside.safetensors"}}}};
+  const nlohmann::json index = {{"weight_map", {{"shared.weight", "../" + dir.filename().string() + "_outside.safetensors"}}}};
   hoi::write_file_atomic((dir / "model.safetensors.index.json").string(), index.dump());
   EXPECT_NE(message_of([&] { load_t5(dir.string()); }).find("a shard's name holds no path"), std::string::npos);
   fs::remove(dir.parent_path() / (dir.filename().string() + "_outside.safetensors"));

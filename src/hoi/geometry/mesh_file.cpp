@@ -39,16 +39,25 @@ struct Polygons {
 
 bool is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f'; }
 
-bool parse_number(std::string_view s, double& out) {
+// The whole of `s` as a number (double or int64_t), a leading '+' allowed.
+template <typename T>
+bool parse(std::string_view s, T& out) {
   if (!s.empty() && s.front() == '+') s.remove_prefix(1);
   const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), out);
   return ec == std::errc() && end == s.data() + s.size() && !s.empty();
 }
 
-bool parse_whole(std::string_view s, int64_t& out) {
-  if (!s.empty() && s.front() == '+') s.remove_prefix(1);
-  const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), out);
-  return ec == std::errc() && end == s.data() + s.size() && !s.empty();
+// The words of `line` between runs of characters for which separates(c) holds.
+template <typename Separates>
+void split_words(std::string_view line, Separates separates, std::vector<std::string_view>& words) {
+  words.clear();
+  for (size_t i = 0; i < line.size();) {
+    while (i < line.size() && separates(line[i])) ++i;
+    size_t j = i;
+    while (j < line.size() && !separates(line[j])) ++j;
+    if (j > i) words.push_back(line.substr(i, j - i));
+    i = j;
+  }
 }
 
 // The triangles of one polygon, in its winding: a fan from its first corner when it is convex,
@@ -120,53 +129,43 @@ MeshFile assemble(const Polygons& in, const std::string& path) {
     triangulate(in.positions, in.corners.data() + begin, in.ends[f] - begin, triangles);
     begin = in.ends[f];
   }
-  const auto key_of = [](const Vec3f& v) {
-    std::array<uint32_t, 3> k{};
-    for (int i = 0; i < 3; ++i) {
-      const float x = v[i] == 0 ? 0.f : v[i];  // -0 joins +0
-      std::memcpy(&k[i], &x, sizeof x);
+  // Positions join by their bits, -0 as +0: exactly the positions that compare equal.
+  using Key = std::array<uint32_t, 3>;
+  struct KeyHash {
+    size_t operator()(const Key& k) const {
+      return (uint64_t{k[0]} * 0x9E3779B97F4A7C15ull) ^ (uint64_t{k[1]} * 0xC2B2AE3D27D4EB4Full) ^ k[2];
     }
-    return (uint64_t{k[0]} * 0x9E3779B97F4A7C15ull) ^ (uint64_t{k[1]} * 0xC2B2AE3D27D4EB4Full) ^ k[2];
   };
-  std::unordered_multimap<uint64_t, int32_t> joined;
+  std::unordered_map<Key, int32_t, KeyHash> joined;
   std::vector<int32_t> renumbered(in.positions.size(), -1);
   const auto vertex = [&](int64_t i) {
     if (renumbered[i] >= 0) return renumbered[i];
     const Vec3f& v = in.positions[i];
-    const uint64_t key = key_of(v);
-    for (auto [at, end] = joined.equal_range(key); at != end; ++at)
-      if (const Vec3f& w = out.mesh.vertices[at->second]; w.x == v.x && w.y == v.y && w.z == v.z)
-        return renumbered[i] = at->second;
-    check(out.mesh.vertices.size() < static_cast<size_t>(INT32_MAX),
-          "mesh file '" + path + "' has more vertices than a mesh holds (2^31)");
-    const auto id = static_cast<int32_t>(out.mesh.vertices.size());
-    out.mesh.vertices.push_back(v);
-    joined.emplace(key, id);
-    return renumbered[i] = id;
+    Key key;
+    for (int c = 0; c < 3; ++c) {
+      const float x = v[c] == 0 ? 0.f : v[c];
+      std::memcpy(&key[c], &x, sizeof x);
+    }
+    const auto [at, added] = joined.try_emplace(key, static_cast<int32_t>(out.mesh.vertices.size()));
+    if (added) {
+      check(out.mesh.vertices.size() < static_cast<size_t>(INT32_MAX),
+            "mesh file '" + path + "' has more vertices than a mesh holds (2^31)");
+      out.mesh.vertices.push_back(v);
+    }
+    return renumbered[i] = at->second;
   };
+  const auto same = [](const Vec3f& a, const Vec3f& b) { return a.x == b.x && a.y == b.y && a.z == b.z; };
   for (const auto& t : triangles) {
     const Vec3f &a = in.positions[t[0]], &b = in.positions[t[1]], &c = in.positions[t[2]];
     const float twice_area = norm(cross(b - a, c - a));
     const float longest = std::max({norm(b - a), norm(c - b), norm(a - c)});
-    const std::array<int32_t, 3> f{vertex(t[0]), vertex(t[1]), vertex(t[2])};
-    if (f[0] == f[1] || f[1] == f[2] || f[2] == f[0] || !(twice_area > 1e-12f * longest * longest)) {
+    // Checked before the corners are numbered, so that vertices only dropped faces use are dropped.
+    if (same(a, b) || same(b, c) || same(c, a) || !(twice_area > 1e-12f * longest * longest)) {
       ++out.degenerate_faces;
       continue;
     }
-    out.mesh.faces.push_back(f);
+    out.mesh.faces.push_back({vertex(t[0]), vertex(t[1]), vertex(t[2])});
   }
-  // Vertices used only by dropped faces go too.
-  std::vector<int32_t> used(out.mesh.vertices.size(), -1);
-  std::vector<Vec3f> kept;
-  for (auto& f : out.mesh.faces)
-    for (auto& i : f) {
-      if (used[i] < 0) {
-        used[i] = static_cast<int32_t>(kept.size());
-        kept.push_back(out.mesh.vertices[i]);
-      }
-      i = used[i];
-    }
-  out.mesh.vertices = std::move(kept);
   return out;
 }
 
@@ -202,14 +201,8 @@ Polygons read_obj(const std::string& path, const std::string& bytes, float scale
     }
     const size_t hash = line.find('#');
     if (hash != std::string::npos) line.resize(hash);
-    words.clear();
-    for (size_t i = 0; i < line.size();) {
-      while (i < line.size() && (is_space(line[i]) || line[i] == '\0')) ++i;
-      size_t j = i;
-      while (j < line.size() && !is_space(line[j]) && line[j] != '\0') ++j;
-      if (j > i) words.emplace_back(line.data() + i, j - i);
-      i = j;
-    }
+    split_words(
+        line, [](char c) { return is_space(c) || c == '\0'; }, words);
     if (words.empty()) continue;
     const std::string_view key = words[0];
     if (key == "v") {
@@ -217,7 +210,7 @@ Polygons read_obj(const std::string& path, const std::string& bytes, float scale
       Vec3f p;
       for (int k = 0; k < 3; ++k) {
         double x = 0;
-        if (!parse_number(words[1 + k], x) || !std::isfinite(static_cast<float>(x * scale)))
+        if (!parse(words[1 + k], x) || !std::isfinite(static_cast<float>(x * scale)))
           fail("vertex coordinate " + std::to_string(k + 1) + " is not a finite number");
         p[k] = static_cast<float>(x * scale);
       }
@@ -230,7 +223,7 @@ Polygons read_obj(const std::string& path, const std::string& bytes, float scale
       for (size_t k = 1; k < words.size(); ++k) {
         const std::string_view w = words[k].substr(0, words[k].find('/'));
         int64_t i = 0;
-        if (!parse_whole(w, i) || i == 0)
+        if (!parse(w, i) || i == 0)
           fail("face corner " + std::to_string(k) + " is not a vertex number (1 and up, or negative from the end)");
         const auto n = static_cast<int64_t>(out.positions.size());
         if (i < 0 && -i > n)
@@ -322,14 +315,7 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
     if (end == std::string::npos) fail("its PLY header has no end_header line");
     std::string_view line(bytes.data() + at, end - at);
     at = end + 1;
-    words.clear();
-    for (size_t i = 0; i < line.size();) {
-      while (i < line.size() && is_space(line[i])) ++i;
-      size_t j = i;
-      while (j < line.size() && !is_space(line[j])) ++j;
-      if (j > i) words.push_back(line.substr(i, j - i));
-      i = j;
-    }
+    split_words(line, is_space, words);
     if (words.empty()) continue;
     const auto key = words[0];
     if (key == "end_header") {
@@ -339,7 +325,7 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
     } else if (key == "element") {
       PlyElement e;
       int64_t n = -1;
-      if (words.size() != 3 || !parse_whole(words[2], n) || n < 0)
+      if (words.size() != 3 || !parse(words[2], n) || n < 0)
         fail("a header line 'element' is not 'element NAME COUNT'");
       e.name = std::string(words[1]);
       e.count = static_cast<uint64_t>(n);
@@ -368,7 +354,6 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
   Polygons out;
   const PlyElement* vertex_element = nullptr;
   std::array<int, 3> xyz{-1, -1, -1};
-  int face_list = -1;
   for (const auto& e : elements)
     if (e.name == "vertex" && !vertex_element) {
       vertex_element = &e;
@@ -394,8 +379,8 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
   };
   for (const auto& e : elements) {
     const bool is_vertex = &e == vertex_element, is_face = e.name == "face";
+    int face_list = -1;
     if (is_face) {
-      face_list = -1;
       for (size_t k = 0; k < e.properties.size(); ++k)
         if (e.properties[k].count.size &&
             (face_list < 0 || e.properties[k].name == "vertex_indices" || e.properties[k].name == "vertex_index"))
@@ -415,7 +400,7 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
           double c = 0;
           if (ascii) {
             if (!next_token()) truncated();
-            if (!parse_number(token, c) || c < 0 || c != std::floor(c))
+            if (!parse(token, c) || c < 0 || c != std::floor(c))
               fail("a list count in " + e.name + " " + std::to_string(i + 1) + " is not a whole number");
             if (c > static_cast<double>(bytes.size())) truncated();  // more values than bytes left
           } else {
@@ -434,8 +419,7 @@ Polygons read_ply(const std::string& path, const std::string& bytes, float scale
           for (uint64_t k = 0; k < n; ++k) {
             if (!next_token()) truncated();
             double x = 0;
-            if (!parse_number(token, x))
-              fail("a value of " + e.name + " " + std::to_string(i + 1) + " is not a number");
+            if (!parse(token, x)) fail("a value of " + e.name + " " + std::to_string(i + 1) + " is not a number");
             if (keep) values.push_back(x);
           }
         } else {

@@ -46,19 +46,18 @@ torch::Tensor relative_position_bucket(const torch::Tensor& relative_position, b
 // "Threads"); from four rows on GEMM wins.
 torch::Tensor dense(const torch::Tensor& x, const torch::Tensor& weight) {
   const int64_t rows = x.numel() / std::max<int64_t>(x.size(-1), 1);
-  if (rows == 1 || (rows == 2 && !(at::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad())))) {
-    auto shape = x.sizes().vec();
-    shape.back() = weight.size(0);
-    if (rows == 1) return at::mv(weight, x.reshape({-1})).view(shape);
-    const auto x2 = x.reshape({2, -1});
-    auto y = torch::empty({2, weight.size(0)}, x.options());
-    for (int64_t r = 0; r < 2; ++r) {
-      auto row = y[r];
-      at::mv_out(row, weight, x2[r]);
-    }
-    return y.view(shape);
+  const bool recorded = at::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad());
+  if (rows != 1 && (rows != 2 || recorded)) return at::linear(x, weight);
+  auto shape = x.sizes().vec();
+  shape.back() = weight.size(0);
+  if (rows == 1) return at::mv(weight, x.reshape({-1})).view(shape);
+  const auto x2 = x.reshape({2, -1});
+  auto y = torch::empty({2, weight.size(0)}, x.options());
+  for (int64_t r = 0; r < 2; ++r) {
+    auto row = y[r];
+    at::mv_out(row, weight, x2[r]);
   }
-  return at::linear(x, weight);
+  return y.view(shape);
 }
 
 // ---- norm -----------------------------------------------------------------------------------
